@@ -1,0 +1,40 @@
+# Two commands on a fresh machine: `make demo` (set up, then run the main job) and `make test`.
+# Every step leaves a stamp, so a second run skips what is already done.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+VENV_STAMP := $(VENV)/.requirements-installed
+BUILD_STAMP := install/.llm_nar_ros-built
+SOURCES := $(shell find llm_nar_ros msg_schemas params resource -type f -not -name '*.pyc' 2>/dev/null) \
+           setup.py setup.cfg package.xml
+RUN := source scripts/env.sh &&
+
+.PHONY: all venv build demo test bench-cbs clean
+
+all: demo
+
+venv: $(VENV_STAMP)
+
+$(VENV_STAMP): requirements.txt
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --disable-pip-version-check -q -r requirements.txt 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
+	touch $(VENV)/COLCON_IGNORE $@
+
+build: $(BUILD_STAMP)
+
+$(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
+	$(VENV)/bin/colcon --log-base log build --paths . --build-base build --install-base install \
+		--event-handlers console_cohesion- console_stderr- summary-
+	touch $@
+
+demo: build
+	$(RUN) scripts/demo.sh
+
+test: build
+	$(RUN) python -m pytest
+
+bench-cbs: build
+	$(RUN) python bench/cbs.py
+
+clean:
+	rm -rf build install log out

@@ -1,0 +1,125 @@
+#!/usr/bin/env python3
+"""Benchmark the CBS expert on the paper's settings and print (and save) a table.
+
+For each of the paper's six maps x {2, 4, 8, 10, 16} agents, on ``--instances`` seeded instances:
+share solved within the time limit, median and p90 runtime, mean sum of costs of the solved ones, and the
+sum of individual shortest paths as the lower bound. Every returned plan is replayed in the environment
+(no invalid or reverted move, every agent parked on its goal, cost as claimed) and checked against the
+lower bound. ``--variant`` switches CBS improvements off to measure each one.
+
+    python bench/cbs.py                       # full table -> bench/results/cbs.md (+ raw .jsonl)
+    python bench/cbs.py --variant no-rectangle --cells 8x8-0%:16,20x20-0%:16
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from llm_nar_ros.core.cbs import CBSOptions, solve_cbs
+from llm_nar_ros.core.instance import PAPER_AGENTS, PAPER_MAPS, generate_instance
+from llm_nar_ros.core.plan import check_plan, lower_bound
+
+VARIANTS = {
+    "full": {},
+    "no-rectangle": {"rectangle_reasoning": False},
+    "no-cg": {"cg_heuristic": False},
+    "no-target": {"target_reasoning": False},
+    "no-bypass": {"bypass": False},
+    "no-cat": {"conflict_avoidance": False},
+    "no-prioritize": {"prioritize_conflicts": False, "cg_heuristic": False, "rectangle_reasoning": False},
+    "plain": {"prioritize_conflicts": False, "cg_heuristic": False, "rectangle_reasoning": False,
+              "bypass": False, "target_reasoning": False, "conflict_avoidance": False},
+}
+
+
+def cell_name(side: int, ratio: float) -> str:
+    return f"{side}x{side}-{int(round(ratio * 100))}%"
+
+
+def parse_cells(spec: str | None) -> list[tuple[int, float, int]]:
+    cells = [(side, ratio, n) for side, ratio in PAPER_MAPS for n in PAPER_AGENTS]
+    if not spec:
+        return cells
+    wanted = set(spec.split(","))
+    return [c for c in cells if f"{cell_name(c[0], c[1])}:{c[2]}" in wanted]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--instances", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=0, help="first instance seed (seeds seed..seed+instances-1)")
+    ap.add_argument("--time-limit", type=float, default=10.0)
+    ap.add_argument("--variant", choices=sorted(VARIANTS), default="full")
+    ap.add_argument("--cells", help="comma list like 8x8-10%%:16,20x20-0%%:16 (default: all 30)")
+    ap.add_argument("--out", type=Path, help="markdown table to write (default bench/results/cbs[-variant].md)")
+    args = ap.parse_args(argv)
+    print(f"seed {args.seed}, {args.instances} instances per cell, time limit {args.time_limit} s, "
+          f"variant {args.variant}", flush=True)
+    options = CBSOptions(time_limit_s=args.time_limit, **VARIANTS[args.variant])
+    cells = parse_cells(args.cells)
+    out = args.out or Path(__file__).parent / "results" / (
+        "cbs.md" if args.variant == "full" and not args.cells else f"cbs-{args.variant}.md")
+    raw_path = out.with_suffix(".jsonl")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rows = []
+    invalid = 0
+    t_start = time.perf_counter()
+    with raw_path.open("w") as raw, tqdm(total=len(cells) * args.instances, unit="inst", file=sys.stderr) as bar:
+        for side, ratio, n in cells:
+            runtimes, socs, bounds, solved = [], [], [], 0
+            for k in range(args.instances):
+                seed = args.seed + k
+                inst = generate_instance(side, ratio, n, seed)
+                res = solve_cbs(inst, options)
+                lb = lower_bound(inst)
+                bounds.append(lb)
+                runtimes.append(res.runtime_s)
+                ok = None
+                if res.solved:
+                    problems = check_plan(inst, res.paths)
+                    ok = not problems and res.soc >= lb
+                    invalid += not ok
+                    solved += 1
+                    socs.append(res.soc)
+                raw.write(json.dumps({"map": cell_name(side, ratio), "agents": n, "seed": seed,
+                                      "status": res.status, "runtime_s": round(res.runtime_s, 6),
+                                      "soc": res.soc, "lower_bound": lb, "plan_valid": ok,
+                                      "nodes_generated": res.nodes_generated, **res.stats}) + "\n")
+                bar.update()
+            runtimes.sort()
+            rows.append({
+                "map": cell_name(side, ratio), "agents": n, "solved": solved / args.instances,
+                "median_ms": 1000 * statistics.median(runtimes),
+                "p90_ms": 1000 * runtimes[min(len(runtimes) - 1, int(0.9 * len(runtimes)))],
+                "mean_soc": statistics.fmean(socs) if socs else float("nan"),
+                "mean_lb": statistics.fmean(bounds),
+            })
+            bar.set_postfix_str(f"{cell_name(side, ratio)}:{n} solved {solved}/{args.instances}")
+    wall = time.perf_counter() - t_start
+    lines = [f"# CBS benchmark (variant `{args.variant}`)", "",
+             f"`python bench/cbs.py{' --variant ' + args.variant if args.variant != 'full' else ''}"
+             f"{' --cells ' + args.cells if args.cells else ''}` - seeds {args.seed}..{args.seed + args.instances - 1},"
+             f" time limit {args.time_limit:g} s, one process on this 2-core machine, wall time {wall:.0f} s.", "",
+             "| map | agents | solved | median ms | p90 ms | mean SOC (solved) | mean lower bound (all) |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['map']} | {r['agents']} | {100 * r['solved']:.0f}% | {r['median_ms']:.1f} | "
+                     f"{r['p90_ms']:.1f} | {r['mean_soc']:.2f} | {r['mean_lb']:.2f} |")
+    lines += ["", f"Plans replayed in the environment: {invalid} invalid (conflict, wrong cost or below the "
+              "lower bound) out of all solved."]
+    text = "\n".join(lines) + "\n"
+    out.write_text(text)
+    print(text)
+    print(f"wrote {out} and {raw_path}")
+    return 1 if invalid else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

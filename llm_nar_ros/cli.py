@@ -1,0 +1,133 @@
+"""The ``llm-nar`` command line: one entry point for solving, and later data, training and evaluation.
+
+    llm-nar solve --map F.map --scen F.scen --agents N [--planner cbs] [--time-limit S] --json
+    llm-nar solve --random SIDE --obstacles RATIO --agents N --seed S [--plot paths.png]
+
+Bad input (a malformed map or scenario, an ill-posed instance) prints ``error: ...`` and exits with 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Sequence
+
+from .core.cbs import CBSOptions, solve_cbs
+from .core.env import MAPFEnv
+from .core.errors import LlmNarError
+from .core.grid import Cell
+from .core.instance import MAPFInstance, generate_instance, load_instance
+from .core.movingai import file_cell
+from .core.plan import lower_bound, plan_actions
+
+PLANNERS = ("cbs",)
+
+
+def _add_solve(sub) -> None:
+    p = sub.add_parser("solve", help="solve one MAPF instance and print its result",
+                       description="Solve one MAPF instance (a MovingAI map + scenario, or a seeded random "
+                                   "instance of the paper's settings) and print the result.")
+    src = p.add_argument_group("instance (give --map/--scen or --random)")
+    src.add_argument("--map", help="MovingAI .map file")
+    src.add_argument("--scen", help="MovingAI .scen file (its first --agents agents are used)")
+    src.add_argument("--random", type=int, metavar="SIDE", help="side of a generated square map")
+    src.add_argument("--obstacles", type=float, default=0.0, metavar="RATIO",
+                     help="obstacle ratio of the generated map (default 0)")
+    src.add_argument("--seed", type=int, default=0, help="seed of the generated instance (default 0)")
+    p.add_argument("--agents", type=int, required=True, help="number of agents")
+    p.add_argument("--planner", choices=PLANNERS, default="cbs")
+    p.add_argument("--time-limit", type=float, default=10.0, metavar="S", help="CBS time limit (default 10 s)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
+    p.add_argument("--plot", metavar="PNG", help="save a picture of the paths")
+    p.set_defaults(func=_cmd_solve)
+
+
+def _instance_from_args(args) -> tuple[MAPFInstance, bool]:
+    """The instance and whether it came from MovingAI files (whose rows count from the top)."""
+    if args.random is not None:
+        if args.map or args.scen:
+            raise SystemExit("error: give either --random or --map/--scen, not both")
+        return generate_instance(args.random, args.obstacles, args.agents, args.seed), False
+    if not (args.map and args.scen):
+        raise SystemExit("error: give --map and --scen, or --random SIDE")
+    return load_instance(args.map, args.scen, args.agents), True
+
+
+def rollout_metrics(instance: MAPFInstance, paths: Sequence[Sequence[Cell]]) -> dict:
+    """Execute a joint plan in the environment (T_max = 3 x side) and return the paper's metrics."""
+    env = MAPFEnv(instance)
+    t = 0
+    while not env.done:
+        env.step(plan_actions(paths, t))
+        t += 1
+    return env.metrics().as_dict()
+
+
+def _cmd_solve(args) -> int:
+    instance, from_files = _instance_from_args(args)
+    result = solve_cbs(instance, CBSOptions(time_limit_s=args.time_limit))
+    to_out = (lambda c: list(file_cell(instance.grid, c))) if from_files else (lambda c: list(c))
+    out = {
+        "planner": args.planner,
+        "instance": instance.source,
+        "seed": None if from_files else args.seed,
+        "agents": instance.num_agents,
+        "width": instance.grid.width,
+        "height": instance.grid.height,
+        "coordinates": "movingai (x = column, y = row from the top)" if from_files
+        else "map frame (x east, y north, (0, 0) lower left)",
+        "solved": result.solved,
+        "status": result.status,
+        "soc": result.soc,
+        "makespan": result.makespan,
+        "lower_bound": lower_bound(instance),
+        "runtime_s": round(result.runtime_s, 6),
+        "nodes_expanded": result.nodes_expanded,
+        "nodes_generated": result.nodes_generated,
+        "paths": [[to_out(c) for c in p] for p in result.paths] if result.paths else None,
+    }
+    if result.solved:
+        m = rollout_metrics(instance, result.paths)
+        out.update({"success_rate": m["success_rate"], "average_step": m["average_step"],
+                    "steps": m["steps"], "t_max": m["t_max"]})
+    if args.plot and result.solved:
+        from .eval.plots import plot_paths
+
+        plot_paths(instance, result.paths, args.plot,
+                   title=f"CBS, {instance.num_agents} agents, {instance.source} (SOC {result.soc})")
+    if args.json:
+        print(f"seed: {out['seed']}", file=sys.stderr)
+        print(json.dumps(out))
+    else:
+        print(f"seed {out['seed']}  instance {instance.source}  agents {instance.num_agents}  "
+              f"map {instance.grid.width}x{instance.grid.height}")
+        print(f"planner cbs  status {result.status}  runtime {1000 * result.runtime_s:.1f} ms  "
+              f"HL nodes {result.nodes_generated}")
+        if result.solved:
+            print(f"sum of costs {result.soc} (lower bound {out['lower_bound']})  makespan {result.makespan}")
+            print(f"success rate {out['success_rate']:.2%}  average step {out['average_step']:.4f}  "
+                  f"(T_max {out['t_max']})")
+        if args.plot and result.solved:
+            print(f"paths drawn to {args.plot}")
+    return 0 if result.solved else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="llm-nar", description="LLM-NAR multi-agent path finding tools")
+    sub = ap.add_subparsers(dest="command", required=True)
+    _add_solve(sub)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except LlmNarError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

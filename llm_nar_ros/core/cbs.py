@@ -1,0 +1,631 @@
+"""Optimal Conflict-Based Search (CBS) for 4-connected grids, the expert the learned planners imitate.
+
+Cost model: an agent's cost is its arrival step, the step from which it stays on its goal; the plan
+minimises the sum of costs. Conflicts are vertex (two agents in one cell), edge/swap (two agents exchange
+cells) and target (an agent enters another's goal after that one has arrived and parked there).
+
+Improvements over plain CBS (Sharon et al. 2015), each switchable in ``CBSOptions`` and measured in
+``bench/cbs.py``:
+- low level: space-time A* over a reservation table of the agent's constraints, with cached true-distance
+  heuristics and a conflict-avoidance table as tie-breaker (fewest conflicts among the shortest paths);
+- conflict prioritisation with MDDs, cardinal before semi-cardinal before non-cardinal (ICBS);
+- bypass: adopt a child's path when it keeps the cost and lowers the conflict count (ICBS);
+- target reasoning: a target conflict splits on the parked agent's arrival step (Li et al. 2021);
+- rectangle reasoning with barrier constraints for agents that move Manhattan-optimally from their starts
+  (Li et al. 2019): one split replaces the exponential number of vertex splits of a rectangle symmetry;
+- the CG heuristic: a minimum vertex cover of the cardinal-conflict graph, evaluated lazily (CBSH).
+Tie-breaking is deterministic everywhere (no hashing of objects, counters break ties).
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Optional, Sequence
+
+from .grid import Cell, GridMap
+from .instance import MAPFInstance
+
+
+@dataclass(frozen=True)
+class CBSOptions:
+    time_limit_s: float = 10.0
+    node_limit: int = 1_000_000           # high-level nodes generated
+    conflict_avoidance: bool = True       # low level breaks ties by the conflict-avoidance table
+    prioritize_conflicts: bool = True     # MDD-based cardinal / semi-cardinal classification
+    bypass: bool = True
+    target_reasoning: bool = True
+    cg_heuristic: bool = True
+    rectangle_reasoning: bool = True
+    rectangle_candidates: int = 4         # non-cardinal vertex conflicts tried as rectangles per node
+
+
+@dataclass
+class CBSResult:
+    """Outcome of one CBS call. ``status`` is ``solved``, ``time_limit``, ``node_limit`` or ``infeasible``."""
+
+    solved: bool
+    status: str
+    paths: Optional[list[list[Cell]]]
+    soc: Optional[int]
+    makespan: Optional[int]
+    runtime_s: float
+    nodes_expanded: int
+    nodes_generated: int
+    low_level_calls: int
+    low_level_expansions: int
+    root_soc: Optional[int] = None
+    stats: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+# Conflict kinds. A conflict is a tuple (kind, a, b, t, x, y):
+#   VERTEX: a and b both at cell x at step t (neither parked on its goal yet);
+#   EDGE:   a moves x->y arriving at t while b moves y->x;
+#   TARGET: a is parked on its goal x (arrived at or before t) when b is at x at step t.
+VERTEX, EDGE, TARGET = 0, 1, 2
+
+
+class _Constraints:
+    """One agent's constraints as a reservation table keyed by integer space-time ids."""
+
+    __slots__ = ("vertex", "edge", "ranges", "goal_min", "max_arrival", "horizon")
+
+    def __init__(self, n_cells: int, goal: int, items: Sequence[tuple]):
+        self.vertex: set[int] = set()      # t * N + v
+        self.edge: set[int] = set()        # (t * N + u) * N + v : move u -> v arriving at t
+        self.ranges: dict[int, int] = {}   # v -> first step from which v is forbidden for ever
+        self.goal_min = 0                  # the agent may only finish (park) at a step >= goal_min
+        self.max_arrival: Optional[int] = None
+        horizon = 0
+        N = n_cells
+        for item in items:
+            kind = item[0]
+            if kind == "v":
+                _, v, t = item
+                self.vertex.add(t * N + v)
+                if v == goal:
+                    self.goal_min = max(self.goal_min, t + 1)
+                horizon = max(horizon, t)
+            elif kind == "e":
+                _, u, v, t = item
+                self.edge.add((t * N + u) * N + v)
+                horizon = max(horizon, t)
+            elif kind == "range":
+                _, v, t = item
+                self.ranges[v] = min(self.ranges.get(v, t), t)
+                horizon = max(horizon, t)
+            elif kind == "arrive_by":
+                _, t = item
+                self.max_arrival = t if self.max_arrival is None else min(self.max_arrival, t)
+            else:  # pragma: no cover - internal
+                raise ValueError(f"unknown constraint {item!r}")
+        self.horizon = horizon
+
+    def allows(self, N: int, u: int, v: int, t: int) -> bool:
+        """May the agent move u -> v (u == v: wait) and be at v at step t?"""
+        if t * N + v in self.vertex or (t * N + u) * N + v in self.edge:
+            return False
+        start = self.ranges.get(v)
+        return start is None or t < start
+
+
+class _Node:
+    __slots__ = ("paths", "soc", "conflicts", "parent", "constraints", "mdds", "h", "order", "choice")
+
+    def __init__(self, paths, conflicts, parent, constraints, mdds):
+        self.paths: list[list[int]] = paths
+        self.soc = sum(len(p) - 1 for p in paths)
+        self.conflicts: list[tuple] = conflicts
+        self.parent: Optional[_Node] = parent
+        self.constraints: tuple = constraints  # ((agent, constraint), ...) added at this node
+        self.mdds: dict[int, list] = mdds
+        self.h: Optional[int] = None  # computed lazily on first expansion
+        self.order = 0
+        self.choice: Optional[tuple] = None  # (conflict to split on, its cardinality)
+
+
+class CBS:
+    """Optimal CBS solver for one instance. ``solve()`` may be called once per object."""
+
+    def __init__(self, instance: MAPFInstance, options: CBSOptions | None = None):
+        self.instance = instance
+        self.options = options or CBSOptions()
+        grid: GridMap = instance.grid
+        self.grid = grid
+        self.N = grid.width * grid.height
+        W = grid.width
+        # Successors of every cell in action order: stay, up, down, left, right.
+        self.succ: list[tuple[int, ...]] = [((idx,) + nbrs) if nbrs or grid.blocked.flat[idx] == 0 else ()
+                                            for idx, nbrs in enumerate(grid.adjacency())]
+        self.starts = [grid.index(s) for s in instance.starts]
+        self.goals = [grid.index(g) for g in instance.goals]
+        self._dist: dict[int, list[int]] = {}
+        self.low_level_calls = 0
+        self.low_level_expansions = 0
+
+    # -- heuristics -------------------------------------------------------------------------------------
+    def dist(self, goal: int) -> list[int]:
+        """True distances to ``goal`` (a large number where unreachable), cached per goal."""
+        d = self._dist.get(goal)
+        if d is None:
+            big = 10 * self.N
+            d = [x if x >= 0 else big for x in self.grid.distance_list(self.grid.cell(goal))]
+            self._dist[goal] = d
+        return d
+
+    # -- low level --------------------------------------------------------------------------------------
+    def _build_cat(self, paths: Sequence[Optional[list[int]]], skip: int):
+        """Conflict-avoidance table of every path but ``skip``: vertex counts, parked agents, moves."""
+        N = self.N
+        vert: dict[int, int] = {}
+        parked: dict[int, int] = {}
+        moves: set[int] = set()
+        horizon = 0
+        for j, p in enumerate(paths):
+            if j == skip or p is None:
+                continue
+            last = len(p) - 1
+            horizon = max(horizon, last)
+            for t in range(last):
+                k = t * N + p[t]
+                vert[k] = vert.get(k, 0) + 1
+                if t:
+                    moves.add((t * N + p[t - 1]) * N + p[t])
+            if last:
+                moves.add((last * N + p[last - 1]) * N + p[last])
+            parked[p[last]] = last
+        return vert, parked, moves, horizon
+
+    def _low_level(self, agent: int, cons: _Constraints, cat) -> Optional[list[int]]:
+        """Shortest path (then fewest CAT conflicts) for ``agent`` under ``cons``; None if there is none."""
+        self.low_level_calls += 1
+        N = self.N
+        start, goal = self.starts[agent], self.goals[agent]
+        h = self.dist(goal)
+        if h[start] >= 10 * N:
+            return None
+        succ = self.succ
+        vcons, econs, ranges = cons.vertex, cons.edge, cons.ranges
+        goal_min, max_arrival = cons.goal_min, cons.max_arrival
+        if cat is not None:
+            cat_v, cat_parked, cat_moves, cat_h = cat
+        else:
+            cat_v, cat_parked, cat_moves, cat_h = {}, {}, set(), 0
+        use_cat = bool(cat_v or cat_parked)
+        # Beyond ``cap`` nothing depends on time any more: states (v, t >= cap) collapse onto (v, cap).
+        cap = max(cons.horizon, cat_h, goal_min) + 1
+        if max_arrival is not None and h[start] > max_arrival:
+            return None
+        counter = itertools.count()
+        open_: list = [(h[start], 0, 0, next(counter), start, 0, -1)]
+        closed: dict[int, int] = {}  # state key -> parent key
+        expansions = 0
+        push, pop = heapq.heappush, heapq.heappop
+        while open_:
+            f, c, neg_g, _, key, g, parent = pop(open_)
+            if key in closed:
+                continue
+            closed[key] = parent
+            expansions += 1
+            v = key % N
+            if v == goal and g >= goal_min and (max_arrival is None or g <= max_arrival):
+                self.low_level_expansions += expansions
+                path = [v]
+                k = parent
+                while k >= 0:
+                    path.append(k % N)
+                    k = closed[k]
+                path.reverse()
+                return path
+            nt = g + 1
+            tk = nt if nt < cap else cap
+            base = tk * N
+            for w in succ[v]:
+                nkey = base + w
+                if nkey in closed:
+                    continue
+                if nt * N + w in vcons or (nt * N + v) * N + w in econs:
+                    continue
+                r = ranges.get(w)
+                if r is not None and nt >= r:
+                    continue
+                hw = h[w]
+                if max_arrival is not None and nt + hw > max_arrival:
+                    continue
+                nc = c
+                if use_cat:
+                    nc += cat_v.get(nt * N + w, 0)
+                    pt = cat_parked.get(w)
+                    if pt is not None and nt >= pt:
+                        nc += 1
+                    if w != v and (nt * N + w) * N + v in cat_moves:
+                        nc += 1
+                push(open_, (nt + hw, nc, -nt, next(counter), nkey, nt, key))
+        self.low_level_expansions += expansions
+        return None
+
+    # -- MDDs -------------------------------------------------------------------------------------------
+    def _mdd(self, agent: int, cost: int, cons: _Constraints) -> list[frozenset]:
+        """Levels 0..cost of the multi-valued decision diagram of all optimal paths under ``cons``."""
+        N = self.N
+        h = self.dist(self.goals[agent])
+        succ = self.succ
+        levels = [{self.starts[agent]}]
+        for t in range(cost):
+            nxt = set()
+            left = cost - t - 1
+            for u in levels[t]:
+                for w in succ[u]:
+                    if h[w] <= left and cons.allows(N, u, w, t + 1):
+                        nxt.add(w)
+            levels.append(nxt)
+        kept = [frozenset()] * (cost + 1)
+        kept[cost] = frozenset(levels[cost] & {self.goals[agent]})
+        for t in range(cost - 1, -1, -1):
+            below = kept[t + 1]
+            kept[t] = frozenset(u for u in levels[t]
+                                if any(w in below and cons.allows(N, u, w, t + 1) for w in succ[u]))
+        return kept
+
+    # -- conflicts --------------------------------------------------------------------------------------
+    @staticmethod
+    def _pair_conflicts(i: int, j: int, pi: list[int], pj: list[int]) -> list[tuple]:
+        li, lj = len(pi) - 1, len(pj) - 1
+        out = []
+        horizon = max(li, lj)
+        prev_i, prev_j = pi[0], pj[0]
+        for t in range(horizon + 1):
+            vi = pi[t] if t <= li else pi[li]
+            vj = pj[t] if t <= lj else pj[lj]
+            if vi == vj:
+                if t >= li:
+                    out.append((TARGET, i, j, t, vi, -1))
+                elif t >= lj:
+                    out.append((TARGET, j, i, t, vi, -1))
+                else:
+                    out.append((VERTEX, i, j, t, vi, -1))
+            elif t and vi == prev_j and vj == prev_i:
+                out.append((EDGE, i, j, t, prev_i, vi))
+            prev_i, prev_j = vi, vj
+        return out
+
+    def _conflicts_of(self, agent: int, paths: list[list[int]]) -> list[tuple]:
+        out = []
+        for j in range(len(paths)):
+            if j != agent:
+                a, b = (agent, j) if agent < j else (j, agent)
+                out.extend(self._pair_conflicts(a, b, paths[a], paths[b]))
+        return out
+
+    def _all_conflicts(self, paths: list[list[int]]) -> list[tuple]:
+        out = []
+        for i in range(len(paths)):
+            for j in range(i + 1, len(paths)):
+                out.extend(self._pair_conflicts(i, j, paths[i], paths[j]))
+        return out
+
+    # -- constraint bookkeeping ---------------------------------------------------------------------------
+    def _constraints_for(self, node: _Node, agent: int, extra: Sequence[tuple] = ()) -> _Constraints:
+        items = list(extra)
+        n = node
+        while n is not None:
+            for a, c in n.constraints:
+                if a == agent:
+                    items.append(c)
+            n = n.parent
+        return _Constraints(self.N, self.goals[agent], items)
+
+    def _node_mdd(self, node: _Node, agent: int) -> list[frozenset]:
+        m = node.mdds.get(agent)
+        if m is None:
+            m = self._mdd(agent, len(node.paths[agent]) - 1, self._constraints_for(node, agent))
+            node.mdds[agent] = m
+        return m
+
+    def _cardinality(self, node: _Node, conflict: tuple) -> int:
+        """2 cardinal, 1 semi-cardinal, 0 non-cardinal."""
+        kind, a, b, t, x, y = conflict
+        score = 0
+        for agent in (a, b):
+            if kind == TARGET and agent == a:
+                score += 1  # the parked agent must arrive later: its cost always grows
+                continue
+            mdd = self._node_mdd(node, agent)
+            if kind == EDGE:
+                u, v = (x, y) if agent == a else (y, x)
+                single = t < len(mdd) and len(mdd[t - 1]) == 1 and len(mdd[t]) == 1 and u in mdd[t - 1]
+            else:
+                single = t < len(mdd) and len(mdd[t]) == 1
+            score += single
+        return score
+
+    def _branches(self, conflict: tuple) -> list[tuple[tuple, ...]]:
+        """Constraints of each child: a tuple of (agent, constraint) per child."""
+        kind, a, b, t, x, y = conflict
+        if kind == VERTEX:
+            return [((a, ("v", x, t)),), ((b, ("v", x, t)),)]
+        if kind == EDGE:
+            return [((a, ("e", x, y, t)),), ((b, ("e", y, x, t)),)]
+        # TARGET: a is parked on its goal x, b enters x at t.
+        if self.options.target_reasoning:
+            # Either a arrives after t, or a arrives by t and then nobody else may enter x from t on.
+            return [((a, ("v", x, t)),), ((a, ("arrive_by", t)), (b, ("range", x, t)))]
+        return [((a, ("v", x, t)),), ((b, ("v", x, t)),)]
+
+    @staticmethod
+    def _min_vertex_cover(edges: set[tuple[int, int]]) -> int:
+        """Exact minimum vertex cover of a small graph by branching on an edge's endpoints."""
+        def cover(es: frozenset, budget: int) -> bool:
+            if not es:
+                return True
+            if budget == 0:
+                return False
+            u, v = min(es)
+            return (cover(frozenset(e for e in es if u not in e), budget - 1)
+                    or cover(frozenset(e for e in es if v not in e), budget - 1))
+        es = frozenset(edges)
+        k = 0
+        while not cover(es, k):
+            k += 1
+        return k
+
+    def _classify(self, node: _Node) -> tuple[tuple, int]:
+        """Pick the conflict to split on; set ``node.h`` (CG heuristic) as a side effect."""
+        opts = self.options
+        if not opts.prioritize_conflicts:
+            node.h = 0
+            return min(node.conflicts, key=lambda c: (c[3], c[1], c[2], c[0])), 0
+        best, best_key = None, None
+        cardinal_pairs: set[tuple[int, int]] = set()
+        for c in node.conflicts:
+            card = self._cardinality(node, c)
+            if card == 2:
+                cardinal_pairs.add((min(c[1], c[2]), max(c[1], c[2])))
+            key = (-card, c[3], c[1], c[2], c[0])
+            if best_key is None or key < best_key:
+                best, best_key = c, key
+            if card == 2 and not opts.cg_heuristic:
+                break
+        node.h = self._min_vertex_cover(cardinal_pairs) if opts.cg_heuristic and cardinal_pairs else 0
+        return best, -best_key[0]
+
+    # -- rectangle reasoning ----------------------------------------------------------------------------
+    def _rectangle_branches(self, node: _Node, conflict: tuple) -> Optional[list[tuple[tuple, ...]]]:
+        """Barrier-constraint branches for a vertex conflict that is a rectangle conflict, else None.
+
+        Both agents must be at the conflict cell v at t = |v - start|_1 on Manhattan-optimal paths, head
+        into the same quadrant, enter the rectangle [R_s, R_g] from adjacent sides and have their goals
+        on the far sides (so that each barrier raises that agent's cost: a cardinal rectangle).
+        Then any pair of paths in which the vertical crosser is on its top barrier on time and the
+        horizontal crosser on its right barrier on time collides, so one of the two barriers holds in
+        every solution: the split is complete.
+        """
+        kind, a, b, t, v, _ = conflict
+        if kind != VERTEX:
+            return None
+        W = self.grid.width
+        vx, vy = v % W, v // W
+        sa, sb = self.starts[a], self.starts[b]
+        ga, gb = self.goals[a], self.goals[b]
+        pts = [(p % W, p // W) for p in (sa, sb, ga, gb)]
+        (sax, say), (sbx, sby), (gax, gay), (gbx, gby) = pts
+        if abs(vx - sax) + abs(vy - say) != t or abs(vx - sbx) + abs(vy - sby) != t:
+            return None
+        if (len(node.paths[a]) - 1 != abs(gax - sax) + abs(gay - say)
+                or len(node.paths[b]) - 1 != abs(gbx - sbx) + abs(gby - sby)):
+            return None  # only agents on Manhattan-optimal paths form (cardinal) rectangles
+        signs = []
+        for da, db in ((gax - sax, gbx - sbx), (gay - say, gby - sby)):
+            sa_, sb_ = (da > 0) - (da < 0), (db > 0) - (db < 0)
+            if sa_ and sb_ and sa_ != sb_:
+                return None
+            sign = sa_ or sb_
+            if not sign:
+                return None
+            signs.append(sign)
+        fx, fy = signs
+        # Flipped coordinates: both agents move towards +x and +y.
+        Sa, Sb = (fx * sax, fy * say), (fx * sbx, fy * sby)
+        Ga, Gb = (fx * gax, fy * gay), (fx * gbx, fy * gby)
+        if Ga[0] < Sa[0] or Ga[1] < Sa[1] or Gb[0] < Sb[0] or Gb[1] < Sb[1]:
+            return None
+        Rs = (max(Sa[0], Sb[0]), max(Sa[1], Sb[1]))
+        Rg = (min(Ga[0], Gb[0]), min(Ga[1], Gb[1]))
+        V = (fx * vx, fy * vy)
+        if not (Rs[0] < Rg[0] and Rs[1] < Rg[1] and Rs[0] <= V[0] <= Rg[0] and Rs[1] <= V[1] <= Rg[1]):
+            return None
+        if Sa[0] == Rs[0] and Sb[1] == Rs[1]:
+            vert, horiz, Sv, Sh = a, b, Sa, Sb
+        elif Sb[0] == Rs[0] and Sa[1] == Rs[1]:
+            vert, horiz, Sv, Sh = b, a, Sb, Sa
+        else:
+            return None
+        Gv, Gh = (Ga, Gb) if vert == a else (Gb, Ga)
+        if Gv[0] != Rg[0] or Gh[1] != Rg[1]:
+            return None  # a barrier could be bypassed outside the rectangle: not worth a split
+        grid = self.grid
+
+        def barrier(cells, S):
+            out = []
+            for X, Y in cells:
+                x, y = fx * X, fy * Y
+                if grid.is_free((x, y)):
+                    out.append(("v", y * W + x, abs(X - S[0]) + abs(Y - S[1])))
+            return out
+
+        top = barrier([(X, Rg[1]) for X in range(Rs[0], Rg[0] + 1)], Sv)
+        right = barrier([(Rg[0], Y) for Y in range(Rs[1], Rg[1] + 1)], Sh)
+        return [tuple((vert, c) for c in top), tuple((horiz, c) for c in right)]
+
+    def _try_rectangles(self, node: _Node) -> Optional[tuple[list[_Node], int]]:
+        """Children of the best rectangle split among the first candidates: both costs up, else one."""
+        tried = 0
+        semi = None
+        for c in sorted((c for c in node.conflicts if c[0] == VERTEX), key=lambda c: (c[3], c[1], c[2])):
+            branches = self._rectangle_branches(node, c)
+            if branches is None:
+                continue
+            tried += 1
+            children = [self._replan(node, extra) for extra in branches]
+            alive = [ch for ch in children if ch is not None]
+            raised = sum(ch is None or ch.soc > node.soc for ch in children)
+            if raised == 2:
+                return alive, len(children)
+            if raised == 1 and semi is None:
+                semi = (alive, len(children))
+            if tried >= self.options.rectangle_candidates:
+                break
+        return semi
+
+    # -- high level -------------------------------------------------------------------------------------
+    def _replan(self, node: _Node, extra: tuple[tuple, ...]) -> Optional[_Node]:
+        """Child of ``node`` with ``extra`` constraints, agent(s) replanned; None if infeasible."""
+        constraints = extra
+        paths = list(node.paths)
+        touched = sorted({a for a, _ in extra})
+        probe = _Node.__new__(_Node)  # constraint chain of the child, before its paths exist
+        probe.constraints, probe.parent = constraints, node
+        mdds = dict(node.mdds)
+        for a in touched:
+            cons = self._constraints_for(probe, a)
+            old = paths[a]
+            if self._path_respects(old, a, cons):
+                continue  # the current path already satisfies the new constraints
+            cat = self._build_cat(paths, a) if self.options.conflict_avoidance else None
+            new = self._low_level(a, cons, cat)
+            if new is None:
+                return None
+            paths[a] = new
+            mdds.pop(a, None)
+        changed = [a for a in touched if paths[a] is not node.paths[a]]
+        if changed:
+            conflicts = [c for c in node.conflicts if c[1] not in changed and c[2] not in changed]
+            seen = set()
+            for a in changed:
+                for c in self._conflicts_of(a, paths):
+                    if c not in seen:
+                        seen.add(c)
+                        conflicts.append(c)
+        else:
+            conflicts = list(node.conflicts)
+        for a in touched:
+            if a not in changed:
+                mdds.pop(a, None)  # new constraints may shrink its MDD even if the path stays
+        return _Node(paths, conflicts, node, constraints, mdds)
+
+    def _path_respects(self, path: list[int], agent: int, cons: _Constraints) -> bool:
+        N = self.N
+        last = len(path) - 1
+        if last < cons.goal_min or (cons.max_arrival is not None and last > cons.max_arrival):
+            return False
+        for t in range(1, last + 1):
+            if not cons.allows(N, path[t - 1], path[t], t):
+                return False
+        if not cons.allows(N, path[0], path[0], 0):
+            return False
+        # Parked on the goal after arriving: no range constraint may cover the goal later.
+        start = cons.ranges.get(path[last])
+        return start is None
+
+    def solve(self) -> CBSResult:
+        opts = self.options
+        t0 = time.perf_counter()
+        deadline = t0 + opts.time_limit_s
+        n = len(self.starts)
+        paths: list[Optional[list[int]]] = [None] * n
+        for a in range(n):
+            cat = self._build_cat(paths, a) if opts.conflict_avoidance else None
+            p = self._low_level(a, _Constraints(self.N, self.goals[a], ()), cat)
+            if p is None:
+                return self._result("infeasible", None, t0, 0, 1)
+            paths[a] = p
+        root = _Node(paths, self._all_conflicts(paths), None, (), {})
+        root_soc = root.soc
+        order = itertools.count()
+        root.order = next(order)
+        open_: list = [(root.soc, len(root.conflicts), root.order, root)]
+        generated, expanded = 1, 0
+        bypasses = rectangles = 0
+        while open_:
+            if time.perf_counter() > deadline:
+                return self._result("time_limit", None, t0, expanded, generated, root_soc, bypasses, rectangles)
+            if generated >= opts.node_limit:
+                return self._result("node_limit", None, t0, expanded, generated, root_soc, bypasses, rectangles)
+            f, _, _, node = heapq.heappop(open_)
+            if not node.conflicts:
+                return self._result("solved", node.paths, t0, expanded, generated, root_soc, bypasses, rectangles)
+            if node.choice is None:
+                node.choice = self._classify(node)
+                if node.soc + node.h > f:
+                    # Lazy heuristic: the node is worse than it looked; put it back with its true bound.
+                    heapq.heappush(open_, (node.soc + node.h, len(node.conflicts), node.order, node))
+                    continue
+            conflict, card = node.choice
+            expanded += 1
+            if opts.rectangle_reasoning and card < 2:
+                found = self._try_rectangles(node)
+                if found is not None and (card == 0 or len(found[0]) < 2 or
+                                          all(ch.soc > node.soc for ch in found[0])):
+                    children, tried = found
+                    generated += tried
+                    rectangles += 1
+                    bound = node.soc + node.h
+                    for child in children:
+                        child.order = next(order)
+                        heapq.heappush(open_, (max(bound, child.soc), len(child.conflicts), child.order, child))
+                    continue
+            while True:
+                children = []
+                adopted = None
+                for extra in self._branches(conflict):
+                    child = self._replan(node, extra)
+                    generated += 1
+                    if child is None:
+                        continue
+                    if (opts.bypass and card < 2 and child.soc == node.soc
+                            and len(child.conflicts) < len(node.conflicts)):
+                        adopted = child
+                        break
+                    children.append(child)
+                if adopted is None:
+                    break
+                # Bypass: keep the node, take the child's paths (they satisfy the node's constraints too).
+                bypasses += 1
+                # An MDD depends on the constraints and the cost only, so the node's MDDs stay valid.
+                node.paths, node.conflicts = adopted.paths, adopted.conflicts
+                node.soc = adopted.soc
+                if not node.conflicts:
+                    return self._result("solved", node.paths, t0, expanded, generated, root_soc, bypasses, rectangles)
+                conflict, card = node.choice = self._classify(node)
+            bound = node.soc + node.h  # path-max: a child's subtree is a subset of its parent's
+            for child in children:
+                child.order = next(order)
+                heapq.heappush(open_, (max(bound, child.soc), len(child.conflicts), child.order, child))
+        return self._result("infeasible", None, t0, expanded, generated, root_soc, bypasses, rectangles)
+
+    def _result(self, status, paths, t0, expanded, generated, root_soc=None, bypasses=0, rectangles=0) -> CBSResult:
+        cells = None
+        soc = makespan = None
+        if paths is not None:
+            cell = self.grid.cell
+            cells = [[cell(v) for v in p] for p in paths]
+            soc = sum(len(p) - 1 for p in paths)
+            makespan = max(len(p) - 1 for p in paths)
+        return CBSResult(solved=status == "solved", status=status, paths=cells, soc=soc, makespan=makespan,
+                         runtime_s=time.perf_counter() - t0, nodes_expanded=expanded,
+                         nodes_generated=generated, low_level_calls=self.low_level_calls,
+                         low_level_expansions=self.low_level_expansions, root_soc=root_soc,
+                         stats={"bypasses": bypasses, "rectangles": rectangles})
+
+
+def solve_cbs(instance: MAPFInstance, options: CBSOptions | None = None, **overrides) -> CBSResult:
+    """Solve ``instance`` optimally (sum of arrival steps); ``overrides`` set ``CBSOptions`` fields."""
+    opts = options or CBSOptions()
+    if overrides:
+        opts = CBSOptions(**{**asdict(opts), **overrides})
+    return CBS(instance, opts).solve()

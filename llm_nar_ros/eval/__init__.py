@@ -1,0 +1,1 @@
+"""Evaluation: episodes, tables, plots and benchmarks."""

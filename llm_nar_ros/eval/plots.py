@@ -1,0 +1,50 @@
+"""Pictures a person would rather look at than read: MAPF paths on the map."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+from ..core.grid import Cell
+from ..core.instance import MAPFInstance
+
+
+def plot_paths(instance: MAPFInstance, paths: Sequence[Sequence[Cell]], out: str | Path, title: str = "") -> Path:
+    """Draw the map (obstacles dark), every agent's path, start (circle) and goal (star); save as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    grid = instance.grid
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    size = max(4.0, min(10.0, 0.35 * max(grid.width, grid.height)))
+    fig, ax = plt.subplots(figsize=(size, size))
+    # imshow with origin="lower" puts y = 0 at the bottom: the map frame of DESIGN.md.
+    ax.imshow(grid.blocked, cmap="Greys", origin="lower", vmin=0, vmax=1.4,
+              extent=(-0.5, grid.width - 0.5, -0.5, grid.height - 0.5))
+    cmap = plt.get_cmap("tab20" if len(paths) > 10 else "tab10")
+    for i, path in enumerate(paths):
+        colour = cmap(i % cmap.N)
+        jitter = (i / max(1, len(paths)) - 0.5) * 0.25  # separate overlapping path segments a little
+        xs = [c[0] + jitter for c in path]
+        ys = [c[1] + jitter for c in path]
+        ax.plot(xs, ys, "-", color=colour, lw=2, alpha=0.85)
+        ax.plot(path[0][0], path[0][1], "o", color=colour, ms=9, mec="black")
+        ax.plot(instance.goals[i][0], instance.goals[i][1], "*", color=colour, ms=15, mec="black")
+        ax.annotate(str(i), path[0], ha="center", va="center", fontsize=7, color="white", weight="bold")
+    ax.set_xticks(range(grid.width))
+    ax.set_yticks(range(grid.height))
+    ax.tick_params(labelsize=6)
+    ax.set_xlim(-0.5, grid.width - 0.5)
+    ax.set_ylim(-0.5, grid.height - 0.5)
+    ax.set_xlabel("x (cells, east)")
+    ax.set_ylabel("y (cells, north)")
+    ax.set_title(title or f"{len(paths)} agents on {grid.width}x{grid.height}")
+    ax.grid(True, color="#dddddd", lw=0.5)
+    ax.set_axisbelow(True)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -1,0 +1,30 @@
+"""ament_python build of llm_nar_ros: executables land in lib/llm_nar_ros, where `ros2 run` looks."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "llm_nar_ros"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(include=[package_name, f"{package_name}.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
+        (f"share/{package_name}", ["package.xml"]),
+        (f"share/{package_name}/params", glob("params/*.yaml")),
+        (f"share/{package_name}/msg_schemas", glob("msg_schemas/*.json")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="llm_nar_ros developers",
+    maintainer_email="dev@llm-nar-ros.invalid",
+    description="MAPF for a mecanum robot fleet with LLM-NAR (LLM + GNN neural algorithmic reasoner)",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "llm-nar = llm_nar_ros.cli:main",
+        ],
+    },
+)
