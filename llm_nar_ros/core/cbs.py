@@ -13,7 +13,10 @@ Improvements over plain CBS (Sharon et al. 2015), each switchable in ``CBSOption
 - target reasoning: a target conflict splits on the parked agent's arrival step (Li et al. 2021);
 - rectangle reasoning with barrier constraints for agents that move Manhattan-optimally from their starts
   (Li et al. 2019): one split replaces the exponential number of vertex splits of a rectangle symmetry;
-- the CG heuristic: a minimum vertex cover of the cardinal-conflict graph, evaluated lazily (CBSH).
+- the CG heuristic: a minimum vertex cover of the cardinal-conflict graph, evaluated lazily (CBSH), and
+  the stronger WDG heuristic: for every conflicting pair, the exact extra cost of solving the two agents
+  together (a memoised two-agent CBS under the node's constraints), combined by an edge-weighted minimum
+  vertex cover (Li et al. 2019).
 Tie-breaking is deterministic everywhere (no hashing of objects, counters break ties).
 """
 
@@ -39,6 +42,8 @@ class CBSOptions:
     target_reasoning: bool = True
     cg_heuristic: bool = True
     rectangle_reasoning: bool = True
+    wdg_heuristic: bool = True            # weighted dependency graph: exact pairwise costs (CBSH2)
+    wdg_node_limit: int = 64              # high-level nodes per pairwise sub-problem
     rectangle_candidates: int = 4         # non-cardinal vertex conflicts tried as rectangles per node
 
 
@@ -145,6 +150,8 @@ class CBS:
         self.starts = [grid.index(s) for s in instance.starts]
         self.goals = [grid.index(g) for g in instance.goals]
         self._dist: dict[int, list[int]] = {}
+        self.root_items: list[tuple] = [() for _ in self.starts]  # constraints every node inherits
+        self._wdg_memo: dict = {}
         self.low_level_calls = 0
         self.low_level_expansions = 0
 
@@ -310,8 +317,18 @@ class CBS:
         return out
 
     # -- constraint bookkeeping ---------------------------------------------------------------------------
+    def _items_for(self, node: _Node, agent: int) -> list[tuple]:
+        items = list(self.root_items[agent])
+        n = node
+        while n is not None:
+            for a, c in n.constraints:
+                if a == agent:
+                    items.append(c)
+            n = n.parent
+        return items
+
     def _constraints_for(self, node: _Node, agent: int, extra: Sequence[tuple] = ()) -> _Constraints:
-        items = list(extra)
+        items = list(extra) + list(self.root_items[agent])
         n = node
         while n is not None:
             for a, c in n.constraints:
@@ -391,8 +408,46 @@ class CBS:
                 best, best_key = c, key
             if card == 2 and not opts.cg_heuristic:
                 break
-        node.h = self._min_vertex_cover(cardinal_pairs) if opts.cg_heuristic and cardinal_pairs else 0
+        if opts.wdg_heuristic:
+            pairs = sorted({(min(c[1], c[2]), max(c[1], c[2])) for c in node.conflicts})
+            weights = {}
+            for i, j in pairs:
+                w = self._pair_delta(node, i, j, (i, j) in cardinal_pairs)
+                if w > 0:
+                    weights[(i, j)] = w
+            node.h = _weighted_vertex_cover(weights)
+        elif opts.cg_heuristic and cardinal_pairs:
+            node.h = self._min_vertex_cover(cardinal_pairs)
+        else:
+            node.h = 0
         return best, -best_key[0]
+
+    def _pair_delta(self, node: _Node, i: int, j: int, cardinal: bool) -> int:
+        """Extra cost of agents i and j solved jointly under the node's constraints (memoised)."""
+        items_i, items_j = self._items_for(node, i), self._items_for(node, j)
+        key = (i, j, frozenset(items_i), frozenset(items_j))
+        cached = self._wdg_memo.get(key)
+        if cached is not None:
+            return cached
+        sub = CBS.__new__(CBS)
+        sub.instance, sub.grid, sub.N, sub.succ, sub._dist = None, self.grid, self.N, self.succ, self._dist
+        sub.starts, sub.goals = [self.starts[i], self.starts[j]], [self.goals[i], self.goals[j]]
+        sub.root_items = [tuple(items_i), tuple(items_j)]
+        sub._wdg_memo = {}
+        sub.low_level_calls = sub.low_level_expansions = 0
+        sub.options = CBSOptions(time_limit_s=self.options.time_limit_s, node_limit=self.options.wdg_node_limit,
+                                 wdg_heuristic=False, conflict_avoidance=False)
+        res = sub.solve()
+        base = len(node.paths[i]) + len(node.paths[j]) - 2
+        if res.solved:
+            delta = res.soc - base
+        else:
+            # Budget exhausted (or no joint plan found): fall back to the admissible CG weight.
+            delta = 1 if cardinal else 0
+        self.low_level_calls += sub.low_level_calls
+        self.low_level_expansions += sub.low_level_expansions
+        self._wdg_memo[key] = delta
+        return delta
 
     # -- rectangle reasoning ----------------------------------------------------------------------------
     def _rectangle_branches(self, node: _Node, conflict: tuple) -> Optional[list[tuple[tuple, ...]]]:
@@ -540,7 +595,7 @@ class CBS:
         paths: list[Optional[list[int]]] = [None] * n
         for a in range(n):
             cat = self._build_cat(paths, a) if opts.conflict_avoidance else None
-            p = self._low_level(a, _Constraints(self.N, self.goals[a], ()), cat)
+            p = self._low_level(a, _Constraints(self.N, self.goals[a], self.root_items[a]), cat)
             if p is None:
                 return self._result("infeasible", None, t0, 0, 1)
             paths[a] = p
@@ -621,6 +676,69 @@ class CBS:
                          nodes_generated=generated, low_level_calls=self.low_level_calls,
                          low_level_expansions=self.low_level_expansions, root_soc=root_soc,
                          stats={"bypasses": bypasses, "rectangles": rectangles})
+
+
+def _weighted_vertex_cover(weights: dict[tuple[int, int], int]) -> int:
+    """Minimum sum of integer x_v >= 0 with x_i + x_j >= w_ij for every edge: exact on small components,
+    a disjoint-edge (matching) lower bound on large ones, so the heuristic stays admissible."""
+    if not weights:
+        return 0
+    adj: dict[int, set[int]] = {}
+    for i, j in weights:
+        adj.setdefault(i, set()).add(j)
+        adj.setdefault(j, set()).add(i)
+    seen: set[int] = set()
+    total = 0
+    for root in sorted(adj):
+        if root in seen:
+            continue
+        comp, stack = [], [root]
+        seen.add(root)
+        while stack:
+            u = stack.pop()
+            comp.append(u)
+            for w in adj[u]:
+                if w not in seen:
+                    seen.add(w)
+                    stack.append(w)
+        comp.sort()
+        edges = {e: w for e, w in weights.items() if e[0] in adj and e[0] in comp}
+        if len(comp) > 12:
+            used: set[int] = set()
+            for (i, j), w in sorted(edges.items(), key=lambda kv: -kv[1]):
+                if i not in used and j not in used:
+                    used.update((i, j))
+                    total += w
+            continue
+        total += _exact_weighted_cover(comp, edges)
+    return total
+
+
+def _exact_weighted_cover(vertices: list[int], edges: dict[tuple[int, int], int]) -> int:
+    cap = {v: max(w for e, w in edges.items() if v in e) for v in vertices}
+    best = [sum(w for w in edges.values())]  # x_i = w for one endpoint of every edge is feasible
+    values: dict[int, int] = {}
+
+    def dfs(k: int, acc: int) -> None:
+        if acc >= best[0]:
+            return
+        if k == len(vertices):
+            best[0] = acc
+            return
+        v = vertices[k]
+        need = 0  # the least x_v that satisfies every edge to an already assigned neighbour
+        for (i, j), w in edges.items():
+            if i == v and j in values:
+                need = max(need, w - values[j])
+            elif j == v and i in values:
+                need = max(need, w - values[i])
+        for x in range(need, cap[v] + 1):
+            values[v] = x
+            dfs(k + 1, acc + x)
+        del values[v]
+
+    dfs(0, 0)
+    return best[0]
 
 
 def solve_cbs(instance: MAPFInstance, options: CBSOptions | None = None, **overrides) -> CBSResult:

@@ -1,0 +1,91 @@
+"""The package as ROS users meet it: package.xml, the colcon install space and `ros2 run` resolution."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PREFIX = ROOT / "install" / "llm_nar_ros"
+
+
+def _env() -> dict:
+    if not (PREFIX / "share/ament_index/resource_index/packages/llm_nar_ros").is_file():
+        pytest.fail(f"{PREFIX} has no ament index marker: run `make build` first")
+    env = dict(os.environ)
+    env["AMENT_PREFIX_PATH"] = str(PREFIX)
+    site = PREFIX / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
+    env["PYTHONPATH"] = str(site)
+    return env
+
+
+def _ros2_run(*args: str, cwd: Path = Path("/")) -> subprocess.CompletedProcess:
+    # Run from / so that nothing can import the source tree instead of the installed package.
+    return subprocess.run([str(ROOT / "scripts/bin/ros2"), "run", *args], env=_env(), cwd=cwd,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_package_xml_is_format_3_ament_python_with_the_ros_dependencies():
+    from catkin_pkg.package import parse_package
+
+    pkg = parse_package(str(ROOT / "package.xml"))
+    assert pkg.package_format == 3
+    assert pkg.name == "llm_nar_ros"
+    assert pkg.get_build_type() == "ament_python"
+    deps = {d.name for d in pkg.exec_depends}
+    assert {"rclpy", "std_msgs", "geometry_msgs", "nav_msgs", "visualization_msgs"} <= deps
+
+
+def test_install_space_has_the_ros2_run_layout():
+    assert (PREFIX / "share/llm_nar_ros/package.xml").is_file()
+    exe = PREFIX / "lib/llm_nar_ros/llm-nar"
+    assert exe.is_file() and os.access(exe, os.X_OK)
+    assert (PREFIX / "share/llm_nar_ros/msg_schemas/solve_result.schema.json").is_file()
+
+
+def test_ros2_run_resolves_the_installed_cli():
+    proc = _ros2_run("llm_nar_ros", "llm-nar", "solve", "--random", "8", "--agents", "3", "--seed", "1", "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["solved"] is True and out["agents"] == 3 and out["seed"] == 1
+    # It ran the installed copy, not the source tree.
+    assert "seed: 1" in proc.stderr
+
+
+def test_ros2_run_reports_unknown_package_and_executable():
+    proc = _ros2_run("no_such_pkg", "llm-nar")
+    assert proc.returncode == 1 and "Package 'no_such_pkg' not found" in proc.stderr
+    proc = _ros2_run("llm_nar_ros", "no-such-exe")
+    assert proc.returncode == 1 and "No executable found" in proc.stderr
+
+
+def test_cli_bad_input_exits_2_through_ros2_run(tmp_path):
+    bad = tmp_path / "bad.map"
+    bad.write_text("type octile\nheight 2\nwidth 2\nmap\n..\n.X\n")
+    scen = tmp_path / "bad.scen"
+    scen.write_text("version 1\n0\tbad.map\t2\t2\t0\t0\t1\t0\t1\n")
+    proc = _ros2_run("llm_nar_ros", "llm-nar", "solve", "--map", str(bad), "--scen", str(scen), "--agents", "1")
+    assert proc.returncode == 2
+    assert "error:" in proc.stderr and "bad.map:6" in proc.stderr and "'X'" in proc.stderr
+
+
+def test_pure_layers_import_neither_ros_nor_torch():
+    pattern = re.compile(r"^\s*(import|from)\s+(rclpy|torch|[a-z_]+_msgs)\b", re.M)
+    offenders = [str(p.relative_to(ROOT)) for p in (ROOT / "llm_nar_ros/core").rglob("*.py")
+                 if pattern.search(p.read_text())]
+    assert offenders == []
+
+
+def test_requirements_are_pinned_and_ros_comes_from_jazzy_wheels():
+    lines = [ln.split("#")[0].strip() for ln in (ROOT / "requirements.txt").read_text().splitlines()]
+    reqs = [ln for ln in lines if ln]
+    assert reqs and all("==" in r for r in reqs), [r for r in reqs if "==" not in r]
+    names = [r.split("==")[0] for r in reqs]
+    assert "torch" in names and "torch==2.13.0" in reqs
+    assert not [n for n in names if n.startswith("ros-") and not n.startswith("ros-jazzy-")]
