@@ -29,13 +29,18 @@ from llm_nar_ros.core.plan import check_plan, lower_bound
 VARIANTS = {
     "full": {},
     "no-rectangle": {"rectangle_reasoning": False},
+    "wdg": {"wdg_heuristic": True},
     "no-cg": {"cg_heuristic": False},
+    "earliest-first": {"conflict_order": "earliest"},
+    "no-disjoint": {"disjoint_splitting": False},
     "no-target": {"target_reasoning": False},
     "no-bypass": {"bypass": False},
     "no-cat": {"conflict_avoidance": False},
-    "no-prioritize": {"prioritize_conflicts": False, "cg_heuristic": False, "rectangle_reasoning": False},
-    "plain": {"prioritize_conflicts": False, "cg_heuristic": False, "rectangle_reasoning": False,
-              "bypass": False, "target_reasoning": False, "conflict_avoidance": False},
+    "no-prioritize": {"prioritize_conflicts": False, "cg_heuristic": False, "wdg_heuristic": False,
+                      "rectangle_reasoning": False},
+    "plain": {"prioritize_conflicts": False, "cg_heuristic": False, "wdg_heuristic": False,
+              "rectangle_reasoning": False, "bypass": False, "target_reasoning": False,
+              "conflict_avoidance": False, "disjoint_splitting": False},
 }
 
 

@@ -8,7 +8,9 @@ Improvements over plain CBS (Sharon et al. 2015), each switchable in ``CBSOption
 ``bench/cbs.py``:
 - low level: space-time A* over a reservation table of the agent's constraints, with cached true-distance
   heuristics and a conflict-avoidance table as tie-breaker (fewest conflicts among the shortest paths);
-- conflict prioritisation with MDDs, cardinal before semi-cardinal before non-cardinal (ICBS);
+- conflict prioritisation with MDDs, cardinal before semi-cardinal before non-cardinal (ICBS), and among
+  equals the latest conflict first (measured: far fewer nodes than earliest-first on crowded maps);
+- disjoint splitting: "a is at v at t" / "a is not", so the two subtrees share no solution (Li et al. 2019);
 - bypass: adopt a child's path when it keeps the cost and lowers the conflict count (ICBS);
 - target reasoning: a target conflict splits on the parked agent's arrival step (Li et al. 2021);
 - rectangle reasoning with barrier constraints for agents that move Manhattan-optimally from their starts
@@ -16,7 +18,8 @@ Improvements over plain CBS (Sharon et al. 2015), each switchable in ``CBSOption
 - the CG heuristic: a minimum vertex cover of the cardinal-conflict graph, evaluated lazily (CBSH), and
   the stronger WDG heuristic: for every conflicting pair, the exact extra cost of solving the two agents
   together (a memoised two-agent CBS under the node's constraints), combined by an edge-weighted minimum
-  vertex cover (Li et al. 2019).
+  vertex cover (Li et al. 2019). WDG is off by default: on this machine its pairwise searches cost more
+  time than the nodes they save (bench/results/cbs-wdg.md).
 Tie-breaking is deterministic everywhere (no hashing of objects, counters break ties).
 """
 
@@ -42,8 +45,11 @@ class CBSOptions:
     target_reasoning: bool = True
     cg_heuristic: bool = True
     rectangle_reasoning: bool = True
-    wdg_heuristic: bool = True            # weighted dependency graph: exact pairwise costs (CBSH2)
+    wdg_heuristic: bool = False           # weighted dependency graph: exact pairwise costs (CBSH2)
     wdg_node_limit: int = 64              # high-level nodes per pairwise sub-problem
+    wdg_all_pairs: bool = False           # exact weights for every dependent pair, not only cardinal ones
+    conflict_order: str = "latest"        # among equally cardinal conflicts: earliest, latest, busiest
+    disjoint_splitting: bool = True       # positive/negative constraint pairs (Li et al. 2019)
     rectangle_candidates: int = 4         # non-cardinal vertex conflicts tried as rectangles per node
 
 
@@ -78,7 +84,7 @@ VERTEX, EDGE, TARGET = 0, 1, 2
 class _Constraints:
     """One agent's constraints as a reservation table keyed by integer space-time ids."""
 
-    __slots__ = ("vertex", "edge", "ranges", "goal_min", "max_arrival", "horizon")
+    __slots__ = ("vertex", "edge", "ranges", "goal_min", "max_arrival", "horizon", "forced", "landmarks")
 
     def __init__(self, n_cells: int, goal: int, items: Sequence[tuple]):
         self.vertex: set[int] = set()      # t * N + v
@@ -86,6 +92,7 @@ class _Constraints:
         self.ranges: dict[int, int] = {}   # v -> first step from which v is forbidden for ever
         self.goal_min = 0                  # the agent may only finish (park) at a step >= goal_min
         self.max_arrival: Optional[int] = None
+        self.forced: dict[int, int] = {}   # t -> the cell the agent must occupy at step t (positive)
         horizon = 0
         N = n_cells
         for item in items:
@@ -104,23 +111,34 @@ class _Constraints:
                 _, v, t = item
                 self.ranges[v] = min(self.ranges.get(v, t), t)
                 horizon = max(horizon, t)
+            elif kind == "pos":
+                _, v, t = item
+                self.forced[t] = v
+                if v != goal:
+                    self.goal_min = max(self.goal_min, t + 1)
+                horizon = max(horizon, t)
             elif kind == "arrive_by":
                 _, t = item
                 self.max_arrival = t if self.max_arrival is None else min(self.max_arrival, t)
             else:  # pragma: no cover - internal
                 raise ValueError(f"unknown constraint {item!r}")
         self.horizon = horizon
+        self.landmarks = sorted(self.forced.items())  # [(t, v)], for reachability pruning
 
     def allows(self, N: int, u: int, v: int, t: int) -> bool:
         """May the agent move u -> v (u == v: wait) and be at v at step t?"""
         if t * N + v in self.vertex or (t * N + u) * N + v in self.edge:
+            return False
+        f = self.forced.get(t)
+        if f is not None and f != v:
             return False
         start = self.ranges.get(v)
         return start is None or t < start
 
 
 class _Node:
-    __slots__ = ("paths", "soc", "conflicts", "parent", "constraints", "mdds", "h", "order", "choice")
+    __slots__ = ("paths", "soc", "conflicts", "parent", "constraints", "mdds", "h", "order", "choice", "deltas",
+                 "cat")
 
     def __init__(self, paths, conflicts, parent, constraints, mdds):
         self.paths: list[list[int]] = paths
@@ -132,6 +150,8 @@ class _Node:
         self.h: Optional[int] = None  # computed lazily on first expansion
         self.order = 0
         self.choice: Optional[tuple] = None  # (conflict to split on, its cardinality)
+        self.deltas: dict[tuple[int, int], int] = {}  # WDG pair weights, valid lower bounds here
+        self.cat = None  # conflict-avoidance table of these paths, built for the first child
 
 
 class CBS:
@@ -152,6 +172,7 @@ class CBS:
         self._dist: dict[int, list[int]] = {}
         self.root_items: list[tuple] = [() for _ in self.starts]  # constraints every node inherits
         self._wdg_memo: dict = {}
+        self._dependency_memo: dict = {}
         self.low_level_calls = 0
         self.low_level_expansions = 0
 
@@ -188,8 +209,13 @@ class CBS:
             parked[p[last]] = last
         return vert, parked, moves, horizon
 
-    def _low_level(self, agent: int, cons: _Constraints, cat) -> Optional[list[int]]:
-        """Shortest path (then fewest CAT conflicts) for ``agent`` under ``cons``; None if there is none."""
+    def _low_level(self, agent: int, cons: _Constraints, cat, own: Optional[list[int]] = None
+                   ) -> Optional[list[int]]:
+        """Shortest path (then fewest CAT conflicts) for ``agent`` under ``cons``; None if there is none.
+
+        Lexicographic A* on (arrival step, conflicts with the other agents' paths). ``cat`` may include
+        the agent's own previous path ``own``, whose entries are then not counted.
+        """
         self.low_level_calls += 1
         N = self.N
         start, goal = self.starts[agent], self.goals[agent]
@@ -199,16 +225,25 @@ class CBS:
         succ = self.succ
         vcons, econs, ranges = cons.vertex, cons.edge, cons.ranges
         goal_min, max_arrival = cons.goal_min, cons.max_arrival
+        forced, landmarks = cons.forced, cons.landmarks
+        if forced.get(0, start) != start:
+            return None
         if cat is not None:
             cat_v, cat_parked, cat_moves, cat_h = cat
         else:
             cat_v, cat_parked, cat_moves, cat_h = {}, {}, set(), 0
         use_cat = bool(cat_v or cat_parked)
+        own_v: set[int] = set()
+        own_moves: set[int] = set()
+        if own is not None and use_cat:
+            own_v = {t * N + own[t] for t in range(len(own) - 1)}
+            own_moves = {(t * N + own[t - 1]) * N + own[t] for t in range(1, len(own))}
         # Beyond ``cap`` nothing depends on time any more: states (v, t >= cap) collapse onto (v, cap).
         cap = max(cons.horizon, cat_h, goal_min) + 1
         if max_arrival is not None and h[start] > max_arrival:
             return None
         counter = itertools.count()
+        # Entries: (f, conflicts, -g, tie, state key, g, parent key)
         open_: list = [(h[start], 0, 0, next(counter), start, 0, -1)]
         closed: dict[int, int] = {}  # state key -> parent key
         expansions = 0
@@ -221,14 +256,7 @@ class CBS:
             expansions += 1
             v = key % N
             if v == goal and g >= goal_min and (max_arrival is None or g <= max_arrival):
-                self.low_level_expansions += expansions
-                path = [v]
-                k = parent
-                while k >= 0:
-                    path.append(k % N)
-                    k = closed[k]
-                path.reverse()
-                return path
+                return self._extract(key, closed, expansions)
             nt = g + 1
             tk = nt if nt < cap else cap
             base = tk * N
@@ -241,20 +269,50 @@ class CBS:
                 r = ranges.get(w)
                 if r is not None and nt >= r:
                     continue
+                if forced:
+                    fv = forced.get(nt)
+                    if fv is not None and fv != w:
+                        continue
+                    if not self._reaches_landmarks(w, nt, landmarks):
+                        continue
                 hw = h[w]
                 if max_arrival is not None and nt + hw > max_arrival:
                     continue
                 nc = c
                 if use_cat:
-                    nc += cat_v.get(nt * N + w, 0)
-                    pt = cat_parked.get(w)
-                    if pt is not None and nt >= pt:
-                        nc += 1
-                    if w != v and (nt * N + w) * N + v in cat_moves:
-                        nc += 1
+                    k = nt * N + w
+                    nc += cat_v.get(k, 0)
+                    if k in own_v:
+                        nc -= 1
+                    if w != goal:  # nobody else parks on this agent's goal: that entry is its own
+                        pt = cat_parked.get(w)
+                        if pt is not None and nt >= pt:
+                            nc += 1
+                    if w != v:
+                        mk = (k * N) + v
+                        if mk in cat_moves and mk not in own_moves:
+                            nc += 1
                 push(open_, (nt + hw, nc, -nt, next(counter), nkey, nt, key))
         self.low_level_expansions += expansions
         return None
+
+    def _reaches_landmarks(self, w: int, t: int, landmarks: list[tuple[int, int]]) -> bool:
+        """Can an agent at cell w at step t still be on every later forced cell in time?"""
+        for T, L in landmarks:
+            if T >= t:
+                return self.dist(L)[w] <= T - t
+        return True
+
+    def _extract(self, key: int, closed: dict[int, int], expansions: int) -> list[int]:
+        self.low_level_expansions += expansions
+        N = self.N
+        path = []
+        k = key
+        while k >= 0:
+            path.append(k % N)
+            k = closed[k]
+        path.reverse()
+        return path
 
     # -- MDDs -------------------------------------------------------------------------------------------
     def _mdd(self, agent: int, cost: int, cons: _Constraints) -> list[frozenset]:
@@ -262,21 +320,36 @@ class CBS:
         N = self.N
         h = self.dist(self.goals[agent])
         succ = self.succ
-        levels = [{self.starts[agent]}]
+        vcons, econs, forced, ranges = cons.vertex, cons.edge, cons.forced, cons.ranges
+        level = {self.starts[agent]}
+        layers: list[dict[int, list[int]]] = []  # per step: cell -> allowed successors one step later
         for t in range(cost):
+            nt = t + 1
+            left = cost - nt
+            fv = forced.get(nt)
+            base = nt * N
+            children: dict[int, list[int]] = {}
             nxt = set()
-            left = cost - t - 1
-            for u in levels[t]:
+            for u in level:
+                ok = []
                 for w in succ[u]:
-                    if h[w] <= left and cons.allows(N, u, w, t + 1):
-                        nxt.add(w)
-            levels.append(nxt)
+                    if h[w] > left or base + w in vcons or (base + u) * N + w in econs:
+                        continue
+                    if fv is not None and w != fv:
+                        continue
+                    r = ranges.get(w)
+                    if r is not None and nt >= r:
+                        continue
+                    ok.append(w)
+                children[u] = ok
+                nxt.update(ok)
+            layers.append(children)
+            level = nxt
         kept = [frozenset()] * (cost + 1)
-        kept[cost] = frozenset(levels[cost] & {self.goals[agent]})
+        kept[cost] = frozenset(level & {self.goals[agent]})
         for t in range(cost - 1, -1, -1):
             below = kept[t + 1]
-            kept[t] = frozenset(u for u in levels[t]
-                                if any(w in below and cons.allows(N, u, w, t + 1) for w in succ[u]))
+            kept[t] = frozenset(u for u, ok in layers[t].items() if not below.isdisjoint(ok))
         return kept
 
     # -- conflicts --------------------------------------------------------------------------------------
@@ -364,9 +437,18 @@ class CBS:
     def _branches(self, conflict: tuple) -> list[tuple[tuple, ...]]:
         """Constraints of each child: a tuple of (agent, constraint) per child."""
         kind, a, b, t, x, y = conflict
+        n = len(self.starts)
         if kind == VERTEX:
+            if self.options.disjoint_splitting:
+                # a is at x at t, or it is not: the positive child keeps every other agent off (x, t).
+                others = tuple((q, ("v", x, t)) for q in range(n) if q != a)
+                return [((a, ("v", x, t)),), ((a, ("pos", x, t)),) + others]
             return [((a, ("v", x, t)),), ((b, ("v", x, t)),)]
         if kind == EDGE:
+            if self.options.disjoint_splitting:
+                others = tuple(item for q in range(n) if q != a
+                               for item in ((q, ("v", x, t - 1)), (q, ("v", y, t)), (q, ("e", y, x, t))))
+                return [((a, ("e", x, y, t)),), ((a, ("pos", x, t - 1)), (a, ("pos", y, t))) + others]
             return [((a, ("e", x, y, t)),), ((b, ("e", y, x, t)),)]
         # TARGET: a is parked on its goal x, b enters x at t.
         if self.options.target_reasoning:
@@ -399,20 +481,37 @@ class CBS:
             return min(node.conflicts, key=lambda c: (c[3], c[1], c[2], c[0])), 0
         best, best_key = None, None
         cardinal_pairs: set[tuple[int, int]] = set()
+        order = opts.conflict_order
+        load = [0] * len(self.starts)
+        if order == "busiest":
+            for c in node.conflicts:
+                load[c[1]] += 1
+                load[c[2]] += 1
         for c in node.conflicts:
             card = self._cardinality(node, c)
             if card == 2:
                 cardinal_pairs.add((min(c[1], c[2]), max(c[1], c[2])))
-            key = (-card, c[3], c[1], c[2], c[0])
+            if order == "earliest":
+                key = (-card, c[3], c[1], c[2], c[0])
+            elif order == "latest":
+                key = (-card, -c[3], c[1], c[2], c[0])
+            else:  # "busiest": conflicts of the agents most involved first
+                key = (-card, -(load[c[1]] + load[c[2]]), c[3], c[1], c[2], c[0])
             if best_key is None or key < best_key:
                 best, best_key = c, key
-            if card == 2 and not opts.cg_heuristic:
-                break
         if opts.wdg_heuristic:
             pairs = sorted({(min(c[1], c[2]), max(c[1], c[2])) for c in node.conflicts})
             weights = {}
             for i, j in pairs:
-                w = self._pair_delta(node, i, j, (i, j) in cardinal_pairs)
+                if (i, j) not in cardinal_pairs and not self._dependent(node, i, j):
+                    continue  # some pair of their optimal paths is conflict-free: weight 0
+                w = node.deltas.get((i, j))
+                if w is None:
+                    if (i, j) in cardinal_pairs or opts.wdg_all_pairs:
+                        w = self._pair_delta(node, i, j, (i, j) in cardinal_pairs)
+                    else:
+                        w = 1  # dependent: the two cannot both keep their costs (the DG weight)
+                    node.deltas[(i, j)] = w
                 if w > 0:
                     weights[(i, j)] = w
             node.h = _weighted_vertex_cover(weights)
@@ -421,6 +520,39 @@ class CBS:
         else:
             node.h = 0
         return best, -best_key[0]
+
+    def _dependent(self, node: _Node, i: int, j: int) -> bool:
+        """True when no pair of paths from the two agents' MDDs is conflict-free (joint MDD is empty)."""
+        mi, mj = self._node_mdd(node, i), self._node_mdd(node, j)
+        # MDDs are shared by the nodes that inherit them: memoise on their identity (the memo keeps
+        # them alive, so an id cannot be reused while its entry exists).
+        memo_key = (id(mi), id(mj))
+        hit = self._dependency_memo.get(memo_key)
+        if hit is not None:
+            return hit[2]
+        result = self._joint_mdd_empty(mi, mj)
+        self._dependency_memo[memo_key] = (mi, mj, result)
+        return result
+
+    def _joint_mdd_empty(self, mi: list[frozenset], mj: list[frozenset]) -> bool:
+        li, lj = len(mi) - 1, len(mj) - 1
+        succ = self.succ
+        level = {(u, w) for u in mi[0] for w in mj[0] if u != w}
+        for t in range(1, max(li, lj) + 1):
+            nxt = set()
+            ni = mi[t] if t <= li else mi[li]
+            nj = mj[t] if t <= lj else mj[lj]
+            for u, w in level:
+                su = [x for x in succ[u] if x in ni] if t <= li else [u]
+                sw = [x for x in succ[w] if x in nj] if t <= lj else [w]
+                for x in su:
+                    for y in sw:
+                        if x != y and not (x == w and y == u):
+                            nxt.add((x, y))
+            if not nxt:
+                return True
+            level = nxt
+        return False
 
     def _pair_delta(self, node: _Node, i: int, j: int, cardinal: bool) -> int:
         """Extra cost of agents i and j solved jointly under the node's constraints (memoised)."""
@@ -433,7 +565,7 @@ class CBS:
         sub.instance, sub.grid, sub.N, sub.succ, sub._dist = None, self.grid, self.N, self.succ, self._dist
         sub.starts, sub.goals = [self.starts[i], self.starts[j]], [self.goals[i], self.goals[j]]
         sub.root_items = [tuple(items_i), tuple(items_j)]
-        sub._wdg_memo = {}
+        sub._wdg_memo, sub._dependency_memo = {}, {}
         sub.low_level_calls = sub.low_level_expansions = 0
         sub.options = CBSOptions(time_limit_s=self.options.time_limit_s, node_limit=self.options.wdg_node_limit,
                                  wdg_heuristic=False, conflict_avoidance=False)
@@ -539,25 +671,40 @@ class CBS:
 
     # -- high level -------------------------------------------------------------------------------------
     def _replan(self, node: _Node, extra: tuple[tuple, ...]) -> Optional[_Node]:
-        """Child of ``node`` with ``extra`` constraints, agent(s) replanned; None if infeasible."""
-        constraints = extra
+        """Child of ``node`` with ``extra`` constraints, agent(s) replanned; None if infeasible.
+
+        The parent's paths satisfy the parent's constraints, so only the new items need checking; an
+        agent whose path survives them keeps it, and keeps its MDD unless an item cuts into it.
+        """
         paths = list(node.paths)
-        touched = sorted({a for a, _ in extra})
+        new_items: dict[int, list[tuple]] = {}
+        for agent, item in extra:
+            new_items.setdefault(agent, []).append(item)
         probe = _Node.__new__(_Node)  # constraint chain of the child, before its paths exist
-        probe.constraints, probe.parent = constraints, node
+        probe.constraints, probe.parent = extra, node
         mdds = dict(node.mdds)
-        for a in touched:
-            cons = self._constraints_for(probe, a)
-            old = paths[a]
-            if self._path_respects(old, a, cons):
-                continue  # the current path already satisfies the new constraints
-            cat = self._build_cat(paths, a) if self.options.conflict_avoidance else None
-            new = self._low_level(a, cons, cat)
+        changed = []
+        for a in sorted(new_items):
+            items = new_items[a]
+            if all(self._path_allows(paths[a], self.goals[a], it) for it in items):
+                mdd = mdds.get(a)
+                if mdd is not None and not all(_mdd_untouched(mdd, it) for it in items):
+                    del mdds[a]
+                continue
+            cat = None
+            if self.options.conflict_avoidance:
+                # One table of all the parent's paths serves every child (the agent's own path is
+                # discounted); an agent replanned just before in this child is seen at its old path,
+                # which only affects tie-breaking.
+                if node.cat is None:
+                    node.cat = self._build_cat(node.paths, -1)
+                cat = node.cat
+            new = self._low_level(a, self._constraints_for(probe, a), cat, own=node.paths[a])
             if new is None:
                 return None
             paths[a] = new
             mdds.pop(a, None)
-        changed = [a for a in touched if paths[a] is not node.paths[a]]
+            changed.append(a)
         if changed:
             conflicts = [c for c in node.conflicts if c[1] not in changed and c[2] not in changed]
             seen = set()
@@ -568,24 +715,40 @@ class CBS:
                         conflicts.append(c)
         else:
             conflicts = list(node.conflicts)
-        for a in touched:
-            if a not in changed:
-                mdds.pop(a, None)  # new constraints may shrink its MDD even if the path stays
-        return _Node(paths, conflicts, node, constraints, mdds)
+        child = _Node(paths, conflicts, node, extra, mdds)
+        # A pair whose MDDs both survived keeps its costs and gained constraints only: the parent's
+        # joint extra cost is still a lower bound, so reuse it instead of solving the pair again.
+        pm = node.mdds
+        child.deltas = {pair: d for pair, d in node.deltas.items()
+                        if mdds.get(pair[0]) is pm.get(pair[0]) is not None
+                        and mdds.get(pair[1]) is pm.get(pair[1]) is not None}
+        return child
 
-    def _path_respects(self, path: list[int], agent: int, cons: _Constraints) -> bool:
-        N = self.N
+    @staticmethod
+    def _path_allows(path: list[int], goal: int, item: tuple) -> bool:
+        """Does a path (parked on its goal after its end) satisfy one constraint item?"""
         last = len(path) - 1
-        if last < cons.goal_min or (cons.max_arrival is not None and last > cons.max_arrival):
-            return False
-        for t in range(1, last + 1):
-            if not cons.allows(N, path[t - 1], path[t], t):
-                return False
-        if not cons.allows(N, path[0], path[0], 0):
-            return False
-        # Parked on the goal after arriving: no range constraint may cover the goal later.
-        start = cons.ranges.get(path[last])
-        return start is None
+        kind = item[0]
+        if kind == "v":
+            _, v, t = item
+            return (path[t] if t <= last else goal) != v
+        if kind == "e":
+            _, u, v, t = item
+            return not (1 <= t <= last and path[t - 1] == u and path[t] == v)
+        if kind == "pos":
+            _, v, t = item
+            return (path[t] if t <= last else goal) == v
+        if kind == "range":
+            _, v, t = item
+            return goal != v and v not in path[t:]
+        if kind == "arrive_by":
+            return last <= item[1]
+        raise ValueError(f"unknown constraint {item!r}")  # pragma: no cover - internal
+
+    @staticmethod
+    def _push(open_: list, f: int, node: _Node) -> None:
+        # Ties on f go to the node with fewer conflicts, then to the older node.
+        heapq.heappush(open_, (f, len(node.conflicts), node.order, node))
 
     def solve(self) -> CBSResult:
         opts = self.options
@@ -603,7 +766,8 @@ class CBS:
         root_soc = root.soc
         order = itertools.count()
         root.order = next(order)
-        open_: list = [(root.soc, len(root.conflicts), root.order, root)]
+        open_: list = []
+        self._push(open_, root.soc, root)
         generated, expanded = 1, 0
         bypasses = rectangles = 0
         while open_:
@@ -618,7 +782,7 @@ class CBS:
                 node.choice = self._classify(node)
                 if node.soc + node.h > f:
                     # Lazy heuristic: the node is worse than it looked; put it back with its true bound.
-                    heapq.heappush(open_, (node.soc + node.h, len(node.conflicts), node.order, node))
+                    self._push(open_, node.soc + node.h, node)
                     continue
             conflict, card = node.choice
             expanded += 1
@@ -632,7 +796,7 @@ class CBS:
                     bound = node.soc + node.h
                     for child in children:
                         child.order = next(order)
-                        heapq.heappush(open_, (max(bound, child.soc), len(child.conflicts), child.order, child))
+                        self._push(open_, max(bound, child.soc), child)
                     continue
             while True:
                 children = []
@@ -652,7 +816,7 @@ class CBS:
                 # Bypass: keep the node, take the child's paths (they satisfy the node's constraints too).
                 bypasses += 1
                 # An MDD depends on the constraints and the cost only, so the node's MDDs stay valid.
-                node.paths, node.conflicts = adopted.paths, adopted.conflicts
+                node.paths, node.conflicts, node.cat = adopted.paths, adopted.conflicts, None
                 node.soc = adopted.soc
                 if not node.conflicts:
                     return self._result("solved", node.paths, t0, expanded, generated, root_soc, bypasses, rectangles)
@@ -660,7 +824,7 @@ class CBS:
             bound = node.soc + node.h  # path-max: a child's subtree is a subset of its parent's
             for child in children:
                 child.order = next(order)
-                heapq.heappush(open_, (max(bound, child.soc), len(child.conflicts), child.order, child))
+                self._push(open_, max(bound, child.soc), child)
         return self._result("infeasible", None, t0, expanded, generated, root_soc, bypasses, rectangles)
 
     def _result(self, status, paths, t0, expanded, generated, root_soc=None, bypasses=0, rectangles=0) -> CBSResult:
@@ -676,6 +840,18 @@ class CBS:
                          nodes_generated=generated, low_level_calls=self.low_level_calls,
                          low_level_expansions=self.low_level_expansions, root_soc=root_soc,
                          stats={"bypasses": bypasses, "rectangles": rectangles})
+
+
+def _mdd_untouched(mdd: list[frozenset], item: tuple) -> bool:
+    """True when a new constraint item removes no node or edge of an MDD (so the MDD stays valid)."""
+    kind = item[0]
+    if kind == "v":
+        _, v, t = item
+        return t >= len(mdd) or v not in mdd[t]
+    if kind == "e":
+        _, u, v, t = item
+        return t >= len(mdd) or u not in mdd[t - 1] or v not in mdd[t]
+    return False
 
 
 def _weighted_vertex_cover(weights: dict[tuple[int, int], int]) -> int:

@@ -1,0 +1,167 @@
+"""The `llm-nar solve` command, called in-process."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from llm_nar_ros.cli import main
+from llm_nar_ros.core.instance import generate_instance
+from llm_nar_ros.core.plan import check_plan, lower_bound
+
+ROOT = Path(__file__).resolve().parents[1]
+SCHEMA = ROOT / "msg_schemas" / "solve_result.schema.json"
+MAPS = Path("/work/shared/maps")
+MAP32 = MAPS / "random-32-32-10.map"
+SCEN32 = MAPS / "random-32-32-10-random-1.scen"
+
+RANDOM_ARGS = ["solve", "--random", "8", "--obstacles", "0.1", "--agents", "4", "--seed", "3", "--json"]
+FILE_ARGS = ["solve", "--map", str(MAP32), "--scen", str(SCEN32), "--agents", "5", "--json"]
+
+
+def run(capsys, argv):
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def run_json(capsys, argv):
+    rc, out, err = run(capsys, argv)
+    lines = [ln for ln in out.splitlines() if ln.strip()]
+    assert len(lines) == 1, out
+    return rc, json.loads(lines[0]), err
+
+
+def raw_scen_rows(path: Path) -> list[list[int]]:
+    rows = []
+    for ln in path.read_text().splitlines()[1:]:
+        f = ln.split("\t")
+        rows.append([int(f[4]), int(f[5]), int(f[6]), int(f[7])])
+    return rows
+
+
+def test_solve_random_json(capsys):
+    rc, data, err = run_json(capsys, RANDOM_ARGS)
+    assert rc == 0
+    for key in ("solved", "soc", "makespan", "runtime_s", "paths", "success_rate", "average_step", "seed"):
+        assert key in data, key
+    inst = generate_instance(8, 0.1, 4, 3)
+    assert data["solved"] is True and data["status"] == "solved"
+    assert data["seed"] == 3 and data["agents"] == 4 and (data["width"], data["height"]) == (8, 8)
+    assert data["instance"] == "random-8-8-10-seed3"
+    paths = [[tuple(c) for c in p] for p in data["paths"]]
+    assert [p[0] for p in paths] == list(inst.starts)
+    assert [p[-1] for p in paths] == list(inst.goals)
+    assert check_plan(inst, paths) == []
+    assert data["soc"] == sum(len(p) - 1 for p in paths) >= data["lower_bound"] == lower_bound(inst)
+    assert data["makespan"] == max(len(p) - 1 for p in paths)
+    assert data["success_rate"] == 1.0
+    assert data["t_max"] == 24 and data["steps"] == data["makespan"]
+    assert data["average_step"] == pytest.approx(data["soc"] / (4 * 24))
+    assert data["runtime_s"] >= 0
+    assert "seed: 3" in err
+
+
+def test_solve_random_is_deterministic(capsys):
+    _, a, _ = run_json(capsys, RANDOM_ARGS)
+    _, b, _ = run_json(capsys, RANDOM_ARGS)
+    assert a["paths"] == b["paths"] and a["soc"] == b["soc"]
+
+
+def test_solve_movingai_json_uses_file_coordinates(capsys):
+    rc, data, _ = run_json(capsys, FILE_ARGS)
+    assert rc == 0 and data["solved"] is True and data["agents"] == 5
+    assert data["seed"] is None
+    raw = raw_scen_rows(SCEN32)[:5]
+    # Line 2 of the .scen: start (11, 6), goal (7, 18), rows counted from the top.
+    assert raw[0] == [11, 6, 7, 18]
+    assert data["paths"][0][0] == [11, 6]
+    assert data["paths"][0][-1] == [7, 18]
+    for path, (sx, sy, gx, gy) in zip(data["paths"], raw):
+        assert path[0] == [sx, sy] and path[-1] == [gx, gy]
+        for (x0, y0), (x1, y1) in zip(path, path[1:]):
+            assert abs(x1 - x0) + abs(y1 - y0) <= 1
+    assert data["coordinates"].startswith("movingai")
+
+
+def test_schema_validates_the_json(capsys):
+    if not SCHEMA.is_file():
+        pytest.skip("msg_schemas/solve_result.schema.json does not exist")
+    jsonschema = pytest.importorskip("jsonschema")
+    schema = json.loads(SCHEMA.read_text())
+    jsonschema.Draft202012Validator.check_schema(schema)
+    for argv in (RANDOM_ARGS, FILE_ARGS):
+        _, data, _ = run_json(capsys, argv)
+        jsonschema.validate(data, schema, cls=jsonschema.Draft202012Validator)
+    for example in schema.get("examples", []):
+        jsonschema.validate(example, schema, cls=jsonschema.Draft202012Validator)
+
+
+def test_trivial_random_instance(capsys):
+    rc, data, _ = run_json(capsys, ["solve", "--random", "1", "--agents", "1", "--json"])
+    assert rc == 0 and data["soc"] == 0 and data["makespan"] == 0 and data["paths"] == [[[0, 0]]]
+    assert data["success_rate"] == 1.0 and data["average_step"] == 0.0 and data["t_max"] == 3
+
+
+def test_unsolved_result_exits_1(capsys, tmp_path):
+    # Two agents swapping the ends of a 1 x 3 corridor: no solution, CBS stops at its time limit.
+    (tmp_path / "corridor.map").write_text("type octile\nheight 1\nwidth 3\nmap\n...\n")
+    (tmp_path / "swap.scen").write_text("version 1\n0\tcorridor.map\t3\t1\t0\t0\t2\t0\t2\n"
+                                        "0\tcorridor.map\t3\t1\t2\t0\t0\t0\t2\n")
+    rc, data, _ = run_json(capsys, ["solve", "--map", str(tmp_path / "corridor.map"), "--scen",
+                                    str(tmp_path / "swap.scen"), "--agents", "2", "--time-limit", "0.1", "--json"])
+    assert rc == 1
+    assert data["solved"] is False and data["status"] == "time_limit"
+    assert data["paths"] is None and data["soc"] is None and data["makespan"] is None
+    assert data["lower_bound"] == 4
+    assert "success_rate" not in data
+    if SCHEMA.is_file():
+        jsonschema = pytest.importorskip("jsonschema")
+        jsonschema.validate(data, json.loads(SCHEMA.read_text()), cls=jsonschema.Draft202012Validator)
+
+
+def test_human_summary(capsys):
+    rc, out, err = run(capsys, RANDOM_ARGS[:-1])
+    assert rc == 0 and err == ""
+    assert "seed 3" in out and "status solved" in out and "sum of costs" in out and "average step" in out
+
+
+def test_bad_map_symbol_exits_2(capsys, tmp_path):
+    bad = tmp_path / "bad.map"
+    bad.write_text("type octile\nheight 2\nwidth 3\nmap\n...\n.?.\n")
+    scen = tmp_path / "bad.scen"
+    scen.write_text("version 1\n0\tbad.map\t3\t2\t0\t0\t2\t0\t2\n")
+    rc, out, err = run(capsys, ["solve", "--map", str(bad), "--scen", str(scen), "--agents", "1", "--json"])
+    assert rc == 2 and out == ""
+    assert err.startswith("error:")
+    assert f"{bad}:6:" in err and "'?'" in err
+
+
+def test_scen_row_outside_the_map_exits_2(capsys, tmp_path):
+    good = tmp_path / "ok.map"
+    good.write_text("type octile\nheight 2\nwidth 3\nmap\n...\n...\n")
+    scen = tmp_path / "far.scen"
+    scen.write_text("version 1\n0\tok.map\t3\t2\t0\t0\t2\t0\t2\n0\tok.map\t3\t2\t1\t0\t5\t1\t4\n")
+    rc, out, err = run(capsys, ["solve", "--map", str(good), "--scen", str(scen), "--agents", "2"])
+    assert rc == 2 and out == ""
+    assert err.startswith("error:")
+    assert f"{scen}:3:" in err and "agent 1" in err and "goal (5, 1)" in err and "outside" in err
+
+
+def test_too_many_agents_exits_2(capsys, tmp_path):
+    rc, _, err = run(capsys, ["solve", "--map", str(MAP32), "--scen", str(SCEN32), "--agents", "999"])
+    assert rc == 2 and "error:" in err and "the scenario has 461" in err
+    rc, _, err = run(capsys, ["solve", "--random", "2", "--agents", "5"])
+    assert rc == 2 and "error:" in err and "5 agents" in err
+
+
+def test_usage_errors(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["solve", "--random", "4", "--map", str(MAP32), "--agents", "1"])
+    assert "either --random or --map/--scen" in str(info.value.code)
+    with pytest.raises(SystemExit) as info:
+        main(["solve", "--agents", "1"])
+    assert "give --map and --scen" in str(info.value.code)
+    with pytest.raises(SystemExit) as info:
+        main(["solve", "--random", "4"])  # --agents is required: argparse exits 2
+    assert info.value.code == 2
