@@ -56,57 +56,96 @@ def parse_cells(spec: str | None) -> list[tuple[int, float, int]]:
     return [c for c in cells if f"{cell_name(c[0], c[1])}:{c[2]}" in wanted]
 
 
+def run_cells(cells, options: CBSOptions, instances: int, first_seed: int, raw, bar) -> tuple[list[dict], int]:
+    """Solve every cell's instances; return one summary row per cell and the number of invalid plans."""
+    rows, invalid = [], 0
+    for side, ratio, n in cells:
+        runtimes, socs, bounds, solved = [], [], [], 0
+        for k in range(instances):
+            seed = first_seed + k
+            inst = generate_instance(side, ratio, n, seed)
+            res = solve_cbs(inst, options)
+            lb = lower_bound(inst)
+            bounds.append(lb)
+            runtimes.append(res.runtime_s)
+            ok = None
+            if res.solved:
+                ok = not check_plan(inst, res.paths) and res.soc >= lb
+                invalid += not ok
+                solved += 1
+                socs.append(res.soc)
+            raw.write(json.dumps({"map": cell_name(side, ratio), "agents": n, "seed": seed,
+                                  "status": res.status, "runtime_s": round(res.runtime_s, 6),
+                                  "soc": res.soc, "lower_bound": lb, "plan_valid": ok,
+                                  "nodes_generated": res.nodes_generated, **res.stats}) + "\n")
+            bar.update()
+        runtimes.sort()
+        rows.append({
+            "map": cell_name(side, ratio), "agents": n, "solved": solved / instances,
+            "median_ms": 1000 * statistics.median(runtimes),
+            "p90_ms": 1000 * runtimes[min(len(runtimes) - 1, int(0.9 * len(runtimes)))],
+            "mean_soc": statistics.fmean(socs) if socs else float("nan"),
+            "mean_lb": statistics.fmean(bounds),
+        })
+        bar.set_postfix_str(f"{cell_name(side, ratio)}:{n} solved {solved}/{instances}")
+    return rows, invalid
+
+
+ABLATION_CELLS = "8x8-0%:16,8x8-10%:16,16x16-10%:16,20x20-0%:16,20x20-10%:16,28x28-0%:16"
+
+
+def ablation(args) -> int:
+    """Every variant on the hardest cells: what each improvement buys."""
+    cells = parse_cells(args.cells or ABLATION_CELLS)
+    out = args.out or Path(__file__).parent / "results" / "cbs-ablation.md"
+    raw_path = out.with_suffix(".jsonl")
+    header = "| variant | " + " | ".join(f"{cell_name(c[0], c[1])}:{c[2]}" for c in cells) + " |"
+    lines = [f"# CBS ablation: solved within {args.time_limit:g} s / median ms", "",
+             f"`python bench/cbs.py --ablation --instances {args.instances} --time-limit {args.time_limit:g}` - "
+             f"seeds {args.seed}..{args.seed + args.instances - 1}, one process on this 2-core machine. "
+             "Each variant switches improvements off from `full` (the defaults); `wdg` switches one on, "
+             "`earliest-first` orders equally cardinal conflicts by their step.", "",
+             header, "|---|" + "---:|" * len(cells)]
+    invalid = 0
+    with raw_path.open("w") as raw, tqdm(total=len(VARIANTS) * len(cells) * args.instances, unit="inst",
+                                         file=sys.stderr) as bar:
+        for name, overrides in VARIANTS.items():
+            options = CBSOptions(time_limit_s=args.time_limit, **overrides)
+            raw.write(json.dumps({"variant": name}) + "\n")
+            rows, bad = run_cells(cells, options, args.instances, args.seed, raw, bar)
+            invalid += bad
+            lines.append(f"| {name} | " + " | ".join(f"{100 * r['solved']:.0f}% / {r['median_ms']:.1f}"
+                                                     for r in rows) + " |")
+            out.write_text("\n".join(lines) + "\n")
+    lines += ["", f"Plans replayed in the environment: {invalid} invalid out of all solved."]
+    out.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 1 if invalid else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--instances", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0, help="first instance seed (seeds seed..seed+instances-1)")
     ap.add_argument("--time-limit", type=float, default=10.0)
     ap.add_argument("--variant", choices=sorted(VARIANTS), default="full")
+    ap.add_argument("--ablation", action="store_true", help="run every variant on the hardest cells")
     ap.add_argument("--cells", help="comma list like 8x8-10%%:16,20x20-0%%:16 (default: all 30)")
     ap.add_argument("--out", type=Path, help="markdown table to write (default bench/results/cbs[-variant].md)")
     args = ap.parse_args(argv)
     print(f"seed {args.seed}, {args.instances} instances per cell, time limit {args.time_limit} s, "
-          f"variant {args.variant}", flush=True)
+          f"variant {'all (ablation)' if args.ablation else args.variant}", flush=True)
+    if args.ablation:
+        return ablation(args)
     options = CBSOptions(time_limit_s=args.time_limit, **VARIANTS[args.variant])
     cells = parse_cells(args.cells)
     out = args.out or Path(__file__).parent / "results" / (
         "cbs.md" if args.variant == "full" and not args.cells else f"cbs-{args.variant}.md")
     raw_path = out.with_suffix(".jsonl")
     out.parent.mkdir(parents=True, exist_ok=True)
-    rows = []
-    invalid = 0
     t_start = time.perf_counter()
     with raw_path.open("w") as raw, tqdm(total=len(cells) * args.instances, unit="inst", file=sys.stderr) as bar:
-        for side, ratio, n in cells:
-            runtimes, socs, bounds, solved = [], [], [], 0
-            for k in range(args.instances):
-                seed = args.seed + k
-                inst = generate_instance(side, ratio, n, seed)
-                res = solve_cbs(inst, options)
-                lb = lower_bound(inst)
-                bounds.append(lb)
-                runtimes.append(res.runtime_s)
-                ok = None
-                if res.solved:
-                    problems = check_plan(inst, res.paths)
-                    ok = not problems and res.soc >= lb
-                    invalid += not ok
-                    solved += 1
-                    socs.append(res.soc)
-                raw.write(json.dumps({"map": cell_name(side, ratio), "agents": n, "seed": seed,
-                                      "status": res.status, "runtime_s": round(res.runtime_s, 6),
-                                      "soc": res.soc, "lower_bound": lb, "plan_valid": ok,
-                                      "nodes_generated": res.nodes_generated, **res.stats}) + "\n")
-                bar.update()
-            runtimes.sort()
-            rows.append({
-                "map": cell_name(side, ratio), "agents": n, "solved": solved / args.instances,
-                "median_ms": 1000 * statistics.median(runtimes),
-                "p90_ms": 1000 * runtimes[min(len(runtimes) - 1, int(0.9 * len(runtimes)))],
-                "mean_soc": statistics.fmean(socs) if socs else float("nan"),
-                "mean_lb": statistics.fmean(bounds),
-            })
-            bar.set_postfix_str(f"{cell_name(side, ratio)}:{n} solved {solved}/{args.instances}")
+        rows, invalid = run_cells(cells, options, args.instances, args.seed, raw, bar)
     wall = time.perf_counter() - t_start
     lines = [f"# CBS benchmark (variant `{args.variant}`)", "",
              f"`python bench/cbs.py{' --variant ' + args.variant if args.variant != 'full' else ''}"

@@ -24,6 +24,10 @@ from .core.plan import lower_bound, plan_actions
 PLANNERS = ("cbs",)
 
 
+class UsageError(LlmNarError):
+    """A command line that names no instance or two of them."""
+
+
 def _add_solve(sub) -> None:
     p = sub.add_parser("solve", help="solve one MAPF instance and print its result",
                        description="Solve one MAPF instance (a MovingAI map + scenario, or a seeded random "
@@ -47,10 +51,10 @@ def _instance_from_args(args) -> tuple[MAPFInstance, bool]:
     """The instance and whether it came from MovingAI files (whose rows count from the top)."""
     if args.random is not None:
         if args.map or args.scen:
-            raise SystemExit("error: give either --random or --map/--scen, not both")
+            raise UsageError("give either --random or --map/--scen, not both")
         return generate_instance(args.random, args.obstacles, args.agents, args.seed), False
     if not (args.map and args.scen):
-        raise SystemExit("error: give --map and --scen, or --random SIDE")
+        raise UsageError("give --map and --scen, or --random SIDE")
     return load_instance(args.map, args.scen, args.agents), True
 
 

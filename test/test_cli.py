@@ -156,12 +156,10 @@ def test_too_many_agents_exits_2(capsys, tmp_path):
 
 
 def test_usage_errors(capsys):
-    with pytest.raises(SystemExit) as info:
-        main(["solve", "--random", "4", "--map", str(MAP32), "--agents", "1"])
-    assert "either --random or --map/--scen" in str(info.value.code)
-    with pytest.raises(SystemExit) as info:
-        main(["solve", "--agents", "1"])
-    assert "give --map and --scen" in str(info.value.code)
+    assert main(["solve", "--random", "4", "--map", str(MAP32), "--agents", "1"]) == 2
+    assert "error: give either --random or --map/--scen" in capsys.readouterr().err
+    assert main(["solve", "--agents", "1"]) == 2
+    assert "error: give --map and --scen" in capsys.readouterr().err
     with pytest.raises(SystemExit) as info:
         main(["solve", "--random", "4"])  # --agents is required: argparse exits 2
     assert info.value.code == 2

@@ -117,6 +117,10 @@ class _Constraints:
                 if v != goal:
                     self.goal_min = max(self.goal_min, t + 1)
                 horizon = max(horizon, t)
+            elif kind == "finish_after":
+                _, t = item
+                self.goal_min = max(self.goal_min, t + 1)
+                horizon = max(horizon, t)
             elif kind == "arrive_by":
                 _, t = item
                 self.max_arrival = t if self.max_arrival is None else min(self.max_arrival, t)
@@ -452,8 +456,9 @@ class CBS:
             return [((a, ("e", x, y, t)),), ((b, ("e", y, x, t)),)]
         # TARGET: a is parked on its goal x, b enters x at t.
         if self.options.target_reasoning:
-            # Either a arrives after t, or a arrives by t and then nobody else may enter x from t on.
-            return [((a, ("v", x, t)),), ((a, ("arrive_by", t)), (b, ("range", x, t)))]
+            # Either a finishes after t (it may still pass x at t), or it finishes by t and then nobody
+            # else may enter x from t on: a complete split on a's arrival step.
+            return [((a, ("finish_after", t)),), ((a, ("arrive_by", t)), (b, ("range", x, t)))]
         return [((a, ("v", x, t)),), ((b, ("v", x, t)),)]
 
     @staticmethod
@@ -743,6 +748,8 @@ class CBS:
             return goal != v and v not in path[t:]
         if kind == "arrive_by":
             return last <= item[1]
+        if kind == "finish_after":
+            return last > item[1]
         raise ValueError(f"unknown constraint {item!r}")  # pragma: no cover - internal
 
     @staticmethod
@@ -773,11 +780,11 @@ class CBS:
         while open_:
             if time.perf_counter() > deadline:
                 return self._result("time_limit", None, t0, expanded, generated, root_soc, bypasses, rectangles)
-            if generated >= opts.node_limit:
-                return self._result("node_limit", None, t0, expanded, generated, root_soc, bypasses, rectangles)
             f, _, _, node = heapq.heappop(open_)
             if not node.conflicts:
                 return self._result("solved", node.paths, t0, expanded, generated, root_soc, bypasses, rectangles)
+            if generated >= opts.node_limit:
+                return self._result("node_limit", None, t0, expanded, generated, root_soc, bypasses, rectangles)
             if node.choice is None:
                 node.choice = self._classify(node)
                 if node.soc + node.h > f:

@@ -30,9 +30,12 @@ def resolve_joint_action(grid: GridMap, positions: Sequence[Cell], actions: Sequ
     """Apply the step rules to one joint action. Returns (next positions, executed, invalid, reverted).
 
     Pure function shared by the environment, the planners' safety filter and the dispatcher's re-check.
-    Anything that is not an integer action index in 0..4 counts as invalid and becomes stay.
+    Anything that is not an integer action index in 0..4 counts as invalid and becomes stay, and so does a
+    missing entry at the end; more entries than agents is a caller's error (ValueError).
     """
     n = len(positions)
+    if len(actions) > n:
+        raise ValueError(f"joint action has {len(actions)} entries for {n} agents")
     nxt: list[Cell] = list(positions)
     executed = [0] * n
     invalid: list[int] = []

@@ -214,5 +214,8 @@ class GridMap:
     def cell_at(self, point: Iterable[float]) -> Cell:
         """The cell containing a point in metres (it may lie off the map: check ``in_bounds``)."""
         px, py = point
-        return (int(np.floor((px - self.origin[0]) / self.cell_size)),
-                int(np.floor((py - self.origin[1]) / self.cell_size)))
+        # A point on a cell boundary belongs to the cell above/right of it; the epsilon keeps binary
+        # floating error (0.7 / 0.1 = 6.999...) from moving it into the cell below.
+        eps = 1e-9
+        return (int(np.floor((px - self.origin[0]) / self.cell_size + eps)),
+                int(np.floor((py - self.origin[1]) / self.cell_size + eps)))

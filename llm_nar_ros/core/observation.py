@@ -15,6 +15,7 @@ in cells), the graph the GNN's filter layers run on.
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
@@ -32,7 +33,8 @@ def project_goal(offset: tuple[int, int], radius: int) -> tuple[int, int]:
     if m <= radius:
         return dx, dy
     scale = radius / m
-    px, py = int(round(dx * scale)), int(round(dy * scale))
+    # Round halves away from zero (Python's round() sends them to even, which is direction-dependent).
+    px, py = (int(math.copysign(math.floor(abs(v * scale) + 0.5), v)) for v in (dx, dy))
     return max(-radius, min(radius, px)), max(-radius, min(radius, py))
 
 

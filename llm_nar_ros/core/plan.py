@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from .env import MAPFEnv
+from .env import resolve_joint_action
 from .grid import Cell, action_between
 from .instance import MAPFInstance
 
@@ -34,20 +34,28 @@ def check_plan(instance: MAPFInstance, paths: Sequence[Sequence[Cell]]) -> list[
     if problems:
         return problems
     makespan = max(len(p) - 1 for p in paths)
-    env = MAPFEnv(instance, t_max=max(makespan, 1))
+    # Replay with the environment's step rules (not MAPFEnv, whose episode ends as soon as every agent
+    # stands on its goal, while a plan may still move agents off and back on).
+    positions = list(instance.starts)
+    arrival = [0 if p == g else None for p, g in zip(positions, instance.goals)]
     for t in range(makespan):
         try:
             actions = plan_actions(paths, t)
         except Exception as exc:  # noqa: BLE001 - report any malformed step
-            return [f"step {t}: {exc}"]
-        out = env.step(actions)
-        if out.invalid or out.reverted:
-            problems.append(f"step {t}: invalid {out.invalid} reverted {out.reverted}")
-    if not env.all_at_goal:
+            return problems + [f"step {t}: {exc}"]
+        positions, _, invalid, reverted = resolve_joint_action(instance.grid, positions, actions)
+        if invalid or reverted:
+            problems.append(f"step {t}: invalid {tuple(invalid)} reverted {tuple(reverted)}")
+        for i, (p, g) in enumerate(zip(positions, instance.goals)):
+            if p != g:
+                arrival[i] = None
+            elif arrival[i] is None:
+                arrival[i] = t + 1
+    if any(a is None for a in arrival):
         problems.append("not every agent ends on its goal")
     for i, p in enumerate(paths):
-        if env.arrival[i] != len(p) - 1:
-            problems.append(f"agent {i}: arrival step {env.arrival[i]} differs from path length {len(p) - 1}")
+        if arrival[i] is not None and arrival[i] != len(p) - 1:
+            problems.append(f"agent {i}: arrival step {arrival[i]} differs from path length {len(p) - 1}")
     return problems
 
 

@@ -1,7 +1,5 @@
 """Joint plans: actions per step, validation by replay, the sum-of-shortest-paths lower bound."""
 
-import re
-
 import pytest
 
 from llm_nar_ros.core.errors import MapError
@@ -77,9 +75,6 @@ def test_trailing_waits_do_not_match_the_arrival_step():
         "agent 0: arrival step 1 differs from path length 2"]
 
 
-@pytest.mark.xfail(reason="BUG: plan.check_plan raises RuntimeError ('step() called on a finished episode') "
-                   "instead of reporting the padded path, once every agent stands on its goal before the longest "
-                   "path ends", strict=True)
 def test_padded_single_path_is_reported_not_raised():
     inst = instance(["..."], ((0, 0),), ((1, 0),))
     assert check_plan(inst, [[(0, 0), (1, 0), (1, 0)]]) == [
@@ -92,10 +87,6 @@ def test_leaving_the_goal_and_coming_back_while_another_agent_travels():
     assert check_plan(inst, plan) == []
 
 
-@pytest.mark.xfail(reason="BUG: plan.check_plan replays in MAPFEnv, which finishes as soon as every agent stands "
-                   "on its goal; a legal plan in which all agents are on their goals at some step before the "
-                   "makespan (one leaves and returns) makes env.step raise RuntimeError instead of check_plan "
-                   "returning a list", strict=True)
 def test_check_plan_does_not_raise_when_all_agents_touch_their_goals_early():
     inst = instance(["...."], ((0, 0), (3, 0)), ((1, 0), (2, 0)))
     # Step 1: both agents on their goals. Agent 1 then steps back to (3, 0) and returns at step 3.
@@ -103,8 +94,6 @@ def test_check_plan_does_not_raise_when_all_agents_touch_their_goals_early():
     assert check_plan(inst, plan) == []
 
 
-@pytest.mark.xfail(reason="BUG: plan.check_plan raises RuntimeError ('step() called on a finished episode') for a "
-                   "single agent that starts on its goal, leaves and comes back", strict=True)
 def test_check_plan_does_not_raise_for_an_agent_starting_on_its_goal():
     inst = instance(["..."], ((1, 0),), ((1, 0),))
     assert check_plan(inst, [[(1, 0), (2, 0), (1, 0)]]) == []
@@ -116,4 +105,3 @@ def test_lower_bound_by_hand():
     # y=0: . . .
     inst = instance([".@.", ".@.", "..."], ((0, 2), (2, 0), (0, 0)), ((2, 2), (2, 1), (0, 0)))
     assert lower_bound(inst) == 6 + 1 + 0
-    assert re.fullmatch(r"\d+", str(lower_bound(inst)))
