@@ -107,20 +107,32 @@ def ablation(args) -> int:
              "`earliest-first` orders equally cardinal conflicts by their step.", "",
              header, "|---|" + "---:|" * len(cells)]
     invalid = 0
+    socs: dict[tuple, set] = {}  # (map, agents, seed) -> every SOC a variant returned: one if all are optimal
     with raw_path.open("w") as raw, tqdm(total=len(VARIANTS) * len(cells) * args.instances, unit="inst",
                                          file=sys.stderr) as bar:
         for name, overrides in VARIANTS.items():
             options = CBSOptions(time_limit_s=args.time_limit, **overrides)
             raw.write(json.dumps({"variant": name}) + "\n")
+            start = raw.tell()
             rows, bad = run_cells(cells, options, args.instances, args.seed, raw, bar)
+            raw.flush()
+            with raw_path.open() as back:
+                back.seek(start)
+                for line in back:
+                    rec = json.loads(line)
+                    if rec.get("soc") is not None:
+                        socs.setdefault((rec["map"], rec["agents"], rec["seed"]), set()).add(rec["soc"])
             invalid += bad
             lines.append(f"| {name} | " + " | ".join(f"{100 * r['solved']:.0f}% / {r['median_ms']:.1f}"
                                                      for r in rows) + " |")
             out.write_text("\n".join(lines) + "\n")
-    lines += ["", f"Plans replayed in the environment: {invalid} invalid out of all solved."]
+    disagree = sorted(k for k, v in socs.items() if len(v) > 1)
+    lines += ["", f"Plans replayed in the environment: {invalid} invalid out of all solved.",
+              f"Instances where two variants returned different sums of costs (each should be optimal): "
+              f"{len(disagree)} of {len(socs)}{' ' + str(disagree[:5]) if disagree else ''}."]
     out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
-    return 1 if invalid else 0
+    return 1 if invalid or disagree else 0
 
 
 def main(argv: list[str] | None = None) -> int:

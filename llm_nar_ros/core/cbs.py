@@ -395,6 +395,7 @@ class CBS:
 
     # -- constraint bookkeeping ---------------------------------------------------------------------------
     def _items_for(self, node: _Node, agent: int) -> list[tuple]:
+        """Constraint items of one agent on the path from the root to ``node``."""
         items = list(self.root_items[agent])
         n = node
         while n is not None:
@@ -404,15 +405,9 @@ class CBS:
             n = n.parent
         return items
 
-    def _constraints_for(self, node: _Node, agent: int, extra: Sequence[tuple] = ()) -> _Constraints:
-        items = list(extra) + list(self.root_items[agent])
-        n = node
-        while n is not None:
-            for a, c in n.constraints:
-                if a == agent:
-                    items.append(c)
-            n = n.parent
-        return _Constraints(self.N, self.goals[agent], items)
+    def _constraints_for(self, node: _Node, agent: int) -> _Constraints:
+        """The agent's reservation table at ``node``: its root constraints and every ancestor's."""
+        return _Constraints(self.N, self.goals[agent], self._items_for(node, agent))
 
     def _node_mdd(self, node: _Node, agent: int) -> list[frozenset]:
         m = node.mdds.get(agent)

@@ -261,3 +261,8 @@ def test_episode_metrics_function():
     assert m.soc == 8 and m.makespan == 5 and m.steps == 5
     assert m.success_rate == pytest.approx(2 / 3) and m.average_step == pytest.approx(8 / 15)
     assert m.csr is False and m.invalid_moves == 2 and m.reverted_moves == 1
+
+
+def test_more_actions_than_agents_is_a_caller_error():
+    with pytest.raises(ValueError, match="3 entries for 2 agents"):
+        resolve_joint_action(open_grid(3), [(0, 0), (2, 2)], [STAY, STAY, UP])
