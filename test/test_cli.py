@@ -11,7 +11,7 @@ from llm_nar_ros.core.plan import check_plan, lower_bound
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEMA = ROOT / "msg_schemas" / "solve_result.schema.json"
-MAPS = Path("/work/shared/maps")
+MAPS = Path(__file__).resolve().parent / "data" / "maps"
 MAP32 = MAPS / "random-32-32-10.map"
 SCEN32 = MAPS / "random-32-32-10-random-1.scen"
 

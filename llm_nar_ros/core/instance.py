@@ -53,16 +53,16 @@ class MAPFInstance:
             for agent, cell in enumerate(cells):
                 if not grid.in_bounds(cell):
                     raise MapError(f"{where}: agent {agent}: {what} {cell} is outside the "
-                                   f"{grid.width}x{grid.height} map")
+                                   f"{grid.width}x{grid.height} map", agent)
                 if not grid.is_free(cell):
-                    raise MapError(f"{where}: agent {agent}: {what} {cell} is on an obstacle")
+                    raise MapError(f"{where}: agent {agent}: {what} {cell} is on an obstacle", agent)
                 if cell in seen:
-                    raise MapError(f"{where}: agents {seen[cell]} and {agent} share the {what} {cell}")
+                    raise MapError(f"{where}: agents {seen[cell]} and {agent} share the {what} {cell}", agent)
                 seen[cell] = agent
         label = grid.components()
         for agent, (s, g) in enumerate(zip(self.starts, self.goals)):
             if label[s[1], s[0]] != label[g[1], g[0]]:
-                raise MapError(f"{where}: agent {agent}: goal {g} is unreachable from start {s}")
+                raise MapError(f"{where}: agent {agent}: goal {g} is unreachable from start {s}", agent)
 
 
 def random_grid(side: int, obstacle_ratio: float, rng: np.random.Generator, name: str = "") -> GridMap:
@@ -111,5 +111,11 @@ def load_instance(map_path: str | Path, scen_path: str | Path, num_agents: int |
         if num_agents > len(entries):
             raise MapError(f"{scen_path}: asked for {num_agents} agents, the scenario has {len(entries)}")
         entries = entries[:num_agents]
-    return MAPFInstance(grid, tuple(e.start for e in entries), tuple(e.goal for e in entries),
-                        source=str(scen_path))
+    try:
+        return MAPFInstance(grid, tuple(e.start for e in entries), tuple(e.goal for e in entries),
+                            source=str(scen_path))
+    except MapError as exc:
+        if exc.agent is None:
+            raise
+        # Point at the scenario line of the agent at fault.
+        raise MapError(f"{exc} (line {entries[exc.agent].line})", exc.agent) from None

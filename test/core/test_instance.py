@@ -155,3 +155,14 @@ def test_random_instance_uses_the_largest_component():
         random_instance(g, 10, np.random.default_rng(0))
     with pytest.raises(MapError, match="no free cell"):
         random_instance(GridMap.from_rows(["@@"]), 1, np.random.default_rng(0))
+
+
+def test_scenario_instance_errors_name_the_file_line_and_agent(tmp_path):
+    from llm_nar_ros.core.instance import load_instance
+
+    (tmp_path / "x.map").write_text("type octile\nheight 3\nwidth 3\nmap\n...\n...\n...\n")
+    (tmp_path / "x.scen").write_text("version 1\n0\tx.map\t3\t3\t0\t0\t1\t1\t2\n"
+                                     "0\tx.map\t3\t3\t2\t2\t1\t1\t2\n")
+    with pytest.raises(MapError, match=r"x\.scen: agents 0 and 1 share the goal \(1, 1\) \(line 3\)") as info:
+        load_instance(tmp_path / "x.map", tmp_path / "x.scen")
+    assert info.value.agent == 1

@@ -11,7 +11,7 @@ from llm_nar_ros.core.grid import GridMap
 from llm_nar_ros.core.instance import load_instance
 from llm_nar_ros.core.movingai import file_cell, read_map, read_scen, write_map, write_scen
 
-MAPS = Path("/work/shared/maps")
+MAPS = Path(__file__).resolve().parents[1] / "data" / "maps"
 MAP32 = MAPS / "random-32-32-10.map"
 SCEN32 = MAPS / "random-32-32-10-random-1.scen"
 
