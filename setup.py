@@ -25,6 +25,11 @@ setup(
     entry_points={
         "console_scripts": [
             "llm-nar = llm_nar_ros.cli:main",
+            "kinematic_sim = llm_nar_ros.nodes.kinematic_sim:main",
+            "mocap = llm_nar_ros.nodes.mocap:main",
+            "grid_state = llm_nar_ros.nodes.grid_state:main",
+            "dispatcher = llm_nar_ros.nodes.dispatcher:main",
+            "expert = llm_nar_ros.nodes.expert:main",
         ],
     },
 )

@@ -1,0 +1,89 @@
+"""The fleet's shared configuration (the ``/**`` block of a per-map params file), validated.
+
+ROS 2 parameters cannot hold nested lists, so cells are flat integer lists ``[x0, y0, x1, y1, ...]`` in the
+map frame (x east, y north, (0, 0) the lower-left cell). Every error names the parameter and the file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+from .errors import ConfigError, MapError
+from .grid import Cell, GridMap
+from .instance import MAPFInstance
+
+# name -> (type, description). Shared by every node; node knobs live in the nodes' own sections.
+FLEET_PARAMETERS: dict[str, tuple[type, str]] = {
+    "map_rows": (list, "map rows, top row first: '.' free, '@' obstacle"),
+    "cell_size": (float, "edge of one grid cell in metres (> 0)"),
+    "map_origin": (list, "[x, y] of the map's lower-left corner in the map frame, metres"),
+    "robots": (list, "robot names, one per agent; topics are <robot>/cmd_vel and mocap/<robot>/pose"),
+    "starts": (list, "start cells as a flat list [x0, y0, x1, y1, ...]"),
+    "goals": (list, "goal cells as a flat list [x0, y0, x1, y1, ...]"),
+    "t_max": (int, "episode step limit; 0 means the paper's 3 x map side"),
+}
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    grid: GridMap
+    robots: tuple[str, ...]
+    starts: tuple[Cell, ...]
+    goals: tuple[Cell, ...]
+    t_max: int
+    source: str = ""
+
+    @property
+    def instance(self) -> MAPFInstance:
+        return MAPFInstance(self.grid, self.starts, self.goals, source=self.source)
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any], source: str = "parameters") -> "FleetConfig":
+        """Validate raw parameter values; raise ``ConfigError`` naming the parameter and ``source``."""
+        def fail(name: str, why: str) -> ConfigError:
+            return ConfigError(f"{source}: parameter '{name}': {why}")
+
+        for name in FLEET_PARAMETERS:
+            if name not in values or values[name] is None:
+                raise fail(name, "is missing")
+        rows = list(values["map_rows"])
+        if not rows or not all(isinstance(r, str) for r in rows):
+            raise fail("map_rows", "must be a non-empty list of strings")
+        cell_size = values["cell_size"]
+        if not isinstance(cell_size, (int, float)) or not cell_size > 0:
+            raise fail("cell_size", f"must be a number > 0, got {cell_size!r}")
+        origin = list(values["map_origin"])
+        if len(origin) != 2 or not all(isinstance(v, (int, float)) for v in origin):
+            raise fail("map_origin", f"must be [x, y] in metres, got {origin!r}")
+        try:
+            grid = GridMap.from_rows(rows, cell_size=float(cell_size), origin=(float(origin[0]), float(origin[1])),
+                                     source=f"{source} (map_rows)")
+        except MapError as exc:
+            raise fail("map_rows", str(exc)) from None
+        robots = tuple(values["robots"])
+        if not robots or not all(isinstance(r, str) and r and r.replace("_", "").isalnum() for r in robots):
+            raise fail("robots", f"must be a non-empty list of names made of letters, digits and '_', got {robots!r}")
+        if len(set(robots)) != len(robots):
+            raise fail("robots", f"names must be distinct, got {robots!r}")
+        cells = {}
+        for name in ("starts", "goals"):
+            flat = list(values[name])
+            if not all(isinstance(v, int) and not isinstance(v, bool) for v in flat):
+                raise fail(name, "must be a flat list of integers [x0, y0, x1, y1, ...]")
+            if len(flat) != 2 * len(robots):
+                raise fail(name, f"has {len(flat)} numbers, expected {2 * len(robots)} (x, y per robot)")
+            cells[name] = tuple((flat[2 * i], flat[2 * i + 1]) for i in range(len(robots)))
+        t_max = values["t_max"]
+        if not isinstance(t_max, int) or isinstance(t_max, bool) or t_max < 0:
+            raise fail("t_max", f"must be an integer >= 0, got {t_max!r}")
+        try:
+            inst = MAPFInstance(grid, cells["starts"], cells["goals"], source=source)
+        except MapError as exc:
+            which = "starts or goals"
+            raise fail(which, str(exc)) from None
+        return cls(grid, robots, inst.starts, inst.goals, t_max or inst.t_max, source)
+
+
+def flatten(cells: Sequence[Cell]) -> list[int]:
+    return [int(v) for c in cells for v in c]

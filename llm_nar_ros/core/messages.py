@@ -1,0 +1,63 @@
+"""JSON payloads carried in std_msgs/String: parse and validate against msg_schemas/ (no ROS here).
+
+A bad payload raises ``MessageError`` whose message names the field at fault; nodes log it (throttled)
+and drop the message.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from pathlib import Path
+
+import jsonschema
+
+from .errors import LlmNarError
+
+SCHEMAS = {"state": "mapf_state.schema.json", "joint_action": "mapf_joint_action.schema.json",
+           "events": "mapf_events.schema.json", "solve_result": "solve_result.schema.json"}
+
+
+class MessageError(LlmNarError, ValueError):
+    """A message that is not JSON or violates its schema."""
+
+
+def schema_directory() -> Path:
+    """msg_schemas/ beside the source tree, or share/llm_nar_ros/msg_schemas of the install space."""
+    here = Path(__file__).resolve()
+    candidates = [here.parents[2] / "msg_schemas"]
+    # <prefix>/lib/python3.X/site-packages/llm_nar_ros/core/messages.py -> <prefix>/share/llm_nar_ros
+    if len(here.parents) > 5:
+        candidates.append(here.parents[5] / "share" / "llm_nar_ros" / "msg_schemas")
+    for c in candidates:
+        if (c / SCHEMAS["state"]).is_file():
+            return c
+    raise FileNotFoundError(f"msg_schemas/ not found (looked in {', '.join(map(str, candidates))})")
+
+
+@functools.lru_cache(maxsize=None)
+def validator(kind: str) -> jsonschema.protocols.Validator:
+    schema = json.loads((schema_directory() / SCHEMAS[kind]).read_text())
+    cls = jsonschema.validators.validator_for(schema)
+    cls.check_schema(schema)
+    return cls(schema)
+
+
+def validate(kind: str, payload: dict) -> dict:
+    """Raise ``MessageError`` naming the first field that violates the schema of ``kind``."""
+    error = jsonschema.exceptions.best_match(validator(kind).iter_errors(payload))
+    if error is not None:
+        where = "/".join(str(p) for p in error.absolute_path) or "(top level)"
+        raise MessageError(f"{kind} message: field '{where}': {error.message}")
+    return payload
+
+
+def parse(kind: str, text: str) -> dict:
+    """JSON text -> validated dict (``MessageError`` on anything else)."""
+    try:
+        payload = json.loads(text)
+    except (json.JSONDecodeError, TypeError) as exc:
+        raise MessageError(f"{kind} message: not JSON ({exc})") from None
+    if not isinstance(payload, dict):
+        raise MessageError(f"{kind} message: expected a JSON object, got {type(payload).__name__}")
+    return validate(kind, payload)

@@ -1,0 +1,1 @@
+"""Thin rclpy nodes: each declares its parameters, converts messages and calls the pure core."""

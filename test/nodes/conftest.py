@@ -1,0 +1,146 @@
+"""Node tests run real rclpy over Fast DDS on localhost, each test in its own ROS_DOMAIN_ID.
+
+Fixtures:
+- ``ros_env``: environment for child processes (domain, localhost discovery, install space on the path);
+  the test process itself joins the same domain.
+- ``launch``: start an installed node as ``ros2 run llm_nar_ros <exe> --ros-args ...`` in its own process;
+  every process is stopped (SIGINT, then SIGKILL) and its log attached on failure.
+- ``probe``: an rclpy node in the test process, with helpers that wait for matching and for messages
+  (never a fixed sleep).
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+PREFIX = ROOT / "install" / "llm_nar_ros"
+_domains = itertools.count((os.getpid() % 50) + 1)
+
+
+def node_env(domain: int) -> dict:
+    env = dict(os.environ)
+    site = PREFIX / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
+    env.update({
+        "ROS_DOMAIN_ID": str(domain),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "AMENT_PREFIX_PATH": str(PREFIX),
+        "PYTHONPATH": str(site),
+        "ROS_LOG_DIR": str(ROOT / "log" / "ros"),
+        "PYTHONUNBUFFERED": "1",
+    })
+    env.setdefault("HOME", "/root")
+    return env
+
+
+@pytest.fixture
+def ros_env(monkeypatch):
+    if not (PREFIX / "share/ament_index/resource_index/packages/llm_nar_ros").is_file():
+        pytest.fail("install/ is missing: run `make build` first")
+    domain = next(_domains) % 101 + 1
+    env = node_env(domain)
+    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR"):
+        monkeypatch.setenv(key, env[key])
+    return env
+
+
+class Launched:
+    def __init__(self, proc: subprocess.Popen, log: Path):
+        self.proc, self.log = proc, log
+
+    def output(self) -> str:
+        return self.log.read_text() if self.log.exists() else ""
+
+
+@pytest.fixture
+def launch(ros_env, tmp_path, request):
+    started: list[Launched] = []
+
+    def _launch(exe: str, *ros_args: str, params: str | Path | None = None, name: str | None = None) -> Launched:
+        log = tmp_path / f"{name or exe}.log"
+        cmd = [str(ROOT / "scripts/bin/ros2"), "run", "llm_nar_ros", exe, "--ros-args"]
+        if params is not None:
+            cmd += ["--params-file", str(params)]
+        cmd += list(ros_args)
+        fh = log.open("w")
+        proc = subprocess.Popen(cmd, env=ros_env, stdout=fh, stderr=subprocess.STDOUT, cwd=tmp_path,
+                                start_new_session=True)
+        item = Launched(proc, log)
+        started.append(item)
+        return item
+
+    yield _launch
+    for item in started:
+        if item.proc.poll() is None:
+            item.proc.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + 10
+    for item in started:
+        try:
+            item.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            os.killpg(item.proc.pid, signal.SIGKILL)
+            item.proc.wait()
+    if request.node.rep_call_failed if hasattr(request.node, "rep_call_failed") else False:
+        for item in started:
+            print(f"--- {item.log.name} ---\n{item.output()}")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    rep = outcome.get_result()
+    if rep.when == "call":
+        item.rep_call_failed = rep.failed
+
+
+class Probe:
+    """An rclpy node inside the test, with waits that poll the executor instead of sleeping."""
+
+    def __init__(self, name: str):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        self.rclpy = rclpy
+        rclpy.init()
+        self.node = Node(name)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+
+    def spin_until(self, predicate, timeout: float = 20.0, what: str = "condition") -> None:
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def collect(self, msg_type, topic: str, qos=10) -> list:
+        box: list = []
+        self.node.create_subscription(msg_type, topic, box.append, qos)
+        return box
+
+    def wait_for_publisher(self, topic: str, timeout: float = 20.0) -> None:
+        self.spin_until(lambda: self.node.count_publishers(topic) > 0, timeout, f"a publisher on {topic}")
+
+    def wait_for_subscriber(self, publisher, timeout: float = 20.0) -> None:
+        self.spin_until(lambda: publisher.get_subscription_count() > 0, timeout,
+                        f"a subscriber on {publisher.topic_name}")
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+@pytest.fixture
+def probe(ros_env, request):
+    p = Probe("test_probe_" + request.node.name.replace("[", "_").replace("]", "_").replace("-", "_")[:40])
+    yield p
+    p.close()
