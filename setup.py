@@ -30,6 +30,7 @@ setup(
             "grid_state = llm_nar_ros.nodes.grid_state:main",
             "dispatcher = llm_nar_ros.nodes.dispatcher:main",
             "expert = llm_nar_ros.nodes.expert:main",
+            "episode_monitor = llm_nar_ros.nodes.episode_monitor:main",
         ],
     },
 )

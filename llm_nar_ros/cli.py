@@ -117,10 +117,50 @@ def _cmd_solve(args) -> int:
     return 0 if result.solved else 1
 
 
+# The params files of params/: the paper's six settings (one seeded instance each) and its robot room.
+PAPER_PARAMS = ((8, 0.0, 4), (20, 0.0, 8), (28, 0.0, 8), (8, 0.1, 4), (16, 0.1, 8), (20, 0.1, 10))
+
+
+def _add_make_params(sub) -> None:
+    p = sub.add_parser("make-params", help="write the per-map ROS 2 params files",
+                       description="Write params/<map>_agents-<N>.yaml for the paper's six settings (seeded "
+                                   "instances) and params/room-5x4_agents-4.yaml for its 5x4 robot room.")
+    p.add_argument("--out", default="params", help="directory (default params/)")
+    p.add_argument("--seed", type=int, default=0, help="instance seed (default 0)")
+    p.add_argument("--cell-size", type=float, default=0.5, help="cell edge in metres for the paper maps")
+    p.set_defaults(func=_cmd_make_params)
+
+
+def _cmd_make_params(args) -> int:
+    from pathlib import Path
+
+    from .core.grid import GridMap
+    from .core.params_file import params_document, write_params
+
+    print(f"seed {args.seed}")
+    out = Path(args.out)
+    for side, ratio, n in PAPER_PARAMS:
+        inst = generate_instance(side, ratio, n, args.seed)
+        name = f"{'empty' if ratio == 0 else 'random'}-{side}-{side}{'' if ratio == 0 else f'-{round(ratio * 100)}'}"
+        doc = params_document(inst, [f"limo{i + 1}" for i in range(n)], args.cell_size)
+        path = write_params(out / f"{name}_agents-{n}.yaml", doc,
+                            f"{inst.source}: {n} robots; written by `llm-nar make-params --seed {args.seed}`")
+        print(f"wrote {path}")
+    # The paper's robot room: 5 x 4 cells, 4 LIMO robots crossing to the opposite corners.
+    room = MAPFInstance(GridMap.empty(5, 4, name="room-5x4"), ((0, 0), (4, 0), (0, 3), (4, 3)),
+                        ((4, 3), (0, 3), (4, 0), (0, 0)), source="room-5x4")
+    doc = params_document(room, ["limo1", "limo2", "limo3", "limo4"], 0.6)
+    path = write_params(out / "room-5x4_agents-4.yaml", doc,
+                        "the paper's 5x4 robot room with 4 LIMO robots; written by `llm-nar make-params`")
+    print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="llm-nar", description="LLM-NAR multi-agent path finding tools")
     sub = ap.add_subparsers(dest="command", required=True)
     _add_solve(sub)
+    _add_make_params(sub)
     return ap
 
 

@@ -48,3 +48,42 @@ def plot_paths(instance: MAPFInstance, paths: Sequence[Sequence[Cell]], out: str
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def plot_tracks(config, tracks: dict, out: str | Path, title: str = "") -> Path:
+    """Draw the robots' measured (mocap) tracks in metres over the grid, with start and goal cells."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    grid = config.grid
+    cs = grid.cell_size
+    ox, oy = grid.origin
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(max(4.0, min(10.0, 0.8 * grid.width)), max(3.5, min(10.0, 0.8 * grid.height))))
+    ax.imshow(grid.blocked, cmap="Greys", origin="lower", vmin=0, vmax=1.4,
+              extent=(ox, ox + grid.width * cs, oy, oy + grid.height * cs))
+    cmap = plt.get_cmap("tab10")
+    for i, robot in enumerate(config.robots):
+        colour = cmap(i % 10)
+        pts = tracks.get(robot) or []
+        if pts:
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], "-", color=colour, lw=1.5, label=robot)
+        sx, sy = grid.cell_centre(config.starts[i])
+        gx, gy = grid.cell_centre(config.goals[i])
+        ax.plot(sx, sy, "o", color=colour, ms=9, mec="black")
+        ax.plot(gx, gy, "*", color=colour, ms=15, mec="black")
+    ax.set_xticks([ox + k * cs for k in range(grid.width + 1)])
+    ax.set_yticks([oy + k * cs for k in range(grid.height + 1)])
+    ax.grid(True, color="#bbbbbb", lw=0.6)
+    ax.set_xlabel("x (m, map frame)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title or "mocap tracks")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    ax.set_aspect("equal")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

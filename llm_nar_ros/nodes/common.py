@@ -102,6 +102,27 @@ class Throttled:
             self.suppressed += 1
 
 
+def check_undeclared(node: Node, argv: Optional[list[str]] = None) -> None:
+    """Reject keys of this node's params-file sections that it never declared (rclpy ignores them)."""
+    import yaml
+
+    argv = sys.argv if argv is None else argv
+    files = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--params-file"]
+    names = {"/**", node.get_name(), node.get_fully_qualified_name(), node.get_fully_qualified_name().lstrip("/")}
+    for path in files:
+        try:
+            doc = yaml.safe_load(open(path)) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ConfigError(f"{path}: cannot read params file ({exc})") from None
+        for section, body in doc.items():
+            if section not in names or not isinstance(body, dict):
+                continue
+            for key in (body.get("ros__parameters") or {}):
+                if not node.has_parameter(key):
+                    raise ConfigError(f"{path}: parameter '{key}' in section '{section}' is not a parameter of "
+                                      f"node '{node.get_name()}' (a typo?)")
+
+
 def run(make_node: Callable[[], Node], args: Optional[list[str]] = None) -> int:
     """Init, spin until SIGINT/SIGTERM, shut down cleanly (Jazzy has no `with rclpy.init()`).
 
@@ -112,6 +133,7 @@ def run(make_node: Callable[[], Node], args: Optional[list[str]] = None) -> int:
     code = 0
     try:
         node = make_node()
+        check_undeclared(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()

@@ -1,0 +1,69 @@
+"""Write and read the per-map ROS 2 parameter files (params/<map>.yaml) without ROS.
+
+``/**`` holds what every node shares (the map, cell size, robots, starts, goals, t_max, use_sim_time);
+one block per node holds its knobs. The files are plain ROS 2 ``--params-file`` YAML.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import ConfigError
+from .fleet_config import FleetConfig, flatten
+from .instance import MAPFInstance
+
+# Node knobs written into every generated file (the nodes declare the same names with ranges).
+DEFAULT_NODE_PARAMETERS: dict[str, dict[str, Any]] = {
+    "kinematic_sim": {"rate_hz": 50.0, "time_constant": 0.15, "max_speed": 0.5, "max_accel": 1.0,
+                      "max_yaw_rate": 1.0, "noise_std": 0.0, "cmd_timeout": 0.5, "speedup": 1.0, "seed": 0},
+    "mocap": {"rate_hz": 100.0, "noise_std": 0.002, "latency_s": 0.01, "dropout_prob": 0.02, "seed": 0,
+              "source": "sim"},
+    "grid_state": {"settle_dist": 0.05, "settle_speed": 0.03, "settle_time": 0.2, "collision_dist": 0.2,
+                   "step_timeout_s": 20.0, "check_rate_hz": 50.0},
+    "dispatcher": {"max_speed": 0.3, "max_accel": 0.8, "arrival_tol": 0.02, "k_p": 2.0,
+                   "control_rate_hz": 50.0, "stale_timeout_s": 1.0},
+    "expert": {"time_limit_s": 5.0},
+}
+
+
+def params_document(instance: MAPFInstance, robots: list[str], cell_size: float, *, t_max: int = 0,
+                    use_sim_time: bool = False, nodes: dict[str, dict[str, Any]] | None = None) -> dict:
+    shared = {
+        "map_rows": instance.grid.to_rows(),
+        "cell_size": float(cell_size),
+        "map_origin": [0.0, 0.0],
+        "robots": list(robots),
+        "starts": flatten(instance.starts),
+        "goals": flatten(instance.goals),
+        "t_max": int(t_max),
+        "use_sim_time": bool(use_sim_time),
+    }
+    doc = {"/**": {"ros__parameters": shared}}
+    for node, values in (nodes or DEFAULT_NODE_PARAMETERS).items():
+        doc[node] = {"ros__parameters": dict(values)}
+    return doc
+
+
+def write_params(path: str | Path, document: dict, header: str = "") -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = yaml.safe_dump(document, sort_keys=False, default_flow_style=None, width=110)
+    path.write_text((f"# {header}\n" if header else "") + text)
+    return path
+
+
+def read_params(path: str | Path) -> tuple[dict, FleetConfig]:
+    """The whole document and the validated fleet block of a params file (ConfigError naming file/field)."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{path}: cannot read params file ({exc})") from None
+    try:
+        shared = doc["/**"]["ros__parameters"]
+    except (KeyError, TypeError):
+        raise ConfigError(f"{path}: no '/**: ros__parameters:' block") from None
+    return doc, FleetConfig.from_parameters(shared, str(path))

@@ -1,0 +1,270 @@
+"""The step clock behind grid_state (no ROS here): poses in, mapf/state and mapf/events payloads out.
+
+State k is the fleet after k joint actions. State 0 is declared once every robot is seen settled on its
+start cell; the joint action of step k (applied to state k) is expected to lead to state k+1, declared
+when every robot has settled again (on its expected cell, or anywhere after it moved). Arrival steps and
+metrics follow core/env.py exactly (``episode_metrics``). Executed collisions (robots closer than
+``collision_dist``, two robots in one cell, a swap between states, a robot on an obstacle) are counted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+from .env import episode_metrics, resolve_joint_action
+from .fleet_config import FleetConfig
+from .grid import Cell
+
+WAITING_START, WAITING_ACTION, MOVING, DONE = "waiting_start", "waiting_action", "moving", "done"
+
+
+@dataclass
+class RobotTrack:
+    """What the clock knows of one robot: latest pose, speed estimate, and since when it has been still."""
+
+    x: float = math.nan
+    y: float = math.nan
+    t: float = math.nan
+    speed: Optional[float] = None          # None until two samples far enough apart (or a given velocity)
+    ref: Optional[tuple[float, float, float]] = None  # (x, y, t) the speed is measured against
+    still_since: Optional[float] = None    # start of the current run of "near a centre and slow"
+    cell: Optional[Cell] = None
+    dist: float = math.inf                 # to the centre of ``cell``, metres
+
+    @property
+    def seen(self) -> bool:
+        return not math.isnan(self.t)
+
+
+@dataclass
+class StepClock:
+    config: FleetConfig
+    episode: str
+    settle_dist: float = 0.05
+    settle_speed: float = 0.03
+    settle_time: float = 0.2
+    collision_dist: float = 0.2
+    step_timeout_s: float = 20.0
+    speed_window: float = 0.1  # speed = displacement over at least this long: mocap noise averages out
+    stop_on_collision: bool = False
+    source: str = "grid_state"
+
+    phase: str = field(default=WAITING_START, init=False)
+    step: int = field(default=0, init=False)
+    positions: tuple[Cell, ...] = field(default=(), init=False)
+    expected: tuple[Cell, ...] = field(default=(), init=False)
+    executed_collisions: int = field(default=0, init=False)
+    reason: Optional[str] = field(default=None, init=False)
+
+    def __post_init__(self) -> None:
+        n = len(self.config.robots)
+        self.tracks = [RobotTrack() for _ in range(n)]
+        self.arrival: list[Optional[int]] = [None] * n
+        self.deadline = math.inf
+        self.moved = [False] * n          # left its cell/settled state since the joint action
+        self._active: set = set()         # incidents going on now (each reported when it begins)
+        self._start_note: Optional[str] = None
+
+    # -- input --------------------------------------------------------------------------------------
+    def update_pose(self, index: int, x: float, y: float, t: float,
+                    velocity: Optional[tuple[float, float]] = None) -> None:
+        """One pose sample (metres, seconds). ``velocity`` (vx, vy) replaces the finite-difference estimate."""
+        if not all(math.isfinite(v) for v in (x, y, t)):
+            raise ValueError(f"robot {self.config.robots[index]}: pose is not finite ({x}, {y}, t={t})")
+        tr = self.tracks[index]
+        if tr.seen and t < tr.t:
+            return  # out-of-order sample: keep the newer one
+        if velocity is not None:
+            tr.speed = math.hypot(*velocity)
+        elif tr.ref is None:
+            tr.ref = (x, y, t)
+        elif t - tr.ref[2] >= self.speed_window:
+            tr.speed = math.hypot(x - tr.ref[0], y - tr.ref[1]) / (t - tr.ref[2])
+            tr.ref = (x, y, t)
+        tr.x, tr.y, tr.t = x, y, t
+        grid = self.config.grid
+        tr.cell = grid.cell_at((x, y))
+        cx, cy = grid.cell_centre(tr.cell)
+        tr.dist = math.hypot(x - cx, y - cy)
+        still = tr.speed is not None and tr.speed < self.settle_speed and tr.dist <= self.settle_dist
+        if not still:
+            tr.still_since = None
+        elif tr.still_since is None:
+            tr.still_since = t
+        if self.phase == MOVING and (not still or tr.cell != self.positions[index]):
+            self.moved[index] = True
+
+    def settled_robot(self, index: int, now: float) -> bool:
+        tr = self.tracks[index]
+        return (tr.still_since is not None and now - tr.still_since >= self.settle_time
+                and self.config.grid.in_bounds(tr.cell))
+
+    def settled(self, now: float) -> bool:
+        """Every robot within settle_dist of a centre, slower than settle_speed, for settle_time."""
+        return all(self.settled_robot(i, now) for i in range(len(self.tracks)))
+
+    def snapped(self) -> tuple[Cell, ...]:
+        return tuple(tr.cell for tr in self.tracks)
+
+    def on_joint_action(self, payload: dict, now: float) -> tuple[list[dict], list[dict], Optional[str]]:
+        """A validated mapf/joint_action. Returns (states, events, why it was dropped or None)."""
+        if self.phase == DONE:
+            return [], [], "the episode is finished"
+        if payload["episode"] != self.episode or payload["step"] != self.step:
+            return [], [], (f"joint action for episode {payload['episode']!r} step {payload['step']}, "
+                            f"expected episode {self.episode!r} step {self.step}")
+        if self.phase != WAITING_ACTION:
+            return [], [], f"step {self.step} already has a joint action" if self.phase == MOVING else \
+                "state 0 is not declared yet"
+        actions = payload["actions"]
+        if len(actions) != len(self.tracks):
+            return [], [], f"joint action has {len(actions)} actions for {len(self.tracks)} robots"
+        nxt, _, _, _ = resolve_joint_action(self.config.grid, self.positions, actions)
+        self.expected = tuple(nxt)
+        if all(a == 0 for a in actions):
+            return self._declare(self.positions, now)  # nothing moves: the next state at once
+        self.phase = MOVING
+        self.deadline = now + self.step_timeout_s
+        self.moved = [False] * len(self.tracks)
+        return [], [], None
+
+    # -- clock --------------------------------------------------------------------------------------
+    def tick(self, now: float) -> tuple[list[dict], list[dict]]:
+        """Check the fleet at time ``now``; returns (state payloads, event payloads) to publish."""
+        states: list[dict] = []
+        events: list[dict] = []
+        n = len(self.tracks)
+        if self.phase == DONE or not all(tr.seen for tr in self.tracks):
+            return states, events
+        if self.phase == WAITING_START:
+            if not self.settled(now):
+                return states, events
+            cells = self.snapped()
+            wrong = [f"{self.config.robots[i]} is on {list(cells[i])}, not its start {list(self.config.starts[i])}"
+                     for i in range(n) if cells[i] != self.config.starts[i]]
+            if wrong:
+                note = "; ".join(wrong)
+                if note != self._start_note:  # say it once per change, not at the check rate
+                    self._start_note = note
+                    events.append(self.event("info", now, f"waiting for the start cells: {note}"))
+                return states, events
+            self.positions = cells
+            self.arrival = [0 if p == g else None for p, g in zip(cells, self.config.goals)]
+            events.append(self.event("episode_start", now, f"{n} robots on their start cells"))
+            states.append(self.state(now))
+            if self._done():
+                self._finish("all_at_goal", now, events)
+            else:
+                self.phase = WAITING_ACTION
+            return states, events
+        events.extend(self._incidents(now))
+        if self.phase == MOVING:
+            ready = [self.settled_robot(i, now) and (self.tracks[i].cell == self.expected[i] or self.moved[i])
+                     for i in range(n)]
+            if all(ready):
+                s, e, _ = self._declare(self.snapped(), now)
+                states.extend(s)
+                events.extend(e)
+            elif now > self.deadline:
+                late = [self.config.robots[i] for i in range(n) if not ready[i]]
+                events.append(self.event("robot_timeout", now, f"not settled on a cell {self.step_timeout_s} s "
+                                         f"after the joint action of step {self.step}: {', '.join(late)}"))
+                self._finish("robot_timeout", now, events)
+        return states, events
+
+    # -- internals ----------------------------------------------------------------------------------
+    def _incidents(self, now: float) -> list[dict]:
+        """Executed collisions and off-map robots seen in the poses, each reported once while it lasts."""
+        grid, names, n = self.config.grid, self.config.robots, len(self.tracks)
+        found: dict[tuple, tuple[str, str]] = {}
+        for i in range(n):
+            tr = self.tracks[i]
+            if not grid.in_bounds(tr.cell):
+                found[("offmap", i)] = ("info", f"{names[i]} is off the map at ({tr.x:.3f}, {tr.y:.3f}) m")
+            elif not grid.is_free(tr.cell):
+                found[("obstacle", i)] = ("collision", f"{names[i]} is on the obstacle cell {list(tr.cell)}")
+            for j in range(i + 1, n):
+                o = self.tracks[j]
+                d = math.hypot(tr.x - o.x, tr.y - o.y)
+                if tr.cell == o.cell:
+                    found[("pair", i, j)] = ("collision", f"{names[i]} and {names[j]} are in one cell {list(tr.cell)}")
+                elif d < self.collision_dist:
+                    found[("pair", i, j)] = ("collision", f"{names[i]} and {names[j]} are {d:.3f} m apart")
+        events = []
+        for key, (name, detail) in found.items():
+            if key not in self._active:  # a contact counts once, when it begins
+                if name == "collision":
+                    self.executed_collisions += 1
+                events.append(self.event(name, now, detail))
+        self._active = set(found)
+        return events
+
+    def _declare(self, cells: tuple[Cell, ...], now: float) -> tuple[list[dict], list[dict], None]:
+        """Declare state k+1 at ``cells``: arrivals as in MAPFEnv.step, swaps, end of the episode."""
+        events = []
+        prev, names = self.positions, self.config.robots
+        for i in range(len(cells)):
+            for j in range(i + 1, len(cells)):
+                if cells[i] != prev[i] and cells[i] == prev[j] and cells[j] == prev[i]:
+                    self.executed_collisions += 1
+                    events.append(self.event("collision", now, f"{names[i]} and {names[j]} swapped cells"))
+        deviated = [f"{names[i]} on {list(cells[i])} instead of {list(self.expected[i])}"
+                    for i in range(len(cells)) if cells[i] != self.expected[i]]
+        if deviated:
+            events.append(self.event("info", now, "robots settled off their expected cells: " + "; ".join(deviated)))
+        self.step += 1
+        self.positions = cells
+        for i, (p, g) in enumerate(zip(cells, self.config.goals)):
+            if p != g:
+                self.arrival[i] = None
+            elif self.arrival[i] is None:
+                self.arrival[i] = self.step
+        self.deadline = math.inf
+        states = [self.state(now)]
+        events.append(self.event("step", now, f"state {self.step} declared"))
+        if self.stop_on_collision and self.executed_collisions:
+            self._finish("collision", now, events)
+        elif self._done():
+            self._finish("all_at_goal" if self._all_at_goal() else "t_max", now, events)
+        else:
+            self.phase = WAITING_ACTION
+        if self.phase == DONE:
+            states[0]["done"] = True
+        return states, events, None
+
+    def _all_at_goal(self) -> bool:
+        return all(a is not None for a in self.arrival)
+
+    def _done(self) -> bool:
+        return self._all_at_goal() or self.step >= self.config.t_max
+
+    def _finish(self, reason: str, now: float, events: list[dict]) -> None:
+        self.phase, self.reason = DONE, reason
+        events.append(self.event("episode_finish", now, f"finished: {reason}", metrics=self.metrics()))
+
+    def metrics(self) -> dict:
+        m = episode_metrics(self.arrival, self.step, self.config.t_max)
+        return {"success_rate": m.success_rate, "average_step": m.average_step, "csr": m.csr, "soc": m.soc,
+                "makespan": m.makespan, "steps": m.steps, "t_max": m.t_max,
+                "executed_collisions": self.executed_collisions, "reason": self.reason}
+
+    @property
+    def done(self) -> bool:
+        return self.phase == DONE
+
+    def state(self, now: float) -> dict:
+        return {"episode": self.episode, "step": self.step, "stamp": float(now),
+                "robots": list(self.config.robots), "positions": [list(c) for c in self.positions],
+                "goals": [list(g) for g in self.config.goals], "t_max": self.config.t_max,
+                "done": self.phase == DONE or self._done()}
+
+    def event(self, name: str, now: float, detail: str = "", metrics: Optional[dict] = None) -> dict:
+        out = {"event": name, "episode": self.episode, "step": self.step, "stamp": float(now), "source": self.source}
+        if detail:
+            out["detail"] = detail
+        if metrics is not None:
+            out["metrics"] = metrics
+        return out
+

@@ -1,0 +1,63 @@
+"""expert node: the CBS planner. mapf/state in, mapf/joint_action of the same step out."""
+
+from __future__ import annotations
+
+from std_msgs.msg import String
+
+from ..core.cbs import CBSOptions
+from ..core.messages import MessageError, parse
+from ..planners.expert import ExpertPlanner
+from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, run, to_json_msg)
+from rclpy.node import Node
+
+
+class ExpertNode(Node):
+    def __init__(self):
+        super().__init__("expert")
+        self.config = declare_fleet(self)
+        time_limit = declare(self, "time_limit_s", 5.0, "CBS time budget per (re)plan, seconds",
+                             low=0.01, high=600.0)
+        self.planner = ExpertPlanner(CBSOptions(time_limit_s=time_limit))
+        self.episode = None
+        self.last_step = None
+        self.throttled = Throttled(self)
+        self.pub_action = self.create_publisher(String, "mapf/joint_action", RELIABLE_QOS)
+        self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
+        self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
+        self.get_logger().info(f"expert ready: {len(self.config.robots)} robots, CBS budget {time_limit} s")
+
+    def on_state(self, msg: String) -> None:
+        try:
+            state = parse("state", msg.data)
+        except MessageError as exc:
+            self.throttled.warn(f"dropped mapf/state: {exc}")
+            return
+        if len(state["positions"]) != len(self.config.robots):
+            self.throttled.warn(f"dropped mapf/state: {len(state['positions'])} positions for "
+                                f"{len(self.config.robots)} robots")
+            return
+        if state["done"] or (state["episode"], state["step"]) == (self.episode, self.last_step):
+            return
+        stamp = self.get_clock().now().nanoseconds * 1e-9
+        if state["episode"] != self.episode:
+            self.episode = state["episode"]
+            self.planner.reset(self.config.instance)
+        replans = self.planner.replans
+        actions = self.planner.act([tuple(p) for p in state["positions"]], state["step"])
+        self.last_step = state["step"]
+        self.pub_action.publish(to_json_msg({"episode": state["episode"], "step": state["step"],
+                                             "actions": actions, "planner": "expert", "stamp": stamp}))
+        if self.planner.replans > replans:
+            detail = ("replanned from the current cells" if self.planner.paths is not None
+                      else "no plan within the CBS budget: all robots stay")
+            self.pub_events.publish(to_json_msg({"event": "replan", "episode": state["episode"],
+                                                 "step": state["step"], "stamp": stamp, "source": "expert",
+                                                 "detail": detail}))
+
+
+def main(args=None) -> int:
+    return run(ExpertNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,95 @@
+"""mocap: a motion-capture stand-in (like a Nokov / VRPN bridge) between the truth and the fleet.
+
+Publishes ``mocap/<robot>/pose`` (geometry_msgs/PoseStamped, frame "map", sensor QoS) for every robot
+of the fleet config.
+
+- ``source: sim`` (default): reads ``<input_prefix>/<robot>/pose`` (default prefix "sim", the truth of
+  kinematic_sim) and degrades it like a real system: a sample becomes visible ``latency_s`` after it
+  arrived (node time, so it follows /clock under use_sim_time), a timer at ``rate_hz`` publishes the
+  newest visible sample, dropping it with probability ``dropout_prob`` and adding Gaussian noise of
+  ``noise_std`` metres to x and y. A sample is published at most once (a faster timer does not repeat
+  it: consumers that differentiate poses never see dt = 0) and keeps its original stamp (capture time).
+- ``source: external``: relays ``<input_prefix>/<robot>/pose`` (default prefix "vrpn") unchanged, as it
+  arrives, with the frame set to "map" (the external world frame is taken to be the map frame).
+
+All topic names are relative, so ``__ns`` and remapping work.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+
+from ..core.errors import ConfigError
+from .common import SENSOR_QOS, declare, declare_fleet, params_source, run
+
+MAX_BUFFER = 100_000  # samples held per robot while they wait out the latency
+
+
+class Mocap(Node):
+    def __init__(self) -> None:
+        super().__init__("mocap")
+        self.fleet = declare_fleet(self)
+        self.source = declare(self, "source", "sim", "'sim': degrade the simulator's truth; 'external': relay a "
+                              "real motion-capture bridge unchanged", choices=("sim", "external"))
+        prefix = declare(self, "input_prefix", "vrpn" if self.source == "external" else "sim",
+                         "input topics are <input_prefix>/<robot>/pose (default 'sim', or 'vrpn' for external)")
+        self.rate_hz = declare(self, "rate_hz", 100.0, "publishing rate in node time, Hz (source sim)",
+                               low=0.1, high=1000.0)
+        self.noise_std = declare(self, "noise_std", 0.0, "std of Gaussian noise on x and y, m (source sim)",
+                                 low=0.0, high=1.0)
+        self.latency_ns = int(1e9 * declare(self, "latency_s", 0.0, "delay of every sample in node time, s "
+                                            "(source sim)", low=0.0, high=10.0))
+        self.dropout_prob = declare(self, "dropout_prob", 0.0, "probability that a sample is not published "
+                                    "(source sim)", low=0.0, high=1.0)
+        seed = declare(self, "seed", 0, "seed of noise and dropouts", low=0, high=2**31 - 1)
+        prefix = prefix.strip("/")
+        if not prefix:
+            raise ConfigError(f"{params_source(self)}: parameter 'input_prefix': must not be empty")
+        self.rng = np.random.default_rng(seed)
+        self.pubs = {}
+        self.pending: dict[str, deque] = {}
+        for name in self.fleet.robots:
+            self.pubs[name] = self.create_publisher(PoseStamped, f"mocap/{name}/pose", SENSOR_QOS)
+            self.pending[name] = deque(maxlen=MAX_BUFFER)
+            self.create_subscription(PoseStamped, f"{prefix}/{name}/pose",
+                                     lambda msg, n=name: self.on_pose(n, msg), SENSOR_QOS)
+        if self.source == "sim":
+            self.create_timer(1.0 / self.rate_hz, self.on_tick)  # node clock: follows /clock under sim time
+        self.get_logger().info(
+            f"mocap for {len(self.pubs)} robots from {prefix}/<robot>/pose, source {self.source}"
+            + (f", {self.rate_hz} Hz, noise {self.noise_std} m, latency {self.latency_ns * 1e-9} s, "
+               f"dropout {self.dropout_prob}, seed {seed}" if self.source == "sim" else ""))
+
+    def on_pose(self, name: str, msg: PoseStamped) -> None:
+        msg.header.frame_id = "map"
+        if self.source == "external":
+            self.pubs[name].publish(msg)
+            return
+        self.pending[name].append((self.get_clock().now().nanoseconds + self.latency_ns, msg))
+
+    def on_tick(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        for name, queue in self.pending.items():
+            latest = None
+            while queue and queue[0][0] <= now:
+                latest = queue.popleft()[1]
+            if latest is None:
+                continue
+            if self.dropout_prob > 0 and self.rng.random() < self.dropout_prob:
+                continue
+            if self.noise_std > 0:
+                latest.pose.position.x += float(self.rng.normal(0.0, self.noise_std))
+                latest.pose.position.y += float(self.rng.normal(0.0, self.noise_std))
+            self.pubs[name].publish(latest)
+
+
+def main(args=None) -> int:
+    raise SystemExit(run(Mocap, args))
+
+
+if __name__ == "__main__":
+    main()

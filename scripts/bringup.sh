@@ -1,0 +1,96 @@
+#!/usr/bin/env bash
+# Launch-free bring-up of the fleet graph: every node in its own process, one log file each.
+#
+#   scripts/bringup.sh PARAMS [--planner expert] [--domain N] [--speedup X] [--timeout S] [--log-dir DIR]
+#
+# Waits for the episode's finish event, prints the metrics (the last line of output is one JSON object with
+# success_rate, average_step, csr, steps, executed_collisions, ...), and stops exactly the processes it
+# started, also on Ctrl-C. Their PIDs are recorded in DIR/pids for scripts/teardown.sh.
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+root="$(cd "$here/.." && pwd)"
+
+usage() { sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+[ $# -ge 1 ] || usage
+params="$1"; shift
+planner=expert
+domain="${ROS_DOMAIN_ID:-0}"
+speedup=""
+timeout_s=300
+log_dir=""
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --planner) planner="$2"; shift 2 ;;
+    --domain) domain="$2"; shift 2 ;;
+    --speedup) speedup="$2"; shift 2 ;;
+    --timeout) timeout_s="$2"; shift 2 ;;
+    --log-dir) log_dir="$2"; shift 2 ;;
+    -h|--help) usage ;;
+    *) echo "bringup.sh: unknown option $1" >&2; usage ;;
+  esac
+done
+[ -f "$params" ] || { echo "bringup.sh: params file '$params' not found" >&2; exit 2; }
+case "$planner" in expert) ;; *) echo "bringup.sh: unknown planner '$planner' (known: expert)" >&2; exit 2 ;; esac
+params="$(cd "$(dirname "$params")" && pwd)/$(basename "$params")"
+if [ -z "${AMENT_PREFIX_PATH:-}" ] || ! command -v ros2 >/dev/null; then
+  # shellcheck disable=SC1091
+  source "$root/scripts/env.sh"
+fi
+export ROS_DOMAIN_ID="$domain"
+log_dir="${log_dir:-$root/out/bringup/$(basename "$params" .yaml)-$(date +%Y%m%d-%H%M%S)}"
+mkdir -p "$log_dir"
+export ROS_LOG_DIR="$log_dir/ros"
+: > "$log_dir/pids"
+
+pids=()
+cleanup() {
+  trap - INT TERM EXIT
+  for pid in "${pids[@]}"; do kill -INT "$pid" 2>/dev/null || true; done
+  for _ in $(seq 50); do
+    alive=0
+    for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
+    [ $alive -eq 0 ] && break
+    sleep 0.1
+  done
+  for pid in "${pids[@]}"; do kill -KILL "$pid" 2>/dev/null || true; done
+  rm -f "$log_dir/pids"
+}
+trap cleanup EXIT
+trap 'exit 130' INT TERM
+
+sim_args=()
+other_args=()
+if [ -n "$speedup" ]; then
+  sim_args=(-p "speedup:=$speedup" -p "use_sim_time:=false")
+  if awk "BEGIN{exit !($speedup != 1.0)}"; then other_args=(-p "use_sim_time:=true"); fi
+fi
+
+start() {  # start NAME EXTRA_ARGS...: one process, its own log file
+  local name="$1"; shift
+  ros2 run llm_nar_ros "$name" --ros-args --params-file "$params" "$@" > "$log_dir/$name.log" 2>&1 &
+  pids+=("$!")
+  echo "$! $name" >> "$log_dir/pids"
+}
+
+start kinematic_sim "${sim_args[@]}"
+start mocap "${other_args[@]}"
+start grid_state "${other_args[@]}"
+start dispatcher "${other_args[@]}"
+start "$planner" "${other_args[@]}"
+echo "bring-up: $(basename "$params"), planner $planner, domain $ROS_DOMAIN_ID${speedup:+, speedup $speedup}; logs in $log_dir" >&2
+
+set +e
+ros2 run llm_nar_ros episode_monitor --ros-args --params-file "$params" "${other_args[@]}" \
+  -p "timeout_s:=$timeout_s.0" -p "picture:=$log_dir/tracks.png" > "$log_dir/episode_monitor.log" 2>&1
+status=$?
+set -e
+for name in kinematic_sim mocap grid_state dispatcher "$planner"; do
+  grep -h "Traceback\|error:" "$log_dir/$name.log" >/dev/null 2>&1 && echo "warning: $name logged errors (see $log_dir/$name.log)" >&2
+done
+result="$(tail -n 1 "$log_dir/episode_monitor.log")"
+if [ $status -ne 0 ]; then
+  echo "bring-up: no finished episode (monitor exit $status); see $log_dir" >&2
+fi
+grep -v '^{' "$log_dir/episode_monitor.log" | grep "event " | sed 's/^\[[^]]*\] \[[^]]*\] \[[^]]*\]: //' >&2 || true
+echo "$result"
+exit $status

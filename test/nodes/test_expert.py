@@ -1,0 +1,56 @@
+"""expert node over real DDS, fed states by hand."""
+
+import json
+from pathlib import Path
+
+from std_msgs.msg import String
+
+from llm_nar_ros.core.messages import validate
+from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
+
+ROOT = Path(__file__).resolve().parents[2]
+ROOM = ROOT / "params" / "room-5x4_agents-4.yaml"
+
+
+def state(step, positions, episode="ep-1", done=False):
+    payload = {"episode": episode, "step": step, "stamp": 0.0, "robots": ["limo1", "limo2", "limo3", "limo4"],
+               "positions": [list(p) for p in positions], "goals": [[4, 3], [0, 3], [4, 0], [0, 0]],
+               "t_max": 15, "done": done}
+    return String(data=json.dumps(validate("state", payload)))
+
+
+def test_expert_answers_each_state_with_that_steps_joint_action(launch, probe):
+    node = launch("expert", params=ROOM)
+    actions = probe.collect(String, "mapf/joint_action", RELIABLE_QOS)
+    pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
+    probe.wait_for_subscriber(pub)
+    probe.wait_for_publisher("mapf/joint_action")
+    # Garbage first: dropped, the node keeps running.
+    pub.publish(String(data="{not json"))
+    pub.publish(String(data=json.dumps({"episode": "ep-1", "step": 0})))
+    starts = [(0, 0), (4, 0), (0, 3), (4, 3)]
+    pub.publish(state(0, starts))
+    probe.spin_until(lambda: actions, 30, "the joint action of step 0")
+    first = json.loads(actions[0].data)
+    validate("joint_action", first)
+    assert first["episode"] == "ep-1" and first["step"] == 0 and first["planner"] == "expert"
+    assert len(first["actions"]) == 4 and any(first["actions"])
+    assert node.proc.poll() is None
+    probe.spin_until(lambda: "dropped mapf/state" in node.output(), 10, "the warning about the garbage state")
+
+
+def test_expert_rejects_an_undeclared_parameter(launch, probe, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(ROOM.read_text().replace("time_limit_s: 5.0", "time_limit_s: 5.0, time_limt: 3.0"))
+    node = launch("expert", params=bad)
+    assert node.proc.wait(timeout=30) == 2
+    assert "parameter 'time_limt' in section 'expert' is not a parameter of node 'expert'" in node.output()
+    assert str(bad) in node.output()
+
+
+def test_expert_rejects_a_bad_value(launch, probe, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(ROOM.read_text().replace("time_limit_s: 5.0", "time_limit_s: -5.0"))
+    node = launch("expert", params=bad)
+    assert node.proc.wait(timeout=30) == 2
+    assert "parameter 'time_limit_s'" in node.output() and str(bad) in node.output()
