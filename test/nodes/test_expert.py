@@ -25,8 +25,13 @@ def test_expert_answers_each_state_with_that_steps_joint_action(launch, probe):
     pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
     probe.wait_for_subscriber(pub)
     probe.wait_for_publisher("mapf/joint_action")
-    # Garbage first: dropped, the node keeps running.
-    pub.publish(String(data="{not json"))
+    # Garbage first: dropped with a warning, the node keeps running. (Publish until the warning shows:
+    # the writer may match before the reader does, and a message sent in between is not delivered.)
+    def garbage_seen():
+        pub.publish(String(data="{not json"))
+        return "dropped mapf/state" in node.output()
+
+    probe.spin_until(garbage_seen, 15, "the warning about a garbage state")
     pub.publish(String(data=json.dumps({"episode": "ep-1", "step": 0})))
     starts = [(0, 0), (4, 0), (0, 3), (4, 3)]
     pub.publish(state(0, starts))
@@ -36,7 +41,6 @@ def test_expert_answers_each_state_with_that_steps_joint_action(launch, probe):
     assert first["episode"] == "ep-1" and first["step"] == 0 and first["planner"] == "expert"
     assert len(first["actions"]) == 4 and any(first["actions"])
     assert node.proc.poll() is None
-    probe.spin_until(lambda: "dropped mapf/state" in node.output(), 10, "the warning about the garbage state")
 
 
 def test_expert_rejects_an_undeclared_parameter(launch, probe, tmp_path):

@@ -1,0 +1,58 @@
+"""CellDrive: hand-computed commands (P gain, speed clip, accel clip, body rotation, yaw hold, arrival)."""
+
+import math
+
+import pytest
+
+from llm_nar_ros.core.cell_drive import CellDrive, wrap, yaw_from_quaternion
+
+
+def free_accel(**kw):
+    return CellDrive(max_speed=kw.pop("max_speed", 0.3), max_accel=1000.0, arrival_tol=0.02, k_p=2.0, **kw)
+
+
+def test_proportional_below_the_speed_limit():
+    # error 0.05 m east, k_p 2 -> 0.1 m/s east; yaw 0 so the body frame is the world frame
+    assert free_accel().command(0.0, 0.0, 0.0, 0.05, 0.0, 0.02) == pytest.approx((0.1, 0.0, 0.0))
+
+
+def test_speed_limit_keeps_the_direction():
+    # error (1, 1): k_p gives (2, 2), clipped to 0.3 m/s along the diagonal: 0.3 / sqrt(2) each
+    vx, vy, wz = free_accel().command(0.0, 0.0, 0.0, 1.0, 1.0, 0.02)
+    assert (vx, vy, wz) == pytest.approx((0.3 / math.sqrt(2), 0.3 / math.sqrt(2), 0.0))
+
+
+def test_acceleration_limit_ramps_the_command():
+    d = CellDrive(max_speed=0.3, max_accel=0.8, arrival_tol=0.02, k_p=2.0)
+    # 0.8 m/s^2 x 0.02 s = 0.016 m/s per period, up to 0.3
+    assert d.command(0.0, 0.0, 0.0, 1.0, 0.0, 0.02) == pytest.approx((0.016, 0.0, 0.0))
+    assert d.command(0.0, 0.0, 0.0, 1.0, 0.0, 0.02) == pytest.approx((0.032, 0.0, 0.0))
+    for _ in range(30):
+        vx, _, _ = d.command(0.0, 0.0, 0.0, 1.0, 0.0, 0.02)
+    assert vx == pytest.approx(0.3)
+    # deceleration is limited too: target now 0.05 m behind (desired -0.1), one period changes 0.016
+    assert d.command(0.0, 0.0, 0.0, -0.05, 0.0, 0.02)[0] == pytest.approx(0.284)
+
+
+def test_world_to_body_rotation_and_yaw_hold():
+    # yaw +90 deg: world +x is body -y; yaw hold -2 * pi/2 = -pi, clipped to -1 rad/s
+    vx, vy, wz = free_accel().command(0.0, 0.0, math.pi / 2, 0.05, 0.0, 0.02)
+    assert (vx, vy, wz) == pytest.approx((0.0, -0.1, -1.0), abs=1e-12)
+    # small yaw error 0.1 rad -> -0.2 rad/s; body x = cos(0.1) * 0.1, body y = -sin(0.1) * 0.1
+    vx, vy, wz = free_accel().command(0.0, 0.0, 0.1, 0.05, 0.0, 0.02)
+    assert (vx, vy, wz) == pytest.approx((math.cos(0.1) * 0.1, -math.sin(0.1) * 0.1, -0.2))
+
+
+def test_arrival_gives_zero_and_forgets_the_ramp():
+    d = CellDrive(max_speed=0.3, max_accel=0.8, arrival_tol=0.02, k_p=2.0)
+    d.command(0.0, 0.0, 0.0, 1.0, 0.0, 0.02)
+    assert d.command(0.99, 0.0, 0.3, 1.0, 0.0, 0.02) == (0.0, 0.0, 0.0)   # 0.01 m <= 0.02 m
+    assert (d.vx, d.vy) == (0.0, 0.0)
+    assert d.command(0.0, 0.0, 0.0, 1.0, 0.0, 0.02) == pytest.approx((0.016, 0.0, 0.0))
+
+
+def test_quaternion_yaw():
+    assert yaw_from_quaternion(math.sin(math.pi / 4), math.cos(math.pi / 4)) == pytest.approx(math.pi / 2)
+    assert yaw_from_quaternion(0.0, 1.0) == 0.0
+    assert yaw_from_quaternion(0.0, -1.0) == pytest.approx(0.0, abs=1e-12)  # q and -q are one rotation
+    assert wrap(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
