@@ -89,3 +89,28 @@ def test_requirements_are_pinned_and_ros_comes_from_jazzy_wheels():
     names = [r.split("==")[0] for r in reqs]
     assert "torch" in names and "torch==2.13.0" in reqs
     assert not [n for n in names if n.startswith("ros-") and not n.startswith("ros-jazzy-")]
+
+
+NODES = ("kinematic_sim", "mocap", "grid_state", "dispatcher", "expert", "episode_monitor")
+
+
+def test_every_entry_point_is_installed_where_ros2_run_looks():
+    setup = (ROOT / "setup.py").read_text()
+    names = re.findall(r'"([a-z_-]+) = llm_nar_ros\.', setup)
+    assert set(NODES) | {"llm-nar"} <= set(names)
+    env = _env()
+    for name in names:
+        # The same lookup as `ros2 run`: the package's marker on AMENT_PREFIX_PATH, then <prefix>/lib/<pkg>.
+        prefixes = [Path(p) for p in env["AMENT_PREFIX_PATH"].split(":") if p]
+        prefix = next(p for p in prefixes if (p / "share/ament_index/resource_index/packages/llm_nar_ros").is_file())
+        exe = prefix / "lib" / "llm_nar_ros" / name
+        assert exe.is_file() and os.access(exe, os.X_OK), name
+        assert exe.read_text().startswith("#!"), name
+
+
+def test_every_node_without_params_stops_with_an_error_naming_a_parameter():
+    # A node started without a params file stops at start-up with a ConfigError naming a parameter.
+    for name in NODES:
+        proc = _ros2_run("llm_nar_ros", name, "--ros-args", "-p", "map_rows:=['..']")
+        assert proc.returncode == 2, (name, proc.stdout, proc.stderr)
+        assert "error:" in proc.stderr and "parameter '" in proc.stderr, (name, proc.stderr)
