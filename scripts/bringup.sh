@@ -58,30 +58,36 @@ cleanup() {
 trap cleanup EXIT
 trap 'exit 130' INT TERM
 
-sim_args=()
-other_args=()
+sim_time=false
 if [ -n "$speedup" ]; then
-  sim_args=(-p "speedup:=$speedup" -p "use_sim_time:=false")
-  if awk "BEGIN{exit !($speedup != 1.0)}"; then other_args=(-p "use_sim_time:=true"); fi
+  case "$speedup" in *.*) ;; *) speedup="$speedup.0" ;; esac  # a ROS double parameter needs a decimal point
+  awk "BEGIN{exit !($speedup != 1.0)}" && sim_time=true
 fi
 
-start() {  # start NAME EXTRA_ARGS...: one process, its own log file
+start() {  # start NAME [ARGS...]: one process, its own log file
   local name="$1"; shift
-  ros2 run llm_nar_ros "$name" --ros-args --params-file "$params" "$@" > "$log_dir/$name.log" 2>&1 &
+  # Node-targeted overrides (name:param:=value): a global -p loses to the file's node sections.
+  local extra=()
+  if [ "$name" = kinematic_sim ]; then
+    [ -n "$speedup" ] && extra=(-p "kinematic_sim:speedup:=$speedup" -p "kinematic_sim:use_sim_time:=false")
+  else
+    extra=(-p "$name:use_sim_time:=$sim_time")
+  fi
+  ros2 run llm_nar_ros "$name" --ros-args --params-file "$params" "${extra[@]}" "$@" > "$log_dir/$name.log" 2>&1 &
   pids+=("$!")
   echo "$! $name" >> "$log_dir/pids"
 }
 
-start kinematic_sim "${sim_args[@]}"
-start mocap "${other_args[@]}"
-start grid_state "${other_args[@]}"
-start dispatcher "${other_args[@]}"
-start "$planner" "${other_args[@]}"
+start kinematic_sim
+start mocap
+start grid_state
+start dispatcher
+start "$planner"
 echo "bring-up: $(basename "$params"), planner $planner, domain $ROS_DOMAIN_ID${speedup:+, speedup $speedup}; logs in $log_dir" >&2
 
 set +e
-ros2 run llm_nar_ros episode_monitor --ros-args --params-file "$params" "${other_args[@]}" \
-  -p "timeout_s:=$timeout_s.0" -p "picture:=$log_dir/tracks.png" > "$log_dir/episode_monitor.log" 2>&1
+ros2 run llm_nar_ros episode_monitor --ros-args --params-file "$params" -p "episode_monitor:use_sim_time:=$sim_time" \
+  -p "timeout_s:=${timeout_s%.*}.0" -p "picture:=$log_dir/tracks.png" > "$log_dir/episode_monitor.log" 2>&1
 status=$?
 set -e
 for name in kinematic_sim mocap grid_state dispatcher "$planner"; do

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
@@ -69,7 +70,7 @@ class EpisodeMonitor(Node):
             from ..eval.plots import plot_tracks
 
             plot_tracks(self.config, self.tracks, self.picture,
-                        title=f"mocap tracks, {len(self.config.robots)} robots ({self.config.source})")
+                        title=f"mocap tracks, {len(self.config.robots)} robots ({Path(self.config.source).name})")
             out["picture"] = self.picture
         return out
 
