@@ -3,8 +3,9 @@
 State k is the fleet after k joint actions. State 0 is declared once every robot is seen settled on its
 start cell; the joint action of step k (applied to state k) is expected to lead to state k+1, declared
 when every robot has settled again (on its expected cell, or anywhere after it moved). Arrival steps and
-metrics follow core/env.py exactly (``episode_metrics``). Executed collisions (robots closer than
-``collision_dist``, two robots in one cell, a swap between states, a robot on an obstacle) are counted.
+metrics follow core/env.py exactly (``episode_metrics``). Executed collisions are counted: robots closer
+than ``collision_dist`` (once per contact), two robots settled in one cell or swapped between two states,
+a robot on an obstacle.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ class RobotTrack:
     y: float = math.nan
     t: float = math.nan
     speed: Optional[float] = None          # None until two samples far enough apart (or a given velocity)
-    ref: Optional[tuple[float, float, float]] = None  # (x, y, t) the speed is measured against
+    window: list = field(default_factory=list)  # (t, x, y) samples of the last speed_window seconds
     still_since: Optional[float] = None    # start of the current run of "near a centre and slow"
     cell: Optional[Cell] = None
     dist: float = math.inf                 # to the centre of ``cell``, metres
@@ -47,7 +48,9 @@ class StepClock:
     settle_time: float = 0.2
     collision_dist: float = 0.2
     step_timeout_s: float = 20.0
-    speed_window: float = 0.1  # speed = displacement over at least this long: mocap noise averages out
+    # speed = least-squares slope over the samples of the last speed_window s (at least half of it
+    # spanned): mocap noise of a few mm would make a two-sample difference exceed settle_speed.
+    speed_window: float = 0.2
     stop_on_collision: bool = False
     source: str = "grid_state"
 
@@ -78,11 +81,8 @@ class StepClock:
             return  # out-of-order sample: keep the newer one
         if velocity is not None:
             tr.speed = math.hypot(*velocity)
-        elif tr.ref is None:
-            tr.ref = (x, y, t)
-        elif t - tr.ref[2] >= self.speed_window:
-            tr.speed = math.hypot(x - tr.ref[0], y - tr.ref[1]) / (t - tr.ref[2])
-            tr.ref = (x, y, t)
+        else:
+            tr.speed = self._fit_speed(tr, x, y, t)
         tr.x, tr.y, tr.t = x, y, t
         grid = self.config.grid
         tr.cell = grid.cell_at((x, y))
@@ -93,12 +93,29 @@ class StepClock:
             tr.still_since = None
         elif tr.still_since is None:
             tr.still_since = t
-        if self.phase == MOVING and (not still or tr.cell != self.positions[index]):
+        # Leaving the cell's settle radius (not a noisy speed blip) is what counts as having moved.
+        if self.phase == MOVING and (tr.cell != self.positions[index] or tr.dist > self.settle_dist):
             self.moved[index] = True
+
+    def _fit_speed(self, tr: RobotTrack, x: float, y: float, t: float) -> Optional[float]:
+        w = tr.window
+        w.append((t, x, y))
+        while w and t - w[0][0] > self.speed_window + 1e-9:
+            w.pop(0)
+        if len(w) < 2 or t - w[0][0] < self.speed_window / 2 - 1e-9:
+            return tr.speed if len(w) >= 2 and tr.speed is not None else None
+        n = len(w)
+        tm = sum(s[0] for s in w) / n
+        xm = sum(s[1] for s in w) / n
+        ym = sum(s[2] for s in w) / n
+        stt = sum((s[0] - tm) ** 2 for s in w)
+        vx = sum((s[0] - tm) * (s[1] - xm) for s in w) / stt
+        vy = sum((s[0] - tm) * (s[2] - ym) for s in w) / stt
+        return math.hypot(vx, vy)
 
     def settled_robot(self, index: int, now: float) -> bool:
         tr = self.tracks[index]
-        return (tr.still_since is not None and now - tr.still_since >= self.settle_time
+        return (tr.still_since is not None and now - tr.still_since >= self.settle_time - 1e-9
                 and self.config.grid.in_bounds(tr.cell))
 
     def settled(self, now: float) -> bool:
@@ -186,12 +203,13 @@ class StepClock:
             elif not grid.is_free(tr.cell):
                 found[("obstacle", i)] = ("collision", f"{names[i]} is on the obstacle cell {list(tr.cell)}")
             for j in range(i + 1, n):
+                # Distance, not cells, while moving: a robot following another into the cell it leaves is
+                # legal MAPF and briefly puts both centres in one cell a whole cell apart.
                 o = self.tracks[j]
                 d = math.hypot(tr.x - o.x, tr.y - o.y)
-                if tr.cell == o.cell:
-                    found[("pair", i, j)] = ("collision", f"{names[i]} and {names[j]} are in one cell {list(tr.cell)}")
-                elif d < self.collision_dist:
-                    found[("pair", i, j)] = ("collision", f"{names[i]} and {names[j]} are {d:.3f} m apart")
+                if d < self.collision_dist:
+                    where = f" in one cell {list(tr.cell)}" if tr.cell == o.cell else ""
+                    found[("pair", i, j)] = ("collision", f"{names[i]} and {names[j]} are {d:.3f} m apart{where}")
         events = []
         for key, (name, detail) in found.items():
             if key not in self._active:  # a contact counts once, when it begins
@@ -207,6 +225,10 @@ class StepClock:
         prev, names = self.positions, self.config.robots
         for i in range(len(cells)):
             for j in range(i + 1, len(cells)):
+                if cells[i] == cells[j] and ("pair", i, j) not in self._active:  # not already counted by distance
+                    self.executed_collisions += 1
+                    events.append(self.event("collision", now, f"{names[i]} and {names[j]} settled in one cell "
+                                             f"{list(cells[i])}"))
                 if cells[i] != prev[i] and cells[i] == prev[j] and cells[j] == prev[i]:
                     self.executed_collisions += 1
                     events.append(self.event("collision", now, f"{names[i]} and {names[j]} swapped cells"))

@@ -13,6 +13,7 @@ from typing import Any, Callable, Optional
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
@@ -23,6 +24,8 @@ from ..core.fleet_config import FLEET_PARAMETERS, FleetConfig
 
 SENSOR_QOS = qos_profile_sensor_data  # poses: best effort, keep last 5
 RELIABLE_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+# Latched (transient local, depth 1) for mapf/state and mapf/joint_action: a late-joining subscriber still
+# gets the current step, and the episode/step check in every receiver drops a replayed old one.
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -142,9 +145,15 @@ def run(make_node: Callable[[], Node], args: Optional[list[str]] = None) -> int:
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # A signal can invalidate the context while a callback is running; only then is this benign.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.try_shutdown()
+            try:
+                node.destroy_node()
+            except RCLError:
+                pass  # the context went away with the signal: nothing left to release
+        rclpy.try_shutdown()
     return code

@@ -50,7 +50,7 @@ class DispatcherNode(Node):
             self.create_subscription(PoseStamped, f"mocap/{robot}/pose",
                                      lambda msg, i=i: self.on_pose(i, msg), SENSOR_QOS)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
-        self.create_subscription(String, "mapf/joint_action", self.on_joint_action, RELIABLE_QOS)
+        self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
         self.create_timer(self.dt, self.on_timer)
         self.get_logger().info(f"dispatcher ready: {n} robots, {drive}")
 

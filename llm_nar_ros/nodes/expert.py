@@ -21,7 +21,7 @@ class ExpertNode(Node):
         self.episode = None
         self.last_step = None
         self.throttled = Throttled(self)
-        self.pub_action = self.create_publisher(String, "mapf/joint_action", RELIABLE_QOS)
+        self.pub_action = self.create_publisher(String, "mapf/joint_action", LATCHED_QOS)
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         self.get_logger().info(f"expert ready: {len(self.config.robots)} robots, CBS budget {time_limit} s")

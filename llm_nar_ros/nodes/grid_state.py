@@ -33,6 +33,11 @@ class GridStateNode(Node):
                                    "action ends the episode (robot_timeout), seconds", low=0.1, high=3600.0),
         )
         rate = declare(self, "check_rate_hz", 50.0, "how often the step clock is checked, Hz", low=0.1, high=1000.0)
+        # joint_action is reliable but volatile: a dispatcher that has not yet discovered the planner would
+        # miss the action of step 0. DDS discovery takes up to a few wall-clock seconds, so wait that long.
+        delay = declare(self, "start_delay_s", 3.0, "no state 0 before this many wall-clock seconds after "
+                        "start-up (lets the planner and dispatcher discover each other)", low=0.0, high=600.0)
+        self.ready_at = time.monotonic() + delay
         episode = declare(self, "episode", "", "episode id; empty: grid_state-<wall-clock seconds>")
         self.clock_core = StepClock(self.config, episode or f"grid_state-{int(time.time())}", **p)
         self.throttled = Throttled(self)
@@ -41,7 +46,7 @@ class GridStateNode(Node):
         for i, robot in enumerate(self.config.robots):
             self.create_subscription(PoseStamped, f"mocap/{robot}/pose",
                                      lambda msg, i=i: self.on_pose(i, msg), SENSOR_QOS)
-        self.create_subscription(String, "mapf/joint_action", self.on_joint_action, RELIABLE_QOS)
+        self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
         self.create_timer(1.0 / rate, self.on_timer)
         self.get_logger().info(f"grid_state ready: episode {self.clock_core.episode}, "
                                f"{len(self.config.robots)} robots, t_max {self.config.t_max}")
@@ -68,6 +73,10 @@ class GridStateNode(Node):
         self.publish(states, events)
 
     def on_timer(self) -> None:
+        if self.ready_at is not None:
+            if time.monotonic() < self.ready_at:
+                return
+            self.ready_at = None
         self.publish(*self.clock_core.tick(self.now()))
 
     def publish(self, states: list, events: list) -> None:
