@@ -45,7 +45,8 @@ export ROS_LOG_DIR="$log_dir/ros"
 pids=()
 cleanup() {
   trap - INT TERM EXIT
-  for pid in "${pids[@]}"; do kill -INT "$pid" 2>/dev/null || true; done
+  # SIGTERM, not SIGINT: background jobs of a non-interactive shell start with SIGINT ignored.
+  for pid in "${pids[@]}"; do kill -TERM "$pid" 2>/dev/null || true; done
   for _ in $(seq 50); do
     alive=0
     for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
@@ -85,9 +86,13 @@ start dispatcher
 start "$planner"
 echo "bring-up: $(basename "$params"), planner $planner, domain $ROS_DOMAIN_ID${speedup:+, speedup $speedup}; logs in $log_dir" >&2
 
-set +e
 ros2 run llm_nar_ros episode_monitor --ros-args --params-file "$params" -p "episode_monitor:use_sim_time:=$sim_time" \
-  -p "timeout_s:=${timeout_s%.*}.0" -p "picture:=$log_dir/tracks.png" > "$log_dir/episode_monitor.log" 2>&1
+  -p "timeout_s:=${timeout_s%.*}.0" -p "picture:=$log_dir/tracks.png" > "$log_dir/episode_monitor.log" 2>&1 &
+monitor=$!
+pids+=("$monitor")
+echo "$monitor episode_monitor" >> "$log_dir/pids"
+set +e
+wait "$monitor"
 status=$?
 set -e
 for name in kinematic_sim mocap grid_state dispatcher "$planner"; do

@@ -10,7 +10,7 @@ for d in "${dirs[@]}"; do
   [ -f "$f" ] || continue
   while read -r pid name; do
     if kill -0 "$pid" 2>/dev/null; then
-      kill -INT "$pid" 2>/dev/null && echo "stopped $name ($pid)"
+      kill -TERM "$pid" 2>/dev/null && echo "stopped $name ($pid)"
     fi
   done < "$f"
   sleep 1

@@ -2,7 +2,9 @@
 
 import json
 import os
+import signal
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -36,3 +38,57 @@ def test_expert_graph_finishes_the_episode_without_collisions(params, domain, tm
     assert not (logs / "pids").exists()
     for name in ("kinematic_sim", "mocap", "grid_state", "dispatcher", "expert", "episode_monitor"):
         assert (logs / f"{name}.log").is_file(), name
+
+
+def _pids(log_dir: Path) -> list[int]:
+    f = log_dir / "pids"
+    return [int(line.split()[0]) for line in f.read_text().splitlines()] if f.exists() else []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie is gone for our purposes.
+    stat = Path(f"/proc/{pid}/stat")
+    return stat.exists() and stat.read_text().split()[2] != "Z"
+
+
+def _wait(predicate, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.1)
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_exactly_the_started_processes(tmp_path):
+    logs = tmp_path / "logs"
+    proc = subprocess.Popen([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / "room-5x4_agents-4.yaml"),
+                             "--domain", "93", "--log-dir", str(logs)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    _wait(lambda: len(_pids(logs)) == 6, 30, "five nodes and the episode monitor")
+    pids = _pids(logs)
+    assert all(_alive(p) for p in pids)
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=30)
+    _wait(lambda: not any(_alive(p) for p in pids), 15, "every started node to stop")
+    assert not (logs / "pids").exists()
+
+
+@pytest.mark.slow
+def test_teardown_stops_a_bringup_left_running(tmp_path):
+    logs = tmp_path / "logs"
+    proc = subprocess.Popen([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / "room-5x4_agents-4.yaml"),
+                             "--domain", "94", "--log-dir", str(logs)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    _wait(lambda: len(_pids(logs)) == 6, 30, "five nodes and the episode monitor")
+    pids = _pids(logs)
+    os.kill(proc.pid, signal.SIGKILL)  # the script dies without its trap: the nodes are left running
+    proc.wait()
+    assert all(_alive(p) for p in pids)
+    out = subprocess.run([str(ROOT / "scripts/teardown.sh"), str(logs)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    _wait(lambda: not any(_alive(p) for p in pids), 15, "teardown to stop every node")
+    assert out.stdout.count("stopped ") == 6
