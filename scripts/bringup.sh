@@ -82,6 +82,12 @@ start() {  # start NAME [ARGS...]: one process, its own log file
   echo "$! $name" >> "$log_dir/pids"
 }
 
+# The monitor first, so that it hears every event of the episode.
+ros2 run llm_nar_ros episode_monitor --ros-args --params-file "$params" -p "episode_monitor:use_sim_time:=$sim_time" \
+  -p "timeout_s:=${timeout_s%.*}.0" -p "picture:=$log_dir/tracks.png" > "$log_dir/episode_monitor.log" 2>&1 &
+monitor=$!
+pids+=("$monitor")
+echo "$monitor episode_monitor" >> "$log_dir/pids"
 start kinematic_sim
 start mocap
 start grid_state
@@ -89,11 +95,6 @@ start dispatcher
 start "$planner"
 echo "bring-up: $(basename "$params"), planner $planner, domain $ROS_DOMAIN_ID${speedup:+, speedup $speedup}; logs in $log_dir" >&2
 
-ros2 run llm_nar_ros episode_monitor --ros-args --params-file "$params" -p "episode_monitor:use_sim_time:=$sim_time" \
-  -p "timeout_s:=${timeout_s%.*}.0" -p "picture:=$log_dir/tracks.png" > "$log_dir/episode_monitor.log" 2>&1 &
-monitor=$!
-pids+=("$monitor")
-echo "$monitor episode_monitor" >> "$log_dir/pids"
 set +e
 wait "$monitor"
 status=$?

@@ -27,14 +27,16 @@ def bringup(params: str, domain: int, tmp_path: Path, speedup: float = 4.0) -> t
 @pytest.mark.parametrize("params,domain", [("room-5x4_agents-4.yaml", 91), ("empty-8-8_agents-4.yaml", 92)])
 def test_expert_graph_finishes_the_episode_without_collisions(params, domain, tmp_path):
     result, proc = bringup(params, domain, tmp_path)
-    assert proc.returncode == 0, proc.stderr
-    assert result["finished"] is True
-    assert result["success_rate"] == 1.0 and result["csr"] is True
+    logs = tmp_path / "logs"
+    diagnosis = proc.stderr + "".join(f"\n--- {f.name} ---\n" + "\n".join(f.read_text().splitlines()[-15:])
+                                      for f in sorted(logs.glob("*.log")))
+    assert proc.returncode == 0, diagnosis
+    assert result["finished"] is True and result["success_rate"] == 1.0, diagnosis
+    assert result["csr"] is True
     assert result["executed_collisions"] == 0
     assert result["steps"] >= 1 and 0 < result["average_step"] <= 1
     assert Path(result["picture"]).is_file()
     # bring-up stopped exactly what it started: no pids file left, every node log present.
-    logs = tmp_path / "logs"
     assert not (logs / "pids").exists()
     for name in ("kinematic_sim", "mocap", "grid_state", "dispatcher", "expert", "episode_monitor"):
         assert (logs / f"{name}.log").is_file(), name

@@ -114,3 +114,9 @@ def test_every_node_without_params_stops_with_an_error_naming_a_parameter():
         proc = _ros2_run("llm_nar_ros", name, "--ros-args", "-p", "map_rows:=['..']")
         assert proc.returncode == 2, (name, proc.stdout, proc.stderr)
         assert "error:" in proc.stderr and "parameter '" in proc.stderr, (name, proc.stderr)
+
+
+def test_no_unused_imports_or_undefined_names():
+    proc = subprocess.run([sys.executable, "-m", "pyflakes", "llm_nar_ros", "bench", "test"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.stdout == "" and proc.returncode == 0, proc.stdout

@@ -167,7 +167,6 @@ class CBS:
         grid: GridMap = instance.grid
         self.grid = grid
         self.N = grid.width * grid.height
-        W = grid.width
         # Successors of every cell in action order: stay, up, down, left, right.
         self.succ: list[tuple[int, ...]] = [((idx,) + nbrs) if nbrs or grid.blocked.flat[idx] == 0 else ()
                                             for idx, nbrs in enumerate(grid.adjacency())]

@@ -20,6 +20,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from std_msgs.msg import String
 
 from ..core.errors import ConfigError
+from ..core.messages import MessageError, parse
 from ..core.fleet_config import FLEET_PARAMETERS, FleetConfig
 
 SENSOR_QOS = qos_profile_sensor_data  # poses: best effort, keep last 5
@@ -124,6 +125,18 @@ def check_undeclared(node: Node, argv: Optional[list[str]] = None) -> None:
                 if not node.has_parameter(key):
                     raise ConfigError(f"{path}: parameter '{key}' in section '{section}' is not a parameter of "
                                       f"node '{node.get_name()}' (a typo?)")
+
+
+TOPICS = {"state": "mapf/state", "joint_action": "mapf/joint_action", "events": "mapf/events"}
+
+
+def parse_or_drop(throttled: Throttled, kind: str, msg: String) -> Optional[dict]:
+    """The validated payload of a JSON message, or None after a throttled warning naming the field."""
+    try:
+        return parse(kind, msg.data)
+    except MessageError as exc:
+        throttled.warn(f"dropped {TOPICS[kind]}: {exc}")
+        return None
 
 
 def run(make_node: Callable[[], Node], args: Optional[list[str]] = None) -> int:

@@ -15,9 +15,8 @@ from std_msgs.msg import String
 
 from ..core.cell_drive import CellDrive, yaw_from_quaternion
 from ..core.env import resolve_joint_action
-from ..core.messages import MessageError, parse
-from .common import (LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, run,
-                     to_json_msg)
+from .common import (LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, parse_or_drop,
+                     run, to_json_msg)
 
 
 class DispatcherNode(Node):
@@ -69,10 +68,8 @@ class DispatcherNode(Node):
         self.poses[index] = (p.x, p.y, yaw_from_quaternion(q.z, q.w), self.now())
 
     def on_state(self, msg: String) -> None:
-        try:
-            state = parse("state", msg.data)
-        except MessageError as exc:
-            self.throttled.warn(f"dropped mapf/state: {exc}")
+        state = parse_or_drop(self.throttled, "state", msg)
+        if state is None:
             return
         if state["robots"] != list(self.config.robots) or len(state["positions"]) != len(self.config.robots):
             self.throttled.warn(f"dropped mapf/state: robots {state['robots']} are not {list(self.config.robots)}")
@@ -83,10 +80,8 @@ class DispatcherNode(Node):
             self.plan = None
 
     def on_joint_action(self, msg: String) -> None:
-        try:
-            action = parse("joint_action", msg.data)
-        except MessageError as exc:
-            self.throttled.warn(f"dropped mapf/joint_action: {exc}")
+        action = parse_or_drop(self.throttled, "joint_action", msg)
+        if action is None:
             return
         st = self.state
         if st is None or (action["episode"], action["step"]) != (st["episode"], st["step"]):

@@ -16,8 +16,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from ..core.messages import MessageError, parse
-from .common import RELIABLE_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, run
+from .common import RELIABLE_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, parse_or_drop, run
 
 
 class EpisodeMonitor(Node):
@@ -42,10 +41,8 @@ class EpisodeMonitor(Node):
         self.create_timer(0.1, self.check_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def on_event(self, msg: String) -> None:
-        try:
-            event = parse("events", msg.data)
-        except MessageError as exc:
-            self.throttled.warn(f"dropped mapf/events: {exc}")
+        event = parse_or_drop(self.throttled, "events", msg)
+        if event is None:
             return
         if event["event"] == "replan":
             self.replans += 1

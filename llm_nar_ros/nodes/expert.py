@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+from rclpy.node import Node
 from std_msgs.msg import String
 
 from ..core.cbs import CBSOptions
-from ..core.messages import MessageError, parse
 from ..planners.expert import ExpertPlanner
-from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, run, to_json_msg)
-from rclpy.node import Node
+from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, parse_or_drop, run,
+                     to_json_msg)
 
 
 class ExpertNode(Node):
@@ -27,10 +27,8 @@ class ExpertNode(Node):
         self.get_logger().info(f"expert ready: {len(self.config.robots)} robots, CBS budget {time_limit} s")
 
     def on_state(self, msg: String) -> None:
-        try:
-            state = parse("state", msg.data)
-        except MessageError as exc:
-            self.throttled.warn(f"dropped mapf/state: {exc}")
+        state = parse_or_drop(self.throttled, "state", msg)
+        if state is None:
             return
         if len(state["positions"]) != len(self.config.robots):
             self.throttled.warn(f"dropped mapf/state: {len(state['positions'])} positions for "

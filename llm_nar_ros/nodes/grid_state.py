@@ -12,10 +12,9 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from ..core.messages import MessageError, parse
 from ..core.step_clock import StepClock
-from .common import (LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, run,
-                     to_json_msg)
+from .common import (LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, parse_or_drop,
+                     run, to_json_msg)
 
 
 class GridStateNode(Node):
@@ -62,10 +61,8 @@ class GridStateNode(Node):
         self.clock_core.update_pose(index, x, y, self.now())
 
     def on_joint_action(self, msg: String) -> None:
-        try:
-            payload = parse("joint_action", msg.data)
-        except MessageError as exc:
-            self.throttled.warn(f"dropped mapf/joint_action: {exc}")
+        payload = parse_or_drop(self.throttled, "joint_action", msg)
+        if payload is None:
             return
         states, events, why = self.clock_core.on_joint_action(payload, self.now())
         if why:

@@ -7,7 +7,7 @@ import pytest
 from llm_nar_ros.core.env import MAPFEnv
 from llm_nar_ros.core.fleet_config import FleetConfig
 from llm_nar_ros.core.messages import validate
-from llm_nar_ros.core.step_clock import DONE, MOVING, WAITING_ACTION, StepClock
+from llm_nar_ros.core.step_clock import MOVING, WAITING_ACTION, StepClock
 
 
 def config(starts=(0, 0, 4, 3), goals=(4, 3, 0, 0), t_max=0, rows=(".....", ".....", ".....", ".....")):

@@ -45,7 +45,7 @@ def node_env(domain: int) -> dict:
 def ros_env(monkeypatch):
     if not (PREFIX / "share/ament_index/resource_index/packages/llm_nar_ros").is_file():
         pytest.fail("install/ is missing: run `make build` first")
-    domain = next(_domains) % 101 + 1
+    domain = next(_domains) % 60 + 1  # 61..101 are left to the whole-graph tests
     env = node_env(domain)
     for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR"):
         monkeypatch.setenv(key, env[key])

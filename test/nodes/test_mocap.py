@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import time
 
-import pytest
-
 FLEET = """/**:
   ros__parameters:
     map_rows: [".....", ".....", ".....", "....."]
