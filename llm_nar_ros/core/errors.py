@@ -24,3 +24,7 @@ class ConfigError(LlmNarError, ValueError):
 
 class PlanError(LlmNarError, RuntimeError):
     """A planner was asked for something it cannot do (for example, a plan that was never found)."""
+
+
+class BagError(LlmNarError, RuntimeError):
+    """A missing, corrupt or unreadable rosbag2 directory, or an unknown topic or type in it."""
