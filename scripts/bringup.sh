@@ -2,7 +2,9 @@
 # Launch-free bring-up of the fleet graph: every node in its own process, one log file each.
 #
 #   scripts/bringup.sh PARAMS [--planner expert] [--domain N] [--speedup X] [--timeout S] [--log-dir DIR]
+#                             [--record BAG]
 #
+# --record BAG also runs bag_record for the whole episode (every project topic, the fleet embedded).
 # Waits for the episode's finish event, prints the metrics (the last line of output is one JSON object with
 # success_rate, average_step, csr, steps, executed_collisions, ...), and stops exactly the processes it
 # started, also on Ctrl-C. Their PIDs are recorded in DIR/pids for scripts/teardown.sh.
@@ -10,7 +12,7 @@ set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
 
-usage() { sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 [ $# -ge 1 ] || usage
 params="$1"; shift
 planner=expert
@@ -18,6 +20,7 @@ domain="${ROS_DOMAIN_ID:-0}"
 speedup=""
 timeout_s=300
 log_dir=""
+record=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --planner) planner="$2"; shift 2 ;;
@@ -25,6 +28,7 @@ while [ $# -gt 0 ]; do
     --speedup) speedup="$2"; shift 2 ;;
     --timeout) timeout_s="$2"; shift 2 ;;
     --log-dir) log_dir="$2"; shift 2 ;;
+    --record) record="$2"; shift 2 ;;
     -h|--help) usage ;;
     *) echo "bringup.sh: unknown option $1" >&2; usage ;;
   esac
@@ -88,6 +92,10 @@ ros2 run llm_nar_ros episode_monitor --ros-args --params-file "$params" -p "epis
 monitor=$!
 pids+=("$monitor")
 echo "$monitor episode_monitor" >> "$log_dir/pids"
+if [ -n "$record" ]; then
+  [ -e "$record" ] && { echo "bringup.sh: '$record' exists already (a bag is never overwritten)" >&2; exit 2; }
+  start bag_record -p "bag_record:output:=$(cd "$(dirname "$record")" && pwd)/$(basename "$record")"
+fi
 start kinematic_sim
 start mocap
 start grid_state
