@@ -31,6 +31,8 @@ setup(
             "dispatcher = llm_nar_ros.nodes.dispatcher:main",
             "expert = llm_nar_ros.nodes.expert:main",
             "episode_monitor = llm_nar_ros.nodes.episode_monitor:main",
+            "bag_record = llm_nar_ros.nodes.bag_record:main",
+            "bag_play = llm_nar_ros.nodes.bag_play:main",
         ],
     },
 )

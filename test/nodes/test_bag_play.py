@@ -1,0 +1,121 @@
+"""bag_play as an installed process: order, recorded spacing scaled by rate, /clock, startup errors."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from llm_nar_ros.bags.reader import TYPESTORE
+from llm_nar_ros.bags.writer import BagWriter
+
+STRING, POSE = "std_msgs/msg/String", "geometry_msgs/msg/PoseStamped"
+T0 = 1_700_000_000_000_000_000
+GAP = 0.1  # recorded seconds between two events
+
+
+def raw_string(text: str) -> bytes:
+    return bytes(TYPESTORE.serialize_cdr(TYPESTORE.types[STRING](data=text), STRING))
+
+
+def raw_pose(x: float) -> bytes:
+    t = TYPESTORE.types
+    msg = t[POSE](header=t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=0, nanosec=0),
+                                                   frame_id="map"),
+                  pose=t["geometry_msgs/msg/Pose"](position=t["geometry_msgs/msg/Point"](x=x, y=0.0, z=0.0),
+                                                   orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0,
+                                                                                                z=0.0, w=1.0)))
+    return bytes(TYPESTORE.serialize_cdr(msg, POSE))
+
+
+def write_bag(path, n: int = 6, poses: bool = False):
+    with BagWriter(path) as bag:
+        bag.add_topic("/mapf/events", STRING)
+        if poses:
+            bag.add_topic("/mocap/limo1/pose", POSE)
+        for i in range(n):
+            stamp = T0 + int(i * GAP * 1e9)
+            bag.write("/mapf/events", stamp, raw_string(f"event {i}"))
+            if poses:
+                bag.write("/mocap/limo1/pose", stamp + 10_000_000, raw_pose(0.1 * i))
+    return path
+
+
+def collect_timed(probe, msg_type, topic, qos=100):
+    box: list = []
+    probe.node.create_subscription(msg_type, topic, lambda m: box.append((time.monotonic(), m)), qos)
+    return box
+
+
+@pytest.mark.parametrize("rate", [1.0, 2.0])
+def test_plays_in_order_with_recorded_spacing(launch, probe, tmp_path, rate):
+    from std_msgs.msg import String
+
+    bag = write_bag(tmp_path / "b")
+    got = collect_timed(probe, String, "mapf/events")
+    play = launch("bag_play", "-p", f"bag:={bag}", "-p", f"rate:={rate}", "-p", "wait_for_subscribers:=1")
+    probe.spin_until(lambda: len(got) == 6, 20, "6 events")
+    assert [m.data for _, m in got] == [f"event {i}" for i in range(6)]
+    gaps = [b[0] - a[0] for a, b in zip(got, got[1:])]
+    expected = GAP / rate
+    assert all(abs(g - expected) < 0.035 for g in gaps), gaps
+    assert abs((got[-1][0] - got[0][0]) - 5 * expected) < 0.05
+    assert play.proc.wait(timeout=10) == 0, play.output()  # ends by itself
+    assert "played 6 messages" in play.output()
+
+
+def test_topic_filter_and_clock(launch, probe, tmp_path):
+    from geometry_msgs.msg import PoseStamped
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import String
+
+    bag = write_bag(tmp_path / "b", poses=True)
+    events = collect_timed(probe, String, "mapf/events")
+    poses = probe.collect(PoseStamped, "mocap/limo1/pose")
+    clock = probe.collect(Clock, "/clock")
+    play = launch("bag_play", "-p", f"bag:={bag}", "-p", "topics:=[mapf/events]", "-p", "publish_clock:=true",
+                  "-p", "use_sim_time:=true", "-p", "rate:=4.0", "-p", "wait_for_subscribers:=1")
+    probe.spin_until(lambda: len(events) == 6, 20, "6 events")
+    assert play.proc.wait(timeout=10) == 0, play.output()
+    probe.spin_until(lambda: clock and clock[-1].clock.sec * 10**9 + clock[-1].clock.nanosec == T0 + 5 * 10**8,
+                     5, "the clock at the last event")
+    stamps = [c.clock.sec * 10**9 + c.clock.nanosec for c in clock]
+    assert stamps == sorted(stamps) and T0 <= stamps[0] and len(stamps) > 6  # also between the messages
+    assert poses == []  # not selected
+    assert "use_sim_time forced to false" in play.output()
+
+
+def test_loop_plays_again(launch, probe, tmp_path):
+    from std_msgs.msg import String
+
+    bag = write_bag(tmp_path / "b", n=3)
+    got = probe.collect(String, "mapf/events", 100)
+    launch("bag_play", "-p", f"bag:={bag}", "-p", "loop:=true", "-p", "rate:=10.0", "-p", "wait_for_subscribers:=1")
+    probe.spin_until(lambda: len(got) >= 7, 20, "a second and third pass")
+    assert [m.data for m in got[:7]] == ["event 0", "event 1", "event 2"] * 2 + ["event 0"]
+
+
+def test_start_offset_skips(launch, probe, tmp_path):
+    from std_msgs.msg import String
+
+    bag = write_bag(tmp_path / "b")
+    got = probe.collect(String, "mapf/events", 100)
+    play = launch("bag_play", "-p", f"bag:={bag}", "-p", "start_offset:=0.25", "-p", "wait_for_subscribers:=1")
+    assert play.proc.wait(timeout=15) == 0, play.output()
+    probe.spin_until(lambda: len(got) == 3, 5, "the last 3 events")
+    assert [m.data for m in got] == ["event 3", "event 4", "event 5"]
+
+
+def test_unknown_topic_missing_and_corrupt_bag_exit_2(launch, tmp_path):
+    bag = write_bag(tmp_path / "b")
+    play = launch("bag_play", "-p", f"bag:={bag}", "-p", "topics:=[mapf/nope]", name="unknown")
+    assert play.proc.wait(timeout=15) == 2
+    assert str(bag) in play.output() and "'mapf/nope'" in play.output(), play.output()
+    play = launch("bag_play", "-p", f"bag:={tmp_path / 'missing'}", name="missing")
+    assert play.proc.wait(timeout=15) == 2
+    assert str(tmp_path / "missing") in play.output() and "no such bag" in play.output(), play.output()
+    (mcap,) = bag.glob("*.mcap")
+    mcap.write_bytes(mcap.read_bytes()[:200])
+    play = launch("bag_play", "-p", f"bag:={bag}", name="corrupt")
+    assert play.proc.wait(timeout=15) == 2
+    assert str(bag) in play.output(), play.output()
