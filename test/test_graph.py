@@ -94,3 +94,23 @@ def test_teardown_stops_a_bringup_left_running(tmp_path):
     assert out.returncode == 0, out.stderr
     _wait(lambda: not any(_alive(p) for p in pids), 15, "teardown to stop every node")
     assert out.stdout.count("stopped ") == 6
+
+
+@pytest.mark.slow
+def test_recording_a_live_episode_captures_every_step(tmp_path):
+    from llm_nar_ros.bags.offline import recorded_steps, replay
+
+    bag = tmp_path / "live.bag"
+    env = dict(os.environ)
+    env.pop("ROS_DOMAIN_ID", None)
+    proc = subprocess.run([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / "room-5x4_agents-4.yaml"),
+                           "--domain", "95", "--speedup", "4.0", "--timeout", "240", "--record", str(bag),
+                           "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True, timeout=300,
+                          env=env)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    steps = recorded_steps(bag)
+    # Every state from step 0 to the final one, and the final one is the finished episode.
+    assert [s.step for s in steps] == list(range(result["steps"] + 1))
+    assert steps[-1].done and steps[0].episode == result["episode"]
+    assert all(r.same for r in replay(bag))
