@@ -10,13 +10,10 @@ unknown topic, exits 2 naming the bag (and topic).
 
 from __future__ import annotations
 
-import sys
 import time
 
 import rclpy
 from rclpy.duration import Duration
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -24,7 +21,7 @@ from rosgraph_msgs.msg import Clock
 
 from ..bags.reader import BagReader
 from ..core.errors import BagError, ConfigError
-from .common import LATCHED_QOS, SENSOR_QOS, check_undeclared, declare, params_source
+from .common import LATCHED_QOS, SENSOR_QOS, declare, params_source, run
 from .bag_record import _msg_class
 
 RELIABLE_100 = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -154,31 +151,8 @@ class BagPlay(Node):
 
 
 def main(args=None) -> int:
-    """Not common.run(): playback is a plain loop that ends by itself, no executor needed."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = BagPlay()
-        check_undeclared(node)
-        node.play()
-    except (ConfigError, BagError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        # SIGTERM shuts the context down between our check and a publish; only then is this benign.
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            try:
-                node.destroy_node()
-            except RCLError:
-                pass  # the context went away with the signal: nothing left to release
-        rclpy.try_shutdown()
-    return code
+    # Playback is a plain loop that ends by itself: no executor, so run() gets the loop as its body.
+    return run(BagPlay, args, body=lambda node: node.play())
 
 
 if __name__ == "__main__":

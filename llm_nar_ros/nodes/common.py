@@ -19,7 +19,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
                        qos_profile_sensor_data)
 from std_msgs.msg import String
 
-from ..core.errors import ConfigError
+from ..core.errors import BagError, ConfigError
 from ..core.messages import MessageError, parse
 from ..core.fleet_config import FLEET_PARAMETERS, FleetConfig
 
@@ -139,10 +139,19 @@ def parse_or_drop(throttled: Throttled, kind: str, msg: String) -> Optional[dict
         return None
 
 
-def run(make_node: Callable[[], Node], args: Optional[list[str]] = None) -> int:
-    """Init, spin until SIGINT/SIGTERM, shut down cleanly (Jazzy has no `with rclpy.init()`).
+def _spin(node: Node) -> None:
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    executor.spin()
 
-    A ``ConfigError`` at start-up is printed with the parameter and file it names and exits with 2.
+
+def run(make_node: Callable[[], Node], args: Optional[list[str]] = None,
+        body: Callable[[Node], None] = _spin) -> int:
+    """Init, run ``body`` (spin by default) until done or SIGINT/SIGTERM, shut down cleanly (Jazzy has no
+    `with rclpy.init()`).
+
+    A ``ConfigError`` or ``BagError`` at start-up is printed with the parameter, file or topic it names and
+    exits with 2.
     """
     rclpy.init(args=args)
     node = None
@@ -150,10 +159,8 @@ def run(make_node: Callable[[], Node], args: Optional[list[str]] = None) -> int:
     try:
         node = make_node()
         check_undeclared(node)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except ConfigError as exc:
+        body(node)
+    except (ConfigError, BagError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
