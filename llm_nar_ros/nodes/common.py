@@ -33,9 +33,15 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, histor
 _TYPE_DEFAULTS = {list: [], float: 0.0, int: 0, str: "", bool: False}
 
 
+def params_files(argv: Optional[list[str]] = None) -> list[str]:
+    """The ``--params-file`` arguments of this process."""
+    argv = sys.argv if argv is None else argv
+    return [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--params-file"]
+
+
 def params_source(node: Node) -> str:
     """The params file(s) this process was started with, for error messages."""
-    files = [sys.argv[i + 1] for i, a in enumerate(sys.argv[:-1]) if a == "--params-file"]
+    files = params_files()
     return ", ".join(files) if files else f"parameters of node '{node.get_name()}'"
 
 
@@ -110,8 +116,7 @@ def check_undeclared(node: Node, argv: Optional[list[str]] = None) -> None:
     """Reject keys of this node's params-file sections that it never declared (rclpy ignores them)."""
     import yaml
 
-    argv = sys.argv if argv is None else argv
-    files = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--params-file"]
+    files = params_files(argv)
     names = {"/**", node.get_name(), node.get_fully_qualified_name(), node.get_fully_qualified_name().lstrip("/")}
     for path in files:
         try:
