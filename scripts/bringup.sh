@@ -95,6 +95,12 @@ echo "$monitor episode_monitor" >> "$log_dir/pids"
 if [ -n "$record" ]; then
   [ -e "$record" ] && { echo "bringup.sh: '$record' exists already (a bag is never overwritten)" >&2; exit 2; }
   start bag_record -p "bag_record:output:=$(cd "$(dirname "$record")" && pwd)/$(basename "$record")"
+  # The recorder subscribes before the graph starts (a slow import on a loaded machine must not cost steps).
+  for _ in $(seq 300); do
+    grep -q "recording [0-9]* topics" "$log_dir/bag_record.log" 2>/dev/null && break
+    kill -0 "${pids[-1]}" 2>/dev/null || { echo "bringup.sh: bag_record exited; see $log_dir/bag_record.log" >&2; exit 2; }
+    sleep 0.1
+  done
 fi
 start kinematic_sim
 start mocap

@@ -35,10 +35,15 @@ FLEET_KEY = "llm_nar_ros/fleet"
 MAX_EARLY = 100_000  # messages held while sim time has not started
 TYPES = {"mapf/state": "std_msgs/msg/String", "mapf/joint_action": "std_msgs/msg/String",
          "mapf/events": "std_msgs/msg/String", "clock": "rosgraph_msgs/msg/Clock"}
-# Volatile always: a volatile reader matches volatile and transient-local writers alike (the latched
-# sample published before the recorder joined is not recorded).
+# Volatile for most topics: a volatile reader matches volatile and transient-local writers alike.
 RELIABLE_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
+# mapf/state and mapf/joint_action are latched by every project writer (grid_state, the planners,
+# bag_play replays the offered QoS): a transient-local reader also gets the sample published before DDS
+# matched it with the recorder - the step-0 state of an episode started right beside the recorder.
+LATCHED_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED_TOPICS = ("mapf/state", "mapf/joint_action")
 # Best effort for poses: it receives from best-effort (sensor) and reliable publishers; reliable would not
 # match the sensor-QoS publishers at all.
 BEST_EFFORT_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -109,7 +114,10 @@ class BagRecord(Node):
         self.subs = []
         for topic in dict.fromkeys(topics):
             msgtype = topic_type(topic)
-            qos = BEST_EFFORT_ALL if msgtype.endswith("PoseStamped") else RELIABLE_ALL
+            if msgtype.endswith("PoseStamped"):
+                qos = BEST_EFFORT_ALL
+            else:
+                qos = LATCHED_ALL if topic.strip("/") in LATCHED_TOPICS else RELIABLE_ALL
             # The resolved name (/ns/topic) is what the bag stores, as rosbag2 does.
             name = self.resolve_topic_name(topic)
             self.subs.append(self.create_subscription(
