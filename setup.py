@@ -10,6 +10,9 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(include=[package_name, f"{package_name}.*"]),
+    # Shipped weights and the benchmark maps the evaluation uses travel inside the Python package.
+    package_data={package_name: ["weights/*.pt", "weights/*.md", "eval/maps/*.map"]},
+    include_package_data=True,
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
         (f"share/{package_name}", ["package.xml"]),
@@ -33,6 +36,7 @@ setup(
             "episode_monitor = llm_nar_ros.nodes.episode_monitor:main",
             "bag_record = llm_nar_ros.nodes.bag_record:main",
             "bag_play = llm_nar_ros.nodes.bag_play:main",
+            "gnn_nar = llm_nar_ros.nodes.gnn_nar:main",
         ],
     },
 )

@@ -2,6 +2,8 @@
 
     llm-nar solve --map F.map --scen F.scen --agents N [--planner cbs] [--time-limit S] --json
     llm-nar solve --random SIDE --obstacles RATIO --agents N --seed S [--plot paths.png]
+    llm-nar solve --random 20 --agents 10 --planner nar [--checkpoint PT] [--acting shielded] --json
+    llm-nar evaluate --planner nar|expert [--episodes 50] [--cells paper|large|all] [--out bench/results]
 
 Bad input (a malformed map or scenario, an ill-posed instance) prints ``error: ...`` and exits with 2.
 """
@@ -20,8 +22,9 @@ from .core.grid import Cell
 from .core.instance import MAPFInstance, generate_instance, load_instance
 from .core.movingai import file_cell
 from .core.plan import lower_bound, plan_actions
+from .nar.acting import ACTING_MODES
 
-PLANNERS = ("cbs",)
+PLANNERS = ("cbs", "nar")
 
 
 class UsageError(LlmNarError):
@@ -40,8 +43,13 @@ def _add_solve(sub) -> None:
                      help="obstacle ratio of the generated map (default 0)")
     src.add_argument("--seed", type=int, default=0, help="seed of the generated instance (default 0)")
     p.add_argument("--agents", type=int, required=True, help="number of agents")
-    p.add_argument("--planner", choices=PLANNERS, default="cbs")
+    p.add_argument("--planner", choices=PLANNERS, default="cbs",
+                   help="cbs (optimal plan) or nar (GNN-NAR rolled out step by step, T_max = 3 x side)")
     p.add_argument("--time-limit", type=float, default=10.0, metavar="S", help="CBS time limit (default 10 s)")
+    p.add_argument("--checkpoint", help="GNN-NAR checkpoint for --planner nar (default: the shipped "
+                   "llm_nar_ros/weights/gnn_nar.pt)")
+    p.add_argument("--acting", choices=ACTING_MODES, default="shielded",
+                   help="GNN-NAR acting mode for --planner nar (default shielded)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
     p.add_argument("--plot", metavar="PNG", help="save a picture of the paths")
     p.set_defaults(func=_cmd_solve)
@@ -68,11 +76,8 @@ def rollout_metrics(instance: MAPFInstance, paths: Sequence[Sequence[Cell]]) -> 
     return env.metrics().as_dict()
 
 
-def _cmd_solve(args) -> int:
-    instance, from_files = _instance_from_args(args)
-    result = solve_cbs(instance, CBSOptions(time_limit_s=args.time_limit))
-    to_out = (lambda c: list(file_cell(instance.grid, c))) if from_files else (lambda c: list(c))
-    out = {
+def _solve_header(args, instance: MAPFInstance, from_files: bool) -> dict:
+    return {
         "planner": args.planner,
         "instance": instance.source,
         "seed": None if from_files else args.seed,
@@ -81,6 +86,77 @@ def _cmd_solve(args) -> int:
         "height": instance.grid.height,
         "coordinates": "movingai (x = column, y = row from the top)" if from_files
         else "map frame (x east, y north, (0, 0) lower left)",
+    }
+
+
+def _solve_nar(args, instance: MAPFInstance, from_files: bool) -> int:
+    """Roll the GNN-NAR out on the instance and print what ``--planner cbs`` prints, for its executed paths."""
+    from pathlib import Path
+
+    from .eval.episodes import paths_of, run_episode
+    from .nar.checkpoint import DEFAULT_CHECKPOINT
+    from .planners import make_planner
+
+    planner = make_planner("nar", checkpoint=Path(args.checkpoint) if args.checkpoint else DEFAULT_CHECKPOINT,
+                           acting=args.acting, seed=args.seed)
+    ep = run_episode(planner, instance)
+    paths = paths_of(ep["positions"], instance.goals)
+    to_out = (lambda c: list(file_cell(instance.grid, c))) if from_files else (lambda c: list(c))
+    solved = bool(ep["csr"])
+    out = _solve_header(args, instance, from_files)
+    out.update({
+        "solved": solved,
+        # Out of steps: the episode hit T_max before every agent stood on its goal.
+        "status": "solved" if solved else "time_limit",
+        "soc": ep["soc"] if solved else None,
+        "makespan": ep["makespan"] if solved else None,
+        "lower_bound": lower_bound(instance),
+        "runtime_s": round(ep["wall_s"], 6),
+        "nodes_expanded": 0,   # no search
+        "nodes_generated": 0,
+        "paths": [[to_out(c) for c in p] for p in paths],
+        "success_rate": ep["success_rate"],
+        "average_step": ep["average_step"],
+        "steps": ep["steps"],
+        "t_max": ep["t_max"],
+        "acting": args.acting,
+        "inference_ms_p50": ep["planner_ms"]["p50"],
+        "inference_ms_p95": ep["planner_ms"]["p95"],
+        "executed_collisions": ep["executed_collisions"],
+        "rule_fixes": ep["planner_invalid"] + ep["planner_reverted"],
+    })
+    if args.plot:
+        from .eval.plots import plot_paths
+
+        plot_paths(instance, paths, args.plot,
+                   title=f"GNN-NAR ({args.acting}), {instance.num_agents} agents, {instance.source}: success "
+                         f"{ep['success_rate']:.0%}, average step {ep['average_step']:.3f}")
+    if args.json:
+        print(f"seed: {out['seed']}", file=sys.stderr)
+        print(json.dumps(out))
+    else:
+        p50 = out["inference_ms_p50"]
+        print(f"seed {out['seed']}  instance {instance.source}  agents {instance.num_agents}  "
+              f"map {instance.grid.width}x{instance.grid.height}")
+        print(f"planner nar ({args.acting})  status {out['status']}  steps {ep['steps']} (T_max {ep['t_max']})  "
+              f"inference p50 {'-' if p50 is None else f'{p50:.2f}'} ms")
+        print(f"success rate {ep['success_rate']:.2%}  average step {ep['average_step']:.4f}  "
+              f"executed collisions {ep['executed_collisions']}")
+        if solved:
+            print(f"sum of costs {ep['soc']} (lower bound {out['lower_bound']})  makespan {ep['makespan']}")
+        if args.plot:
+            print(f"paths drawn to {args.plot}")
+    return 0 if solved else 1
+
+
+def _cmd_solve(args) -> int:
+    instance, from_files = _instance_from_args(args)
+    if args.planner == "nar":
+        return _solve_nar(args, instance, from_files)
+    result = solve_cbs(instance, CBSOptions(time_limit_s=args.time_limit))
+    to_out = (lambda c: list(file_cell(instance.grid, c))) if from_files else (lambda c: list(c))
+    out = _solve_header(args, instance, from_files)
+    out.update({
         "solved": result.solved,
         "status": result.status,
         "soc": result.soc,
@@ -90,7 +166,7 @@ def _cmd_solve(args) -> int:
         "nodes_expanded": result.nodes_expanded,
         "nodes_generated": result.nodes_generated,
         "paths": [[to_out(c) for c in p] for p in result.paths] if result.paths else None,
-    }
+    })
     if result.solved:
         m = rollout_metrics(instance, result.paths)
         out.update({"success_rate": m["success_rate"], "average_step": m["average_step"],
@@ -198,6 +274,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_solve(sub)
     _add_make_params(sub)
     _add_replay(sub)
+    from .eval.commands import add_evaluate
+    from .nar.commands import add_gen_data, add_train_nar
+
+    add_gen_data(sub)
+    add_train_nar(sub)
+    add_evaluate(sub)
     return ap
 
 

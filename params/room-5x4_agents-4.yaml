@@ -21,3 +21,5 @@ dispatcher:
   ros__parameters: {max_speed: 0.3, max_accel: 0.8, arrival_tol: 0.02, k_p: 2.0, control_rate_hz: 50.0, stale_timeout_s: 1.0}
 expert:
   ros__parameters: {time_limit_s: 5.0}
+gnn_nar:
+  ros__parameters: {acting: shielded, seed: 0, threads: 1, drive: false}

@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Launch-free bring-up of the fleet graph: every node in its own process, one log file each.
 #
-#   scripts/bringup.sh PARAMS [--planner expert] [--domain N] [--speedup X] [--timeout S] [--log-dir DIR]
+#   scripts/bringup.sh PARAMS [--planner expert|nar] [--domain N] [--speedup X] [--timeout S] [--log-dir DIR]
 #                             [--record BAG]
 #
-# --record BAG also runs bag_record for the whole episode (every project topic, the fleet embedded).
+# --planner expert (default) plans with CBS; --planner nar runs gnn_nar with drive:=true (the GNN-NAR alone,
+# default checkpoint: the shipped weights). --record BAG also runs bag_record for the whole episode.
 # Waits for the episode's finish event, prints the metrics (the last line of output is one JSON object with
 # success_rate, average_step, csr, steps, executed_collisions, ...), and stops exactly the processes it
 # started, also on Ctrl-C. Their PIDs are recorded in DIR/pids for scripts/teardown.sh.
@@ -12,7 +13,7 @@ set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
 
-usage() { sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { awk 'NR > 1 && !/^#/ { exit } NR > 1' "$0" | sed 's/^# \{0,1\}//'; exit 2; }  # the header comment
 [ $# -ge 1 ] || usage
 params="$1"; shift
 planner=expert
@@ -34,7 +35,12 @@ while [ $# -gt 0 ]; do
   esac
 done
 [ -f "$params" ] || { echo "bringup.sh: params file '$params' not found" >&2; exit 2; }
-case "$planner" in expert) ;; *) echo "bringup.sh: unknown planner '$planner' (known: expert)" >&2; exit 2 ;; esac
+# planner_node: the executable (and node name) of the planner; planner_args: its extra overrides.
+case "$planner" in
+  expert) planner_node=expert; planner_args=() ;;
+  nar) planner_node=gnn_nar; planner_args=(-p gnn_nar:drive:=true) ;;
+  *) echo "bringup.sh: unknown planner '$planner' (known: expert, nar)" >&2; exit 2 ;;
+esac
 params="$(cd "$(dirname "$params")" && pwd)/$(basename "$params")"
 if [ -z "${AMENT_PREFIX_PATH:-}" ] || ! command -v ros2 >/dev/null; then
   # shellcheck disable=SC1091
@@ -106,14 +112,25 @@ start kinematic_sim
 start mocap
 start grid_state
 start dispatcher
-start "$planner"
-echo "bring-up: $(basename "$params"), planner $planner, domain $ROS_DOMAIN_ID${speedup:+, speedup $speedup}; logs in $log_dir" >&2
+start "$planner_node" "${planner_args[@]}"
+planner_pid="${pids[-1]}"
+echo "bring-up: $(basename "$params"), planner $planner ($planner_node), domain $ROS_DOMAIN_ID${speedup:+, speedup $speedup}; logs in $log_dir" >&2
 
+running() { [ -r "/proc/$1/status" ] && ! grep -q '^State:[[:space:]]*Z' "/proc/$1/status" 2>/dev/null; }
+# A planner that stops (a bad parameter or checkpoint at start-up) ends the bring-up now, not at the timeout.
+while running "$monitor"; do
+  if ! running "$planner_pid"; then
+    echo "bringup.sh: $planner_node stopped before the episode finished; see $log_dir/$planner_node.log:" >&2
+    tail -n 5 "$log_dir/$planner_node.log" >&2
+    exit 2
+  fi
+  sleep 0.2
+done
 set +e
 wait "$monitor"
 status=$?
 set -e
-for name in kinematic_sim mocap grid_state dispatcher "$planner"; do
+for name in kinematic_sim mocap grid_state dispatcher "$planner_node"; do
   grep -h "Traceback\|error:" "$log_dir/$name.log" >/dev/null 2>&1 && echo "warning: $name logged errors (see $log_dir/$name.log)" >&2
 done
 result="$(tail -n 1 "$log_dir/episode_monitor.log")"

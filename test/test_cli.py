@@ -163,3 +163,53 @@ def test_usage_errors(capsys):
     with pytest.raises(SystemExit) as info:
         main(["solve", "--random", "4"])  # --agents is required: argparse exits 2
     assert info.value.code == 2
+
+
+@pytest.fixture(scope="module")
+def random_checkpoint(tmp_path_factory):
+    import torch
+
+    from llm_nar_ros.nar.checkpoint import save_checkpoint
+    from llm_nar_ros.nar.model import GnnNar, NarConfig
+
+    torch.manual_seed(0)
+    return save_checkpoint(tmp_path_factory.mktemp("ckpt") / "random.pt", GnnNar(NarConfig()))
+
+
+def test_solve_nar_prints_the_solve_json(capsys, random_checkpoint, tmp_path):
+    argv = ["solve", "--random", "8", "--obstacles", "0.1", "--agents", "4", "--seed", "3", "--planner", "nar",
+            "--checkpoint", str(random_checkpoint), "--acting", "shielded", "--json",
+            "--plot", str(tmp_path / "nar.png")]
+    rc, data, err = run_json(capsys, argv)
+    _, cbs, _ = run_json(capsys, RANDOM_ARGS)
+    assert set(cbs) <= set(data), set(cbs) - set(data)
+    for key in ("success_rate", "average_step", "steps", "inference_ms_p50"):
+        assert key in data, key
+    inst = generate_instance(8, 0.1, 4, 3)
+    assert data["planner"] == "nar" and data["instance"] == cbs["instance"] and data["seed"] == 3
+    assert rc == (0 if data["solved"] else 1) and data["solved"] == (data["success_rate"] == 1.0)
+    assert data["status"] == ("solved" if data["solved"] else "time_limit")
+    paths = [[tuple(c) for c in p] for p in data["paths"]]
+    assert [p[0] for p in paths] == list(inst.starts) and len(paths) == 4
+    for p in paths:  # executed paths: one cell per step, never a jump
+        assert all(abs(a[0] - b[0]) + abs(a[1] - b[1]) <= 1 for a, b in zip(p, p[1:]))
+    assert data["t_max"] == 24 and (data["steps"] == 24 or data["solved"])
+    assert data["inference_ms_p50"] > 0 and data["executed_collisions"] == 0
+    assert "seed: 3" in err and (tmp_path / "nar.png").stat().st_size > 0
+    if SCHEMA.is_file():
+        jsonschema = pytest.importorskip("jsonschema")
+        jsonschema.validate(data, json.loads(SCHEMA.read_text()), cls=jsonschema.Draft202012Validator)
+
+
+def test_solve_nar_human_summary(capsys, random_checkpoint):
+    rc, out, err = run(capsys, RANDOM_ARGS[:-1] + ["--planner", "nar", "--checkpoint", str(random_checkpoint)])
+    assert rc in (0, 1) and "planner nar (shielded)" in out and "inference p50" in out and "success rate" in out
+
+
+def test_solve_nar_bad_checkpoint_exits_2(capsys, tmp_path):
+    bad = tmp_path / "broken.pt"
+    bad.write_bytes(b"not a checkpoint")
+    for path, why in ((bad, "not a readable checkpoint"), (tmp_path / "missing.pt", "no such checkpoint")):
+        rc, out, err = run(capsys, RANDOM_ARGS + ["--planner", "nar", "--checkpoint", str(path)])
+        assert rc == 2 and out == ""
+        assert err.startswith("error:") and str(path) in err and why in err

@@ -4,6 +4,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -12,15 +13,23 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def bringup(params: str, domain: int, tmp_path: Path, speedup: float = 4.0) -> tuple[dict, subprocess.CompletedProcess]:
+def bringup(params: str, domain: int, tmp_path: Path, speedup: float = 4.0,
+            planner: str = "expert") -> tuple[dict, subprocess.CompletedProcess]:
+    """Run one episode; ``params`` is a file name under params/ or a path."""
     env = dict(os.environ)
     env.pop("ROS_DOMAIN_ID", None)
-    proc = subprocess.run([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / params), "--domain", str(domain),
-                           "--speedup", str(speedup), "--timeout", "240", "--log-dir", str(tmp_path / "logs")],
+    proc = subprocess.run([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / params), "--planner", planner,
+                           "--domain", str(domain), "--speedup", str(speedup), "--timeout", "240",
+                           "--log-dir", str(tmp_path / "logs")],
                           capture_output=True, text=True, timeout=300, env=env)
     lines = proc.stdout.strip().splitlines()
     assert lines, proc.stderr
     return json.loads(lines[-1]), proc
+
+
+def diagnosis(proc: subprocess.CompletedProcess, logs: Path) -> str:
+    return proc.stderr + "".join(f"\n--- {f.name} ---\n" + "\n".join(f.read_text().splitlines()[-15:])
+                                 for f in sorted(logs.glob("*.log")))
 
 
 @pytest.mark.slow
@@ -114,3 +123,70 @@ def test_recording_a_live_episode_captures_every_step(tmp_path):
     assert [s.step for s in steps] == list(range(result["steps"] + 1))
     assert steps[-1].done and steps[0].episode == result["episode"]
     assert all(r.same for r in replay(bag))
+
+
+def check_nar_episode(result: dict, proc: subprocess.CompletedProcess, logs: Path, t_max: int) -> None:
+    why = diagnosis(proc, logs)
+    assert proc.returncode == 0, why
+    assert result["finished"] is True and result["executed_collisions"] == 0, why
+    assert 0.0 <= result["success_rate"] <= 1.0 and 0 < result["average_step"] <= 1
+    assert 1 <= result["steps"] <= t_max and isinstance(result["csr"], bool)
+    assert "planner nar (gnn_nar)" in proc.stderr
+    assert (logs / "gnn_nar.log").is_file() and not (logs / "expert.log").exists()
+    assert "driving the fleet" in (logs / "gnn_nar.log").read_text()
+    assert not (logs / "pids").exists()
+
+
+@pytest.mark.slow
+def test_nar_planner_drives_the_room(tmp_path):
+    from llm_nar_ros.nar.checkpoint import DEFAULT_CHECKPOINT
+
+    if not DEFAULT_CHECKPOINT.is_file():
+        pytest.skip(f"the trained GNN-NAR weights are not shipped yet ({DEFAULT_CHECKPOINT})")
+    # The node runs the installed package: its copy of the weights comes with `make build`.
+    installed = (ROOT / "install/llm_nar_ros/lib" / f"python{sys.version_info.major}.{sys.version_info.minor}"
+                 / "site-packages/llm_nar_ros/weights" / DEFAULT_CHECKPOINT.name)
+    if not installed.is_file():
+        pytest.fail(f"{installed} is missing: run `make build` after adding the weights")
+    result, proc = bringup("room-5x4_agents-4.yaml", 96, tmp_path, planner="nar")
+    check_nar_episode(result, proc, tmp_path / "logs", t_max=15)  # 3 x side of the room
+
+
+def _params_with_checkpoint(tmp_path: Path, checkpoint: Path) -> Path:
+    import yaml
+
+    doc = yaml.safe_load((ROOT / "params" / "room-5x4_agents-4.yaml").read_text())
+    doc["gnn_nar"]["ros__parameters"]["checkpoint"] = str(checkpoint)
+    path = tmp_path / "room-nar.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+@pytest.mark.slow
+def test_nar_graph_runs_an_episode_on_untrained_weights(tmp_path):
+    """The wiring without the shipped weights: a random-init GNN-NAR drives until t_max, never colliding."""
+    import torch
+
+    from llm_nar_ros.nar.checkpoint import save_checkpoint
+    from llm_nar_ros.nar.model import GnnNar, NarConfig
+
+    torch.manual_seed(0)
+    params = _params_with_checkpoint(tmp_path, save_checkpoint(tmp_path / "random.pt", GnnNar(NarConfig())))
+    result, proc = bringup(str(params), 98, tmp_path, planner="nar")
+    check_nar_episode(result, proc, tmp_path / "logs", t_max=15)  # 3 x side of the room
+
+
+@pytest.mark.slow
+def test_nar_bringup_stops_at_once_when_the_checkpoint_is_missing(tmp_path):
+    missing = tmp_path / "no-such.pt"
+    env = dict(os.environ)
+    env.pop("ROS_DOMAIN_ID", None)
+    t0 = time.monotonic()
+    proc = subprocess.run([str(ROOT / "scripts/bringup.sh"), str(_params_with_checkpoint(tmp_path, missing)),
+                           "--planner", "nar", "--domain", "99", "--timeout", "240", "--log-dir",
+                           str(tmp_path / "logs")], capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 2, proc.stderr
+    assert time.monotonic() - t0 < 120  # not the 240 s episode timeout
+    assert "gnn_nar stopped before the episode finished" in proc.stderr
+    assert str(missing) in proc.stderr and "no such checkpoint file" in proc.stderr
+    assert not (tmp_path / "logs" / "pids").exists()

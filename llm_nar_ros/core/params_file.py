@@ -26,6 +26,8 @@ DEFAULT_NODE_PARAMETERS: dict[str, dict[str, Any]] = {
     "dispatcher": {"max_speed": 0.3, "max_accel": 0.8, "arrival_tol": 0.02, "k_p": 2.0,
                    "control_rate_hz": 50.0, "stale_timeout_s": 1.0},
     "expert": {"time_limit_s": 5.0},
+    # checkpoint is left to its default (the shipped weights); drive: true only when the NAR runs the fleet.
+    "gnn_nar": {"acting": "shielded", "seed": 0, "threads": 1, "drive": False},
 }
 
 

@@ -87,3 +87,64 @@ def plot_tracks(config, tracks: dict, out: str | Path, title: str = "") -> Path:
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def plot_eval_curves(rows: Sequence[dict], out: str | Path, title: str = "", label: str = "ours") -> Path:
+    """Success rate (top) and average step (bottom) against the agent count, one column per map.
+
+    ``rows``: one dict per cell with ``map``, ``agents``, ``success``, ``avg_step`` and, where known,
+    ``paper_success``, ``paper_avg_step`` (drawn dashed: the paper's LLM-NAR row) and ``cbs_avg_step``
+    (dotted: the CBS optimum of the same instances).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    maps: list[str] = []
+    for r in rows:
+        if r["map"] not in maps:
+            maps.append(r["map"])
+    ncol = max(1, len(maps))
+    fig, axes = plt.subplots(2, ncol, figsize=(2.7 * ncol + 0.8, 5.4), squeeze=False, sharey="row")
+    for c, name in enumerate(maps):
+        cell_rows = sorted((r for r in rows if r["map"] == name), key=lambda r: r["agents"])
+        xs = [r["agents"] for r in cell_rows]
+        for row_i, (key, paper_key, ylabel) in enumerate((("success", "paper_success", "success rate"),
+                                                          ("avg_step", "paper_avg_step", "average step"))):
+            ax = axes[row_i][c]
+            ax.plot(xs, [r[key] for r in cell_rows], "o-", color="tab:blue", lw=1.8, ms=4, label=label)
+            px = [(r["agents"], r[paper_key]) for r in cell_rows if r.get(paper_key) is not None]
+            if px:
+                ax.plot([p[0] for p in px], [p[1] for p in px], "s--", color="tab:red", lw=1.4, ms=3,
+                        label="paper LLM-NAR")
+            if key == "avg_step":
+                cx = [(r["agents"], r["cbs_avg_step"]) for r in cell_rows if r.get("cbs_avg_step") is not None]
+                if cx:
+                    ax.plot([p[0] for p in cx], [p[1] for p in cx], "^:", color="tab:green", lw=1.4, ms=3,
+                            label="CBS optimum")
+            ax.set_ylim(-0.03, 1.03)
+            ax.set_xticks(xs)
+            ax.tick_params(labelsize=7)
+            ax.grid(True, color="#dddddd", lw=0.5)
+            if row_i == 0:
+                ax.set_title(name, fontsize=9)
+            else:
+                ax.set_xlabel("agents", fontsize=8)
+            if c == 0:
+                ax.set_ylabel(ylabel, fontsize=8)
+    handles, labels = {}, {}
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+            labels[lab] = lab
+    fig.legend(list(handles.values()), list(labels), loc="lower center", ncol=len(handles), fontsize=8,
+               frameon=False)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0.05, 1, 0.97 if title else 1))
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -19,3 +19,21 @@ class Planner(Protocol):
     def reset(self, instance: MAPFInstance) -> None: ...
 
     def act(self, positions: Sequence[Cell], step: int) -> list[int]: ...
+
+
+PLANNER_NAMES = ("expert", "nar")
+
+
+def make_planner(name: str, **options) -> Planner:
+    """A planner by name: ``expert`` (CBS; ``time_limit_s``) or ``nar`` (GNN-NAR; ``checkpoint``, ``acting``,
+    ``seed``, ``temperature``, ``threads``). Unknown names raise ValueError."""
+    if name in ("expert", "cbs"):
+        from ..core.cbs import CBSOptions
+        from .expert import ExpertPlanner
+
+        return ExpertPlanner(CBSOptions(time_limit_s=float(options.get("time_limit_s", 5.0))))
+    if name == "nar":
+        from .nar import NarPlanner
+
+        return NarPlanner(**options)
+    raise ValueError(f"unknown planner {name!r} (known: {', '.join(PLANNER_NAMES)})")

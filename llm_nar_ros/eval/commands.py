@@ -1,0 +1,70 @@
+"""``llm-nar evaluate``: a planner on the paper's cells (and larger ones), against the paper's tables."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+
+DEFAULT_OUT = "bench/results"
+
+
+def add_evaluate(sub) -> None:
+    from ..nar.acting import ACTING_MODES
+    from .evaluate import EVAL_PLANNERS
+
+    p = sub.add_parser("evaluate", help="evaluate a planner on the paper's cells and compare with the paper",
+                       description="Roll a planner out on seeded instances (seeds 0..E-1) of the paper's 30 cells "
+                                   "and/or the MovingAI random-32-32-10 map with 64 and 128 agents; append one "
+                                   "JSON line per episode to OUT/<planner>[-<acting>].jsonl (resumable), then "
+                                   "write a Markdown table against the paper's LLM-NAR row and plots.")
+    p.add_argument("--planner", choices=EVAL_PLANNERS, default="nar",
+                   help="nar (GNN-NAR) or expert (CBS, the optimal reference)")
+    p.add_argument("--checkpoint", help="GNN-NAR checkpoint (default: the shipped llm_nar_ros/weights/gnn_nar.pt)")
+    p.add_argument("--acting", choices=ACTING_MODES, default="shielded", help="GNN-NAR acting mode")
+    p.add_argument("--episodes", type=int, default=50, help="episodes (seeds 0..E-1) per cell (default 50)")
+    p.add_argument("--cells", default="paper", help="paper (30 cells), large (random-32-32-10 with 64 and 128 "
+                   "agents), all, or comma-separated cell names such as 8x8-0pct-2a,20x20-10pct-16a")
+    p.add_argument("--out", default=DEFAULT_OUT, help=f"results directory (default {DEFAULT_OUT})")
+    p.add_argument("--time-limit", type=float, default=10.0, metavar="S",
+                   help="CBS budget per episode for --planner expert (default 10 s)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--note", default="", help="free text for the machine line of the report")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-plots", action="store_true", help="write no pictures")
+    p.set_defaults(func=_cmd_evaluate)
+
+
+def command_line(args) -> str:
+    """The command with every option spelt out, so that the report says exactly what ran."""
+    argv = ["llm-nar", "evaluate", "--planner", args.planner]
+    if args.planner == "nar":
+        argv += ["--checkpoint", args.checkpoint or "llm_nar_ros/weights/gnn_nar.pt", "--acting", args.acting]
+    argv += ["--episodes", str(args.episodes), "--cells", args.cells, "--out", args.out]
+    if args.planner == "expert":
+        argv += ["--time-limit", f"{args.time_limit:g}"]
+    else:
+        argv += ["--threads", str(args.threads)]
+    return shlex.join(argv)
+
+
+def _cmd_evaluate(args) -> int:
+    from .evaluate import EvalOptions, run_evaluation
+
+    opts = EvalOptions(planner=args.planner, checkpoint=args.checkpoint, acting=args.acting,
+                       episodes=args.episodes, cells=args.cells, out=args.out, time_limit_s=args.time_limit,
+                       threads=args.threads, progress=not args.no_progress, plots=not args.no_plots,
+                       note=args.note, command=command_line(args))
+    print(f"seed 0..{args.episodes - 1}", file=sys.stderr)
+    res = run_evaluation(opts)
+    rows = [r for r in res["summary"] if r["episodes"]]
+    with_paper = [r for r in rows if r["paper_success"] is not None]
+    print(json.dumps({
+        "name": res["name"], "ran": res["ran"], "run_s": round(res["run_s"], 3), "files": res["files"],
+        "cells": len(rows),
+        "success_pass": sum(bool(r["success_ok"]) for r in with_paper),
+        "avg_step_pass": sum(bool(r["avg_step_ok"]) for r in with_paper),
+        "paper_cells": len(with_paper),
+        "executed_collisions": sum(r["collisions"] or 0 for r in rows),
+    }))
+    return 0

@@ -1,0 +1,453 @@
+"""The evaluation of a planner on the paper's 30 cells (and larger ones), compared with the paper's tables.
+
+One episode per (cell, seed), seeds 0..E-1 (evaluation seeds; training data starts at 1000000). Each
+episode's result is one JSON line appended to ``OUT/<name>.jsonl`` as soon as it ends, so an interrupted
+run resumes where it stopped: episodes already in the file are skipped. A line records the planner's
+configuration (planner, acting mode, checkpoint hash, CBS budget); resuming with another configuration is
+refused instead of mixing results. From all lines of the file the run then writes ``OUT/<name>.md`` (one
+row per cell, our numbers against the paper's LLM-NAR row), ``OUT/<name>.png`` (curves per map) and
+``OUT/<name>-trajectory.png`` (the executed paths of one 16-agent episode).
+
+Cells: ``paper`` = the paper's six maps x (2, 4, 8, 10, 16) agents, instances from
+``generate_instance(side, ratio, agents, seed)``; ``large`` = the MovingAI map random-32-32-10 with 64 and
+128 agents, starts and goals from ``random_instance(map, agents, default_rng(seed))``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from ..core.errors import LlmNarError
+from ..core.instance import PAPER_AGENTS, PAPER_MAPS, MAPFInstance, generate_instance, random_instance
+from ..core.movingai import read_map
+from .episodes import paths_of, run_episode
+from .paper import paper_average_step, paper_success_rate
+
+LARGE_MAP = Path(__file__).resolve().parent / "maps" / "random-32-32-10.map"
+LARGE_AGENTS = (64, 128)
+CELL_SETS = ("paper", "large", "all")
+EVAL_PLANNERS = ("nar", "expert")
+TRAJECTORY_AGENTS = 16
+
+
+class EvalError(LlmNarError):
+    """An evaluation that cannot run as asked (unknown cells, a results file of another configuration)."""
+
+
+@dataclass(frozen=True)
+class EvalCell:
+    side: int
+    ratio: float
+    agents: int
+    map_file: str = ""  # a MovingAI map (the large cells); empty for the paper's generated maps
+
+    @property
+    def map_name(self) -> str:
+        return Path(self.map_file).stem if self.map_file else ""
+
+    @property
+    def name(self) -> str:
+        if self.map_file:
+            return f"{self.map_name}-{self.agents}a"
+        return f"{self.side}x{self.side}-{round(self.ratio * 100)}pct-{self.agents}a"
+
+    @property
+    def map_label(self) -> str:
+        if self.map_file:
+            return self.map_name
+        return f"{self.side}x{self.side} " + ("empty" if self.ratio == 0 else f"{round(self.ratio * 100)}% obst.")
+
+    def instance(self, seed: int) -> MAPFInstance:
+        if not self.map_file:
+            return generate_instance(self.side, self.ratio, self.agents, seed)
+        grid = read_map(self.map_file)
+        return random_instance(grid, self.agents, np.random.default_rng(seed),
+                               source=f"{self.map_name}-{self.agents}a-seed{seed}")
+
+    def paper(self) -> tuple[Optional[float], Optional[float]]:
+        """The paper's LLM-NAR (success rate, average step); (None, None) for a cell it does not report."""
+        if self.map_file:
+            return None, None
+        return (paper_success_rate(self.side, self.ratio, self.agents),
+                paper_average_step(self.side, self.ratio, self.agents))
+
+
+def paper_cells() -> list[EvalCell]:
+    return [EvalCell(s, r, n) for s, r in PAPER_MAPS for n in PAPER_AGENTS]
+
+
+def large_cells() -> list[EvalCell]:
+    return [EvalCell(32, 0.1, n, str(LARGE_MAP)) for n in LARGE_AGENTS]
+
+
+def select_cells(spec: str) -> list[EvalCell]:
+    """``paper``, ``large``, ``all``, or a comma-separated list of cell names (``8x8-0pct-2a``, ...)."""
+    if spec == "paper":
+        return paper_cells()
+    if spec == "large":
+        return large_cells()
+    if spec == "all":
+        return paper_cells() + large_cells()
+    known = {c.name: c for c in paper_cells() + large_cells()}
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        raise EvalError(f"--cells: unknown cell(s) {unknown or [spec]} (give paper, large, all or names "
+                        f"such as {', '.join(list(known)[:3])}, ..., {list(known)[-1]})")
+    return [known[n] for n in names]
+
+
+class CbsReference:
+    """The CBS expert for reference numbers: plans once per episode within its budget and follows the plan.
+
+    Wraps ``planners.expert.ExpertPlanner``; where CBS gives up within the budget the agents stay (and the
+    episode is recorded as unsolved by CBS) instead of retrying a full CBS search at every step."""
+
+    name = "expert"
+
+    def __init__(self, time_limit_s: float):
+        from ..planners import make_planner
+
+        self.inner = make_planner("expert", time_limit_s=time_limit_s)
+
+    def reset(self, instance: MAPFInstance) -> None:
+        self.inner.reset(instance)
+
+    def act(self, positions, step: int) -> list[int]:
+        if self.inner.paths is None:
+            return [0] * len(positions)
+        return self.inner.act(positions, step)
+
+    def stats(self) -> dict:
+        r = self.inner.last_result
+        return {"cbs_status": r.status if r else None, "cbs_soc": r.soc if r else None,
+                "cbs_runtime_s": round(r.runtime_s, 6) if r else None, "replans": self.inner.replans}
+
+
+@dataclass
+class EvalOptions:
+    planner: str = "nar"
+    checkpoint: Optional[str] = None      # None: the shipped weights
+    acting: str = "shielded"
+    episodes: int = 50
+    cells: str = "paper"
+    out: str = "bench/results"
+    time_limit_s: float = 10.0            # CBS budget per episode (planner expert)
+    threads: int = 1
+    progress: bool = True
+    plots: bool = True
+    note: str = ""
+    command: str = ""                     # the command line, for the report header
+
+
+def result_name(planner: str, acting: str) -> str:
+    return planner if planner == "expert" else f"{planner}-{acting}"
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def make_eval_planner(opts: EvalOptions):
+    """(planner, configuration stamp stored with every episode)."""
+    if opts.planner == "expert":
+        return CbsReference(opts.time_limit_s), {"planner": "expert", "time_limit_s": float(opts.time_limit_s)}
+    if opts.planner == "nar":
+        from ..nar.checkpoint import DEFAULT_CHECKPOINT
+        from ..planners import make_planner
+
+        ckpt = Path(opts.checkpoint) if opts.checkpoint else DEFAULT_CHECKPOINT
+        planner = make_planner("nar", checkpoint=ckpt, acting=opts.acting, threads=opts.threads)
+        return planner, {"planner": "nar", "acting": opts.acting, "checkpoint": str(ckpt),
+                         "checkpoint_sha256": _sha256(ckpt)}
+    raise EvalError(f"--planner: unknown planner {opts.planner!r} (known: {', '.join(EVAL_PLANNERS)})")
+
+
+def _same_config(a: dict, b: dict) -> bool:
+    skip = {"checkpoint"}  # the same weights under another path are the same weights
+    return {k: v for k, v in a.items() if k not in skip} == {k: v for k, v in b.items() if k not in skip}
+
+
+def load_results(path: Path) -> list[dict]:
+    """The episodes of a results file; a torn last line (an interrupted write) is dropped from the file."""
+    if not path.is_file():
+        return []
+    good, bad = [], 0
+    for line in path.read_text().splitlines():
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+            if not isinstance(rec, dict) or "cell" not in rec or "seed" not in rec:
+                raise ValueError("not an episode record")
+            good.append(rec)
+        except ValueError:
+            bad += 1
+    if bad:
+        print(f"warning: {path}: dropping {bad} unreadable line(s) (an interrupted write?)", file=sys.stderr)
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp.write_text("".join(json.dumps(r) + "\n" for r in good))
+        tmp.replace(path)
+    return good
+
+
+def _episode_record(cell: EvalCell, seed: int, config: dict, res: dict, extra: dict) -> dict:
+    rec = {"cell": cell.name, "map": cell.map_label, "side": cell.side, "ratio": cell.ratio,
+           "agents": cell.agents, "seed": seed, "config": config}
+    for k in ("success_rate", "average_step", "csr", "soc", "makespan", "steps", "t_max", "planner_invalid",
+              "planner_reverted", "executed_collisions", "collision_details", "planner_ms", "time_source",
+              "reset_ms", "wall_s", "step_ms"):
+        rec[k] = res[k]
+    rec.update(extra)
+    if seed == 0:  # one executed trajectory per cell, for pictures
+        rec["positions"] = res["positions"]
+    return rec
+
+
+def run_evaluation(opts: EvalOptions) -> dict:
+    """Run the missing episodes, then write the report files. Returns paths and the per-cell summary."""
+    if opts.episodes < 1:
+        raise EvalError(f"--episodes must be >= 1, got {opts.episodes}")
+    cells = select_cells(opts.cells)
+    out = Path(opts.out)
+    out.mkdir(parents=True, exist_ok=True)
+    name = result_name(opts.planner, opts.acting)
+    jsonl = out / f"{name}.jsonl"
+    planner, config = make_eval_planner(opts)
+    records = load_results(jsonl)
+    for r in records:
+        if not _same_config(r.get("config", {}), config):
+            raise EvalError(f"{jsonl}: holds episodes of another configuration ({r.get('config')}, now "
+                            f"{config}); use another --out or remove the file")
+    done = {(r["cell"], int(r["seed"])) for r in records}
+    todo = [(c, s) for c in cells for s in range(opts.episodes) if (c.name, s) not in done]
+    print(f"seeds 0..{opts.episodes - 1}: {len(todo)} episode(s) to run, "
+          f"{len(cells) * opts.episodes - len(todo)} already in {jsonl}", file=sys.stderr)
+    bar = None
+    if opts.progress and todo:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(todo), desc=name, unit="ep", file=sys.stderr, mininterval=1.0)
+        except ImportError:  # pragma: no cover - tqdm is a listed dependency
+            bar = None
+    t0 = time.perf_counter()
+    with open(jsonl, "a") as f:
+        for cell, seed in todo:
+            inst = cell.instance(seed)
+            if hasattr(planner, "seed"):
+                planner.seed = seed  # the sampled acting mode draws from a per-episode seeded generator
+            res = run_episode(planner, inst)
+            extra = planner.stats() if hasattr(planner, "stats") else {}
+            rec = _episode_record(cell, seed, config, res, extra)
+            f.write(json.dumps(rec) + "\n")
+            f.flush()
+            records.append(rec)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(f"{cell.name} R={res['success_rate']:.2f}")
+    if bar is not None:
+        bar.close()
+    run_s = time.perf_counter() - t0
+    summary = summarise(records, cells, opts.episodes)
+    reference = None
+    if opts.planner != "expert":
+        ref_path = out / "expert.jsonl"
+        if ref_path.is_file():
+            reference = summarise(load_results(ref_path), cells, opts.episodes)
+            for row in summary:
+                ref = next((r for r in reference if r["cell"] == row["cell"]), None)
+                if ref and ref["episodes"]:
+                    row["cbs_avg_step"] = ref["avg_step"]
+                    row["cbs_success"] = ref["success"]
+                    row["cbs_episodes"] = ref["episodes"]
+                    row["cbs_solved"] = ref["cbs_solved"]
+    md = out / f"{name}.md"
+    md.write_text(render_markdown(summary, opts, config, name, run_s, len(todo), reference is not None))
+    files = {"jsonl": str(jsonl), "md": str(md)}
+    if opts.plots:
+        from .plots import plot_eval_curves
+
+        label = "CBS (ours)" if opts.planner == "expert" else f"{name} (ours)"
+        files["png"] = str(plot_eval_curves(summary, out / f"{name}.png", title=f"{name}: seeds 0..{opts.episodes - 1}",
+                                            label=label))
+        traj = plot_trajectory(records, cells, out / f"{name}-trajectory.png", name)
+        if traj:
+            files["trajectory_png"] = str(traj)
+    return {"name": name, "files": files, "summary": summary, "ran": len(todo), "run_s": run_s}
+
+
+def summarise(records: Sequence[dict], cells: Sequence[EvalCell], episodes: int) -> list[dict]:
+    """One row per cell over the episodes with seed < ``episodes``."""
+    rows = []
+    for cell in cells:
+        recs = [r for r in records if r["cell"] == cell.name and int(r["seed"]) < episodes]
+        p_sr, p_as = cell.paper()
+        row = {"cell": cell.name, "map": cell.map_label, "agents": cell.agents, "episodes": len(recs),
+               "paper_success": p_sr, "paper_avg_step": p_as}
+        if recs:
+            steps = [ms for r in recs for ms in r.get("step_ms", [])]
+            row.update({
+                "success": float(np.mean([r["success_rate"] for r in recs])),
+                "csr": float(np.mean([bool(r["csr"]) for r in recs])),
+                "avg_step": float(np.mean([r["average_step"] for r in recs])),
+                "collisions": int(sum(r["executed_collisions"] for r in recs)),
+                "rule_fixes": int(sum(r["planner_invalid"] + r["planner_reverted"] for r in recs)),
+                "step_ms_p50": float(np.percentile(steps, 50)) if steps else None,
+                "step_ms_p95": float(np.percentile(steps, 95)) if steps else None,
+                "reset_ms_p50": float(np.median([r["reset_ms"] for r in recs])),
+                "cbs_solved": sum(r.get("cbs_status") == "solved" for r in recs)
+                if any("cbs_status" in r for r in recs) else None,
+            })
+            # Compared at the paper's printed precision: percent with 2 decimals, average step with 2.
+            row["success_ok"] = None if p_sr is None else round(row["success"] * 100, 2) >= round(p_sr * 100, 2)
+            row["avg_step_ok"] = None if p_as is None else round(row["avg_step"], 2) <= p_as
+        else:
+            row.update({"success": None, "csr": None, "avg_step": None, "collisions": None, "rule_fixes": None,
+                        "step_ms_p50": None, "step_ms_p95": None, "reset_ms_p50": None, "cbs_solved": None,
+                        "success_ok": None, "avg_step_ok": None})
+        rows.append(row)
+    return rows
+
+
+def _pct(v: Optional[float]) -> str:
+    return "–" if v is None else f"{100 * v:.2f}%"
+
+
+def _num(v: Optional[float], digits: int = 3) -> str:
+    return "–" if v is None else f"{v:.{digits}f}"
+
+
+def _mark(ok: Optional[bool]) -> str:
+    return "–" if ok is None else ("pass" if ok else "miss")
+
+
+def machine_line(threads: int) -> str:
+    return (f"{os.cpu_count()} CPU cores ({platform.machine()}, {platform.system()}), one process, "
+            f"torch threads {threads}, Python {platform.python_version()}; no GPU used")
+
+
+def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name: str, run_s: float, ran: int,
+                    with_cbs: bool) -> str:
+    e = opts.episodes
+    with_paper = [r for r in rows if r["paper_success"] is not None and r["episodes"]]
+    sr_pass = sum(bool(r["success_ok"]) for r in with_paper)
+    as_pass = sum(bool(r["avg_step_ok"]) for r in with_paper)
+    complete = all(r["episodes"] == e for r in rows)
+    what = ("the CBS expert (optimal sum of costs, "
+            f"{opts.time_limit_s:g} s budget per episode)" if opts.planner == "expert"
+            else f"the GNN-NAR, acting `{opts.acting}`")
+    lines = [
+        f"# Evaluation `{name}`: {what}, against the paper's LLM-NAR",
+        "",
+        f"- command: `{opts.command}`" if opts.command else "- command: (called from Python)",
+        f"- seeds: 0..{e - 1} per cell (evaluation seeds; training data uses seeds >= 1000000)"
+        + ("" if complete else " — **incomplete**: some cells have fewer episodes, see the table"),
+        "- instances: paper cells `generate_instance(side, ratio, agents, seed)` (seeded map, starts and goals "
+        "distinct, in one connected component); large cells: MovingAI `random-32-32-10.map` with "
+        "`random_instance(map, agents, default_rng(seed))`",
+        "- episode: T_max = 3 x map side; every executed step re-checked (no vertex/swap collision, no jump, "
+        "no blocked cell)",
+    ]
+    if config.get("checkpoint"):
+        lines.append(f"- checkpoint: `{config['checkpoint']}` (sha256 {config['checkpoint_sha256'][:12]})")
+    lines += [
+        f"- machine: {machine_line(opts.threads)}" + (f"; {opts.note}" if opts.note else ""),
+        f"- this run: {ran} new episode(s) in {run_s:.1f} s (the rest resumed from `{name}.jsonl`)",
+        "",
+        f"Paper LLM-NAR row met: success rate {sr_pass}/{len(with_paper)} cells (ours >= paper), "
+        f"average step {as_pass}/{len(with_paper)} cells (ours <= paper), compared at the paper's precision "
+        "(2 decimals).",
+        "",
+    ]
+    head = ["cell", "episodes", "success", "paper", "", "CSR", "avg step", "paper", ""]
+    if with_cbs:
+        head += ["CBS avg step", "CBS solved"]
+    elif opts.planner == "expert":
+        head += ["CBS solved"]
+    head += ["collisions", "rule fixes", "step ms p50", "step ms p95", "reset ms p50"]
+    lines.append("| " + " | ".join(head) + " |")
+    lines.append("|" + "|".join("---" if i == 0 else "---:" for i in range(len(head))) + "|")
+    below_cbs = []
+    for r in rows:
+        cells = [r["cell"], f"{r['episodes']}", _pct(r["success"]), _pct(r["paper_success"]), _mark(r["success_ok"]),
+                 _pct(r["csr"]), _num(r["avg_step"]), _num(r["paper_avg_step"], 2), _mark(r["avg_step_ok"])]
+        if with_cbs:
+            cbs = r.get("cbs_avg_step")
+            flag = ""
+            if (cbs is not None and r["paper_avg_step"] is not None and r.get("cbs_solved") == r.get("cbs_episodes")
+                    and r["paper_avg_step"] < round(cbs, 2)):
+                flag = " †"
+                below_cbs.append(r["cell"])
+            solved = "–" if r.get("cbs_solved") is None else f"{r['cbs_solved']}/{r.get('cbs_episodes')}"
+            cells += [_num(cbs) + flag, solved]
+        elif opts.planner == "expert":
+            cells.append("–" if r["cbs_solved"] is None else f"{r['cbs_solved']}/{r['episodes']}")
+        cells += ["–" if r["collisions"] is None else str(r["collisions"]),
+                  "–" if r["rule_fixes"] is None else str(r["rule_fixes"]),
+                  _num(r["step_ms_p50"], 2), _num(r["step_ms_p95"], 2), _num(r["reset_ms_p50"], 1)]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Columns: *success* is the paper's success rate (agents on their goal at the end / agents, averaged "
+        "over the episodes); *CSR* the fraction of episodes with every agent on its goal; *avg step* the paper's "
+        "average step (sum over agents of the arrival step, T_max for an agent not on its goal, / (agents x "
+        "T_max), averaged over the episodes); *paper* the paper's LLM-NAR row (Tables I and II); *collisions* "
+        "executed vertex/swap collisions found by the independent re-check (must be 0); *rule fixes* moves of "
+        "the planner's answers that the environment's rules sent back to stay (invalid or conflicting), summed "
+        "over the episodes; *step ms* the planner's time per step (the network's forward pass and acting, from "
+        "`last_inference_s`, or the wall time of `act`), pooled over all steps; *reset ms* the per-episode "
+        "set-up (for CBS: the whole search).",
+    ]
+    if with_cbs:
+        lines += [
+            "",
+            "*CBS avg step* is the optimal (minimum sum of costs) value of the same instances, from `expert.jsonl` "
+            "in this directory: no planner can have a lower average step on an instance CBS solved. † marks cells "
+            "where the paper's LLM-NAR average step lies below the CBS optimum of our instance distribution"
+            + (f" ({', '.join(below_cbs)}): there a pass on average step is impossible, the paper's instances "
+               "must differ from ours (e.g. closer starts and goals)." if below_cbs else " (none here)."),
+        ]
+    if opts.planner == "expert":
+        lines += ["", "This is the CBS reference: where CBS solved every episode of a cell (*CBS solved*), average "
+                  "step here is the optimum of our instances, the lower bound for any planner; where the paper's "
+                  "LLM-NAR number is lower, its instances differ from ours. An episode CBS did not solve within "
+                  "its budget is executed as everyone staying (success counts only agents starting on their goal)."]
+    lines.append("")
+    return "\n".join(lines)
+
+
+def plot_trajectory(records: Sequence[dict], cells: Sequence[EvalCell], out: Path, name: str) -> Optional[Path]:
+    """The executed paths of one episode with 16 agents (else the largest fleet up to 16, else any)."""
+    by_cell = {c.name: c for c in cells}
+    stored = [r for r in records if r.get("positions") and r["cell"] in by_cell]
+    if not stored:
+        return None
+
+    def rank(r):
+        n = r["agents"]
+        return (n == TRAJECTORY_AGENTS, n <= TRAJECTORY_AGENTS, n if n <= TRAJECTORY_AGENTS else -n, r["ratio"],
+                r["side"], -int(r["seed"]))
+
+    rec = max(stored, key=rank)
+    cell = by_cell[rec["cell"]]
+    inst = cell.instance(int(rec["seed"]))
+    from .plots import plot_paths
+
+    title = (f"{name}: {rec['cell']} seed {rec['seed']}: success {rec['success_rate']:.0%}, "
+             f"avg step {rec['average_step']:.3f}, {rec['steps']} steps")
+    return plot_paths(inst, paths_of(rec["positions"], inst.goals), out, title=title)

@@ -1,0 +1,105 @@
+"""``llm-nar gen-data`` and ``llm-nar train-nar``: the GNN-NAR's command-line entry points."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+DEFAULT_DATA = "data/nar"
+
+
+def add_gen_data(sub) -> None:
+    p = sub.add_parser("gen-data", help="generate CBS expert data for the GNN-NAR",
+                       description="Solve seeded instances of the paper's settings (and larger ones) with CBS "
+                                   "and record every state's fields of view, agent graph and CBS actions, in "
+                                   "sharded files with a manifest. Resumes: existing shards are kept.")
+    p.add_argument("--out", default=DEFAULT_DATA, help=f"data directory (default {DEFAULT_DATA})")
+    p.add_argument("--instances", type=int, default=150, help="instances per cell (default 150)")
+    p.add_argument("--seed", type=int, default=None, help="first instance seed (default 1000000; each cell "
+                   "takes its own range of 10000 from there)")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    p.add_argument("--time-limit", type=float, default=5.0, help="CBS budget per instance, s (default 5)")
+    p.add_argument("--no-extra", action="store_true", help="only the paper's 30 cells")
+    p.add_argument("--cells", help="comma-separated subset of cell names (e.g. 8x8-0pct-4a)")
+    p.add_argument("--no-cost-to-go", action="store_true", help="leave out the cost-to-go channel")
+    p.add_argument("--fov", type=int, default=9)
+    p.add_argument("--comm-radius", type=float, default=5.0)
+    p.set_defaults(func=_cmd_gen_data)
+
+
+def _cmd_gen_data(args) -> int:
+    from .data import TRAIN_SEED_BASE, generate, paper_cells
+    from .features import FeatureSpec
+
+    seed = TRAIN_SEED_BASE if args.seed is None else args.seed
+    print(f"seed {seed}", file=sys.stderr)
+    cells = paper_cells(extra=not args.no_extra)
+    if args.cells:
+        wanted = set(args.cells.split(","))
+        unknown = wanted - {c.name for c in cells}
+        if unknown:
+            print(f"error: unknown cells {sorted(unknown)} (known: {', '.join(c.name for c in cells)})",
+                  file=sys.stderr)
+            return 2
+        cells = [c for c in cells if c.name in wanted]
+    spec = FeatureSpec(fov=args.fov, cost_to_go=not args.no_cost_to_go, comm_radius=args.comm_radius)
+    m = generate(args.out, cells, args.instances, spec, seed=seed, time_limit=args.time_limit,
+                 workers=args.workers)
+    print(json.dumps({"out": args.out, "states": m["states"], "shards": len(m["shards"]),
+                      "unsolved_this_run": m["unsolved_this_run"], "resumed_shards": m["resumed_shards"]}))
+    return 0
+
+
+def add_train_nar(sub) -> None:
+    p = sub.add_parser("train-nar", help="train the GNN-NAR on CBS expert data",
+                       description="Imitation training (cross-entropy on CBS actions) with a validation split "
+                                   "by instance, warm-up + cosine learning rate, per-epoch checkpoints "
+                                   "(resumes from OUT/last.pt) and a learning-curve plot.")
+    p.add_argument("--data", default=DEFAULT_DATA, help=f"data directory (default {DEFAULT_DATA})")
+    p.add_argument("--out", default="out/nar-train", help="run directory (default out/nar-train)")
+    p.add_argument("--epochs", type=int, default=12)
+    p.add_argument("--lr", type=float, default=2e-3)
+    p.add_argument("--batch-agents", type=int, default=1024, help="agents per batch (default 1024)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--max-batches", type=int, default=0, help="cap batches per epoch (0: all)")
+    p.add_argument("--cells", help="comma-separated subset of the data's cells")
+    p.add_argument("--no-cost-to-go", action="store_true", help="ablation: drop the cost-to-go channel")
+    p.add_argument("--feature-dim", type=int, default=128, help="width of X_L (default 128)")
+    p.add_argument("--ship", metavar="PT", help="also copy the best checkpoint here (e.g. "
+                   "llm_nar_ros/weights/gnn_nar.pt)")
+    p.set_defaults(func=_cmd_train_nar)
+
+
+def _cmd_train_nar(args) -> int:
+    import shutil
+
+    from pathlib import Path
+
+    from .features import FeatureSpec
+    from .model import NarConfig
+    from .train import TrainOptions, train
+
+    print(f"seed {args.seed}", file=sys.stderr)
+    opts = TrainOptions(epochs=args.epochs, lr=args.lr, batch_agents=args.batch_agents, seed=args.seed,
+                        threads=args.threads, max_batches_per_epoch=args.max_batches,
+                        drop_cost_to_go=args.no_cost_to_go)
+    manifest_path = Path(args.data) / "manifest.json"
+    if not manifest_path.is_file():
+        print(f"error: {manifest_path}: no expert data (run `llm-nar gen-data --out {args.data}` first)",
+              file=sys.stderr)
+        return 2
+    manifest = json.loads(manifest_path.read_text())
+    spec = FeatureSpec(**manifest["features"])
+    if args.no_cost_to_go:
+        spec = FeatureSpec(spec.fov, False, spec.comm_radius)
+    cfg = NarConfig(features=spec, feature_dim=args.feature_dim)
+    res = train(args.data, args.out, opts, cfg, args.cells.split(",") if args.cells else None,
+                log=lambda m: print(m, file=sys.stderr))
+    if args.ship:
+        shutil.copyfile(res["best"], args.ship)
+        print(f"shipped {res['best']} -> {args.ship}", file=sys.stderr)
+    last = res["history"][-1]
+    print(json.dumps({"best": res["best"], "epochs": len(res["history"]), "val_loss": res["meta"]["val_loss"],
+                      "val_acc": res["meta"]["val_acc"], "wall_s": last["wall_s"]}))
+    return 0

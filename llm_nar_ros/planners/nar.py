@@ -1,0 +1,76 @@
+"""The GNN-NAR as a planner: features of the state -> network -> acting (greedy, sampled or shielded)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+import torch
+
+from ..core.grid import Cell
+from ..core.instance import MAPFInstance
+from ..nar.acting import ACTING_MODES, PibtShield, choose_actions
+from ..nar.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
+from ..nar.features import GoalDistances, check_positions, state_features
+
+
+class NarPlanner:
+    """Decentralised GNN-NAR policy. After ``act``: ``last_features`` (X_L, agents x feature_dim),
+    ``last_logits``, ``last_proposal`` (before the conflict rules) and ``last_inference_s``."""
+
+    name = "nar"
+
+    def __init__(self, checkpoint: str | Path = DEFAULT_CHECKPOINT, acting: str = "shielded", seed: int = 0,
+                 temperature: float = 1.0, threads: int = 1, model=None):
+        if acting not in ACTING_MODES:
+            raise ValueError(f"acting: unknown mode {acting!r} (known: {', '.join(ACTING_MODES)})")
+        if threads > 0:
+            torch.set_num_threads(threads)  # one small forward pass: threads cost more than they give
+        if model is None:
+            model, self.meta = load_checkpoint(checkpoint)
+        else:
+            self.meta = {}
+        self.model = model.eval()
+        self.spec = model.cfg.features
+        self.acting, self.seed, self.temperature = acting, seed, temperature
+        self.instance: Optional[MAPFInstance] = None
+        self.last_features: Optional[np.ndarray] = None
+        self.last_logits: Optional[np.ndarray] = None
+        self.last_proposal: Optional[list[int]] = None
+        self.last_inference_s = 0.0
+
+    def reset(self, instance: MAPFInstance) -> None:
+        self.instance = instance
+        self.dist = GoalDistances(instance.grid, instance.goals) if self.spec.cost_to_go else None
+        self.rng = np.random.default_rng(self.seed)
+        # Initial PIBT priorities: farther agents first, ties broken by index (fractions stay below 1).
+        n = instance.num_agents
+        d = [self.dist.at(i, s) if self.dist else abs(s[0] - g[0]) + abs(s[1] - g[1])
+             for i, (s, g) in enumerate(zip(instance.starts, instance.goals))]
+        scale = max(max(d), 1) + 1
+        self.shield = PibtShield(instance.grid, instance.goals,
+                                 [0.5 * di / scale + 0.4 * (n - i) / (n + 1) / scale for i, di in enumerate(d)])
+
+    def infer(self, positions: Sequence[Cell]) -> tuple[np.ndarray, np.ndarray]:
+        """(logits (agents, 5), X_L (agents, feature_dim)) for a state; a bad cell raises MapError."""
+        if self.instance is None:
+            raise RuntimeError("infer() before reset()")
+        fov, adj = state_features(self.instance.grid, positions, self.instance.goals, self.spec, self.dist)
+        with torch.inference_mode():
+            logits, x_l = self.model(torch.from_numpy(fov)[None], torch.from_numpy(adj)[None])
+        return logits[0].numpy(), x_l[0].numpy()
+
+    def act(self, positions: Sequence[Cell], step: int) -> list[int]:
+        if self.instance is None:
+            raise RuntimeError("act() before reset()")
+        positions = [tuple(map(int, p)) for p in positions]
+        check_positions(self.instance.grid, positions)
+        t0 = time.perf_counter()
+        logits, x_l = self.infer(positions)
+        proposed, executed = choose_actions(self.acting, self.instance.grid, positions, logits, self.rng,
+                                            self.temperature, self.shield)
+        self.last_inference_s = time.perf_counter() - t0
+        self.last_features, self.last_logits, self.last_proposal = x_l, logits, proposed
+        return executed

@@ -1,0 +1,98 @@
+"""``llm-nar evaluate``: results files, resuming, the report against the paper, the CBS reference column."""
+
+import json
+
+import pytest
+
+from llm_nar_ros.cli import main
+from llm_nar_ros.eval.evaluate import large_cells, paper_cells, select_cells
+
+CELLS = "8x8-0pct-2a,8x8-10pct-2a"
+
+
+def evaluate(capsys, out, *extra):
+    rc = main(["evaluate", "--episodes", "2", "--cells", CELLS, "--out", str(out), "--no-progress", *extra])
+    o, e = capsys.readouterr()
+    return rc, o, e
+
+
+def lines(path):
+    return [json.loads(ln) for ln in path.read_text().splitlines()]
+
+
+def test_cell_sets():
+    assert len(paper_cells()) == 30 and len(select_cells("all")) == 32
+    assert [c.name for c in large_cells()] == ["random-32-32-10-64a", "random-32-32-10-128a"]
+    big = large_cells()[0].instance(0)
+    assert big.num_agents == 64 and (big.grid.width, big.grid.height) == (32, 32) and big.t_max == 96
+    assert big.starts == large_cells()[0].instance(0).starts  # seeded
+    assert [c.name for c in select_cells(CELLS)] == CELLS.split(",")
+
+
+def test_evaluate_writes_results_and_resumes(capsys, tmp_path, random_checkpoint):
+    out = tmp_path / "res"
+    nar = ["--planner", "nar", "--checkpoint", str(random_checkpoint), "--acting", "shielded"]
+    rc, o, e = evaluate(capsys, out, *nar)
+    assert rc == 0, e
+    summary = json.loads(o.strip().splitlines()[-1])
+    assert summary["ran"] == 4 and summary["executed_collisions"] == 0 and summary["paper_cells"] == 2
+    jsonl, md = out / "nar-shielded.jsonl", out / "nar-shielded.md"
+    recs = lines(jsonl)
+    assert sorted((r["cell"], r["seed"]) for r in recs) == [(c, s) for c in sorted(CELLS.split(",")) for s in (0, 1)]
+    assert all(r["executed_collisions"] == 0 and r["config"]["acting"] == "shielded" for r in recs)
+    assert all(("positions" in r) == (r["seed"] == 0) for r in recs)
+    assert (out / "nar-shielded.png").stat().st_size > 0
+    assert (out / "nar-shielded-trajectory.png").stat().st_size > 0
+    text = md.read_text()
+    assert "llm-nar evaluate --planner nar --checkpoint" in text and "seeds: 0..1" in text
+    assert "CPU cores" in text and "| 8x8-0pct-2a | 2 |" in text and "| 100.00% |" in text  # paper's 8x8 2a
+    assert "CBS avg step" not in text
+
+    # Second run: nothing new.
+    rc, o, e = evaluate(capsys, out, *nar)
+    assert rc == 0 and json.loads(o.strip().splitlines()[-1])["ran"] == 0
+    assert len(lines(jsonl)) == 4
+
+    # The CBS reference, then the NAR report gains its column.
+    rc, o, _ = evaluate(capsys, out, "--planner", "expert", "--time-limit", "5")
+    assert rc == 0 and json.loads(o.strip().splitlines()[-1])["ran"] == 4
+    ref = lines(out / "expert.jsonl")
+    assert all(r["success_rate"] == 1.0 and r["cbs_status"] == "solved" for r in ref)
+    assert all(r["average_step"] == pytest.approx(r["cbs_soc"] / (2 * 24)) for r in ref)
+    assert "CBS reference" in (out / "expert.md").read_text()
+    rc, o, _ = evaluate(capsys, out, *nar)
+    assert rc == 0 and json.loads(o.strip().splitlines()[-1])["ran"] == 0
+    text = md.read_text()
+    assert "CBS avg step" in text and "| 2/2 |" in text
+
+
+def test_torn_line_is_dropped_and_rerun(capsys, tmp_path):
+    out = tmp_path / "res"
+    assert evaluate(capsys, out, "--planner", "expert", "--no-plots")[0] == 0
+    path = out / "expert.jsonl"
+    good = path.read_text().splitlines()
+    path.write_text("\n".join(good[:-1]) + "\n" + good[-1][:40])  # interrupted in the middle of a line
+    rc, o, e = evaluate(capsys, out, "--planner", "expert", "--no-plots")
+    assert rc == 0 and "dropping 1 unreadable line" in e
+    assert json.loads(o.strip().splitlines()[-1])["ran"] == 1 and len(lines(path)) == 4
+
+
+def test_other_configuration_is_refused(capsys, tmp_path, random_checkpoint):
+    import torch
+
+    from llm_nar_ros.nar.checkpoint import save_checkpoint
+    from llm_nar_ros.nar.model import GnnNar, NarConfig
+
+    out = tmp_path / "res"
+    assert evaluate(capsys, out, "--checkpoint", str(random_checkpoint), "--no-plots")[0] == 0
+    torch.manual_seed(1)
+    other = save_checkpoint(tmp_path / "other.pt", GnnNar(NarConfig()))
+    rc, o, e = evaluate(capsys, out, "--checkpoint", str(other), "--no-plots")
+    assert rc == 2 and o == "" and "error:" in e and "nar-shielded.jsonl" in e and "another configuration" in e
+
+
+def test_bad_input_exits_2(capsys, tmp_path):
+    rc, _, e = evaluate(capsys, tmp_path, "--checkpoint", str(tmp_path / "missing.pt"))
+    assert rc == 2 and f"{tmp_path / 'missing.pt'}" in e and "no such checkpoint" in e
+    rc = main(["evaluate", "--cells", "9x9-0pct-2a", "--out", str(tmp_path), "--planner", "expert"])
+    assert rc == 2 and "unknown cell" in capsys.readouterr().err

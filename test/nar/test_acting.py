@@ -1,0 +1,73 @@
+"""Acting: every mode ends in an executable joint action; PIBT shielding never proposes a conflict."""
+
+import numpy as np
+import pytest
+
+from llm_nar_ros.core.env import MAPFEnv, resolve_joint_action
+from llm_nar_ros.core.grid import ACTION_DELTAS, GridMap
+from llm_nar_ros.core.instance import generate_instance
+from llm_nar_ros.nar.acting import PibtShield, choose_actions
+from llm_nar_ros.nar.features import GoalDistances
+
+
+def test_shield_proposals_are_conflict_free_for_any_preferences():
+    rng = np.random.default_rng(0)
+    for seed in range(30):
+        inst = generate_instance(8, 0.1, 16, seed)
+        shield = PibtShield(inst.grid, inst.goals, [i / 100 for i in range(16)])
+        positions = list(inst.starts)
+        for _ in range(10):
+            prefs = rng.normal(size=(16, 5))
+            proposed = shield(positions, prefs)
+            nxt, executed, invalid, reverted = resolve_joint_action(inst.grid, positions, proposed)
+            assert invalid == [] and reverted == [] and executed == proposed
+            positions = nxt
+
+
+def test_shield_prevents_a_swap_that_greedy_would_try():
+    grid = GridMap.from_ascii("...")
+    positions = [(0, 0), (1, 0)]
+    prefs = np.full((2, 5), -5.0)
+    prefs[0, 4] = 5.0   # agent 0 wants right (into agent 1)
+    prefs[1, 3] = 5.0   # agent 1 wants left (into agent 0): a swap
+    prefs[:, 0] = 0.0   # stay is the second choice
+    proposed, executed = choose_actions("greedy", grid, positions, prefs)
+    assert proposed == [4, 3] and executed == [0, 0]   # the rules revert both
+    shield = PibtShield(grid, [(2, 0), (0, 0)], [0.2, 0.1])
+    proposed, executed = choose_actions("shielded", grid, positions, prefs, shield=shield)
+    assert executed == proposed
+    nxt, *_ = resolve_joint_action(grid, positions, executed)
+    assert nxt != positions  # somebody moved: agent 0 has priority and pushes agent 1 on to (2, 0)
+    assert proposed == [4, 4]
+
+
+def test_shield_with_distance_preferences_solves_crossings():
+    """With preferences from true distances alone, PIBT brings every agent home (a sanity check of the
+    search, independent of the network)."""
+    solved = 0
+    for seed in range(20):
+        inst = generate_instance(8, 0.0, 8, seed)
+        dist = GoalDistances(inst.grid, inst.goals)
+        shield = PibtShield(inst.grid, inst.goals, [i / 100 for i in range(8)])
+        env = MAPFEnv(inst)
+        while not env.done:
+            prefs = np.empty((8, 5))
+            for i, (x, y) in enumerate(env.positions):
+                for a, (dx, dy) in enumerate(ACTION_DELTAS):
+                    c = (x + dx, y + dy)
+                    prefs[i, a] = -dist.at(i, c) if inst.grid.is_free(c) else -1e9
+            env.step(shield(env.positions, prefs))
+        solved += env.metrics().csr
+    assert solved == 20
+
+
+def test_sampling_needs_a_generator_and_is_seeded():
+    grid = GridMap.empty(4)
+    logits = np.zeros((2, 5))
+    with pytest.raises(ValueError, match="seeded generator"):
+        choose_actions("sample", grid, [(0, 0), (3, 3)], logits)
+    a = choose_actions("sample", grid, [(0, 0), (3, 3)], logits, np.random.default_rng(5))
+    b = choose_actions("sample", grid, [(0, 0), (3, 3)], logits, np.random.default_rng(5))
+    assert a == b
+    with pytest.raises(ValueError, match="unknown acting mode"):
+        choose_actions("best", grid, [(0, 0)], logits[:1])

@@ -1,0 +1,142 @@
+"""gnn_nar node over real DDS, fed states by hand, with a random-init checkpoint (the trained one ships apart)."""
+
+import json
+from pathlib import Path
+
+import pytest
+from std_msgs.msg import Float32MultiArray, String
+
+from llm_nar_ros.core.messages import validate
+from llm_nar_ros.core.params_file import read_params
+from llm_nar_ros.nodes.common import LATCHED_QOS
+from llm_nar_ros.nodes.feature_array import decode
+
+ROOT = Path(__file__).resolve().parents[2]
+ROOM = ROOT / "params" / "room-5x4_agents-4.yaml"
+RANDOM8 = ROOT / "params" / "random-8-8-10_agents-4.yaml"  # has obstacles
+ROOM_STARTS = [(0, 0), (4, 0), (0, 3), (4, 3)]
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    import torch
+
+    from llm_nar_ros.nar.checkpoint import save_checkpoint
+    from llm_nar_ros.nar.model import GnnNar, NarConfig
+
+    torch.manual_seed(0)
+    return save_checkpoint(tmp_path_factory.mktemp("nar") / "random.pt", GnnNar(NarConfig()))
+
+
+def state(params, step, positions, episode="ep-1", done=False):
+    _, cfg = read_params(params)
+    payload = {"episode": episode, "step": step, "stamp": 0.0, "robots": list(cfg.robots),
+               "positions": [list(p) for p in positions], "goals": [list(g) for g in cfg.instance.goals],
+               "t_max": cfg.t_max, "done": done}
+    return String(data=json.dumps(validate("state", payload)))
+
+
+def start(launch, probe, checkpoint, params=ROOM, drive=False):
+    # Node-targeted overrides: the params file's gnn_nar section would win over a plain -p drive:=...
+    node = launch("gnn_nar", "-p", f"gnn_nar:checkpoint:={checkpoint}",
+                  "-p", f"gnn_nar:drive:={'true' if drive else 'false'}", params=params)
+    box = {"features": probe.collect(Float32MultiArray, "mapf/nar/features", LATCHED_QOS),
+           "proposal": probe.collect(String, "mapf/nar/proposal", LATCHED_QOS),
+           "action": probe.collect(String, "mapf/joint_action", LATCHED_QOS)}
+    pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
+    probe.wait_for_subscriber(pub, 60)  # the subscription exists once the checkpoint has loaded and run
+    probe.wait_for_publisher("mapf/nar/proposal")
+    return node, pub, box
+
+
+def test_features_and_proposal_answer_each_new_step(launch, probe, checkpoint):
+    from llm_nar_ros.nar.model import NarConfig
+
+    node, pub, box = start(launch, probe, checkpoint)
+    pub.publish(state(ROOM, 0, ROOM_STARTS))
+    probe.spin_until(lambda: box["features"] and box["proposal"], 30, "features and proposal of step 0")
+    feats = box["features"][0]
+    dims = [(d.label, d.size, d.stride) for d in feats.layout.dim]
+    width = NarConfig().feature_dim
+    assert dims == [("agent", 4, 4 * width), ("feature", width, width), ("episode=ep-1;step=0", 1, 1)]
+    assert len(feats.data) == 4 * width
+    x = decode(feats)
+    assert (x.episode, x.step, x.x.shape) == ("ep-1", 0, (4, width))
+    proposal = validate("nar_proposal", json.loads(box["proposal"][0].data))
+    assert (proposal["episode"], proposal["step"], proposal["planner"]) == ("ep-1", 0, "nar")
+    assert len(proposal["actions"]) == 4 and len(proposal["proposed"]) == 4
+    assert proposal["acting"] == "shielded" and proposal["inference_ms"] > 0
+    # A repeat of the same step and a done state are not answered; the next step is.
+    pub.publish(state(ROOM, 0, ROOM_STARTS))
+    with pytest.raises(AssertionError):
+        probe.spin_until(lambda: len(box["proposal"]) > 1, 1.0, "no answer to a repeated step")
+    pub.publish(state(ROOM, 1, ROOM_STARTS, done=True))
+    with pytest.raises(AssertionError):
+        probe.spin_until(lambda: len(box["proposal"]) > 1, 1.0, "no answer to a done state")
+    pub.publish(state(ROOM, 1, [(1, 0), (4, 0), (0, 3), (4, 3)]))
+    probe.spin_until(lambda: len(box["proposal"]) > 1 and len(box["features"]) > 1, 30, "the answer to step 1")
+    assert [json.loads(m.data)["step"] for m in box["proposal"]] == [0, 1]
+    assert [decode(m).step for m in box["features"]] == [0, 1]
+    # Not driving: nothing on mapf/joint_action.
+    assert probe.node.count_publishers("mapf/joint_action") == 0 and not box["action"]
+    assert node.proc.poll() is None
+    assert "gnn_nar ready" in node.output() and "not driving" in node.output()
+
+
+def test_drive_publishes_the_joint_action_of_the_same_step(launch, probe, checkpoint):
+    node, pub, box = start(launch, probe, checkpoint, drive=True)
+    probe.wait_for_publisher("mapf/joint_action")
+    pub.publish(state(ROOM, 0, ROOM_STARTS, episode="ep-drive"))
+    probe.spin_until(lambda: box["action"] and box["proposal"], 30, "the joint action of step 0")
+    action = validate("joint_action", json.loads(box["action"][0].data))
+    proposal = json.loads(box["proposal"][0].data)
+    assert (action["episode"], action["step"], action["planner"]) == ("ep-drive", 0, "nar")
+    assert action["actions"] == proposal["actions"]
+    pub.publish(state(ROOM, 1, ROOM_STARTS, episode="ep-drive"))
+    probe.spin_until(lambda: len(box["action"]) > 1, 30, "the joint action of step 1")
+    assert json.loads(box["action"][1].data)["step"] == 1
+    assert node.proc.poll() is None
+
+
+def _bad_checkpoint(kind, tmp_path):
+    path = tmp_path / f"{kind}.pt"
+    if kind == "corrupt":
+        path.write_bytes(b"this is not a torch file")
+    elif kind == "mismatched":  # weights of one configuration stored under another
+        import torch
+
+        from llm_nar_ros.nar.checkpoint import FORMAT
+        from llm_nar_ros.nar.model import GnnNar, NarConfig
+
+        torch.save({"format": FORMAT, "config": NarConfig(feature_dim=64).as_dict(),
+                    "state_dict": GnnNar(NarConfig()).state_dict(), "meta": {}}, path)
+    return path
+
+
+@pytest.mark.parametrize("kind,why", [("missing", "no such checkpoint file"),
+                                      ("corrupt", "not a readable checkpoint"),
+                                      ("mismatched", "weights do not fit")])
+def test_a_bad_checkpoint_stops_the_node_naming_the_file(launch, probe, tmp_path, kind, why):
+    path = _bad_checkpoint(kind, tmp_path)
+    node = launch("gnn_nar", "-p", f"checkpoint:={path}", params=ROOM)
+    assert node.proc.wait(timeout=60) == 2
+    out = node.output()
+    assert "error: parameter 'checkpoint'" in out and str(path) in out and why in out, out
+
+
+def test_a_robot_on_an_obstacle_is_dropped_and_the_next_state_answered(launch, probe, checkpoint):
+    _, cfg = read_params(RANDOM8)
+    grid = cfg.instance.grid
+    obstacle = next((x, y) for y in range(grid.height) for x in range(grid.width) if not grid.is_free((x, y)))
+    starts = list(cfg.instance.starts)
+    node, pub, box = start(launch, probe, checkpoint, params=RANDOM8)
+    bad = starts[:2] + [obstacle] + starts[3:]
+    pub.publish(state(RANDOM8, 0, bad))
+    probe.spin_until(lambda: "dropped mapf/state" in node.output(), 30, "the warning about the bad state")
+    out = node.output()
+    assert "robot 'limo3'" in out and "on an obstacle" in out and str(obstacle) in out, out
+    assert not box["proposal"] and node.proc.poll() is None
+    pub.publish(state(RANDOM8, 0, starts))
+    probe.spin_until(lambda: box["proposal"] and box["features"], 30, "the answer to the good state")
+    assert json.loads(box["proposal"][0].data)["step"] == 0 and decode(box["features"][0]).step == 0
+    assert node.proc.poll() is None
