@@ -9,7 +9,11 @@ ever executed:
   agents in priority order take their most likely action whose cell is still free, pushing an agent that
   stands there to move first (priority inheritance) and falling back to their next choice otherwise. The
   network ranks the moves; PIBT only keeps them conflict-free. Priorities grow each step an agent is away
-  from its goal, so nobody is starved.
+  from its goal, so nobody is starved. PIBT with fixed preferences can livelock (two agents chasing each
+  other round a block, each pushing the other off its goal): an agent that enters a cell it had already
+  entered before in the episode, away from its goal, gets seeded Gumbel noise on its scores, scaled by how
+  often it has come back (``livelock_noise``; 0 turns it off), so the cycle breaks while agents that make
+  progress keep the network's exact ranking.
 """
 
 from __future__ import annotations
@@ -34,11 +38,29 @@ def softmax(logits: np.ndarray, temperature: float = 1.0) -> np.ndarray:
 class PibtShield:
     """PIBT over per-agent action preferences; keeps its priorities across the steps of one episode."""
 
-    def __init__(self, grid: GridMap, goals: Sequence[Cell], initial: Sequence[float]):
+    def __init__(self, grid: GridMap, goals: Sequence[Cell], initial: Sequence[float],
+                 rng: np.random.Generator | None = None, livelock_noise: float = 1.0):
         self.grid = grid
         self.goals = [tuple(g) for g in goals]
         # Distinct fractional parts break ties the same way every run.
         self.priority = [float(p) for p in initial]
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.livelock_noise = livelock_noise
+        self.previous: list[Cell] | None = None
+        self.entries: list[dict[Cell, int]] = [dict() for _ in goals]
+        self.perturbed = 0  # agent-steps whose scores got livelock noise, for reports
+
+    def _livelock_scale(self, positions: Sequence[Cell]) -> np.ndarray:
+        """Per agent, the noise scale: 0 unless it has re-entered its current cell away from its goal."""
+        scale = np.zeros(len(positions))
+        for i, p in enumerate(positions):
+            if self.previous is None or self.previous[i] != p:
+                self.entries[i][p] = self.entries[i].get(p, 0) + 1
+            count = self.entries[i].get(p, 1)
+            if count >= 2 and p != self.goals[i]:
+                scale[i] = self.livelock_noise * min(count - 1, 3)
+        self.previous = list(positions)
+        return scale
 
     def update_priorities(self, positions: Sequence[Cell]) -> None:
         for i, (p, g) in enumerate(zip(positions, self.goals)):
@@ -50,6 +72,11 @@ class PibtShield:
         positions = [tuple(p) for p in positions]
         self.update_priorities(positions)
         n = len(positions)
+        if self.livelock_noise > 0:
+            scale = self._livelock_scale(positions)
+            if scale.any():
+                self.perturbed += int((scale > 0).sum())
+                prefs = prefs + scale[:, None] * self.rng.gumbel(size=prefs.shape)
         occupant = {p: i for i, p in enumerate(positions)}
         reserved: dict[Cell, int] = {}
         target: list[Cell | None] = [None] * n

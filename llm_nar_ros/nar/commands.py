@@ -55,7 +55,9 @@ def add_train_nar(sub) -> None:
                        description="Imitation training (cross-entropy on CBS actions) with a validation split "
                                    "by instance, warm-up + cosine learning rate, per-epoch checkpoints "
                                    "(resumes from OUT/last.pt) and a learning-curve plot.")
-    p.add_argument("--data", default=DEFAULT_DATA, help=f"data directory (default {DEFAULT_DATA})")
+    p.add_argument("--data", default=DEFAULT_DATA, help=f"data directory, or several separated by commas "
+                   f"(default {DEFAULT_DATA})")
+    p.add_argument("--init", metavar="PT", help="start from these weights (fine-tuning)")
     p.add_argument("--out", default="out/nar-train", help="run directory (default out/nar-train)")
     p.add_argument("--epochs", type=int, default=12)
     p.add_argument("--lr", type=float, default=2e-3)
@@ -84,7 +86,8 @@ def _cmd_train_nar(args) -> int:
     opts = TrainOptions(epochs=args.epochs, lr=args.lr, batch_agents=args.batch_agents, seed=args.seed,
                         threads=args.threads, max_batches_per_epoch=args.max_batches,
                         drop_cost_to_go=args.no_cost_to_go)
-    manifest_path = Path(args.data) / "manifest.json"
+    data_dirs = args.data.split(",")
+    manifest_path = Path(data_dirs[0]) / "manifest.json"
     if not manifest_path.is_file():
         print(f"error: {manifest_path}: no expert data (run `llm-nar gen-data --out {args.data}` first)",
               file=sys.stderr)
@@ -94,12 +97,43 @@ def _cmd_train_nar(args) -> int:
     if args.no_cost_to_go:
         spec = FeatureSpec(spec.fov, False, spec.comm_radius)
     cfg = NarConfig(features=spec, feature_dim=args.feature_dim)
-    res = train(args.data, args.out, opts, cfg, args.cells.split(",") if args.cells else None,
-                log=lambda m: print(m, file=sys.stderr))
+    res = train(data_dirs, args.out, opts, cfg, args.cells.split(",") if args.cells else None,
+                log=lambda m: print(m, file=sys.stderr), init=args.init)
     if args.ship:
         shutil.copyfile(res["best"], args.ship)
         print(f"shipped {res['best']} -> {args.ship}", file=sys.stderr)
     last = res["history"][-1]
     print(json.dumps({"best": res["best"], "epochs": len(res["history"]), "val_loss": res["meta"]["val_loss"],
                       "val_acc": res["meta"]["val_acc"], "wall_s": last["wall_s"]}))
+    return 0
+
+
+def add_aggregate(sub) -> None:
+    p = sub.add_parser("aggregate-nar", help="data aggregation: label the policy's own states with CBS",
+                       description="Roll the current GNN-NAR out on fresh training instances and label every "
+                                   "EVERY-th visited state with the first step of a CBS plan from there "
+                                   "(DAgger). Writes shards like gen-data; resumable.")
+    p.add_argument("--checkpoint", required=True, help="the policy to roll out")
+    p.add_argument("--acting", default="shielded", choices=("greedy", "sample", "shielded"))
+    p.add_argument("--out", default="data/nar-dagger")
+    p.add_argument("--instances", type=int, default=60, help="instances per cell (default 60)")
+    p.add_argument("--every", type=int, default=2, help="label every k-th step (default 2)")
+    p.add_argument("--per-episode", type=int, default=8, help="at most this many states per episode (default 8)")
+    p.add_argument("--seed", type=int, default=None, help="first instance seed (default 2000000)")
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--time-limit", type=float, default=2.0)
+    p.add_argument("--no-extra", action="store_true", help="only the paper's 30 cells")
+    p.set_defaults(func=_cmd_aggregate)
+
+
+def _cmd_aggregate(args) -> int:
+    from .aggregate import DAGGER_SEED_BASE, aggregate
+    from .data import paper_cells
+
+    seed = DAGGER_SEED_BASE if args.seed is None else args.seed
+    print(f"seed {seed}", file=sys.stderr)
+    m = aggregate(args.out, paper_cells(extra=not args.no_extra), args.instances, args.checkpoint, args.acting,
+                  every=args.every, per_episode=args.per_episode, seed=seed, time_limit=args.time_limit, workers=args.workers)
+    print(json.dumps({"out": args.out, "states": m["states"], "shards": len(m["shards"]),
+                      "visited_this_run": m["visited_this_run"], "labelled_this_run": m["labelled_this_run"]}))
     return 0

@@ -124,8 +124,11 @@ def plot_curve(history: list[dict], path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def train(data_dir: str | Path, out_dir: str | Path, opts: TrainOptions, cfg: NarConfig | None = None,
-          cells: Sequence[str] | None = None, progress: bool = True, log=print) -> dict:
+def train(data_dir: str | Path | Sequence[str | Path], out_dir: str | Path, opts: TrainOptions,
+          cfg: NarConfig | None = None, cells: Sequence[str] | None = None, progress: bool = True, log=print,
+          init: str | Path | None = None) -> dict:
+    """Train (or resume) a run in ``out_dir`` on one or more data directories of one feature spec.
+    ``init``: start from these weights (fine-tuning, e.g. after data aggregation)."""
     from tqdm import tqdm
 
     torch.manual_seed(opts.seed)
@@ -133,10 +136,17 @@ def train(data_dir: str | Path, out_dir: str | Path, opts: TrainOptions, cfg: Na
     rng = np.random.default_rng(opts.seed)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    manifest, shards = load_shards(data_dir, cells)
-    if not shards:
-        raise ValueError(f"{data_dir}: no shards (run `llm-nar gen-data` first)")
-    spec = FeatureSpec(**manifest["features"])
+    dirs = [data_dir] if isinstance(data_dir, (str, Path)) else list(data_dir)
+    shards, spec = [], None
+    for d in dirs:
+        manifest, part = load_shards(d, cells)
+        if not part:
+            raise ValueError(f"{d}: no shards (run `llm-nar gen-data` first)")
+        s_d = FeatureSpec(**manifest["features"])
+        if spec is not None and s_d != spec:
+            raise ValueError(f"{d}: features {s_d} differ from {dirs[0]}'s {spec}")
+        spec = s_d
+        shards += part
     if opts.drop_cost_to_go:
         spec_used = FeatureSpec(spec.fov, False, spec.comm_radius)
     else:
@@ -150,6 +160,10 @@ def train(data_dir: str | Path, out_dir: str | Path, opts: TrainOptions, cfg: Na
     log(f"data: {train_b.states} train states ({train_b.agent_samples} agent samples), "
         f"{val_b.states} validation states ({val_b.agent_samples})")
     model = GnnNar(cfg)
+    if init is not None:
+        start, _ = load_checkpoint(init, expect=cfg)
+        model.load_state_dict(start.state_dict())
+        log(f"initialised from {init}")
     optim = torch.optim.AdamW(model.parameters(), lr=opts.lr, weight_decay=opts.weight_decay)
     per_epoch = len(train_b.plan(opts.batch_agents, None))
     if opts.max_batches_per_epoch:
@@ -200,7 +214,7 @@ def train(data_dir: str | Path, out_dir: str | Path, opts: TrainOptions, cfg: Na
                "val_acc": val_acc, "lr": lr_at(step), "wall_s": round(time.time() - t_start, 1)}
         history.append(rec)
         log(json.dumps(rec))
-        meta = {"data": str(data_dir), "epoch": epoch + 1, "val_loss": val_loss, "val_acc": val_acc,
+        meta = {"data": [str(d) for d in dirs], "init": str(init) if init else None, "epoch": epoch + 1, "val_loss": val_loss, "val_acc": val_acc,
                 "options": asdict(opts), "train_states": train_b.states}
         if val_loss < best:
             best = val_loss

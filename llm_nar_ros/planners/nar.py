@@ -23,7 +23,7 @@ class NarPlanner:
     name = "nar"
 
     def __init__(self, checkpoint: str | Path = DEFAULT_CHECKPOINT, acting: str = "shielded", seed: int = 0,
-                 temperature: float = 1.0, threads: int = 1, model=None):
+                 temperature: float = 1.0, threads: int = 1, model=None, livelock_noise: float = 1.0):
         if acting not in ACTING_MODES:
             raise ValueError(f"acting: unknown mode {acting!r} (known: {', '.join(ACTING_MODES)})")
         if threads > 0:
@@ -35,6 +35,7 @@ class NarPlanner:
         self.model = model.eval()
         self.spec = model.cfg.features
         self.acting, self.seed, self.temperature = acting, seed, temperature
+        self.livelock_noise = livelock_noise  # shielded acting: noise on an agent seen to go in circles
         self.instance: Optional[MAPFInstance] = None
         self.last_features: Optional[np.ndarray] = None
         self.last_logits: Optional[np.ndarray] = None
@@ -51,7 +52,8 @@ class NarPlanner:
              for i, (s, g) in enumerate(zip(instance.starts, instance.goals))]
         scale = max(max(d), 1) + 1
         self.shield = PibtShield(instance.grid, instance.goals,
-                                 [0.5 * di / scale + 0.4 * (n - i) / (n + 1) / scale for i, di in enumerate(d)])
+                                 [0.5 * di / scale + 0.4 * (n - i) / (n + 1) / scale for i, di in enumerate(d)],
+                                 rng=np.random.default_rng(self.seed), livelock_noise=self.livelock_noise)
 
     def infer(self, positions: Sequence[Cell]) -> tuple[np.ndarray, np.ndarray]:
         """(logits (agents, 5), X_L (agents, feature_dim)) for a state; a bad cell raises MapError."""
