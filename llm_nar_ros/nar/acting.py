@@ -12,7 +12,7 @@ ever executed:
   from its goal, so nobody is starved. PIBT with fixed preferences can livelock (two agents chasing each
   other round a block, each pushing the other off its goal): an agent that enters a cell it had already
   entered before in the episode, away from its goal, gets seeded Gumbel noise on its scores, scaled by how
-  often it has come back (``livelock_noise``; 0 turns it off), so the cycle breaks while agents that make
+  often it has come back (``livelock_noise``; 0, the default, turns it off: see bench/results/nar-ablation.md), so the cycle breaks while agents that make
   progress keep the network's exact ranking.
 """
 
@@ -39,7 +39,7 @@ class PibtShield:
     """PIBT over per-agent action preferences; keeps its priorities across the steps of one episode."""
 
     def __init__(self, grid: GridMap, goals: Sequence[Cell], initial: Sequence[float],
-                 rng: np.random.Generator | None = None, livelock_noise: float = 1.0):
+                 rng: np.random.Generator | None = None, livelock_noise: float = 0.0):
         self.grid = grid
         self.goals = [tuple(g) for g in goals]
         # Distinct fractional parts break ties the same way every run.

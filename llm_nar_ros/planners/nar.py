@@ -23,7 +23,7 @@ class NarPlanner:
     name = "nar"
 
     def __init__(self, checkpoint: str | Path = DEFAULT_CHECKPOINT, acting: str = "shielded", seed: int = 0,
-                 temperature: float = 1.0, threads: int = 1, model=None, livelock_noise: float = 1.0):
+                 temperature: float = 1.0, threads: int = 1, model=None, livelock_noise: float = 0.0):
         if acting not in ACTING_MODES:
             raise ValueError(f"acting: unknown mode {acting!r} (known: {', '.join(ACTING_MODES)})")
         if threads > 0:
