@@ -142,7 +142,7 @@ def test_nar_planner_drives_the_room(tmp_path):
     from llm_nar_ros.nar.checkpoint import DEFAULT_CHECKPOINT
 
     if not DEFAULT_CHECKPOINT.is_file():
-        pytest.skip(f"the trained GNN-NAR weights are not shipped yet ({DEFAULT_CHECKPOINT})")
+        pytest.fail(f"the trained GNN-NAR weights are missing ({DEFAULT_CHECKPOINT})")
     # The node runs the installed package: its copy of the weights comes with `make build`.
     installed = (ROOT / "install/llm_nar_ros/lib" / f"python{sys.version_info.major}.{sys.version_info.minor}"
                  / "site-packages/llm_nar_ros/weights" / DEFAULT_CHECKPOINT.name)
@@ -150,6 +150,8 @@ def test_nar_planner_drives_the_room(tmp_path):
         pytest.fail(f"{installed} is missing: run `make build` after adding the weights")
     result, proc = bringup("room-5x4_agents-4.yaml", 96, tmp_path, planner="nar")
     check_nar_episode(result, proc, tmp_path / "logs", t_max=15)  # 3 x side of the room
+    # The trained weights bring all four robots home (offline the same policy needs 10 steps).
+    assert result["success_rate"] == 1.0 and result["csr"] is True, diagnosis(proc, tmp_path / "logs")
 
 
 def _params_with_checkpoint(tmp_path: Path, checkpoint: Path) -> Path:

@@ -29,6 +29,12 @@ def add_evaluate(sub) -> None:
     p.add_argument("--time-limit", type=float, default=10.0, metavar="S",
                    help="CBS budget per episode for --planner expert (default 10 s)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--no-spare-parked", action="store_true", help="shielded acting without the tie-break that "
+                   "avoids pushing agents parked on their goals when an equally short move exists")
+    p.add_argument("--no-escape", action="store_true", help="shielded acting without the detour mode for "
+                   "agents caught in a repeated joint state")
+    p.add_argument("--livelock-noise", type=float, default=0.0, metavar="X", help="shielded acting: Gumbel "
+                   "noise scale when the fleet returns to a joint state (default 0: off)")
     p.add_argument("--note", default="", help="free text for the machine line of the report")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="write no pictures")
@@ -40,6 +46,10 @@ def command_line(args) -> str:
     argv = ["llm-nar", "evaluate", "--planner", args.planner]
     if args.planner == "nar":
         argv += ["--checkpoint", args.checkpoint or "llm_nar_ros/weights/gnn_nar.pt", "--acting", args.acting]
+        if args.acting == "shielded":
+            argv += ["--no-spare-parked"] if args.no_spare_parked else []
+            argv += ["--no-escape"] if args.no_escape else []
+            argv += ["--livelock-noise", f"{args.livelock_noise:g}"] if args.livelock_noise else []
     argv += ["--episodes", str(args.episodes), "--cells", args.cells, "--out", args.out]
     if args.planner == "expert":
         argv += ["--time-limit", f"{args.time_limit:g}"]
@@ -53,7 +63,8 @@ def _cmd_evaluate(args) -> int:
 
     opts = EvalOptions(planner=args.planner, checkpoint=args.checkpoint, acting=args.acting,
                        episodes=args.episodes, cells=args.cells, out=args.out, time_limit_s=args.time_limit,
-                       threads=args.threads, progress=not args.no_progress, plots=not args.no_plots,
+                       threads=args.threads, spare_parked=not args.no_spare_parked,
+                       livelock_noise=args.livelock_noise, escape=not args.no_escape, progress=not args.no_progress, plots=not args.no_plots,
                        note=args.note, command=command_line(args))
     print(f"seed 0..{args.episodes - 1}", file=sys.stderr)
     res = run_evaluation(opts)

@@ -144,6 +144,9 @@ class EvalOptions:
     out: str = "bench/results"
     time_limit_s: float = 10.0            # CBS budget per episode (planner expert)
     threads: int = 1
+    spare_parked: bool = True             # shielded acting: the parked-agent tie-break
+    livelock_noise: float = 0.0           # shielded acting: noise when the fleet repeats a joint state
+    escape: bool = True                   # shielded acting: detours out of a repeated joint state
     progress: bool = True
     plots: bool = True
     note: str = ""
@@ -171,9 +174,14 @@ def make_eval_planner(opts: EvalOptions):
         from ..planners import make_planner
 
         ckpt = Path(opts.checkpoint) if opts.checkpoint else DEFAULT_CHECKPOINT
-        planner = make_planner("nar", checkpoint=ckpt, acting=opts.acting, threads=opts.threads)
-        return planner, {"planner": "nar", "acting": opts.acting, "checkpoint": str(ckpt),
-                         "checkpoint_sha256": _sha256(ckpt)}
+        planner = make_planner("nar", checkpoint=ckpt, acting=opts.acting, threads=opts.threads,
+                               spare_parked=opts.spare_parked, livelock_noise=opts.livelock_noise,
+                               escape=opts.escape)
+        config = {"planner": "nar", "acting": opts.acting, "checkpoint": str(ckpt),
+                  "checkpoint_sha256": _sha256(ckpt)}
+        if opts.acting == "shielded":
+            config.update(spare_parked=opts.spare_parked, livelock_noise=opts.livelock_noise, escape=opts.escape)
+        return planner, config
     raise EvalError(f"--planner: unknown planner {opts.planner!r} (known: {', '.join(EVAL_PLANNERS)})")
 
 

@@ -10,14 +10,15 @@ ever executed:
   stands there to move first (priority inheritance) and falling back to their next choice otherwise. The
   network ranks the moves; PIBT only keeps them conflict-free. Priorities grow each step an agent is away
   from its goal, so nobody is starved. PIBT with fixed preferences can livelock (two agents chasing each
-  other round a block, each pushing the other off its goal): an agent that enters a cell it had already
-  entered before in the episode, away from its goal, gets seeded Gumbel noise on its scores, scaled by how
-  often it has come back (``livelock_noise``; 0, the default, turns it off: see bench/results/nar-ablation.md), so the cycle breaks while agents that make
-  progress keep the network's exact ranking.
+  other round a block, each pushing the other off its goal). When the whole fleet comes back to a joint
+  state it already stood in during the episode, every agent away from its goal gets seeded Gumbel noise
+  on its scores that step, scaled by how often that state came back (``livelock_noise``; 0 turns it off),
+  so the cycle breaks, while episodes that never repeat a state keep the network's exact ranking.
 """
 
 from __future__ import annotations
 
+import collections
 from typing import Sequence
 
 import numpy as np
@@ -39,28 +40,97 @@ class PibtShield:
     """PIBT over per-agent action preferences; keeps its priorities across the steps of one episode."""
 
     def __init__(self, grid: GridMap, goals: Sequence[Cell], initial: Sequence[float],
-                 rng: np.random.Generator | None = None, livelock_noise: float = 0.0):
+                 rng: np.random.Generator | None = None, livelock_noise: float = 0.0, distances=None,
+                 escape: bool = False):
         self.grid = grid
         self.goals = [tuple(g) for g in goals]
         # Distinct fractional parts break ties the same way every run.
         self.priority = [float(p) for p in initial]
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.livelock_noise = livelock_noise
-        self.previous: list[Cell] | None = None
-        self.entries: list[dict[Cell, int]] = [dict() for _ in goals]
+        self.distances = distances  # GoalDistances: enables the parked-agent tie-break
+        self.demoted = 0  # moves demoted by that tie-break, for reports
+        self.escape = escape          # detour mode for agents caught in a repeated joint state
+        self.escaping: set[int] = set()
+        self.escapes = 0              # agents sent into detour mode, for reports
+        self.seen: dict[tuple[Cell, ...], int] = {}  # joint states of this episode and how often seen
         self.perturbed = 0  # agent-steps whose scores got livelock noise, for reports
 
     def _livelock_scale(self, positions: Sequence[Cell]) -> np.ndarray:
-        """Per agent, the noise scale: 0 unless it has re-entered its current cell away from its goal."""
+        """Per agent, the noise scale: 0 unless the whole fleet stands where it stood before in this episode
+        (the policy is going round in a cycle); then every agent away from its goal gets noise growing with
+        how often that joint state came back."""
+        count = self.seen.get(tuple(positions), 0) - 1  # __call__ has counted this visit already
         scale = np.zeros(len(positions))
-        for i, p in enumerate(positions):
-            if self.previous is None or self.previous[i] != p:
-                self.entries[i][p] = self.entries[i].get(p, 0) + 1
-            count = self.entries[i].get(p, 1)
-            if count >= 2 and p != self.goals[i]:
-                scale[i] = self.livelock_noise * min(count - 1, 3)
-        self.previous = list(positions)
+        if count:
+            away = np.array([p != g for p, g in zip(positions, self.goals)])
+            scale[away] = self.livelock_noise * min(count, 3)
         return scale
+
+    def _spare_parked(self, positions: Sequence[Cell], prefs: np.ndarray) -> np.ndarray:
+        """A decentralised network cannot see other agents' goals, so it happily routes through a cell where
+        an agent has parked on its goal and pushes it off (the pushed agent then often pushes back: a
+        livelock). When another move is just as short (true distance to the goal) and does not push a parked
+        agent, rank that one first."""
+        prefs = prefs.copy()
+        parked = {p for p, g in zip(positions, self.goals) if p == g}
+        if not parked:
+            return prefs
+        for i, (x, y) in enumerate(positions):
+            cand = []
+            for a, (dx, dy) in enumerate(ACTION_DELTAS):
+                v = (x + dx, y + dy)
+                if a and self.grid.is_free(v):
+                    cand.append((a, self.distances.at(i, v), v in parked and v != positions[i]))
+            free_best = {}
+            for a, d, pushes in cand:
+                if not pushes and d >= 0:
+                    free_best[d] = max(free_best.get(d, -np.inf), prefs[i, a])
+            for a, d, pushes in cand:
+                if not pushes or d < 0:
+                    continue
+                alt = max((v for dd, v in free_best.items() if dd <= d), default=None)
+                if alt is not None and prefs[i, a] > alt:
+                    prefs[i, a] = alt - 1e-3  # just below the equally short alternative
+                    self.demoted += 1
+        return prefs
+
+    def _detour_prefs(self, i: int, positions: Sequence[Cell], parked: set) -> np.ndarray:
+        """Scores from the true distance to agent i's goal on the map with parked agents' cells blocked."""
+        goal = self.goals[i]
+        blocked = parked - {positions[i], goal}
+        dist = {goal: 0}
+        queue = collections.deque([goal])
+        while queue:
+            u = queue.popleft()
+            for dx, dy in ACTION_DELTAS[1:]:
+                v = (u[0] + dx, u[1] + dy)
+                if v not in dist and v not in blocked and self.grid.is_free(v):
+                    dist[v] = dist[u] + 1
+                    queue.append(v)
+        out = np.full(5, -1e6)
+        for a, (dx, dy) in enumerate(ACTION_DELTAS):
+            v = (positions[i][0] + dx, positions[i][1] + dy)
+            if v in dist:
+                out[a] = -dist[v] - (0.5 if a == 0 else 0.0)  # on a tie, moving beats waiting
+        return out
+
+    def _apply_escape(self, positions: Sequence[Cell], prefs: np.ndarray, repeated: bool) -> np.ndarray:
+        """Agents away from their goal when the fleet repeats a joint state leave the network's ranking for a
+        detour round the parked agents, and keep it until they reach their goal (one step of detour alone
+        would be undone by the network the next step)."""
+        self.escaping = {i for i in self.escaping if positions[i] != self.goals[i]}
+        if repeated:
+            new = {i for i, (p, g) in enumerate(zip(positions, self.goals)) if p != g} - self.escaping
+            self.escapes += len(new)
+            self.escaping |= new
+        if not self.escaping:
+            return prefs
+        prefs = prefs.copy()
+        parked = {p for p, g in zip(positions, self.goals) if p == g}
+        for i in self.escaping:
+            prefs[i] = self._detour_prefs(i, positions, parked) + 1e-3 * prefs[i]
+        return prefs
 
     def update_priorities(self, positions: Sequence[Cell]) -> None:
         for i, (p, g) in enumerate(zip(positions, self.goals)):
@@ -72,6 +142,13 @@ class PibtShield:
         positions = [tuple(p) for p in positions]
         self.update_priorities(positions)
         n = len(positions)
+        if self.distances is not None:
+            prefs = self._spare_parked(positions, prefs)
+        key = tuple(positions)
+        repeated = self.seen.get(key, 0) > 0
+        if self.escape:
+            prefs = self._apply_escape(positions, prefs, repeated)
+        self.seen[key] = self.seen.get(key, 0) + 1
         if self.livelock_noise > 0:
             scale = self._livelock_scale(positions)
             if scale.any():

@@ -43,11 +43,22 @@ class GoalDistances:
     """Shortest-path distance maps to each goal of an instance, computed once per episode."""
 
     def __init__(self, grid: GridMap, goals: Sequence[Cell]):
+        check_positions(grid, goals, "goal")
         self.grid = grid
         self.goals = [tuple(g) for g in goals]
         # (agents, H, W) int32; -1 where a cell cannot reach the goal (or is blocked)
         self.maps = np.stack([grid.distances_from(g) for g in self.goals]) if self.goals else \
             np.zeros((0, grid.height, grid.width), np.int32)
+        self._padded: dict[int, np.ndarray] = {}
+
+    def padded(self, r: int) -> np.ndarray:
+        """The maps with an ``r``-wide border of -1 (cached): every window is one slice."""
+        if r not in self._padded:
+            n, h, w = self.maps.shape
+            out = np.full((n, h + 2 * r, w + 2 * r), -1, dtype=np.int32)
+            out[:, r:r + h, r:r + w] = self.maps
+            self._padded[r] = out
+        return self._padded[r]
 
     def at(self, agent: int, cell: Cell) -> int:
         return int(self.maps[agent, cell[1], cell[0]])
@@ -69,18 +80,13 @@ def cost_to_go_windows(dist: GoalDistances, positions: Sequence[Cell], fov: int)
     Negative is closer to the goal: a neighbour one step closer reads -1 / (r + 1).
     """
     r = fov // 2
-    n = len(positions)
-    h, w = dist.grid.height, dist.grid.width
-    out = np.empty((n, fov, fov), dtype=np.float32)
-    padded = np.full((h + 2 * r, w + 2 * r), -1, dtype=np.int32)
-    for i, (x, y) in enumerate(positions):
-        padded[r:r + h, r:r + w] = dist.maps[i]
-        win = padded[y:y + fov, x:x + fov]
-        rel = (win - dist.maps[i, y, x]).astype(np.float32) / (r + 1)
-        np.clip(rel, -1.0, 1.0, out=rel)
-        rel[win < 0] = 1.0
-        out[i] = rel
-    return out
+    padded = dist.padded(r)
+    win = np.stack([padded[i, y:y + fov, x:x + fov] for i, (x, y) in enumerate(positions)])
+    own = np.array([dist.maps[i, y, x] for i, (x, y) in enumerate(positions)], dtype=np.int32)
+    rel = (win - own[:, None, None]).astype(np.float32) / (r + 1)
+    np.clip(rel, -1.0, 1.0, out=rel)
+    rel[win < 0] = 1.0
+    return rel
 
 
 def state_features(grid: GridMap, positions: Sequence[Cell], goals: Sequence[Cell], spec: FeatureSpec,
@@ -88,9 +94,10 @@ def state_features(grid: GridMap, positions: Sequence[Cell], goals: Sequence[Cel
     """The network's inputs for one state: ``fov (agents, C, F, F)`` and ``adjacency (agents, agents)``."""
     positions = [tuple(map(int, p)) for p in positions]
     check_positions(grid, positions)
-    check_positions(grid, goals, "goal")
     if len(goals) != len(positions):
         raise MapError(f"{len(positions)} positions but {len(goals)} goals")
+    if dist is None:  # with a GoalDistances the goals were checked once, when it was built
+        check_positions(grid, goals, "goal")
     obs = field_of_view(grid, positions, goals, spec.fov)
     if spec.cost_to_go:
         if dist is None:

@@ -23,7 +23,8 @@ class NarPlanner:
     name = "nar"
 
     def __init__(self, checkpoint: str | Path = DEFAULT_CHECKPOINT, acting: str = "shielded", seed: int = 0,
-                 temperature: float = 1.0, threads: int = 1, model=None, livelock_noise: float = 0.0):
+                 temperature: float = 1.0, threads: int = 1, model=None, livelock_noise: float = 0.0,
+                 spare_parked: bool = True, escape: bool = True):
         if acting not in ACTING_MODES:
             raise ValueError(f"acting: unknown mode {acting!r} (known: {', '.join(ACTING_MODES)})")
         if threads > 0:
@@ -35,7 +36,9 @@ class NarPlanner:
         self.model = model.eval()
         self.spec = model.cfg.features
         self.acting, self.seed, self.temperature = acting, seed, temperature
-        self.livelock_noise = livelock_noise  # shielded acting: noise on an agent seen to go in circles
+        self.livelock_noise = livelock_noise  # shielded acting: noise when the fleet goes in circles
+        self.spare_parked = spare_parked      # shielded acting: do not push parked agents needlessly
+        self.escape = escape                  # shielded acting: detours out of a repeated joint state
         self.instance: Optional[MAPFInstance] = None
         self.last_features: Optional[np.ndarray] = None
         self.last_logits: Optional[np.ndarray] = None
@@ -44,7 +47,8 @@ class NarPlanner:
 
     def reset(self, instance: MAPFInstance) -> None:
         self.instance = instance
-        self.dist = GoalDistances(instance.grid, instance.goals) if self.spec.cost_to_go else None
+        self.dist = GoalDistances(instance.grid, instance.goals) \
+            if self.spec.cost_to_go or self.spare_parked else None
         self.rng = np.random.default_rng(self.seed)
         # Initial PIBT priorities: farther agents first, ties broken by index (fractions stay below 1).
         n = instance.num_agents
@@ -53,7 +57,8 @@ class NarPlanner:
         scale = max(max(d), 1) + 1
         self.shield = PibtShield(instance.grid, instance.goals,
                                  [0.5 * di / scale + 0.4 * (n - i) / (n + 1) / scale for i, di in enumerate(d)],
-                                 rng=np.random.default_rng(self.seed), livelock_noise=self.livelock_noise)
+                                 rng=np.random.default_rng(self.seed), livelock_noise=self.livelock_noise,
+                                 distances=self.dist if self.spare_parked else None, escape=self.escape)
 
     def infer(self, positions: Sequence[Cell]) -> tuple[np.ndarray, np.ndarray]:
         """(logits (agents, 5), X_L (agents, feature_dim)) for a state; a bad cell raises MapError."""

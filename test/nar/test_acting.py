@@ -72,3 +72,48 @@ def test_sampling_needs_a_generator_and_is_seeded():
     assert a == b
     with pytest.raises(ValueError, match="unknown acting mode"):
         choose_actions("best", grid, [(0, 0)], logits[:1])
+
+
+def _distance_rollout(inst, **shield_options):
+    """Roll PIBT out with preferences from the true distance alone (a network stand-in that, like the real
+    one, cannot see where other agents park)."""
+    n = inst.num_agents
+    dist = GoalDistances(inst.grid, inst.goals)
+    shield = PibtShield(inst.grid, inst.goals, [i / 100 for i in range(n)], distances=dist, **shield_options)
+    env = MAPFEnv(inst)
+    while not env.done:
+        prefs = np.empty((n, 5))
+        for i, (x, y) in enumerate(env.positions):
+            for a, (dx, dy) in enumerate(ACTION_DELTAS):
+                c = (x + dx, y + dy)
+                prefs[i, a] = -dist.at(i, c) - 0.5 * (a == 0) if inst.grid.is_free(c) else -1e9
+        proposed = shield(env.positions, prefs)
+        _, executed, invalid, reverted = resolve_joint_action(inst.grid, env.positions, proposed)
+        assert executed == proposed and not invalid and not reverted
+        env.step(proposed)
+    return env.metrics(), shield
+
+
+def test_escape_breaks_livelocks_of_a_policy_blind_to_parked_agents():
+    before, after, escapes = [], [], 0
+    for seed in range(50):
+        inst = generate_instance(8, 0.1, 8, seed)
+        m0, _ = _distance_rollout(inst)
+        m1, shield = _distance_rollout(inst, escape=True)
+        before.append(m0.success_rate)
+        after.append(m1.success_rate)
+        escapes += shield.escapes
+    assert escapes > 0
+    assert np.mean(after) > np.mean(before), (np.mean(before), np.mean(after))
+
+
+def test_spare_parked_prefers_an_equally_short_move():
+    grid = GridMap.empty(3)
+    # agent 0 at (0, 0) heads for (1, 1); agent 1 is parked on its goal (1, 0). Right and up are equally
+    # short; the "network" prefers right (through the parked agent).
+    positions, goals = [(0, 0), (1, 0)], [(1, 1), (1, 0)]
+    prefs = np.array([[0.0, 1.0, -5.0, -5.0, 2.0], [3.0, 0.0, 0.0, 0.0, 0.0]])
+    plain = PibtShield(grid, goals, [0.2, 0.1])
+    assert plain(positions, prefs)[0] == 4
+    spare = PibtShield(grid, goals, [0.2, 0.1], distances=GoalDistances(grid, goals))
+    assert spare(positions, prefs) == [1, 0] and spare.demoted == 1
