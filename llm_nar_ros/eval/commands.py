@@ -19,7 +19,8 @@ def add_evaluate(sub) -> None:
                                    "JSON line per episode to OUT/<planner>[-<acting>].jsonl (resumable), then "
                                    "write a Markdown table against the paper's LLM-NAR row and plots.")
     p.add_argument("--planner", choices=EVAL_PLANNERS, default="nar",
-                   help="nar (GNN-NAR) or expert (CBS, the optimal reference)")
+                   help="nar (GNN-NAR), expert (CBS, the optimal reference) or pibt (no network: the "
+                   "shield on true distances, a baseline)")
     p.add_argument("--checkpoint", help="GNN-NAR checkpoint (default: the shipped llm_nar_ros/weights/gnn_nar.pt)")
     p.add_argument("--acting", choices=ACTING_MODES, default="shielded", help="GNN-NAR acting mode")
     p.add_argument("--episodes", type=int, default=50, help="episodes (seeds 0..E-1) per cell (default 50)")

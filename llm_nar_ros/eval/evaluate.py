@@ -36,7 +36,7 @@ from .paper import paper_average_step, paper_success_rate
 LARGE_MAP = Path(__file__).resolve().parent / "maps" / "random-32-32-10.map"
 LARGE_AGENTS = (64, 128)
 CELL_SETS = ("paper", "large", "all")
-EVAL_PLANNERS = ("nar", "expert")
+EVAL_PLANNERS = ("nar", "expert", "pibt")
 TRAJECTORY_AGENTS = 16
 
 
@@ -154,7 +154,7 @@ class EvalOptions:
 
 
 def result_name(planner: str, acting: str) -> str:
-    return planner if planner == "expert" else f"{planner}-{acting}"
+    return f"{planner}-{acting}" if planner == "nar" else planner
 
 
 def _sha256(path: Path) -> str:
@@ -182,6 +182,10 @@ def make_eval_planner(opts: EvalOptions):
         if opts.acting == "shielded":
             config.update(spare_parked=opts.spare_parked, livelock_noise=opts.livelock_noise, escape=opts.escape)
         return planner, config
+    if opts.planner == "pibt":
+        from ..planners import make_planner
+
+        return make_planner("pibt"), {"planner": "pibt"}
     raise EvalError(f"--planner: unknown planner {opts.planner!r} (known: {', '.join(EVAL_PLANNERS)})")
 
 
@@ -358,7 +362,8 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
     complete = all(r["episodes"] == e for r in rows)
     what = ("the CBS expert (optimal sum of costs, "
             f"{opts.time_limit_s:g} s budget per episode)" if opts.planner == "expert"
-            else f"the GNN-NAR, acting `{opts.acting}`")
+            else "the learning-free PIBT baseline (true-distance preferences, the NAR's shield)"
+            if opts.planner == "pibt" else f"the GNN-NAR, acting `{opts.acting}`")
     lines = [
         f"# Evaluation `{name}`: {what}, against the paper's LLM-NAR",
         "",

@@ -21,12 +21,13 @@ class Planner(Protocol):
     def act(self, positions: Sequence[Cell], step: int) -> list[int]: ...
 
 
-PLANNER_NAMES = ("expert", "nar")
+PLANNER_NAMES = ("expert", "nar", "pibt")
 
 
 def make_planner(name: str, **options) -> Planner:
     """A planner by name: ``expert`` (CBS; ``time_limit_s``) or ``nar`` (GNN-NAR; ``checkpoint``, ``acting``,
-    ``seed``, ``temperature``, ``threads``). Unknown names raise ValueError."""
+    ``seed``, ``temperature``, ``threads``, ...) or ``pibt`` (no network: the shield on true distances, a
+    baseline). Unknown names raise ValueError."""
     if name in ("expert", "cbs"):
         from ..core.cbs import CBSOptions
         from .expert import ExpertPlanner
@@ -36,4 +37,8 @@ def make_planner(name: str, **options) -> Planner:
         from .nar import NarPlanner
 
         return NarPlanner(**options)
+    if name == "pibt":
+        from .pibt import PibtPlanner
+
+        return PibtPlanner(seed=int(options.get("seed", 0)))
     raise ValueError(f"unknown planner {name!r} (known: {', '.join(PLANNER_NAMES)})")
