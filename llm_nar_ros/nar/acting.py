@@ -36,6 +36,13 @@ def softmax(logits: np.ndarray, temperature: float = 1.0) -> np.ndarray:
     return e / e.sum(-1, keepdims=True)
 
 
+def initial_priorities(distances: Sequence[int]) -> list[float]:
+    """PIBT's start priorities, all below 1: farther agents first, ties broken by index (lower first)."""
+    n = len(distances)
+    scale = max(max(distances, default=0), 1) + 1
+    return [0.5 * d / scale + 0.4 * (n - i) / (n + 1) / scale for i, d in enumerate(distances)]
+
+
 class PibtShield:
     """PIBT over per-agent action preferences; keeps its priorities across the steps of one episode."""
 

@@ -23,7 +23,7 @@ from ..core.cbs import CBSOptions, solve_cbs
 from ..core.env import MAPFEnv
 from ..core.instance import generate_instance
 from ..core.plan import plan_actions
-from .data import DataCell, encode_fov, shard_info, shard_path
+from .data import DataCell, encode_fov, shard_info, shard_path, write_shard
 from .features import state_features
 
 DAGGER_SEED_BASE = 2_000_000  # fresh training instances: not the expert data's, not the evaluation's
@@ -61,15 +61,7 @@ def _job(job: tuple) -> dict:
                     inst_ids.append(seed)
                     steps.append(env.t)
             env.step(planner.act(positions, env.t))
-    n, c, f = cell.agents, spec.channels, spec.fov
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.stem + ".tmp.npz")
-    np.savez_compressed(tmp, fov=np.asarray(fovs, np.int8).reshape(-1, n, c, f, f),
-                        adj=np.asarray(adjs, np.uint8).reshape(-1, n, n),
-                        actions=np.asarray(acts, np.int8).reshape(-1, n),
-                        instance=np.asarray(inst_ids, np.int32), step=np.asarray(steps, np.int16))
-    os.replace(tmp, out)
+    write_shard(out, cell.agents, spec, fovs, adjs, acts, inst_ids, steps)
     return {"visited": visited, "labelled": labelled}
 
 

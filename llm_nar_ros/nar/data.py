@@ -96,21 +96,24 @@ def _shard_job(job: tuple) -> dict:
             acts.append(a)
             inst_ids.append(seed)
             steps.append(t)
-    n, c, f = cell.agents, spec.channels, spec.fov
-    arrays = {
-        "fov": np.asarray(fovs, np.int8).reshape(-1, n, c, f, f),
-        "adj": np.asarray(adjs, np.uint8).reshape(-1, n, n),
-        "actions": np.asarray(acts, np.int8).reshape(-1, n),
-        "instance": np.asarray(inst_ids, np.int32),
-        "step": np.asarray(steps, np.int16),
-    }
+    write_shard(out, cell.agents, spec, fovs, adjs, acts, inst_ids, steps)
+    return {"cell": cell.name, "file": str(out), "seeds": [int(seeds[0]), int(seeds[-1])],
+            "states": int(len(acts)), "unsolved": unsolved}
+
+
+def write_shard(out: str | Path, agents: int, spec: FeatureSpec, fovs: list, adjs: list, acts: list,
+                inst_ids: list, steps: list) -> Path:
+    """Write one shard atomically (a temporary name, then a rename): a killed run never leaves half a shard."""
+    n, c, f = agents, spec.channels, spec.fov
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.stem + ".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
+    np.savez_compressed(tmp, fov=np.asarray(fovs, np.int8).reshape(-1, n, c, f, f),
+                        adj=np.asarray(adjs, np.uint8).reshape(-1, n, n),
+                        actions=np.asarray(acts, np.int8).reshape(-1, n),
+                        instance=np.asarray(inst_ids, np.int32), step=np.asarray(steps, np.int16))
     os.replace(tmp, out)
-    return {"cell": cell.name, "file": str(out), "seeds": [int(seeds[0]), int(seeds[-1])],
-            "states": int(len(acts)), "unsolved": unsolved}
+    return out
 
 
 def shard_path(root: Path, cell: DataCell, k: int) -> Path:

@@ -11,7 +11,7 @@ import torch
 
 from ..core.grid import Cell
 from ..core.instance import MAPFInstance
-from ..nar.acting import ACTING_MODES, PibtShield, choose_actions
+from ..nar.acting import ACTING_MODES, PibtShield, choose_actions, initial_priorities
 from ..nar.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
 from ..nar.features import GoalDistances, check_positions, state_features
 
@@ -50,13 +50,9 @@ class NarPlanner:
         self.dist = GoalDistances(instance.grid, instance.goals) \
             if self.spec.cost_to_go or self.spare_parked else None
         self.rng = np.random.default_rng(self.seed)
-        # Initial PIBT priorities: farther agents first, ties broken by index (fractions stay below 1).
-        n = instance.num_agents
         d = [self.dist.at(i, s) if self.dist else abs(s[0] - g[0]) + abs(s[1] - g[1])
              for i, (s, g) in enumerate(zip(instance.starts, instance.goals))]
-        scale = max(max(d), 1) + 1
-        self.shield = PibtShield(instance.grid, instance.goals,
-                                 [0.5 * di / scale + 0.4 * (n - i) / (n + 1) / scale for i, di in enumerate(d)],
+        self.shield = PibtShield(instance.grid, instance.goals, initial_priorities(d),
                                  rng=np.random.default_rng(self.seed), livelock_noise=self.livelock_noise,
                                  distances=self.dist if self.spare_parked else None, escape=self.escape)
 

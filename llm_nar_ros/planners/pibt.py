@@ -14,7 +14,7 @@ import numpy as np
 from ..core.env import resolve_joint_action
 from ..core.grid import ACTION_DELTAS, Cell
 from ..core.instance import MAPFInstance
-from ..nar.acting import PibtShield
+from ..nar.acting import PibtShield, initial_priorities
 from ..nar.features import GoalDistances, check_positions
 
 
@@ -28,11 +28,8 @@ class PibtPlanner:
     def reset(self, instance: MAPFInstance) -> None:
         self.instance = instance
         self.dist = GoalDistances(instance.grid, instance.goals)
-        n = instance.num_agents
         d = [self.dist.at(i, s) for i, s in enumerate(instance.starts)]
-        scale = max(max(d), 1) + 1
-        self.shield = PibtShield(instance.grid, instance.goals,
-                                 [0.5 * di / scale + 0.4 * (n - i) / (n + 1) / scale for i, di in enumerate(d)],
+        self.shield = PibtShield(instance.grid, instance.goals, initial_priorities(d),
                                  rng=np.random.default_rng(self.seed), distances=self.dist, escape=True)
 
     def act(self, positions: Sequence[Cell], step: int) -> list[int]:
