@@ -1,0 +1,1 @@
+"""LLM backends behind one interface (``base.LlmBackend``): ``embedded`` and ``http``."""

@@ -1,0 +1,75 @@
+"""The paper's prompts for MAPF (its Fig. 4), in this project's coordinates.
+
+Three parts, so that what never changes during an episode comes first (a backend can keep the key/value
+cache of that prefix between steps):
+
+- ``system_prompt(grid)``: the LLM's role as the MAPF solver, the rules, the answer format, and the map of
+  the episode: the text map ('@' obstacle, '.' free; top row first) with a legend that matches DESIGN.md
+  (x to the east, y to the north, (0, 0) the lower-left cell — the paper's own legend, "the lower-right
+  cell is (0, 7)", contradicts its map) and the obstacle coordinate list;
+- ``step_prompt(positions, goals, step, t_max)``: the per-step scene: every agent's position and goal, the
+  map reminder and the agent coordinate list, and the requested answer;
+- agents are numbered from 1 in every text, as in the paper; ``Agent i`` is index ``i - 1`` everywhere else.
+
+Text is deterministic for a given state (golden tests pin it).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+from ..core.grid import Cell, GridMap
+
+
+def _cell(c: Cell) -> str:
+    return f"({c[0]}, {c[1]})"
+
+
+def map_text(grid: GridMap) -> str:
+    """The map block: legend, rows (top row first) and the obstacle coordinates."""
+    w, h = grid.width, grid.height
+    obstacles = " ".join(_cell(c) for c in sorted(grid.obstacles(), key=lambda c: (c[1], c[0]))) or "none"
+    return "\n".join([
+        f"The map has {w} columns and {h} rows. '@' denotes a cell with an obstacle that an agent cannot "
+        "pass, and '.' denotes an empty cell that an agent can pass.",
+        f"Cells are (x, y): x is the column, counted from 0 at the left edge to {w - 1} at the right edge; "
+        f"y is the row, counted from 0 at the bottom edge to {h - 1} at the top edge. The lower-left cell is "
+        f"(0, 0), the lower-right cell is ({w - 1}, 0) and the upper-left cell is (0, {h - 1}). The rows "
+        f"below are printed from the top (y = {h - 1}) to the bottom (y = 0):",
+        *grid.to_rows(),
+        f"The coordinates of the obstacles: {obstacles}.",
+    ])
+
+
+def system_prompt(grid: GridMap) -> str:
+    return "\n".join([
+        "You are the path planner of a team of robots (agents) on a grid map: a multi-agent path finding "
+        "(MAPF) solver. Each step you choose one move for every agent so that every agent reaches its goal "
+        "in as few steps as possible.",
+        "Moves: up (y + 1), down (y - 1), left (x - 1), right (x + 1), stay.",
+        "Rules: an agent cannot leave the map or enter an obstacle; two agents cannot enter the same cell, "
+        "and two agents cannot swap cells. A move that breaks a rule becomes stay. An agent on its goal "
+        "should stay unless it must make way.",
+        "Answer with exactly one line per agent, in order, and nothing else, for example:",
+        "Agent 1: up",
+        "Agent 2: stay",
+        "",
+        map_text(grid),
+    ])
+
+
+def step_prompt(positions: Sequence[Cell], goals: Sequence[Cell], step: int, t_max: int) -> str:
+    lines = [f"Step {step} of at most {t_max}."]
+    for i, (p, g) in enumerate(zip(positions, goals), start=1):
+        if tuple(p) == tuple(g):
+            lines.append(f"Agent {i} is at {_cell(p)}, which is its goal.")
+        else:
+            lines.append(f"Agent {i} is at {_cell(p)}, wants to go to {_cell(g)}.")
+    lines += [
+        "The map is the one given above.",
+        "The coordinates of the agents: " + " ".join(_cell(p) for p in positions) + ".",
+        f"Give the next move of each of the {len(positions)} agents, one line each: "
+        "Agent i: up, down, left, right or stay.",
+    ]
+    return "\n".join(lines)
+

@@ -1,0 +1,64 @@
+"""The LLM alone as a planner: one session per episode, the reply parsed, the environment's rules applied.
+
+After ``act``: ``last`` holds the session's StepResult (reply, parse, fallback, reset), ``stats`` the
+episode's counts (rounds, resets, invalid answers, fallbacks).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional, Sequence
+
+from ..core.env import resolve_joint_action
+from ..core.grid import Cell
+from ..core.instance import MAPFInstance
+from ..llm.backends.base import LlmBackend
+from ..llm.session import LlmSession, StepResult
+
+
+class LlmPlanner:
+    name = "llm"
+
+    def __init__(self, backend: LlmBackend, *, rounds_per_session: int = 5, invalid_rounds: int = 3,
+                 transcript_dir: Optional[str | Path] = None):
+        self.backend = backend
+        self.m, self.k = rounds_per_session, invalid_rounds
+        self.transcript_dir = Path(transcript_dir) if transcript_dir else None
+        self.session: Optional[LlmSession] = None
+        self.instance: Optional[MAPFInstance] = None
+        self.last: Optional[StepResult] = None
+        self.episodes = 0
+
+    def reset(self, instance: MAPFInstance) -> None:
+        if self.session is not None:
+            self.session.close()
+        self.instance = instance
+        self.episodes += 1
+        transcript = None
+        if self.transcript_dir is not None:
+            self.transcript_dir.mkdir(parents=True, exist_ok=True)
+            name = (instance.source or "episode").replace("/", "_")
+            transcript = self.transcript_dir / f"{name}-{self.episodes:04d}.jsonl"
+        self.session = LlmSession(self.backend, instance.grid, instance.goals, t_max=instance.t_max,
+                                  rounds_per_session=self.m, invalid_rounds=self.k, transcript=transcript,
+                                  episode=instance.source)
+
+    @property
+    def stats(self):
+        return self.session.stats if self.session else None
+
+    @property
+    def last_inference_s(self) -> float:
+        return self.last.latency_s if self.last else 0.0
+
+    def act(self, positions: Sequence[Cell], step: int) -> list[int]:
+        if self.session is None or self.instance is None:
+            raise RuntimeError("act() before reset()")
+        self.last = self.session.step(positions, step)
+        _, executed, _, _ = resolve_joint_action(self.instance.grid, positions, self.last.actions)
+        return executed
+
+    def close(self) -> None:
+        if self.session is not None:
+            self.session.close()
+        self.backend.close()
