@@ -46,7 +46,9 @@ class ParseResult:
     extra: int = 0                           # answers for agents that do not exist (ignored)
     truncated: bool = False                  # the reply was longer than MAX_REPLY_CHARS
     source: str = "none"                     # "lines", "json" or "none"
-    notes: list[str] = field(default_factory=list)
+    # Per agent, the [start, end) character span of the line its answer came from (line format only), so
+    # Theta can pool the hidden states of exactly that agent's reply tokens.
+    spans: list[Optional[tuple[int, int]]] = field(default_factory=list)
 
     @property
     def invalid(self) -> int:
@@ -138,12 +140,15 @@ def _json_answers(text: str) -> Optional[list[tuple[int, object]]]:
     return None
 
 
-def _line_answers(text: str) -> list[tuple[int, str]]:
+def _line_answers(text: str) -> list[tuple[int, str, tuple[int, int]]]:
     pairs = []
-    for line in text.splitlines():
+    offset = 0
+    for line in text.splitlines(keepends=True):
         m = _AGENT_LINE.search(line)
         if m:
-            pairs.append((int(m.group(1)), m.group(2).lstrip(" :-=>\t")))
+            pairs.append((int(m.group(1)), m.group(2).strip().lstrip(":-=>\t "),
+                          (offset + m.start(), offset + len(line.rstrip("\r\n")))))
+        offset += len(line)
     return pairs
 
 
@@ -151,18 +156,18 @@ def parse_reply(text: str, grid: GridMap, positions: Sequence[Cell]) -> ParseRes
     """One action per agent (see the module docstring). Never raises on any text."""
     n = len(positions)
     positions = [tuple(map(int, p)) for p in positions]
-    res = ParseResult(actions=[0] * n, valid=[False] * n, reasons=["no answer"] * n)
+    res = ParseResult(actions=[0] * n, valid=[False] * n, reasons=["no answer"] * n, spans=[None] * n)
     if not isinstance(text, str):
         text = ""
     if len(text) > MAX_REPLY_CHARS:
         text, res.truncated = text[:MAX_REPLY_CHARS], True
-    pairs: list[tuple[int, object]] = _line_answers(text)
+    pairs: list[tuple] = _line_answers(text)
     res.source = "lines" if pairs else "none"
     found = _json_answers(text) if ("{" in text or "[" in text) else None
     if found and len(found) >= len(pairs):  # JSON's "Agent 1": keys also look like lines
-        pairs, res.source = found, "json"
+        pairs, res.source = [(k, v, None) for k, v in found], "json"
     seen: set[int] = set()
-    for number, answer in pairs:
+    for number, answer, span in pairs:
         i = number - 1
         if not 0 <= i < n:
             res.extra += 1
@@ -171,6 +176,7 @@ def parse_reply(text: str, grid: GridMap, positions: Sequence[Cell]) -> ParseRes
             res.duplicates += 1
             continue
         seen.add(i)
+        res.spans[i] = span
         try:
             action, why = _answer(grid, positions[i], answer)
         except (ValueError, KeyError, TypeError, RecursionError) as exc:  # a hostile object: stay, say why

@@ -1,0 +1,68 @@
+"""Theta: the LLM's per-agent token features for the fusion (paper Eq. for T^t; DESIGN.md section 4).
+
+Two kinds, selectable and combinable:
+
+- ``onehot``: the parsed action as a one-hot over the five actions plus the validity flag (6 wide) —
+  what the paper's released code feeds the fusion;
+- ``hidden``: the mean of the LLM's last-layer hidden states over the tokens of that agent's reply line
+  (the backend's ``Reply.hidden`` and ``token_spans``; the model's width, 576 for SmolLM2-135M); zeros for an
+  agent with no line, or when the backend exposes no hidden states (HTTP servers).
+
+``theta(kind, parse, reply, agents, hidden_width)`` returns ``(agents, width)`` float32; the width depends
+only on the kind and the model, never on the reply, so a fusion model sees a fixed shape.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
+from .backends.base import Reply
+from .parse import ParseResult
+
+THETA_KINDS = ("onehot", "hidden", "both")
+ONEHOT_WIDTH = 6
+
+
+def theta_width(kind: str, hidden_width: int = 0) -> int:
+    if kind not in THETA_KINDS:
+        raise ValueError(f"theta: unknown kind {kind!r} (known: {', '.join(THETA_KINDS)})")
+    return {"onehot": ONEHOT_WIDTH, "hidden": hidden_width, "both": ONEHOT_WIDTH + hidden_width}[kind]
+
+
+def onehot_theta(parse: ParseResult) -> np.ndarray:
+    n = len(parse.actions)
+    out = np.zeros((n, ONEHOT_WIDTH), np.float32)
+    out[np.arange(n), parse.actions] = 1.0
+    out[:, 5] = np.asarray(parse.valid, np.float32)
+    return out
+
+
+def hidden_theta(parse: ParseResult, reply: Optional[Reply], hidden_width: int) -> np.ndarray:
+    n = len(parse.actions)
+    out = np.zeros((n, hidden_width), np.float32)
+    if reply is None or reply.hidden is None or not reply.token_spans or hidden_width == 0:
+        return out
+    if reply.hidden.shape[1] != hidden_width:
+        raise ValueError(f"theta: the backend's hidden states are {reply.hidden.shape[1]} wide, expected "
+                         f"{hidden_width}")
+    starts = np.array([s for s, _ in reply.token_spans])
+    ends = np.array([e for _, e in reply.token_spans])
+    for i, span in enumerate(parse.spans or []):
+        if span is None:
+            continue
+        a, b = span
+        mask = (ends > a) & (starts < b)  # tokens overlapping the agent's line
+        if mask.any():
+            out[i] = reply.hidden[mask[:len(reply.hidden)]].mean(0)
+    return out
+
+
+def theta(kind: str, parse: ParseResult, reply: Optional[Reply], hidden_width: int = 0) -> np.ndarray:
+    theta_width(kind, hidden_width)  # validates the kind
+    if kind == "onehot":
+        return onehot_theta(parse)
+    if kind == "hidden":
+        return hidden_theta(parse, reply, hidden_width)
+    return np.concatenate([onehot_theta(parse), hidden_theta(parse, reply, hidden_width)], axis=1)
