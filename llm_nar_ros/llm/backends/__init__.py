@@ -1,1 +1,23 @@
-"""LLM backends behind one interface (``base.LlmBackend``): ``embedded`` and ``http``."""
+"""LLM backends behind one interface (``base.LlmBackend``): ``embedded`` (default) and ``http``.
+
+``make_backend(name, **options)`` builds one by name, importing only what that backend needs (the embedded
+one pulls in transformers; the HTTP one only httpx).
+"""
+
+from __future__ import annotations
+
+BACKENDS = ("embedded", "http")
+
+
+def make_backend(name: str, **options):
+    """``embedded``: EmbeddedBackend(model_path=None, cache_dir=None, threads=1, seed=0, ...);
+    ``http``: HttpBackend(base_url, model, api_key_env="OPENAI_API_KEY", timeout_s=30.0, ...)."""
+    if name == "embedded":
+        from .embedded import EmbeddedBackend
+
+        return EmbeddedBackend(**options)
+    if name == "http":
+        from .http import HttpBackend
+
+        return HttpBackend(**options)
+    raise ValueError(f"unknown LLM backend {name!r} (known: {', '.join(BACKENDS)})")
