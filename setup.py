@@ -37,6 +37,7 @@ setup(
             "bag_record = llm_nar_ros.nodes.bag_record:main",
             "bag_play = llm_nar_ros.nodes.bag_play:main",
             "gnn_nar = llm_nar_ros.nodes.gnn_nar:main",
+            "llm_prompter = llm_nar_ros.nodes.llm_prompter:main",
         ],
     },
 )

@@ -91,7 +91,8 @@ def test_requirements_are_pinned_and_ros_comes_from_jazzy_wheels():
     assert not [n for n in names if n.startswith("ros-") and not n.startswith("ros-jazzy-")]
 
 
-NODES = ("kinematic_sim", "mocap", "grid_state", "dispatcher", "expert", "episode_monitor")
+NODES = ("kinematic_sim", "mocap", "grid_state", "dispatcher", "expert", "episode_monitor", "gnn_nar",
+         "llm_prompter", "bag_record", "bag_play")
 
 
 def test_every_entry_point_is_installed_where_ros2_run_looks():

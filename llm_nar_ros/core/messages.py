@@ -16,7 +16,7 @@ from .errors import LlmNarError
 
 SCHEMAS = {"state": "mapf_state.schema.json", "joint_action": "mapf_joint_action.schema.json",
            "events": "mapf_events.schema.json", "solve_result": "solve_result.schema.json",
-           "nar_proposal": "mapf_nar_proposal.schema.json"}
+           "nar_proposal": "mapf_nar_proposal.schema.json", "llm_actions": "mapf_llm_actions.schema.json"}
 
 
 class MessageError(LlmNarError, ValueError):

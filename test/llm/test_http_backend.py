@@ -1,4 +1,4 @@
-"""HttpBackend against the scripted loopback server of conftest.py (real HTTP), and the agent-line cut."""
+"""HttpBackend against the scripted loopback server (test/support/openai_server.py), and the agent-line cut."""
 
 import logging
 import time

@@ -1,11 +1,16 @@
 """A loopback OpenAI chat-completions server whose answers each test scripts: real HTTP, nothing mocked.
 
-``chat_server`` is a ``ThreadingHTTPServer`` on 127.0.0.1 (a free port) speaking HTTP/1.1. Each POST takes
+``ChatServer(port=0)`` is a ``ThreadingHTTPServer`` on 127.0.0.1 (a free port unless ``port`` is given, so a
+test can bring a "dead" server back on the address a node already uses) speaking HTTP/1.1. Each POST takes
 the next scripted answer from a queue (``push``, ``push_completion``, ``push_stream``, ``push_sse``); with the
 queue empty it answers 500 "no scripted answer", so a test that sends one request too many sees it. Every
 request is recorded (path, lower-cased headers, JSON body) in ``requests``; every stream it sends keeps a
 ``StreamLog`` in ``streams`` saying how many of its chunks went out and whether the client hung up first.
-Scripted waits end at teardown, so a handler still sleeping for a test that is over does not linger.
+Scripted waits end at ``shutdown``, so a handler still sleeping for a test that is over does not linger.
+
+``closed_port()`` gives a loopback port that nothing listens on. The pytest fixtures ``chat_server`` and
+``closed_port_url`` (test/conftest.py) wrap both for every test directory; node tests run the server in the
+test process and the node under test talks to it over 127.0.0.1.
 """
 
 from __future__ import annotations
@@ -19,7 +24,6 @@ from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any, Optional
 
-import pytest
 
 
 @dataclass
@@ -50,13 +54,13 @@ class _Answer:
 class ChatServer:
     """The scripted server; ``url`` is the ``base_url`` to hand to the backend (it ends in ``/v1``)."""
 
-    def __init__(self) -> None:
+    def __init__(self, port: int = 0) -> None:
         self.requests: list[Received] = []
         self.streams: list[StreamLog] = []
         self._answers: collections.deque[_Answer] = collections.deque()
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self._httpd = _Server(("127.0.0.1", 0), _Handler)
+        self._httpd = _Server(("127.0.0.1", port), _Handler)
         self._httpd.chat = self
         self.port = self._httpd.server_address[1]
         self.url = f"http://127.0.0.1:{self.port}/v1"
@@ -197,17 +201,8 @@ class _Handler(BaseHTTPRequestHandler):
         self.wfile.write(b"0\r\n\r\n")
 
 
-@pytest.fixture
-def chat_server():
-    server = ChatServer()
-    yield server
-    server.shutdown()
-
-
-@pytest.fixture
-def closed_port_url():
-    """A base URL on a loopback port that nothing listens on (bound for a moment, then closed)."""
+def closed_port() -> int:
+    """A loopback port that nothing listens on (bound for a moment, then closed)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
         sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
-    return f"http://127.0.0.1:{port}/v1"
+        return sock.getsockname()[1]

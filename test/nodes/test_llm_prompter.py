@@ -1,0 +1,206 @@
+"""llm_prompter node over real DDS with the HTTP backend against the scripted loopback OpenAI server.
+
+The server (``support.openai_server``) runs in the test process; the node, in its own process, talks to it
+over 127.0.0.1. An empty script answers 500, so a request nobody scripted shows up as a fallback.
+"""
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rcl_interfaces.srv import GetParameters
+from std_msgs.msg import Float32MultiArray, String
+
+from llm_nar_ros.core.messages import validate
+from llm_nar_ros.core.params_file import read_params
+from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
+from llm_nar_ros.nodes.feature_array import decode
+from support.openai_server import ChatServer, closed_port
+
+ROOT = Path(__file__).resolve().parents[2]
+ROOM = ROOT / "params" / "room-5x4_agents-4.yaml"
+ROOM_STARTS = [(0, 0), (4, 0), (0, 3), (4, 3)]
+KEY = "sk-llm-prompter-9f8e7d6c5b4a"
+GOOD = "Agent 1: up\nAgent 2: left\nAgent 3: right\nAgent 4: down"   # all legal from ROOM_STARTS
+GOOD_ACTIONS = [1, 3, 4, 2]
+
+
+def state(step, positions=ROOM_STARTS, episode="ep-1", done=False):
+    _, cfg = read_params(ROOM)
+    payload = {"episode": episode, "step": step, "stamp": 0.0, "robots": list(cfg.robots),
+               "positions": [list(p) for p in positions], "goals": [list(g) for g in cfg.instance.goals],
+               "t_max": 15, "done": done}
+    return String(data=json.dumps(validate("state", payload)))
+
+
+def start(launch, probe, ros_env, url, timeout_s=1.0, *extra):
+    ros_env["OPENAI_API_KEY"] = KEY
+    # Node-targeted overrides: the params file's llm_prompter section would win over a plain -p.
+    node = launch("llm_prompter", "-p", "llm_prompter:backend:=http", "-p", f"llm_prompter:base_url:={url}",
+                  "-p", "llm_prompter:model:=test-model", "-p", f"llm_prompter:timeout_s:={timeout_s}", *extra,
+                  params=ROOM)
+    box = {"actions": probe.collect(String, "mapf/llm/actions", LATCHED_QOS),
+           "theta": probe.collect(Float32MultiArray, "mapf/llm/theta", LATCHED_QOS),
+           "events": probe.collect(String, "mapf/events", RELIABLE_QOS)}
+    pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
+    probe.wait_for_subscriber(pub, 30)
+    for topic in ("mapf/llm/actions", "mapf/llm/theta", "mapf/events"):
+        probe.wait_for_publisher(topic)
+    return node, pub, box
+
+
+def answers(box):
+    return [validate("llm_actions", json.loads(m.data)) for m in box["actions"]]
+
+
+def fallbacks(box):
+    events = [validate("events", json.loads(m.data)) for m in box["events"]]
+    return [e for e in events if e["event"] == "llm_fallback"]
+
+
+def no_secret(node, box):
+    published = [m.data for m in box["actions"] + box["events"]]
+    return KEY not in node.output() and all(KEY not in text for text in published)
+
+
+def test_a_state_is_answered_with_the_scripted_actions_and_theta(launch, probe, ros_env, chat_server, tmp_path):
+    node, pub, box = start(launch, probe, ros_env, chat_server.url, 5.0,
+                           "-p", f"llm_prompter:transcript_dir:={tmp_path / 'transcripts'}")
+    chat_server.push_completion(GOOD + "\nI moved everyone towards the goals.")
+    pub.publish(state(0))
+    probe.spin_until(lambda: box["actions"] and box["theta"], 20, "actions and theta of step 0")
+    [a] = answers(box)
+    assert (a["episode"], a["step"], a["planner"], a["backend"]) == ("ep-1", 0, "llm", "http")
+    assert a["actions"] == GOOD_ACTIONS and a["valid"] == [True] * 4 and a["invalid"] == 0
+    assert a["reply"] == GOOD                     # cut after the last agent's line by the backend
+    assert not a["fallback"] and a["error"] == "" and a["round"] == 1 and not a["reset_before"]
+    assert a["model"] == "served-model" and a["latency_ms"] > 0
+    t = decode(box["theta"][0])
+    assert (t.episode, t.step, t.x.shape) == ("ep-1", 0, (4, 6))
+    expected = np.zeros((4, 6), np.float32)
+    expected[np.arange(4), GOOD_ACTIONS] = 1.0
+    expected[:, 5] = 1.0
+    assert np.array_equal(t.x, expected)
+    [request] = chat_server.requests
+    assert request.path == "/v1/chat/completions" and request.body["model"] == "test-model"
+    assert request.body["seed"] == 0
+    assert request.headers["authorization"] == f"Bearer {KEY}"       # the key from the environment is used
+    assert [m["role"] for m in request.body["messages"]] == ["system", "user"]
+    assert "Step 0" in request.body["messages"][1]["content"]
+
+    # A garbage reply: every robot stays, all four answers counted invalid; no fallback (the backend answered).
+    chat_server.push_completion("I am a teapot.")
+    moved = [(0, 1), (3, 0), (1, 3), (4, 2)]
+    pub.publish(state(1, moved))
+    probe.spin_until(lambda: len(box["actions"]) > 1 and len(box["theta"]) > 1, 20, "the answer to step 1")
+    b = answers(box)[1]
+    assert (b["episode"], b["step"]) == ("ep-1", 1)
+    assert b["actions"] == [0] * 4 and b["valid"] == [False] * 4 and b["invalid"] == 4
+    assert all(b["reasons"]) and not b["fallback"] and b["reply"] == "I am a teapot."
+    t = decode(box["theta"][1])
+    assert t.step == 1 and np.array_equal(t.x[:, 0], np.ones(4)) and not t.x[:, 1:].any()
+    assert [m["role"] for m in chat_server.requests[1].body["messages"]] == ["system", "user", "assistant", "user"]
+
+    # A repeated step and a done state are not asked.
+    pub.publish(state(1, moved))
+    pub.publish(state(2, moved, done=True))
+    with pytest.raises(AssertionError):
+        probe.spin_until(lambda: len(chat_server.requests) > 2 or len(box["actions"]) > 2, 1.0, "no third request")
+    assert not fallbacks(box) and node.proc.poll() is None
+    assert "llm_prompter ready" in node.output() and no_secret(node, box)
+    rounds = [json.loads(line) for line in (tmp_path / "transcripts" / "ep-1.jsonl").read_text().splitlines()]
+    assert [(r["episode"], r["step"], r["reply"]) for r in rounds] == [("ep-1", 0, GOOD), ("ep-1", 1, "I am a teapot.")]
+
+
+def test_failures_fall_back_with_an_event_and_the_node_recovers(launch, probe, ros_env):
+    timeout_s = 1.0
+    port = closed_port()                          # nothing listens there yet: the server is dead
+    node, pub, box = start(launch, probe, ros_env, f"http://127.0.0.1:{port}/v1", timeout_s)
+
+    def ask(step, what):
+        before = len(box["actions"])
+        t0 = time.monotonic()
+        pub.publish(state(step))
+        probe.spin_until(lambda: len(box["actions"]) > before and len(fallbacks(box)) > before, 10, what)
+        return time.monotonic() - t0, answers(box)[-1], fallbacks(box)[-1]
+
+    elapsed, a, event = ask(0, "the fallback for a dead server")
+    assert a["fallback"] and a["actions"] == [0] * 4 and a["invalid"] == 4 and a["reply"] is None
+    assert "connection failed" in a["error"] and event["step"] == 0 and event["source"] == "llm_prompter"
+    assert event["detail"] == a["error"] and elapsed < timeout_s + 1.0
+    assert decode(box["theta"][-1]).step == 0
+
+    server = ChatServer(port)                     # the server comes up on the node's address
+    try:
+        elapsed, a, event = ask(1, "the fallback for 500s")   # nothing scripted: every request gets a 500
+        assert a["fallback"] and "HTTP 500" in a["error"] and elapsed < timeout_s + 1.0
+
+        server.push(401, {"error": {"message": f"Incorrect API key provided: {KEY}"}})   # echoes the key
+        elapsed, a, event = ask(2, "the fallback for a 401")
+        assert a["fallback"] and "HTTP 401" in a["error"] and "***" in a["error"] and KEY not in a["error"]
+
+        server.push_completion(GOOD, delay_s=3.0)               # slower than timeout_s
+        elapsed, a, event = ask(3, "the fallback for a slow server")
+        assert a["fallback"] and "no complete reply" in a["error"] and elapsed < timeout_s + 1.0
+
+        server.push_completion(GOOD)
+        before = len(box["actions"])
+        pub.publish(state(4))
+        probe.spin_until(lambda: len(box["actions"]) > before, 10, "the answer once the server recovered")
+        a = answers(box)[-1]
+        assert a["step"] == 4 and not a["fallback"] and a["actions"] == GOOD_ACTIONS
+    finally:
+        server.shutdown()
+    assert [e["step"] for e in fallbacks(box)] == [0, 1, 2, 3]
+    assert [m["step"] for m in answers(box)] == [0, 1, 2, 3, 4]
+    assert node.proc.poll() is None and no_secret(node, box)
+    assert "LLM fallback" in node.output()
+
+
+def test_the_node_stays_responsive_while_a_slow_reply_is_pending(launch, probe, ros_env, chat_server):
+    node, pub, box = start(launch, probe, ros_env, chat_server.url, 6.0)
+    client = probe.node.create_client(GetParameters, "/llm_prompter/get_parameters")
+    probe.spin_until(client.service_is_ready, 20, "the parameter service")
+    chat_server.push_completion(GOOD, delay_s=3.0)
+    chat_server.push_completion(GOOD)
+    pub.publish(state(0))
+    probe.spin_until(lambda: len(chat_server.requests) == 1, 10, "the request of step 0")
+
+    # While the model is busy: the parameter service answers at once...
+    t0 = time.monotonic()
+    future = client.call_async(GetParameters.Request(names=["timeout_s", "backend"]))
+    probe.spin_until(future.done, 2.0, "the parameter service's answer")
+    assert time.monotonic() - t0 < 1.0
+    assert [v.double_value for v in future.result().values][:1] == [6.0]
+    assert future.result().values[1].string_value == "http"
+    assert not box["actions"]
+    # ...and newer states are taken: step 2 replaces the pending step 1, which is never asked.
+    pub.publish(state(1))
+    pub.publish(state(2))
+    probe.spin_until(lambda: len(box["actions"]) >= 2, 15, "the answers to steps 0 and 2")
+    with pytest.raises(AssertionError):
+        probe.spin_until(lambda: len(box["actions"]) > 2, 1.0, "no answer to the replaced step 1")
+    steps = [a["step"] for a in answers(box)]
+    assert steps == [0, 2] and len(chat_server.requests) == 2
+    assert "Step 2" in chat_server.requests[1].body["messages"][-1]["content"]
+    assert answers(box)[1]["superseded"] in (0, 1)   # 0 when DDS (depth 1) already kept only the newest
+    assert not any(a["fallback"] for a in answers(box)) and node.proc.poll() is None
+
+
+@pytest.mark.parametrize("args,name", [
+    (["-p", "llm_prompter:backend:=grpc"], "backend"),
+    (["-p", "llm_prompter:backend:=http", "-p", "llm_prompter:model:=m"], "base_url"),
+    (["-p", "llm_prompter:backend:=http", "-p", "llm_prompter:base_url:=http://127.0.0.1:9/v1",
+      "-p", "llm_prompter:model:=m", "-p", "llm_prompter:theta:=hidden"], "theta"),
+    (["-p", "llm_prompter:backend:=http", "-p", "llm_prompter:base_url:=http://127.0.0.1:9/v1",
+      "-p", "llm_prompter:model:=m", "-p", f"llm_prompter:api_key_env:={KEY}"], "api_key_env"),
+    (["-p", "llm_prompter:model_path:=/nonexistent/model.gguf"], "model_path"),
+])
+def test_a_bad_configuration_stops_the_node_naming_the_parameter(launch, ros_env, args, name):
+    node = launch("llm_prompter", *args, params=ROOM)
+    assert node.proc.wait(timeout=30) == 2
+    out = node.output()
+    assert f"error: {ROOM}: parameter '{name}'" in out, out
+    assert KEY not in out                         # a key put where its variable's name belongs is not echoed
