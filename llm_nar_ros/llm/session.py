@@ -64,8 +64,9 @@ class LlmSession:
         self.backend, self.grid = backend, grid
         self.goals = [tuple(g) for g in goals]
         self.t_max, self.m, self.k = t_max, rounds_per_session, invalid_rounds
-        # Enough for "Agent 16: right\n" per agent with some slack for a chatty model.
-        self.max_tokens = max_tokens or 8 + 8 * len(self.goals)
+        # "Agent 16: right" is about 6 tokens; small models add bullets and words, so leave twice that
+        # (the backends stop after the last agent's line anyway).
+        self.max_tokens = max_tokens or 16 + 12 * len(self.goals)
         self.system = {"role": "system", "content": system_prompt(grid)}
         self.history: list[dict] = []   # user/assistant messages since the last (re)start
         self.round = 0                  # rounds since the last (re)start
