@@ -213,3 +213,23 @@ def test_solve_nar_bad_checkpoint_exits_2(capsys, tmp_path):
         rc, out, err = run(capsys, RANDOM_ARGS + ["--planner", "nar", "--checkpoint", str(path)])
         assert rc == 2 and out == ""
         assert err.startswith("error:") and str(path) in err and why in err
+
+
+def test_solve_llm_over_http_rolls_out_and_counts(capsys, chat_server, tmp_path):
+    # The loopback server answers every step the same way: agent 1 right, agent 2 a garbage line.
+    for _ in range(24):
+        chat_server.push_completion("Agent 1: right\nAgent 2: jump over the moon")
+    code, out, _ = run_json(capsys, ["solve", "--random", "8", "--agents", "2", "--seed", "1", "--planner", "llm",
+                                  "--backend", "http", "--base-url", chat_server.url, "--model", "m",
+                                  "--transcript-dir", str(tmp_path), "--json"])
+    assert code in (0, 1) and out["planner"] == "llm" and out["steps"] >= 1
+    # agent 2 is invalid every round; agent 1 too once "right" runs off the map
+    assert out["llm"]["rounds"] == out["steps"] and out["llm"]["invalid_answers"] >= out["steps"]
+    assert out["llm"]["resets"] >= 1 and out["executed_collisions"] == 0
+    assert len(list(tmp_path.glob("*.jsonl"))) == 1
+    assert chat_server.requests[0].body["model"] == "m"
+
+
+def test_solve_llm_http_needs_url_and_model(capsys):
+    code, _, err = run(capsys, ["solve", "--random", "8", "--agents", "2", "--planner", "llm", "--backend", "http"])
+    assert code == 2 and "--base-url" in err

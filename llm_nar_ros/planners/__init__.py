@@ -21,13 +21,14 @@ class Planner(Protocol):
     def act(self, positions: Sequence[Cell], step: int) -> list[int]: ...
 
 
-PLANNER_NAMES = ("expert", "nar", "pibt")
+PLANNER_NAMES = ("expert", "nar", "pibt", "llm")
 
 
 def make_planner(name: str, **options) -> Planner:
     """A planner by name: ``expert`` (CBS; ``time_limit_s``) or ``nar`` (GNN-NAR; ``checkpoint``, ``acting``,
-    ``seed``, ``temperature``, ``threads``, ...) or ``pibt`` (no network: the shield on true distances, a
-    baseline). Unknown names raise ValueError."""
+    ``seed``, ``temperature``, ``threads``, ...), ``pibt`` (no network: the shield on true distances, a
+    baseline) or ``llm`` (``backend`` = "embedded" | "http" | a backend object, ``backend_options``,
+    ``rounds_per_session``, ``invalid_rounds``, ``transcript_dir``). Unknown names raise ValueError."""
     if name in ("expert", "cbs"):
         from ..core.cbs import CBSOptions
         from .expert import ExpertPlanner
@@ -37,6 +38,14 @@ def make_planner(name: str, **options) -> Planner:
         from .nar import NarPlanner
 
         return NarPlanner(**options)
+    if name == "llm":
+        from ..llm.backends import make_backend
+        from .llm import LlmPlanner
+
+        backend = options.pop("backend", "embedded")
+        if isinstance(backend, str):
+            backend = make_backend(backend, **options.pop("backend_options", {}))
+        return LlmPlanner(backend, **options)
     if name == "pibt":
         from .pibt import PibtPlanner
 
