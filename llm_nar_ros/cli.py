@@ -166,7 +166,7 @@ def _solve_rollout(args, instance: MAPFInstance, from_files: bool) -> int:
         "rule_fixes": ep["planner_invalid"] + ep["planner_reverted"],
     })
     if args.planner == "llm":
-        out["llm"] = planner.stats.as_dict()
+        out.update(planner.stats())
     if args.plot:
         from .eval.plots import plot_paths
 

@@ -36,7 +36,7 @@ from .paper import paper_average_step, paper_success_rate
 LARGE_MAP = Path(__file__).resolve().parent / "maps" / "random-32-32-10.map"
 LARGE_AGENTS = (64, 128)
 CELL_SETS = ("paper", "large", "all")
-EVAL_PLANNERS = ("nar", "expert", "pibt")
+EVAL_PLANNERS = ("nar", "expert", "pibt", "llm")
 TRAJECTORY_AGENTS = 16
 
 
@@ -147,6 +147,8 @@ class EvalOptions:
     spare_parked: bool = True             # shielded acting: the parked-agent tie-break
     livelock_noise: float = 0.0           # shielded acting: noise when the fleet repeats a joint state
     escape: bool = True                   # shielded acting: detours out of a repeated joint state
+    llm_planner: object = None            # planner llm: an LlmPlanner built by the CLI from its options
+    llm_config: dict = None               # planner llm: what identifies the backend (stored per episode)
     progress: bool = True
     plots: bool = True
     note: str = ""
@@ -182,6 +184,10 @@ def make_eval_planner(opts: EvalOptions):
         if opts.acting == "shielded":
             config.update(spare_parked=opts.spare_parked, livelock_noise=opts.livelock_noise, escape=opts.escape)
         return planner, config
+    if opts.planner == "llm":
+        if opts.llm_planner is None:
+            raise EvalError("--planner llm: no LLM planner was configured")
+        return opts.llm_planner, {"planner": "llm", **(opts.llm_config or {})}
     if opts.planner == "pibt":
         from ..planners import make_planner
 
@@ -325,6 +331,12 @@ def summarise(records: Sequence[dict], cells: Sequence[EvalCell], episodes: int)
                 "cbs_solved": sum(r.get("cbs_status") == "solved" for r in recs)
                 if any("cbs_status" in r for r in recs) else None,
             })
+            llm = [r["llm"] for r in recs if r.get("llm")]
+            if llm:
+                answers = sum(x["answers"] for x in llm)
+                row.update({"llm_invalid_rate": sum(x["invalid_answers"] for x in llm) / answers if answers else None,
+                            "llm_resets": float(np.mean([x["resets"] for x in llm])),
+                            "llm_fallbacks": int(sum(x["fallbacks"] for x in llm))})
             # Compared at the paper's printed precision: percent with 2 decimals, average step with 2.
             row["success_ok"] = None if p_sr is None else round(row["success"] * 100, 2) >= round(p_sr * 100, 2)
             row["avg_step_ok"] = None if p_as is None else round(row["avg_step"], 2) <= p_as
@@ -363,7 +375,10 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
     what = ("the CBS expert (optimal sum of costs, "
             f"{opts.time_limit_s:g} s budget per episode)" if opts.planner == "expert"
             else "the learning-free PIBT baseline (true-distance preferences, the NAR's shield)"
-            if opts.planner == "pibt" else f"the GNN-NAR, acting `{opts.acting}`")
+            if opts.planner == "pibt" else
+            f"the LLM alone ({(opts.llm_config or {}).get('backend', '?')} backend: "
+            f"{(opts.llm_config or {}).get('model', '?')})" if opts.planner == "llm"
+            else f"the GNN-NAR, acting `{opts.acting}`")
     lines = [
         f"# Evaluation `{name}`: {what}, against the paper's LLM-NAR",
         "",
@@ -393,6 +408,8 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
     elif opts.planner == "expert":
         head += ["CBS solved"]
     head += ["collisions", "rule fixes", "step ms p50", "step ms p95", "reset ms p50"]
+    if opts.planner == "llm":
+        head += ["invalid answers", "resets / episode", "fallbacks"]
     lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "|".join("---" if i == 0 else "---:" for i in range(len(head))) + "|")
     below_cbs = []
@@ -413,6 +430,9 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
         cells += ["–" if r["collisions"] is None else str(r["collisions"]),
                   "–" if r["rule_fixes"] is None else str(r["rule_fixes"]),
                   _num(r["step_ms_p50"], 2), _num(r["step_ms_p95"], 2), _num(r["reset_ms_p50"], 1)]
+        if opts.planner == "llm":
+            cells += [_pct(r.get("llm_invalid_rate")), _num(r.get("llm_resets"), 2),
+                      "–" if r.get("llm_fallbacks") is None else str(r["llm_fallbacks"])]
         lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",

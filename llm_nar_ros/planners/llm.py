@@ -1,7 +1,7 @@
 """The LLM alone as a planner: one session per episode, the reply parsed, the environment's rules applied.
 
-After ``act``: ``last`` holds the session's StepResult (reply, parse, fallback, reset), ``stats`` the
-episode's counts (rounds, resets, invalid answers, fallbacks).
+After ``act``: ``last`` holds the session's StepResult (reply, parse, fallback, reset); ``stats()`` gives the
+episode's counts (rounds, resets, invalid answers and rate, fallbacks) as a dict.
 """
 
 from __future__ import annotations
@@ -43,9 +43,9 @@ class LlmPlanner:
                                   rounds_per_session=self.m, invalid_rounds=self.k, transcript=transcript,
                                   episode=instance.source)
 
-    @property
-    def stats(self):
-        return self.session.stats if self.session else None
+    def stats(self) -> dict:
+        """The current episode's counts, JSON-ready (under the key ``llm`` in evaluation records)."""
+        return {"llm": self.session.stats.as_dict() if self.session else {}}
 
     @property
     def last_inference_s(self) -> float:

@@ -96,3 +96,17 @@ def test_bad_input_exits_2(capsys, tmp_path):
     assert rc == 2 and f"{tmp_path / 'missing.pt'}" in e and "no such checkpoint" in e
     rc = main(["evaluate", "--cells", "9x9-0pct-2a", "--out", str(tmp_path), "--planner", "expert"])
     assert rc == 2 and "unknown cell" in capsys.readouterr().err
+
+
+def test_evaluate_llm_over_http_reports_invalid_answers_and_resets(tmp_path, chat_server, capsys):
+    from llm_nar_ros.cli import main
+
+    for _ in range(200):
+        chat_server.push_completion("Agent 1: up\nAgent 2: sideways")
+    rc = main(["evaluate", "--planner", "llm", "--backend", "http", "--base-url", chat_server.url, "--model", "m",
+               "--cells", "8x8-0pct-2a", "--episodes", "2", "--out", str(tmp_path), "--no-progress", "--no-plots"])
+    assert rc == 0
+    md = (tmp_path / "llm.md").read_text()
+    assert "invalid answers" in md and "resets / episode" in md and "the LLM alone (http backend: m)" in md
+    rows = [json.loads(x) for x in (tmp_path / "llm.jsonl").read_text().splitlines()]
+    assert len(rows) == 2 and rows[0]["llm"]["answers"] > 0 and rows[0]["config"]["backend"] == "http"
