@@ -317,12 +317,14 @@ def build_parser() -> argparse.ArgumentParser:
     _add_make_params(sub)
     _add_replay(sub)
     from .eval.commands import add_evaluate
+    from .llm.commands import add_collect
     from .nar.commands import add_aggregate, add_gen_data, add_train_nar
 
     add_gen_data(sub)
     add_train_nar(sub)
     add_aggregate(sub)
     add_evaluate(sub)
+    add_collect(sub)
     return ap
 
 

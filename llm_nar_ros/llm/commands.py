@@ -1,0 +1,70 @@
+"""``llm-nar collect-llm``: the LLM's answers and Theta along CBS and LLM rollouts (the fusion's data)."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+DEFAULT_OUT = "data/llm"
+
+
+def add_collect(sub) -> None:
+    from ..cli import add_llm_arguments
+    from .collect import COLLECT_SEED_BASE, SOURCES
+    from .theta import THETA_KINDS
+
+    p = sub.add_parser("collect-llm", help="collect the LLM's answers and Theta for fusion training",
+                       description="Run the LLM on the states of CBS plans (teacher forcing) and along its own "
+                                   "rollouts (labelled by CBS from each state); sharded, resumable, with "
+                                   "transcripts.")
+    p.add_argument("--out", default=DEFAULT_OUT, help=f"data directory (default {DEFAULT_OUT})")
+    p.add_argument("--cells", default="8x8-0pct-4a", help="comma-separated cells SIDExSIDE-Rpct-Na (default "
+                   "8x8-0pct-4a) or 'paper' for the paper's 30")
+    p.add_argument("--episodes", type=int, default=5, help="episodes per cell and source (default 5)")
+    p.add_argument("--sources", default=",".join(SOURCES), help="cbs, llm or both (default both)")
+    p.add_argument("--theta", choices=THETA_KINDS, default="onehot", help="Theta kind (default onehot)")
+    p.add_argument("--seed", type=int, default=COLLECT_SEED_BASE, help=f"first seed (default {COLLECT_SEED_BASE})")
+    p.add_argument("--time-limit", type=float, default=5.0, help="CBS budget per plan (default 5 s)")
+    add_llm_arguments(p)
+    p.set_defaults(func=_cmd_collect)
+
+
+def parse_cells(text: str) -> list[tuple[int, float, int]]:
+    import re
+
+    from ..core.instance import PAPER_AGENTS, PAPER_MAPS
+    from .backends.base import BackendError
+
+    if text == "paper":
+        return [(s, r, n) for s, r in PAPER_MAPS for n in PAPER_AGENTS]
+    cells = []
+    for part in text.split(","):
+        m = re.fullmatch(r"(\d+)x\1-(\d+)pct-(\d+)a", part.strip())
+        if not m:
+            raise BackendError(f"--cells: {part!r} is not a cell like 8x8-0pct-4a")
+        cells.append((int(m.group(1)), int(m.group(2)) / 100, int(m.group(3))))
+    return cells
+
+
+def _cmd_collect(args) -> int:
+    from ..cli import llm_planner_from_args
+    from .collect import collect
+
+    print(f"seed {args.seed}", file=sys.stderr)
+    cells = parse_cells(args.cells)
+    planner = llm_planner_from_args(args)  # builds the backend from the shared options
+    backend = planner.backend
+    width = getattr(backend, "hidden_width", 0) or 0
+    if args.theta != "onehot" and not width:
+        print(f"error: --theta {args.theta}: the {args.backend} backend exposes no hidden states",
+              file=sys.stderr)
+        return 2
+    label = f"{args.backend}: {args.model or args.model_path or 'SmolLM2-135M-Instruct'}"
+    try:
+        m = collect(args.out, backend, cells, args.episodes, sources=args.sources.split(","), kind=args.theta,
+                    hidden_width=width, seed=args.seed, time_limit=args.time_limit, backend_label=label)
+    finally:
+        backend.close()
+    print(json.dumps({"out": args.out, "states": m["states"], "shards": len(m["shards"]),
+                      "theta_width": m["theta_width"]}))
+    return 0

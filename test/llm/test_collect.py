@@ -1,0 +1,42 @@
+"""collect-llm over a real loopback HTTP server: teacher-forced and own-rollout shards, resumable."""
+
+import json
+
+import numpy as np
+
+from llm_nar_ros.llm.backends.http import HttpBackend
+from llm_nar_ros.llm.collect import collect
+
+
+def test_collect_writes_shards_with_labels_and_transcripts(tmp_path, chat_server):
+    for _ in range(400):
+        chat_server.push_completion("Agent 1: up\nAgent 2: left")
+    backend = HttpBackend(chat_server.url, "m", timeout_s=5)
+    cells = [(5, 0.0, 2)]
+    m = collect(tmp_path, backend, cells, 2, episodes_per_shard=2, seed=7, progress=False,
+                backend_label="http m")
+    assert {s["source"] for s in m["shards"]} == {"cbs", "llm"} and m["theta_width"] == 6
+    z = np.load(tmp_path / "cbs" / "5x5-0pct-2a" / "shard-0000.npz")
+    assert z["theta"].shape[1:] == (2, 6) and z["labelled"].all() and len(z["step"]) > 0
+    assert set(np.unique(z["cbs_actions"])) <= set(range(5))
+    log = (tmp_path / "cbs" / "5x5-0pct-2a" / "shard-0000.jsonl").read_text().splitlines()
+    assert len(log) == len(z["step"]) and json.loads(log[0])["reply"].startswith("Agent 1")
+    y = np.load(tmp_path / "llm" / "5x5-0pct-2a" / "shard-0000.npz")
+    assert len(y["step"]) >= 1 and y["positions"].shape[1:] == (2, 2)
+    sent = len(chat_server.requests)
+    again = collect(tmp_path, backend, cells, 2, episodes_per_shard=2, seed=7, progress=False)
+    assert len(chat_server.requests) == sent and again["states"] == m["states"]  # resumed: nothing re-run
+    backend.close()
+
+
+def test_collect_llm_cli_over_http(tmp_path, chat_server, capsys):
+    from llm_nar_ros.cli import main
+
+    for _ in range(100):
+        chat_server.push_completion("Agent 1: stay\nAgent 2: stay")
+    rc = main(["collect-llm", "--out", str(tmp_path), "--cells", "5x5-0pct-2a", "--episodes", "1", "--sources", "cbs",
+               "--backend", "http", "--base-url", chat_server.url, "--model", "m"])
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rc == 0 and out["shards"] == 1 and out["states"] > 0
+    assert main(["collect-llm", "--out", str(tmp_path), "--cells", "5x5-zz", "--backend", "http", "--base-url",
+                 chat_server.url, "--model", "m"]) == 2
