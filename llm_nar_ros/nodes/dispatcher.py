@@ -41,6 +41,7 @@ class DispatcherNode(Node):
         self.stale = [False] * n
         self.state = None                       # latest valid mapf/state
         self.plan = None                        # (episode, step, target centres)
+        self.pending_action = None              # a joint action that arrived before its state
         self.dt = 1.0 / rate
         self.throttled = Throttled(self)
         self.pub_cmd = [self.create_publisher(Twist, f"{r}/cmd_vel", RELIABLE_QOS) for r in self.config.robots]
@@ -78,17 +79,31 @@ class DispatcherNode(Node):
         # A new state ends the step being driven: hold still until its joint action arrives.
         if self.plan is not None and (self.plan[0], self.plan[1]) != (state["episode"], state["step"]):
             self.plan = None
+        # State and joint action come from different publishers, so on a loaded machine the planner's
+        # answer to this state can arrive before the state itself: it was held, apply it now.
+        pending, self.pending_action = self.pending_action, None
+        if pending is not None and (pending["episode"], pending["step"]) == (state["episode"], state["step"]):
+            self._apply(pending)
+        elif pending is not None and pending["episode"] == state["episode"] and pending["step"] > state["step"]:
+            self.pending_action = pending  # still ahead of us
 
     def on_joint_action(self, msg: String) -> None:
         action = parse_or_drop(self.throttled, "joint_action", msg)
         if action is None:
             return
         st = self.state
-        if st is None or (action["episode"], action["step"]) != (st["episode"], st["step"]):
-            where = "no mapf/state yet" if st is None else f"the state is episode {st['episode']!r} step {st['step']}"
-            self.throttled.warn(f"dropped mapf/joint_action of episode {action['episode']!r} step "
-                                f"{action['step']}: {where}")
+        if st is None or (action["episode"] == st["episode"] and action["step"] > st["step"]):
+            self.pending_action = action  # its state is still on the way (see on_state)
             return
+        if (action["episode"], action["step"]) != (st["episode"], st["step"]):
+            self.throttled.warn(f"dropped mapf/joint_action of episode {action['episode']!r} step "
+                                f"{action['step']}: the state is episode {st['episode']!r} step {st['step']}")
+            return
+        self._apply(action)
+
+    def _apply(self, action: dict) -> None:
+        """Drive the joint action of the current state (episode and step already matched)."""
+        st = self.state
         if st["done"]:
             self.throttled.warn(f"dropped mapf/joint_action of step {action['step']}: the episode is done")
             return

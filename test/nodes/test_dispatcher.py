@@ -131,3 +131,21 @@ def test_bad_parameter_exits_2(launch, tmp_path):
     assert node.proc.wait(timeout=15) == 2
     out = node.output()
     assert "max_speed" in out and "bad.yaml" in out
+
+
+def test_a_joint_action_that_arrives_before_its_state_is_held_and_driven(probe, launch, tmp_path):
+    """On a loaded machine the planner's answer to step k can overtake grid_state's state of step k (two
+    publishers): the dispatcher keeps it and drives it once the state arrives (seen in a CI run)."""
+    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
+    w = World(probe, [(0, 0), (4, 3)])
+    w.probe.wait_for_subscriber(w.pub_action, timeout=10.0)
+    w.probe.wait_for_subscriber(w.pub_state, timeout=10.0)
+    w.spin_until(lambda: all(w.twists.values()), 10.0, "cmd_vel of both robots")
+    # The action of step 0 first (published once: no re-sending), then, a moment later, its state.
+    w.pub_action.publish(String(data=json.dumps({"episode": "ep-t", "step": 0, "actions": [4, 0],
+                                                 "planner": "test"})))
+    t0 = time.monotonic()
+    w.spin_until(lambda: time.monotonic() - t0 > 0.5, what="a pause")
+    assert all(map(is_zero, w.twists["limo1"][-5:]))  # nothing to drive yet
+    w.pub_state.publish(String(data=json.dumps(w.state)))
+    w.spin_until(lambda: w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right after its state")
