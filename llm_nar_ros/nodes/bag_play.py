@@ -96,6 +96,7 @@ class BagPlay(Node):
                                               playback_qos(t, known[t].qos_profiles)) for t in names}
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.publish_clock else None
         self.count = 0
+        self.span: list = [None, None]  # monotonic times of the first and the last publish
         self.get_logger().info(f"playing {path}: {len(names)} topics, rate {self.rate}"
                                + (", loop" if self.loop else "") + (", /clock" if self.publish_clock else ""))
 
@@ -135,6 +136,8 @@ class BagPlay(Node):
             self.send_clock(stamp)
             self.pubs[topic].publish(raw)
             self.count += 1
+            self.span[0] = self.span[0] if self.span[0] is not None else time.monotonic()
+            self.span[1] = time.monotonic()
 
     def play(self) -> None:
         if self.wait_subs:
@@ -143,7 +146,11 @@ class BagPlay(Node):
             self.play_once()
             if not self.loop or not rclpy.ok(context=self.context):
                 break
-        self.get_logger().info(f"played {self.count} messages")
+        first, last = self.span
+        took = 0.0 if first is None else last - first
+        # Publish times measured here: a test judges the pacing by them, not by when its own (possibly
+        # starved) process happened to read the samples.
+        self.get_logger().info(f"played {self.count} messages, first to last in {took:.4f} s")
         if rclpy.ok(context=self.context):
             # Reliable readers may still need a resend of the last samples: let them ack before exiting.
             for pub in self.pubs.values():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
@@ -56,14 +57,14 @@ def test_plays_in_order_with_recorded_spacing(launch, probe, tmp_path, rate):
     play = launch("bag_play", "-p", f"bag:={bag}", "-p", f"rate:={rate}", "-p", "wait_for_subscribers:=1")
     probe.spin_until(lambda: len(got) == 6, 20, "6 events")
     assert [m.data for _, m in got] == [f"event {i}" for i in range(6)]
-    gaps = [b[0] - a[0] for a, b in zip(got, got[1:])]
     expected = GAP / rate
-    # The first samples can arrive bunched (a reliable reader that matched a moment after the writer gets
-    # them resent), so the spacing is judged on the last gaps, and the whole span only as an upper bound.
-    assert abs(gaps[-1] + gaps[-2] - 2 * expected) < 0.06, gaps
-    assert got[-1][0] - got[0][0] < 5 * expected + 0.3, gaps
     assert play.proc.wait(timeout=10) == 0, play.output()  # ends by itself
-    assert "played 6 messages" in play.output()
+    # The pacing is judged on the player's own publish times: the receive times in this test process
+    # bunch up whenever the process is starved for a moment on a loaded machine (seen in CI).
+    m = re.search(r"played 6 messages, first to last in ([0-9.]+) s", play.output())
+    assert m, play.output()
+    span = float(m.group(1))
+    assert 5 * expected - 0.002 <= span < 5 * expected + 0.15, span  # never early, at most a little late
 
 
 def test_topic_filter_and_clock(launch, probe, tmp_path):
