@@ -63,11 +63,10 @@ class PibtShield:
         self.seen: dict[tuple[Cell, ...], int] = {}  # joint states of this episode and how often seen
         self.perturbed = 0  # agent-steps whose scores got livelock noise, for reports
 
-    def _livelock_scale(self, positions: Sequence[Cell]) -> np.ndarray:
+    def _livelock_scale(self, positions: Sequence[Cell], count: int) -> np.ndarray:
         """Per agent, the noise scale: 0 unless the whole fleet stands where it stood before in this episode
-        (the policy is going round in a cycle); then every agent away from its goal gets noise growing with
-        how often that joint state came back."""
-        count = self.seen.get(tuple(positions), 0) - 1  # __call__ has counted this visit already
+        (``count`` earlier visits: the policy is going round in a cycle); then every agent away from its goal
+        gets noise growing with how often that joint state came back."""
         scale = np.zeros(len(positions))
         if count:
             away = np.array([p != g for p, g in zip(positions, self.goals)])
@@ -152,12 +151,12 @@ class PibtShield:
         if self.distances is not None:
             prefs = self._spare_parked(positions, prefs)
         key = tuple(positions)
-        repeated = self.seen.get(key, 0) > 0
+        earlier = self.seen.get(key, 0)  # visits of this joint state before this step
+        self.seen[key] = earlier + 1
         if self.escape:
-            prefs = self._apply_escape(positions, prefs, repeated)
-        self.seen[key] = self.seen.get(key, 0) + 1
+            prefs = self._apply_escape(positions, prefs, earlier > 0)
         if self.livelock_noise > 0:
-            scale = self._livelock_scale(positions)
+            scale = self._livelock_scale(positions, earlier)
             if scale.any():
                 self.perturbed += int((scale > 0).sum())
                 prefs = prefs + scale[:, None] * self.rng.gumbel(size=prefs.shape)

@@ -13,7 +13,7 @@ from ..core.grid import Cell
 from ..core.instance import MAPFInstance
 from ..nar.acting import ACTING_MODES, PibtShield, choose_actions, initial_priorities
 from ..nar.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
-from ..nar.features import GoalDistances, check_positions, state_features
+from ..nar.features import GoalDistances, state_features
 
 
 class NarPlanner:
@@ -69,8 +69,7 @@ class NarPlanner:
         if self.instance is None:
             raise RuntimeError("act() before reset()")
         positions = [tuple(map(int, p)) for p in positions]
-        check_positions(self.instance.grid, positions)
-        t0 = time.perf_counter()
+        t0 = time.perf_counter()  # infer() validates the positions (state_features), once
         logits, x_l = self.infer(positions)
         proposed, executed = choose_actions(self.acting, self.instance.grid, positions, logits, self.rng,
                                             self.temperature, self.shield)
