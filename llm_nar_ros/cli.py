@@ -69,6 +69,11 @@ def add_llm_arguments(p) -> None:
     g.add_argument("--api-key-env", default="OPENAI_API_KEY", help="http: environment variable holding the key")
     g.add_argument("--llm-timeout", type=float, default=30.0, metavar="S", help="per step (default 30 s)")
     g.add_argument("--llm-threads", type=int, default=1, help="embedded: torch threads (default 1)")
+    g.add_argument("--llm-decoding", choices=("constrained", "free"), default="constrained",
+                   help="embedded: constrained (each agent's line forced, the move the best of the five words; "
+                   "default) or free (the model's own text, parsed)")
+    g.add_argument("--llm-dtype", choices=("bfloat16", "float32"), default="bfloat16",
+                   help="embedded: weights and activations (default bfloat16; float32 on CPUs without bf16)")
     g.add_argument("--transcript-dir", help="write each episode's conversation as JSON lines here")
 
 
@@ -81,7 +86,8 @@ def llm_planner_from_args(args):
         opts = {"base_url": args.base_url, "model": args.model, "api_key_env": args.api_key_env,
                 "timeout_s": args.llm_timeout, "seed": getattr(args, "seed", None)}
     else:
-        opts = {"model_path": args.model_path, "threads": args.llm_threads, "timeout_s": args.llm_timeout}
+        opts = {"model_path": args.model_path, "threads": args.llm_threads, "timeout_s": args.llm_timeout,
+                "constrained_moves": args.llm_decoding == "constrained", "dtype": args.llm_dtype}
     return make_planner("llm", backend=args.backend, backend_options=opts, transcript_dir=args.transcript_dir)
 
 
@@ -317,6 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_make_params(sub)
     _add_replay(sub)
     from .eval.commands import add_evaluate
+    from .fusion.commands import add_train_fusion
     from .llm.commands import add_collect
     from .nar.commands import add_aggregate, add_gen_data, add_train_nar
 
@@ -325,6 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_aggregate(sub)
     add_evaluate(sub)
     add_collect(sub)
+    add_train_fusion(sub)
     return ap
 
 

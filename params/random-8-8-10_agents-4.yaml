@@ -25,4 +25,5 @@ gnn_nar:
   ros__parameters: {acting: shielded, seed: 0, threads: 1, drive: false}
 llm_prompter:
   ros__parameters: {backend: embedded, model_path: '', base_url: '', model: '', api_key_env: OPENAI_API_KEY, timeout_s: 10.0,
-    rounds_per_session: 5, invalid_rounds: 3, theta: onehot, transcript_dir: '', threads: 1, seed: 0}
+    rounds_per_session: 5, invalid_rounds: 3, theta: onehot, transcript_dir: '', threads: 1, seed: 0, decoding: constrained,
+    dtype: bfloat16}

@@ -54,11 +54,14 @@ def _cmd_collect(args) -> int:
     cells = parse_cells(args.cells)
     planner = llm_planner_from_args(args)  # builds the backend from the shared options
     backend = planner.backend
-    width = getattr(backend, "hidden_width", 0) or 0
-    if args.theta != "onehot" and not width:
-        print(f"error: --theta {args.theta}: the {args.backend} backend exposes no hidden states",
-              file=sys.stderr)
-        return 2
+    width = int(getattr(backend, "width", 0) or 0)
+    if args.theta != "onehot":
+        if not width or not hasattr(backend, "hidden_states"):
+            print(f"error: --theta {args.theta}: the {args.backend} backend exposes no hidden states",
+                  file=sys.stderr)
+            backend.close()
+            return 2
+        backend.hidden_states = True
     label = f"{args.backend}: {args.model or args.model_path or 'SmolLM2-135M-Instruct'}"
     try:
         m = collect(args.out, backend, cells, args.episodes, sources=args.sources.split(","), kind=args.theta,

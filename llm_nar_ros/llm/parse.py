@@ -8,7 +8,8 @@ Accepted, per agent i (numbered from 1 as in the prompts), case-insensitive:
 - JSON anywhere in the reply: ``{"Agent 1": "up", ...}``, ``{"1": "up"}``, ``{"actions": {...}}`` or a list
   ``[{"agent": 1, "action": "up"} | {"agent": 1, "next": [x, y]}, ...]``.
 
-A missing, unknown or illegal move (off the map, into an obstacle, not a neighbouring cell) becomes stay and
+An answer that lists several moves ("up, down, left, right or stay", "left or right") chooses none. A
+missing, unknown or illegal move (off the map, into an obstacle, not a neighbouring cell) becomes stay and
 is counted as invalid for that agent, with the reason. Repeated lines for an agent (the first one counts)
 and agents that do not exist are ignored and counted. Nothing from a reply is ever evaluated; replies over
 ``MAX_REPLY_CHARS`` are cut before parsing (counted).
@@ -35,6 +36,9 @@ _WORD = "|".join(sorted(SYNONYMS, key=len, reverse=True))
 _AGENT_LINE = re.compile(r"\bagent\s*#?\s*(\d{1,6})\b(.*)", re.IGNORECASE)
 _COORD = re.compile(r"\(\s*(-?\d{1,6})\s*,\s*(-?\d{1,6})\s*\)")
 _MOVE = re.compile(rf"(?<![a-z])({_WORD})(?![a-z])", re.IGNORECASE)
+# A move word followed, after list separators only, by another one: "up, down, left, right or stay" (the
+# answer format echoed back) or "left or right" names no single move.
+_MENU = re.compile(rf"\s*(?:[,/|]|\bor\b|\band\b)\s*(?:or\s+)?({_WORD})(?![a-z])", re.IGNORECASE)
 
 
 @dataclass
@@ -103,6 +107,9 @@ def _answer(grid: GridMap, here: Cell, value) -> tuple[Optional[int], Optional[s
         return _target_action(grid, here, (int(coord.group(1)), int(coord.group(2))))
     move = _MOVE.search(text)
     if move:
+        other = _MENU.match(text, move.end())
+        if other and SYNONYMS[other.group(1).lower()] != SYNONYMS[move.group(1).lower()]:
+            return None, "several moves listed, none chosen"
         return _move_action(grid, here, move.group(1))
     cells = _COORD.findall(text)
     if len(cells) == 1:  # "Agent 2: (3, 4)" — a bare target cell

@@ -54,7 +54,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String
 
 from ..core.errors import ConfigError, LlmNarError
-from ..llm.backends import BACKENDS, make_backend
+from ..llm.backends import BACKENDS, DECODINGS, DTYPES, make_backend
 from ..llm.parse import parse_reply
 from ..llm.session import LlmSession, StepResult
 from ..llm.theta import THETA_KINDS, theta, theta_width
@@ -175,6 +175,11 @@ class LlmPrompterNode(Node):
                                  "('' = none)")
         threads = declare(self, "threads", 1, "embedded: torch CPU threads", low=1, high=256)
         seed = declare(self, "seed", 0, "embedded: torch seed; http: the request's seed", low=0, high=2**31 - 1)
+        self.decoding = declare(self, "decoding", "constrained", "embedded: constrained (each robot's line forced, "
+                                "the move the best of the five words) or free (the model's own text, parsed)",
+                                choices=DECODINGS)
+        self.dtype = declare(self, "dtype", "bfloat16", "embedded: bfloat16 (fast where the CPU has bf16 "
+                             "instructions) or float32", choices=DTYPES)
         self.timeout_s = timeout_s
 
         if self.api_key_env and not _ENV_NAME.fullmatch(self.api_key_env):
@@ -224,7 +229,8 @@ class LlmPrompterNode(Node):
                      f"({'set' if os.environ.get(self.api_key_env) else 'not set'})" if self.api_key_env
                      else f"http {_safe_url(base_url)} model {model}, no API key")
         else:
-            where = f"embedded {getattr(self.backend, 'model_name', model_path or 'default model')}"
+            where = (f"embedded {getattr(self.backend, 'model_name', model_path or 'default model')} "
+                     f"({self.decoding} decoding, {self.dtype})")
         self.get_logger().info(f"llm_prompter ready: {len(self.config.robots)} robots, {where}, timeout "
                                f"{timeout_s:g} s, reset after {self.rounds} rounds or {self.invalid_rounds} "
                                f"invalid, theta {self.theta_kind} ({self.theta_dim} wide)")
@@ -247,7 +253,8 @@ class LlmPrompterNode(Node):
                 raise self._bad(name, self.redact(str(exc))) from None
         try:
             return make_backend("embedded", model_path=model_path or None, threads=threads, seed=seed,
-                                hidden_states=self.theta_kind != "onehot", timeout_s=timeout_s)
+                                hidden_states=self.theta_kind != "onehot", timeout_s=timeout_s,
+                                constrained_moves=self.decoding == "constrained", dtype=self.dtype)
         except LlmNarError as exc:  # BackendError: missing wheel or file, a model that does not load
             raise self._bad("model_path", str(exc)) from None
 

@@ -21,14 +21,15 @@ class Planner(Protocol):
     def act(self, positions: Sequence[Cell], step: int) -> list[int]: ...
 
 
-PLANNER_NAMES = ("expert", "nar", "pibt", "llm")
+PLANNER_NAMES = ("expert", "nar", "pibt", "llm", "llm_nar")
 
 
 def make_planner(name: str, **options) -> Planner:
     """A planner by name: ``expert`` (CBS; ``time_limit_s``) or ``nar`` (GNN-NAR; ``checkpoint``, ``acting``,
     ``seed``, ``temperature``, ``threads``, ...), ``pibt`` (no network: the shield on true distances, a
     baseline) or ``llm`` (``backend`` = "embedded" | "http" | a backend object, ``backend_options``,
-    ``rounds_per_session``, ``invalid_rounds``, ``transcript_dir``). Unknown names raise ValueError."""
+    ``rounds_per_session``, ``invalid_rounds``, ``transcript_dir``) or ``llm_nar`` (the same LLM options plus
+    ``fusion_checkpoint``, ``nar_checkpoint``, ``acting``, ``close_gates``, ...). Unknown names raise ValueError."""
     if name in ("expert", "cbs"):
         from ..core.cbs import CBSOptions
         from .expert import ExpertPlanner
@@ -46,6 +47,14 @@ def make_planner(name: str, **options) -> Planner:
         if isinstance(backend, str):
             backend = make_backend(backend, **options.pop("backend_options", {}))
         return LlmPlanner(backend, **options)
+    if name == "llm_nar":
+        from ..llm.backends import make_backend
+        from .llm_nar import LlmNarPlanner
+
+        backend = options.pop("backend", "embedded")
+        if isinstance(backend, str):
+            backend = make_backend(backend, **options.pop("backend_options", {}))
+        return LlmNarPlanner(backend, **options)
     if name == "pibt":
         from .pibt import PibtPlanner
 

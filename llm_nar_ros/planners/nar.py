@@ -43,6 +43,7 @@ class NarPlanner:
         self.last_features: Optional[np.ndarray] = None
         self.last_logits: Optional[np.ndarray] = None
         self.last_proposal: Optional[list[int]] = None
+        self.last_adjacency: Optional[np.ndarray] = None
         self.last_inference_s = 0.0
 
     def reset(self, instance: MAPFInstance) -> None:
@@ -61,6 +62,7 @@ class NarPlanner:
         if self.instance is None:
             raise RuntimeError("infer() before reset()")
         fov, adj = state_features(self.instance.grid, positions, self.instance.goals, self.spec, self.dist)
+        self.last_adjacency = adj   # the communication graph of this state (the fusion's attention mask)
         with torch.inference_mode():
             logits, x_l = self.model(torch.from_numpy(fov)[None], torch.from_numpy(adj)[None])
         return logits[0].numpy(), x_l[0].numpy()

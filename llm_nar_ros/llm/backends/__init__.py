@@ -7,6 +7,8 @@ one pulls in transformers; the HTTP one only httpx).
 from __future__ import annotations
 
 BACKENDS = ("embedded", "http")
+DECODINGS = ("constrained", "free")     # embedded: constrained_moves True / False
+DTYPES = ("bfloat16", "float32")        # embedded
 
 
 def make_backend(name: str, **options):

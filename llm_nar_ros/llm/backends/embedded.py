@@ -28,7 +28,7 @@ makes it fast enough stays under our control:
   tokens that followed the latest earlier occurrence of the last three tokens: the previous rounds' replies
   are usually repeated nearly word for word). The reply is the model's greedy reply (up to the float
   rounding of batched vs single-token passes), in far fewer passes;
-- constrained moves (``constrained_moves=True``, opt-in, changes the output): the reply is forced to
+- constrained moves (``constrained_moves=True``, the default; ``False`` = free text): the reply is forced to
   ``Agent 1: <move>\\n...Agent n: <move>`` with each move the model's best of the five move words
   (`` up``, `` down``, `` left``, `` right``, `` stay``); it always parses. Needs ``stop_after_agents``.
 
@@ -47,8 +47,10 @@ the reply tokens, taken from the forward passes that fed them; the last reply to
 single-token pass. Rows align with ``token_spans`` (always given): one per reply token that lies, at least
 partly, in the returned text (EOS excluded).
 
-``dtype``: ``"float32"`` (default) or ``"bfloat16"`` (much faster where the CPU has AMX or AVX512-BF16;
-greedy replies may differ from fp32 ones).
+``dtype``: ``"bfloat16"`` (default: about twice as fast as fp32 here, where the CPU has AVX512-BF16/AMX;
+use ``"float32"`` on a CPU without them) or ``"float32"``; greedy replies may differ between the two.
+The defaults (constrained moves, bf16) are the fastest configuration of ``bench/llm.py`` and the only one
+that meets the issue's time targets; constrained replies also held more useful moves there than free text.
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ DEFAULT_GGUF = "SmolLM2-135M-Instruct.Q4_1.gguf"
 MOVE_WORDS = ("up", "down", "left", "right", "stay")
 CACHE_ENV = "LLM_NAR_CACHE"
 DTYPES = ("float32", "bfloat16")
+
 _CACHE_FORMAT = 1
 _HASH_BYTES = 4 << 20
 _ATTN_NAME = "llm_nar_gqa_sdpa"
@@ -228,8 +231,8 @@ class EmbeddedBackend:
 
     def __init__(self, model_path: Optional[str | os.PathLike] = None, cache_dir: Optional[str | os.PathLike] = None,
                  threads: int = 1, seed: Optional[int] = 0, max_new_tokens: int = 256, hidden_states: bool = False,
-                 timeout_s: Optional[float] = None, *, draft: bool = True, constrained_moves: bool = False,
-                 dtype: str = "float32"):
+                 timeout_s: Optional[float] = None, *, draft: bool = True, constrained_moves: bool = True,
+                 dtype: str = "bfloat16"):
         if threads < 1:
             raise BackendError(f"threads must be >= 1, not {threads}")
         if max_new_tokens < 1:

@@ -1,0 +1,147 @@
+"""LLM-NAR as a planner: the LLM's Theta and the GNN-NAR's X_L of the same state, fused, then acting.
+
+Each step: the LLM session answers the state (Theta from its parsed reply and, for ``hidden``/``both``
+kinds, its hidden states); the frozen GNN-NAR gives X_L, its own logits and the communication graph; the
+fusion network turns Theta and X_L into action logits; the acting mode (shielded by default, the same as
+the NAR planner's) turns those into a joint action that obeys the environment's rules. When the LLM fails
+or times out for a step (the session's fallback), that step acts on the NAR's logits alone and it is counted
+(``nar_only_steps``).
+
+``fused_logits`` is the pure step the ``fusion`` node shares.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+import torch
+
+from ..core.grid import Cell
+from ..core.instance import MAPFInstance
+from ..fusion.checkpoint import DEFAULT_CHECKPOINT, check_fits_nar, load_fusion
+from ..fusion.model import FusionNet
+from ..llm.backends.base import LlmBackend
+from ..llm.session import LlmSession
+from ..llm.theta import theta as theta_of
+from ..llm.theta import theta_width
+from ..nar.acting import choose_actions
+from ..nar.checkpoint import DEFAULT_CHECKPOINT as NAR_CHECKPOINT
+from .nar import NarPlanner
+
+
+def fused_logits(model: FusionNet, theta: np.ndarray, x_l: np.ndarray, adjacency: Optional[np.ndarray]) -> np.ndarray:
+    """Action logits (N, 5) from Theta (N, W), X_L (N, D) and the agent graph (N, N, nonzero = linked)."""
+    n = theta.shape[0]
+    if x_l.shape[0] != n:
+        raise ValueError(f"Theta has {n} agents, X_L {x_l.shape[0]}")
+    cross = None
+    if adjacency is not None:
+        cross = torch.from_numpy((np.asarray(adjacency) != 0) | np.eye(n, dtype=bool))[None]
+    with torch.inference_mode():
+        out = model(torch.from_numpy(np.asarray(theta, np.float32))[None],
+                    torch.from_numpy(np.asarray(x_l, np.float32))[None], cross_mask=cross)
+    return out[0].numpy()
+
+
+class LlmNarPlanner:
+    """After ``act``: ``last_llm`` (the session's StepResult), ``last_logits`` (fused, or the NAR's on a
+    fallback step), ``last_nar_only`` and ``last_inference_s``."""
+
+    name = "llm_nar"
+
+    def __init__(self, backend: LlmBackend, fusion_checkpoint: str | Path = DEFAULT_CHECKPOINT,
+                 nar_checkpoint: str | Path = NAR_CHECKPOINT, *, acting: str = "shielded", seed: int = 0,
+                 threads: int = 1, close_gates: bool = False, fusion_model: Optional[FusionNet] = None,
+                 nar_model=None, rounds_per_session: int = 5, invalid_rounds: int = 3,
+                 transcript_dir: Optional[str | Path] = None, spare_parked: bool = True, escape: bool = True):
+        self.backend = backend
+        self.nar = NarPlanner(nar_checkpoint, acting=acting, seed=seed, threads=threads, model=nar_model,
+                              spare_parked=spare_parked, escape=escape)
+        if fusion_model is None:
+            fusion_model, self.fusion_meta = load_fusion(fusion_checkpoint)
+        else:
+            self.fusion_meta = {}
+        check_fits_nar(fusion_model, self.nar.model.cfg.feature_dim, str(fusion_checkpoint))
+        self.fusion = fusion_model.eval()
+        if close_gates:
+            self.fusion.close_gates()
+        self.kind = self.fusion.cfg.theta_kind
+        self.hidden_width = 0
+        if self.kind != "onehot":
+            self.hidden_width = int(getattr(backend, "width", 0) or 0)
+            if not self.hidden_width or not hasattr(backend, "hidden_states"):
+                raise ValueError(f"the fusion expects Theta {self.kind!r}, which needs the LLM's hidden states; "
+                                 f"the {getattr(backend, 'name', 'given')} backend does not expose them")
+            backend.hidden_states = True
+        width = theta_width(self.kind, self.hidden_width)
+        if width != self.fusion.cfg.theta_dim:
+            raise ValueError(f"the fusion expects Theta {self.fusion.cfg.theta_dim} wide, the LLM gives {width} "
+                             f"({self.kind}); was it trained with another model?")
+        self.acting = acting
+        self.m, self.k = rounds_per_session, invalid_rounds
+        self.transcript_dir = Path(transcript_dir) if transcript_dir else None
+        self.session: Optional[LlmSession] = None
+        self.instance: Optional[MAPFInstance] = None
+        self.episodes = 0
+        self.last_llm = None
+        self.last_logits: Optional[np.ndarray] = None
+        self.last_nar_only = False
+        self.last_inference_s = 0.0
+        self.nar_only_steps = 0
+        self.agree_llm = self.agree_nar = self.decisions = 0
+
+    @property
+    def seed(self) -> int:
+        return self.nar.seed
+
+    @seed.setter
+    def seed(self, value: int) -> None:
+        self.nar.seed = value
+
+    def reset(self, instance: MAPFInstance) -> None:
+        if self.session is not None:
+            self.session.close()
+        self.instance = instance
+        self.episodes += 1
+        self.nar.reset(instance)
+        transcript = None
+        if self.transcript_dir is not None:
+            self.transcript_dir.mkdir(parents=True, exist_ok=True)
+            transcript = self.transcript_dir / f"{(instance.source or 'episode').replace('/', '_')}-{self.episodes:04d}.jsonl"
+        self.session = LlmSession(self.backend, instance.grid, instance.goals, t_max=instance.t_max,
+                                  rounds_per_session=self.m, invalid_rounds=self.k, transcript=transcript,
+                                  episode=instance.source)
+        self.nar_only_steps = self.agree_llm = self.agree_nar = self.decisions = 0
+
+    def stats(self) -> dict:
+        return {"llm": self.session.stats.as_dict() if self.session else {},
+                "fusion": {"nar_only_steps": self.nar_only_steps, "decisions": self.decisions,
+                           "agree_llm": self.agree_llm, "agree_nar": self.agree_nar}}
+
+    def act(self, positions: Sequence[Cell], step: int) -> list[int]:
+        if self.session is None or self.instance is None:
+            raise RuntimeError("act() before reset()")
+        positions = [tuple(map(int, p)) for p in positions]
+        t0 = time.perf_counter()
+        nar_logits, x_l = self.nar.infer(positions)   # validates the positions
+        r = self.session.step(positions, step)
+        self.last_llm = r
+        if r.fallback:
+            logits, self.last_nar_only = nar_logits, True
+            self.nar_only_steps += 1
+        else:
+            th = theta_of(self.kind, r.parse, r.reply, self.hidden_width)
+            adj = self.nar.last_adjacency
+            logits, self.last_nar_only = fused_logits(self.fusion, th, x_l, adj), False
+            best = logits.argmax(-1)
+            self.decisions += len(best)
+            self.agree_llm += int(sum(int(b) == a for b, a, ok in zip(best, r.parse.actions, r.parse.valid) if ok))
+            self.agree_nar += int((best == nar_logits.argmax(-1)).sum())
+        proposed, executed = choose_actions(self.acting, self.instance.grid, positions, logits, self.nar.rng,
+                                            1.0, self.nar.shield)
+        self.last_logits = logits
+        self.last_inference_s = time.perf_counter() - t0
+        return executed
