@@ -145,3 +145,58 @@ class LlmNarPlanner:
         self.last_logits = logits
         self.last_inference_s = time.perf_counter() - t0
         return executed
+
+
+FUSION_MODES = ("llm_nar", "nar", "llm")
+
+
+class FusionDecider:
+    """The fusion node's core: one joint action per (episode, step) from whichever inputs arrived.
+
+    ``mode`` ``llm_nar`` fuses Theta with X_L (falling back to the NAR alone without Theta, to the LLM alone
+    without X_L); ``nar`` acts on the NAR's logits (its MLP head over X_L); ``llm`` on the LLM's parsed
+    actions. Acting (shielded by default) and the environment's rules make the answer executable. ``decide``
+    returns ``(executed actions, source)`` with source one of ``llm_nar``, ``nar``, ``llm``.
+    """
+
+    def __init__(self, fusion: FusionNet, nar: NarPlanner, mode: str = "llm_nar"):
+        if mode not in FUSION_MODES:
+            raise ValueError(f"mode: unknown {mode!r} (known: {', '.join(FUSION_MODES)})")
+        check_fits_nar(fusion, nar.model.cfg.feature_dim)
+        self.fusion, self.nar, self.mode = fusion.eval(), nar, mode
+        self.instance: Optional[MAPFInstance] = None
+
+    def reset(self, instance: MAPFInstance) -> None:
+        self.instance = instance
+        self.nar.reset(instance)
+
+    def _act(self, positions, logits: np.ndarray) -> list[int]:
+        _, executed = choose_actions(self.nar.acting, self.instance.grid, positions, logits, self.nar.rng, 1.0,
+                                     self.nar.shield)
+        return executed
+
+    def decide(self, positions: Sequence[Cell], theta: Optional[np.ndarray] = None,
+               x_l: Optional[np.ndarray] = None, llm_actions: Optional[Sequence[int]] = None) -> tuple[list[int], str]:
+        if self.instance is None:
+            raise RuntimeError("decide() before reset()")
+        positions = [tuple(map(int, p)) for p in positions]
+        n = len(positions)
+        for name, arr in (("theta", theta), ("x_l", x_l), ("llm_actions", llm_actions)):
+            if arr is not None and len(arr) != n:
+                raise ValueError(f"{name} has {len(arr)} agents, the state {n}")
+        use_nar = self.mode in ("llm_nar", "nar") and x_l is not None
+        if self.mode == "llm_nar" and use_nar and theta is not None:
+            from ..core.observation import agent_graph
+
+            adj = agent_graph(positions, self.nar.spec.comm_radius)
+            return self._act(positions, fused_logits(self.fusion, theta, x_l, adj)), "llm_nar"
+        if x_l is not None and (use_nar or self.mode == "llm" and llm_actions is None):
+            with torch.inference_mode():
+                logits = self.nar.model.head(torch.from_numpy(np.asarray(x_l, np.float32))).numpy()
+            return self._act(positions, logits), "nar"
+        if llm_actions is not None:
+            from ..core.env import resolve_joint_action
+
+            _, executed, _, _ = resolve_joint_action(self.instance.grid, positions, [int(a) for a in llm_actions])
+            return list(executed), "llm"
+        raise ValueError("no input to decide on (neither Theta, X_L nor the LLM's actions)")

@@ -103,3 +103,43 @@ def test_fuzz_agent_lines(lines):
     expected_extra = sum(1 for i, _ in lines if not 1 <= i <= 3)
     assert res.extra == expected_extra
     assert res.duplicates + len({i for i, _ in lines if 1 <= i <= 3}) == sum(1 for i, _ in lines if 1 <= i <= 3)
+
+
+@pytest.mark.parametrize("reply,reason", [
+    # SmolLM2 often echoes the answer format back instead of choosing
+    ("Agent 1: up, down, left, right or stay.", "several moves listed, none chosen"),
+    ("Agent 1: left or right", "several moves listed, none chosen"),
+    ("Agent 1: Right / Up", "several moves listed, none chosen"),
+])
+def test_a_list_of_moves_chooses_none(reply, reason):
+    res = parse_reply(reply + "\nAgent 2: left\nAgent 3: up", GRID, POS)
+    assert res.actions == [STAY, LEFT, UP] and res.valid == [False, True, True] and res.reasons[0] == reason
+
+
+@pytest.mark.parametrize("reply,action", [
+    ("Agent 1: up (the cell to the right is taken)", UP),
+    ("Agent 1: move right, then up", RIGHT),
+    ("Agent 1: up, up", UP),
+])
+def test_one_chosen_move_with_words_around_it(reply, action):
+    assert parse_reply(reply, GRID, POS).actions[0] == action
+
+
+def _corpus():
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / "data" / "llm" / "smollm2_replies.json"
+    return json.loads(path.read_text())
+
+
+@pytest.mark.parametrize("case", _corpus(), ids=lambda c: f"{c['side']}x{c['side']}-{c['obstacles']}:{c['agents']}"
+                         f"-seed{c['seed']}-{c['dtype']}-step{c['step']}")
+def test_real_smollm2_replies(case):
+    """Free-text replies the embedded model gave in bench/llm.py (test/data/llm/make_reply_corpus.py)."""
+    from llm_nar_ros.core.instance import generate_instance
+
+    inst = generate_instance(case["side"], case["obstacles"], case["agents"], case["seed"])
+    res = parse_reply(case["reply"], inst.grid, [tuple(p) for p in case["positions"]])
+    assert (res.actions, res.valid, res.reasons) == (case["actions"], case["valid"], case["reasons"])
+    assert (res.duplicates, res.extra) == (case["duplicates"], case["extra"])
+    for a, ok in zip(res.actions, res.valid):
+        assert ok or a == STAY

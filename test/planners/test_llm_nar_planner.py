@@ -60,3 +60,35 @@ def test_fusion_that_does_not_fit_the_nar_fails_at_start(tmp_path, chat_server):
     with pytest.raises(ValueError, match="hidden states"):
         LlmNarPlanner(backend, hidden)      # an HTTP server exposes no hidden states
     backend.close()
+
+
+def test_fusion_decider_degrades_to_whichever_input_arrived(fusion_file):
+    import numpy as np
+
+    from llm_nar_ros.fusion.checkpoint import load_fusion
+    from llm_nar_ros.planners.llm_nar import FusionDecider
+    from llm_nar_ros.planners.nar import NarPlanner
+
+    inst = generate_instance(8, 0.0, 3, 2)
+    nar = NarPlanner()
+    nar.reset(inst)
+    _, x_l = nar.infer(inst.starts)
+    theta = np.zeros((3, 6), np.float32)
+    theta[:, 0] = theta[:, 5] = 1.0
+    fusion, _ = load_fusion(fusion_file)
+    d = FusionDecider(fusion, NarPlanner(), "llm_nar")
+    d.reset(inst)
+    acts, src = d.decide(inst.starts, theta=theta, x_l=x_l, llm_actions=[0, 0, 0])
+    assert src == "llm_nar" and len(acts) == 3
+    assert d.decide(inst.starts, x_l=x_l)[1] == "nar"                      # the LLM missed its deadline
+    assert d.decide(inst.starts, theta=theta, llm_actions=[1, 1, 1])[1] == "llm"   # the NAR did
+    with pytest.raises(ValueError, match="x_l has 2 agents"):
+        d.decide(inst.starts, theta=theta, x_l=x_l[:2], llm_actions=[0, 0, 0])
+    with pytest.raises(ValueError, match="no input"):
+        d.decide(inst.starts)
+    only_llm = FusionDecider(fusion, NarPlanner(), "llm")
+    only_llm.reset(inst)
+    assert only_llm.decide(inst.starts, theta=theta, x_l=x_l, llm_actions=[0, 0, 0]) == ([0, 0, 0], "llm")
+    only_nar = FusionDecider(fusion, NarPlanner(), "nar")
+    only_nar.reset(inst)
+    assert only_nar.decide(inst.starts, theta=theta, x_l=x_l, llm_actions=[0, 0, 0])[1] == "nar"
