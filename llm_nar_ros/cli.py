@@ -24,7 +24,7 @@ from .core.movingai import file_cell
 from .core.plan import lower_bound, plan_actions
 from .nar.acting import ACTING_MODES
 
-PLANNERS = ("cbs", "nar", "llm")
+PLANNERS = ("cbs", "nar", "llm", "llm_nar")
 
 
 class UsageError(LlmNarError):
@@ -44,13 +44,15 @@ def _add_solve(sub) -> None:
     src.add_argument("--seed", type=int, default=0, help="seed of the generated instance (default 0)")
     p.add_argument("--agents", type=int, required=True, help="number of agents")
     p.add_argument("--planner", choices=PLANNERS, default="cbs",
-                   help="cbs (optimal plan), nar (GNN-NAR) or llm (the LLM alone), the last two rolled out step "
-                   "by step, T_max = 3 x side")
+                   help="cbs (optimal plan), nar (GNN-NAR), llm (the LLM alone) or llm_nar (the two fused), the "
+                   "last three rolled out step by step, T_max = 3 x side")
+    p.add_argument("--fusion-checkpoint", help="fusion weights for --planner llm_nar (default: the shipped "
+                   "llm_nar_ros/weights/fusion.pt)")
     p.add_argument("--time-limit", type=float, default=10.0, metavar="S", help="CBS time limit (default 10 s)")
     p.add_argument("--checkpoint", help="GNN-NAR checkpoint for --planner nar (default: the shipped "
                    "llm_nar_ros/weights/gnn_nar.pt)")
     p.add_argument("--acting", choices=ACTING_MODES, default="shielded",
-                   help="GNN-NAR acting mode for --planner nar (default shielded)")
+                   help="acting mode for --planner nar and llm_nar (default shielded)")
     add_llm_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
     p.add_argument("--plot", metavar="PNG", help="save a picture of the paths")
@@ -77,9 +79,8 @@ def add_llm_arguments(p) -> None:
     g.add_argument("--transcript-dir", help="write each episode's conversation as JSON lines here")
 
 
-def llm_planner_from_args(args):
-    from .planners import make_planner
-
+def llm_backend_options(args) -> tuple[str, dict]:
+    """(backend name, its options) from the shared LLM options."""
     if args.backend == "http":
         if not (args.base_url and args.model):
             raise UsageError("--backend http needs --base-url and --model")
@@ -88,7 +89,14 @@ def llm_planner_from_args(args):
     else:
         opts = {"model_path": args.model_path, "threads": args.llm_threads, "timeout_s": args.llm_timeout,
                 "constrained_moves": args.llm_decoding == "constrained", "dtype": args.llm_dtype}
-    return make_planner("llm", backend=args.backend, backend_options=opts, transcript_dir=args.transcript_dir)
+    return args.backend, opts
+
+
+def llm_planner_from_args(args):
+    from .planners import make_planner
+
+    name, opts = llm_backend_options(args)
+    return make_planner("llm", backend=name, backend_options=opts, transcript_dir=args.transcript_dir)
 
 
 def _instance_from_args(args) -> tuple[MAPFInstance, bool]:
@@ -137,6 +145,15 @@ def _solve_rollout(args, instance: MAPFInstance, from_files: bool) -> int:
     if args.planner == "llm":
         planner = llm_planner_from_args(args)
         label, short = f"LLM ({args.backend})", f"llm ({args.backend})"
+    elif args.planner == "llm_nar":
+        from .fusion.checkpoint import DEFAULT_CHECKPOINT as FUSION_DEFAULT
+
+        name, opts = llm_backend_options(args)
+        planner = make_planner("llm_nar", backend=name, backend_options=opts, acting=args.acting, seed=args.seed,
+                               fusion_checkpoint=Path(args.fusion_checkpoint or FUSION_DEFAULT),
+                               nar_checkpoint=Path(args.checkpoint) if args.checkpoint else DEFAULT_CHECKPOINT,
+                               transcript_dir=args.transcript_dir)
+        label, short = f"LLM-NAR ({args.backend}, {args.acting})", f"llm_nar ({args.backend}, {args.acting})"
     else:
         planner = make_planner("nar", checkpoint=Path(args.checkpoint) if args.checkpoint else DEFAULT_CHECKPOINT,
                                acting=args.acting, seed=args.seed)
@@ -165,13 +182,13 @@ def _solve_rollout(args, instance: MAPFInstance, from_files: bool) -> int:
         "average_step": ep["average_step"],
         "steps": ep["steps"],
         "t_max": ep["t_max"],
-        "acting": args.acting if args.planner == "nar" else None,
+        "acting": args.acting if args.planner in ("nar", "llm_nar") else None,
         "inference_ms_p50": ep["planner_ms"]["p50"],
         "inference_ms_p95": ep["planner_ms"]["p95"],
         "executed_collisions": ep["executed_collisions"],
         "rule_fixes": ep["planner_invalid"] + ep["planner_reverted"],
     })
-    if args.planner == "llm":
+    if args.planner in ("llm", "llm_nar"):
         out.update(planner.stats())
     if args.plot:
         from .eval.plots import plot_paths
@@ -199,7 +216,7 @@ def _solve_rollout(args, instance: MAPFInstance, from_files: bool) -> int:
 
 def _cmd_solve(args) -> int:
     instance, from_files = _instance_from_args(args)
-    if args.planner in ("nar", "llm"):
+    if args.planner in ("nar", "llm", "llm_nar"):
         return _solve_rollout(args, instance, from_files)
     result = solve_cbs(instance, CBSOptions(time_limit_s=args.time_limit))
     to_out = (lambda c: list(file_cell(instance.grid, c))) if from_files else (lambda c: list(c))

@@ -233,3 +233,27 @@ def test_solve_llm_over_http_rolls_out_and_counts(capsys, chat_server, tmp_path)
 def test_solve_llm_http_needs_url_and_model(capsys):
     code, _, err = run(capsys, ["solve", "--random", "8", "--agents", "2", "--planner", "llm", "--backend", "http"])
     assert code == 2 and "--base-url" in err
+
+
+def test_solve_llm_nar_over_http_rolls_out_fused(capsys, chat_server, tmp_path):
+    import torch
+
+    from llm_nar_ros.fusion.checkpoint import save_fusion
+    from llm_nar_ros.fusion.model import FusionConfig, FusionNet
+
+    torch.manual_seed(0)
+    fusion = save_fusion(tmp_path / "f.pt", FusionNet(FusionConfig(theta_dim=6, nar_dim=128, d_model=32)))
+    for _ in range(30):
+        chat_server.push_completion("Agent 1: right\nAgent 2: up")
+    code, out, _ = run_json(capsys, ["solve", "--random", "8", "--agents", "2", "--seed", "1", "--planner",
+                                     "llm_nar", "--fusion-checkpoint", str(fusion), "--backend", "http",
+                                     "--base-url", chat_server.url, "--model", "m", "--json"])
+    assert code in (0, 1) and out["planner"] == "llm_nar" and out["acting"] == "shielded"
+    assert out["llm"]["rounds"] == out["steps"] and out["fusion"]["decisions"] == 2 * out["steps"]
+    assert out["executed_collisions"] == 0 and {"success_rate", "average_step", "steps"} <= set(out)
+    bad = tmp_path / "junk.pt"
+    bad.write_bytes(b"junk")
+    code, _, err = run(capsys, ["solve", "--random", "8", "--agents", "2", "--planner", "llm_nar",
+                                "--fusion-checkpoint", str(bad), "--backend", "http", "--base-url", chat_server.url,
+                                "--model", "m"])
+    assert code == 2 and "junk.pt" in err

@@ -36,7 +36,7 @@ from .paper import paper_average_step, paper_success_rate
 LARGE_MAP = Path(__file__).resolve().parent / "maps" / "random-32-32-10.map"
 LARGE_AGENTS = (64, 128)
 CELL_SETS = ("paper", "large", "all")
-EVAL_PLANNERS = ("nar", "expert", "pibt", "llm")
+EVAL_PLANNERS = ("nar", "expert", "pibt", "llm", "llm_nar")
 TRAJECTORY_AGENTS = 16
 
 
@@ -149,14 +149,16 @@ class EvalOptions:
     escape: bool = True                   # shielded acting: detours out of a repeated joint state
     llm_planner: object = None            # planner llm: an LlmPlanner built by the CLI from its options
     llm_config: dict = None               # planner llm: what identifies the backend (stored per episode)
+    tag: str = ""                         # appended to the result name (ablations: e.g. llm_nar-gate-closed)
     progress: bool = True
     plots: bool = True
     note: str = ""
     command: str = ""                     # the command line, for the report header
 
 
-def result_name(planner: str, acting: str) -> str:
-    return f"{planner}-{acting}" if planner == "nar" else planner
+def result_name(planner: str, acting: str, tag: str = "") -> str:
+    base = f"{planner}-{acting}" if planner == "nar" else planner
+    return f"{base}-{tag}" if tag else base
 
 
 def _sha256(path: Path) -> str:
@@ -184,10 +186,10 @@ def make_eval_planner(opts: EvalOptions):
         if opts.acting == "shielded":
             config.update(spare_parked=opts.spare_parked, livelock_noise=opts.livelock_noise, escape=opts.escape)
         return planner, config
-    if opts.planner == "llm":
+    if opts.planner in ("llm", "llm_nar"):
         if opts.llm_planner is None:
-            raise EvalError("--planner llm: no LLM planner was configured")
-        return opts.llm_planner, {"planner": "llm", **(opts.llm_config or {})}
+            raise EvalError(f"--planner {opts.planner}: no LLM planner was configured")
+        return opts.llm_planner, {"planner": opts.planner, **(opts.llm_config or {})}
     if opts.planner == "pibt":
         from ..planners import make_planner
 
@@ -243,7 +245,7 @@ def run_evaluation(opts: EvalOptions) -> dict:
     cells = select_cells(opts.cells)
     out = Path(opts.out)
     out.mkdir(parents=True, exist_ok=True)
-    name = result_name(opts.planner, opts.acting)
+    name = result_name(opts.planner, opts.acting, opts.tag)
     jsonl = out / f"{name}.jsonl"
     planner, config = make_eval_planner(opts)
     records = load_results(jsonl)
@@ -337,6 +339,11 @@ def summarise(records: Sequence[dict], cells: Sequence[EvalCell], episodes: int)
                 row.update({"llm_invalid_rate": sum(x["invalid_answers"] for x in llm) / answers if answers else None,
                             "llm_resets": float(np.mean([x["resets"] for x in llm])),
                             "llm_fallbacks": int(sum(x["fallbacks"] for x in llm))})
+            fus = [r["fusion"] for r in recs if r.get("fusion")]
+            if fus:
+                dec = sum(x["decisions"] for x in fus)
+                row.update({"nar_only_steps": int(sum(x["nar_only_steps"] for x in fus)),
+                            "agree_nar": sum(x["agree_nar"] for x in fus) / dec if dec else None})
             # Compared at the paper's printed precision: percent with 2 decimals, average step with 2.
             row["success_ok"] = None if p_sr is None else round(row["success"] * 100, 2) >= round(p_sr * 100, 2)
             row["avg_step_ok"] = None if p_as is None else round(row["avg_step"], 2) <= p_as
@@ -378,6 +385,10 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
             if opts.planner == "pibt" else
             f"the LLM alone ({(opts.llm_config or {}).get('backend', '?')} backend: "
             f"{(opts.llm_config or {}).get('model', '?')})" if opts.planner == "llm"
+            else f"LLM-NAR (fusion `{(opts.llm_config or {}).get('fusion_checkpoint', '?')}`, "
+            f"{(opts.llm_config or {}).get('model', '?')}, acting `{opts.acting}`"
+            + (", cross-attention gates closed" if (opts.llm_config or {}).get("close_gates") else "") + ")"
+            if opts.planner == "llm_nar"
             else f"the GNN-NAR, acting `{opts.acting}`")
     lines = [
         f"# Evaluation `{name}`: {what}, against the paper's LLM-NAR",
@@ -408,8 +419,10 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
     elif opts.planner == "expert":
         head += ["CBS solved"]
     head += ["collisions", "rule fixes", "step ms p50", "step ms p95", "reset ms p50"]
-    if opts.planner == "llm":
+    if opts.planner in ("llm", "llm_nar"):
         head += ["invalid answers", "resets / episode", "fallbacks"]
+    if opts.planner == "llm_nar":
+        head += ["NAR-only steps", "fused = NAR's choice"]
     lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "|".join("---" if i == 0 else "---:" for i in range(len(head))) + "|")
     below_cbs = []
@@ -430,9 +443,11 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
         cells += ["–" if r["collisions"] is None else str(r["collisions"]),
                   "–" if r["rule_fixes"] is None else str(r["rule_fixes"]),
                   _num(r["step_ms_p50"], 2), _num(r["step_ms_p95"], 2), _num(r["reset_ms_p50"], 1)]
-        if opts.planner == "llm":
+        if opts.planner in ("llm", "llm_nar"):
             cells += [_pct(r.get("llm_invalid_rate")), _num(r.get("llm_resets"), 2),
                       "–" if r.get("llm_fallbacks") is None else str(r["llm_fallbacks"])]
+        if opts.planner == "llm_nar":
+            cells += ["–" if r.get("nar_only_steps") is None else str(r["nar_only_steps"]), _pct(r.get("agree_nar"))]
         lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",

@@ -121,6 +121,11 @@ class LlmNarPlanner:
                 "fusion": {"nar_only_steps": self.nar_only_steps, "decisions": self.decisions,
                            "agree_llm": self.agree_llm, "agree_nar": self.agree_nar}}
 
+    def close(self) -> None:
+        if self.session is not None:
+            self.session.close()
+        self.backend.close()
+
     def act(self, positions: Sequence[Cell], step: int) -> list[int]:
         if self.session is None or self.instance is None:
             raise RuntimeError("act() before reset()")

@@ -110,3 +110,27 @@ def test_evaluate_llm_over_http_reports_invalid_answers_and_resets(tmp_path, cha
     assert "invalid answers" in md and "resets / episode" in md and "the LLM alone (http backend: m)" in md
     rows = [json.loads(x) for x in (tmp_path / "llm.jsonl").read_text().splitlines()]
     assert len(rows) == 2 and rows[0]["llm"]["answers"] > 0 and rows[0]["config"]["backend"] == "http"
+
+
+def test_evaluate_llm_nar_over_http_with_a_gate_closed_ablation(tmp_path, chat_server, capsys):
+    import torch
+
+    from llm_nar_ros.cli import main
+    from llm_nar_ros.fusion.checkpoint import save_fusion
+    from llm_nar_ros.fusion.model import FusionConfig, FusionNet
+
+    torch.manual_seed(0)
+    fusion = save_fusion(tmp_path / "fusion.pt", FusionNet(FusionConfig(theta_dim=6, nar_dim=128, d_model=32)))
+    for _ in range(400):
+        chat_server.push_completion("Agent 1: up\nAgent 2: left")
+    base = ["evaluate", "--planner", "llm_nar", "--fusion-checkpoint", str(fusion), "--backend", "http",
+            "--base-url", chat_server.url, "--model", "m", "--cells", "8x8-0pct-2a", "--episodes", "2",
+            "--out", str(tmp_path), "--no-progress", "--no-plots"]
+    assert main(base) == 0
+    assert main(base + ["--close-gates", "--tag", "gate-closed"]) == 0
+    md = (tmp_path / "llm_nar.md").read_text()
+    assert "LLM-NAR (fusion" in md and "NAR-only steps" in md and "--planner llm_nar" in md
+    rows = [json.loads(x) for x in (tmp_path / "llm_nar.jsonl").read_text().splitlines()]
+    assert len(rows) == 2 and rows[0]["fusion"]["decisions"] > 0 and rows[0]["executed_collisions"] == 0
+    closed = [json.loads(x) for x in (tmp_path / "llm_nar-gate-closed.jsonl").read_text().splitlines()]
+    assert closed[0]["config"]["close_gates"] is True and rows[0]["config"]["close_gates"] is False
