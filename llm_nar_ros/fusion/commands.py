@@ -21,7 +21,8 @@ def add_train_fusion(sub) -> None:
     p.add_argument("--nar", help="frozen GNN-NAR checkpoint (default: the shipped llm_nar_ros/weights/gnn_nar.pt)")
     p.add_argument("--theta", choices=THETA_KINDS, default="onehot", help="Theta kind the fusion reads "
                    "(default onehot; hidden/both need data collected with --theta hidden or both)")
-    p.add_argument("--cases", type=int, default=100, help="execution cases (episodes) used, 0 = all (default 100)")
+    p.add_argument("--cases", type=int, default=100, help="training execution cases (episodes), 0 = all (default "
+                   "100, the paper's); the validation cases (every fifth seed) are always all used")
     p.add_argument("--sources", default="cbs,llm", help="which collect-llm rollouts to use (default both)")
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--batch-states", type=int, default=32)
@@ -54,11 +55,12 @@ def _cmd_train_fusion(args) -> int:
     nar, _ = load_checkpoint(nar_path)
     try:
         groups, info = load_fusion_data(args.data.split(","), nar, args.theta, max_cases=args.cases,
-                                        sources=args.sources.split(","), progress=not args.no_progress)
+                                        sources=args.sources.split(","), progress=not args.no_progress,
+                                        val_every=5)
     except FusionDataError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"{info['cases']} cases, {info['states']} states, {info['agent_samples']} agent samples, Theta "
+    print(f"{info['cases']} training + {info['val_cases']} validation cases, {info['states']} states, {info['agent_samples']} agent samples, Theta "
           f"{args.theta} {info['theta_width']} wide", file=sys.stderr)
     opts = FusionTrainOptions(steps=args.steps, batch_states=args.batch_states, lr=args.lr,
                               eval_every=args.eval_every, seed=args.seed, threads=args.threads,
@@ -75,7 +77,8 @@ def _cmd_train_fusion(args) -> int:
         print(f"shipped {res['best']} -> {args.ship}", file=sys.stderr)
     last = res["history"][-1]
     best = min(res["history"], key=lambda h: h["val_loss"])
-    print(json.dumps({"best": res["best"], "steps": last["step"], "cases": info["cases"], "states": info["states"],
+    print(json.dumps({"best": res["best"], "steps": last["step"], "cases": info["cases"], "val_cases": info["val_cases"],
+                      "states": info["states"],
                       "best_step": best["step"], "val_loss": best["val_loss"], "val_acc": best["val_acc"],
                       "val_nar_acc": best["val_nar_acc"], "val_llm_acc": best["val_llm_acc"],
                       "gates": last["gates"], "wall_s": last["wall_s"]}))

@@ -6,8 +6,9 @@ communication graph (the NAR's adjacency, the fusion's cross-attention mask), th
 the LLM's own parsed actions (for the LLM-alone accuracy). States whose CBS label is missing (``labelled``
 false) are dropped. Groups hold the states of one agent count, so a batch is one tensor.
 
-An "execution case" is one episode (one instance); ``max_cases`` keeps the first ones by seed, the paper
-trains on 100.
+An "execution case" is one episode (one instance). Validation cases are those whose seed is a multiple of
+``val_every`` (the training's split); ``max_cases`` caps the training cases (the paper trains on 100), taken
+round-robin over the cells so that a small budget still covers every setting; validation cases are all kept.
 """
 
 from __future__ import annotations
@@ -84,7 +85,8 @@ def nar_view(nar_model, spec, instance, positions: np.ndarray) -> tuple[np.ndarr
 
 
 def load_fusion_data(roots: Sequence[str | Path], nar_model, kind: str, max_cases: int = 0,
-                     sources: Optional[Sequence[str]] = None, progress: bool = True) -> tuple[list[Group], dict]:
+                     sources: Optional[Sequence[str]] = None, progress: bool = True,
+                     val_every: int = 5) -> tuple[list[Group], dict]:
     """(groups by agent count, info) from one or more collect-llm directories."""
     from tqdm import tqdm
 
@@ -116,18 +118,20 @@ def load_fusion_data(roots: Sequence[str | Path], nar_model, kind: str, max_case
                                  theta[m]))
     if not per_case:
         raise FusionDataError(f"no labelled states in {', '.join(map(str, roots))}")
-    if max_cases:
-        # round-robin over cells so that a small budget still covers every setting
+    val_cases = [c for c in per_case if c[2] % val_every == 0]
+    train_cases = [c for c in per_case if c[2] % val_every != 0]
+    if max_cases and len(train_cases) > max_cases:
         by_cell: dict[str, list] = {}
-        for c in per_case:
+        for c in train_cases:
             by_cell.setdefault(f"{c[0]}/{c[1]}", []).append(c)
         order, i = [], 0
-        while len(order) < min(max_cases, len(per_case)):
+        while len(order) < max_cases:
             for cases in by_cell.values():
                 if i < len(cases) and len(order) < max_cases:
                     order.append(cases[i])
             i += 1
-        per_case = order
+        train_cases = order
+    per_case = train_cases + val_cases
     acc: dict[int, dict[str, list]] = {}
     for source, cell, seed, d, theta in tqdm(per_case, desc="NAR features", unit="case", disable=not progress):
         side, ratio, n = _cell_params(cell)
@@ -143,7 +147,7 @@ def load_fusion_data(roots: Sequence[str | Path], nar_model, kind: str, max_case
     groups = [Group(n, *(np.concatenate(a[k]) for k in ("theta", "x_l", "nar_logits", "adj", "labels",
                                                           "llm_actions", "instance", "source")))
               for n, a in sorted(acc.items())]
-    info.update(cases=len(per_case), states=sum(len(g.labels) for g in groups),
+    info.update(cases=len(train_cases), val_cases=len(val_cases), val_every=val_every, states=sum(len(g.labels) for g in groups),
                 agent_samples=int(sum(g.labels.size for g in groups)),
                 theta_width=int(groups[0].theta.shape[-1]), nar_dim=int(groups[0].x_l.shape[-1]))
     return groups, info

@@ -39,12 +39,12 @@ def dataset(tmp_path, chat_server):
 def test_data_joins_theta_with_the_nar_view(dataset, nar):
     groups, info = load_fusion_data([dataset], nar, "onehot", progress=False)
     (g,) = groups
-    assert info["cases"] == 10 and g.agents == 3 and info["theta_width"] == 6 and info["nar_dim"] == 128
+    assert (info["cases"], info["val_cases"]) == (8, 2) and g.agents == 3 and info["theta_width"] == 6 and info["nar_dim"] == 128
     assert g.theta.shape[1:] == (3, 6) and g.x_l.shape[1:] == (3, 128) and g.adj.shape[1:] == (3, 3)
     assert g.adj[:, range(3), range(3)].all()                 # self always linked
     assert (g.nar_logits.argmax(-1) == g.labels).mean() > 0.7  # the shipped NAR imitates CBS
-    few, _ = load_fusion_data([dataset], nar, "onehot", max_cases=3, progress=False)
-    assert len(np.unique(few[0].instance)) == 3
+    few, info = load_fusion_data([dataset], nar, "onehot", max_cases=3, progress=False)
+    assert len(np.unique(few[0].instance)) == 5 and info["cases"] == 3   # validation cases are all kept
     with pytest.raises(FusionDataError, match="--theta hidden"):
         load_fusion_data([dataset], nar, "hidden", progress=False)
     with pytest.raises(FusionDataError, match="no manifest"):
@@ -69,7 +69,7 @@ def test_a_short_training_lowers_the_loss_opens_the_gates_and_uses_x_l(dataset, 
     assert h[-1]["train_loss"] < h[0]["train_loss"] and min(x["val_loss"] for x in h) < before
     assert max(abs(a) for a, _ in h[-1]["gates"]) > 0.01
     model, meta = load_fusion(res["best"])
-    assert meta["nar"]["feature_dim"] == 128 and meta["data"]["cases"] == 10
+    assert meta["nar"]["feature_dim"] == 128 and meta["data"]["cases"] == 8
     theta, x_l, adj, _ = groups[0].tensors(np.arange(8))
     with torch.no_grad():
         a = model(theta, x_l, cross_mask=adj)
@@ -106,6 +106,6 @@ def test_train_fusion_cli(dataset, tmp_path, capsys):
     rc = main(["train-fusion", "--data", str(dataset), "--steps", "40", "--eval-every", "20", "--d-model", "32",
                "--out", str(tmp_path / "cli"), "--ship", str(tmp_path / "shipped.pt"), "--no-progress"])
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert rc == 0 and out["steps"] == 40 and out["cases"] == 10 and (tmp_path / "shipped.pt").is_file()
+    assert rc == 0 and out["steps"] == 40 and out["cases"] == 8 and (tmp_path / "shipped.pt").is_file()
     assert main(["train-fusion", "--data", str(tmp_path / "none"), "--steps", "1", "--out", str(tmp_path / "x"),
                  "--no-progress"]) == 2
