@@ -38,6 +38,7 @@ setup(
             "bag_play = llm_nar_ros.nodes.bag_play:main",
             "gnn_nar = llm_nar_ros.nodes.gnn_nar:main",
             "llm_prompter = llm_nar_ros.nodes.llm_prompter:main",
+            "fusion = llm_nar_ros.nodes.fusion:main",
         ],
     },
 )
