@@ -1,0 +1,236 @@
+"""fusion node over real DDS, its inputs published by hand.
+
+The checkpoints are real but untrained (the trained fusion ships apart): a random-init FusionNet and a
+random-init GNN-NAR, written to tmp files and passed as parameters.
+"""
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from std_msgs.msg import Float32MultiArray, String
+
+from llm_nar_ros.core.messages import validate
+from llm_nar_ros.core.params_file import read_params
+from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
+from llm_nar_ros.nodes.feature_array import encode
+
+ROOT = Path(__file__).resolve().parents[2]
+ROOM = ROOT / "params" / "room-5x4_agents-4.yaml"
+ROOM_STARTS = [(0, 0), (4, 0), (0, 3), (4, 3)]
+MOVED = [(0, 1), (3, 0), (1, 3), (4, 2)]
+GOOD_ACTIONS = [1, 3, 4, 2]          # up, left, right, down: legal and conflict-free from ROOM_STARTS
+NAR_DIM = 128
+
+
+@pytest.fixture(scope="module")
+def weights(tmp_path_factory):
+    """(untrained fusion checkpoint, untrained GNN-NAR checkpoint) that fit each other."""
+    import torch
+
+    from llm_nar_ros.fusion.checkpoint import save_fusion
+    from llm_nar_ros.fusion.model import FusionConfig, FusionNet
+    from llm_nar_ros.nar.checkpoint import save_checkpoint
+    from llm_nar_ros.nar.model import GnnNar, NarConfig
+
+    torch.manual_seed(0)
+    d = tmp_path_factory.mktemp("fusion")
+    nar = save_checkpoint(d / "untrained-nar.pt", GnnNar(NarConfig()))
+    assert NarConfig().feature_dim == NAR_DIM
+    fusion = save_fusion(d / "untrained-fusion.pt",
+                         FusionNet(FusionConfig(theta_kind="onehot", theta_dim=6, nar_dim=NAR_DIM)))
+    return fusion, nar
+
+
+def state(step, positions=ROOM_STARTS, episode="ep-1", done=False):
+    _, cfg = read_params(ROOM)
+    payload = {"episode": episode, "step": step, "stamp": 0.0, "robots": list(cfg.robots),
+               "positions": [list(p) for p in positions], "goals": [list(g) for g in cfg.instance.goals],
+               "t_max": 15, "done": done}
+    return String(data=json.dumps(validate("state", payload)))
+
+
+def features(step, agents=4, width=NAR_DIM, episode="ep-1"):
+    return encode(np.random.default_rng(step).normal(size=(agents, width)).astype(np.float32), episode, step)
+
+
+def theta(step, actions=GOOD_ACTIONS, width=6, episode="ep-1"):
+    x = np.zeros((len(actions), width), np.float32)
+    x[np.arange(len(actions)), actions] = 1.0
+    x[:, 5 % width] = 1.0
+    return encode(x, episode, step)
+
+
+def llm_actions(step, actions=GOOD_ACTIONS, episode="ep-1", fallback=False):
+    n = len(actions)
+    payload = {"episode": episode, "step": step, "planner": "llm", "actions": [0] * n if fallback else list(actions),
+               "valid": [not fallback] * n, "invalid": n if fallback else 0,
+               "reasons": ["no answer" if fallback else None] * n,
+               "reply": None if fallback else "\n".join(f"Agent {i + 1}: x" for i in range(n)),
+               "reset_before": False, "round": 1, "fallback": fallback,
+               "error": "no complete reply within 10 s" if fallback else "", "latency_ms": 5.0,
+               "backend": "embedded", "stamp": 0.0}
+    return String(data=json.dumps(validate("llm_actions", payload)))
+
+
+class Graph:
+    """The node under test and the probe's publishers and collected outputs."""
+
+    def __init__(self, launch, probe, weights, *overrides):
+        fusion, nar = weights
+        # Node-targeted overrides: the params file's fusion section would win over a plain -p.
+        self.node = launch("fusion", "-p", f"fusion:checkpoint:={fusion}", "-p", f"fusion:nar_checkpoint:={nar}",
+                           *overrides, params=ROOM)
+        self.probe = probe
+        self.actions = probe.collect(String, "mapf/joint_action", LATCHED_QOS)
+        self.decisions = probe.collect(String, "mapf/fusion/decision", RELIABLE_QOS)
+        self.events = probe.collect(String, "mapf/events", RELIABLE_QOS)
+        self.pub = {"state": probe.node.create_publisher(String, "mapf/state", LATCHED_QOS),
+                    "features": probe.node.create_publisher(Float32MultiArray, "mapf/nar/features", LATCHED_QOS),
+                    "theta": probe.node.create_publisher(Float32MultiArray, "mapf/llm/theta", LATCHED_QOS),
+                    "actions": probe.node.create_publisher(String, "mapf/llm/actions", LATCHED_QOS)}
+        for pub in self.pub.values():       # the subscriptions exist once both checkpoints loaded and ran
+            probe.wait_for_subscriber(pub, 60)
+        for topic in ("mapf/joint_action", "mapf/fusion/decision", "mapf/events"):
+            probe.wait_for_publisher(topic)
+
+    def send(self, **msgs) -> None:
+        for topic in ("state", "features", "theta", "actions"):    # this order, whatever the call's
+            if topic in msgs:
+                self.pub[topic].publish(msgs[topic])
+
+    def decision(self, count: int, timeout: float = 20.0, what: str = "a decision") -> dict:
+        self.probe.spin_until(lambda: len(self.decisions) >= count and len(self.actions) >= count, timeout, what)
+        return json.loads(self.decisions[count - 1].data)
+
+    def no_decision(self, count: int, seconds: float) -> None:
+        with pytest.raises(AssertionError):
+            self.probe.spin_until(lambda: len(self.decisions) > count or len(self.actions) > count, seconds,
+                                  "no decision yet")
+
+    def joint_actions(self) -> list[dict]:
+        return [validate("joint_action", json.loads(m.data)) for m in self.actions]
+
+    def degraded(self) -> list[dict]:
+        events = [json.loads(m.data) for m in self.events]
+        return [e for e in events if e["event"] == "fusion_degraded"]
+
+
+def test_inputs_are_paired_by_episode_and_step(launch, probe, weights):
+    g = Graph(launch, probe, weights, "-p", "fusion:llm_timeout_s:=60.0", "-p", "fusion:nar_timeout_s:=60.0")
+    # Step 0: no decision until all three inputs of that step are in.
+    g.send(state=state(0), features=features(0), theta=theta(0))
+    g.no_decision(0, 1.5)
+    g.send(actions=llm_actions(0))
+    d = g.decision(1, what="the decision of step 0")
+    assert (d["episode"], d["step"], d["mode"], d["source"], d["missing"]) == ("ep-1", 0, "llm_nar", "llm_nar", [])
+    [a] = g.joint_actions()
+    assert (a["episode"], a["step"], a["planner"]) == ("ep-1", 0, "fusion")
+    assert a["actions"] == d["actions"] and len(a["actions"]) == 4
+    # The LLM's inputs of step 1 overtake their state: held, then paired with it. X_L of step 0 (a repeat)
+    # and of step 5 (not the current or next step) never pair with step 1.
+    g.send(theta=theta(1, [0, 0, 0, 0]), actions=llm_actions(1, [0, 0, 0, 0]))
+    g.send(features=features(0))
+    g.send(features=features(5))
+    g.send(state=state(1, MOVED))
+    g.no_decision(1, 1.5)
+    assert "dropped mapf/nar/features of episode 'ep-1' step 5" in g.node.output(), g.node.output()
+    g.send(features=features(1))
+    d = g.decision(2, what="the decision of step 1")
+    assert (d["step"], d["source"]) == (1, "llm_nar")
+    assert [(a["episode"], a["step"]) for a in g.joint_actions()] == [("ep-1", 0), ("ep-1", 1)]
+    # A repeated state is not decided again; a done state is not decided at all.
+    g.send(state=state(1, MOVED))
+    g.send(state=state(2, MOVED, done=True), features=features(2), theta=theta(2), actions=llm_actions(2))
+    g.no_decision(2, 1.0)
+    assert not g.degraded() and g.node.proc.poll() is None
+    assert "fusion ready" in g.node.output()
+
+
+def test_inputs_with_the_wrong_agent_count_or_step_are_dropped(launch, probe, weights):
+    g = Graph(launch, probe, weights, "-p", "fusion:llm_timeout_s:=60.0", "-p", "fusion:nar_timeout_s:=60.0")
+    g.send(state=state(0), features=features(0, agents=3), theta=theta(0, [1, 3, 4]),
+           actions=llm_actions(0, [1, 3, 4]))
+    probe.spin_until(lambda: "dropped mapf/llm/actions" in g.node.output(), 20, "the warnings")
+    out = g.node.output()
+    assert "dropped mapf/nar/features of episode 'ep-1' step 0: 3 agents for 4 robots" in out, out
+    assert "dropped mapf/llm/theta of episode 'ep-1' step 0: 3 agents for 4 robots" in out, out
+    assert "3 actions and 3 valid flags for 4 robots" in out, out
+    g.no_decision(0, 2.2)    # and past the 2 s throttle of those warnings
+    # Inputs of another episode's step 3 and of an earlier step than the current are refused too.
+    g.send(features=features(3, episode="ep-other"))
+    probe.spin_until(lambda: "episode 'ep-other' step 3: the current state is episode 'ep-1' step 0"
+                     in g.node.output(), 10, "the warning about another episode")
+    g.send(features=features(0), theta=theta(0), actions=llm_actions(0))
+    d = g.decision(1, what="the decision once the inputs fit")
+    assert (d["step"], d["source"]) == (0, "llm_nar") and g.node.proc.poll() is None
+    g.send(theta=theta(0), actions=llm_actions(0))   # inputs of the step already decided: ignored quietly
+    g.send(state=state(1, MOVED))
+    g.no_decision(1, 1.0)
+    assert g.node.proc.poll() is None and not g.degraded()
+
+
+def test_a_missing_input_degrades_to_the_other_planner_with_an_event(launch, probe, weights):
+    llm_timeout, nar_timeout = 2.0, 1.0
+    g = Graph(launch, probe, weights, "-p", f"fusion:llm_timeout_s:={llm_timeout}",
+              "-p", f"fusion:nar_timeout_s:={nar_timeout}")
+
+    def step(k, **msgs):
+        t0 = time.monotonic()
+        g.send(**msgs)
+        d = g.decision(k + 1, 20, f"the decision of step {k}")
+        probe.spin_until(lambda: len(g.degraded()) >= k + 1, 10, f"the event of step {k}")
+        return time.monotonic() - t0, d, g.degraded()[-1]
+
+    # No LLM answer in time: the NAR alone, after llm_timeout_s, never sooner.
+    elapsed, d, e = step(0, state=state(0), features=features(0))
+    assert llm_timeout - 0.1 <= elapsed < llm_timeout + 5.0
+    assert (d["step"], d["source"], d["missing"]) == (0, "nar", ["llm"])
+    assert (e["episode"], e["step"], e["missing"], e["acted_on"], e["source"]) == ("ep-1", 0, "llm", "nar", "fusion")
+    assert "llm_timeout_s" in e["detail"] and isinstance(e["stamp"], float)
+    # The LLM fell back (its own timeout): the NAR alone at once.
+    elapsed, d, e = step(1, state=state(1), features=features(1), theta=theta(1, [0] * 4),
+                         actions=llm_actions(1, fallback=True))
+    assert elapsed < llm_timeout and (d["source"], e["missing"], e["acted_on"]) == ("nar", "llm", "nar")
+    assert "fell back" in e["detail"]
+    # No X_L in time: the LLM's actions alone (under the conflict rules), after nar_timeout_s.
+    elapsed, d, e = step(2, state=state(2), theta=theta(2), actions=llm_actions(2))
+    assert nar_timeout - 0.1 <= elapsed < llm_timeout + 5.0
+    assert (d["source"], d["actions"], e["missing"], e["acted_on"]) == ("llm", GOOD_ACTIONS, "nar", "llm")
+    # Nothing at all: every robot stays once both waits are over.
+    elapsed, d, e = step(3, state=state(3))
+    assert elapsed >= llm_timeout - 0.1
+    assert (d["source"], d["actions"], e["missing"], e["acted_on"]) == ("stay", [0] * 4, "llm+nar", "stay")
+    # A Theta that does not fit the checkpoint (7 wide for 6): a warning and the NAR alone, not a crash.
+    elapsed, d, e = step(4, state=state(4), features=features(4), theta=theta(4, width=7), actions=llm_actions(4))
+    assert elapsed < llm_timeout and (d["source"], e["missing"], e["acted_on"]) == ("nar", "llm", "nar")
+    assert "Theta is 7 wide" in e["detail"] and "does not fit" in g.node.output()
+    assert [a["step"] for a in g.joint_actions()] == [0, 1, 2, 3, 4]
+    assert all(len(a["actions"]) == 4 for a in g.joint_actions()) and g.node.proc.poll() is None
+
+
+def _bad_fusion(kind, tmp_path):
+    path = tmp_path / f"{kind}-fusion.pt"
+    if kind == "corrupt":
+        path.write_bytes(b"this is not a torch file")
+    elif kind == "other-nar":   # a real (untrained) fusion made for a 64-wide X_L, the NAR gives 128
+        from llm_nar_ros.fusion.checkpoint import save_fusion
+        from llm_nar_ros.fusion.model import FusionConfig, FusionNet
+
+        save_fusion(path, FusionNet(FusionConfig(nar_dim=64)))
+    return path
+
+
+@pytest.mark.parametrize("kind,why", [("missing", "no such fusion checkpoint"),
+                                      ("corrupt", "not a readable checkpoint"),
+                                      ("other-nar", "made for a GNN-NAR with 64-wide features")])
+def test_a_bad_checkpoint_stops_the_node_at_start_up(launch, weights, tmp_path, kind, why):
+    path = _bad_fusion(kind, tmp_path)
+    node = launch("fusion", "-p", f"fusion:checkpoint:={path}", "-p", f"fusion:nar_checkpoint:={weights[1]}",
+                  params=ROOM)
+    assert node.proc.wait(timeout=60) == 2
+    out = node.output()
+    assert f"error: {ROOM}: parameter 'checkpoint': {path}" in out and why in out, out
+    assert "Traceback" not in out, out
