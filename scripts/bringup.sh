@@ -1,11 +1,17 @@
 #!/usr/bin/env bash
 # Launch-free bring-up of the fleet graph: every node in its own process, one log file each.
 #
-#   scripts/bringup.sh PARAMS [--planner expert|nar] [--domain N] [--speedup X] [--timeout S] [--log-dir DIR]
+#   scripts/bringup.sh PARAMS [--planner expert|nar|llm_nar] [--fusion-mode llm_nar|nar|llm]
+#                             [--fusion-checkpoint FILE] [--domain N] [--speedup X] [--timeout S] [--log-dir DIR]
 #                             [--record BAG]
 #
 # --planner expert (default) plans with CBS; --planner nar runs gnn_nar with drive:=true (the GNN-NAR alone,
-# default checkpoint: the shipped weights). --record BAG also runs bag_record for the whole episode.
+# default checkpoint: the shipped weights); --planner llm_nar runs the paper's system: llm_prompter (the LLM,
+# embedded SmolLM2 by default), gnn_nar (drive:=false) and fusion, which drives the fleet (--fusion-mode: the
+# fusion's mode, default the params file's; --fusion-checkpoint: its weights, default the params file's or the
+# shipped fusion.pt). --record BAG also runs bag_record for the whole episode.
+# The step clock (grid_state) starts only once every planner node and the dispatcher say they are ready (the
+# LLM's model load takes seconds), so no step is planned by a half-started graph.
 # Waits for the episode's finish event, prints the metrics (the last line of output is one JSON object with
 # success_rate, average_step, csr, steps, executed_collisions, ...), and stops exactly the processes it
 # started, also on Ctrl-C. Their PIDs are recorded in DIR/pids for scripts/teardown.sh.
@@ -17,6 +23,8 @@ usage() { awk 'NR > 1 && !/^#/ { exit } NR > 1' "$0" | sed 's/^# \{0,1\}//'; exi
 [ $# -ge 1 ] || usage
 params="$1"; shift
 planner=expert
+fusion_mode=""
+fusion_checkpoint=""
 domain="${ROS_DOMAIN_ID:-0}"
 speedup=""
 timeout_s=300
@@ -25,6 +33,8 @@ record=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --planner) planner="$2"; shift 2 ;;
+    --fusion-mode) fusion_mode="$2"; shift 2 ;;
+    --fusion-checkpoint) fusion_checkpoint="$2"; shift 2 ;;
     --domain) domain="$2"; shift 2 ;;
     --speedup) speedup="$2"; shift 2 ;;
     --timeout) timeout_s="$2"; shift 2 ;;
@@ -35,12 +45,33 @@ while [ $# -gt 0 ]; do
   esac
 done
 [ -f "$params" ] || { echo "bringup.sh: params file '$params' not found" >&2; exit 2; }
-# planner_node: the executable (and node name) of the planner; planner_args: its extra overrides.
+# planner_nodes: the executables (and node names) of the planner; the last one drives the fleet.
 case "$planner" in
-  expert) planner_node=expert; planner_args=() ;;
-  nar) planner_node=gnn_nar; planner_args=(-p gnn_nar:drive:=true) ;;
-  *) echo "bringup.sh: unknown planner '$planner' (known: expert, nar)" >&2; exit 2 ;;
+  expert) planner_nodes=(expert) ;;
+  nar) planner_nodes=(gnn_nar) ;;
+  llm_nar) planner_nodes=(llm_prompter gnn_nar fusion) ;;
+  *) echo "bringup.sh: unknown planner '$planner' (known: expert, nar, llm_nar)" >&2; exit 2 ;;
 esac
+if [ "$planner" != llm_nar ] && [ -n "$fusion_mode$fusion_checkpoint" ]; then
+  echo "bringup.sh: --fusion-mode and --fusion-checkpoint go with --planner llm_nar" >&2; exit 2
+fi
+case "${fusion_mode:-llm_nar}" in
+  llm_nar|nar|llm) ;;
+  *) echo "bringup.sh: unknown fusion mode '$fusion_mode' (known: llm_nar, nar, llm)" >&2; exit 2 ;;
+esac
+if [ -n "$fusion_checkpoint" ]; then
+  [ -f "$fusion_checkpoint" ] || { echo "bringup.sh: fusion checkpoint '$fusion_checkpoint' not found" >&2; exit 2; }
+  fusion_checkpoint="$(cd "$(dirname "$fusion_checkpoint")" && pwd)/$(basename "$fusion_checkpoint")"
+fi
+node_args() {  # node_args NAME: the planner-specific overrides of one planner node, one word a line
+  case "$planner:$1" in
+    nar:gnn_nar) printf '%s\n' -p gnn_nar:drive:=true ;;
+    llm_nar:gnn_nar) printf '%s\n' -p gnn_nar:drive:=false ;;
+    llm_nar:fusion)
+      [ -z "$fusion_mode" ] || printf '%s\n' -p "fusion:mode:=$fusion_mode"
+      [ -z "$fusion_checkpoint" ] || printf '%s\n' -p "fusion:checkpoint:=$fusion_checkpoint" ;;
+  esac
+}
 params="$(cd "$(dirname "$params")" && pwd)/$(basename "$params")"
 if [ -z "${AMENT_PREFIX_PATH:-}" ] || ! command -v ros2 >/dev/null; then
   # shellcheck disable=SC1091
@@ -108,29 +139,47 @@ if [ -n "$record" ]; then
     sleep 0.1
   done
 fi
+running() { [ -r "/proc/$1/status" ] && ! grep -q '^State:[[:space:]]*Z' "/proc/$1/status" 2>/dev/null; }
+declare -A node_pid
+stopped() {  # stopped NAME: it exited (a bad parameter or checkpoint at start-up): say why and end the bring-up
+  echo "bringup.sh: $1 stopped before the episode finished; see $log_dir/$1.log:" >&2
+  tail -n 5 "$log_dir/$1.log" >&2
+  exit 2
+}
 start kinematic_sim
 start mocap
-start grid_state
 start dispatcher
-start "$planner_node" "${planner_args[@]}"
-planner_pid="${pids[-1]}"
-echo "bring-up: $(basename "$params"), planner $planner ($planner_node), domain $ROS_DOMAIN_ID${speedup:+, speedup $speedup}; logs in $log_dir" >&2
+node_pid[dispatcher]="${pids[-1]}"
+for name in "${planner_nodes[@]}"; do
+  mapfile -t args < <(node_args "$name")
+  start "$name" ${args[@]+"${args[@]}"}
+  node_pid[$name]="${pids[-1]}"
+done
+# Every planner node and the dispatcher ready (model and weights loaded, subscriptions made) before the step
+# clock starts; a node that exits meanwhile ends the bring-up at once.
+for name in "${planner_nodes[@]}" dispatcher; do
+  for _ in $(seq $((${timeout_s%.*} * 10))); do
+    grep -qF "[$name]: $name ready" "$log_dir/$name.log" 2>/dev/null && break
+    running "${node_pid[$name]}" || stopped "$name"
+    running "$monitor" || break 2
+    sleep 0.1
+  done
+done
+start grid_state
+echo "bring-up: $(basename "$params"), planner $planner (${planner_nodes[*]}), domain $ROS_DOMAIN_ID${speedup:+, speedup $speedup}; logs in $log_dir" >&2
 
-running() { [ -r "/proc/$1/status" ] && ! grep -q '^State:[[:space:]]*Z' "/proc/$1/status" 2>/dev/null; }
-# A planner that stops (a bad parameter or checkpoint at start-up) ends the bring-up now, not at the timeout.
+# A planner that stops (a bad input at start-up, a crash) ends the bring-up now, not at the timeout.
 while running "$monitor"; do
-  if ! running "$planner_pid"; then
-    echo "bringup.sh: $planner_node stopped before the episode finished; see $log_dir/$planner_node.log:" >&2
-    tail -n 5 "$log_dir/$planner_node.log" >&2
-    exit 2
-  fi
+  for name in "${planner_nodes[@]}"; do
+    running "${node_pid[$name]}" || stopped "$name"
+  done
   sleep 0.2
 done
 set +e
 wait "$monitor"
 status=$?
 set -e
-for name in kinematic_sim mocap grid_state dispatcher "$planner_node"; do
+for name in kinematic_sim mocap grid_state dispatcher "${planner_nodes[@]}"; do
   grep -h "Traceback\|error:" "$log_dir/$name.log" >/dev/null 2>&1 && echo "warning: $name logged errors (see $log_dir/$name.log)" >&2
 done
 result="$(tail -n 1 "$log_dir/episode_monitor.log")"

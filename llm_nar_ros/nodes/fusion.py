@@ -361,6 +361,7 @@ class FusionNode(Node):
         self.pub_decision.publish(to_json_msg({
             "episode": s.episode, "step": s.step, "mode": self.mode, "source": source, "actions": actions,
             "missing": missing.split("+") if missing else [], "waited_ms": waited_ms, "stamp": s.stamp}))
+        self.get_logger().info(f"step {s.step}: acted on {source} after {waited_ms:g} ms: {actions}")
         if missing:
             self.pub_events.publish(to_json_msg({
                 "event": "fusion_degraded", "episode": s.episode, "step": s.step, "stamp": self.now(),
