@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -14,13 +15,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def bringup(params: str, domain: int, tmp_path: Path, speedup: float = 4.0,
-            planner: str = "expert") -> tuple[dict, subprocess.CompletedProcess]:
-    """Run one episode; ``params`` is a file name under params/ or a path."""
+            planner: str = "expert", *extra: str) -> tuple[dict, subprocess.CompletedProcess]:
+    """Run one episode; ``params`` is a file name under params/ or a path; ``extra``: more bringup.sh options."""
     env = dict(os.environ)
     env.pop("ROS_DOMAIN_ID", None)
     proc = subprocess.run([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / params), "--planner", planner,
                            "--domain", str(domain), "--speedup", str(speedup), "--timeout", "240",
-                           "--log-dir", str(tmp_path / "logs")],
+                           "--log-dir", str(tmp_path / "logs"), *extra],
                           capture_output=True, text=True, timeout=300, env=env)
     lines = proc.stdout.strip().splitlines()
     assert lines, proc.stderr
@@ -192,3 +193,40 @@ def test_nar_bringup_stops_at_once_when_the_checkpoint_is_missing(tmp_path):
     assert "gnn_nar stopped before the episode finished" in proc.stderr
     assert str(missing) in proc.stderr and "no such checkpoint file" in proc.stderr
     assert not (tmp_path / "logs" / "pids").exists()
+
+
+@pytest.mark.slow
+def test_llm_nar_graph_with_the_embedded_llm_finishes_the_room(tmp_path):
+    """The paper's seven processes: the embedded SmolLM2 (llm_prompter), gnn_nar (X_L, not driving) and fusion
+    (driving) run the room to the end of the episode. The fusion weights are real but untrained (the trained
+    ones ship apart), so only the wiring and the safety are judged: no executed collision, a finish event,
+    and fused steps (the LLM and the NAR both answered in time)."""
+    import torch
+
+    from llm_nar_ros.fusion.checkpoint import save_fusion
+    from llm_nar_ros.fusion.model import FusionConfig, FusionNet
+    from llm_nar_ros.nar.checkpoint import DEFAULT_CHECKPOINT
+
+    if not DEFAULT_CHECKPOINT.is_file():
+        pytest.fail(f"the trained GNN-NAR weights are missing ({DEFAULT_CHECKPOINT})")
+    torch.manual_seed(0)
+    fusion = save_fusion(tmp_path / "untrained-fusion.pt", FusionNet(FusionConfig(theta_kind="onehot", theta_dim=6)))
+    result, proc = bringup("room-5x4_agents-4.yaml", 97, tmp_path, 4.0, "llm_nar", "--fusion-checkpoint", str(fusion))
+    logs = tmp_path / "logs"
+    why = diagnosis(proc, logs)
+    assert proc.returncode == 0, why
+    assert result["finished"] is True and result["executed_collisions"] == 0, why
+    assert 1 <= result["steps"] <= 15 and 0 < result["average_step"] <= 1 and isinstance(result["csr"], bool)
+    assert Path(result["picture"]).is_file()
+    assert "planner llm_nar (llm_prompter gnn_nar fusion)" in proc.stderr
+    for name in ("kinematic_sim", "mocap", "grid_state", "llm_prompter", "gnn_nar", "fusion", "dispatcher",
+                 "episode_monitor"):
+        assert (logs / f"{name}.log").is_file(), name
+    assert not (logs / "expert.log").exists() and not (logs / "pids").exists()
+    assert "embedded SmolLM2" in (logs / "llm_prompter.log").read_text()
+    assert "not driving" in (logs / "gnn_nar.log").read_text()
+    fusion_log = (logs / "fusion.log").read_text()
+    assert f"checkpoint {fusion}" in fusion_log and "mode llm_nar" in fusion_log
+    acted = re.findall(r"step (\d+): acted on (\w+) after", fusion_log)
+    assert [int(k) for k, _ in acted] == list(range(result["steps"])), why
+    assert sum(src == "llm_nar" for _, src in acted) >= result["steps"] // 2, acted
