@@ -29,7 +29,7 @@ and the NAR head) are loaded and checked against each other (X_L width), then ru
 a file that is missing, unreadable or does not fit stops the node with ``error: <params file>: parameter
 '<name>': ...`` (exit 2).
 
-Everything runs on the executor thread: callbacks only store inputs, a 50 Hz steady-clock timer checks the
+Everything runs on the executor thread: callbacks only store inputs, a 20 Hz steady-clock timer checks the
 deadlines, and one decision is a few milliseconds of torch.
 """
 
@@ -61,7 +61,7 @@ FEATURES_TOPIC = "mapf/nar/features"
 THETA_TOPIC = "mapf/llm/theta"
 ACTIONS_TOPIC = "mapf/llm/actions"
 DECISION_TOPIC = "mapf/fusion/decision"
-CHECK_HZ = 50.0
+CHECK_HZ = 20.0
 MAX_HELD = 4          # inputs held for states not seen yet (the next step, step 0 of a new episode)
 
 Key = tuple[str, int]
