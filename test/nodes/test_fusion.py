@@ -114,7 +114,7 @@ class Graph:
         return [validate("joint_action", json.loads(m.data)) for m in self.actions]
 
     def degraded(self) -> list[dict]:
-        events = [json.loads(m.data) for m in self.events]
+        events = [validate("events", json.loads(m.data)) for m in self.events]
         return [e for e in events if e["event"] == "fusion_degraded"]
 
 
