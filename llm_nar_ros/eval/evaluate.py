@@ -372,6 +372,16 @@ def machine_line(threads: int) -> str:
             f"torch threads {threads}, Python {platform.python_version()}; no GPU used")
 
 
+def _paper_llms(cell_name: str) -> str:
+    """The paper's LLM-only success rates of a cell (Table I), for the LLM planner's table."""
+    cell = next((c for c in paper_cells() if c.name == cell_name), None)
+    if cell is None:
+        return "–"
+    rates = [paper_success_rate(cell.side, cell.ratio, cell.agents, m)
+             for m in ("Qwen2", "Gemma2", "LLaMA3", "GPT-3.5-turbo")]
+    return " / ".join("–" if v is None else f"{100 * v:.0f}%" for v in rates)
+
+
 def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name: str, run_s: float, ran: int,
                     with_cbs: bool) -> str:
     e = opts.episodes
@@ -421,6 +431,8 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
     head += ["collisions", "rule fixes", "step ms p50", "step ms p95", "reset ms p50"]
     if opts.planner in ("llm", "llm_nar"):
         head += ["invalid answers", "resets / episode", "fallbacks"]
+    if opts.planner == "llm":
+        head += ["paper's LLMs: success (Qwen2 / Gemma2 / LLaMA3 / GPT-3.5)"]
     if opts.planner == "llm_nar":
         head += ["NAR-only steps", "fused = NAR's choice"]
     lines.append("| " + " | ".join(head) + " |")
@@ -446,6 +458,8 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
         if opts.planner in ("llm", "llm_nar"):
             cells += [_pct(r.get("llm_invalid_rate")), _num(r.get("llm_resets"), 2),
                       "–" if r.get("llm_fallbacks") is None else str(r["llm_fallbacks"])]
+        if opts.planner == "llm":
+            cells.append(_paper_llms(r["cell"]))
         if opts.planner == "llm_nar":
             cells += ["–" if r.get("nar_only_steps") is None else str(r["nar_only_steps"]), _pct(r.get("agree_nar"))]
         lines.append("| " + " | ".join(cells) + " |")
@@ -461,6 +475,16 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
         "`last_inference_s`, or the wall time of `act`), pooled over all steps; *reset ms* the per-episode "
         "set-up (for CBS: the whole search).",
     ]
+    if opts.planner == "llm":
+        lines += ["", "*paper's LLMs* are the LLM-only success rates of the paper's Table I (Qwen2, Gemma2, LLaMA3 — "
+                  "billions of parameters — and GPT-3.5-turbo), quoted for comparison: the embedded default here is "
+                  "SmolLM2 with 135M parameters. *invalid answers* are agent answers that became stay (unparsable, "
+                  "off the map, into an obstacle); *resets* count the paper's reset mechanism (every 5 rounds, or "
+                  "after 3 rounds of only invalid answers); *fallbacks* rounds the backend failed or timed out."]
+    if opts.planner == "llm_nar":
+        lines += ["", "*NAR-only steps* are steps where the LLM failed or timed out and the fused planner acted on "
+                  "the GNN-NAR alone; *fused = NAR's choice* the share of agent decisions where the fusion's best "
+                  "action equals the NAR's."]
     if with_cbs:
         lines += [
             "",
