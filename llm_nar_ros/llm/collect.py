@@ -12,12 +12,15 @@ Files: ``DIR/<source>/<cell>/shard-<k>.npz`` (atomic, resumable: existing shards
 state, ``positions`` int16 (S, N, 2), ``llm_actions`` int8 (S, N), ``valid`` bool (S, N), ``theta`` float16
 (S, N, W), ``cbs_actions`` int8 (S, N), ``labelled`` bool (S,), ``instance`` int32 (S,) (the seed; the map
 comes from ``generate_instance`` again), ``step`` int16 (S,); and the transcripts of the shard's episodes
-beside it as ``shard-<k>.jsonl``. ``DIR/manifest.json`` lists the shards, the Theta kind and width, and the
-backend. X_L is not stored: the frozen GNN-NAR recomputes it from the positions.
+beside it as ``shard-<k>.jsonl.gz`` (gzip: the repeated system prompts shrink about tenfold).
+``DIR/manifest.json`` lists the shards, the Theta kind and width, and the backend; it is rewritten after every
+shard, so the data of an interrupted run is usable as it stands. X_L is not stored: the frozen GNN-NAR
+recomputes it from the positions.
 """
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 from dataclasses import replace
@@ -103,8 +106,8 @@ def collect(root: str | Path, backend, cells: Sequence[tuple[int, float, int]], 
             out.parent.mkdir(parents=True, exist_ok=True)
             acc: dict[str, list] = {}
             inst_ids: list[int] = []
-            tmp_log = out.with_suffix(".jsonl.tmp")
-            with open(tmp_log, "w", encoding="utf-8") as log:
+            tmp_log = out.with_suffix(".jsonl.gz.tmp")
+            with gzip.open(tmp_log, "wt", encoding="utf-8") as log:
                 for s in seeds:
                     rows = collect_episode(backend, generate_instance(side, ratio, n, s), source, kind,
                                            hidden_width, time_limit, log)
@@ -121,8 +124,14 @@ def collect(root: str | Path, backend, cells: Sequence[tuple[int, float, int]], 
                 cbs_actions=np.asarray(acc.get("cbs_actions", []), np.int8).reshape(-1, n),
                 labelled=np.asarray(acc.get("labelled", []), bool), instance=np.asarray(inst_ids, np.int32),
                 step=np.asarray(acc.get("step", []), np.int16))
-            os.replace(tmp_log, out.with_suffix(".jsonl"))
+            os.replace(tmp_log, out.with_suffix(".jsonl.gz"))
             os.replace(tmp, out)  # last: a shard file exists only with its transcript
+            write_manifest(root, kind, width, backend_label, seed, episodes)
+    return write_manifest(root, kind, width, backend_label, seed, episodes)
+
+
+def write_manifest(root: Path, kind: str, width: int, backend_label: str, seed: int, episodes: int) -> dict:
+    """List every complete shard under ``root`` in ``root/manifest.json`` (atomically); return it."""
     shards = []
     for path in sorted(root.glob("*/*/shard-*.npz")):
         if ".tmp" in path.name:
@@ -133,5 +142,7 @@ def collect(root: str | Path, backend, cells: Sequence[tuple[int, float, int]], 
                            else None})
     manifest = {"theta_kind": kind, "theta_width": width, "backend": backend_label, "seed": seed,
                 "episodes_per_cell": episodes, "shards": shards, "states": sum(s["states"] for s in shards)}
-    (root / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    tmp = root / "manifest.json.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1))
+    os.replace(tmp, root / "manifest.json")
     return manifest

@@ -1,5 +1,6 @@
 """collect-llm over a real loopback HTTP server: teacher-forced and own-rollout shards, resumable."""
 
+import gzip
 import json
 
 import numpy as np
@@ -19,7 +20,7 @@ def test_collect_writes_shards_with_labels_and_transcripts(tmp_path, chat_server
     z = np.load(tmp_path / "cbs" / "5x5-0pct-2a" / "shard-0000.npz")
     assert z["theta"].shape[1:] == (2, 6) and z["labelled"].all() and len(z["step"]) > 0
     assert set(np.unique(z["cbs_actions"])) <= set(range(5))
-    log = (tmp_path / "cbs" / "5x5-0pct-2a" / "shard-0000.jsonl").read_text().splitlines()
+    log = gzip.decompress((tmp_path / "cbs" / "5x5-0pct-2a" / "shard-0000.jsonl.gz").read_bytes()).decode().splitlines()
     assert len(log) == len(z["step"]) and json.loads(log[0])["reply"].startswith("Agent 1")
     y = np.load(tmp_path / "llm" / "5x5-0pct-2a" / "shard-0000.npz")
     assert len(y["step"]) >= 1 and y["positions"].shape[1:] == (2, 2)
