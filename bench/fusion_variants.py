@@ -51,12 +51,19 @@ def main(argv=None) -> int:
         if res.returncode != 0:
             print(res.stderr, file=sys.stderr)
             rows.append({"name": name, "error": res.stderr.strip().splitlines()[-1] if res.stderr else "failed"})
+            write_table(rows, args)
             continue
         out = json.loads(res.stdout.strip().splitlines()[-1])
         out.update(name=name, command=" ".join(cmd), wall=time.perf_counter() - t0)
         rows.append(out)
+        write_table(rows, args)   # after every variant: a cut run keeps what it measured
         print(f"{name}: val acc {100 * out['val_acc']:.2f}% (NAR {100 * out['val_nar_acc']:.2f}%, LLM "
               f"{100 * out['val_llm_acc']:.2f}%), loss {out['val_loss']:.4f}", file=sys.stderr)
+    print(write_table(rows, args))
+    return 0
+
+
+def write_table(rows: list[dict], args) -> str:
     lines = ["# Fusion variants: validation accuracy against CBS", "",
              f"`python bench/fusion_variants.py --data {args.data}`; each row is `llm-nar train-fusion` with one "
              "change from the paper's setting. Validation: the held-out execution cases (seed % 5 == 0), the "
@@ -75,8 +82,7 @@ def main(argv=None) -> int:
                      f"{100 * r['val_llm_acc']:.2f}% | {gates} | {r['wall_s']:.0f} |")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    return 0
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
