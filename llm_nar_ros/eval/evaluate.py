@@ -198,7 +198,7 @@ def make_eval_planner(opts: EvalOptions):
 
 
 def _same_config(a: dict, b: dict) -> bool:
-    skip = {"checkpoint"}  # the same weights under another path are the same weights
+    skip = {"checkpoint", "fusion_checkpoint"}  # the same weights under another path are the same weights
     return {k: v for k, v in a.items() if k not in skip} == {k: v for k, v in b.items() if k not in skip}
 
 
