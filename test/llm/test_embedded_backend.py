@@ -66,7 +66,8 @@ def scene(positions=None):
 
 @pytest.fixture(scope="module")
 def backend():
-    be = EmbeddedBackend(hidden_states=True, max_new_tokens=64)
+    # fp32 and free text: the exactness checks below compare against plain forward passes
+    be = EmbeddedBackend(hidden_states=True, max_new_tokens=64, dtype="float32", constrained_moves=False)
     yield be
     be.close()
 
@@ -153,6 +154,18 @@ def test_hidden_states_align_with_token_spans(cold):
     with torch.inference_mode():
         full = cold.model.base_model(input_ids=torch.tensor([ids + reply_ids])).last_hidden_state[0]
     np.testing.assert_allclose(r.hidden, full[len(ids):].numpy(), atol=1e-3)
+
+
+def test_the_defaults_are_constrained_moves_in_bf16():
+    be = EmbeddedBackend()
+    try:
+        inst, messages = scene()
+        r = be.chat(messages, max_tokens=40, stop_after_agents=2)
+        assert be.constrained_moves and be.dtype == "bfloat16"
+        assert r.meta["constrained"] and r.meta["dtype"] == "bfloat16"
+        assert r.text.startswith("Agent 1:") and "Agent 2:" in r.text
+    finally:
+        be.close()
 
 
 def test_constrained_moves_always_parse(cold):
