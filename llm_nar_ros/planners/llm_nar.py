@@ -19,8 +19,10 @@ from typing import Optional, Sequence
 import numpy as np
 import torch
 
+from ..core.env import resolve_joint_action
 from ..core.grid import Cell
 from ..core.instance import MAPFInstance
+from ..core.observation import agent_graph
 from ..fusion.checkpoint import DEFAULT_CHECKPOINT, check_fits_nar, load_fusion
 from ..fusion.model import FusionNet
 from ..llm.backends.base import LlmBackend
@@ -191,8 +193,6 @@ class FusionDecider:
                 raise ValueError(f"{name} has {len(arr)} agents, the state {n}")
         use_nar = self.mode in ("llm_nar", "nar") and x_l is not None
         if self.mode == "llm_nar" and use_nar and theta is not None:
-            from ..core.observation import agent_graph
-
             adj = agent_graph(positions, self.nar.spec.comm_radius)
             return self._act(positions, fused_logits(self.fusion, theta, x_l, adj)), "llm_nar"
         if x_l is not None and (use_nar or self.mode == "llm" and llm_actions is None):
@@ -200,8 +200,6 @@ class FusionDecider:
                 logits = self.nar.model.head(torch.from_numpy(np.asarray(x_l, np.float32))).numpy()
             return self._act(positions, logits), "nar"
         if llm_actions is not None:
-            from ..core.env import resolve_joint_action
-
             _, executed, _, _ = resolve_joint_action(self.instance.grid, positions, [int(a) for a in llm_actions])
             return list(executed), "llm"
         raise ValueError("no input to decide on (neither Theta, X_L nor the LLM's actions)")
