@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,6 +64,19 @@ class MAPFInstance:
         for agent, (s, g) in enumerate(zip(self.starts, self.goals)):
             if label[s[1], s[0]] != label[g[1], g[0]]:
                 raise MapError(f"{where}: agent {agent}: goal {g} is unreachable from start {s}", agent)
+
+
+def cell_name(side: int, obstacle_ratio: float, num_agents: int) -> str:
+    """The name of a generated-map cell: ``(8, 0.1, 4)`` -> ``8x8-10pct-4a``."""
+    return f"{side}x{side}-{round(obstacle_ratio * 100)}pct-{num_agents}a"
+
+
+def parse_cell_name(name: str) -> tuple[int, float, int]:
+    """``8x8-10pct-4a`` -> ``(8, 0.1, 4)``; anything else is a ``ValueError`` that quotes it."""
+    m = re.fullmatch(r"(\d+)x\1-(\d+)pct-(\d+)a", name.strip())
+    if not m:
+        raise ValueError(f"{name!r} is not a cell name like 8x8-0pct-4a")
+    return int(m.group(1)), int(m.group(2)) / 100, int(m.group(3))
 
 
 def random_grid(side: int, obstacle_ratio: float, rng: np.random.Generator, name: str = "") -> GridMap:

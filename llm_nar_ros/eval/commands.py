@@ -81,7 +81,9 @@ def _llm_nar(args, config: dict):
     planner = make_planner("llm_nar", backend=backend_name, backend_options=opts, fusion_checkpoint=fusion,
                            nar_checkpoint=nar, acting=args.acting, threads=args.threads,
                            close_gates=args.close_gates, transcript_dir=args.transcript_dir)
-    config.update(fusion_checkpoint=str(fusion), fusion_sha256=_sha256(fusion), nar_sha256=_sha256(nar),
+    # the path as typed (not the install location); the sha256 is what identifies the weights
+    config.update(fusion_checkpoint=args.fusion_checkpoint or "llm_nar_ros/weights/fusion.pt",
+                  fusion_sha256=_sha256(fusion), nar_sha256=_sha256(nar),
                   acting=args.acting, close_gates=bool(args.close_gates), theta=planner.kind)
     return planner, config
 

@@ -28,7 +28,8 @@ from typing import Optional, Sequence
 import numpy as np
 
 from ..core.errors import LlmNarError
-from ..core.instance import PAPER_AGENTS, PAPER_MAPS, MAPFInstance, generate_instance, random_instance
+from ..core.instance import (PAPER_AGENTS, PAPER_MAPS, MAPFInstance, cell_name, generate_instance,
+                             random_instance)
 from ..core.movingai import read_map
 from .episodes import paths_of, run_episode
 from .paper import paper_average_step, paper_success_rate
@@ -59,7 +60,7 @@ class EvalCell:
     def name(self) -> str:
         if self.map_file:
             return f"{self.map_name}-{self.agents}a"
-        return f"{self.side}x{self.side}-{round(self.ratio * 100)}pct-{self.agents}a"
+        return cell_name(self.side, self.ratio, self.agents)
 
     @property
     def map_label(self) -> str:

@@ -22,19 +22,13 @@ import numpy as np
 import torch
 
 from ..core.errors import LlmNarError
-from ..core.instance import generate_instance
+from ..core.instance import generate_instance, parse_cell_name
 from ..llm.theta import ONEHOT_WIDTH, THETA_KINDS
 from ..nar.features import GoalDistances, state_features
 
 
 class FusionDataError(LlmNarError):
     """A dataset that is missing, empty, or of another Theta kind than asked for."""
-
-
-def _cell_params(cell: str) -> tuple[int, float, int]:
-    """``8x8-10pct-4a`` -> (8, 0.1, 4)."""
-    size, pct, agents = cell.split("-")
-    return int(size.split("x")[0]), int(pct.replace("pct", "")) / 100.0, int(agents.rstrip("a"))
 
 
 def slice_theta(theta: np.ndarray, stored_kind: str, kind: str) -> np.ndarray:
@@ -134,7 +128,7 @@ def load_fusion_data(roots: Sequence[str | Path], nar_model, kind: str, max_case
     per_case = train_cases + val_cases
     acc: dict[int, dict[str, list]] = {}
     for source, cell, seed, d, theta in tqdm(per_case, desc="NAR features", unit="case", disable=not progress):
-        side, ratio, n = _cell_params(cell)
+        side, ratio, n = parse_cell_name(cell)
         inst = generate_instance(side, ratio, n, seed)
         x_l, logits, adj = nar_view(nar_model, nar_model.cfg.features, inst, d["positions"].astype(np.int64))
         a = acc.setdefault(n, {k: [] for k in ("theta", "x_l", "nar_logits", "adj", "labels", "llm_actions",

@@ -31,7 +31,7 @@ import numpy as np
 
 from ..core.cbs import CBSOptions, solve_cbs
 from ..core.env import MAPFEnv
-from ..core.instance import generate_instance
+from ..core.instance import cell_name, generate_instance
 from ..core.plan import plan_actions
 from .session import LlmSession
 from .theta import theta, theta_width
@@ -95,7 +95,7 @@ def collect(root: str | Path, backend, cells: Sequence[tuple[int, float, int]], 
     jobs = []
     for source in sources:
         for ci, (side, ratio, n) in enumerate(cells):
-            cell = f"{side}x{side}-{round(ratio * 100)}pct-{n}a"
+            cell = cell_name(side, ratio, n)
             for k in range(0, episodes, episodes_per_shard):
                 out = root / source / cell / f"shard-{k // episodes_per_shard:04d}.npz"
                 if not out.exists():

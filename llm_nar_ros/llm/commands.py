@@ -30,20 +30,15 @@ def add_collect(sub) -> None:
 
 
 def parse_cells(text: str) -> list[tuple[int, float, int]]:
-    import re
-
-    from ..core.instance import PAPER_AGENTS, PAPER_MAPS
+    from ..core.instance import PAPER_AGENTS, PAPER_MAPS, parse_cell_name
     from .backends.base import BackendError
 
     if text == "paper":
         return [(s, r, n) for s, r in PAPER_MAPS for n in PAPER_AGENTS]
-    cells = []
-    for part in text.split(","):
-        m = re.fullmatch(r"(\d+)x\1-(\d+)pct-(\d+)a", part.strip())
-        if not m:
-            raise BackendError(f"--cells: {part!r} is not a cell like 8x8-0pct-4a")
-        cells.append((int(m.group(1)), int(m.group(2)) / 100, int(m.group(3))))
-    return cells
+    try:
+        return [parse_cell_name(part) for part in text.split(",")]
+    except ValueError as exc:
+        raise BackendError(f"--cells: {exc}") from None
 
 
 def _cmd_collect(args) -> int:

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..core.cbs import CBSOptions, solve_cbs
 from ..core.grid import Cell
-from ..core.instance import PAPER_AGENTS, PAPER_MAPS, MAPFInstance, generate_instance
+from ..core.instance import PAPER_AGENTS, PAPER_MAPS, MAPFInstance, cell_name, generate_instance
 from ..core.plan import plan_actions
 from .features import FeatureSpec, GoalDistances, state_features
 
@@ -44,7 +44,7 @@ class DataCell:
 
     @property
     def name(self) -> str:
-        return f"{self.side}x{self.side}-{round(self.ratio * 100)}pct-{self.agents}a"
+        return cell_name(self.side, self.ratio, self.agents)
 
 
 def paper_cells(extra: bool = True) -> list[DataCell]:

@@ -83,6 +83,7 @@ class LlmNarPlanner:
             raise ValueError(f"the fusion expects Theta {self.fusion.cfg.theta_dim} wide, the LLM gives {width} "
                              f"({self.kind}); was it trained with another model?")
         self.acting = acting
+        self.decider = FusionDecider(self.fusion, self.nar, "llm_nar")   # the one fuse-and-act path
         self.m, self.k = rounds_per_session, invalid_rounds
         self.transcript_dir = Path(transcript_dir) if transcript_dir else None
         self.session: Optional[LlmSession] = None
@@ -108,7 +109,7 @@ class LlmNarPlanner:
             self.session.close()
         self.instance = instance
         self.episodes += 1
-        self.nar.reset(instance)
+        self.decider.reset(instance)
         transcript = None
         if self.transcript_dir is not None:
             self.transcript_dir.mkdir(parents=True, exist_ok=True)
@@ -141,14 +142,13 @@ class LlmNarPlanner:
             self.nar_only_steps += 1
         else:
             th = theta_of(self.kind, r.parse, r.reply, self.hidden_width)
-            adj = self.nar.last_adjacency
-            logits, self.last_nar_only = fused_logits(self.fusion, th, x_l, adj), False
+            logits = self.decider.fuse(positions, th, x_l, self.nar.last_adjacency)
+            self.last_nar_only = False
             best = logits.argmax(-1)
             self.decisions += len(best)
             self.agree_llm += int(sum(int(b) == a for b, a, ok in zip(best, r.parse.actions, r.parse.valid) if ok))
             self.agree_nar += int((best == nar_logits.argmax(-1)).sum())
-        proposed, executed = choose_actions(self.acting, self.instance.grid, positions, logits, self.nar.rng,
-                                            1.0, self.nar.shield)
+        executed = self.decider.act_on(positions, logits)
         self.last_logits = logits
         self.last_inference_s = time.perf_counter() - t0
         return executed
@@ -177,7 +177,15 @@ class FusionDecider:
         self.instance = instance
         self.nar.reset(instance)
 
-    def _act(self, positions, logits: np.ndarray) -> list[int]:
+    def fuse(self, positions: Sequence[Cell], theta: np.ndarray, x_l: np.ndarray,
+             adjacency: Optional[np.ndarray] = None) -> np.ndarray:
+        """Fused logits (N, 5); the agent graph is computed from the positions unless given."""
+        if adjacency is None:
+            adjacency = agent_graph(positions, self.nar.spec.comm_radius)
+        return fused_logits(self.fusion, theta, x_l, adjacency)
+
+    def act_on(self, positions: Sequence[Cell], logits: np.ndarray) -> list[int]:
+        """The executed joint action for these logits (the NAR's acting mode, then the environment's rules)."""
         _, executed = choose_actions(self.nar.acting, self.instance.grid, positions, logits, self.nar.rng, 1.0,
                                      self.nar.shield)
         return executed
@@ -193,12 +201,11 @@ class FusionDecider:
                 raise ValueError(f"{name} has {len(arr)} agents, the state {n}")
         use_nar = self.mode in ("llm_nar", "nar") and x_l is not None
         if self.mode == "llm_nar" and use_nar and theta is not None:
-            adj = agent_graph(positions, self.nar.spec.comm_radius)
-            return self._act(positions, fused_logits(self.fusion, theta, x_l, adj)), "llm_nar"
+            return self.act_on(positions, self.fuse(positions, theta, x_l)), "llm_nar"
         if x_l is not None and (use_nar or self.mode == "llm" and llm_actions is None):
             with torch.inference_mode():
                 logits = self.nar.model.head(torch.from_numpy(np.asarray(x_l, np.float32))).numpy()
-            return self._act(positions, logits), "nar"
+            return self.act_on(positions, logits), "nar"
         if llm_actions is not None:
             _, executed, _, _ = resolve_joint_action(self.instance.grid, positions, [int(a) for a in llm_actions])
             return list(executed), "llm"

@@ -166,3 +166,15 @@ def test_scenario_instance_errors_name_the_file_line_and_agent(tmp_path):
     with pytest.raises(MapError, match=r"x\.scen: agents 0 and 1 share the goal \(1, 1\) \(line 3\)") as info:
         load_instance(tmp_path / "x.map", tmp_path / "x.scen")
     assert info.value.agent == 1
+
+
+def test_cell_names_round_trip_and_bad_names_are_refused():
+    from llm_nar_ros.core.instance import PAPER_AGENTS, PAPER_MAPS, cell_name, parse_cell_name
+
+    for side, ratio in PAPER_MAPS:
+        for n in PAPER_AGENTS:
+            assert parse_cell_name(cell_name(side, ratio, n)) == (side, ratio, n)
+    assert cell_name(20, 0.1, 10) == "20x20-10pct-10a"
+    for bad in ("8x16-0pct-2a", "8x8-0-2a", "8x8-0pct-2", "random-32-32-10-64a"):
+        with pytest.raises(ValueError, match="not a cell name"):
+            parse_cell_name(bad)
