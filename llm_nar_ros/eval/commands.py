@@ -8,6 +8,14 @@ import sys
 
 DEFAULT_OUT = "bench/results"
 
+# What each --suite runs: planners, cells, default episodes and CBS budget, results sub-directory.
+SUITES = {
+    "paper": {"planners": ("expert", "nar", "pibt"), "llm_planners": ("llm", "llm_nar"), "cells": "paper",
+              "episodes": 50, "time_limit": 10.0, "subdir": ""},
+    "scale": {"planners": ("expert", "nar", "pibt"), "llm_planners": (), "cells": "scale",
+              "episodes": 5, "time_limit": 30.0, "subdir": "scale"},
+}
+
 
 def add_evaluate(sub) -> None:
     from ..nar.acting import ACTING_MODES
@@ -18,8 +26,15 @@ def add_evaluate(sub) -> None:
                                    "and/or the MovingAI random-32-32-10 map with 64 and 128 agents; append one "
                                    "JSON line per episode to OUT/<planner>[-<acting>].jsonl (resumable), then "
                                    "write a Markdown table against the paper's LLM-NAR row and plots.")
-    p.add_argument("--planner", choices=EVAL_PLANNERS, default="nar",
-                   help="nar (GNN-NAR), expert (CBS, the optimal reference), pibt (no network: the "
+    p.add_argument("--suite", choices=tuple(SUITES), help="run every planner of a suite instead of one: paper "
+                   "(cbs, nar, pibt on the 30 cells x --episodes, default 50; llm and llm_nar x --llm-episodes, "
+                   "default 5, run episode-major) or scale (cbs with --time-limit default 30 s, nar, pibt on "
+                   "random-32-32-10, warehouse-10-20-10-2-1 and maze-32-32-2 with 32-256 agents x --episodes, "
+                   "default 5; results in OUT/scale)")
+    p.add_argument("--llm-episodes", type=int, default=5, help="--suite paper: episodes per cell of the LLM "
+                   "planners (default 5)")
+    p.add_argument("--planner", choices=EVAL_PLANNERS + ("cbs",), default=None,
+                   help="nar (GNN-NAR, the default), expert or cbs (CBS, the optimal reference), pibt (no network: the "
                    "shield on true distances, a baseline), llm (the LLM alone; backend options below) or llm_nar "
                    "(the LLM and the GNN-NAR fused; --fusion-checkpoint)")
     p.add_argument("--fusion-checkpoint", help="llm_nar: fusion weights (default: the shipped "
@@ -30,12 +45,14 @@ def add_evaluate(sub) -> None:
                    "llm_nar-gate-closed.jsonl")
     p.add_argument("--checkpoint", help="GNN-NAR checkpoint (default: the shipped llm_nar_ros/weights/gnn_nar.pt)")
     p.add_argument("--acting", choices=ACTING_MODES, default="shielded", help="GNN-NAR acting mode")
-    p.add_argument("--episodes", type=int, default=50, help="episodes (seeds 0..E-1) per cell (default 50)")
-    p.add_argument("--cells", default="paper", help="paper (30 cells), large (random-32-32-10 with 64 and 128 "
-                   "agents), all, or comma-separated cell names such as 8x8-0pct-2a,20x20-10pct-16a")
+    p.add_argument("--episodes", type=int, default=None, help="episodes (seeds 0..E-1) per cell (default 50; "
+                   "5 for --suite scale)")
+    p.add_argument("--cells", default=None, help="paper (30 cells, the default), large (random-32-32-10 with 64 "
+                   "and 128 agents), scale (the scale suite's 12 cells), all (paper + large), or comma-separated "
+                   "cell names such as 8x8-0pct-2a,20x20-10pct-16a,warehouse-10-20-10-2-1-64a")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"results directory (default {DEFAULT_OUT})")
-    p.add_argument("--time-limit", type=float, default=10.0, metavar="S",
-                   help="CBS budget per episode for --planner expert (default 10 s)")
+    p.add_argument("--time-limit", type=float, default=None, metavar="S",
+                   help="CBS budget per episode for --planner expert (default 10 s; 30 s for --suite scale)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--no-spare-parked", action="store_true", help="shielded acting without the tie-break that "
                    "avoids pushing agents parked on their goals when an equally short move exists")
@@ -118,6 +135,51 @@ def command_line(args) -> str:
 
 
 def _cmd_evaluate(args) -> int:
+    if args.suite:
+        return _run_suite(args)
+    args.planner = "expert" if args.planner == "cbs" else (args.planner or "nar")
+    args.cells = args.cells or "paper"
+    args.episodes = 50 if args.episodes is None else args.episodes
+    args.time_limit = 10.0 if args.time_limit is None else args.time_limit
+    _evaluate_one(args)
+    return 0
+
+
+def _run_suite(args) -> int:
+    """Every planner of the suite, each into its own resumable results file; the LLM planners episode-major
+    (all cells for seed 0, then seed 1, ...) so that a cut run leaves whole seeds."""
+    import copy
+    from pathlib import Path
+
+    suite = SUITES[args.suite]
+    if args.planner or args.cells or args.tag:
+        print(f"error: --suite {args.suite} runs its own planners on its own cells; drop --planner/--cells/--tag",
+              file=sys.stderr)
+        return 2
+    episodes = suite["episodes"] if args.episodes is None else args.episodes
+    out = str(Path(args.out) / suite["subdir"]) if suite["subdir"] else args.out
+    print(f"suite {args.suite}: {', '.join(suite['planners'] + suite['llm_planners'])} on {suite['cells']} -> {out}",
+          file=sys.stderr)
+    summaries = []
+
+    def one(planner: str, n: int) -> None:
+        ns = copy.copy(args)
+        ns.suite, ns.cells, ns.episodes, ns.out = None, suite["cells"], n, out
+        ns.planner = "expert" if planner == "cbs" else planner
+        ns.time_limit = suite["time_limit"] if args.time_limit is None else args.time_limit
+        summaries.append(_evaluate_one(ns))
+
+    for planner in suite["planners"]:
+        one(planner, episodes)
+    for e in range(1, args.llm_episodes + 1 if suite["llm_planners"] else 1):
+        for planner in suite["llm_planners"]:
+            one(planner, e)
+    last = {s["name"]: s for s in summaries}   # the final pass of each planner
+    print(json.dumps({"suite": args.suite, "out": out, "planners": list(last.values())}))
+    return 0
+
+
+def _evaluate_one(args) -> dict:
     from .evaluate import EvalOptions, run_evaluation
 
     llm_planner, llm_config = _llm(args) if args.planner in ("llm", "llm_nar") else (None, None)
@@ -130,12 +192,13 @@ def _cmd_evaluate(args) -> int:
     res = run_evaluation(opts)
     rows = [r for r in res["summary"] if r["episodes"]]
     with_paper = [r for r in rows if r["paper_success"] is not None]
-    print(json.dumps({
+    summary = {
         "name": res["name"], "ran": res["ran"], "run_s": round(res["run_s"], 3), "files": res["files"],
         "cells": len(rows),
         "success_pass": sum(bool(r["success_ok"]) for r in with_paper),
         "avg_step_pass": sum(bool(r["avg_step_ok"]) for r in with_paper),
         "paper_cells": len(with_paper),
         "executed_collisions": sum(r["collisions"] or 0 for r in rows),
-    }))
-    return 0
+    }
+    print(json.dumps(summary))
+    return summary

@@ -34,9 +34,13 @@ from ..core.movingai import read_map
 from .episodes import paths_of, run_episode
 from .paper import paper_average_step, paper_success_rate
 
-LARGE_MAP = Path(__file__).resolve().parent / "maps" / "random-32-32-10.map"
+MAPS_DIR = Path(__file__).resolve().parent / "maps"
+LARGE_MAP = MAPS_DIR / "random-32-32-10.map"
 LARGE_AGENTS = (64, 128)
-CELL_SETS = ("paper", "large", "all")
+# The scale suite: MovingAI maps (copied from the benchmark into the package) with large fleets.
+SCALE_MAPS = ("random-32-32-10", "warehouse-10-20-10-2-1", "maze-32-32-2")
+SCALE_AGENTS = (32, 64, 128, 256)
+CELL_SETS = ("paper", "large", "scale", "all")
 EVAL_PLANNERS = ("nar", "expert", "pibt", "llm", "llm_nar")
 TRAJECTORY_AGENTS = 16
 
@@ -91,15 +95,29 @@ def large_cells() -> list[EvalCell]:
     return [EvalCell(32, 0.1, n, str(LARGE_MAP)) for n in LARGE_AGENTS]
 
 
+def scale_cells() -> list[EvalCell]:
+    """SCALE_MAPS x SCALE_AGENTS; ``side`` is the map's longer side (T_max = 3 x side), ``ratio`` its blocked share."""
+    cells = []
+    for name in SCALE_MAPS:
+        path = MAPS_DIR / f"{name}.map"
+        grid = read_map(path)
+        blocked = float(np.count_nonzero(grid.blocked)) / grid.blocked.size
+        cells += [EvalCell(max(grid.width, grid.height), round(blocked, 3), n, str(path)) for n in SCALE_AGENTS]
+    return cells
+
+
 def select_cells(spec: str) -> list[EvalCell]:
-    """``paper``, ``large``, ``all``, or a comma-separated list of cell names (``8x8-0pct-2a``, ...)."""
+    """``paper``, ``large``, ``scale``, ``all`` (paper + large), or a comma-separated list of cell names
+    (``8x8-0pct-2a``, ``warehouse-10-20-10-2-1-64a``, ...)."""
     if spec == "paper":
         return paper_cells()
     if spec == "large":
         return large_cells()
+    if spec == "scale":
+        return scale_cells()
     if spec == "all":
         return paper_cells() + large_cells()
-    known = {c.name: c for c in paper_cells() + large_cells()}
+    known = {c.name: c for c in paper_cells() + large_cells() + scale_cells()}
     names = [s.strip() for s in spec.split(",") if s.strip()]
     unknown = [n for n in names if n not in known]
     if unknown or not names:

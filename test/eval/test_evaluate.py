@@ -134,3 +134,42 @@ def test_evaluate_llm_nar_over_http_with_a_gate_closed_ablation(tmp_path, chat_s
     assert len(rows) == 2 and rows[0]["fusion"]["decisions"] > 0 and rows[0]["executed_collisions"] == 0
     closed = [json.loads(x) for x in (tmp_path / "llm_nar-gate-closed.jsonl").read_text().splitlines()]
     assert closed[0]["config"]["close_gates"] is True and rows[0]["config"]["close_gates"] is False
+
+
+def test_scale_cells_come_from_the_packaged_movingai_maps():
+    from llm_nar_ros.eval.evaluate import SCALE_AGENTS, SCALE_MAPS, scale_cells
+
+    cells = scale_cells()
+    assert len(cells) == len(SCALE_MAPS) * len(SCALE_AGENTS) == 12
+    by_name = {c.name: c for c in cells}
+    wh = by_name["warehouse-10-20-10-2-1-256a"]
+    inst = wh.instance(3)
+    assert (inst.grid.width, inst.grid.height, inst.num_agents, inst.t_max) == (161, 63, 256, 483)
+    assert inst.starts == wh.instance(3).starts and inst.starts != wh.instance(4).starts   # seeded
+    assert 0.3 < by_name["maze-32-32-2-32a"].ratio < 0.4 and by_name["random-32-32-10-64a"].ratio == 0.1
+    assert [c.name for c in select_cells("maze-32-32-2-128a,8x8-0pct-2a")] == ["maze-32-32-2-128a", "8x8-0pct-2a"]
+
+
+def test_suite_runs_every_planner_resumably(tmp_path, chat_server, capsys, monkeypatch):
+    from llm_nar_ros.eval import commands
+
+    # The paper suite shrunk to two cells; the LLM planner talks to the test's chat server (a test double
+    # for an OpenAI-compatible server).
+    monkeypatch.setitem(commands.SUITES, "paper", {**commands.SUITES["paper"], "planners": ("cbs", "pibt"),
+                                                   "llm_planners": ("llm",), "cells": CELLS, "episodes": 2})
+    for _ in range(400):
+        chat_server.push_completion("Agent 1: up\nAgent 2: left")
+    argv = ["evaluate", "--suite", "paper", "--llm-episodes", "2", "--backend", "http", "--base-url",
+            chat_server.url, "--model", "m", "--out", str(tmp_path), "--no-progress", "--no-plots"]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["suite"] == "paper" and [p["name"] for p in summary["planners"]] == ["expert", "pibt", "llm"]
+    for name in ("expert", "pibt", "llm"):
+        recs = lines(tmp_path / f"{name}.jsonl")
+        assert sorted((r["cell"], r["seed"]) for r in recs) == sorted((c, s) for c in CELLS.split(",") for s in (0, 1))
+    assert lines(tmp_path / "expert.jsonl")[0]["config"]["time_limit_s"] == 10.0
+    assert main(argv) == 0   # resumed: nothing left to run
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert all(p["ran"] == 0 for p in summary["planners"])
+    assert main(["evaluate", "--suite", "paper", "--planner", "nar", "--out", str(tmp_path)]) == 2
+    assert "drop --planner" in capsys.readouterr().err
