@@ -340,6 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_make_params(sub)
     _add_replay(sub)
     from .eval.commands import add_evaluate
+    from .eval.report import add_report
     from .fusion.commands import add_train_fusion
     from .llm.commands import add_collect
     from .nar.commands import add_aggregate, add_gen_data, add_train_nar
@@ -348,6 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_train_nar(sub)
     add_aggregate(sub)
     add_evaluate(sub)
+    add_report(sub)
     add_collect(sub)
     add_train_fusion(sub)
     return ap

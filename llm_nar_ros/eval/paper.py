@@ -7,6 +7,9 @@ Each row lists the 30 cells in the paper's column order: the maps of ``core.inst
 
 ``SUCCESS_RATE[method][(side, ratio, agents)]`` is a fraction (0.6719 for the paper's 67.19%);
 ``AVERAGE_STEP[method][(side, ratio, agents)]`` is the paper's number as printed.
+
+Also Table III (``TRAINING_STEPS``, "Required Training Steps") and Table IV (``RUNNING_TIME_S``, "Running
+Time in 20x20 Map (seconds)", mean and standard deviation per agent count).
 """
 
 from __future__ import annotations
@@ -55,6 +58,17 @@ AVERAGE_STEP_ROWS: dict[str, tuple[float, ...]] = {
     "LLM-NAR": (
         0.22, 0.29, 0.48, 0.47, 0.63, 0.31, 0.39, 0.47, 0.54, 0.64, 0.23, 0.45, 0.48, 0.50, 0.54,
         0.31, 0.34, 0.51, 0.60, 0.62, 0.32, 0.52, 0.60, 0.65, 0.72, 0.33, 0.55, 0.61, 0.63, 0.71),
+}
+
+# Table III, as printed (5 x 10^3 and 3 x 10^5).
+TRAINING_STEPS: dict[str, int] = {"LLM-NAR": 5_000, "PRIMAL": 300_000, "DHC": 300_000, "SCRIMP": 300_000}
+
+# Table IV: agents -> (mean, std) in seconds. The paper names neither the 20x20 map (empty or 10% obstacles)
+# nor what the time covers; read as the time of one episode.
+RUNNING_TIME_AGENTS: tuple[int, ...] = (4, 8, 16)
+RUNNING_TIME_S: dict[str, dict[int, tuple[float, float]]] = {
+    "LLM-NAR": {4: (1.7, 0.5), 8: (1.9, 0.5), 16: (2.0, 0.6)},
+    "CBS": {4: (3.1, 1.3), 8: (9.3, 3.6), 16: (32.3, 10.4)},
 }
 
 Key = tuple[int, float, int]
