@@ -9,7 +9,7 @@ SOURCES := $(shell find llm_nar_ros msg_schemas params resource -type f -not -na
            setup.py setup.cfg package.xml
 RUN := source scripts/env.sh &&
 
-.PHONY: all venv build demo test bench-cbs clean
+.PHONY: all venv build demo test bench-cbs report results clean
 
 all: demo
 
@@ -38,6 +38,16 @@ test: build
 
 bench-cbs: build
 	$(RUN) python bench/cbs.py
+
+# docs/RESULTS.md and docs/figures from the committed raw results in bench/results (seconds).
+report: build
+	$(RUN) llm-nar report
+
+# Re-measure everything docs/RESULTS.md reports (resumes what bench/results already holds; from scratch
+# about 4 h on this 2-core machine, most of it the embedded LLM), then regenerate the report.
+results: build
+	$(RUN) llm-nar evaluate --suite paper && llm-nar evaluate --suite scale && \
+		python bench/fusion_ablation.py --run --episodes 5 && llm-nar report
 
 clean:
 	rm -rf build install log out

@@ -4,7 +4,7 @@ validation accuracy against CBS with the frozen NAR's and the LLM's own on the s
 
 Every variant is ``llm-nar train-fusion`` with one thing changed from the paper's setting (100 training
 cases, 5K steps, one-hot Theta); all share the validation cases (every fifth seed). Runs resume (each keeps
-its own run directory); the table goes to ``bench/results/fusion-variants.md``.
+its own run directory); the table goes to ``bench/results/fusion-variants.md``, its rows to ``.json``.
 
     python bench/fusion_variants.py --data data/llm,data/llm-extra
 """
@@ -82,6 +82,8 @@ def write_table(rows: list[dict], args) -> str:
                      f"{100 * r['val_llm_acc']:.2f}% | {gates} | {r['wall_s']:.0f} |")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")
+    # the raw rows beside the table (docs/RESULTS.md is generated from them)
+    args.out.with_suffix(".json").write_text(json.dumps(rows, indent=1) + "\n")
     return "\n".join(lines)
 
 

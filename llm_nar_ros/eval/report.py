@@ -307,6 +307,16 @@ def _duration(values_s: Sequence[float]) -> str:
     return f"{m:.2f} ± {s:.2f} s" if s is not None else f"{m:.2f} s"
 
 
+def _hms(seconds: float) -> str:
+    """A total duration: ``42 s``, ``7 min 3 s``, ``1 h 55 min``."""
+    t = int(round(seconds))
+    if t < 60:
+        return f"{t} s"
+    if t < 3600:
+        return f"{t // 60} min {t % 60} s"
+    return f"{t // 3600} h {t % 3600 // 60} min"
+
+
 def _ms_stats(values_ms: Sequence[float]) -> str:
     m, s = mean(values_ms), std(values_ms)
     if m is None:
@@ -366,18 +376,26 @@ def section_header(res: Results, label: str) -> list[str]:
         "",
         "Re-measure with `llm-nar evaluate --suite paper` (CBS, GNN-NAR and PIBT with 50 seeds per cell, the LLM "
         "and LLM-NAR with 5) and `llm-nar evaluate --suite scale` (CBS, GNN-NAR and PIBT on large MovingAI maps, "
-        f"into `{label}/{SCALE_DIR}/`); a run resumes the episodes already in a file. Each file below holds one "
-        "JSON line per episode, with the command that wrote it (from the file's rendered `.md`):",
+        f"into `{label}/{SCALE_DIR}/`), then `python bench/fusion_ablation.py --run` (the fusion ablation) — "
+        "`make results` runs all four and this report; a run resumes the episodes already in a file. Each file "
+        "below holds one JSON line per episode, with the command that wrote it (from the file's rendered `.md`) "
+        "and the summed wall time of its episodes (what re-measuring it costs, one process):",
         "",
     ]
     rows = []
+    total_s = 0.0
     for rel, recs in res.episodes.items():
         cells = len({r["cell"] for r in recs})
         seeds = sorted({r["seed"] for r in recs})
         command = res.notes.get(rel, {}).get("command")
-        rows.append([f"`{rel}`", str(len(recs)), str(cells), f"{seeds[0]}..{seeds[-1]}",
+        wall = sum(float(r.get("wall_s") or 0.0) for r in recs)
+        if not rel.startswith("variants/"):
+            total_s += wall
+        rows.append([f"`{rel}`", str(len(recs)), str(cells), f"{seeds[0]}..{seeds[-1]}", _hms(wall),
                      f"`{command}`" if command else "–"])
-    lines += table(["file", "episodes", "cells", "seeds", "command"], rows, align="lrrrl")
+    lines += table(["file", "episodes", "cells", "seeds", "episode wall time", "command"], rows, align="lrrrrl")
+    lines += ["", f"Re-measuring every file above except `variants/` (the GNN-NAR variants of "
+              f"`nar-variants.md`): {_hms(total_s)} of episodes."]
     machines: dict[str, list[str]] = {}
     for rel, note in res.notes.items():
         if note.get("machine"):
@@ -713,8 +731,9 @@ def _ablation_rows(res: Results, sources: Sequence[Source], pairs: set) -> list[
     return rows
 
 
-def section_ablations(res: Results, link: str) -> list[str]:
-    lines = ["## Ablations", "", "### Fusion (LLM-NAR's parts)", ""]
+def fusion_ablation_lines(res: Results) -> list[str]:
+    """The fusion ablation tables (LLM-NAR's parts on ABLATION_CELLS, common seeds); also bench/fusion_ablation.py's."""
+    lines = []
     present = [s for s in FUSION_ABLATION if res.has(s)]
     pairs = common_pairs([res.rows(s) for s in present], ABLATION_CELLS)
     seeds = sorted({s for _, s in pairs})
@@ -742,6 +761,11 @@ def section_ablations(res: Results, link: str) -> list[str]:
     lines += ["Per cell, success / average step on the same episodes:", ""]
     lines += table(["variant"] + list(ABLATION_CELLS), [["episodes"] + counts] + per_cell_rows) + [""]
 
+    return lines
+
+
+def section_ablations(res: Results, link: str) -> list[str]:
+    lines = ["## Ablations", "", "### Fusion (LLM-NAR's parts)", ""] + fusion_ablation_lines(res)
     lines += ["### Acting (GNN-NAR)", ""]
     acting = (NAR, NAR_GREEDY)
     if all(res.has(s) for s in acting):
