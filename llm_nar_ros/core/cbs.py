@@ -35,6 +35,10 @@ from .grid import Cell, GridMap
 from .instance import MAPFInstance
 
 
+class _OutOfTime(Exception):
+    """The search's time budget ran out; raised inside a node's work, caught by ``CBS.solve``."""
+
+
 @dataclass(frozen=True)
 class CBSOptions:
     time_limit_s: float = 10.0
@@ -455,23 +459,6 @@ class CBS:
             return [((a, ("finish_after", t)),), ((a, ("arrive_by", t)), (b, ("range", x, t)))]
         return [((a, ("v", x, t)),), ((b, ("v", x, t)),)]
 
-    @staticmethod
-    def _min_vertex_cover(edges: set[tuple[int, int]]) -> int:
-        """Exact minimum vertex cover of a small graph by branching on an edge's endpoints."""
-        def cover(es: frozenset, budget: int) -> bool:
-            if not es:
-                return True
-            if budget == 0:
-                return False
-            u, v = min(es)
-            return (cover(frozenset(e for e in es if u not in e), budget - 1)
-                    or cover(frozenset(e for e in es if v not in e), budget - 1))
-        es = frozenset(edges)
-        k = 0
-        while not cover(es, k):
-            k += 1
-        return k
-
     def _classify(self, node: _Node) -> tuple[tuple, int]:
         """Pick the conflict to split on; set ``node.h`` (CG heuristic) as a side effect."""
         opts = self.options
@@ -487,6 +474,7 @@ class CBS:
                 load[c[1]] += 1
                 load[c[2]] += 1
         for c in node.conflicts:
+            self._check_time()
             card = self._cardinality(node, c)
             if card == 2:
                 cardinal_pairs.add((min(c[1], c[2]), max(c[1], c[2])))
@@ -502,6 +490,7 @@ class CBS:
             pairs = sorted({(min(c[1], c[2]), max(c[1], c[2])) for c in node.conflicts})
             weights = {}
             for i, j in pairs:
+                self._check_time()
                 if (i, j) not in cardinal_pairs and not self._dependent(node, i, j):
                     continue  # some pair of their optimal paths is conflict-free: weight 0
                 w = node.deltas.get((i, j))
@@ -515,7 +504,9 @@ class CBS:
                     weights[(i, j)] = w
             node.h = _weighted_vertex_cover(weights)
         elif opts.cg_heuristic and cardinal_pairs:
-            node.h = self._min_vertex_cover(cardinal_pairs)
+            # The CG heuristic is the minimum vertex cover of the cardinal conflict graph: all weights 1
+            # (exact on small components, a matching bound on large ones, so a big fleet cannot stall it).
+            node.h = _weighted_vertex_cover(dict.fromkeys(cardinal_pairs, 1))
         else:
             node.h = 0
         return best, -best_key[0]
@@ -566,7 +557,8 @@ class CBS:
         sub.root_items = [tuple(items_i), tuple(items_j)]
         sub._wdg_memo, sub._dependency_memo = {}, {}
         sub.low_level_calls = sub.low_level_expansions = 0
-        sub.options = CBSOptions(time_limit_s=self.options.time_limit_s, node_limit=self.options.wdg_node_limit,
+        sub.options = CBSOptions(time_limit_s=max(0.0, self._deadline - time.perf_counter()),
+                                 node_limit=self.options.wdg_node_limit,
                                  wdg_heuristic=False, conflict_avoidance=False)
         res = sub.solve()
         base = len(node.paths[i]) + len(node.paths[j]) - 2
@@ -752,12 +744,28 @@ class CBS:
         heapq.heappush(open_, (f, len(node.conflicts), node.order, node))
 
     def solve(self) -> CBSResult:
-        opts = self.options
         t0 = time.perf_counter()
-        deadline = t0 + opts.time_limit_s
+        self._deadline = t0 + self.options.time_limit_s
+        self._progress = (0, 1, None, 0, 0)   # expanded, generated, root_soc, bypasses, rectangles
+        try:
+            return self._search(t0)
+        except _OutOfTime:
+            # The budget ran out inside a node's work (the heuristic's pairwise searches, the root's paths
+            # of a large fleet), not only between nodes: the limit holds however large the instance.
+            expanded, generated, root_soc, bypasses, rectangles = self._progress
+            return self._result("time_limit", None, t0, expanded, generated, root_soc, bypasses, rectangles)
+
+    def _check_time(self) -> None:
+        if time.perf_counter() > self._deadline:
+            raise _OutOfTime
+
+    def _search(self, t0: float) -> CBSResult:
+        opts = self.options
+        deadline = self._deadline
         n = len(self.starts)
         paths: list[Optional[list[int]]] = [None] * n
         for a in range(n):
+            self._check_time()
             cat = self._build_cat(paths, a) if opts.conflict_avoidance else None
             p = self._low_level(a, _Constraints(self.N, self.goals[a], self.root_items[a]), cat)
             if p is None:
@@ -772,6 +780,7 @@ class CBS:
         generated, expanded = 1, 0
         bypasses = rectangles = 0
         while open_:
+            self._progress = (expanded, generated, root_soc, bypasses, rectangles)
             if time.perf_counter() > deadline:
                 return self._result("time_limit", None, t0, expanded, generated, root_soc, bypasses, rectangles)
             f, _, _, node = heapq.heappop(open_)

@@ -11,9 +11,11 @@ DEFAULT_OUT = "bench/results"
 # What each --suite runs: planners, cells, default episodes and CBS budget, results sub-directory.
 SUITES = {
     "paper": {"planners": ("expert", "nar", "pibt"), "llm_planners": ("llm", "llm_nar"), "cells": "paper",
-              "episodes": 50, "time_limit": 10.0, "subdir": ""},
-    "scale": {"planners": ("expert", "nar", "pibt"), "llm_planners": (), "cells": "scale",
-              "episodes": 5, "time_limit": 30.0, "subdir": "scale"},
+              "llm_cells": "paper", "episodes": 50, "time_limit": 10.0, "subdir": ""},
+    # LLM-NAR only where the embedded LLM's conversation fits its 8,192-token context before a reset
+    # (bench/prompt_tokens.py: 8,028 tokens for 32 agents on random-32-32-10; every other scale cell is over).
+    "scale": {"planners": ("expert", "nar", "pibt"), "llm_planners": ("llm_nar",), "cells": "scale",
+              "llm_cells": "random-32-32-10-32a", "episodes": 5, "time_limit": 30.0, "subdir": "scale"},
 }
 
 
@@ -30,8 +32,9 @@ def add_evaluate(sub) -> None:
                    "(cbs, nar, pibt on the 30 cells x --episodes, default 50; llm and llm_nar x --llm-episodes, "
                    "default 5, run episode-major) or scale (cbs with --time-limit default 30 s, nar, pibt on "
                    "random-32-32-10, warehouse-10-20-10-2-1 and maze-32-32-2 with 32-256 agents x --episodes, "
-                   "default 5; results in OUT/scale)")
-    p.add_argument("--llm-episodes", type=int, default=5, help="--suite paper: episodes per cell of the LLM "
+                   "default 5; llm_nar x --llm-episodes on random-32-32-10 with 32 agents, the one scale cell that fits the "
+                   "embedded LLM's context; results in OUT/scale)")
+    p.add_argument("--llm-episodes", type=int, default=5, help="--suite: episodes per cell of the LLM "
                    "planners (default 5)")
     p.add_argument("--planner", choices=EVAL_PLANNERS + ("cbs",), default=None,
                    help="nar (GNN-NAR, the default), expert or cbs (CBS, the optimal reference), pibt (no network: the "
@@ -162,18 +165,18 @@ def _run_suite(args) -> int:
           file=sys.stderr)
     summaries = []
 
-    def one(planner: str, n: int) -> None:
+    def one(planner: str, n: int, cells: str) -> None:
         ns = copy.copy(args)
-        ns.suite, ns.cells, ns.episodes, ns.out = None, suite["cells"], n, out
+        ns.suite, ns.cells, ns.episodes, ns.out = None, cells, n, out
         ns.planner = "expert" if planner == "cbs" else planner
         ns.time_limit = suite["time_limit"] if args.time_limit is None else args.time_limit
         summaries.append(_evaluate_one(ns))
 
     for planner in suite["planners"]:
-        one(planner, episodes)
+        one(planner, episodes, suite["cells"])
     for e in range(1, args.llm_episodes + 1 if suite["llm_planners"] else 1):
         for planner in suite["llm_planners"]:
-            one(planner, e)
+            one(planner, e, suite["llm_cells"])
     last = {s["name"]: s for s in summaries}   # the final pass of each planner
     print(json.dumps({"suite": args.suite, "out": out, "planners": list(last.values())}))
     return 0

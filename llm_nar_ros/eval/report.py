@@ -703,6 +703,7 @@ def section_scale(res: Results, label: str) -> list[str]:
                   "table. *CBS status* counts the CBS searches by outcome (an unsolved episode is executed as "
                   "everyone staying); *step ms p50* the planner's median time per step.", ""]
         lines += table(SCALE_HEAD, rows, left=3) + ["", "![scale: success rate](figures/scale-success.png)", ""]
+    lines += _prompt_fit_lines(res)
     names = _paper_names()
     large = [r for r in res.rows(NAR) if r["cell"] not in names]
     if large:
@@ -710,6 +711,25 @@ def section_scale(res: Results, label: str) -> list[str]:
         lines += [f"Large cells in `{NAR.file}` (the GNN-NAR alone, MovingAI map, 50 seeds):", ""]
         lines += table(SCALE_HEAD, _scale_rows(res, NAR.file, cells), left=3) + [""]
     return lines
+
+
+def _prompt_fit_lines(res: Results) -> list[str]:
+    """Which scale cells the embedded LLM can hold (bench/prompt_tokens.py's measurement)."""
+    path = res.root / "prompt-tokens.json"
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return []
+    rows = [[r["cell"], str(r["agents"]), f"{r['system_tokens']:,}", f"{r['step_tokens']:,}",
+             f"{r['session_tokens']:,}", "yes" if r["fits"] else "no"] for r in data.get("cells", [])]
+    if not rows:
+        return []
+    context = data["cells"][0]["context"]
+    return ([f"Why LLM-NAR runs on one scale cell only: the prompt sizes of seed 0 in the embedded model's tokens "
+             f"(`prompt-tokens.json`, `python bench/prompt_tokens.py`): the system prompt (rules and map), one "
+             f"step prompt, and the whole conversation just before the session's reset ({data.get('rounds', 5)} "
+             f"rounds), against its context of {context:,} tokens.", ""]
+            + table(["cell", "agents", "system prompt", "step prompt", "conversation", "fits"], rows) + [""])
 
 
 def _ablation_rows(res: Results, sources: Sequence[Source], pairs: set) -> list[list[str]]:

@@ -335,3 +335,18 @@ def test_other_option_switches_give_the_same_optimum():
             res = solve_cbs(inst, time_limit_s=5.0, **kw)
             assert res.solved and res.soc == ref, kw
             assert check_plan(inst, res.paths) == [], kw
+
+
+def test_the_time_limit_holds_for_a_large_fleet():
+    # 256 agents on a MovingAI map: the root's conflict graph is huge; the budget must still end the search
+    # (it used to be checked only between nodes, and the CG heuristic's exact vertex cover never finished).
+    import time
+
+    from llm_nar_ros.core.cbs import CBSOptions, solve_cbs
+    from llm_nar_ros.eval.evaluate import select_cells
+
+    inst = select_cells("random-32-32-10-256a")[0].instance(0)
+    t0 = time.perf_counter()
+    res = solve_cbs(inst, CBSOptions(time_limit_s=0.5))
+    assert res.status == "time_limit" and res.paths is None
+    assert time.perf_counter() - t0 < 5.0   # generous: the limit plus the check's granularity

@@ -156,7 +156,8 @@ def test_suite_runs_every_planner_resumably(tmp_path, chat_server, capsys, monke
     # The paper suite shrunk to two cells; the LLM planner talks to the test's chat server (a test double
     # for an OpenAI-compatible server).
     monkeypatch.setitem(commands.SUITES, "paper", {**commands.SUITES["paper"], "planners": ("cbs", "pibt"),
-                                                   "llm_planners": ("llm",), "cells": CELLS, "episodes": 2})
+                                                   "llm_planners": ("llm",), "cells": CELLS, "llm_cells": CELLS,
+                                                   "episodes": 2})
     for _ in range(400):
         chat_server.push_completion("Agent 1: up\nAgent 2: left")
     argv = ["evaluate", "--suite", "paper", "--llm-episodes", "2", "--backend", "http", "--base-url",
