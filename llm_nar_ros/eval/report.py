@@ -934,7 +934,10 @@ def section_disagreements(res: Results) -> list[str]:
                    f"{_pct(cell_mean(mine, 'success', cells))} over the 30 cells "
                    f"({episodes_label(_episode_counts(mine, cells))}); the paper's: {theirs}.{motion} "
                    "*Likely reason:* 135M parameters against the paper's Qwen2, Gemma2 and LLaMA3 (sizes not stated; "
-                   "their releases have billions of parameters) and GPT-3.5-turbo.")
+                   "their releases have billions of parameters) and GPT-3.5-turbo; and the default constrained "
+                   "decoding takes, for each agent, the model's most probable of the five move words, which for "
+                   "this model is nearly always `stay` (free text mostly echoes the prompt instead, "
+                   "`llm-backend.md`).")
     # LLM-NAR is the NAR.
     if res.has(LLM_NAR) and res.has(NAR):
         pairs = common_pairs([res.rows(NAR), res.rows(LLM_NAR)], _paper_names())
