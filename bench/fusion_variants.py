@@ -68,7 +68,9 @@ def write_table(rows: list[dict], args) -> str:
              f"`python bench/fusion_variants.py --data {args.data}`; each row is `llm-nar train-fusion` with one "
              "change from the paper's setting. Validation: the held-out execution cases (seed % 5 == 0), the "
              "same for every row. *NAR* and *LLM* are the frozen GNN-NAR's and the LLM's own action accuracy on "
-             "those states (the LLM's invalid answers count as stay). Best checkpoint by validation loss.", "",
+             "those states (the LLM's invalid answers count as stay). Best checkpoint by validation loss. *train s*: "
+             "the run's own wall time on the shared 2-core machine, with other jobs beside it (so not comparable "
+             "row to row; the shipped weights' uncontended run took 197 s).", "",
              "| variant | train cases | val cases | steps | best step | val loss | val acc | NAR acc | LLM acc "
              "| gates (cross-attention, last) | train s |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
