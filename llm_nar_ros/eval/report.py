@@ -702,7 +702,8 @@ def section_scale(res: Results, label: str) -> list[str]:
         lines += [f"Scale suite (`{label}/{SCALE_DIR}/`): MovingAI maps with large fleets, the paper has no such "
                   "table. *CBS status* counts the CBS searches by outcome (an unsolved episode is executed as "
                   "everyone staying); *step ms p50* the planner's median time per step.", ""]
-        lines += table(SCALE_HEAD, rows, left=3) + ["", "![scale: success rate](figures/scale-success.png)", ""]
+        lines += table(SCALE_HEAD, rows, left=3) + [""] + _scale_summary(res, files) + [
+            "![scale: success rate](figures/scale-success.png)", ""]
     lines += _prompt_fit_lines(res)
     names = _paper_names()
     large = [r for r in res.rows(NAR) if r["cell"] not in names]
@@ -711,6 +712,26 @@ def section_scale(res: Results, label: str) -> list[str]:
         lines += [f"Large cells in `{NAR.file}` (the GNN-NAR alone, MovingAI map, 50 seeds):", ""]
         lines += table(SCALE_HEAD, _scale_rows(res, NAR.file, cells), left=3) + [""]
     return lines
+
+
+def _scale_summary(res: Results, files: Sequence[str]) -> list[str]:
+    """One line per planner file over all its scale episodes; CBS's solved count against its budget."""
+    bits = []
+    for rel in files:
+        recs = res.episodes[rel]
+        name = Path(rel).name[:-len(".jsonl")]
+        text = (f"`{name}` {len(recs)} episodes, mean success {_pct(mean([r['success_rate'] for r in recs]))}, "
+                f"CSR {_pct(mean([bool(r['csr']) for r in recs]))}")
+        solved = [r for r in recs if r.get("cbs_status")]
+        if solved:
+            budget = recs[0].get("config", {}).get("time_limit_s")
+            text += (f", CBS solved {sum(r['cbs_status'] == 'solved' for r in solved)} of {len(solved)} within "
+                     f"{budget:g} s" if budget is not None else "")
+        bits.append(text)
+    unbudgeted = [float(r["wall_s"]) for rel in files for r in res.episodes[rel] if not r.get("cbs_status")]
+    tail = (f" The other planners run without a time budget; their longest episode took {_hms(max(unbudgeted))}."
+            if unbudgeted else "")
+    return (["Over all scale episodes: " + "; ".join(bits) + "." + tail, ""]) if bits else []
 
 
 def _prompt_fit_lines(res: Results) -> list[str]:
