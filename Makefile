@@ -44,7 +44,7 @@ report: build
 	$(RUN) llm-nar report
 
 # Re-measure everything docs/RESULTS.md reports (resumes what bench/results already holds; from scratch
-# about 4 h on this 2-core machine, most of it the embedded LLM), then regenerate the report.
+# 4 h 9 min of episodes on this 2-core machine, most of it the embedded LLM), then regenerate the report.
 results: build
 	$(RUN) llm-nar evaluate --suite paper && llm-nar evaluate --suite scale && \
 		python bench/fusion_ablation.py --run --episodes 5 && llm-nar report

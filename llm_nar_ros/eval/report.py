@@ -1205,8 +1205,9 @@ def plot_scale(res: Results, out: Path) -> Optional[Path]:
         for ax, m in zip(axes[0], maps):
             pts = [(c.agents, summary[c.name]["success"]) for c in cells
                    if c.map_label == m and summary[c.name]["episodes"]]
-            if pts:
-                ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=3, label=name)
+            if pts:   # the same colour per planner as the other figures (keyed by the file's base name)
+                ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=4 if len(pts) > 1 else 6, label=name,
+                        color=COLOURS.get(Path(f).name))
     for ax, m in zip(axes[0], maps):
         ax.set_title(m, fontsize=9)
         ax.set_xscale("log", base=2)
