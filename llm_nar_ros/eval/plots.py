@@ -9,8 +9,47 @@ from ..core.grid import Cell
 from ..core.instance import MAPFInstance
 
 
+def draw_paths(ax, instance: MAPFInstance, paths: Sequence[Sequence[Cell]], title: str = "",
+               compact: bool = False) -> None:
+    """Draw the map (obstacles dark), every agent's path, start (circle) and goal (star) on ``ax``.
+
+    ``compact`` is for a panel among several (thinner lines, smaller marks, a tick every 5 cells, no labels)."""
+    import matplotlib.pyplot as plt
+
+    grid = instance.grid
+    # imshow with origin="lower" puts y = 0 at the bottom: the map frame of DESIGN.md.
+    ax.imshow(grid.blocked, cmap="Greys", origin="lower", vmin=0, vmax=1.4,
+              extent=(-0.5, grid.width - 0.5, -0.5, grid.height - 0.5))
+    cmap = plt.get_cmap("tab20" if len(paths) > 10 else "tab10")
+    lw, start_ms, goal_ms = (1.6, 6, 10) if compact else (2, 9, 15)
+    for i, path in enumerate(paths):
+        colour = cmap(i % cmap.N)
+        jitter = (i / max(1, len(paths)) - 0.5) * 0.25  # separate overlapping path segments a little
+        xs = [c[0] + jitter for c in path]
+        ys = [c[1] + jitter for c in path]
+        ax.plot(xs, ys, "-", color=colour, lw=lw, alpha=0.85)
+        ax.plot(path[0][0], path[0][1], "o", color=colour, ms=start_ms, mec="black")
+        ax.plot(instance.goals[i][0], instance.goals[i][1], "*", color=colour, ms=goal_ms, mec="black")
+        if not compact:
+            ax.annotate(str(i), path[0], ha="center", va="center", fontsize=7, color="white", weight="bold")
+    step = 5 if compact else 1
+    ax.set_xticks(range(0, grid.width, step))
+    ax.set_yticks(range(0, grid.height, step))
+    ax.tick_params(labelsize=6)
+    ax.set_xlim(-0.5, grid.width - 0.5)
+    ax.set_ylim(-0.5, grid.height - 0.5)
+    if compact:
+        ax.set_title(title, fontsize=8)
+        return
+    ax.set_xlabel("x (cells, east)")
+    ax.set_ylabel("y (cells, north)")
+    ax.set_title(title or f"{len(paths)} agents on {grid.width}x{grid.height}")
+    ax.grid(True, color="#dddddd", lw=0.5)
+    ax.set_axisbelow(True)
+
+
 def plot_paths(instance: MAPFInstance, paths: Sequence[Sequence[Cell]], out: str | Path, title: str = "") -> Path:
-    """Draw the map (obstacles dark), every agent's path, start (circle) and goal (star); save as PNG."""
+    """``draw_paths`` on a figure of its own, saved as PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -21,29 +60,7 @@ def plot_paths(instance: MAPFInstance, paths: Sequence[Sequence[Cell]], out: str
     out.parent.mkdir(parents=True, exist_ok=True)
     size = max(4.0, min(10.0, 0.35 * max(grid.width, grid.height)))
     fig, ax = plt.subplots(figsize=(size, size))
-    # imshow with origin="lower" puts y = 0 at the bottom: the map frame of DESIGN.md.
-    ax.imshow(grid.blocked, cmap="Greys", origin="lower", vmin=0, vmax=1.4,
-              extent=(-0.5, grid.width - 0.5, -0.5, grid.height - 0.5))
-    cmap = plt.get_cmap("tab20" if len(paths) > 10 else "tab10")
-    for i, path in enumerate(paths):
-        colour = cmap(i % cmap.N)
-        jitter = (i / max(1, len(paths)) - 0.5) * 0.25  # separate overlapping path segments a little
-        xs = [c[0] + jitter for c in path]
-        ys = [c[1] + jitter for c in path]
-        ax.plot(xs, ys, "-", color=colour, lw=2, alpha=0.85)
-        ax.plot(path[0][0], path[0][1], "o", color=colour, ms=9, mec="black")
-        ax.plot(instance.goals[i][0], instance.goals[i][1], "*", color=colour, ms=15, mec="black")
-        ax.annotate(str(i), path[0], ha="center", va="center", fontsize=7, color="white", weight="bold")
-    ax.set_xticks(range(grid.width))
-    ax.set_yticks(range(grid.height))
-    ax.tick_params(labelsize=6)
-    ax.set_xlim(-0.5, grid.width - 0.5)
-    ax.set_ylim(-0.5, grid.height - 0.5)
-    ax.set_xlabel("x (cells, east)")
-    ax.set_ylabel("y (cells, north)")
-    ax.set_title(title or f"{len(paths)} agents on {grid.width}x{grid.height}")
-    ax.grid(True, color="#dddddd", lw=0.5)
-    ax.set_axisbelow(True)
+    draw_paths(ax, instance, paths, title)
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)

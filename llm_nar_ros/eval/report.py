@@ -1099,29 +1099,10 @@ def plot_curves(res: Results, out: Path, key: str, paper: dict, ylabel: str) -> 
     return _save(fig, out)
 
 
-def _draw_paths(ax, instance, paths, title: str) -> None:
-    """The map (obstacles dark), each agent's path, start (circle) and goal (star); as ``plots.plot_paths``."""
-    plt = _pyplot()
-    grid = instance.grid
-    ax.imshow(grid.blocked, cmap="Greys", origin="lower", vmin=0, vmax=1.4,
-              extent=(-0.5, grid.width - 0.5, -0.5, grid.height - 0.5))
-    cmap = plt.get_cmap("tab20" if len(paths) > 10 else "tab10")
-    for i, path in enumerate(paths):
-        colour = cmap(i % cmap.N)
-        jitter = (i / max(1, len(paths)) - 0.5) * 0.25  # separate overlapping segments a little
-        ax.plot([c[0] + jitter for c in path], [c[1] + jitter for c in path], "-", color=colour, lw=1.6, alpha=0.85)
-        ax.plot(path[0][0], path[0][1], "o", color=colour, ms=6, mec="black")
-        ax.plot(instance.goals[i][0], instance.goals[i][1], "*", color=colour, ms=10, mec="black")
-    ax.set_xlim(-0.5, grid.width - 0.5)
-    ax.set_ylim(-0.5, grid.height - 0.5)
-    ax.set_xticks(range(0, grid.width, 5))
-    ax.set_yticks(range(0, grid.height, 5))
-    ax.tick_params(labelsize=6)
-    ax.set_title(title, fontsize=8)
-
-
 def plot_trajectories(res: Results, out: Path) -> Path:
     """One panel per planner: the executed paths of the trajectory episode."""
+    from .plots import draw_paths
+
     plt = _pyplot()
     instance = TRAJECTORY_CELL.instance(TRAJECTORY_SEED)
     fig, axes = plt.subplots(2, 3, figsize=(12, 8.4), squeeze=False)
@@ -1135,7 +1116,7 @@ def plot_trajectories(res: Results, out: Path) -> Path:
         same_map = [tuple(p) for p in rec["positions"][0]] == [tuple(s) for s in instance.starts]
         title = (f"{_label(res, src)}: success {rec['success_rate']:.0%}, avg step {rec['average_step']:.3f}, "
                  f"{rec['steps']} steps" + ("" if same_map else "\n(recorded starts differ from the regenerated map)"))
-        _draw_paths(ax, instance, paths_of(rec["positions"], instance.goals), title)
+        draw_paths(ax, instance, paths_of(rec["positions"], instance.goals), title, compact=True)
     fig.suptitle(f"{TRAJECTORY_CELL.name}, seed {TRAJECTORY_SEED}", fontsize=10)
     fig.tight_layout()
     return _save(fig, out)
