@@ -29,6 +29,7 @@ from ..core.errors import LlmNarError
 from ..core.instance import PAPER_AGENTS, PAPER_MAPS
 from .episodes import paths_of
 from .evaluate import EvalCell, paper_cells, summarise
+from .evaluate import _num as _f, _pct  # the per-planner reports' number formats
 from .paper import AVERAGE_STEP, METHODS, RUNNING_TIME_AGENTS, RUNNING_TIME_S, SUCCESS_RATE, TRAINING_STEPS
 
 DEFAULT_RESULTS = "bench/results"
@@ -285,14 +286,6 @@ def _p(v: Optional[float]) -> str:
     return "–" if v is None else f"{100 * v:.2f}"
 
 
-def _pct(v: Optional[float]) -> str:
-    return "–" if v is None else f"{100 * v:.2f}%"
-
-
-def _f(v: Optional[float], digits: int = 2) -> str:
-    return "–" if v is None else f"{v:.{digits}f}"
-
-
 def _ms(v: float) -> str:
     return f"{v:.2f}" if abs(v) < 10 else f"{v:.1f}" if abs(v) < 100 else f"{v:.0f}"
 
@@ -452,7 +445,7 @@ def _paper_table(res: Results, key: str, paper: dict, fmt: Callable, title: str,
 def section_tables_i_ii(res: Results) -> list[str]:
     lines = _paper_table(res, "success", SUCCESS_RATE, _p, "Table I: success rate",
                          "Success rate in % (higher is better), one table per map in the paper's order.")
-    lines += _paper_table(res, "avg_step", AVERAGE_STEP, _f, "Table II: average step",
+    lines += _paper_table(res, "avg_step", AVERAGE_STEP, lambda v: _f(v, 2), "Table II: average step",
                           "Average step as a fraction of T_max (lower is better), printed at the paper's "
                           "precision. For CBS it is the optimum of our instances wherever CBS solved them; a row "
                           "over 5 seeds holds other instances than one over 50 and can lie below it (the same-"
