@@ -39,6 +39,7 @@ setup(
             "gnn_nar = llm_nar_ros.nodes.gnn_nar:main",
             "llm_prompter = llm_nar_ros.nodes.llm_prompter:main",
             "fusion = llm_nar_ros.nodes.fusion:main",
+            "fleet_probe = llm_nar_ros.nodes.fleet_probe:main",
         ],
     },
 )

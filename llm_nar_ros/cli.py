@@ -22,6 +22,7 @@ from .core.grid import Cell
 from .core.instance import MAPFInstance, generate_instance, load_instance
 from .core.movingai import file_cell
 from .core.plan import lower_bound, plan_actions
+from .cli_types import fraction, nonnegative_int, positive_float, positive_int
 from .nar.acting import ACTING_MODES
 
 PLANNERS = ("cbs", "nar", "llm", "llm_nar")
@@ -38,17 +39,17 @@ def _add_solve(sub) -> None:
     src = p.add_argument_group("instance (give --map/--scen or --random)")
     src.add_argument("--map", help="MovingAI .map file")
     src.add_argument("--scen", help="MovingAI .scen file (its first --agents agents are used)")
-    src.add_argument("--random", type=int, metavar="SIDE", help="side of a generated square map")
-    src.add_argument("--obstacles", type=float, default=0.0, metavar="RATIO",
+    src.add_argument("--random", type=positive_int, metavar="SIDE", help="side of a generated square map")
+    src.add_argument("--obstacles", type=fraction, default=0.0, metavar="RATIO",
                      help="obstacle ratio of the generated map (default 0)")
-    src.add_argument("--seed", type=int, default=0, help="seed of the generated instance (default 0)")
-    p.add_argument("--agents", type=int, required=True, help="number of agents")
+    src.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the generated instance (default 0)")
+    p.add_argument("--agents", type=positive_int, required=True, help="number of agents")
     p.add_argument("--planner", choices=PLANNERS, default="cbs",
                    help="cbs (optimal plan), nar (GNN-NAR), llm (the LLM alone) or llm_nar (the two fused), the "
                    "last three rolled out step by step, T_max = 3 x side")
     p.add_argument("--fusion-checkpoint", help="fusion weights for --planner llm_nar (default: the shipped "
                    "llm_nar_ros/weights/fusion.pt)")
-    p.add_argument("--time-limit", type=float, default=10.0, metavar="S", help="CBS time limit (default 10 s)")
+    p.add_argument("--time-limit", type=positive_float, default=10.0, metavar="S", help="CBS time limit (default 10 s)")
     p.add_argument("--checkpoint", help="GNN-NAR checkpoint for --planner nar (default: the shipped "
                    "llm_nar_ros/weights/gnn_nar.pt)")
     p.add_argument("--acting", choices=ACTING_MODES, default="shielded",
@@ -69,8 +70,8 @@ def add_llm_arguments(p) -> None:
     g.add_argument("--base-url", help="http: e.g. http://127.0.0.1:8000/v1")
     g.add_argument("--model", help="http: the model name the server knows")
     g.add_argument("--api-key-env", default="OPENAI_API_KEY", help="http: environment variable holding the key")
-    g.add_argument("--llm-timeout", type=float, default=30.0, metavar="S", help="per step (default 30 s)")
-    g.add_argument("--llm-threads", type=int, default=1, help="embedded: torch threads (default 1)")
+    g.add_argument("--llm-timeout", type=positive_float, default=30.0, metavar="S", help="per step (default 30 s)")
+    g.add_argument("--llm-threads", type=positive_int, default=1, help="embedded: torch threads (default 1)")
     g.add_argument("--llm-decoding", choices=("constrained", "free"), default="constrained",
                    help="embedded: constrained (each agent's line forced, the move the best of the five words; "
                    "default) or free (the model's own text, parsed)")
@@ -267,8 +268,8 @@ def _add_make_params(sub) -> None:
                        description="Write params/<map>_agents-<N>.yaml for the paper's six settings (seeded "
                                    "instances) and params/room-5x4_agents-4.yaml for its 5x4 robot room.")
     p.add_argument("--out", default="params", help="directory (default params/)")
-    p.add_argument("--seed", type=int, default=0, help="instance seed (default 0)")
-    p.add_argument("--cell-size", type=float, default=0.5, help="cell edge in metres for the paper maps")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="instance seed (default 0)")
+    p.add_argument("--cell-size", type=positive_float, default=0.5, help="cell edge in metres for the paper maps")
     p.set_defaults(func=_cmd_make_params)
 
 

@@ -13,8 +13,18 @@
 # The step clock (grid_state) starts only once every planner node and the dispatcher say they are ready (the
 # LLM's model load takes seconds), so no step is planned by a half-started graph.
 # Waits for the episode's finish event, prints the metrics (the last line of output is one JSON object with
-# success_rate, average_step, csr, steps, executed_collisions, ...), and stops exactly the processes it
-# started, also on Ctrl-C. Their PIDs are recorded in DIR/pids for scripts/teardown.sh.
+# finished, ok, reason, success_rate, average_step, csr, steps, executed_collisions, events, ...), and stops
+# exactly the processes it started, also on Ctrl-C: each node runs in its own process group, stopped by group
+# (SIGINT, then SIGTERM, then SIGKILL), so nothing survives whichever `ros2` started it; their PIDs (= process
+# group ids) are recorded in DIR/pids for scripts/teardown.sh. If this script itself is killed (SIGKILL), every
+# node notices within a heartbeat and stops by itself (the dispatcher sends zero twists first).
+# The fleet id is the params file's `fleet_id` or made here (<map>-<pid>-<random>); every node gets it.
+# Refuses to start (exit 2) when nodes of the same names already run on the ROS domain (another graph).
+#
+# Exit status: 0 an episode finished with no executed collision and no failure; 1 the episode ended in a
+# failure (robot_timeout, collision, geofence, lost node, action timeout, the monitor's timeout after start);
+# 2 usage or configuration (bad params file or option, a node that stops at start-up, another graph on the
+# domain); 3 no episode started within --timeout; 130 interrupted (Ctrl-C, SIGTERM).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
@@ -45,6 +55,9 @@ while [ $# -gt 0 ]; do
   esac
 done
 [ -f "$params" ] || { echo "bringup.sh: params file '$params' not found" >&2; exit 2; }
+# YAML syntax and parameter types checked before any node starts (prints one `error: FILE:LINE: ...` line).
+PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" "$root/.venv/bin/python" -m llm_nar_ros.core.params_check "$params" \
+  || exit 2
 # planner_nodes: the executables (and node names) of the planner; the last one drives the fleet.
 case "$planner" in
   expert) planner_nodes=(expert) ;;
@@ -73,6 +86,10 @@ node_args() {  # node_args NAME: the planner-specific overrides of one planner n
   esac
 }
 params="$(cd "$(dirname "$params")" && pwd)/$(basename "$params")"
+fleet_id="$("$root/.venv/bin/python" -c 'import sys, yaml
+print((((yaml.safe_load(open(sys.argv[1])) or {}).get("/**") or {}).get("ros__parameters") or {}).get("fleet_id") or "")' \
+  "$params")"
+[ -n "$fleet_id" ] || fleet_id="$(basename "$params" .yaml | tr -c 'A-Za-z0-9_.\n-' '_')-$$-$RANDOM"
 if [ -z "${AMENT_PREFIX_PATH:-}" ] || ! command -v ros2 >/dev/null; then
   # shellcheck disable=SC1091
   source "$root/scripts/env.sh"
@@ -84,24 +101,35 @@ export ROS_LOG_DIR="$log_dir/ros"
 : > "$log_dir/pids"
 
 pids=()
-cleanup() {
-  trap - INT TERM EXIT
-  # SIGTERM, not SIGINT: background jobs of a non-interactive shell start with SIGINT ignored.
-  for pid in "${pids[@]}"; do kill -TERM "$pid" 2>/dev/null || true; done
-  for _ in $(seq 50); do
+group_alive() {  # group_alive PGID: some process of the group is running (not a zombie)
+  local p
+  for p in $(pgrep -g "$1" 2>/dev/null); do
+    [ -r "/proc/$p/status" ] && ! grep -q '^State:[[:space:]]*Z' "/proc/$p/status" 2>/dev/null && return 0
+  done
+  return 1
+}
+stop_groups() {  # stop_groups SIGNAL TENTHS: signal every group, wait up to TENTHS/10 s for all to end
+  local pid alive
+  for pid in "${pids[@]}"; do kill "-$1" -- "-$pid" 2>/dev/null || true; done
+  for _ in $(seq "$2"); do
     alive=0
-    for pid in "${pids[@]}"; do  # running, not a zombie waiting to be reaped
-      [ -r "/proc/$pid/status" ] && ! grep -q '^State:[[:space:]]*Z' "/proc/$pid/status" 2>/dev/null && alive=1
-    done
-    [ $alive -eq 0 ] && break
+    for pid in "${pids[@]}"; do group_alive "$pid" && alive=1 && break; done
+    [ $alive -eq 0 ] && return 0
     sleep 0.1
   done
-  for pid in "${pids[@]}"; do kill -KILL "$pid" 2>/dev/null || true; done
+  return 1
+}
+cleanup() {
+  trap - INT TERM EXIT
+  # By process group: SIGINT first (every node stops cleanly on it: the dispatcher sends zero twists, the
+  # recorder closes its bag), SIGTERM for what still runs, SIGKILL last.
+  stop_groups INT 100 || stop_groups TERM 50 || stop_groups KILL 20 || true
   wait 2>/dev/null || true
   rm -f "$log_dir/pids"
 }
 trap cleanup EXIT
 trap 'exit 130' INT TERM
+export LLM_NAR_SUPERVISOR_PID=$$  # every node stops by itself when this script is gone (nodes/common.py)
 
 sim_time=false
 if [ -n "$speedup" ]; then
@@ -118,14 +146,24 @@ start() {  # start NAME [ARGS...]: one process, its own log file
   else
     extra=(-p "$name:use_sim_time:=$sim_time")
   fi
-  ros2 run llm_nar_ros "$name" --ros-args --params-file "$params" "${extra[@]}" "$@" > "$log_dir/$name.log" 2>&1 &
+  # setsid: its own session and process group (the pid is the group id), stopped by group in cleanup.
+  setsid ros2 run llm_nar_ros "$name" --ros-args --params-file "$params" -p "fleet_id:=$fleet_id" "${extra[@]}" \
+    "$@" > "$log_dir/$name.log" 2>&1 < /dev/null &
   pids+=("$!")
   echo "$! $name" >> "$log_dir/pids"
 }
 
+# Another graph of the same node names on this domain would mix its poses, states and commands with ours.
+if ! ros2 run llm_nar_ros fleet_probe --ros-args -p "fleet_id:=$fleet_id" \
+    -p "names:=[kinematic_sim,mocap,grid_state,dispatcher,episode_monitor,${planner_nodes[*]// /,}]" \
+    > "$log_dir/fleet_probe.log" 2>&1; then
+  grep -h "^error:" "$log_dir/fleet_probe.log" >&2 || tail -n 5 "$log_dir/fleet_probe.log" >&2
+  exit 2
+fi
 # The monitor first, so that it hears every event of the episode.
-ros2 run llm_nar_ros episode_monitor --ros-args --params-file "$params" -p "episode_monitor:use_sim_time:=$sim_time" \
-  -p "timeout_s:=${timeout_s%.*}.0" -p "picture:=$log_dir/tracks.png" > "$log_dir/episode_monitor.log" 2>&1 &
+setsid ros2 run llm_nar_ros episode_monitor --ros-args --params-file "$params" -p "fleet_id:=$fleet_id" \
+  -p "episode_monitor:use_sim_time:=$sim_time" -p "timeout_s:=${timeout_s%.*}.0" -p "picture:=$log_dir/tracks.png" \
+  -p "log_dir:=$log_dir" > "$log_dir/episode_monitor.log" 2>&1 < /dev/null &
 monitor=$!
 pids+=("$monitor")
 echo "$monitor episode_monitor" >> "$log_dir/pids"
@@ -146,9 +184,10 @@ stopped() {  # stopped NAME: it exited (a bad parameter or checkpoint at start-u
   tail -n 5 "$log_dir/$1.log" >&2
   exit 2
 }
+watched="[/kinematic_sim,/mocap,/dispatcher,/grid_state$(printf ',/%s' "${planner_nodes[@]}")]"
 start kinematic_sim
 start mocap
-start dispatcher
+start dispatcher -p "dispatcher:watch_nodes:=$watched"
 node_pid[dispatcher]="${pids[-1]}"
 for name in "${planner_nodes[@]}"; do
   mapfile -t args < <(node_args "$name")
@@ -165,14 +204,19 @@ for name in "${planner_nodes[@]}" dispatcher; do
     sleep 0.1
   done
 done
-start grid_state
-echo "bring-up: $(basename "$params"), planner $planner (${planner_nodes[*]}), domain $ROS_DOMAIN_ID${speedup:+, speedup $speedup}; logs in $log_dir" >&2
+start grid_state -p "grid_state:watch_nodes:=$watched" -p "grid_state:journal:=$log_dir/journal.json"
+node_pid[grid_state]="${pids[-1]}"
+echo "bring-up: $(basename "$params"), planner $planner (${planner_nodes[*]}), fleet $fleet_id, domain $ROS_DOMAIN_ID${speedup:+, speedup $speedup}; logs in $log_dir" >&2
 
-# A planner that stops (a bad input at start-up, a crash) ends the bring-up now, not at the timeout.
+# A node that stops before the episode started (a bad input at start-up) ends the bring-up now (exit 2);
+# once the episode runs, a lost node is the graph's business: grid_state pauses it and names the node, and
+# past its grace the episode fails (exit 1).
 while running "$monitor"; do
-  for name in "${planner_nodes[@]}"; do
-    running "${node_pid[$name]}" || stopped "$name"
-  done
+  if ! grep -q '"event": "episode_start"\|"event":"episode_start"' "$log_dir/events.jsonl" 2>/dev/null; then
+    for name in "${planner_nodes[@]}" dispatcher grid_state; do
+      running "${node_pid[$name]}" || stopped "$name"
+    done
+  fi
   sleep 0.2
 done
 set +e
@@ -183,9 +227,12 @@ for name in kinematic_sim mocap grid_state dispatcher "${planner_nodes[@]}"; do
   grep -h "Traceback\|error:" "$log_dir/$name.log" >/dev/null 2>&1 && echo "warning: $name logged errors (see $log_dir/$name.log)" >&2
 done
 result="$(tail -n 1 "$log_dir/episode_monitor.log")"
-if [ $status -ne 0 ]; then
-  echo "bring-up: no finished episode (monitor exit $status); see $log_dir" >&2
-fi
+case $status in
+  0) ;;
+  1) echo "bring-up: the episode ended in a failure ($(printf '%s' "$result" | sed -n 's/.*"reason": "\([^"]*\)".*/\1/p')); see $log_dir" >&2 ;;
+  3) echo "bring-up: no episode started within ${timeout_s} s; see $log_dir" >&2 ;;
+  *) echo "bring-up: the episode monitor exited with $status; see $log_dir" >&2; status=1 ;;
+esac
 grep -v '^{' "$log_dir/episode_monitor.log" | grep "event " | sed 's/^\[[^]]*\] \[[^]]*\] \[[^]]*\]: //' >&2 || true
 echo "$result"
 exit $status

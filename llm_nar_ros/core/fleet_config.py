@@ -22,7 +22,14 @@ FLEET_PARAMETERS: dict[str, tuple[type, str]] = {
     "starts": (list, "start cells as a flat list [x0, y0, x1, y1, ...]"),
     "goals": (list, "goal cells as a flat list [x0, y0, x1, y1, ...]"),
     "t_max": (int, "episode step limit; 0 means the paper's 3 x map side"),
+    "fleet_id": (str, "id of this graph's fleet, carried by state, actions, events and heartbeats; messages of "
+                      "another fleet are ignored ('' = 'default'; scripts/bringup.sh makes one per run)"),
+    "geofence_margin": (float, "a robot farther than this (metres) outside the map is stopped and the episode "
+                               "fails (0 = half a cell)"),
 }
+# Keys a params file may leave out (older files), with the value they take then.
+OPTIONAL_DEFAULTS: dict[str, Any] = {"fleet_id": "", "geofence_margin": 0.0}
+DEFAULT_FLEET_ID = "default"
 
 
 @dataclass(frozen=True)
@@ -33,6 +40,26 @@ class FleetConfig:
     goals: tuple[Cell, ...]
     t_max: int
     source: str = ""
+    fleet_id: str = DEFAULT_FLEET_ID
+    geofence_margin: float = 0.5  # metres outside the map's edge
+
+    def outside_geofence(self, x: float, y: float) -> float:
+        """How far (metres) the point is beyond the map plus the margin; 0.0 inside."""
+        g, m = self.grid, self.geofence_margin
+        x0, y0 = g.origin
+        x1, y1 = x0 + g.width * g.cell_size, y0 + g.height * g.cell_size
+        dx = max(x0 - m - x, 0.0, x - (x1 + m))
+        dy = max(y0 - m - y, 0.0, y - (y1 + m))
+        return float((dx * dx + dy * dy) ** 0.5)
+
+    def outside_map(self, x: float, y: float) -> float:
+        """How far (metres) the point is beyond the map's edge; 0.0 on the map."""
+        g = self.grid
+        x0, y0 = g.origin
+        x1, y1 = x0 + g.width * g.cell_size, y0 + g.height * g.cell_size
+        dx = max(x0 - x, 0.0, x - x1)
+        dy = max(y0 - y, 0.0, y - y1)
+        return float((dx * dx + dy * dy) ** 0.5)
 
     @property
     def instance(self) -> MAPFInstance:
@@ -44,6 +71,7 @@ class FleetConfig:
         def fail(name: str, why: str) -> ConfigError:
             return ConfigError(f"{source}: parameter '{name}': {why}")
 
+        values = {**OPTIONAL_DEFAULTS, **{k: v for k, v in values.items() if v is not None}}
         for name in FLEET_PARAMETERS:
             if name not in values or values[name] is None:
                 raise fail(name, "is missing")
@@ -82,7 +110,14 @@ class FleetConfig:
         except MapError as exc:
             which = "starts or goals"
             raise fail(which, str(exc)) from None
-        return cls(grid, robots, inst.starts, inst.goals, t_max or inst.t_max, source)
+        fleet_id = values["fleet_id"]
+        if not isinstance(fleet_id, str) or (fleet_id and not all(c.isalnum() or c in "_-." for c in fleet_id)):
+            raise fail("fleet_id", f"must be letters, digits, '_', '-' or '.', got {fleet_id!r}")
+        margin = values["geofence_margin"]
+        if not isinstance(margin, (int, float)) or isinstance(margin, bool) or not 0 <= margin < 1e6:
+            raise fail("geofence_margin", f"must be a number >= 0 (metres), got {margin!r}")
+        return cls(grid, robots, inst.starts, inst.goals, t_max or inst.t_max, source,
+                   fleet_id or DEFAULT_FLEET_ID, float(margin) or 0.5 * float(cell_size))
 
 
 def flatten(cells: Sequence[Cell]) -> list[int]:

@@ -16,7 +16,21 @@ from .errors import LlmNarError
 
 SCHEMAS = {"state": "mapf_state.schema.json", "joint_action": "mapf_joint_action.schema.json",
            "events": "mapf_events.schema.json", "solve_result": "solve_result.schema.json",
-           "nar_proposal": "mapf_nar_proposal.schema.json", "llm_actions": "mapf_llm_actions.schema.json"}
+           "nar_proposal": "mapf_nar_proposal.schema.json", "llm_actions": "mapf_llm_actions.schema.json",
+           "heartbeat": "mapf_heartbeat.schema.json"}
+
+# Size bounds, checked before any parsing: (fixed bytes, bytes per robot). A state holds a name and two cells
+# per robot, a joint action one digit, an event names robots in its detail; far above any honest message of
+# the fleet, far below what would stall a control loop (a 4 MB joint action took a minute to validate).
+_SIZE_BOUNDS = {"state": (4096, 256), "joint_action": (1024, 64), "events": (65536, 512),
+                "nar_proposal": (4096, 512), "llm_actions": (262144, 8192), "heartbeat": (4096, 0),
+                "solve_result": (1 << 30, 0)}
+
+
+def max_bytes(kind: str, robots: int) -> int:
+    """The largest payload of ``kind`` accepted for a fleet of ``robots`` robots, in bytes of JSON text."""
+    fixed, per_robot = _SIZE_BOUNDS[kind]
+    return fixed + per_robot * max(robots, 1)
 
 
 class MessageError(LlmNarError, ValueError):
@@ -53,8 +67,10 @@ def validate(kind: str, payload: dict) -> dict:
     return payload
 
 
-def parse(kind: str, text: str) -> dict:
-    """JSON text -> validated dict (``MessageError`` on anything else)."""
+def parse(kind: str, text: str, limit: int | None = None) -> dict:
+    """JSON text -> validated dict (``MessageError`` on anything else, also on text over ``limit`` bytes)."""
+    if limit is not None and len(text) > limit:
+        raise MessageError(f"{kind} message: {len(text)} bytes, over the limit of {limit} bytes (not parsed)")
     try:
         payload = json.loads(text)
     except (json.JSONDecodeError, TypeError) as exc:

@@ -6,11 +6,21 @@ converted on the way in and out: ``y = height - 1 - y_file``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import MapError
 from .grid import Cell, GridMap
+
+
+def _is_version(text: str) -> bool:
+    """A header version: a finite, non-negative number such as ``1`` or ``1.0``."""
+    try:
+        value = float(text)
+    except ValueError:
+        return False
+    return math.isfinite(value) and value >= 0 and "_" not in text
 
 
 def read_map(path: str | Path, *, cell_size: float = 1.0, origin: tuple[float, float] = (0.0, 0.0)) -> GridMap:
@@ -30,9 +40,14 @@ def read_map(path: str | Path, *, cell_size: float = 1.0, origin: tuple[float, f
         if line == "map":
             break
         key, _, value = line.partition(" ")
-        if key not in ("type", "height", "width"):
+        value = value.strip()
+        if key not in ("type", "height", "width", "version"):
             raise MapError(f"{path}:{i}: unexpected header line {line!r} (expected type/height/width/map)")
-        header[key] = value.strip()
+        if key == "type" and value != "octile":
+            raise MapError(f"{path}:{i}: unknown map type {value!r} (MovingAI maps are 'type octile')")
+        if key == "version" and not _is_version(value):
+            raise MapError(f"{path}:{i}: version {value!r} is not a number (MovingAI files say 'version 1')")
+        header[key] = value
     else:
         raise MapError(f"{path}: no 'map' line: not a MovingAI map file")
     try:
@@ -82,7 +97,13 @@ def read_scen(path: str | Path, grid: GridMap | None = None) -> list[ScenarioEnt
     entries: list[ScenarioEntry] = []
     for number, raw in enumerate(lines, start=1):
         line = raw.strip()
-        if not line or (number == 1 and line.startswith("version")):
+        if not line:
+            continue
+        if number == 1 and line.split()[0] == "version":
+            version = line[len("version"):].strip()
+            if not _is_version(version):
+                raise MapError(f"{path}:1: version {version!r} is not a number (MovingAI scenarios start "
+                               "'version 1')")
             continue
         fields = raw.split("\t") if "\t" in raw else raw.split()
         if len(fields) != 9:

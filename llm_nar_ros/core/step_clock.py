@@ -6,6 +6,16 @@ when every robot has settled again (on its expected cell, or anywhere after it m
 metrics follow core/env.py exactly (``episode_metrics``). Executed collisions are counted: robots closer
 than ``collision_dist`` (once per contact), two robots settled in one cell or swapped between two states,
 a robot on an obstacle.
+
+Safety (wave 2): poses are judged by their stamps in the graph's clock, so a robot whose newest pose is older
+than ``max_pose_age_s`` is never taken as settled (a ``stale`` event names it); a robot beyond the geofence
+ends the episode (``geofence``), as does an executed collision with ``stop_on_collision`` (the default in the
+node), a robot more than one cell from where the episode has it (``robot_displaced``: moved by hand, a
+restarted simulator), a joint action that does not come within ``action_timeout_s`` (``action_timeout``) and a
+node lost for longer than its grace (``node_lost``, raised by the node through ``fail``). ``pause`` holds the
+clock (a lost node): no state is declared and the step's deadline stops running until ``resume``. Every
+wait longer than its figure raises one ``stall`` event naming the robots and the figure. ``snapshot`` /
+``restore`` carry an episode across a restart of grid_state (its journal).
 """
 
 from __future__ import annotations
@@ -19,6 +29,8 @@ from .fleet_config import FleetConfig
 from .grid import Cell
 
 WAITING_START, WAITING_ACTION, MOVING, DONE = "waiting_start", "waiting_action", "moving", "done"
+# Reasons an episode ends by its rules; every other reason is a failure (metrics "ok": false).
+CLEAN_REASONS = ("all_at_goal", "t_max")
 
 
 @dataclass
@@ -53,6 +65,10 @@ class StepClock:
     speed_window: float = 0.2
     stop_on_collision: bool = False
     source: str = "grid_state"
+    max_pose_age_s: float = math.inf      # a pose older than this (graph clock, from its stamp) is stale
+    action_timeout_s: float = math.inf    # no joint action this long after a state: the episode fails
+    start_timeout_s: float = math.inf     # robots missing or off their start cells this long: a stall event
+    fleet_id: str = ""
 
     phase: str = field(default=WAITING_START, init=False)
     step: int = field(default=0, init=False)
@@ -69,6 +85,11 @@ class StepClock:
         self.moved = [False] * n          # left its cell/settled state since the joint action
         self._active: set = set()         # incidents going on now (each reported when it begins)
         self._start_note: Optional[str] = None
+        self.paused: dict[str, float] = {}  # why -> since when (graph clock)
+        self.waiting_for: list[str] = []   # nodes the episode's start waits for (set by the node)
+        self.waiting_since: Optional[float] = None   # graph time the current wait (start, action) began
+        self._stalled: set = set()       # stall keys already reported in this step
+        self._stale: set = set()         # robots reported stale (until fresh again)
 
     # -- input --------------------------------------------------------------------------------------
     def update_pose(self, index: int, x: float, y: float, t: float,
@@ -113,10 +134,15 @@ class StepClock:
         vy = sum((s[0] - tm) * (s[2] - ym) for s in w) / stt
         return math.hypot(vx, vy)
 
+    def fresh(self, index: int, now: float) -> bool:
+        """The robot's newest pose is younger than max_pose_age_s (by its stamp, in the graph's clock)."""
+        tr = self.tracks[index]
+        return tr.seen and now - tr.t <= self.max_pose_age_s
+
     def settled_robot(self, index: int, now: float) -> bool:
         tr = self.tracks[index]
         return (tr.still_since is not None and now - tr.still_since >= self.settle_time - 1e-9
-                and self.config.grid.in_bounds(tr.cell))
+                and self.config.grid.in_bounds(tr.cell) and self.fresh(index, now))
 
     def settled(self, now: float) -> bool:
         """Every robot within settle_dist of a centre, slower than settle_speed, for settle_time."""
@@ -144,8 +170,40 @@ class StepClock:
             return self._declare(self.positions, now)  # nothing moves: the next state at once
         self.phase = MOVING
         self.deadline = now + self.step_timeout_s
+        self.waiting_since = now
+        self._stalled = set()
         self.moved = [False] * len(self.tracks)
         return [], [], None
+
+    # -- faults -------------------------------------------------------------------------------------
+    def pause(self, why: str, now: float) -> list[dict]:
+        """Hold the clock (a node is lost): no state is declared and the step's deadline stops running."""
+        if self.phase == DONE or why in self.paused:
+            return []
+        first = not self.paused
+        self.paused[why] = now
+        return [self.event("episode_paused", now, f"paused: {why}")] if first else []
+
+    def resume(self, why: str, now: float) -> tuple[list[dict], list[dict]]:
+        """Release one reason to pause; when none is left the clock runs again (deadlines shifted by the pause)."""
+        since = self.paused.pop(why, None)
+        if since is None or self.paused or self.phase == DONE:
+            return [], []
+        took = now - since if 0 < since <= now else 0.0  # a pause before the graph's clock ran counts 0
+        events = [self.event("episode_resumed", now, f"resumed after {took:.2f} s: {why} is over", value=took)]
+        if self.deadline != math.inf:
+            self.deadline += took
+        if self.waiting_since is not None:
+            self.waiting_since += took
+        return [], events
+
+    def fail(self, reason: str, detail: str, now: float, event: str = "info") -> list[dict]:
+        """End the episode with a failure ``reason`` (an event ``event`` with ``detail`` first)."""
+        if self.phase == DONE:
+            return []
+        events = [self.event(event, now, detail)]
+        self._finish(reason, now, events)
+        return events
 
     # -- clock --------------------------------------------------------------------------------------
     def tick(self, now: float) -> tuple[list[dict], list[dict]]:
@@ -153,10 +211,31 @@ class StepClock:
         states: list[dict] = []
         events: list[dict] = []
         n = len(self.tracks)
-        if self.phase == DONE or not all(tr.seen for tr in self.tracks):
+        if self.phase == DONE:
+            return states, events
+        if self.waiting_since is None:
+            self.waiting_since = now
+        events.extend(self._staleness(now))
+        if not all(tr.seen for tr in self.tracks):
+            missing = [self.config.robots[i] for i in range(n) if not self.tracks[i].seen]
+            if now - self.waiting_since > self.start_timeout_s and "missing" not in self._stalled:
+                self._stalled.add("missing")
+                events.append(self.event("stall", now, f"no mocap pose of {', '.join(missing)} "
+                                         f"{now - self.waiting_since:.1f} s after start-up", robots=missing,
+                                         value=now - self.waiting_since))
             return states, events
         if self.phase == WAITING_START:
+            if self.paused or self.waiting_for:
+                return states, events
             if not self.settled(now):
+                if now - self.waiting_since > self.start_timeout_s and "start" not in self._stalled:
+                    self._stalled.add("start")
+                    late = [i for i in range(n) if not self.settled_robot(i, now)]
+                    events.append(self.event("stall", now, "not settled on a cell "
+                                             f"{now - self.waiting_since:.1f} s after start-up: "
+                                             + "; ".join(self._why_unsettled(i, now) for i in late),
+                                             robots=[self.config.robots[i] for i in late],
+                                             value=now - self.waiting_since))
                 return states, events
             cells = self.snapped()
             wrong = [f"{self.config.robots[i]} is on {list(cells[i])}, not its start {list(self.config.starts[i])}"
@@ -168,7 +247,9 @@ class StepClock:
                     events.append(self.event("info", now, f"waiting for the start cells: {note}"))
                 return states, events
             self.positions = cells
+            self.expected = cells
             self.arrival = [0 if p == g else None for p, g in zip(cells, self.config.goals)]
+            self.waiting_since, self._stalled = now, set()
             events.append(self.event("episode_start", now, f"{n} robots on their start cells"))
             states.append(self.state(now))
             if self._done():
@@ -177,6 +258,15 @@ class StepClock:
                 self.phase = WAITING_ACTION
             return states, events
         events.extend(self._incidents(now))
+        if self.phase == DONE:
+            return states, events
+        if self.paused:
+            return states, events
+        if self.phase == WAITING_ACTION and now - self.waiting_since > self.action_timeout_s:
+            events.extend(self.fail("action_timeout", f"no joint action for step {self.step} "
+                                    f"{now - self.waiting_since:.1f} s after its state (action_timeout_s "
+                                    f"{self.action_timeout_s})", now, event="stall"))
+            return states, events
         if self.phase == MOVING:
             ready = [self.settled_robot(i, now) and (self.tracks[i].cell == self.expected[i] or self.moved[i])
                      for i in range(n)]
@@ -185,11 +275,54 @@ class StepClock:
                 states.extend(s)
                 events.extend(e)
             elif now > self.deadline:
-                late = [self.config.robots[i] for i in range(n) if not ready[i]]
+                late = [i for i in range(n) if not ready[i]]
                 events.append(self.event("robot_timeout", now, f"not settled on a cell {self.step_timeout_s} s "
-                                         f"after the joint action of step {self.step}: {', '.join(late)}"))
+                                         f"after the joint action of step {self.step}: "
+                                         + "; ".join(self._why_unsettled(i, now) for i in late),
+                                         robots=[self.config.robots[i] for i in late], value=self.step_timeout_s))
                 self._finish("robot_timeout", now, events)
+            elif now - self.waiting_since > self.step_timeout_s / 2 and "settle" not in self._stalled:
+                self._stalled.add("settle")
+                late = [i for i in range(n) if not ready[i]]
+                events.append(self.event("stall", now, f"not settled {now - self.waiting_since:.1f} s after the "
+                                         f"joint action of step {self.step}: "
+                                         + "; ".join(self._why_unsettled(i, now) for i in late),
+                                         robots=[self.config.robots[i] for i in late],
+                                         value=now - self.waiting_since))
         return states, events
+
+    def _why_unsettled(self, i: int, now: float) -> str:
+        """One robot's figures: pose age, distance to the nearest centre, speed (what keeps it from settling)."""
+        tr, name = self.tracks[i], self.config.robots[i]
+        if not tr.seen:
+            return f"{name}: no pose"
+        parts = []
+        if not self.fresh(i, now):
+            parts.append(f"pose {now - tr.t:.2f} s old > max_pose_age_s {self.max_pose_age_s}")
+        if tr.dist > self.settle_dist:
+            parts.append(f"{tr.dist:.3f} m from the centre of {list(tr.cell)} > settle_dist {self.settle_dist}")
+        if tr.speed is None or tr.speed >= self.settle_speed:
+            parts.append("speed unknown" if tr.speed is None else
+                         f"speed {tr.speed:.3f} m/s >= settle_speed {self.settle_speed}")
+        if self.phase == MOVING and tr.cell != self.expected[i] and not self.moved[i]:
+            parts.append(f"still on {list(tr.cell)}, expected {list(self.expected[i])}")
+        return f"{name}: " + (", ".join(parts) or "settling")
+
+    def _staleness(self, now: float) -> list[dict]:
+        """One ``stale`` event when a robot's newest pose becomes older than max_pose_age_s."""
+        events = []
+        for i, tr in enumerate(self.tracks):
+            if not tr.seen:
+                continue
+            if not self.fresh(i, now):
+                if i not in self._stale:
+                    self._stale.add(i)
+                    events.append(self.event("stale", now, f"mocap of {self.config.robots[i]} is {now - tr.t:.2f} s "
+                                             f"old (max_pose_age_s {self.max_pose_age_s}): not settled on it",
+                                             robots=[self.config.robots[i]], value=now - tr.t))
+            else:
+                self._stale.discard(i)
+        return events
 
     # -- internals ----------------------------------------------------------------------------------
     def _incidents(self, now: float) -> list[dict]:
@@ -198,9 +331,19 @@ class StepClock:
         found: dict[tuple, tuple[str, str]] = {}
         for i in range(n):
             tr = self.tracks[i]
-            if not grid.in_bounds(tr.cell):
+            beyond = self.config.outside_geofence(tr.x, tr.y)
+            if beyond > 0:
+                found[("geofence", i)] = ("geofence", f"{names[i]} is at ({tr.x:.3f}, {tr.y:.3f}) m, "
+                                          f"{beyond:.3f} m beyond the geofence (map + {self.config.geofence_margin} m)")
+            elif not grid.in_bounds(tr.cell):
                 found[("offmap", i)] = ("info", f"{names[i]} is off the map at ({tr.x:.3f}, {tr.y:.3f}) m")
-            elif not grid.is_free(tr.cell):
+            if self.positions and self.phase in (WAITING_ACTION, MOVING) and self.fresh(i, now):
+                home = self.positions[i]
+                far = abs(tr.cell[0] - home[0]) + abs(tr.cell[1] - home[1])
+                if far > 1:
+                    found[("displaced", i)] = ("robot_displaced", f"{names[i]} is on {list(tr.cell)}, {far} cells "
+                                               f"from {list(home)} where step {self.step} has it")
+            if grid.in_bounds(tr.cell) and not grid.is_free(tr.cell):
                 found[("obstacle", i)] = ("collision", f"{names[i]} is on the obstacle cell {list(tr.cell)}")
             for j in range(i + 1, n):
                 # Distance, not cells, while moving: a robot following another into the cell it leaves is
@@ -211,12 +354,19 @@ class StepClock:
                     where = f" in one cell {list(tr.cell)}" if tr.cell == o.cell else ""
                     found[("pair", i, j)] = ("collision", f"{names[i]} and {names[j]} are {d:.3f} m apart{where}")
         events = []
+        failure = None
         for key, (name, detail) in found.items():
             if key not in self._active:  # a contact counts once, when it begins
                 if name == "collision":
                     self.executed_collisions += 1
+                    if self.stop_on_collision and self.phase != WAITING_START:
+                        failure = failure or "collision"
+                if name in ("geofence", "robot_displaced"):
+                    failure = failure or name
                 events.append(self.event(name, now, detail))
         self._active = set(found)
+        if failure is not None and self.phase != DONE:
+            self._finish(failure, now, events)
         return events
 
     def _declare(self, cells: tuple[Cell, ...], now: float) -> tuple[list[dict], list[dict], None]:
@@ -244,6 +394,7 @@ class StepClock:
             elif self.arrival[i] is None:
                 self.arrival[i] = self.step
         self.deadline = math.inf
+        self.waiting_since, self._stalled = now, set()
         states = [self.state(now)]
         events.append(self.event("step", now, f"state {self.step} declared"))
         if self.stop_on_collision and self.executed_collisions:
@@ -268,25 +419,54 @@ class StepClock:
 
     def metrics(self) -> dict:
         m = episode_metrics(self.arrival, self.step, self.config.t_max)
+        ok = self.reason in CLEAN_REASONS and self.executed_collisions == 0
         return {"success_rate": m.success_rate, "average_step": m.average_step, "csr": m.csr, "soc": m.soc,
                 "makespan": m.makespan, "steps": m.steps, "t_max": m.t_max,
-                "executed_collisions": self.executed_collisions, "reason": self.reason}
+                "executed_collisions": self.executed_collisions, "reason": self.reason, "ok": ok}
 
     @property
     def done(self) -> bool:
         return self.phase == DONE
 
     def state(self, now: float) -> dict:
-        return {"episode": self.episode, "step": self.step, "stamp": float(now),
+        return {"episode": self.episode, **({"fleet": self.fleet_id} if self.fleet_id else {}),
+                "step": self.step, "stamp": float(now),
                 "robots": list(self.config.robots), "positions": [list(c) for c in self.positions],
                 "goals": [list(g) for g in self.config.goals], "t_max": self.config.t_max,
                 "done": self.phase == DONE or self._done()}
 
-    def event(self, name: str, now: float, detail: str = "", metrics: Optional[dict] = None) -> dict:
+    def event(self, name: str, now: float, detail: str = "", metrics: Optional[dict] = None,
+              robots: Optional[list[str]] = None, value: Optional[float] = None) -> dict:
         out = {"event": name, "episode": self.episode, "step": self.step, "stamp": float(now), "source": self.source}
+        if self.fleet_id:
+            out["fleet"] = self.fleet_id
         if detail:
             out["detail"] = detail
         if metrics is not None:
             out["metrics"] = metrics
+        if robots:
+            out["robots"] = list(robots)
+        if value is not None and math.isfinite(value):
+            out["value"] = float(value)
         return out
+
+    # -- journal ------------------------------------------------------------------------------------
+    def snapshot(self) -> dict:
+        """What a restarted grid_state needs to go on with this episode (JSON-ready)."""
+        return {"fleet": self.fleet_id, "episode": self.episode, "phase": self.phase, "step": self.step,
+                "positions": [list(c) for c in self.positions], "expected": [list(c) for c in self.expected],
+                "arrival": list(self.arrival), "executed_collisions": self.executed_collisions,
+                "reason": self.reason, "metrics": self.metrics() if self.positions else None}
+
+    def restore(self, snap: dict, now: float) -> None:
+        """Go on with a journalled episode: its step, cells and counts; deadlines start again from ``now``."""
+        self.episode, self.step = snap["episode"], int(snap["step"])
+        self.positions = tuple(tuple(c) for c in snap["positions"])
+        self.expected = tuple(tuple(c) for c in snap["expected"]) or self.positions
+        self.arrival = list(snap["arrival"])
+        self.executed_collisions = int(snap["executed_collisions"])
+        self.phase = snap["phase"] if snap["phase"] in (WAITING_ACTION, MOVING) else WAITING_ACTION
+        self.waiting_since, self._stalled = now, set()
+        self.moved = [False] * len(self.tracks)
+        self.deadline = now + self.step_timeout_s if self.phase == MOVING else math.inf
 

@@ -6,6 +6,8 @@ import json
 import shlex
 import sys
 
+from ..cli_types import nonnegative_float, positive_float, positive_int
+
 DEFAULT_OUT = "bench/results"
 
 # What each --suite runs: planners, cells, default episodes and CBS budget, results sub-directory.
@@ -34,7 +36,7 @@ def add_evaluate(sub) -> None:
                    "random-32-32-10, warehouse-10-20-10-2-1 and maze-32-32-2 with 32-256 agents x --episodes, "
                    "default 5; llm_nar x --llm-episodes on random-32-32-10 with 32 agents, the one scale cell that fits the "
                    "embedded LLM's context; results in OUT/scale)")
-    p.add_argument("--llm-episodes", type=int, default=5, help="--suite: episodes per cell of the LLM "
+    p.add_argument("--llm-episodes", type=positive_int, default=5, help="--suite: episodes per cell of the LLM "
                    "planners (default 5)")
     p.add_argument("--planner", choices=EVAL_PLANNERS + ("cbs",), default=None,
                    help="nar (GNN-NAR, the default), expert or cbs (CBS, the optimal reference), pibt (no network: the "
@@ -48,20 +50,20 @@ def add_evaluate(sub) -> None:
                    "llm_nar-gate-closed.jsonl")
     p.add_argument("--checkpoint", help="GNN-NAR checkpoint (default: the shipped llm_nar_ros/weights/gnn_nar.pt)")
     p.add_argument("--acting", choices=ACTING_MODES, default="shielded", help="GNN-NAR acting mode")
-    p.add_argument("--episodes", type=int, default=None, help="episodes (seeds 0..E-1) per cell (default 50; "
+    p.add_argument("--episodes", type=positive_int, default=None, help="episodes (seeds 0..E-1) per cell (default 50; "
                    "5 for --suite scale)")
     p.add_argument("--cells", default=None, help="paper (30 cells, the default), large (random-32-32-10 with 64 "
                    "and 128 agents), scale (the scale suite's 12 cells), all (paper + large), or comma-separated "
                    "cell names such as 8x8-0pct-2a,20x20-10pct-16a,warehouse-10-20-10-2-1-64a")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"results directory (default {DEFAULT_OUT})")
-    p.add_argument("--time-limit", type=float, default=None, metavar="S",
+    p.add_argument("--time-limit", type=positive_float, default=None, metavar="S",
                    help="CBS budget per episode for --planner expert (default 10 s; 30 s for --suite scale)")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     p.add_argument("--no-spare-parked", action="store_true", help="shielded acting without the tie-break that "
                    "avoids pushing agents parked on their goals when an equally short move exists")
     p.add_argument("--no-escape", action="store_true", help="shielded acting without the detour mode for "
                    "agents caught in a repeated joint state")
-    p.add_argument("--livelock-noise", type=float, default=0.0, metavar="X", help="shielded acting: Gumbel "
+    p.add_argument("--livelock-noise", type=nonnegative_float, default=0.0, metavar="X", help="shielded acting: Gumbel "
                    "noise scale when the fleet returns to a joint state (default 0: off)")
     p.add_argument("--note", default="", help="free text for the machine line of the report")
     from ..cli import add_llm_arguments

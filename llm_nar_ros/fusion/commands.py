@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
+from ..cli_types import nonnegative_int, positive_float, positive_int
+
 DEFAULT_DATA = "data/llm"
 
 
@@ -21,17 +23,18 @@ def add_train_fusion(sub) -> None:
     p.add_argument("--nar", help="frozen GNN-NAR checkpoint (default: the shipped llm_nar_ros/weights/gnn_nar.pt)")
     p.add_argument("--theta", choices=THETA_KINDS, default="onehot", help="Theta kind the fusion reads "
                    "(default onehot; hidden/both need data collected with --theta hidden or both)")
-    p.add_argument("--cases", type=int, default=100, help="training execution cases (episodes), 0 = all (default "
+    p.add_argument("--cases", type=nonnegative_int, default=100,
+                   help="training execution cases (episodes), 0 = all (default "
                    "100, the paper's); the validation cases (every fifth seed) are always all used")
     p.add_argument("--sources", default="cbs,llm", help="which collect-llm rollouts to use (default both)")
-    p.add_argument("--steps", type=int, default=5000)
-    p.add_argument("--batch-states", type=int, default=32)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--eval-every", type=int, default=250)
-    p.add_argument("--d-model", type=int, default=128)
-    p.add_argument("--layers", type=int, default=3, help="N_l (default 3, the paper's)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--steps", type=positive_int, default=5000)
+    p.add_argument("--batch-states", type=positive_int, default=32)
+    p.add_argument("--lr", type=positive_float, default=1e-3)
+    p.add_argument("--eval-every", type=positive_int, default=250)
+    p.add_argument("--d-model", type=positive_int, default=128)
+    p.add_argument("--layers", type=positive_int, default=3, help="N_l (default 3, the paper's)")
+    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--threads", type=positive_int, default=1)
     p.add_argument("--out", default="out/fusion-train", help="run directory (default out/fusion-train)")
     p.add_argument("--ship", metavar="PT", help="also copy the best checkpoint here (e.g. llm_nar_ros/weights/fusion.pt)")
     p.add_argument("--no-progress", action="store_true")

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
+from ..cli_types import nonnegative_int, positive_float, positive_int
+
 DEFAULT_OUT = "data/llm"
 
 
@@ -20,11 +22,12 @@ def add_collect(sub) -> None:
     p.add_argument("--out", default=DEFAULT_OUT, help=f"data directory (default {DEFAULT_OUT})")
     p.add_argument("--cells", default="8x8-0pct-4a", help="comma-separated cells SIDExSIDE-Rpct-Na (default "
                    "8x8-0pct-4a) or 'paper' for the paper's 30")
-    p.add_argument("--episodes", type=int, default=5, help="episodes per cell and source (default 5)")
+    p.add_argument("--episodes", type=positive_int, default=5, help="episodes per cell and source (default 5)")
     p.add_argument("--sources", default=",".join(SOURCES), help="cbs, llm or both (default both)")
     p.add_argument("--theta", choices=THETA_KINDS, default="onehot", help="Theta kind (default onehot)")
-    p.add_argument("--seed", type=int, default=COLLECT_SEED_BASE, help=f"first seed (default {COLLECT_SEED_BASE})")
-    p.add_argument("--time-limit", type=float, default=5.0, help="CBS budget per plan (default 5 s)")
+    p.add_argument("--seed", type=nonnegative_int, default=COLLECT_SEED_BASE,
+                   help=f"first seed (default {COLLECT_SEED_BASE})")
+    p.add_argument("--time-limit", type=positive_float, default=5.0, help="CBS budget per plan (default 5 s)")
     add_llm_arguments(p)
     p.set_defaults(func=_cmd_collect)
 

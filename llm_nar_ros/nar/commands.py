@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
+from ..cli_types import nonnegative_int, positive_float, positive_int
+
 DEFAULT_DATA = "data/nar"
 
 
@@ -14,16 +16,16 @@ def add_gen_data(sub) -> None:
                                    "and record every state's fields of view, agent graph and CBS actions, in "
                                    "sharded files with a manifest. Resumes: existing shards are kept.")
     p.add_argument("--out", default=DEFAULT_DATA, help=f"data directory (default {DEFAULT_DATA})")
-    p.add_argument("--instances", type=int, default=150, help="instances per cell (default 150)")
-    p.add_argument("--seed", type=int, default=None, help="first instance seed (default 1000000; each cell "
+    p.add_argument("--instances", type=positive_int, default=150, help="instances per cell (default 150)")
+    p.add_argument("--seed", type=nonnegative_int, default=None, help="first instance seed (default 1000000; each cell "
                    "takes its own range of 10000 from there)")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
-    p.add_argument("--time-limit", type=float, default=5.0, help="CBS budget per instance, s (default 5)")
+    p.add_argument("--workers", type=positive_int, default=None, help="processes (default: one per core)")
+    p.add_argument("--time-limit", type=positive_float, default=5.0, help="CBS budget per instance, s (default 5)")
     p.add_argument("--no-extra", action="store_true", help="only the paper's 30 cells")
     p.add_argument("--cells", help="comma-separated subset of cell names (e.g. 8x8-0pct-4a)")
     p.add_argument("--no-cost-to-go", action="store_true", help="leave out the cost-to-go channel")
-    p.add_argument("--fov", type=int, default=9)
-    p.add_argument("--comm-radius", type=float, default=5.0)
+    p.add_argument("--fov", type=positive_int, default=9)
+    p.add_argument("--comm-radius", type=positive_float, default=5.0)
     p.set_defaults(func=_cmd_gen_data)
 
 
@@ -59,15 +61,15 @@ def add_train_nar(sub) -> None:
                    f"(default {DEFAULT_DATA})")
     p.add_argument("--init", metavar="PT", help="start from these weights (fine-tuning)")
     p.add_argument("--out", default="out/nar-train", help="run directory (default out/nar-train)")
-    p.add_argument("--epochs", type=int, default=12)
-    p.add_argument("--lr", type=float, default=2e-3)
-    p.add_argument("--batch-agents", type=int, default=1024, help="agents per batch (default 1024)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--max-batches", type=int, default=0, help="cap batches per epoch (0: all)")
+    p.add_argument("--epochs", type=positive_int, default=12)
+    p.add_argument("--lr", type=positive_float, default=2e-3)
+    p.add_argument("--batch-agents", type=positive_int, default=1024, help="agents per batch (default 1024)")
+    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--threads", type=positive_int, default=2)
+    p.add_argument("--max-batches", type=nonnegative_int, default=0, help="cap batches per epoch (0: all)")
     p.add_argument("--cells", help="comma-separated subset of the data's cells")
     p.add_argument("--no-cost-to-go", action="store_true", help="ablation: drop the cost-to-go channel")
-    p.add_argument("--feature-dim", type=int, default=128, help="width of X_L (default 128)")
+    p.add_argument("--feature-dim", type=positive_int, default=128, help="width of X_L (default 128)")
     p.add_argument("--ship", metavar="PT", help="also copy the best checkpoint here (e.g. "
                    "llm_nar_ros/weights/gnn_nar.pt)")
     p.set_defaults(func=_cmd_train_nar)
@@ -116,12 +118,13 @@ def add_aggregate(sub) -> None:
     p.add_argument("--checkpoint", required=True, help="the policy to roll out")
     p.add_argument("--acting", default="shielded", choices=("greedy", "sample", "shielded"))
     p.add_argument("--out", default="data/nar-dagger")
-    p.add_argument("--instances", type=int, default=60, help="instances per cell (default 60)")
-    p.add_argument("--every", type=int, default=2, help="label every k-th step (default 2)")
-    p.add_argument("--per-episode", type=int, default=8, help="at most this many states per episode (default 8)")
-    p.add_argument("--seed", type=int, default=None, help="first instance seed (default 2000000)")
-    p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--time-limit", type=float, default=2.0)
+    p.add_argument("--instances", type=positive_int, default=60, help="instances per cell (default 60)")
+    p.add_argument("--every", type=positive_int, default=2, help="label every k-th step (default 2)")
+    p.add_argument("--per-episode", type=positive_int, default=8,
+                   help="at most this many states per episode (default 8)")
+    p.add_argument("--seed", type=nonnegative_int, default=None, help="first instance seed (default 2000000)")
+    p.add_argument("--workers", type=positive_int, default=None)
+    p.add_argument("--time-limit", type=positive_float, default=2.0)
     p.add_argument("--no-extra", action="store_true", help="only the paper's 30 cells")
     p.set_defaults(func=_cmd_aggregate)
 

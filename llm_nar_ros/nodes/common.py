@@ -6,13 +6,17 @@ Nothing here plans or simulates; it only moves data between ROS and the pure cor
 from __future__ import annotations
 
 import json
+import math
+import signal
 import sys
+import threading
 import time
 from typing import Any, Callable, Optional
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
@@ -20,8 +24,9 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from std_msgs.msg import String
 
 from ..core.errors import BagError, ConfigError
-from ..core.messages import MessageError, parse
-from ..core.fleet_config import FLEET_PARAMETERS, FleetConfig
+from ..core.liveness import NodeWatch
+from ..core.messages import MessageError, max_bytes, parse
+from ..core.fleet_config import DEFAULT_FLEET_ID, FLEET_PARAMETERS, OPTIONAL_DEFAULTS, FleetConfig
 
 SENSOR_QOS = qos_profile_sensor_data  # poses: best effort, keep last 5
 RELIABLE_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -31,6 +36,13 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, histor
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 _TYPE_DEFAULTS = {list: [], float: 0.0, int: 0, str: "", bool: False}
+
+# One process runs one node: the fleet it declared is what its JSON messages carry and what it accepts
+# (set by declare_fleet; None in a process without a fleet, like a test's probe).
+_fleet: Optional[FleetConfig] = None
+_dropped = 0  # messages this process dropped (bad, oversized, another fleet's): reported in its heartbeats
+HEARTBEAT_TOPIC = "mapf/heartbeat"
+HEARTBEAT_HZ = 10.0
 
 
 def params_files(argv: Optional[list[str]] = None) -> list[str]:
@@ -72,7 +84,7 @@ def declare_fleet(node: Node) -> FleetConfig:
     """Declare the shared ``/**`` parameters and return the validated fleet configuration."""
     values = {}
     for name, (kind, description) in FLEET_PARAMETERS.items():
-        default: Any = _TYPE_DEFAULTS[kind]
+        default: Any = OPTIONAL_DEFAULTS.get(name, _TYPE_DEFAULTS[kind])
         if name == "map_origin":
             default = [0.0, 0.0]
         if name == "cell_size":
@@ -87,12 +99,22 @@ def declare_fleet(node: Node) -> FleetConfig:
             values[name] = [0.0, 0.0]
     if isinstance(values.get("map_origin"), (list, tuple)):
         values["map_origin"] = [float(v) if isinstance(v, int) else v for v in values["map_origin"]]
-    if isinstance(values.get("cell_size"), int):
-        values["cell_size"] = float(values["cell_size"])
-    return FleetConfig.from_parameters(values, params_source(node))
+    for name in ("cell_size", "geofence_margin"):
+        if isinstance(values.get(name), int):
+            values[name] = float(values[name])
+    global _fleet
+    _fleet = FleetConfig.from_parameters(values, params_source(node))
+    return _fleet
+
+
+def fleet_id() -> str:
+    return _fleet.fleet_id if _fleet is not None else DEFAULT_FLEET_ID
 
 
 def to_json_msg(payload: dict) -> String:
+    """A JSON payload as std_msgs/String; episode-bound payloads carry this process's fleet id."""
+    if _fleet is not None and "episode" in payload and "fleet" not in payload:
+        payload = {**payload, "fleet": _fleet.fleet_id}
     return String(data=json.dumps(payload, separators=(",", ":")))
 
 
@@ -132,38 +154,199 @@ def check_undeclared(node: Node, argv: Optional[list[str]] = None) -> None:
                                       f"node '{node.get_name()}' (a typo?)")
 
 
-TOPICS = {"state": "mapf/state", "joint_action": "mapf/joint_action", "events": "mapf/events"}
+TOPICS = {"state": "mapf/state", "joint_action": "mapf/joint_action", "events": "mapf/events",
+          "heartbeat": HEARTBEAT_TOPIC, "llm_actions": "mapf/llm/actions", "nar_proposal": "mapf/nar/proposal"}
+
+
+_foreign_fleets: set = set()
 
 
 def parse_or_drop(throttled: Throttled, kind: str, msg: String) -> Optional[dict]:
-    """The validated payload of a JSON message, or None after a throttled warning naming the field."""
+    """The validated payload of a JSON message of this process's fleet, or None after a throttled warning.
+
+    Checked in this order, cheapest first: size (before parsing, against the fleet's robot count), JSON and
+    schema (the warning names the field), fleet id (another fleet's message is dropped, and the first one of
+    each foreign fleet is logged by name), array lengths of states and joint actions against the fleet.
+    """
+    global _dropped
+    n = len(_fleet.robots) if _fleet is not None else 1
+    topic = TOPICS.get(kind, kind)
     try:
-        return parse(kind, msg.data)
+        payload = parse(kind, msg.data, max_bytes(kind, n) if _fleet is not None else None)
     except MessageError as exc:
-        throttled.warn(f"dropped {TOPICS[kind]}: {exc}")
+        _dropped += 1
+        throttled.warn(f"dropped {topic}: {exc}")
         return None
+    if _fleet is None:
+        return payload
+    fleet = payload.get("fleet", DEFAULT_FLEET_ID)
+    if fleet != _fleet.fleet_id:
+        _dropped += 1
+        if fleet not in _foreign_fleets:
+            _foreign_fleets.add(fleet)
+            throttled.node.get_logger().warning(
+                f"ignoring {topic} of fleet {fleet!r}: this graph is fleet {_fleet.fleet_id!r} (two graphs on one "
+                f"ROS domain? further messages of that fleet are dropped without a word)")
+        return None
+    why = None
+    if kind == "state":
+        if payload["robots"] != list(_fleet.robots):
+            why = f"robots {payload['robots'][:8]} are not the fleet's {list(_fleet.robots)[:8]}"
+        elif not len(payload["positions"]) == len(payload["goals"]) == n:
+            why = f"{len(payload['positions'])} positions and {len(payload['goals'])} goals for {n} robots"
+    elif kind == "joint_action" and len(payload["actions"]) != n:
+        why = f"{len(payload['actions'])} actions for {n} robots"
+    if why is not None:
+        _dropped += 1
+        throttled.warn(f"dropped {topic}: {why}")
+        return None
+    return payload
+
+
+def dropped_count() -> int:
+    return _dropped
+
+
+class Heartbeat:
+    """Publish this node's heartbeat on ``mapf/heartbeat`` at HEARTBEAT_HZ from a thread of its own.
+
+    Its own thread, so a callback that computes for seconds (a CBS plan, an LLM answer) does not make the
+    node look dead; a killed or crashed process stops beating at once. The stamp is the node's clock.
+    """
+
+    def __init__(self, node: Node, hz: float = HEARTBEAT_HZ):
+        self.node, self.period = node, 1.0 / hz
+        self.pub = node.create_publisher(String, HEARTBEAT_TOPIC, RELIABLE_QOS)
+        self.name = node.get_fully_qualified_name()
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._beat, name="heartbeat", daemon=True)
+        self.thread.start()
+
+    def _beat(self) -> None:
+        import os
+
+        seq = 0
+        supervisor = os.environ.get("LLM_NAR_SUPERVISOR_PID", "")
+        while not self._stop.is_set():
+            if supervisor.isdigit() and not _process_alive(int(supervisor)):
+                # The bring-up that started us is gone (killed without its cleanup): an orphaned node must
+                # not go on driving. SIGTERM ourselves: run() stops the node the normal way (zero twists).
+                print(f"error: {self.name}: the bring-up (pid {supervisor}) is gone: stopping", file=sys.stderr,
+                      flush=True)
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
+            try:
+                stamp = self.node.get_clock().now().nanoseconds * 1e-9
+                self.pub.publish(String(data=json.dumps(
+                    {"fleet": fleet_id(), "node": self.name, "pid": os.getpid(), "seq": seq, "stamp": stamp,
+                     "dropped": _dropped}, separators=(",", ":"))))
+            except Exception:  # noqa: BLE001 - the context is going away: stop beating
+                return
+            seq += 1
+            self._stop.wait(self.period)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=1.0)
+
+
+def _process_alive(pid: int) -> bool:
+    """The process exists and is not a zombie (a killed parent stays a zombie until it is reaped)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+class HeartbeatWatch:
+    """The node side of core.liveness.NodeWatch: heartbeats of this fleet in, lost/back nodes out.
+
+    ``poll()`` is called from a steady-clock timer; heartbeats of another fleet are ignored (and the first
+    one of each foreign fleet logged). 
+    """
+
+    def __init__(self, node: Node, required: list[str], lease_s: float):
+        self.node = node
+        self.watch = NodeWatch(lease_s=lease_s, required=NodeWatch.names(r for r in required if r),
+                               started=time.monotonic())
+        self.restarted: list[str] = []
+        self.throttled = Throttled(node)
+        node.create_subscription(String, HEARTBEAT_TOPIC, self._on_beat, RELIABLE_QOS)
+
+    def _on_beat(self, msg: String) -> None:
+        try:
+            beat = parse("heartbeat", msg.data, max_bytes("heartbeat", 1))
+        except MessageError as exc:
+            self.throttled.warn(f"dropped {HEARTBEAT_TOPIC}: {exc}")
+            return
+        if beat["fleet"] != fleet_id():
+            if beat["fleet"] not in _foreign_fleets:
+                _foreign_fleets.add(beat["fleet"])
+                self.node.get_logger().warning(f"ignoring heartbeats of fleet {beat['fleet']!r} (node "
+                                               f"{beat['node']}): this graph is fleet {fleet_id()!r}")
+            return
+        if self.watch.beat(beat["node"], time.monotonic(), beat.get("pid")):
+            self.restarted.append(beat["node"])
+
+    def poll(self) -> tuple[list[str], list[str]]:
+        return self.watch.check(time.monotonic())
+
+
+def wait_acked(publishers: list, timeout_s: float = 0.5) -> None:
+    """Wait until reliable subscribers acknowledged what ``publishers`` sent (bounded: exiting matters more)."""
+    from rclpy.duration import Duration
+
+    for pub in publishers:
+        try:
+            pub.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9)))
+        except Exception:  # noqa: BLE001 - a publisher without subscribers or a closing context
+            pass
 
 
 def _spin(node: Node) -> None:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    executor.spin()
+    while True:
+        executor.spin_once(timeout_sec=0.1)  # our signal handler runs between two waits
+
+
+def _raise_interrupt(signum, frame) -> None:
+    # rclpy's own handlers would shut the context down at once, and a node could not send its last
+    # commands (zero twists) any more. Ours only ends the spin; later signals are ignored while it stops.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
 def run(make_node: Callable[[], Node], args: Optional[list[str]] = None,
-        body: Callable[[Node], None] = _spin) -> int:
+        body: Callable[[Node], None] = _spin, heartbeat: bool = True) -> int:
     """Init, run ``body`` (spin by default) until done or SIGINT/SIGTERM, shut down cleanly (Jazzy has no
     `with rclpy.init()`).
 
     A ``ConfigError`` or ``BagError`` at start-up is printed with the parameter, file or topic it names and
-    exits with 2.
+    exits with 2. SIGINT and SIGTERM end the body; the node's ``on_shutdown()`` (if it has one: the
+    dispatcher's zero twists) runs while the context is still valid, and the exit code is 0. Every node
+    publishes heartbeats on ``mapf/heartbeat`` from the moment it is constructed (see ``Heartbeat``).
     """
-    rclpy.init(args=args)
+    # Params files are checked before rclpy sees them: rcl answers a bad one with an RCLError traceback.
+    from ..core.params_check import check_params_file
+    try:
+        for path in params_files(args):
+            check_params_file(path)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _raise_interrupt)
     node = None
+    beating = None
     code = 0
     try:
         node = make_node()
         check_undeclared(node)
+        beating = Heartbeat(node) if heartbeat else None
         body(node)
     except (ConfigError, BagError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -175,7 +358,18 @@ def run(make_node: Callable[[], Node], args: Optional[list[str]] = None,
         if rclpy.ok():
             raise
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if beating is not None:
+            beating.stop()
         if node is not None:
+            stop = getattr(node, "on_shutdown", None)
+            if stop is not None and rclpy.ok():
+                try:
+                    stop()
+                except Exception as exc:  # noqa: BLE001 - the exit must go on; say what failed
+                    print(f"error: {node.get_name()}: stopping on shutdown failed: {exc}", file=sys.stderr)
+                    code = code or 1
             try:
                 node.destroy_node()
             except RCLError:

@@ -1,22 +1,40 @@
-"""dispatcher node: mapf/joint_action of the current step -> <robot>/cmd_vel to the next cell centres.
+"""dispatcher node: the fleet's safety layer. mapf/joint_action of the current step -> <robot>/cmd_vel.
 
-It re-checks every joint action with the environment's rules (core/env.py) against the latest mapf/state,
-keeps offending robots in place, and drives with core/cell_drive.py. Zero twists without a plan, with mocap
-older than stale_timeout_s, and once a robot has arrived.
+It is not a relay. A robot is driven only toward a cell that is free, inside the map and at most one cell
+from where the robot is *by its own fresh mocap pose*, for the current step of the current episode of this
+fleet (core/dispatch_guard.py); anything else is refused, counted, named in a ``refused`` event, and the
+robot holds. Every robot is stopped (zero twists, published every control period) when:
+
+- there is no plan for the current state, the state is done, or the episode finished or failed;
+- any robot's pose is stale: older than ``stale_timeout_s`` by its stamp in the graph's clock, or none
+  arrived for ``stale_timeout_s`` wall seconds (a dead simulator also stops sim time) - ``stale`` event;
+- a robot is beyond the geofence (the map plus ``geofence_margin``) - ``geofence`` event, whatever the plan;
+- a robot has left the cells of its move (pushed, or a restarted simulator put it elsewhere) - ``refused``;
+- a watched node is lost (no heartbeat for ``node_lease_s`` wall seconds) - grid_state raises ``node_lost``;
+- two publishers feed one robot's mocap topic (two graphs on one domain) - ``stall`` event;
+- on SIGINT/SIGTERM, before it exits (``on_shutdown``: zero twists sent several times, acknowledged).
+
+Driving is core/cell_drive.py (bounded speed and acceleration).
 """
 
 from __future__ import annotations
 
 import math
+import time
 
 from geometry_msgs.msg import PoseStamped, Twist
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
 from ..core.cell_drive import CellDrive, yaw_from_quaternion
-from ..core.env import resolve_joint_action
-from .common import (LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, parse_or_drop,
-                     run, to_json_msg)
+from ..core.dispatch_guard import cells_apart, guard_step
+from .common import (LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, HeartbeatWatch, Throttled, declare, declare_fleet,
+                     parse_or_drop, run, to_json_msg, wait_acked)
+
+STOP_REPEATS = 5          # zero twists sent on shutdown (reliable, and acknowledged)
+WATCH_HZ = 10.0           # wall-clock rate of the liveness and topic checks
+FAILURES = ("collision", "geofence", "robot_timeout")  # events that stop the fleet at once
 
 
 class DispatcherNode(Node):
@@ -33,51 +51,100 @@ class DispatcherNode(Node):
             k_p=declare(self, "k_p", 2.0, "proportional gain on the position error, 1/s", low=0.0, high=50.0),
         )
         rate = declare(self, "control_rate_hz", 50.0, "control loop rate, Hz", low=1.0, high=1000.0)
-        self.stale_timeout = declare(self, "stale_timeout_s", 1.0, "mocap older than this: zero twist, seconds",
+        self.stale_timeout = declare(self, "stale_timeout_s", 0.5, "a pose older than this by its stamp (graph "
+                                     "clock), or none for this many wall seconds: every robot stops, seconds",
                                      low=0.01, high=60.0)
+        lease = declare(self, "node_lease_s", 1.0, "a watched node silent this long (wall clock) is lost: every "
+                        "robot stops, seconds", low=0.05, high=600.0)
+        watch = declare(self, "watch_nodes", [""], "nodes that must be alive (fully qualified names, e.g. "
+                        "/grid_state); scripts/bringup.sh names every node it starts")
         n = len(self.config.robots)
+        self.names = self.config.robots
         self.drives = [CellDrive(**drive) for _ in range(n)]
-        self.poses: list = [None] * n           # (x, y, yaw, receipt time)
-        self.stale = [False] * n
+        self.poses: list = [None] * n           # (x, y, yaw, stamp in graph time, arrival monotonic)
         self.state = None                       # latest valid mapf/state
-        self.plan = None                        # (episode, step, target centres)
+        self.plan = None                        # (episode, step, target cells)
         self.pending_action = None              # a joint action that arrived before its state
+        self.finished: set = set()              # episodes that ended (finish or failure event)
+        self.holds: dict[str, str] = {}         # why every robot is held now -> detail (empty: may drive)
+        self.refusals = 0                       # moves refused so far (reported in the events)
         self.dt = 1.0 / rate
         self.throttled = Throttled(self)
-        self.pub_cmd = [self.create_publisher(Twist, f"{r}/cmd_vel", RELIABLE_QOS) for r in self.config.robots]
+        self.pub_cmd = [self.create_publisher(Twist, f"{r}/cmd_vel", RELIABLE_QOS) for r in self.names]
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
-        for i, robot in enumerate(self.config.robots):
+        for i, robot in enumerate(self.names):
             self.create_subscription(PoseStamped, f"mocap/{robot}/pose",
                                      lambda msg, i=i: self.on_pose(i, msg), SENSOR_QOS)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
+        self.create_subscription(String, "mapf/events", self.on_event, RELIABLE_QOS)
+        self.watch = HeartbeatWatch(self, [w for w in watch if w], lease)
         self.create_timer(self.dt, self.on_timer)
-        self.get_logger().info(f"dispatcher ready: {n} robots, {drive}")
+        # Steady clock: a lost node or a dead /clock must still stop the fleet.
+        self.create_timer(1.0 / WATCH_HZ, self.on_watch, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f"dispatcher ready: {n} robots, fleet {self.config.fleet_id}, {drive}, "
+                               f"stale after {self.stale_timeout} s, geofence {self.config.geofence_margin} m")
 
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def event(self, name: str, episode: str, step: int, detail: str) -> None:
-        self.pub_events.publish(to_json_msg({"event": name, "episode": episode, "step": step, "stamp": self.now(),
-                                             "source": "dispatcher", "detail": detail}))
+    def event(self, name: str, detail: str, robots: list[str] | None = None, value: float | None = None) -> None:
+        st = self.state
+        payload = {"event": name, "episode": st["episode"] if st else "", "step": st["step"] if st else 0,
+                   "stamp": self.now(), "source": "dispatcher", "detail": detail}
+        if robots:
+            payload["robots"] = robots
+        if value is not None:
+            payload["value"] = float(value)
+        self.pub_events.publish(to_json_msg(payload))
 
+    # -- holds: every robot stops while any is set --------------------------------------------------
+    def hold(self, key: str, detail: str, event: str, robots: list[str] | None = None,
+             value: float | None = None) -> None:
+        if key in self.holds:
+            return
+        self.holds[key] = detail
+        self.get_logger().warning(f"every robot stopped: {detail}")
+        self.event(event, f"{detail}: every robot stopped", robots, value)
+        for d in self.drives:
+            d.reset()
+
+    def release(self, key: str) -> None:
+        if self.holds.pop(key, None) is not None:
+            self.get_logger().info(f"released: {key}" + (f" (still held: {', '.join(self.holds)})"
+                                                         if self.holds else ""))
+
+    # -- input --------------------------------------------------------------------------------------
     def on_pose(self, index: int, msg: PoseStamped) -> None:
         p, q = msg.pose.position, msg.pose.orientation
         if not all(math.isfinite(v) for v in (p.x, p.y, q.z, q.w)) or (q.z == 0.0 and q.w == 0.0):
-            self.throttled.warn(f"dropped mocap/{self.config.robots[index]}/pose: not a finite planar pose")
+            self.throttled.warn(f"dropped mocap/{self.names[index]}/pose: not a finite planar pose")
             return
-        self.poses[index] = (p.x, p.y, yaw_from_quaternion(q.z, q.w), self.now())
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        old = self.poses[index]
+        if old is not None and 0 < stamp < old[3]:
+            return  # out of order: keep the newer one
+        self.poses[index] = (p.x, p.y, yaw_from_quaternion(q.z, q.w), stamp if stamp > 0 else self.now(),
+                             time.monotonic())
 
     def on_state(self, msg: String) -> None:
         state = parse_or_drop(self.throttled, "state", msg)
         if state is None:
             return
-        if state["robots"] != list(self.config.robots) or len(state["positions"]) != len(self.config.robots):
-            self.throttled.warn(f"dropped mapf/state: robots {state['robots']} are not {list(self.config.robots)}")
+        grid = self.config.grid
+        bad = [f"{self.names[i]} at {c}" for i, c in enumerate(state["positions"]) if not grid.is_free(tuple(c))]
+        if bad:
+            self.throttled.warn(f"dropped mapf/state of episode {state['episode']!r} step {state['step']}: "
+                                f"{', '.join(bad)} off the map or on an obstacle")
+            self._refuse_message(f"mapf/state of step {state['step']} puts {', '.join(bad)} off the map or on an "
+                                 "obstacle")
             return
         self.state = state
+        if state["done"]:
+            self.finished.add(state["episode"])
         # A new state ends the step being driven: hold still until its joint action arrives.
-        if self.plan is not None and (self.plan[0], self.plan[1]) != (state["episode"], state["step"]):
+        if self.plan is not None and ((self.plan[0], self.plan[1]) != (state["episode"], state["step"])
+                                      or state["done"]):
             self.plan = None
         # State and joint action come from different publishers, so on a loaded machine the planner's
         # answer to this state can arrive before the state itself: it was held, apply it now.
@@ -92,7 +159,7 @@ class DispatcherNode(Node):
         if action is None:
             return
         st = self.state
-        if st is None or (action["episode"] == st["episode"] and action["step"] > st["step"]):
+        if st is None or (action["episode"] == st["episode"] and action["step"] == st["step"] + 1):
             self.pending_action = action  # its state is still on the way (see on_state)
             return
         if (action["episode"], action["step"]) != (st["episode"], st["step"]):
@@ -101,47 +168,134 @@ class DispatcherNode(Node):
             return
         self._apply(action)
 
-    def _apply(self, action: dict) -> None:
-        """Drive the joint action of the current state (episode and step already matched)."""
+    def on_event(self, msg: String) -> None:
+        event = parse_or_drop(self.throttled, "events", msg)
+        if event is None or event.get("source") == "dispatcher":
+            return
         st = self.state
-        if st["done"]:
+        if st is None or event["episode"] != st["episode"]:
+            return  # another episode's news (a forged or old finish) does not stop this one
+        if event["event"] == "episode_finish" or event["event"] in FAILURES:
+            self.finished.add(event["episode"])
+            if self.plan is not None:
+                self.get_logger().info(f"{event['event']} of episode {event['episode']!r}: every robot stops")
+            self.plan = None
+            for d in self.drives:
+                d.reset()
+
+    def _refuse_message(self, why: str) -> None:
+        self.refusals += 1
+        self.event("refused", f"{why} (refused, {self.refusals} so far): robots hold", value=self.refusals)
+
+    def _apply(self, action: dict) -> None:
+        """Drive the joint action of the current state (episode and step already matched), guarded."""
+        st = self.state
+        if st["done"] or st["episode"] in self.finished:
             self.throttled.warn(f"dropped mapf/joint_action of step {action['step']}: the episode is done")
             return
-        positions = [tuple(c) for c in st["positions"]]
-        acts = action["actions"]
-        if len(acts) != len(positions):
-            self.throttled.warn(f"dropped mapf/joint_action: {len(acts)} actions for {len(positions)} robots")
+        now, grid = self.now(), self.config.grid
+        cells = []
+        for i, pose in enumerate(self.poses):
+            if pose is None or now - pose[3] > self.stale_timeout:
+                self._refuse_message(f"joint action of step {st['step']}: no fresh pose of {self.names[i]}")
+                return
+            cells.append(grid.cell_at((pose[0], pose[1])))
+        off = [self.names[i] for i, c in enumerate(cells) if not grid.in_bounds(c)]
+        if off:
+            self._refuse_message(f"joint action of step {st['step']}: {', '.join(off)} not on the map by mocap")
             return
-        nxt, _, invalid, reverted = resolve_joint_action(self.config.grid, positions, acts)
-        if invalid or reverted:
-            names = self.config.robots
-            detail = "re-check of the joint action: " + "; ".join(
-                part for part in (f"invalid moves of {', '.join(names[i] for i in invalid)}" if invalid else "",
-                                  f"conflicts revert {', '.join(names[i] for i in reverted)}" if reverted else "")
-                if part) + " (they stay)"
-            self.get_logger().warning(detail)
-            self.event("info", st["episode"], st["step"], detail)
-        self.plan = (st["episode"], st["step"], [self.config.grid.cell_centre(c) for c in nxt])
+        guarded = guard_step(grid, cells, [tuple(c) for c in st["positions"]], action["actions"])
+        if guarded.refused:
+            self.refusals += len(guarded.refused)
+            detail = f"step {st['step']}: " + guarded.detail(self.names) + " (they hold)"
+            self.get_logger().warning(f"refused: {detail}")
+            self.event("refused", detail, [self.names[i] for i in sorted(guarded.refused)], self.refusals)
+        self.plan = (st["episode"], st["step"], guarded.targets)
         for d in self.drives:
             d.reset()
 
+    # -- control ------------------------------------------------------------------------------------
+    def on_watch(self) -> None:
+        """Wall-clock checks: lost nodes, poses that stopped arriving, two publishers on a mocap topic."""
+        lost, back = self.watch.poll()
+        if self.watch.watch.missing():
+            self.holds["missing"] = "waiting for " + ", ".join(self.watch.watch.missing())  # silent: start-up
+        else:
+            self.holds.pop("missing", None)
+        for node in lost:
+            self.hold(f"lost:{node}", f"{node} is lost (no heartbeat for {self.watch.watch.lease_s} s)",
+                      "stall")
+        for node in back:
+            self.release(f"lost:{node}")
+        wall = time.monotonic()
+        for i, robot in enumerate(self.names):
+            pose = self.poses[i]
+            if pose is not None and wall - pose[4] > self.stale_timeout:
+                self.hold(f"silent:{robot}", f"no mocap pose of {robot} for {wall - pose[4]:.2f} wall s",
+                          "stale", [robot], wall - pose[4])
+            elif pose is not None:
+                self.release(f"silent:{robot}")
+            count = self.count_publishers(f"mocap/{robot}/pose")
+            if count > 1:
+                self.hold(f"mixed:{robot}", f"{count} publishers on mocap/{robot}/pose (another graph on this "
+                          f"ROS domain?)", "stall", [robot], count)
+            else:
+                self.release(f"mixed:{robot}")
+
     def on_timer(self) -> None:
         now = self.now()
+        self._check_poses(now)
+        plan = self.plan
         for i, pub in enumerate(self.pub_cmd):
-            pose = self.poses[i]
-            stale = pose is None or now - pose[3] > self.stale_timeout
-            if stale and not self.stale[i] and pose is not None and self.plan is not None:
-                self.event("stale", self.plan[0], self.plan[1],
-                           f"mocap of {self.config.robots[i]} is older than {self.stale_timeout} s: stopped")
-            self.stale[i] = stale
             twist = Twist()
-            if stale or self.plan is None:
+            pose = self.poses[i]
+            if plan is None or self.holds or pose is None:
                 self.drives[i].reset()
             else:
-                tx, ty = self.plan[2][i]
+                tx, ty = self.config.grid.cell_centre(plan[2][i])
                 vx, vy, wz = self.drives[i].command(pose[0], pose[1], pose[2], tx, ty, self.dt)
                 twist.linear.x, twist.linear.y, twist.angular.z = vx, vy, wz
             pub.publish(twist)
+
+    def _check_poses(self, now: float) -> None:
+        """Stamp staleness, the geofence and the one-cell rule, every control period."""
+        grid = self.config.grid
+        for i, robot in enumerate(self.names):
+            pose = self.poses[i]
+            if pose is None:
+                continue
+            age = now - pose[3]
+            if age > self.stale_timeout:
+                self.hold(f"stale:{robot}", f"mocap of {robot} is {age:.2f} s old (stale_timeout_s "
+                          f"{self.stale_timeout})", "stale", [robot], age)
+            elif age < self.stale_timeout / 2:  # hysteresis: a pose age near the bound must not flap
+                self.release(f"stale:{robot}")
+            beyond = self.config.outside_geofence(pose[0], pose[1])
+            if beyond > 0:
+                self.hold(f"geofence:{robot}", f"{robot} at ({pose[0]:.3f}, {pose[1]:.3f}) m is {beyond:.3f} m "
+                          f"beyond the geofence (map + {self.config.geofence_margin} m)", "geofence", [robot],
+                          beyond)
+            plan = self.plan
+            if plan is not None:
+                cell = grid.cell_at((pose[0], pose[1]))
+                apart = cells_apart(cell, plan[2][i])
+                if apart > 1:
+                    self.refusals += 1
+                    self.plan = None
+                    self.get_logger().warning(f"{robot} is on {list(cell)}, {apart} cells from its target "
+                                              f"{list(plan[2][i])}: the step is dropped, every robot holds")
+                    self.event("refused", f"{robot} is on {list(cell)}, {apart} cells from its target "
+                               f"{list(plan[2][i])} (moved by something else?): the step is dropped, every "
+                               "robot holds", [robot], self.refusals)
+
+    def on_shutdown(self) -> None:
+        """Zero twists to every robot, several times, and wait (bounded) until they were received."""
+        self.plan = None
+        for _ in range(STOP_REPEATS):
+            for pub in self.pub_cmd:
+                pub.publish(Twist())
+        wait_acked(self.pub_cmd)
+        self.get_logger().info(f"stopped: zero twists sent {STOP_REPEATS} times to {len(self.pub_cmd)} robots")
 
 
 def main(args=None) -> int:

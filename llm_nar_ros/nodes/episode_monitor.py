@@ -1,14 +1,21 @@
 """episode_monitor node: waits for an episode's finish event, prints its metrics, draws the mocap tracks.
 
-Used by scripts/bringup.sh. Its last line of output is one JSON object with at least success_rate,
-average_step, csr, steps and executed_collisions (plus where the picture went). Exits 0 when the episode
-finished, 3 when ``timeout_s`` (wall clock) passed first.
+Used by scripts/bringup.sh. Its last line of output is one JSON object with at least finished, ok, reason,
+success_rate, average_step, csr, steps and executed_collisions, the counts of the incidents raised
+(``events``), how far any robot got outside the map (``max_outside_map_m``) and where the picture and logs
+went. A finish is accepted only from this fleet (the fleet id), for the episode whose start it heard, and
+only when its step is the last state's: a forged finish of another episode is ignored and logged.
+
+Exit status: 0 the episode finished by its rules (all at goal or T_max) with no executed collision and no
+failure; 1 it ended in a failure (collision, robot_timeout, geofence, node_lost, ...) or passed ``timeout_s``
+after it started; 3 no episode started within ``timeout_s`` (wall clock).
 """
 
 from __future__ import annotations
 
 import json
 import time
+from collections import Counter
 from pathlib import Path
 
 from geometry_msgs.msg import PoseStamped
@@ -16,7 +23,11 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from .common import RELIABLE_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, parse_or_drop, run
+from .common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, parse_or_drop, run
+
+INCIDENTS = ("collision", "robot_timeout", "stale", "refused", "geofence", "node_lost", "node_back", "stall",
+             "episode_paused", "episode_resumed", "replan", "llm_fallback", "fusion_degraded", "dropped_message",
+             "robot_displaced")
 
 
 class EpisodeMonitor(Node):
@@ -26,47 +37,100 @@ class EpisodeMonitor(Node):
         self.timeout_s = declare(self, "timeout_s", 300.0, "give up after this many wall-clock seconds",
                                  low=1.0, high=86400.0)
         self.picture = declare(self, "picture", "", "PNG file for the robots' mocap tracks ('' for none)")
-        self.tracks: dict[str, list[tuple[float, float]]] = {r: [] for r in self.config.robots}
+        self.log_dir = declare(self, "log_dir", "", "directory for events.jsonl and tracks.json, the "
+                               "episode's record ('' for none)")
+        self.tracks: dict[str, list[tuple[float, float, float]]] = {r: [] for r in self.config.robots}
         self.finish = None
-        self.replans = 0
+        self.episode = None          # the episode whose start this monitor heard
+        self.last_state_step = None
+        self.counts: Counter = Counter()
+        self.ignored = 0
         self.started = time.monotonic()
         self.throttled = Throttled(self)
+        self.events_file = None
+        if self.log_dir:
+            Path(self.log_dir).mkdir(parents=True, exist_ok=True)
+            self.events_file = open(Path(self.log_dir) / "events.jsonl", "a")
         self.create_subscription(String, "mapf/events", self.on_event, RELIABLE_QOS)
+        self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         for robot in self.config.robots:
             self.create_subscription(PoseStamped, f"mocap/{robot}/pose",
-                                     lambda msg, r=robot: self.tracks[r].append((msg.pose.position.x,
-                                                                                 msg.pose.position.y)),
-                                     SENSOR_QOS)
+                                     lambda msg, r=robot: self.on_pose(r, msg), SENSOR_QOS)
         # A wall-clock timer: under use_sim_time a ROS timer would stop with a dead simulator.
         self.create_timer(0.1, self.check_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def on_pose(self, robot: str, msg: PoseStamped) -> None:
+        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        self.tracks[robot].append((t, msg.pose.position.x, msg.pose.position.y))
+
+    def on_state(self, msg: String) -> None:
+        state = parse_or_drop(self.throttled, "state", msg)
+        if state is not None and state["episode"] == self.episode:
+            self.last_state_step = state["step"]
 
     def on_event(self, msg: String) -> None:
         event = parse_or_drop(self.throttled, "events", msg)
         if event is None:
             return
-        if event["event"] == "replan":
-            self.replans += 1
-        if event["event"] != "step":
-            self.get_logger().info(f"event {event['event']} (episode {event['episode']}, step {event['step']})"
-                                   + (f": {event['detail']}" if event.get("detail") else ""))
-        if event["event"] == "episode_finish":
+        if self.events_file is not None:
+            self.events_file.write(json.dumps({**event, "wall": time.time()}) + "\n")
+            self.events_file.flush()
+        name = event["event"]
+        if name == "episode_start" and event.get("source") == "grid_state" and self.episode is None:
+            self.episode = event["episode"]
+        if name == "episode_finish":
+            why = None
+            if event["episode"] != self.episode:
+                why = f"its episode {event['episode']!r} is not the one that started ({self.episode!r})"
+            elif (self.last_state_step is not None and "metrics" in event
+                  and event["metrics"]["steps"] != self.last_state_step):
+                why = f"it reports {event['metrics']['steps']} steps, the last state is step {self.last_state_step}"
+            elif "metrics" not in event:
+                why = "it carries no metrics"
+            if why is not None:
+                self.ignored += 1
+                self.get_logger().warning(f"ignored an episode_finish from {event.get('source', '?')}: {why}")
+                return
             self.finish = event
-            raise SystemExit(0)
+            self.get_logger().info(f"event episode_finish (episode {event['episode']}, step {event['step']}): "
+                                   f"{event.get('detail', '')}")
+            raise SystemExit(0 if event["metrics"].get("ok", False) else 1)
+        if self.episode is not None and event["episode"] not in (self.episode, ""):
+            return
+        if name in INCIDENTS:
+            self.counts[name] += 1
+        if name != "step":
+            self.get_logger().info(f"event {name} (episode {event['episode']}, step {event['step']})"
+                                   + (f": {event['detail']}" if event.get("detail") else ""))
 
     def check_timeout(self) -> None:
         if time.monotonic() - self.started > self.timeout_s:
-            raise SystemExit(3)
+            self.get_logger().warning(f"no finished episode within timeout_s {self.timeout_s} s"
+                                      + ("" if self.episode else " (no episode started)"))
+            raise SystemExit(1 if self.episode is not None else 3)
 
     def report(self) -> dict:
-        out = {"finished": self.finish is not None}
+        out = {"finished": self.finish is not None, "fleet": self.config.fleet_id}
         if self.finish is not None:
             out.update(self.finish["metrics"])
+            out.setdefault("ok", False)
             out["episode"] = self.finish["episode"]
-        out["replans"] = self.replans
+        else:
+            out.update({"ok": False, "reason": "monitor_timeout" if self.episode else "no_episode",
+                        "episode": self.episode})
+        out["events"] = dict(sorted(self.counts.items()))
+        out["replans"] = self.counts.get("replan", 0)
+        out["ignored_finishes"] = self.ignored
+        out["max_outside_map_m"] = round(max((self.config.outside_map(x, y) for tr in self.tracks.values()
+                                              for _, x, y in tr), default=0.0), 4)
+        if self.log_dir:
+            (Path(self.log_dir) / "tracks.json").write_text(json.dumps(self.tracks))
+            out["log_dir"] = self.log_dir
         if self.picture and any(self.tracks.values()):
             from ..eval.plots import plot_tracks
 
-            plot_tracks(self.config, self.tracks, self.picture,
+            plot_tracks(self.config, {r: [(x, y) for _, x, y in tr] for r, tr in self.tracks.items()},
+                        self.picture,
                         title=f"mocap tracks, {len(self.config.robots)} robots ({Path(self.config.source).name})")
             out["picture"] = self.picture
         return out

@@ -128,4 +128,7 @@ def decode(msg: Float32MultiArray) -> Features:
     if flat.size != n * d:
         raise FeatureLayoutError(f"features: data has {flat.size} values, expected {n} agents x {d} features "
                                  f"= {n * d}")
+    bad = int(np.count_nonzero(~np.isfinite(flat)))
+    if bad:
+        raise FeatureLayoutError(f"features: data has {bad} non-finite values (NaN or inf) of {n * d}")
     return Features(episode, step, flat.reshape(n, d).copy())

@@ -45,7 +45,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String
 
 from ..core.errors import ConfigError
-from ..core.messages import MessageError, parse
+from ..core.messages import MessageError, max_bytes, parse
 from ..fusion.checkpoint import (DEFAULT_CHECKPOINT, FusionCheckpointError, check_fits_nar, check_fits_theta,
                                 load_fusion)
 from ..nar.acting import ACTING_MODES
@@ -238,7 +238,7 @@ class FusionNode(Node):
 
     def on_actions(self, msg: String) -> None:
         try:
-            payload = parse("llm_actions", msg.data)
+            payload = parse("llm_actions", msg.data, max_bytes("llm_actions", self.n))
         except MessageError as exc:
             self.throttled["actions"].warn(f"dropped {ACTIONS_TOPIC}: {exc}")
             return

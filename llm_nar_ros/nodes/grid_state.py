@@ -1,20 +1,34 @@
 """grid_state node: the step clock. mocap poses in, mapf/state (latched) and mapf/events out.
 
-All logic lives in core/step_clock.py; this node converts messages and reads the node clock (use_sim_time).
+All step logic lives in core/step_clock.py; this node converts messages, reads the node clock (use_sim_time),
+watches the graph's heartbeats (core/liveness.py) and keeps the episode's journal.
+
+- Poses are judged by their header stamps in the graph's clock (a pose older than ``max_pose_age_s`` is stale).
+- A node of ``watch_nodes`` silent for ``node_lease_s`` wall seconds
+  pauses the episode (``node_lost``); its return resumes it (``node_back``); past ``lost_grace_s`` the episode
+  fails with reason ``node_lost``. Wall time on purpose: a dead simulator stops the graph's clock.
+- ``journal``: a JSON file rewritten (atomically) at every change of the episode; a restarted grid_state with
+  the same file goes on with the episode where it was, and a killed one leaves its steps and metrics there.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import time
+from pathlib import Path
 
 from geometry_msgs.msg import PoseStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from ..core.step_clock import StepClock
-from .common import (LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, parse_or_drop,
-                     run, to_json_msg)
+from ..core.step_clock import DONE, WAITING_START, StepClock
+from .common import (LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, HeartbeatWatch, Throttled, declare, declare_fleet,
+                     parse_or_drop, run, to_json_msg)
+
+WATCH_HZ = 10.0  # wall-clock rate of the liveness check
 
 
 class GridStateNode(Node):
@@ -30,15 +44,34 @@ class GridStateNode(Node):
                                    "collided", low=0.0, high=10.0),
             step_timeout_s=declare(self, "step_timeout_s", 20.0, "a robot not settled this long after a joint "
                                    "action ends the episode (robot_timeout), seconds", low=0.1, high=3600.0),
+            max_pose_age_s=declare(self, "max_pose_age_s", 0.5, "a pose older than this by its stamp (graph "
+                                   "clock) is stale: no robot is taken as settled on it, seconds",
+                                   low=0.01, high=60.0),
+            action_timeout_s=declare(self, "action_timeout_s", 60.0, "no joint action this long after a state "
+                                     "ends the episode (action_timeout), seconds", low=0.1, high=3600.0),
+            start_timeout_s=declare(self, "start_timeout_s", 10.0, "robots missing or not settled on their "
+                                    "start cells this long after start-up: a stall event, seconds",
+                                    low=0.1, high=3600.0),
+            stop_on_collision=declare(self, "stop_on_collision", True, "an executed collision ends the "
+                                      "episode (reason collision)"),
         )
         rate = declare(self, "check_rate_hz", 50.0, "how often the step clock is checked, Hz", low=0.1, high=1000.0)
         # joint_action is reliable but volatile: a dispatcher that has not yet discovered the planner would
         # miss the action of step 0. DDS discovery takes up to a few wall-clock seconds, so wait that long.
         delay = declare(self, "start_delay_s", 3.0, "no state 0 before this many wall-clock seconds after "
                         "start-up (lets the planner and dispatcher discover each other)", low=0.0, high=600.0)
+        lease = declare(self, "node_lease_s", 1.0, "a watched node silent this long (wall clock) is lost: the "
+                        "episode pauses, seconds", low=0.05, high=600.0)
+        self.lost_grace_s = declare(self, "lost_grace_s", 15.0, "a node lost this long (wall clock) ends the "
+                                    "episode (node_lost), seconds", low=0.0, high=3600.0)
+        watch = declare(self, "watch_nodes", [""], "nodes that must be alive (fully qualified names, e.g. "
+                        "/dispatcher); scripts/bringup.sh names every node it starts")
+        self.journal = declare(self, "journal", "", "JSON file of the episode's progress; a restarted "
+                               "grid_state goes on from it ('' for none)")
         self.ready_at = time.monotonic() + delay
         episode = declare(self, "episode", "", "episode id; empty: grid_state-<wall-clock seconds>")
-        self.clock_core = StepClock(self.config, episode or f"grid_state-{int(time.time())}", **p)
+        self.clock_core = StepClock(self.config, episode or f"grid_state-{int(time.time())}",
+                                    fleet_id=self.config.fleet_id, **p)
         self.throttled = Throttled(self)
         self.pub_state = self.create_publisher(String, "mapf/state", LATCHED_QOS)
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
@@ -46,19 +79,60 @@ class GridStateNode(Node):
             self.create_subscription(PoseStamped, f"mocap/{robot}/pose",
                                      lambda msg, i=i: self.on_pose(i, msg), SENSOR_QOS)
         self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
+        self.watch = HeartbeatWatch(self, [n for n in watch if n], lease)
+        self.missing_reported = False
         self.create_timer(1.0 / rate, self.on_timer)
-        self.get_logger().info(f"grid_state ready: episode {self.clock_core.episode}, "
-                               f"{len(self.config.robots)} robots, t_max {self.config.t_max}")
+        # Steady clock: the liveness check must run when the graph's clock has stopped.
+        self.create_timer(1.0 / WATCH_HZ, self.on_watch, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        resumed = self._resume_from_journal()
+        self.get_logger().info(f"grid_state ready: episode {self.clock_core.episode}, fleet {self.config.fleet_id}, "
+                               f"{len(self.config.robots)} robots, t_max {self.config.t_max}"
+                               + (f", resumed at step {self.clock_core.step} from {self.journal}" if resumed else ""))
 
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
+    # -- journal ------------------------------------------------------------------------------------
+    def _resume_from_journal(self) -> bool:
+        if not self.journal or not Path(self.journal).is_file():
+            return False
+        try:
+            snap = json.loads(Path(self.journal).read_text())
+        except (OSError, ValueError) as exc:
+            self.get_logger().warning(f"journal {self.journal} unreadable ({exc}): a new episode starts")
+            return False
+        if snap.get("fleet") != self.config.fleet_id or snap.get("phase") == DONE or not snap.get("positions"):
+            return False
+        try:
+            self.clock_core.restore(snap, self.now())
+        except (KeyError, TypeError, ValueError) as exc:
+            self.get_logger().warning(f"journal {self.journal} does not fit ({exc}): a new episode starts")
+            return False
+        self.ready_at = None
+        now = self.now()
+        state = self.clock_core.state(now)
+        self.publish([state], [self.clock_core.event("info", now, f"grid_state restarted: episode "
+                                                     f"{self.clock_core.episode} goes on at step {state['step']} "
+                                                     f"from its journal")])
+        return True
+
+    def _write_journal(self) -> None:
+        if not self.journal:
+            return
+        path = Path(self.journal)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(self.clock_core.snapshot()))
+        os.replace(tmp, path)  # atomic: a kill never leaves half a journal
+
+    # -- input --------------------------------------------------------------------------------------
     def on_pose(self, index: int, msg: PoseStamped) -> None:
         x, y = msg.pose.position.x, msg.pose.position.y
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         if not (math.isfinite(x) and math.isfinite(y)):
             self.throttled.warn(f"dropped mocap/{self.config.robots[index]}/pose: not finite ({x}, {y})")
             return
-        self.clock_core.update_pose(index, x, y, self.now())
+        # A bridge that does not stamp (0) is taken at arrival; anything else is judged by its capture time.
+        self.clock_core.update_pose(index, x, y, stamp if stamp > 0 else self.now())
 
     def on_joint_action(self, msg: String) -> None:
         payload = parse_or_drop(self.throttled, "joint_action", msg)
@@ -76,12 +150,46 @@ class GridStateNode(Node):
             self.ready_at = None
         self.publish(*self.clock_core.tick(self.now()))
 
+    def on_watch(self) -> None:
+        lost, back = self.watch.poll()
+        now, core = self.now(), self.clock_core
+        events, states = [], []
+        # Nodes not heard yet: the episode does not start without them (a stall event past start_timeout_s).
+        core.waiting_for = self.watch.watch.missing()
+        if core.waiting_for and core.phase == WAITING_START:
+            waited = time.monotonic() - self.watch.watch.started
+            if waited > core.start_timeout_s and not self.missing_reported:
+                self.missing_reported = True
+                events.append(core.event("stall", now, f"no heartbeat of {', '.join(core.waiting_for)} "
+                                         f"{waited:.1f} s after start-up: the episode does not start", value=waited))
+        for node in lost:
+            silent = self.watch.watch.silent_for(node, time.monotonic())
+            events.append({**core.event("node_lost", now, f"{node} silent for {silent:.2f} s (node_lease_s "
+                                        f"{self.watch.watch.lease_s}): episode paused, robots held", value=silent),
+                           "node": node})
+            events.extend(core.pause(f"{node} lost", now))
+        for node in back:
+            restarted = node in self.watch.restarted
+            events.append({**core.event("node_back", now, f"{node} is back" + (" (a new process)" if restarted
+                                                                              else "")), "node": node})
+            s, e = core.resume(f"{node} lost", now)
+            states += s
+            events += e
+        self.watch.restarted = [n for n in self.watch.restarted if n not in back]
+        longest = self.watch.watch.lost_longest(time.monotonic())
+        if self.watch.watch.lost and longest > self.lost_grace_s and not core.done:
+            names = ", ".join(sorted(self.watch.watch.lost))
+            events.extend(core.fail("node_lost", f"{names} lost for {longest:.1f} s (lost_grace_s "
+                                    f"{self.lost_grace_s}): the episode ends", now, event="stall"))
+        if events or states:
+            self.publish(states, events)
+
     def publish(self, states: list, events: list) -> None:
         for e in events:
-            if e["event"] in ("collision", "robot_timeout", "info"):
-                self.get_logger().info(f"{e['event']}: {e.get('detail', '')}")
-            elif e["event"] == "episode_finish":
+            if e["event"] == "episode_finish":
                 self.get_logger().info(f"episode_finish: {e['metrics']}")
+            elif e["event"] != "step":
+                self.get_logger().info(f"{e['event']}: {e.get('detail', '')}")
         # episode_start goes out before state 0, step/finish after the state they report.
         for e in events:
             if e["event"] == "episode_start":
@@ -91,6 +199,12 @@ class GridStateNode(Node):
         for e in events:
             if e["event"] != "episode_start":
                 self.pub_events.publish(to_json_msg(e))
+        if states or any(e["event"] in ("episode_finish", "collision", "step") for e in events):
+            self._write_journal()
+        if any(e["event"] == "episode_finish" for e in events) and not states:
+            # A failure ends the episode between states: say so on mapf/state too (done), so every
+            # planner and the dispatcher stop acting on the last one.
+            self.pub_state.publish(to_json_msg(self.clock_core.state(self.now())))
 
 
 def main(args=None) -> int:

@@ -33,6 +33,15 @@ pair by step. The worker owns the session (no lock around it) and publishes the 
 publishers may be called from any thread, and publishing from the worker adds no hand-over latency and no
 timer. A lock with a closing flag keeps it from publishing into a node that is being destroyed.
 
+Shutdown (SIGINT, SIGTERM): ``destroy_node`` stops the worker before the process exits. The mailbox is
+closed; a reply in flight on the embedded backend is cancelled at the next decoder layer of its forward pass
+(a torch forward pre-hook raises), and the worker is joined without a time limit (one layer's time). It must
+not be left running: a daemon thread still inside torch's C++ code when the interpreter finalises is ended by
+CPython with ``pthread_exit``, whose forced unwinding through a C++ ``noexcept`` frame calls
+``std::terminate`` ("terminate called without an active exception", SIGABRT) instead of exit 0. The HTTP
+backend's worker waits in Python socket code, which a daemon thread may safely be left in: it is joined for
+at most a second.
+
 Deadline: the HTTP backend keeps ``timeout_s`` for the whole call, retries included (``llm.backends.http``);
 the embedded one checks it after every forward pass (a prefill is not cut, so it can overrun by one pass).
 """
@@ -119,6 +128,30 @@ class _Mailbox:
         with self._cond:
             self._closed = True
             self._cond.notify_all()
+
+
+class _Cancelled(Exception):
+    """Raised inside a forward pass of the embedded model once the node is shutting down."""
+
+
+def _cancel_between_layers(backend, cancel: threading.Event) -> list:
+    """Make the embedded model's forward pass in flight stop at its next decoder layer once ``cancel`` is set.
+
+    A torch forward pre-hook on every decoder layer (the whole model if none is found) raises; ``chat`` turns
+    that into a ``BackendError`` (and drops the half-updated key/value cache) and the session answers with its
+    fallback, which is not published any more. So a prefill of seconds is cut within a layer's time. Returns
+    the hook handles; none for a backend without a torch model (HTTP).
+    """
+    model = getattr(backend, "model", None)
+    if model is None or not callable(getattr(model, "modules", None)):
+        return []
+    layers = [m for m in model.modules() if type(m).__name__.endswith("DecoderLayer")] or [model]
+
+    def check(_module, _args):
+        if cancel.is_set():
+            raise _Cancelled("llm_prompter is shutting down")
+
+    return [layer.register_forward_pre_hook(check) for layer in layers]
 
 
 class _ToRosLog(logging.Handler):
@@ -221,6 +254,8 @@ class LlmPrompterNode(Node):
         self.pub_events = self.create_publisher(String, EVENTS_TOPIC, RELIABLE_QOS)
         self.session: Optional[LlmSession] = None     # the worker's; never touched by the executor thread
         self.mailbox = _Mailbox()
+        self._cancel = threading.Event()             # set by destroy_node: the reply in flight stops
+        self._cancel_hooks = _cancel_between_layers(self.backend, self._cancel)
         self.worker = threading.Thread(target=self._work, name="llm_prompter-worker", daemon=True)
         self.worker.start()
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
@@ -385,9 +420,20 @@ class LlmPrompterNode(Node):
         with self._pub_lock:
             self._closing = True
         self.mailbox.close()
-        # A step in flight is not waited for beyond a second (its answer would not be published any more);
-        # the thread is a daemon, so it cannot hold the exit.
-        self.worker.join(timeout=1.0)
+        self._cancel.set()
+        if self._cancel_hooks:
+            # The reply in flight stops at the next decoder layer: wait for that, however slow the machine. A
+            # worker left inside torch at interpreter exit aborts the process (see the module docstring). A
+            # second Ctrl-C does not cut this wait short.
+            while self.worker.is_alive():
+                try:
+                    self.worker.join()
+                except KeyboardInterrupt:
+                    continue
+        else:
+            # HTTP: the call in flight is not waited for beyond a second (its answer would not be published any
+            # more); the daemon thread waits in Python socket code, which cannot abort the exit.
+            self.worker.join(timeout=1.0)
         if not self.worker.is_alive():
             if self.session is not None:
                 self.session.close()

@@ -4,8 +4,10 @@ Publishes ``mocap/<robot>/pose`` (geometry_msgs/PoseStamped, frame "map", sensor
 of the fleet config.
 
 - ``source: sim`` (default): reads ``<input_prefix>/<robot>/pose`` (default prefix "sim", the truth of
-  kinematic_sim) and degrades it like a real system: a sample becomes visible ``latency_s`` after it
-  arrived (node time, so it follows /clock under use_sim_time), a timer at ``rate_hz`` publishes the
+  kinematic_sim) and degrades it like a real system: a sample becomes visible ``latency_s`` after its header
+  stamp (its capture time; node time, so it follows /clock under use_sim_time). The latency is not counted
+  from the sample's arrival: that would shorten it by however late this process saw the /clock tick of the
+  capture (on a busy machine a pose often arrives before that tick). A timer at ``rate_hz`` publishes the
   newest visible sample, dropping it with probability ``dropout_prob`` and adding Gaussian noise of
   ``noise_std`` metres to x and y. A sample is published at most once (a faster timer does not repeat
   it: consumers that differentiate poses never see dt = 0) and keeps its original stamp (capture time).
@@ -41,8 +43,8 @@ class Mocap(Node):
                                low=0.1, high=1000.0)
         self.noise_std = declare(self, "noise_std", 0.0, "std of Gaussian noise on x and y, m (source sim)",
                                  low=0.0, high=1.0)
-        self.latency_ns = int(1e9 * declare(self, "latency_s", 0.0, "delay of every sample in node time, s "
-                                            "(source sim)", low=0.0, high=10.0))
+        self.latency_ns = int(round(1e9 * declare(self, "latency_s", 0.0, "delay of every sample after its "
+                                                  "stamp, in node time, s (source sim)", low=0.0, high=10.0)))
         self.dropout_prob = declare(self, "dropout_prob", 0.0, "probability that a sample is not published "
                                     "(source sim)", low=0.0, high=1.0)
         seed = declare(self, "seed", 0, "seed of noise and dropouts", low=0, high=2**31 - 1)
@@ -69,7 +71,14 @@ class Mocap(Node):
         if self.source == "external":
             self.pubs[name].publish(msg)
             return
-        self.pending[name].append((self.get_clock().now().nanoseconds + self.latency_ns, msg))
+        stamp = msg.header.stamp
+        visible_at = stamp.sec * 1_000_000_000 + stamp.nanosec + self.latency_ns
+        queue = self.pending[name]
+        # Stamps that go back (a restarted source, a clock reset) begin a new timeline: samples of the old one
+        # still waiting would never become visible before it and would hold the new ones back.
+        while queue and queue[-1][0] > visible_at:
+            queue.pop()
+        queue.append((visible_at, msg))
 
     def on_tick(self) -> None:
         now = self.get_clock().now().nanoseconds

@@ -132,8 +132,8 @@ def test_all_stay_declares_the_next_state_at_once():
 
 
 def test_two_robots_in_one_cell_is_one_executed_collision():
-    clock = make()
-    start(clock)
+    clock = make(starts=(3, 3, 4, 3), goals=(0, 0, 1, 0))
+    start(clock, cells=((3, 3), (4, 3)))
     clock.on_joint_action({"episode": "ep-1", "step": 0, "actions": [4, 0], "planner": "t"}, 0.5)
     clock.update_pose(0, 2.25, 1.75, 0.6)                           # limo1 into limo2's cell (4, 3)
     states, events = check(*clock.tick(0.6))
@@ -199,6 +199,8 @@ def test_robot_timeout_finishes_the_episode():
     start(clock)
     clock.on_joint_action({"episode": "ep-1", "step": 0, "actions": [4, 0], "planner": "t"}, 0.5)
     feed(clock, [(0, 0), (4, 3)], 1.0)
+    stall = check(*clock.tick(2.4))[1]       # half the timeout: one stall event with the figures
+    assert names(stall) == ["stall"] and "limo1: speed unknown, still on [0, 0], expected [1, 0]" in stall[0]["detail"]
     assert clock.tick(2.5) == ([], [])
     states, events = check(*clock.tick(2.51))
     assert names(events) == ["robot_timeout", "episode_finish"] and "limo1" in events[0]["detail"]
@@ -222,7 +224,7 @@ def test_episode_finish_at_goal_matches_mapf_env():
     ref = env.metrics()
     assert events[1]["metrics"] == {"success_rate": 1.0, "average_step": ref.average_step, "csr": True,
                                     "soc": 2, "makespan": 1, "steps": 1, "t_max": 15,
-                                    "executed_collisions": 0, "reason": "all_at_goal"}
+                                    "executed_collisions": 0, "reason": "all_at_goal", "ok": True}
     assert ref.average_step == 2 / 30
     assert clock.on_joint_action({"episode": "ep-1", "step": 1, "actions": [0, 0], "planner": "t"}, 2.0)[2]
 
@@ -245,14 +247,16 @@ def test_t_max_ends_the_episode_and_arrivals_follow_the_env():
 
 
 def test_stop_on_collision():
-    clock = make(stop_on_collision=True)
-    start(clock)
+    clock = make(stop_on_collision=True, starts=(3, 3, 4, 3), goals=(0, 0, 1, 0))
+    start(clock, cells=((3, 3), (4, 3)))
     clock.on_joint_action({"episode": "ep-1", "step": 0, "actions": [4, 0], "planner": "t"}, 0.5)
     feed(clock, [(4, 3), (4, 3)], 1.0)
     feed(clock, [(4, 3), (4, 3)], 1.1)
     states, events = check(*clock.tick(1.3))
-    assert states[0]["done"] and events[-1]["metrics"]["reason"] == "collision"
-    assert events[-1]["metrics"]["executed_collisions"] == 1
+    # The contact ends the episode at once (no state is declared on it); the metrics say it failed.
+    assert states == [] and names(events) == ["collision", "episode_finish"] and clock.done
+    m = events[-1]["metrics"]
+    assert m["reason"] == "collision" and m["executed_collisions"] == 1 and m["ok"] is False
 
 
 def test_mocap_noise_does_not_keep_a_still_robot_unsettled():

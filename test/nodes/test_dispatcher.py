@@ -55,6 +55,7 @@ class World:
                                  RELIABLE_QOS)
         self.points = [centre(p) for p in positions]
         self.feeding = True
+        self.stamp_age = None   # seconds: stamp poses this far in the past (wall clock); None: no stamp
         self.actions = None
         self.last_pose = self.last_action = 0.0
 
@@ -74,6 +75,9 @@ class World:
                     msg = PoseStamped()
                     msg.pose.position.x, msg.pose.position.y = x, y
                     msg.pose.orientation.w = 1.0
+                    if self.stamp_age is not None:
+                        t = time.time() - self.stamp_age
+                        msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
                     pub.publish(msg)
             # Re-sent until answered: DDS does not order the state and the action across topics.
             if self.actions is not None and now - self.last_action >= 0.5:
@@ -106,9 +110,10 @@ def test_conflicting_joint_action_moves_neither(probe, launch, tmp_path):
     launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 2, 0]))
     w = World(probe, [(0, 0), (2, 0)])
     w.start([4, 3])                                   # both into (1, 0): a vertex conflict
-    w.spin_until(lambda: any(e["source"] == "dispatcher" and "revert" in e.get("detail", "") for e in w.events),
+    w.spin_until(lambda: any(e["source"] == "dispatcher" and "conflict" in e.get("detail", "") for e in w.events),
                  what="the dispatcher's re-check event")
-    ev = next(e for e in w.events if "revert" in e.get("detail", ""))
+    ev = next(e for e in w.events if "conflict" in e.get("detail", ""))
+    assert ev["event"] == "refused" and ev["robots"] == ["limo1", "limo2"]
     assert "limo1" in ev["detail"] and "limo2" in ev["detail"] and ev["step"] == 0
     n1, n2 = len(w.twists["limo1"]), len(w.twists["limo2"])
     w.spin_until(lambda: len(w.twists["limo1"]) > n1 + 10 and len(w.twists["limo2"]) > n2 + 10,
@@ -149,3 +154,96 @@ def test_a_joint_action_that_arrives_before_its_state_is_held_and_driven(probe, 
     assert all(map(is_zero, w.twists["limo1"][-5:]))  # nothing to drive yet
     w.pub_state.publish(String(data=json.dumps(w.state)))
     w.spin_until(lambda: w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right after its state")
+
+
+def _events(w, name):
+    return [e for e in w.events if e["event"] == name and e["source"] == "dispatcher"]
+
+
+def test_a_forged_far_state_is_refused_and_the_robot_holds(probe, launch, tmp_path):
+    """The state says limo1 is on (3, 2); its own mocap has it on (0, 0): 'right' is refused, not driven."""
+    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
+    w = World(probe, [(0, 0), (4, 3)])
+    w.state["positions"] = [[3, 2], [4, 3]]
+    w.start([4, 0])
+    w.spin_until(lambda: _events(w, "refused"), what="a refused event")
+    ev = _events(w, "refused")[0]
+    assert ev["robots"] == ["limo1"] and "cells from [0, 0], where its mocap has it" in ev["detail"], ev
+    n = len(w.twists["limo1"])
+    w.spin_until(lambda: len(w.twists["limo1"]) > n + 20, what="more twists")
+    assert all(map(is_zero, w.twists["limo1"][n:]))
+
+
+def test_a_state_off_the_map_is_refused(probe, launch, tmp_path):
+    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
+    w = World(probe, [(0, 0), (4, 3)])
+    w.state["positions"] = [[99, 99], [4, 3]]
+    w.start([4, 0])
+    w.spin_until(lambda: _events(w, "refused"), what="a refused event")
+    assert "limo1 at [99, 99]" in _events(w, "refused")[0]["detail"]
+    n = len(w.twists["limo1"])
+    w.spin_until(lambda: len(w.twists["limo1"]) > n + 20, what="more twists")
+    assert all(map(is_zero, w.twists["limo1"][n:]))
+
+
+def test_the_geofence_stops_every_robot_whatever_the_plan(probe, launch, tmp_path):
+    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
+    w = World(probe, [(0, 0), (4, 3)])
+    w.start([4, 0])
+    w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right")
+    w.points[1] = (2.5 + 0.6, 1.75)                 # limo2 0.6 m east of the map: beyond the 0.25 m margin
+    w.spin_until(lambda: _events(w, "geofence"), what="a geofence event")
+    assert _events(w, "geofence")[0]["robots"] == ["limo2"]
+    n = len(w.twists["limo1"])
+    w.spin_until(lambda: len(w.twists["limo1"]) > n + 10, what="more twists")
+    assert all(map(is_zero, w.twists["limo1"][n + 2:])) and all(map(is_zero, w.twists["limo2"][n + 2:]))
+
+
+def test_poses_old_by_their_stamps_stop_the_robots(probe, launch, tmp_path):
+    """Staleness is judged from the header stamp (capture time), not from when a pose arrived."""
+    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
+    w = World(probe, [(0, 0), (4, 3)])
+    w.stamp_age = 0.0
+    w.start([4, 0])
+    w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right")
+    w.stamp_age = 2.0                               # still arriving at 50 Hz, but captured 2 s ago
+    w.spin_until(lambda: _events(w, "stale"), what="a stale event")
+    assert "limo1" in _events(w, "stale")[0]["detail"] or "limo2" in _events(w, "stale")[0]["detail"]
+    n = len(w.twists["limo1"])
+    w.spin_until(lambda: len(w.twists["limo1"]) > n + 10, what="more twists")
+    assert all(map(is_zero, w.twists["limo1"][n + 2:]))
+
+
+def test_a_finish_stops_the_fleet_but_another_episodes_finish_does_not(probe, launch, tmp_path):
+    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
+    w = World(probe, [(0, 0), (4, 3)])
+    pub = probe.node.create_publisher(String, "mapf/events", RELIABLE_QOS)
+    w.start([4, 0])
+    w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right")
+    probe.wait_for_subscriber(pub)
+    metrics = {"success_rate": 1.0, "average_step": 0.1, "csr": True, "steps": 1, "executed_collisions": 0}
+    pub.publish(String(data=json.dumps({"event": "episode_finish", "episode": "forged", "step": 0, "stamp": 0.0,
+                                        "source": "grid_state", "metrics": metrics})))
+    pub.publish(String(data=json.dumps({"event": "episode_finish", "episode": "ep-t", "step": 0, "stamp": 0.0,
+                                        "source": "grid_state", "metrics": metrics, "fleet": "another"})))
+    n = len(w.twists["limo1"])
+    w.spin_until(lambda: len(w.twists["limo1"]) > n + 20, what="more twists")
+    assert w.twists["limo1"][-1].linear.x > 0.0     # neither is this fleet's current episode: still driving
+    pub.publish(String(data=json.dumps({"event": "episode_finish", "episode": "ep-t", "step": 0, "stamp": 0.0,
+                                        "source": "grid_state", "metrics": metrics})))
+    w.spin_until(lambda: is_zero(w.twists["limo1"][-1]), what="a stop on this episode's finish")
+    w.actions = None
+
+
+def test_sigterm_sends_zero_twists_and_exits_0(probe, launch, tmp_path):
+    import signal
+
+    node = launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
+    w = World(probe, [(0, 0), (4, 3)])
+    w.start([4, 0])
+    w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right")
+    node.proc.send_signal(signal.SIGTERM)
+    w.spin_until(lambda: node.proc.poll() is not None, 20.0, "the dispatcher to exit")
+    w.spin_until(lambda: True, 0.1)
+    assert node.proc.returncode == 0, node.output()
+    assert is_zero(w.twists["limo1"][-1]) and "zero twists sent" in node.output()

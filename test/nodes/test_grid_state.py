@@ -107,7 +107,7 @@ def test_state_0_state_1_and_episode_finish(probe, launch, tmp_path):
     fin = validate("events", with_event(events, "episode_finish")[0])
     assert fin["metrics"] == {"success_rate": 1.0, "average_step": 2 / 30, "csr": True, "soc": 2,
                               "makespan": 1, "steps": 1, "t_max": 15, "executed_collisions": 0,
-                              "reason": "all_at_goal"}
+                              "reason": "all_at_goal", "ok": True}
     assert node.proc.poll() is None
 
 

@@ -1,8 +1,15 @@
-"""mocap as an installed process over real DDS: relay, latency and noise, dropouts, external source."""
+"""mocap as an installed process over real DDS: relay, latency and noise, dropouts, external source.
+
+Nothing here assumes an idle machine: waits are for conditions, with deadlines (``WAIT``) only so that a
+broken node cannot hang the run, and the latency is judged in the graph's own clock (the test drives /clock
+itself and knows at every moment how far it has gone), never by when this process happened to read a sample.
+"""
 
 from __future__ import annotations
 
 import time
+
+WAIT = 60.0  # s: generous deadline of every wait; reached only when something is broken
 
 FLEET = """/**:
   ros__parameters:
@@ -47,8 +54,8 @@ def start_feed(probe, topic: str, frame: str = "map"):
 
 
 def matched(probe, pub, out_topic: str) -> None:
-    probe.wait_for_subscriber(pub)
-    probe.wait_for_publisher(out_topic)
+    probe.wait_for_subscriber(pub, WAIT)
+    probe.wait_for_publisher(out_topic, WAIT)
 
 
 def key(msg):
@@ -63,7 +70,7 @@ def test_relays_sim_pose_in_map_frame(launch, probe, tmp_path):
     got = probe.collect(PoseStamped, "mocap/limo1/pose", SENSOR_QOS)
     pub, sent = start_feed(probe, "sim/limo1/pose")
     matched(probe, pub, "mocap/limo1/pose")
-    probe.spin_until(lambda: len(got) >= 5, 10, "5 mocap poses")
+    probe.spin_until(lambda: len(got) >= 5, WAIT, "5 mocap poses")
     by_stamp = {key(m): m for m in sent}
     for msg in got:
         assert msg.header.frame_id == "map"
@@ -83,10 +90,14 @@ def test_latency_and_noise(launch, probe, tmp_path):
                                    SENSOR_QOS)
     pub, sent = start_feed(probe, "sim/limo1/pose")
     matched(probe, pub, "mocap/limo1/pose")
-    probe.spin_until(lambda: len(got) >= 10, 10, "10 mocap poses")
+    probe.spin_until(lambda: len(got) >= 10, WAIT, "10 mocap poses")
     by_stamp = {key(m): m for m in sent}
+    # Wall clock here (no sim time): mocap holds a sample until its clock reads stamp + 0.3 s, and this
+    # process reads it later still, so the delay is never below 0.3 s whatever the load. How much more it is
+    # depends on scheduling, so it has no upper bound here; test_latency_counts_sim_time_from_the_stamp
+    # checks the exact latency in the graph's clock.
     delays = [arrival - (m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec) for arrival, m in got]
-    assert min(delays) >= 0.29 and max(delays) < 0.8, delays
+    assert min(delays) >= 0.3 - 1e-3, delays
     errors = [m.pose.position.y - by_stamp[key(m)].pose.position.y for _, m in got]
     assert any(abs(e) > 1e-4 for e in errors) and all(abs(e) < 0.3 for e in errors), errors
 
@@ -100,9 +111,9 @@ def test_dropout_one_publishes_nothing(launch, probe, tmp_path):
     pub, sent = start_feed(probe, "sim/limo1/pose")
     matched(probe, pub, "mocap/limo1/pose")
     n_sent = len(sent)
-    deadline = time.monotonic() + 1.5
-    probe.spin_until(lambda: time.monotonic() > deadline, 5, "1.5 s of feeding")
-    assert len(sent) > n_sent + 30  # the feed really ran
+    # 75 more samples (1.5 s of the 50 Hz feed), counted rather than timed: on a busy machine the feed runs
+    # late, and a fixed wall-clock window would then hold too few samples to mean anything.
+    probe.spin_until(lambda: len(sent) >= n_sent + 75, WAIT, "75 more fed samples")
     assert got == []
 
 
@@ -116,7 +127,7 @@ def test_external_source_relays_vrpn(launch, probe, tmp_path):
     got = probe.collect(PoseStamped, "mocap/limo1/pose", SENSOR_QOS)
     pub, sent = start_feed(probe, "vrpn/limo1/pose", frame="world")
     matched(probe, pub, "mocap/limo1/pose")
-    probe.spin_until(lambda: len(got) >= 5, 10, "5 relayed poses")
+    probe.spin_until(lambda: len(got) >= 5, WAIT, "5 relayed poses")
     by_stamp = {key(m): m for m in sent}
     for msg in got:
         assert msg.header.frame_id == "map"
@@ -127,30 +138,126 @@ def test_external_source_relays_vrpn(launch, probe, tmp_path):
 def test_bad_source_exits_2(launch, tmp_path):
     params = write_params(tmp_path, "    source: gazebo\n")
     node = launch("mocap", params=params)
-    assert node.proc.wait(timeout=15) == 2, node.output()
+    assert node.proc.wait(timeout=WAIT) == 2, node.output()
     assert "parameter 'source'" in node.output() and str(params) in node.output()
 
 
-def test_latency_follows_sim_time(launch, probe, tmp_path):
-    """With kinematic_sim at speedup 5 and mocap on use_sim_time, latency_s counts simulated seconds."""
+def test_latency_counts_sim_time_from_the_stamp(launch, probe, tmp_path):
+    """latency_s is simulated time counted from a sample's stamp: the test is the clock source and moves
+    /clock in lock-step with mocap, so every check is in sim time and none depends on the machine's load.
+
+    - Lower bound: a sample stamped S is published only once mocap's clock reads S + latency. mocap's clock is
+      never ahead of the last /clock this test published, so every sample must arrive when the test has
+      published a clock >= S + latency, however late either process runs. Latency 0, wall-clock latency, or
+      latency counted from the sample's arrival (each pose here reaches mocap one tick before the /clock tick
+      of its stamp, as a lagging /clock reader sees it) all break this.
+    - Upper bound: after moving the clock to C the test waits (wall time, generous deadline) for the sample
+      stamped C - latency, and only then moves on: the sample must come at exactly that clock, not later.
+    """
     from geometry_msgs.msg import PoseStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
+    from llm_nar_ros.nodes.common import SENSOR_QOS
+
+    latency, dt = 500_000_000, 250_000_000          # ns: latency_s 0.5 is two clock steps
+    params = write_params(tmp_path, "    rate_hz: 100.0\n    latency_s: 0.5\n    use_sim_time: true\n")
+    node = launch("mocap", params=params)
+    clock_pub = probe.node.create_publisher(Clock, "/clock", QoSProfile(depth=10,
+                                                                        reliability=ReliabilityPolicy.RELIABLE))
+    pose_pub = probe.node.create_publisher(PoseStamped, "sim/limo1/pose", SENSOR_QOS)
+    now = {"clock": 0}                              # the last /clock value this test published, ns
+    got: list = []                                  # (stamp ns, /clock published when it arrived)
+
+    def on_mocap(msg):
+        got.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, now["clock"]))
+
+    probe.node.create_subscription(PoseStamped, "mocap/limo1/pose", on_mocap, SENSOR_QOS)
+
+    def publish_clock(ns: int) -> None:
+        now["clock"] = ns
+        clock_pub.publish(Clock(clock=_time(ns)))
+
+    def publish_pose(ns: int) -> None:
+        msg = PoseStamped()
+        msg.header.frame_id = "map"
+        msg.header.stamp = _time(ns)
+        msg.pose.position.x = ns * 1e-9
+        msg.pose.orientation.w = 1.0
+        pose_pub.publish(msg)
+
+    probe.wait_for_subscriber(clock_pub, WAIT)
+    probe.wait_for_subscriber(pose_pub, WAIT)
+    probe.wait_for_publisher("mocap/limo1/pose", WAIT)
+
+    # Warm-up: one sample P, sent again and again (best effort: mocap's reader may match our writer a moment
+    # after ours matched it), while the clock creeps on from P + latency, until P comes back.
+    P = 1000 * 10**9
+    tick = {"n": 0, "last": 0.0}
+
+    def warm_up() -> bool:
+        if time.monotonic() - tick["last"] >= 0.05:
+            tick["last"] = time.monotonic()
+            publish_pose(P)
+            publish_clock(P + latency + tick["n"] * 10_000_000)  # 10 ms of sim time: one period of rate_hz
+            tick["n"] += 1
+        return any(stamp == P for stamp, _ in got)
+
+    probe.spin_until(warm_up, WAIT, "the warm-up sample back from mocap")
+
+    # Lock-step. Step k: the pose stamped T_k (mocap's clock is still at most T_(k-1)), then /clock T_k, then
+    # wait for the sample stamped T_k - latency. Only the newest pose is ever unread by mocap, so its
+    # keep-last queue cannot drop one. /clock is re-sent while waiting (best effort, depth 1 in mocap; the
+    # same value again is no time jump and fires no timer).
+    base = now["clock"]
+    fresh = lambda: [stamp for stamp, _ in got if stamp != P]  # noqa: E731
+    for k in range(1, 15):
+        t_k = base + k * dt
+        publish_pose(t_k)
+        publish_clock(t_k)
+        expected = t_k - latency
+        if expected <= base:
+            continue                                # nothing of the lock-step is visible yet
+        resend = {"last": 0.0}
+
+        def arrived() -> bool:
+            if time.monotonic() - resend["last"] >= 0.25:
+                resend["last"] = time.monotonic()
+                publish_clock(t_k)
+            return any(stamp >= expected for stamp in fresh())
+
+        probe.spin_until(arrived, WAIT, f"the sample stamped {expected} at /clock {t_k}")
+        assert max(fresh()) == expected, (k, fresh(), node.output())
+
+    early = [(stamp, clock) for stamp, clock in got if clock < stamp + latency]
+    assert not early, f"samples published before /clock reached stamp + latency_s: {early}"
+    stamps = fresh()
+    assert stamps == sorted(set(stamps)) and len(stamps) == 12, stamps   # each sample once, none skipped
+    assert node.proc.poll() is None
+
+
+def _time(ns: int):
+    from builtin_interfaces.msg import Time
+
+    return Time(sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def test_latency_follows_the_simulator_clock(launch, probe, tmp_path):
+    """With kinematic_sim at speedup 5 as the clock source and mocap on use_sim_time, mocap republishes the
+    simulator's samples with their stamps. If mocap counted latency_s on the wall clock, the simulator's
+    stamps (5 times faster) would never come within latency_s of it and nothing would come through.
+    Timing itself is checked in test_latency_counts_sim_time_from_the_stamp, independent of the load."""
+    from geometry_msgs.msg import PoseStamped
     from llm_nar_ros.nodes.common import SENSOR_QOS
 
     params = write_params(tmp_path, "    latency_s: 0.5\n    use_sim_time: true\n")
     params.write_text(params.read_text() + "kinematic_sim:\n  ros__parameters:\n    speedup: 5.0\n")
     launch("kinematic_sim", params=params)
     launch("mocap", params=params)
-    clock = probe.collect(Clock, "/clock", 10)
-    delays: list = []
-
-    def on_pose(msg):
-        if clock:
-            c = clock[-1].clock
-            delays.append((c.sec - msg.header.stamp.sec) + 1e-9 * (c.nanosec - msg.header.stamp.nanosec))
-
-    probe.node.create_subscription(PoseStamped, "mocap/limo1/pose", on_pose, SENSOR_QOS)
-    probe.wait_for_publisher("mocap/limo1/pose")
-    probe.spin_until(lambda: len(delays) >= 10, 10, "10 mocap poses under sim time")
-    # 0.5 simulated s = 0.1 wall s; /clock moves in 0.1 s steps (speedup 5 at 50 Hz)
-    assert all(0.35 <= d <= 0.8 for d in delays[2:]), delays
+    got = probe.collect(PoseStamped, "mocap/limo1/pose", SENSOR_QOS)
+    probe.wait_for_publisher("mocap/limo1/pose", WAIT)
+    probe.spin_until(lambda: len(got) >= 10, WAIT, "10 mocap poses under sim time")
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got]
+    assert stamps == sorted(set(stamps)), stamps              # in order, each once
+    tick = 100_000_000                                         # speedup 5 / rate_hz 50: 0.1 s per tick
+    assert all((s - stamps[0]) % tick == 0 for s in stamps), stamps   # the simulator's own stamps, kept
+    assert all(m.header.frame_id == "map" for m in got)

@@ -1,0 +1,67 @@
+"""The dispatcher's last line of defence (no ROS here): which cell each robot may be driven to, and why not.
+
+A joint action names moves relative to the cells of a mapf/state, which any process on the domain can forge.
+The guard trusts only where each robot *is* by its own fresh mocap pose: a robot is driven toward the target
+its action gives only when that target is one cell (or zero) from its mocap cell; every other robot holds on
+its mocap cell, and the environment's rules (core/env.resolve_joint_action: off the map or onto an obstacle
+-> stay; vertex and swap conflicts -> stay, repeated) run on the mocap cells, so a held robot's cell is never
+entered by another.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+from .env import resolve_joint_action
+from .grid import ACTION_DELTAS, Cell, GridMap
+
+
+@dataclass
+class GuardedStep:
+    targets: list[Cell]                         # the cell each robot may be driven to (its own cell: hold)
+    refused: dict[int, str] = field(default_factory=dict)   # robot index -> why its move was refused
+
+    def detail(self, names: Sequence[str]) -> str:
+        return "; ".join(f"{names[i]}: {why}" for i, why in sorted(self.refused.items()))
+
+
+def guard_step(grid: GridMap, mocap_cells: Sequence[Cell], state_cells: Sequence[Cell],
+               actions: Sequence[int]) -> GuardedStep:
+    """Targets for one joint action. ``mocap_cells``: each robot's cell by its fresh pose (in bounds)."""
+    n = len(mocap_cells)
+    refused: dict[int, str] = {}
+    moves = [0] * n
+    for i in range(n):
+        here, said, act = tuple(mocap_cells[i]), tuple(state_cells[i]), actions[i]
+        if not 0 <= act < len(ACTION_DELTAS):
+            refused[i] = f"action {act!r} is not one of 0..4"
+            continue
+        dx, dy = ACTION_DELTAS[act]
+        target = (said[0] + dx, said[1] + dy)
+        if not grid.in_bounds(target):
+            refused[i] = f"target {list(target)} is off the map"
+            continue
+        if not grid.is_free(target):
+            refused[i] = f"target {list(target)} is an obstacle"
+            continue
+        delta = (target[0] - here[0], target[1] - here[1])
+        if delta not in ACTION_DELTAS:
+            refused[i] = (f"target {list(target)} is {abs(delta[0]) + abs(delta[1])} cells from {list(here)}, "
+                          f"where its mocap has it (the state says {list(said)})")
+            continue
+        moves[i] = ACTION_DELTAS.index(delta)
+    nxt, _, invalid, reverted = resolve_joint_action(grid, [tuple(c) for c in mocap_cells], moves)
+    for i in invalid:
+        refused.setdefault(i, "the move leaves the map or hits an obstacle")
+    for i in reverted:
+        refused.setdefault(i, "a vertex or swap conflict with another robot")
+    return GuardedStep([tuple(c) for c in nxt], refused)
+
+
+def cells_apart(a: Cell, b: Cell) -> int:
+    return abs(a[0] - b[0]) + abs(a[1] - b[1])
+
+
+def first_unknown(cells: Sequence[Optional[Cell]]) -> Optional[int]:
+    return next((i for i, c in enumerate(cells) if c is None), None)

@@ -1,0 +1,69 @@
+"""Which nodes of the graph are alive, from their heartbeats (no ROS here).
+
+Every node publishes a heartbeat on ``mapf/heartbeat`` ten times a wall-clock second from its own thread
+(nodes/common.Heartbeat). A node is *lost* when no heartbeat came for ``lease_s`` seconds of the watcher's
+monotonic clock (wall time, not the graph's clock: a dead simulator stops sim time, and losing it must still
+be noticed), and *back* with its next heartbeat. Only the nodes named in ``required`` are watched (a tool
+that comes and goes, like a probe or a recorder, must not pause the fleet). A required node never heard yet
+is *missing*, not lost (a bring-up starts its nodes one after the other): ``missing()`` names them, and the
+watcher waits for them before anything moves.
+
+Why heartbeats and not DDS liveliness QoS: a heartbeat names its node and fleet in the message, is visible
+to `ros2 topic echo` and recorded in bags, and works the same for every node and topic type; liveliness
+events say only that *a* writer of a topic changed, and a killed process is only seen after its participant
+lease (20 s by default in Fast DDS).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterable
+
+
+@dataclass
+class NodeWatch:
+    lease_s: float = 1.0
+    required: tuple[str, ...] = ()
+    started: float = 0.0
+    last_beat: dict[str, float] = field(default_factory=dict)
+    pids: dict[str, int] = field(default_factory=dict)
+    lost: dict[str, float] = field(default_factory=dict)   # node -> when it was declared lost
+
+    def beat(self, node: str, now: float, pid: int | None = None) -> bool:
+        """A heartbeat of ``node`` at ``now``. True when it restarted (another process id than before)."""
+        restarted = pid is not None and node in self.pids and self.pids[node] != pid
+        self.last_beat[node] = now
+        if pid is not None:
+            self.pids[node] = pid
+        return restarted
+
+    def check(self, now: float) -> tuple[list[str], list[str]]:
+        """(nodes lost since the last check, nodes back since the last check)."""
+        newly_lost, back = [], []
+        for node in self.required:
+            if node not in self.last_beat:
+                continue
+            seen = self.last_beat[node]
+            if now - seen > self.lease_s:
+                if node not in self.lost:
+                    self.lost[node] = now
+                    newly_lost.append(node)
+            elif node in self.lost:
+                del self.lost[node]
+                back.append(node)
+        return newly_lost, back
+
+    def missing(self) -> list[str]:
+        """Required nodes never heard so far."""
+        return [n for n in self.required if n not in self.last_beat]
+
+    def silent_for(self, node: str, now: float) -> float:
+        return now - self.last_beat.get(node, self.started)
+
+    def lost_longest(self, now: float) -> float:
+        """Seconds the longest-lost node has been lost (0.0 when none is)."""
+        return max((now - t for t in self.lost.values()), default=0.0)
+
+    @staticmethod
+    def names(nodes: Iterable[str]) -> tuple[str, ...]:
+        return tuple(sorted(n if n.startswith("/") else "/" + n for n in nodes))
