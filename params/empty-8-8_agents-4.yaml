@@ -8,6 +8,8 @@
     starts: [1, 2, 0, 4, 3, 6, 7, 4]
     goals: [1, 0, 3, 6, 2, 1, 1, 5]
     t_max: 0
+    fleet_id: ''
+    geofence_margin: 0.0
     use_sim_time: false
 kinematic_sim:
   ros__parameters: {rate_hz: 50.0, time_constant: 0.15, max_speed: 0.5, max_accel: 1.0, max_yaw_rate: 1.0, noise_std: 0.0,
@@ -16,9 +18,11 @@ mocap:
   ros__parameters: {rate_hz: 100.0, noise_std: 0.002, latency_s: 0.01, dropout_prob: 0.02, seed: 0, source: sim}
 grid_state:
   ros__parameters: {settle_dist: 0.05, settle_speed: 0.03, settle_time: 0.2, collision_dist: 0.2, step_timeout_s: 20.0,
-    check_rate_hz: 50.0}
+    check_rate_hz: 50.0, max_pose_age_s: 0.5, action_timeout_s: 60.0, start_timeout_s: 10.0, stop_on_collision: true,
+    node_lease_s: 1.0, lost_grace_s: 15.0}
 dispatcher:
-  ros__parameters: {max_speed: 0.3, max_accel: 0.8, arrival_tol: 0.02, k_p: 2.0, control_rate_hz: 50.0, stale_timeout_s: 1.0}
+  ros__parameters: {max_speed: 0.3, max_accel: 0.8, arrival_tol: 0.02, k_p: 2.0, control_rate_hz: 50.0, stale_timeout_s: 0.5,
+    node_lease_s: 1.0}
 expert:
   ros__parameters: {time_limit_s: 5.0}
 gnn_nar:

@@ -212,7 +212,7 @@ echo "bring-up: $(basename "$params"), planner $planner (${planner_nodes[*]}), f
 # once the episode runs, a lost node is the graph's business: grid_state pauses it and names the node, and
 # past its grace the episode fails (exit 1).
 while running "$monitor"; do
-  if ! grep -q '"event": "episode_start"\|"event":"episode_start"' "$log_dir/events.jsonl" 2>/dev/null; then
+  if [ ! -f "$log_dir/journal.json" ]; then  # grid_state writes it from state 0 on
     for name in "${planner_nodes[@]}" dispatcher grid_state; do
       running "${node_pid[$name]}" || stopped "$name"
     done

@@ -257,3 +257,88 @@ def test_solve_llm_nar_over_http_rolls_out_fused(capsys, chat_server, tmp_path):
                                 "--fusion-checkpoint", str(bad), "--backend", "http", "--base-url", chat_server.url,
                                 "--model", "m"])
     assert code == 2 and "junk.pt" in err
+
+
+def usage_error(capsys, argv) -> str:
+    """argparse's exit 2 and its one `error:` line."""
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    [line] = [ln for ln in err.splitlines() if "error:" in ln]
+    return line
+
+
+@pytest.mark.parametrize("option, value, why", [
+    ("--agents", "-3", "must be at least 1, got -3"),
+    ("--agents", "0", "must be at least 1, got 0"),
+    ("--agents", "two", "expected a whole number, got 'two'"),
+    ("--time-limit", "-1", "must be a finite number above 0, got -1"),
+    ("--time-limit", "0", "must be a finite number above 0, got 0"),
+    ("--time-limit", "nan", "expected a finite number, got 'nan'"),
+    ("--time-limit", "inf", "expected a finite number, got 'inf'"),
+    ("--random", "-8", "must be at least 1, got -8"),
+    ("--obstacles", "1.5", "must be in [0, 1), got 1.5"),
+    ("--obstacles", "nan", "expected a finite number, got 'nan'"),
+    ("--seed", "-1", "must be 0 or more, got -1"),
+    ("--llm-timeout", "-5", "must be a finite number above 0, got -5"),
+    ("--llm-threads", "0", "must be at least 1, got 0"),
+])
+def test_solve_rejects_meaningless_numbers(capsys, option, value, why):
+    argv = ["solve", "--random", "8", "--agents", "4", option, value]   # every occurrence is checked
+    assert usage_error(capsys, argv) == f"llm-nar solve: error: argument {option}: {why}"
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["evaluate", "--episodes", "0"], "--episodes"),
+    (["evaluate", "--llm-episodes", "-2"], "--llm-episodes"),
+    (["evaluate", "--time-limit", "nan"], "--time-limit"),
+    (["evaluate", "--threads", "-1"], "--threads"),
+    (["evaluate", "--livelock-noise", "-0.5"], "--livelock-noise"),
+    (["evaluate", "--llm-timeout", "inf"], "--llm-timeout"),
+    (["gen-data", "--instances", "-1"], "--instances"),
+    (["gen-data", "--workers", "0"], "--workers"),
+    (["gen-data", "--time-limit", "-1"], "--time-limit"),
+    (["gen-data", "--comm-radius", "nan"], "--comm-radius"),
+    (["gen-data", "--fov", "0"], "--fov"),
+    (["train-nar", "--epochs", "0"], "--epochs"),
+    (["train-nar", "--lr", "-1e-3"], "--lr"),
+    (["train-nar", "--batch-agents", "0"], "--batch-agents"),
+    (["train-nar", "--max-batches", "-1"], "--max-batches"),
+    (["train-nar", "--seed", "-7"], "--seed"),
+    (["aggregate-nar", "--checkpoint", "x.pt", "--every", "0"], "--every"),
+    (["aggregate-nar", "--checkpoint", "x.pt", "--per-episode", "-1"], "--per-episode"),
+    (["collect-llm", "--episodes", "-1"], "--episodes"),
+    (["collect-llm", "--time-limit", "nan"], "--time-limit"),
+    (["train-fusion", "--steps", "0"], "--steps"),
+    (["train-fusion", "--cases", "-1"], "--cases"),
+    (["train-fusion", "--lr", "inf"], "--lr"),
+    (["train-fusion", "--d-model", "-128"], "--d-model"),
+    (["make-params", "--cell-size", "0"], "--cell-size"),
+    (["make-params", "--seed", "-1"], "--seed"),
+])
+def test_every_subcommand_rejects_meaningless_numbers(capsys, argv, option):
+    line = usage_error(capsys, argv)
+    assert line.startswith(f"llm-nar {argv[0]}: error: argument {option}: "), line
+
+
+def test_zero_keeps_its_documented_meaning():
+    from llm_nar_ros.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["train-fusion", "--cases", "0"]).cases == 0          # 0 = all
+    assert parser.parse_args(["train-nar", "--max-batches", "0"]).max_batches == 0  # 0 = all
+    assert parser.parse_args(["evaluate", "--livelock-noise", "0"]).livelock_noise == 0.0
+    args = parser.parse_args(["solve", "--random", "8", "--agents", "4", "--seed", "0", "--obstacles", "0",
+                              "--time-limit", "0.5"])
+    assert (args.seed, args.obstacles, args.time_limit) == (0, 0.0, 0.5)
+
+
+def test_the_console_script_exits_2_with_one_error_line(tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "llm_nar_ros.cli", "solve", "--random", "8", "--agents", "-3"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.splitlines()[-1] == "llm-nar solve: error: argument --agents: must be at least 1, got -3"

@@ -33,6 +33,7 @@ from yaml.reader import ReaderError
 from .errors import ConfigError
 
 PARAMS_KEY = "ros__parameters"
+MAX_BYTES = 16 << 20   # far above any params file; a model file given by mistake is not read whole
 
 _TRUE = {"Y", "y", "yes", "Yes", "YES", "true", "True", "TRUE", "on", "On", "ON"}
 _FALSE = {"N", "n", "no", "No", "NO", "false", "False", "FALSE", "off", "Off", "OFF"}
@@ -228,6 +229,8 @@ def check_text(text: str, path: str = "<params>") -> None:
                           if isinstance(exc.character, int) else f"{path}:{line}: {exc.reason}") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}:1: not valid YAML: {str(exc).splitlines()[0]}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}:1: nested too deeply for a params file") from None
     for root in documents:
         checker.document(root)
 
@@ -236,9 +239,13 @@ def check_params_file(path: str | Path) -> None:
     """Check one ``--params-file`` as rcl will read it; raise ConfigError ``FILE:LINE: ...`` naming the fault."""
     name = str(path)
     try:
-        data = Path(path).read_bytes()
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_BYTES + 1)
     except OSError as exc:
         raise ConfigError(f"{name}: cannot read params file: {exc.strerror or exc}") from None
+    if len(data) > MAX_BYTES:
+        raise ConfigError(f"{name}: larger than {MAX_BYTES >> 20} MiB: not a params file (a model or a bag given "
+                          "by mistake?)")
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -22,9 +22,10 @@ DEFAULT_NODE_PARAMETERS: dict[str, dict[str, Any]] = {
     "mocap": {"rate_hz": 100.0, "noise_std": 0.002, "latency_s": 0.01, "dropout_prob": 0.02, "seed": 0,
               "source": "sim"},
     "grid_state": {"settle_dist": 0.05, "settle_speed": 0.03, "settle_time": 0.2, "collision_dist": 0.2,
-                   "step_timeout_s": 20.0, "check_rate_hz": 50.0},
+                   "step_timeout_s": 20.0, "check_rate_hz": 50.0, "max_pose_age_s": 0.5, "action_timeout_s": 60.0,
+                   "start_timeout_s": 10.0, "stop_on_collision": True, "node_lease_s": 1.0, "lost_grace_s": 15.0},
     "dispatcher": {"max_speed": 0.3, "max_accel": 0.8, "arrival_tol": 0.02, "k_p": 2.0,
-                   "control_rate_hz": 50.0, "stale_timeout_s": 1.0},
+                   "control_rate_hz": 50.0, "stale_timeout_s": 0.5, "node_lease_s": 1.0},
     "expert": {"time_limit_s": 5.0},
     # checkpoint is left to its default (the shipped weights); drive: true only when the NAR runs the fleet.
     "gnn_nar": {"acting": "shielded", "seed": 0, "threads": 1, "drive": False},
@@ -51,6 +52,8 @@ def params_document(instance: MAPFInstance, robots: list[str], cell_size: float,
         "starts": flatten(instance.starts),
         "goals": flatten(instance.goals),
         "t_max": int(t_max),
+        "fleet_id": "",
+        "geofence_margin": 0.0,
         "use_sim_time": bool(use_sim_time),
     }
     doc = {"/**": {"ros__parameters": shared}}

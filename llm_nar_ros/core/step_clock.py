@@ -87,6 +87,7 @@ class StepClock:
         self._start_note: Optional[str] = None
         self.paused: dict[str, float] = {}  # why -> since when (graph clock)
         self.waiting_for: list[str] = []   # nodes the episode's start waits for (set by the node)
+        self.paused_since = 0.0            # when the current pause began (the first reason)
         self.waiting_since: Optional[float] = None   # graph time the current wait (start, action) began
         self._stalled: set = set()       # stall keys already reported in this step
         self._stale: set = set()         # robots reported stale (until fresh again)
@@ -181,14 +182,16 @@ class StepClock:
         if self.phase == DONE or why in self.paused:
             return []
         first = not self.paused
+        if first:
+            self.paused_since = now
         self.paused[why] = now
         return [self.event("episode_paused", now, f"paused: {why}")] if first else []
 
     def resume(self, why: str, now: float) -> tuple[list[dict], list[dict]]:
         """Release one reason to pause; when none is left the clock runs again (deadlines shifted by the pause)."""
-        since = self.paused.pop(why, None)
-        if since is None or self.paused or self.phase == DONE:
+        if self.paused.pop(why, None) is None or self.paused or self.phase == DONE:
             return [], []
+        since = self.paused_since
         took = now - since if 0 < since <= now else 0.0  # a pause before the graph's clock ran counts 0
         events = [self.event("episode_resumed", now, f"resumed after {took:.2f} s: {why} is over", value=took)]
         if self.deadline != math.inf:

@@ -847,6 +847,34 @@ def section_collisions(res: Results) -> list[str]:
     return lines
 
 
+def section_faults(res: Results) -> list[str]:
+    """The fault table of bench/faults.py (faults.jsonl): what each fault did to the real graph."""
+    rows = res.other_rows.get("faults.jsonl")
+    lines = ["## Faults", ""]
+    if not rows:
+        return lines + ["No fault results (`python bench/faults.py` writes `faults.jsonl`).", ""]
+    lines += ["`python bench/faults.py`: one bring-up of the room (4 robots, the expert planner, simulated time "
+              "3x) per fault, injected mid-episode from another process; time to stop is graph seconds from the "
+              "fault until every robot (by the simulator's truth) is still; exit is the bring-up's status "
+              "(0 clean, 1 failure, 130 interrupted, -9 killed). README, \"Safety and faults\", says what each "
+              "does.", ""]
+    body = []
+    for r in rows:
+        ev = ", ".join(f"{k} {v}" for k, v in sorted(r["events"].items())
+                       if k not in ("episode_start", "episode_finish", "step")) or "-"
+        failed = [k for k, ok in r["checks"].items() if not ok]
+        body.append([r["fault"], str(r["exit_code"]),
+                     "n/a" if r["time_to_stop_s"] is None else f"{r['time_to_stop_s']:.2f}", str(r["collisions"]),
+                     f"{r['max_outside_m']:.3f}", ev, "yes" if r["data_kept"] else "no",
+                     "yes" if not failed else "no: " + ", ".join(failed)])
+    lines += table(["fault", "exit", "time to stop (s)", "collisions", "max outside map (m)", "events",
+                    "data kept", "all checks"], body)
+    passed = sum(1 for r in rows if all(r["checks"].values()))
+    lines += ["", f"{passed} of {len(rows)} faults pass every check; executed collisions: "
+              f"{sum(r['collisions'] for r in rows)}.", ""]
+    return lines
+
+
 def section_trajectories() -> list[str]:
     return ["## Trajectories (Fig. 3 setting)", "",
             f"Seed {TRAJECTORY_SEED} of `{TRAJECTORY_CELL.name}` (the paper's Fig. 3: 20×20, 10% obstacles, 10 "
@@ -1035,6 +1063,7 @@ def render_markdown(res: Results, label: str, link: str) -> str:
     lines += section_scale(res, label)
     lines += section_ablations(res, link)
     lines += section_collisions(res)
+    lines += section_faults(res)
     lines += section_trajectories()
     lines += section_disagreements(res)
     return "\n".join(lines).rstrip("\n") + "\n"

@@ -159,6 +159,26 @@ TOPICS = {"state": "mapf/state", "joint_action": "mapf/joint_action", "events": 
 
 
 _foreign_fleets: set = set()
+_drop_events: dict = {}   # node -> [events publisher, wall time of the last dropped_message event]
+DROP_EVENT_PERIOD_S = 2.0
+
+
+def _count_drop(throttled: Throttled, topic: str, why: str) -> None:
+    """Count a dropped message and report it: a throttled log line and a throttled ``dropped_message`` event."""
+    global _dropped
+    _dropped += 1
+    throttled.warn(f"dropped {topic}: {why}")
+    node = throttled.node
+    entry = _drop_events.get(id(node))
+    if entry is None:
+        entry = _drop_events[id(node)] = [node.create_publisher(String, "mapf/events", RELIABLE_QOS), -1e9]
+    now = time.monotonic()
+    if now - entry[1] >= DROP_EVENT_PERIOD_S:
+        entry[1] = now
+        entry[0].publish(to_json_msg({"event": "dropped_message", "episode": "", "step": 0,
+                                      "stamp": node.get_clock().now().nanoseconds * 1e-9,
+                                      "source": node.get_name(), "value": _dropped,
+                                      "detail": f"{topic}: {why[:300]} ({_dropped} dropped so far)"}))
 
 
 def parse_or_drop(throttled: Throttled, kind: str, msg: String) -> Optional[dict]:
@@ -174,8 +194,7 @@ def parse_or_drop(throttled: Throttled, kind: str, msg: String) -> Optional[dict
     try:
         payload = parse(kind, msg.data, max_bytes(kind, n) if _fleet is not None else None)
     except MessageError as exc:
-        _dropped += 1
-        throttled.warn(f"dropped {topic}: {exc}")
+        _count_drop(throttled, topic, str(exc))
         return None
     if _fleet is None:
         return payload
@@ -197,8 +216,7 @@ def parse_or_drop(throttled: Throttled, kind: str, msg: String) -> Optional[dict
     elif kind == "joint_action" and len(payload["actions"]) != n:
         why = f"{len(payload['actions'])} actions for {n} robots"
     if why is not None:
-        _dropped += 1
-        throttled.warn(f"dropped {topic}: {why}")
+        _count_drop(throttled, topic, why)
         return None
     return payload
 
@@ -271,6 +289,7 @@ class HeartbeatWatch:
         self.watch = NodeWatch(lease_s=lease_s, required=NodeWatch.names(r for r in required if r),
                                started=time.monotonic())
         self.restarted: list[str] = []
+        self.rivals: dict[str, tuple[str, float]] = {}   # our node name -> (other fleet, last heard)
         self.throttled = Throttled(node)
         node.create_subscription(String, HEARTBEAT_TOPIC, self._on_beat, RELIABLE_QOS)
 
@@ -285,12 +304,21 @@ class HeartbeatWatch:
                 _foreign_fleets.add(beat["fleet"])
                 self.node.get_logger().warning(f"ignoring heartbeats of fleet {beat['fleet']!r} (node "
                                                f"{beat['node']}): this graph is fleet {fleet_id()!r}")
+            if beat["node"] in self.watch.required:
+                # Another graph runs a node of ours under the same name: its poses and commands share our
+                # topics (PoseStamped carries no fleet id), so nothing of ours can be trusted while it lasts.
+                self.rivals[beat["node"]] = (beat["fleet"], time.monotonic())
             return
         if self.watch.beat(beat["node"], time.monotonic(), beat.get("pid")):
             self.restarted.append(beat["node"])
 
     def poll(self) -> tuple[list[str], list[str]]:
         return self.watch.check(time.monotonic())
+
+    def rival_graphs(self) -> dict[str, str]:
+        """Our node names that another fleet's node also runs now (heard within the lease) -> that fleet."""
+        now = time.monotonic()
+        return {n: f for n, (f, t) in self.rivals.items() if now - t <= self.watch.lease_s}
 
 
 def wait_acked(publishers: list, timeout_s: float = 0.5) -> None:

@@ -11,7 +11,7 @@ robot holds. Every robot is stopped (zero twists, published every control period
 - a robot is beyond the geofence (the map plus ``geofence_margin``) - ``geofence`` event, whatever the plan;
 - a robot has left the cells of its move (pushed, or a restarted simulator put it elsewhere) - ``refused``;
 - a watched node is lost (no heartbeat for ``node_lease_s`` wall seconds) - grid_state raises ``node_lost``;
-- two publishers feed one robot's mocap topic (two graphs on one domain) - ``stall`` event;
+- another fleet's heartbeat comes from a node of ours by name (a second graph on the domain) - ``stall``;
 - on SIGINT/SIGTERM, before it exits (``on_shutdown``: zero twists sent several times, acknowledged).
 
 Driving is core/cell_drive.py (bounded speed and acceleration).
@@ -139,6 +139,18 @@ class DispatcherNode(Node):
             self._refuse_message(f"mapf/state of step {state['step']} puts {', '.join(bad)} off the map or on an "
                                  "obstacle")
             return
+        now = self.now()
+        far = [f"{self.names[i]}: the state says {c}, its mocap {list(grid.cell_at(pose[:2]))}"
+               for i, (c, pose) in enumerate(zip(state["positions"], self.poses))
+               if pose is not None and now - pose[3] <= self.stale_timeout and grid.cell_at(pose[:2]) != tuple(c)]
+        if far and not state["done"]:
+            # grid_state declares a state only with every robot settled on its cell: a state elsewhere is not
+            # where the robots are (forged, or replayed from another run). The step being driven goes on.
+            self.throttled.warn(f"dropped mapf/state of episode {state['episode']!r} step {state['step']}: "
+                                + "; ".join(far))
+            self._refuse_message(f"mapf/state of step {state['step']} is not where the robots are ("
+                                 + "; ".join(far) + ")")
+            return
         self.state = state
         if state["done"]:
             self.finished.add(state["episode"])
@@ -216,7 +228,7 @@ class DispatcherNode(Node):
 
     # -- control ------------------------------------------------------------------------------------
     def on_watch(self) -> None:
-        """Wall-clock checks: lost nodes, poses that stopped arriving, two publishers on a mocap topic."""
+        """Wall-clock checks: lost nodes, poses that stopped arriving, another graph running our nodes."""
         lost, back = self.watch.poll()
         if self.watch.watch.missing():
             self.holds["missing"] = "waiting for " + ", ".join(self.watch.watch.missing())  # silent: start-up
@@ -227,6 +239,12 @@ class DispatcherNode(Node):
                       "stall")
         for node in back:
             self.release(f"lost:{node}")
+        rivals = self.watch.rival_graphs()
+        for node, fleet in rivals.items():
+            self.hold(f"rival:{node}", f"another graph (fleet {fleet!r}) runs {node} on this ROS domain: its "
+                      "poses and commands share our topics", "stall")
+        for key in [k for k in self.holds if k.startswith("rival:") and k[len("rival:"):] not in rivals]:
+            self.release(key)
         wall = time.monotonic()
         for i, robot in enumerate(self.names):
             pose = self.poses[i]
@@ -235,12 +253,7 @@ class DispatcherNode(Node):
                           "stale", [robot], wall - pose[4])
             elif pose is not None:
                 self.release(f"silent:{robot}")
-            count = self.count_publishers(f"mocap/{robot}/pose")
-            if count > 1:
-                self.hold(f"mixed:{robot}", f"{count} publishers on mocap/{robot}/pose (another graph on this "
-                          f"ROS domain?)", "stall", [robot], count)
-            else:
-                self.release(f"mixed:{robot}")
+
 
     def on_timer(self) -> None:
         now = self.now()

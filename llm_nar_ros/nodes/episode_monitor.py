@@ -65,6 +65,8 @@ class EpisodeMonitor(Node):
 
     def on_state(self, msg: String) -> None:
         state = parse_or_drop(self.throttled, "state", msg)
+        if state is not None and self.episode is None:
+            self.episode = state["episode"]  # the start event was missed (a late match): the state says it
         if state is not None and state["episode"] == self.episode:
             self.last_state_step = state["step"]
 

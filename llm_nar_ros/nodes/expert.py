@@ -20,6 +20,7 @@ class ExpertNode(Node):
         self.planner = ExpertPlanner(CBSOptions(time_limit_s=time_limit))
         self.episode = None
         self.last_step = None
+        self.last_key = None
         self.throttled = Throttled(self)
         self.pub_action = self.create_publisher(String, "mapf/joint_action", LATCHED_QOS)
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
@@ -34,7 +35,10 @@ class ExpertNode(Node):
             self.throttled.warn(f"dropped mapf/state: {len(state['positions'])} positions for "
                                 f"{len(self.config.robots)} robots")
             return
-        if state["done"] or (state["episode"], state["step"]) == (self.episode, self.last_step):
+        # The same step with other cells is answered again (a forged state of this step must not leave the
+        # real one unanswered); the same step with the same cells is a repeat (latched, or a restart).
+        key = (state["episode"], state["step"], str(state["positions"]))
+        if state["done"] or key == self.last_key:
             return
         stamp = self.get_clock().now().nanoseconds * 1e-9
         if state["episode"] != self.episode:
@@ -43,6 +47,7 @@ class ExpertNode(Node):
         replans = self.planner.replans
         actions = self.planner.act([tuple(p) for p in state["positions"]], state["step"])
         self.last_step = state["step"]
+        self.last_key = key
         self.pub_action.publish(to_json_msg({"episode": state["episode"], "step": state["step"],
                                              "actions": actions, "planner": "expert", "stamp": stamp}))
         if self.planner.replans > replans:

@@ -60,6 +60,7 @@ class GnnNarNode(Node):
         self.acting = acting
         self.episode = None
         self.last_step = None
+        self.last_key = None
         self.throttled = Throttled(self)
         self.pub_features = self.create_publisher(Float32MultiArray, FEATURES_TOPIC, LATCHED_QOS)
         self.pub_proposal = self.create_publisher(String, PROPOSAL_TOPIC, LATCHED_QOS)
@@ -79,7 +80,10 @@ class GnnNarNode(Node):
                                 f"{len(self.config.robots)} robots")
             return
         episode, step = state["episode"], state["step"]
-        if state["done"] or (episode, step) == (self.episode, self.last_step):
+        # The same step with other cells is answered again (a forged state of this step must not leave the
+        # real one unanswered); the same step with the same cells is a repeat (latched, or a restart).
+        key = (episode, step, str(state["positions"]))
+        if state["done"] or key == self.last_key:
             return
         stamp = self.get_clock().now().nanoseconds * 1e-9
         if episode != self.episode:
@@ -93,6 +97,7 @@ class GnnNarNode(Node):
             self.throttled.warn(f"dropped mapf/state of episode {episode!r} step {step}: {robot}: {exc}")
             return
         self.last_step = step
+        self.last_key = key
         actions = [int(a) for a in actions]
         self.pub_features.publish(encode(self.planner.last_features, episode, step))
         self.pub_proposal.publish(to_json_msg({

@@ -278,3 +278,62 @@ def test_load_instance_too_many_agents(tmp_path):
         load_instance(tmp_path / "asym.map", tmp_path / "two.scen", 0)
     with pytest.raises(MapError, match="the scenario has 461"):
         load_instance(MAP32, SCEN32, 462)
+
+
+# -- header values ------------------------------------------------------------------------------------------
+EVAL_MAPS = Path(__file__).resolve().parents[2] / "llm_nar_ros" / "eval" / "maps"
+
+
+@pytest.mark.parametrize("path", sorted(MAPS.glob("*.map")) + sorted(EVAL_MAPS.glob("*.map")), ids=lambda p: p.name)
+def test_the_shipped_maps_still_load(path):
+    assert read_map(path).width > 0
+
+
+def test_the_shipped_scenarios_still_load():
+    for path in sorted(MAPS.glob("*.scen")):
+        assert read_scen(path)
+
+
+@pytest.mark.parametrize("kind", ["hexagonal", "octile8", "Octile", ""])
+def test_map_type_other_than_octile(tmp_path, kind):
+    path = write_text(tmp_path / "hex.map", f"height 2\ntype {kind}\nwidth 2\nmap\n..\n..\n")
+    with pytest.raises(MapError, match=re.escape(f"{path}:2: unknown map type {kind!r} (MovingAI maps are "
+                                                 "'type octile')")):
+        read_map(path)
+
+
+@pytest.mark.parametrize("version", ["banana", "", "nan", "inf", "-1", "1_0"])
+def test_map_version_must_be_a_number(tmp_path, version):
+    path = write_text(tmp_path / "v.map", f"type octile\nversion {version}\nheight 2\nwidth 2\nmap\n..\n..\n")
+    with pytest.raises(MapError, match=re.escape(f"{path}:2: version {version!r} is not a number")):
+        read_map(path)
+
+
+@pytest.mark.parametrize("version", ["1", "1.0", "2"])
+def test_map_numeric_version_is_accepted(tmp_path, version):
+    path = write_text(tmp_path / "v.map", f"type octile\nversion {version}\nheight 2\nwidth 2\nmap\n..\n..\n")
+    assert read_map(path).to_rows() == ["..", ".."]
+
+
+@pytest.mark.parametrize("version", ["banana", "", "one", "nan", "1.0.0"])
+def test_scen_version_must_be_a_number(tmp_path, version):
+    path = write_text(tmp_path / "v.scen", f"version {version}\n" + scen_line(0, 2, 3, 0) + "\n")
+    with pytest.raises(MapError, match=re.escape(f"{path}:1: version {version!r} is not a number")):
+        read_scen(path, asym())
+
+
+@pytest.mark.parametrize("version", ["1", "1.0"])
+def test_scen_numeric_version_is_accepted(tmp_path, version):
+    path = write_text(tmp_path / "v.scen", f"version {version}\n" + scen_line(0, 2, 3, 0) + "\n")
+    [entry] = read_scen(path, asym())
+    assert entry.start == (0, 0) and entry.line == 2
+
+
+def test_cli_rejects_an_unknown_map_type(tmp_path, capsys):
+    from llm_nar_ros.cli import main
+
+    (tmp_path / "hex.map").write_text("type hexagonal\nheight 1\nwidth 3\nmap\n...\n")
+    (tmp_path / "hex.scen").write_text("version 1\n0\thex.map\t3\t1\t0\t0\t2\t0\t2\n")
+    assert main(["solve", "--map", str(tmp_path / "hex.map"), "--scen", str(tmp_path / "hex.scen"),
+                 "--agents", "1"]) == 2
+    assert f"error: {tmp_path / 'hex.map'}:1: unknown map type 'hexagonal'" in capsys.readouterr().err

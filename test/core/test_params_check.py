@@ -121,6 +121,17 @@ def test_unreadable(tmp_path):
     assert "cannot read params file" in fault(tmp_path)   # a directory
 
 
+def test_huge_or_deeply_nested_files(tmp_path, monkeypatch):
+    import llm_nar_ros.core.params_check as params_check
+
+    monkeypatch.setattr(params_check, "MAX_BYTES", 1 << 20)
+    path = tmp_path / "model.yaml"
+    path.write_bytes(b"#" * (2 << 20))
+    assert fault(path) == f"{path}: larger than 1 MiB: not a params file (a model or a bag given by mistake?)"
+    path = write(tmp_path, "a: " + "[" * 700 + "]" * 700 + "\n", "deep.yaml")
+    assert re.match(at(path, 1) + "nested too deeply", fault(path))
+
+
 def test_section_without_ros_parameters(tmp_path):
     path = write(tmp_path, "/**:\n  ros__parameters:\n    a: 1\nmocap:\n  seed: 3\n")
     message = fault(path)

@@ -274,3 +274,94 @@ def test_mocap_noise_does_not_keep_a_still_robot_unsettled():
         if states and settled_at is None:
             settled_at = t
     assert settled_at is not None and settled_at <= 0.45   # 0.1 s to measure speed + 0.2 s settle_time
+
+
+# -- wave 2: stamps, geofence, displacement, pauses, timeouts, the journal ------------------------------
+
+def make_safe(**kw):
+    clock_kw = {k: kw.pop(k) for k in ("step_timeout_s", "stop_on_collision", "max_pose_age_s", "action_timeout_s",
+                                       "start_timeout_s") if k in kw}
+    return StepClock(config(**kw), "ep-1", fleet_id="f1", **clock_kw)
+
+
+def test_stale_poses_are_never_settled_on_and_named():
+    clock = make_safe(max_pose_age_s=0.5)
+    feed(clock, [(0, 0), (4, 3)], 0.0)
+    feed(clock, [(0, 0), (4, 3)], 0.1)
+    states, events = check(*clock.tick(1.0))       # settled long enough, but the newest poses are 0.9 s old
+    assert states == [] and names(events) == ["stale", "stale"]
+    assert events[0]["robots"] == ["limo1"] and events[0]["value"] == pytest.approx(0.9)
+    assert check(*clock.tick(1.1)) == ([], [])     # said once while it lasts
+
+
+def test_a_robot_beyond_the_geofence_ends_the_episode():
+    clock = make_safe()
+    start(clock)
+    clock.on_joint_action({"episode": "ep-1", "step": 0, "actions": [4, 0], "planner": "t"}, 0.5)
+    clock.update_pose(0, -0.5, 0.25, 0.6)          # 0.5 m west of the map; margin 0.25 m (half a cell)
+    states, events = check(*clock.tick(0.6))
+    assert names(events) == ["geofence", "episode_finish"] and "beyond the geofence" in events[0]["detail"]
+    m = events[-1]["metrics"]
+    assert m["reason"] == "geofence" and m["ok"] is False
+
+
+def test_a_robot_two_cells_away_is_displaced():
+    clock = make_safe()
+    start(clock)
+    clock.update_pose(0, 1.25, 0.25, 0.6)          # (2, 0): two cells from (0, 0), no joint action yet
+    _, events = check(*clock.tick(0.6))
+    assert names(events) == ["robot_displaced", "episode_finish"]
+    assert events[-1]["metrics"]["reason"] == "robot_displaced"
+
+
+def test_a_pause_holds_the_clock_and_shifts_the_deadline():
+    clock = make_safe(step_timeout_s=2.0)
+    start(clock)
+    clock.on_joint_action({"episode": "ep-1", "step": 0, "actions": [4, 0], "planner": "t"}, 0.5)
+    assert names(clock.pause("/mocap lost", 1.0)) == ["episode_paused"]
+    assert clock.pause("/dispatcher lost", 1.1) == []       # one pause event while paused
+    feed(clock, [(1, 0), (4, 3)], 2.0)
+    feed(clock, [(1, 0), (4, 3)], 2.1)
+    assert check(*clock.tick(2.4)) == ([], [])               # settled, but paused: no state
+    assert clock.resume("/mocap lost", 3.0) == ([], [])      # still paused by the other
+    _, ev = clock.resume("/dispatcher lost", 3.0)
+    assert names(ev) == ["episode_resumed"] and clock.deadline == pytest.approx(2.5 + 2.0)
+    feed(clock, [(1, 0), (4, 3)], 3.0)
+    feed(clock, [(1, 0), (4, 3)], 3.1)
+    states, events = check(*clock.tick(3.35))
+    assert states[0]["step"] == 1 and states[0]["fleet"] == "f1"
+
+
+def test_no_joint_action_within_the_timeout_fails_the_episode():
+    clock = make_safe(action_timeout_s=5.0)
+    start(clock)
+    assert check(*clock.tick(5.0)) == ([], [])
+    _, events = check(*clock.tick(5.4))
+    assert names(events) == ["stall", "episode_finish"] and "no joint action for step 0" in events[0]["detail"]
+    assert events[-1]["metrics"]["reason"] == "action_timeout"
+
+
+def test_a_robot_never_seen_is_a_named_stall():
+    clock = make_safe(start_timeout_s=2.0)
+    clock.update_pose(0, 0.25, 0.25, 0.0)
+    assert clock.tick(0.0) == ([], [])
+    _, events = check(*clock.tick(2.5))
+    assert names(events) == ["stall"] and "no mocap pose of limo2" in events[0]["detail"]
+
+
+def test_the_journal_carries_an_episode_across_a_restart():
+    clock = make_safe()
+    start(clock)
+    clock.on_joint_action({"episode": "ep-1", "step": 0, "actions": [4, 0], "planner": "t"}, 0.5)
+    feed(clock, [(1, 0), (4, 3)], 1.0)
+    feed(clock, [(1, 0), (4, 3)], 1.1)
+    check(*clock.tick(1.3))
+    clock.on_joint_action({"episode": "ep-1", "step": 1, "actions": [4, 0], "planner": "t"}, 1.4)
+    snap = clock.snapshot()
+    again = StepClock(config(), "another-id", fleet_id="f1")
+    again.restore(snap, 10.0)
+    assert (again.episode, again.step, again.phase, again.positions) == ("ep-1", 1, MOVING, ((1, 0), (4, 3)))
+    feed(again, [(2, 0), (4, 3)], 10.0)
+    feed(again, [(2, 0), (4, 3)], 10.1)
+    states, events = check(*again.tick(10.3))
+    assert states[0]["step"] == 2 and states[0]["positions"] == [[2, 0], [4, 3]]

@@ -204,32 +204,41 @@ def test_latency_counts_sim_time_from_the_stamp(launch, probe, tmp_path):
 
     probe.spin_until(warm_up, WAIT, "the warm-up sample back from mocap")
 
-    # Lock-step. Step k: the pose stamped T_k (mocap's clock is still at most T_(k-1)), then /clock T_k, then
-    # wait for the sample stamped T_k - latency. Only the newest pose is ever unread by mocap, so its
-    # keep-last queue cannot drop one. /clock is re-sent while waiting (best effort, depth 1 in mocap; the
-    # same value again is no time jump and fires no timer).
+    # Lock-step. Step k: /clock T_k, wait for the sample stamped T_k - latency, then send the pose stamped
+    # T_(k+2). mocap takes that pose while its clock reads T_k or T_(k+1), ahead of the tick of its stamp, as a
+    # reader whose /clock lags sees poses on a busy machine: latency counted from arrival would publish it a
+    # step early (or, where mocap reads a pose only after a later /clock, too late). At most three poses are
+    # unread by mocap, so its keep-last queue (5) never drops one.
+    # While waiting, /clock is re-sent every 0.25 s wall, 10 ms of sim time on each time (one period of
+    # rate_hz, so mocap's timer fires again), but never up to T_(k+1): that covers a lost /clock (best effort,
+    # depth 1 in mocap) and a pose that reached mocap only after the tick of T_k, and it cannot make any
+    # later sample visible, so the check below stays exact.
     base = now["clock"]
     fresh = lambda: [stamp for stamp, _ in got if stamp != P]  # noqa: E731
+    publish_pose(base + dt)
+    publish_pose(base + 2 * dt)
     for k in range(1, 15):
         t_k = base + k * dt
-        publish_pose(t_k)
         publish_clock(t_k)
         expected = t_k - latency
-        if expected <= base:
-            continue                                # nothing of the lock-step is visible yet
-        resend = {"last": 0.0}
+        if expected <= base:                        # nothing of the lock-step is visible yet
+            publish_pose(t_k + 2 * dt)
+            continue
+        resend = {"last": time.monotonic()}
 
         def arrived() -> bool:
             if time.monotonic() - resend["last"] >= 0.25:
                 resend["last"] = time.monotonic()
-                publish_clock(t_k)
+                publish_clock(min(now["clock"] + 10_000_000, t_k + dt - 10_000_000))
             return any(stamp >= expected for stamp in fresh())
 
         probe.spin_until(arrived, WAIT, f"the sample stamped {expected} at /clock {t_k}")
-        assert max(fresh()) == expected, (k, fresh(), node.output())
+        seen = [(stamp - base, clock - base) for stamp, clock in got if stamp != P]   # relative, ns
+        early = [(stamp, clock) for stamp, clock in got if clock < stamp + latency]
+        assert not early, f"published before /clock reached stamp + latency_s (stamp, /clock): {early}; {seen}"
+        assert max(fresh()) == expected, f"step {k}: expected stamp {expected - base} at /clock {t_k - base}; {seen}"
+        publish_pose(t_k + 2 * dt)
 
-    early = [(stamp, clock) for stamp, clock in got if clock < stamp + latency]
-    assert not early, f"samples published before /clock reached stamp + latency_s: {early}"
     stamps = fresh()
     assert stamps == sorted(set(stamps)) and len(stamps) == 12, stamps   # each sample once, none skipped
     assert node.proc.poll() is None

@@ -1,0 +1,79 @@
+#!/usr/bin/env python3
+"""Faults on the real graph: one bring-up per fault, the table of what happened (llm_nar_ros/eval/faults.py).
+
+    source scripts/env.sh && python bench/faults.py                 # every fault (about 20-40 s each)
+    python bench/faults.py --faults kill_dispatcher,mocap_latency_1s --force
+
+Rows go to <out>/faults.jsonl (one per fault; faults already there are skipped unless --force, so an
+interrupted run resumes), the table to <out>/faults.md and stdout; `llm-nar report` puts it in docs/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+from tqdm import tqdm
+
+from llm_nar_ros.eval.faults import SCENARIOS, SPEEDUP, run_fault
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def table(rows: list[dict]) -> str:
+    head = ["fault", "what", "exit", "time to stop (graph s)", "collisions", "max outside map (m)", "events",
+            "data kept", "passed"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        ev = ", ".join(f"{k} {v}" for k, v in sorted(r["events"].items())
+                       if k not in ("episode_start", "episode_finish", "step"))
+        stop = "n/a" if r["time_to_stop_s"] is None else f"{r['time_to_stop_s']:.2f}"
+        failed = [k for k, ok in r["checks"].items() if not ok]
+        lines.append("| " + " | ".join([r["fault"], SCENARIOS[r["fault"]][0] if r["fault"] in SCENARIOS else "",
+                                        str(r["exit_code"]), stop, str(r["collisions"]), f"{r['max_outside_m']:.3f}",
+                                        ev or "-", "yes" if r["data_kept"] else "no",
+                                        "yes" if r["passed"] else "no: " + ", ".join(failed)]) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--faults", default="", help="comma-separated fault names (default: all)")
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results")
+    ap.add_argument("--domain", type=int, default=62, help="first ROS domain (one per fault; default 62)")
+    ap.add_argument("--force", action="store_true", help="re-run faults already in faults.jsonl")
+    args = ap.parse_args(argv)
+    names = [n for n in args.faults.split(",") if n] or list(SCENARIOS)
+    unknown = [n for n in names if n not in SCENARIOS]
+    if unknown:
+        ap.error(f"unknown faults {unknown} (known: {', '.join(SCENARIOS)})")
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "faults.jsonl"
+    rows = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                row = json.loads(line)
+                rows[row["fault"]] = row
+    todo = [n for n in names if args.force or n not in rows]
+    print(f"faults: {len(todo)} to run, {len(names) - len(todo)} already in {path} (speedup {SPEEDUP}; "
+          "no randomness: the injections are deterministic, the machine's timing is not)", file=sys.stderr)
+    with tempfile.TemporaryDirectory(prefix="faults-") as tmp:
+        for k, name in enumerate(tqdm(todo, desc="faults", unit="fault")):
+            res = run_fault(name, Path(tmp) / name, args.domain + k)
+            rows[name] = res.row()
+            ordered = [rows[n] for n in SCENARIOS if n in rows]
+            path.write_text("".join(json.dumps(r) + "\n" for r in ordered))
+    ordered = [rows[n] for n in SCENARIOS if n in rows]
+    text = table(ordered)
+    (args.out / "faults.md").write_text("# Faults on the real graph\n\n`python bench/faults.py` (room, 4 robots, "
+                                        f"expert planner, speedup {SPEEDUP}).\n\n" + text + "\n")
+    print(text)
+    return 0 if all(r["passed"] for r in ordered) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

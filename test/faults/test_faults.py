@@ -1,0 +1,28 @@
+"""Faults on the real graph (scripts/bringup.sh, real processes over real DDS), one test per fault.
+
+Each runs llm_nar_ros.eval.faults: a bring-up of the room with the expert planner, the fault injected mid-
+episode, then the checks every fault must pass: the exit code the README gives for it, no executed collision,
+no robot outside the map plus the geofence margin, every robot stopped within 1 s (graph clock) where the fault
+must stop the fleet, the fault named in an event, the episode's log kept. bench/faults.py prints the table.
+"""
+
+import itertools
+import os
+
+import pytest
+
+from llm_nar_ros.eval.faults import SCENARIOS, run_fault
+
+# Domains 62..77: the node tests use 1..60, the whole-graph tests 91..99.
+_domains = itertools.count(62)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fault", list(SCENARIOS))
+def test_fault(fault, tmp_path):
+    result = run_fault(fault, tmp_path / fault, next(_domains))
+    failed = [name for name, ok in result.checks.items() if not ok]
+    logs = tmp_path / fault / "logs"
+    tails = "".join(f"\n--- {f.name} ---\n" + "\n".join(f.read_text().splitlines()[-8:])
+                    for f in sorted(logs.glob("*.log"))) if logs.is_dir() else ""
+    assert not failed, f"{fault}: failed {failed}: {result.row()}{tails}"
