@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tempfile
+import shutil
 from pathlib import Path
 
 from tqdm import tqdm
@@ -45,6 +45,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results")
     ap.add_argument("--domain", type=int, default=62, help="first ROS domain (one per fault; default 62)")
     ap.add_argument("--force", action="store_true", help="re-run faults already in faults.jsonl")
+    ap.add_argument("--logs", type=Path, default=ROOT / "out" / "faults",
+                    help="where each fault's bring-up logs go (<logs>/<fault>/logs; default out/faults)")
     args = ap.parse_args(argv)
     names = [n for n in args.faults.split(",") if n] or list(SCENARIOS)
     unknown = [n for n in names if n not in SCENARIOS]
@@ -61,12 +63,14 @@ def main(argv=None) -> int:
     todo = [n for n in names if args.force or n not in rows]
     print(f"faults: {len(todo)} to run, {len(names) - len(todo)} already in {path} (speedup {SPEEDUP}; "
           "no randomness: the injections are deterministic, the machine's timing is not)", file=sys.stderr)
-    with tempfile.TemporaryDirectory(prefix="faults-") as tmp:
-        for k, name in enumerate(tqdm(todo, desc="faults", unit="fault")):
-            res = run_fault(name, Path(tmp) / name, args.domain + k)
-            rows[name] = res.row()
-            ordered = [rows[n] for n in SCENARIOS if n in rows]
-            path.write_text("".join(json.dumps(r) + "\n" for r in ordered))
+    for k, name in enumerate(tqdm(todo, desc="faults", unit="fault")):
+        work = args.logs / name
+        if work.exists():
+            shutil.rmtree(work)
+        res = run_fault(name, work, args.domain + k)
+        rows[name] = res.row()
+        ordered = [rows[n] for n in SCENARIOS if n in rows]
+        path.write_text("".join(json.dumps(r) + "\n" for r in ordered))
     ordered = [rows[n] for n in SCENARIOS if n in rows]
     text = table(ordered)
     (args.out / "faults.md").write_text("# Faults on the real graph\n\n`python bench/faults.py` (room, 4 robots, "

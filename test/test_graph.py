@@ -42,6 +42,7 @@ def test_expert_graph_finishes_the_episode_without_collisions(params, domain, tm
                                       for f in sorted(logs.glob("*.log")))
     assert proc.returncode == 0, diagnosis
     assert result["finished"] is True and result["success_rate"] == 1.0, diagnosis
+    assert result["ok"] is True and result["reason"] == "all_at_goal" and result["fleet"]
     assert result["csr"] is True
     assert result["executed_collisions"] == 0
     assert result["steps"] >= 1 and 0 < result["average_step"] <= 1
@@ -80,30 +81,52 @@ def test_ctrl_c_stops_exactly_the_started_processes(tmp_path):
     proc = subprocess.Popen([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / "room-5x4_agents-4.yaml"),
                              "--domain", "93", "--log-dir", str(logs)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    _wait(lambda: len(_pids(logs)) == 6, 30, "five nodes and the episode monitor")
+    _wait(lambda: len(_pids(logs)) == 6, 60, "five nodes and the episode monitor")
     pids = _pids(logs)
     assert all(_alive(p) for p in pids)
     proc.send_signal(signal.SIGINT)
-    proc.wait(timeout=30)
-    _wait(lambda: not any(_alive(p) for p in pids), 15, "every started node to stop")
+    proc.wait(timeout=60)
+    _wait(lambda: not any(_alive(p) for p in pids), 60, "every started node to stop")
     assert not (logs / "pids").exists()
 
 
 @pytest.mark.slow
-def test_teardown_stops_a_bringup_left_running(tmp_path):
+def test_a_killed_bringup_leaves_no_node_running(tmp_path):
+    """SIGKILL to bring-up (no cleanup runs): every node notices within a heartbeat and stops by itself;
+    teardown.sh then finds nothing left to stop."""
     logs = tmp_path / "logs"
     proc = subprocess.Popen([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / "room-5x4_agents-4.yaml"),
                              "--domain", "94", "--log-dir", str(logs)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
-    _wait(lambda: len(_pids(logs)) == 6, 30, "five nodes and the episode monitor")
+    _wait(lambda: len(_pids(logs)) == 6, 60, "five nodes and the episode monitor")
     pids = _pids(logs)
-    os.kill(proc.pid, signal.SIGKILL)  # the script dies without its trap: the nodes are left running
+    os.kill(proc.pid, signal.SIGKILL)  # the script dies without its trap
     proc.wait()
-    assert all(_alive(p) for p in pids)
+    _wait(lambda: not any(_alive(p) for p in pids), 30, "every node to stop by itself")
     out = subprocess.run([str(ROOT / "scripts/teardown.sh"), str(logs)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
-    _wait(lambda: not any(_alive(p) for p in pids), 15, "teardown to stop every node")
-    assert out.stdout.count("stopped ") == 6
+    assert out.stdout.count("stopped ") == 0 and not (logs / "pids").exists()
+    assert "the bring-up (pid" in (logs / "dispatcher.log").read_text()
+
+
+@pytest.mark.slow
+def test_teardown_stops_nodes_left_running_by_group(tmp_path):
+    """Nodes of a bring-up whose supervisor watch is off (LLM_NAR_SUPERVISOR_PID unset) are stopped by
+    teardown.sh, by process group."""
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "LLM_NAR_SUPERVISOR_PID"}
+    env["ROS_DOMAIN_ID"] = "96"
+    procs = [subprocess.Popen([str(ROOT / "scripts/bin/ros2"), "run", "llm_nar_ros", name, "--ros-args",
+                               "--params-file", str(ROOT / "params" / "room-5x4_agents-4.yaml")], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+             for name in ("kinematic_sim", "dispatcher")]
+    (logs / "pids").write_text("".join(f"{p.pid} {n}\n" for p, n in zip(procs, ("kinematic_sim", "dispatcher"))))
+    out = subprocess.run([str(ROOT / "scripts/teardown.sh"), str(logs)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    for p in procs:
+        p.wait(timeout=30)
+    assert out.stdout.count("stopped ") == 2 and not (logs / "pids").exists()
 
 
 @pytest.mark.slow
@@ -184,12 +207,12 @@ def test_nar_bringup_stops_at_once_when_the_checkpoint_is_missing(tmp_path):
     missing = tmp_path / "no-such.pt"
     env = dict(os.environ)
     env.pop("ROS_DOMAIN_ID", None)
-    t0 = time.monotonic()
+    # An episode timeout of an hour and a run limit of 5 min: ending at all means bring-up did not wait for
+    # the episode timeout (no wall-clock bound to meet on a busy machine).
     proc = subprocess.run([str(ROOT / "scripts/bringup.sh"), str(_params_with_checkpoint(tmp_path, missing)),
-                           "--planner", "nar", "--domain", "99", "--timeout", "240", "--log-dir",
+                           "--planner", "nar", "--domain", "99", "--timeout", "3600", "--log-dir",
                            str(tmp_path / "logs")], capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 2, proc.stderr
-    assert time.monotonic() - t0 < 120  # not the 240 s episode timeout
     assert "gnn_nar stopped before the episode finished" in proc.stderr
     assert str(missing) in proc.stderr and "no such checkpoint file" in proc.stderr
     assert not (tmp_path / "logs" / "pids").exists()

@@ -27,6 +27,15 @@ _SIZE_BOUNDS = {"state": (4096, 256), "joint_action": (1024, 64), "events": (655
                 "solve_result": (1 << 30, 0)}
 
 
+def state_digest(positions) -> str:
+    """A short digest of a state's cells, carried by the joint action computed for it ("state"): grid_state
+    and the dispatcher drop an action computed for other cells (a forged state must not steer the fleet)."""
+    import hashlib
+
+    text = json.dumps([[int(v) for v in c] for c in positions], separators=(",", ":"))
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
 def max_bytes(kind: str, robots: int) -> int:
     """The largest payload of ``kind`` accepted for a fleet of ``robots`` robots, in bytes of JSON text."""
     fixed, per_robot = _SIZE_BOUNDS[kind]

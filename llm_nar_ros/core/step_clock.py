@@ -26,6 +26,7 @@ from typing import Optional
 
 from .env import episode_metrics, resolve_joint_action
 from .fleet_config import FleetConfig
+from .messages import state_digest
 from .grid import Cell
 
 WAITING_START, WAITING_ACTION, MOVING, DONE = "waiting_start", "waiting_action", "moving", "done"
@@ -162,6 +163,9 @@ class StepClock:
         if self.phase != WAITING_ACTION:
             return [], [], f"step {self.step} already has a joint action" if self.phase == MOVING else \
                 "state 0 is not declared yet"
+        if "state" in payload and payload["state"] != state_digest(self.positions):
+            return [], [], (f"joint action of step {self.step} was computed for other cells than state "
+                            f"{self.step}'s (a forged state?)")
         actions = payload["actions"]
         if len(actions) != len(self.tracks):
             return [], [], f"joint action has {len(actions)} actions for {len(self.tracks)} robots"

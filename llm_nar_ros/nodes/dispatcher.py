@@ -29,6 +29,7 @@ from std_msgs.msg import String
 
 from ..core.cell_drive import CellDrive, yaw_from_quaternion
 from ..core.dispatch_guard import cells_apart, guard_step
+from ..core.messages import state_digest
 from .common import (LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, HeartbeatWatch, Throttled, declare, declare_fleet,
                      parse_or_drop, run, to_json_msg, wait_acked)
 
@@ -65,6 +66,7 @@ class DispatcherNode(Node):
         self.state = None                       # latest valid mapf/state
         self.plan = None                        # (episode, step, target cells)
         self.pending_action = None              # a joint action that arrived before its state
+        self.unguarded = None                   # the current step's action, waiting for fresh poses of all
         self.finished: set = set()              # episodes that ended (finish or failure event)
         self.holds: dict[str, str] = {}         # why every robot is held now -> detail (empty: may drive)
         self.refusals = 0                       # moves refused so far (reported in the events)
@@ -180,6 +182,14 @@ class DispatcherNode(Node):
             return
         self._apply(action)
 
+    def _for_this_state(self, action: dict) -> bool:
+        st = self.state
+        if "state" in action and action["state"] != state_digest(st["positions"]):
+            self._refuse_message(f"joint action of step {action['step']} ({action.get('planner', '?')}) was "
+                                 "computed for other cells than this state's (a forged state?)")
+            return False
+        return True
+
     def on_event(self, msg: String) -> None:
         event = parse_or_drop(self.throttled, "events", msg)
         if event is None or event.get("source") == "dispatcher":
@@ -202,6 +212,8 @@ class DispatcherNode(Node):
     def _apply(self, action: dict) -> None:
         """Drive the joint action of the current state (episode and step already matched), guarded."""
         st = self.state
+        if not self._for_this_state(action):
+            return
         if st["done"] or st["episode"] in self.finished:
             self.throttled.warn(f"dropped mapf/joint_action of step {action['step']}: the episode is done")
             return
@@ -209,9 +221,12 @@ class DispatcherNode(Node):
         cells = []
         for i, pose in enumerate(self.poses):
             if pose is None or now - pose[3] > self.stale_timeout:
-                self._refuse_message(f"joint action of step {st['step']}: no fresh pose of {self.names[i]}")
+                # Not refused: held until every pose is fresh (a restarted dispatcher gets the latched state
+                # and action before its first poses), then guarded like any other; nothing moves meanwhile.
+                self.unguarded = action
                 return
             cells.append(grid.cell_at((pose[0], pose[1])))
+        self.unguarded = None
         off = [self.names[i] for i, c in enumerate(cells) if not grid.in_bounds(c)]
         if off:
             self._refuse_message(f"joint action of step {st['step']}: {', '.join(off)} not on the map by mocap")
@@ -257,6 +272,12 @@ class DispatcherNode(Node):
 
     def on_timer(self) -> None:
         now = self.now()
+        waiting = self.unguarded
+        if waiting is not None and self.state is not None and self.plan is None:
+            if (waiting["episode"], waiting["step"]) != (self.state["episode"], self.state["step"]):
+                self.unguarded = None
+            elif all(p is not None and now - p[3] <= self.stale_timeout for p in self.poses):
+                self._apply(waiting)
         self._check_poses(now)
         plan = self.plan
         for i, pub in enumerate(self.pub_cmd):

@@ -6,6 +6,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from ..core.cbs import CBSOptions
+from ..core.messages import state_digest
 from ..planners.expert import ExpertPlanner
 from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, parse_or_drop, run,
                      to_json_msg)
@@ -49,7 +50,8 @@ class ExpertNode(Node):
         self.last_step = state["step"]
         self.last_key = key
         self.pub_action.publish(to_json_msg({"episode": state["episode"], "step": state["step"],
-                                             "actions": actions, "planner": "expert", "stamp": stamp}))
+                                             "actions": actions, "planner": "expert", "stamp": stamp,
+                                             "state": state_digest(state["positions"])}))
         if self.planner.replans > replans:
             detail = ("replanned from the current cells" if self.planner.paths is not None
                       else "no plan within the CBS budget: all robots stay")

@@ -45,7 +45,8 @@ from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String
 
 from ..core.errors import ConfigError
-from ..core.messages import MessageError, max_bytes, parse
+from ..core.fleet_config import DEFAULT_FLEET_ID
+from ..core.messages import MessageError, max_bytes, parse, state_digest
 from ..fusion.checkpoint import (DEFAULT_CHECKPOINT, FusionCheckpointError, check_fits_nar, check_fits_theta,
                                 load_fusion)
 from ..nar.acting import ACTING_MODES
@@ -53,8 +54,8 @@ from ..nar.checkpoint import DEFAULT_CHECKPOINT as NAR_CHECKPOINT
 from ..nar.checkpoint import CheckpointError
 from ..planners.llm_nar import FUSION_MODES, FusionDecider, fused_logits
 from ..planners.nar import NarPlanner
-from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, params_source, parse_or_drop,
-                     run, to_json_msg)
+from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, fleet_id, params_source,
+                     parse_or_drop, run, to_json_msg)
 from .feature_array import FeatureLayoutError, decode
 
 FEATURES_TOPIC = "mapf/nar/features"
@@ -242,6 +243,10 @@ class FusionNode(Node):
         except MessageError as exc:
             self.throttled["actions"].warn(f"dropped {ACTIONS_TOPIC}: {exc}")
             return
+        if payload.get("fleet", DEFAULT_FLEET_ID) != fleet_id():
+            self.throttled["actions"].warn(f"dropped {ACTIONS_TOPIC} of fleet {payload.get('fleet')!r}: this graph "
+                                           f"is fleet {fleet_id()!r}")
+            return
         n_actions, n_valid = len(payload["actions"]), len(payload["valid"])
         if n_actions != self.n or n_valid != self.n:
             self.throttled["actions"].warn(f"dropped {ACTIONS_TOPIC} of episode {payload['episode']!r} step "
@@ -357,7 +362,8 @@ class FusionNode(Node):
                 actions, source = [0] * self.n, "stay"
         actions = [int(a) for a in actions]
         self.pub_action.publish(to_json_msg({"episode": s.episode, "step": s.step, "actions": actions,
-                                             "planner": "fusion", "stamp": s.stamp}))
+                                             "planner": "fusion", "stamp": s.stamp,
+                                             "state": state_digest(s.positions)}))
         self.pub_decision.publish(to_json_msg({
             "episode": s.episode, "step": s.step, "mode": self.mode, "source": source, "actions": actions,
             "missing": missing.split("+") if missing else [], "waited_ms": waited_ms, "stamp": s.stamp}))

@@ -20,6 +20,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String
 
 from ..core.errors import ConfigError, MapError
+from ..core.messages import state_digest
 from ..nar.acting import ACTING_MODES
 from ..nar.checkpoint import DEFAULT_CHECKPOINT, CheckpointError
 from ..planners.nar import NarPlanner
@@ -106,7 +107,8 @@ class GnnNarNode(Node):
             "inference_ms": round(self.planner.last_inference_s * 1e3, 3), "stamp": stamp}))
         if self.pub_action is not None:
             self.pub_action.publish(to_json_msg({"episode": episode, "step": step, "actions": actions,
-                                                 "planner": "nar", "stamp": stamp}))
+                                                 "planner": "nar", "stamp": stamp,
+                                                 "state": state_digest(state["positions"])}))
 
 
 def main(args=None) -> int:

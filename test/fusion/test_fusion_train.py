@@ -29,7 +29,7 @@ def dataset(tmp_path, chat_server):
     # an LLM that always says the same thing: the fusion must learn from X_L to beat it
     for _ in range(2000):
         chat_server.push_completion("Agent 1: up\nAgent 2: left\nAgent 3: stay")
-    backend = HttpBackend(chat_server.url, "m", timeout_s=5)
+    backend = HttpBackend(chat_server.url, "m", timeout_s=60)
     collect(tmp_path, backend, CELL, 10, sources=["cbs"], episodes_per_shard=5, seed=100, progress=False,
             backend_label="http m")
     backend.close()

@@ -12,7 +12,7 @@ from llm_nar_ros.llm.collect import collect
 def test_collect_writes_shards_with_labels_and_transcripts(tmp_path, chat_server):
     for _ in range(400):
         chat_server.push_completion("Agent 1: up\nAgent 2: left")
-    backend = HttpBackend(chat_server.url, "m", timeout_s=5)
+    backend = HttpBackend(chat_server.url, "m", timeout_s=60)
     cells = [(5, 0.0, 2)]
     m = collect(tmp_path, backend, cells, 2, episodes_per_shard=2, seed=7, progress=False,
                 backend_label="http m")

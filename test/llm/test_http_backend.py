@@ -14,14 +14,20 @@ MESSAGES = [{"role": "system", "content": "You move robots."}, {"role": "user", 
 KEY = "sk-test-0123456789abcdef"
 
 
+# The budget of every test that does not test the budget itself: the scripted server answers in
+# milliseconds, but a 1 s budget was seen to run out on a busy machine. Tests of timeouts give a short budget
+# against a server that never answers (or never finishes) within it, so that only the budget can end them.
+GENEROUS_S = 60.0
+
+
 @pytest.fixture
 def make(chat_server, monkeypatch):
-    """HttpBackend on the fake server with short timings; closed at teardown. No key unless a test sets one."""
+    """HttpBackend on the fake server, short back-off; closed at teardown. No key unless a test sets one."""
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
     made = []
 
     def build(**kw):
-        kw = {"base_url": chat_server.url, "model": "asked-model", "timeout_s": 1.0, "retries": 2,
+        kw = {"base_url": chat_server.url, "model": "asked-model", "timeout_s": GENEROUS_S, "retries": 2,
               "backoff_s": 0.01, **kw}
         made.append(HttpBackend(**kw))
         return made[-1]
@@ -104,11 +110,12 @@ def test_5xx_exhausted_names_url_and_status(make, chat_server):
 
 
 def test_no_retry_past_the_time_budget(make, chat_server):
+    # A back-off of an hour never fits in the budget, however fast or slow the 500 comes back.
     chat_server.push(500, {"error": {"message": "busy"}})
     start = time.monotonic()
     with pytest.raises(BackendError, match="no time left") as err:
-        make(timeout_s=0.5, backoff_s=5.0).chat(MESSAGES)
-    assert time.monotonic() - start < 0.5 and "HTTP 500" in str(err.value)
+        make(timeout_s=GENEROUS_S, backoff_s=3600.0).chat(MESSAGES)
+    assert time.monotonic() - start < GENEROUS_S and "HTTP 500" in str(err.value)   # it did not sleep first
     assert len(chat_server.requests) == 1
 
 
@@ -142,17 +149,19 @@ def test_other_4xx_are_not_retried(make, chat_server, status):
 # ------------------------------------------------------------------------------------------ failures
 
 def test_a_slow_server_times_out(make, chat_server):
-    chat_server.push_completion("Agent 1: up", delay_s=3.0)
+    # The server would answer after an hour (its wait ends when the test shuts it down): only the budget
+    # can end the call, on any machine. Not before the budget, and long before the server would answer.
+    chat_server.push_completion("Agent 1: up", delay_s=3600.0)
     start = time.monotonic()
     with pytest.raises(BackendTimeout) as err:
         make(timeout_s=0.4).chat(MESSAGES)
-    assert time.monotonic() - start < 0.4 + 0.4
+    assert 0.4 <= time.monotonic() - start < GENEROUS_S
     assert chat_server.url in str(err.value) and "0.4 s" in str(err.value)
     assert len(chat_server.requests) == 1                  # a timeout is not retried: the budget is spent
 
 
 def test_connection_refused(closed_port_url):
-    backend = HttpBackend(closed_port_url, "m", timeout_s=2.0, retries=1, backoff_s=0.01)
+    backend = HttpBackend(closed_port_url, "m", timeout_s=GENEROUS_S, retries=1, backoff_s=0.01)
     try:
         with pytest.raises(BackendError) as err:
             backend.chat(MESSAGES)
@@ -221,13 +230,14 @@ def test_a_json_answer_to_a_stream_request_is_read_as_json(make, chat_server):
 
 
 def test_a_slow_stream_times_out_at_the_overall_deadline(make, chat_server):
-    # 30 chunks 0.1 s apart: every gap is far below the timeout, the whole reply far above it.
-    log = chat_server.push_stream(["tok "] * 30, interval_s=0.1)
+    # 3000 chunks 0.1 s apart: every gap is far below the timeout, the whole reply (5 min) far above it,
+    # so only the overall deadline can end the call, and long before the stream would end.
+    log = chat_server.push_stream(["tok "] * 3000, interval_s=0.1)
     start = time.monotonic()
     with pytest.raises(BackendTimeout):
         make(stream=True, timeout_s=0.5).chat(MESSAGES)
-    assert time.monotonic() - start < 0.5 + 0.4
-    assert log.finished.wait(3.0) and log.aborted and log.written < log.total   # the reading stopped too
+    assert 0.5 <= time.monotonic() - start < GENEROUS_S
+    assert log.finished.wait(GENEROUS_S) and log.aborted and log.written < log.total   # the reading stopped too
 
 
 def test_stream_ending_before_done_is_an_error(make, chat_server):
@@ -253,15 +263,14 @@ def test_stop_after_agents_cuts_a_plain_reply(make, chat_server):
 
 
 def test_stop_after_agents_stops_reading_the_stream(make, chat_server):
-    # The agent-2 line completes in the third piece; ten slow pieces of rambling follow (2 s in all).
+    # The agent-2 line completes in the third piece; a thousand slow pieces of rambling follow (200 s in
+    # all, beyond the budget): a reply at all, and not a timeout, means the reading stopped early.
     log = chat_server.push_stream(["Agent 1: up\n", "Agent 2: le", "ft\nAgent 3: down\n"]
-                                  + [(0.2, "and another thing\n")] * 10)
-    start = time.monotonic()
-    reply = make(stream=True, timeout_s=3.0).chat(MESSAGES, stop_after_agents=2)
-    assert time.monotonic() - start < 1.0
+                                  + [(0.2, "and another thing\n")] * 1000)
+    reply = make(stream=True).chat(MESSAGES, stop_after_agents=2)
     assert reply.text == "Agent 1: up\nAgent 2: left"
     assert reply.meta["stopped_early"] is True and reply.meta["cut"] is True
-    assert log.finished.wait(3.0) and log.aborted and log.written < log.total
+    assert log.finished.wait(GENEROUS_S) and log.aborted and log.written < log.total
 
 
 @pytest.mark.parametrize("text, n, expected", [

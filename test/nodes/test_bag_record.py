@@ -15,9 +15,10 @@ from llm_nar_ros.bags.reader import BagReader
 
 ROOT = Path(__file__).resolve().parents[2]
 ROOM = ROOT / "params" / "room-5x4_agents-4.yaml"
+WAIT = 60.0  # s: deadline of every wait, reached only when something is broken, not on a busy machine
 
 
-def stop(node, timeout: float = 10.0) -> int:
+def stop(node, timeout: float = WAIT) -> int:
     node.proc.send_signal(signal.SIGINT)
     return node.proc.wait(timeout=timeout)
 
@@ -27,9 +28,9 @@ def wait_recorder(probe, rec, pub, make_msg) -> int:
 
     A matched subscription count alone is not enough: the recorder's reader can match our writer a moment
     later and miss what came before."""
-    probe.wait_for_subscriber(pub)
+    probe.wait_for_subscriber(pub, WAIT)
     sent = 0
-    deadline = time.monotonic() + 15
+    deadline = time.monotonic() + WAIT
     while f"first message on {pub.topic_name}" not in rec.output():
         assert time.monotonic() < deadline, rec.output()
         pub.publish(make_msg())
@@ -91,13 +92,13 @@ def test_records_events_and_poses(launch, probe, tmp_path, storage):
 def test_existing_output_and_missing_topics_exit_2(launch, tmp_path):
     (tmp_path / "exists").mkdir()
     rec = launch("bag_record", "-p", f"output:={tmp_path / 'exists'}", params=ROOM, name="exists")
-    assert rec.proc.wait(timeout=15) == 2
+    assert rec.proc.wait(timeout=WAIT) == 2
     assert str(tmp_path / "exists") in rec.output()
     rec = launch("bag_record", "-p", f"output:={tmp_path / 'b'}", name="nofleet")
-    assert rec.proc.wait(timeout=15) == 2
+    assert rec.proc.wait(timeout=WAIT) == 2
     assert "map_rows" in rec.output() or "topics" in rec.output(), rec.output()
     rec = launch("bag_record", "-p", f"output:={tmp_path / 'c'}", "-p", "topics:=[foo/bar]", name="unknown")
-    assert rec.proc.wait(timeout=15) == 2
+    assert rec.proc.wait(timeout=WAIT) == 2
     assert "'foo/bar'" in rec.output(), rec.output()
 
 
@@ -113,7 +114,7 @@ def test_sigterm_closes_the_bag(launch, probe, tmp_path):
         events.publish(String(data=f"e{i}"))
     assert events.wait_for_all_acked()
     rec.proc.send_signal(signal.SIGTERM)
-    assert rec.proc.wait(timeout=10) == 0, rec.output()
+    assert rec.proc.wait(timeout=WAIT) == 0, rec.output()
     with BagReader(out) as bag:
         assert bag.custom_data == {}  # no fleet config given
         # Acked by the recorder's reader means queued there: the stop drains it into the bag.
@@ -125,7 +126,7 @@ def test_sigterm_closes_the_bag(launch, probe, tmp_path):
 def test_burst_of_10000_is_recorded_without_loss(ros_env, tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "bench" / "bag_burst.py"), "--count", "10000",
                            "--rate", "2000", "--out", str(tmp_path / "burst")], env=ros_env,
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=300)  # a hang guard only
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "sent 10000, recorded 10000, lost 0" in proc.stdout
 
@@ -140,9 +141,9 @@ def test_sim_time_messages_before_the_first_clock_get_its_time(launch, probe, tm
                  "-p", "use_sim_time:=true")
     events = probe.node.create_publisher(String, "mapf/events", RELIABLE_QOS)
     clock = probe.node.create_publisher(Clock, "/clock", RELIABLE_QOS)
-    probe.wait_for_subscriber(events)
-    probe.wait_for_subscriber(clock)
-    deadline = time.monotonic() + 15
+    probe.wait_for_subscriber(events, WAIT)
+    probe.wait_for_subscriber(clock, WAIT)
+    deadline = time.monotonic() + WAIT
     while "holding messages until the first /clock" not in rec.output():
         assert time.monotonic() < deadline, rec.output()
         events.publish(String(data="before the clock"))

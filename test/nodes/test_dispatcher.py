@@ -11,6 +11,7 @@ from std_msgs.msg import String
 from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 
 CELL = 0.5
+WAIT = 60.0  # s: deadline of every wait, reached only when something is broken, not on a busy machine
 
 
 def write_params(path, starts, max_speed="0.3"):
@@ -60,13 +61,13 @@ class World:
         self.last_pose = self.last_action = 0.0
 
     def start(self, actions):
-        self.probe.wait_for_subscriber(self.pub_action, timeout=10.0)
-        self.probe.wait_for_subscriber(self.pub_state, timeout=10.0)
-        self.probe.spin_until(lambda: all(self.twists.values()), 10.0, "cmd_vel of both robots")
+        self.probe.wait_for_subscriber(self.pub_action, timeout=WAIT)
+        self.probe.wait_for_subscriber(self.pub_state, timeout=WAIT)
+        self.probe.spin_until(lambda: all(self.twists.values()), WAIT, "cmd_vel of both robots")
         self.pub_state.publish(String(data=json.dumps(self.state)))
         self.actions = actions
 
-    def spin_until(self, predicate, timeout=8.0, what="condition"):
+    def spin_until(self, predicate, timeout=WAIT, what="condition"):
         def step():
             now = time.monotonic()
             if self.feeding and now - self.last_pose >= 0.02:
@@ -133,7 +134,7 @@ def test_stale_mocap_gives_zero_twist(probe, launch, tmp_path):
 
 def test_bad_parameter_exits_2(launch, tmp_path):
     node = launch("dispatcher", params=write_params(tmp_path / "bad.yaml", [0, 0, 4, 3], max_speed="-1.0"))
-    assert node.proc.wait(timeout=15) == 2
+    assert node.proc.wait(timeout=WAIT) == 2
     out = node.output()
     assert "max_speed" in out and "bad.yaml" in out
 
@@ -143,9 +144,9 @@ def test_a_joint_action_that_arrives_before_its_state_is_held_and_driven(probe, 
     publishers): the dispatcher keeps it and drives it once the state arrives (seen in a CI run)."""
     launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
     w = World(probe, [(0, 0), (4, 3)])
-    w.probe.wait_for_subscriber(w.pub_action, timeout=10.0)
-    w.probe.wait_for_subscriber(w.pub_state, timeout=10.0)
-    w.spin_until(lambda: all(w.twists.values()), 10.0, "cmd_vel of both robots")
+    w.probe.wait_for_subscriber(w.pub_action, timeout=WAIT)
+    w.probe.wait_for_subscriber(w.pub_state, timeout=WAIT)
+    w.spin_until(lambda: all(w.twists.values()), WAIT, "cmd_vel of both robots")
     # The action of step 0 first (published once: no re-sending), then, a moment later, its state.
     w.pub_action.publish(String(data=json.dumps({"episode": "ep-t", "step": 0, "actions": [4, 0],
                                                  "planner": "test"})))
@@ -220,7 +221,7 @@ def test_a_finish_stops_the_fleet_but_another_episodes_finish_does_not(probe, la
     pub = probe.node.create_publisher(String, "mapf/events", RELIABLE_QOS)
     w.start([4, 0])
     w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right")
-    probe.wait_for_subscriber(pub)
+    probe.wait_for_subscriber(pub, WAIT)
     metrics = {"success_rate": 1.0, "average_step": 0.1, "csr": True, "steps": 1, "executed_collisions": 0}
     pub.publish(String(data=json.dumps({"event": "episode_finish", "episode": "forged", "step": 0, "stamp": 0.0,
                                         "source": "grid_state", "metrics": metrics})))
@@ -243,7 +244,7 @@ def test_sigterm_sends_zero_twists_and_exits_0(probe, launch, tmp_path):
     w.start([4, 0])
     w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right")
     node.proc.send_signal(signal.SIGTERM)
-    w.spin_until(lambda: node.proc.poll() is not None, 20.0, "the dispatcher to exit")
+    w.spin_until(lambda: node.proc.poll() is not None, WAIT, "the dispatcher to exit")
     w.spin_until(lambda: True, 0.1)
     assert node.proc.returncode == 0, node.output()
     assert is_zero(w.twists["limo1"][-1]) and "zero twists sent" in node.output()

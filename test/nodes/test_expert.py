@@ -11,6 +11,8 @@ from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
 ROOT = Path(__file__).resolve().parents[2]
 ROOM = ROOT / "params" / "room-5x4_agents-4.yaml"
 
+WAIT = 60.0  # s: deadline of every wait, reached only when something is broken, not on a busy machine
+
 
 def state(step, positions, episode="ep-1", done=False):
     payload = {"episode": episode, "step": step, "stamp": 0.0, "robots": ["limo1", "limo2", "limo3", "limo4"],
@@ -23,19 +25,19 @@ def test_expert_answers_each_state_with_that_steps_joint_action(launch, probe):
     node = launch("expert", params=ROOM)
     actions = probe.collect(String, "mapf/joint_action", RELIABLE_QOS)
     pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
-    probe.wait_for_subscriber(pub)
-    probe.wait_for_publisher("mapf/joint_action")
+    probe.wait_for_subscriber(pub, WAIT)
+    probe.wait_for_publisher("mapf/joint_action", WAIT)
     # Garbage first: dropped with a warning, the node keeps running. (Publish until the warning shows:
     # the writer may match before the reader does, and a message sent in between is not delivered.)
     def garbage_seen():
         pub.publish(String(data="{not json"))
         return "dropped mapf/state" in node.output()
 
-    probe.spin_until(garbage_seen, 15, "the warning about a garbage state")
+    probe.spin_until(garbage_seen, WAIT, "the warning about a garbage state")
     pub.publish(String(data=json.dumps({"episode": "ep-1", "step": 0})))
     starts = [(0, 0), (4, 0), (0, 3), (4, 3)]
     pub.publish(state(0, starts))
-    probe.spin_until(lambda: actions, 30, "the joint action of step 0")
+    probe.spin_until(lambda: actions, WAIT, "the joint action of step 0")
     first = json.loads(actions[0].data)
     validate("joint_action", first)
     assert first["episode"] == "ep-1" and first["step"] == 0 and first["planner"] == "expert"
@@ -47,7 +49,7 @@ def test_expert_rejects_an_undeclared_parameter(launch, probe, tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text(ROOM.read_text().replace("time_limit_s: 5.0", "time_limit_s: 5.0, time_limt: 3.0"))
     node = launch("expert", params=bad)
-    assert node.proc.wait(timeout=30) == 2
+    assert node.proc.wait(timeout=WAIT) == 2
     assert "parameter 'time_limt' in section 'expert' is not a parameter of node 'expert'" in node.output()
     assert str(bad) in node.output()
 
@@ -56,5 +58,5 @@ def test_expert_rejects_a_bad_value(launch, probe, tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text(ROOM.read_text().replace("time_limit_s: 5.0", "time_limit_s: -5.0"))
     node = launch("expert", params=bad)
-    assert node.proc.wait(timeout=30) == 2
+    assert node.proc.wait(timeout=WAIT) == 2
     assert "parameter 'time_limit_s'" in node.output() and str(bad) in node.output()

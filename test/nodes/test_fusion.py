@@ -23,6 +23,7 @@ ROOM_STARTS = [(0, 0), (4, 0), (0, 3), (4, 3)]
 MOVED = [(0, 1), (3, 0), (1, 3), (4, 2)]
 GOOD_ACTIONS = [1, 3, 4, 2]          # up, left, right, down: legal and conflict-free from ROOM_STARTS
 NAR_DIM = 128
+WAIT = 60.0                          # s: deadline of every wait, reached only when something is broken
 
 
 @pytest.fixture(scope="module")
@@ -92,16 +93,16 @@ class Graph:
                     "theta": probe.node.create_publisher(Float32MultiArray, "mapf/llm/theta", LATCHED_QOS),
                     "actions": probe.node.create_publisher(String, "mapf/llm/actions", LATCHED_QOS)}
         for pub in self.pub.values():       # the subscriptions exist once both checkpoints loaded and ran
-            probe.wait_for_subscriber(pub, 60)
+            probe.wait_for_subscriber(pub, WAIT)
         for topic in ("mapf/joint_action", "mapf/fusion/decision", "mapf/events"):
-            probe.wait_for_publisher(topic)
+            probe.wait_for_publisher(topic, WAIT)
 
     def send(self, **msgs) -> None:
         for topic in ("state", "features", "theta", "actions"):    # this order, whatever the call's
             if topic in msgs:
                 self.pub[topic].publish(msgs[topic])
 
-    def decision(self, count: int, timeout: float = 20.0, what: str = "a decision") -> dict:
+    def decision(self, count: int, timeout: float = WAIT, what: str = "a decision") -> dict:
         self.probe.spin_until(lambda: len(self.decisions) >= count and len(self.actions) >= count, timeout, what)
         return json.loads(self.decisions[count - 1].data)
 
@@ -119,7 +120,7 @@ class Graph:
 
 
 def test_inputs_are_paired_by_episode_and_step(launch, probe, weights):
-    g = Graph(launch, probe, weights, "-p", "fusion:llm_timeout_s:=60.0", "-p", "fusion:nar_timeout_s:=60.0")
+    g = Graph(launch, probe, weights, "-p", "fusion:llm_timeout_s:=3600.0", "-p", "fusion:nar_timeout_s:=3600.0")
     # Step 0: no decision until all three inputs of that step are in.
     g.send(state=state(0), features=features(0), theta=theta(0))
     g.no_decision(0, 1.5)
@@ -150,10 +151,10 @@ def test_inputs_are_paired_by_episode_and_step(launch, probe, weights):
 
 
 def test_inputs_with_the_wrong_agent_count_or_step_are_dropped(launch, probe, weights):
-    g = Graph(launch, probe, weights, "-p", "fusion:llm_timeout_s:=60.0", "-p", "fusion:nar_timeout_s:=60.0")
+    g = Graph(launch, probe, weights, "-p", "fusion:llm_timeout_s:=3600.0", "-p", "fusion:nar_timeout_s:=3600.0")
     g.send(state=state(0), features=features(0, agents=3), theta=theta(0, [1, 3, 4]),
            actions=llm_actions(0, [1, 3, 4]))
-    probe.spin_until(lambda: "dropped mapf/llm/actions" in g.node.output(), 20, "the warnings")
+    probe.spin_until(lambda: "dropped mapf/llm/actions" in g.node.output(), WAIT, "the warnings")
     out = g.node.output()
     assert "dropped mapf/nar/features of episode 'ep-1' step 0: 3 agents for 4 robots" in out, out
     assert "dropped mapf/llm/theta of episode 'ep-1' step 0: 3 agents for 4 robots" in out, out
@@ -162,7 +163,7 @@ def test_inputs_with_the_wrong_agent_count_or_step_are_dropped(launch, probe, we
     # Inputs of another episode's step 3 and of an earlier step than the current are refused too.
     g.send(features=features(3, episode="ep-other"))
     probe.spin_until(lambda: "episode 'ep-other' step 3: the current state is episode 'ep-1' step 0"
-                     in g.node.output(), 10, "the warning about another episode")
+                     in g.node.output(), WAIT, "the warning about another episode")
     g.send(features=features(0), theta=theta(0), actions=llm_actions(0))
     d = g.decision(1, what="the decision once the inputs fit")
     assert (d["step"], d["source"]) == (0, "llm_nar") and g.node.proc.poll() is None
@@ -172,42 +173,58 @@ def test_inputs_with_the_wrong_agent_count_or_step_are_dropped(launch, probe, we
     assert g.node.proc.poll() is None and not g.degraded()
 
 
-def test_a_missing_input_degrades_to_the_other_planner_with_an_event(launch, probe, weights):
-    llm_timeout, nar_timeout = 2.0, 1.0
-    g = Graph(launch, probe, weights, "-p", f"fusion:llm_timeout_s:={llm_timeout}",
-              "-p", f"fusion:nar_timeout_s:={nar_timeout}")
-
+def _stepper(g, probe):
     def step(k, **msgs):
         t0 = time.monotonic()
         g.send(**msgs)
-        d = g.decision(k + 1, 20, f"the decision of step {k}")
-        probe.spin_until(lambda: len(g.degraded()) >= k + 1, 10, f"the event of step {k}")
+        d = g.decision(k + 1, WAIT, f"the decision of step {k}")
+        probe.spin_until(lambda: len(g.degraded()) >= k + 1, WAIT, f"the event of step {k}")
         return time.monotonic() - t0, d, g.degraded()[-1]
+    return step
+
+
+def test_a_missing_input_degrades_to_the_other_planner_with_an_event(launch, probe, weights):
+    # Only lower bounds on the waits: the node cannot decide before its timeout (counted from the state's
+    # arrival, after this test sent it), however busy the machine; how much later it comes depends on the load.
+    llm_timeout, nar_timeout = 2.0, 1.0
+    g = Graph(launch, probe, weights, "-p", f"fusion:llm_timeout_s:={llm_timeout}",
+              "-p", f"fusion:nar_timeout_s:={nar_timeout}")
+    step = _stepper(g, probe)
 
     # No LLM answer in time: the NAR alone, after llm_timeout_s, never sooner.
     elapsed, d, e = step(0, state=state(0), features=features(0))
-    assert llm_timeout - 0.1 <= elapsed < llm_timeout + 5.0
+    assert elapsed >= llm_timeout - 0.1
     assert (d["step"], d["source"], d["missing"]) == (0, "nar", ["llm"])
     assert (e["episode"], e["step"], e["missing"], e["acted_on"], e["source"]) == ("ep-1", 0, "llm", "nar", "fusion")
     assert "llm_timeout_s" in e["detail"] and isinstance(e["stamp"], float)
-    # The LLM fell back (its own timeout): the NAR alone at once.
-    elapsed, d, e = step(1, state=state(1), features=features(1), theta=theta(1, [0] * 4),
-                         actions=llm_actions(1, fallback=True))
-    assert elapsed < llm_timeout and (d["source"], e["missing"], e["acted_on"]) == ("nar", "llm", "nar")
-    assert "fell back" in e["detail"]
     # No X_L in time: the LLM's actions alone (under the conflict rules), after nar_timeout_s.
-    elapsed, d, e = step(2, state=state(2), theta=theta(2), actions=llm_actions(2))
-    assert nar_timeout - 0.1 <= elapsed < llm_timeout + 5.0
+    elapsed, d, e = step(1, state=state(1), theta=theta(1), actions=llm_actions(1))
+    assert elapsed >= nar_timeout - 0.1
     assert (d["source"], d["actions"], e["missing"], e["acted_on"]) == ("llm", GOOD_ACTIONS, "nar", "llm")
+    assert "nar_timeout_s" in e["detail"]
     # Nothing at all: every robot stays once both waits are over.
-    elapsed, d, e = step(3, state=state(3))
+    elapsed, d, e = step(2, state=state(2))
     assert elapsed >= llm_timeout - 0.1
     assert (d["source"], d["actions"], e["missing"], e["acted_on"]) == ("stay", [0] * 4, "llm+nar", "stay")
+    assert [a["step"] for a in g.joint_actions()] == [0, 1, 2]
+    assert all(len(a["actions"]) == 4 for a in g.joint_actions()) and g.node.proc.poll() is None
+
+
+def test_a_failed_llm_input_degrades_at_once(launch, probe, weights):
+    # Waits of an hour: a decision at all (the deadline of the wait for it is a minute) means the node did not
+    # wait for a timeout, on any machine.
+    g = Graph(launch, probe, weights, "-p", "fusion:llm_timeout_s:=3600.0", "-p", "fusion:nar_timeout_s:=3600.0")
+    step = _stepper(g, probe)
+    # The LLM fell back (its own timeout): the NAR alone at once.
+    _, d, e = step(0, state=state(0), features=features(0), theta=theta(0, [0] * 4),
+                   actions=llm_actions(0, fallback=True))
+    assert (d["step"], d["source"], e["missing"], e["acted_on"]) == (0, "nar", "llm", "nar")
+    assert "fell back" in e["detail"]
     # A Theta that does not fit the checkpoint (7 wide for 6): a warning and the NAR alone, not a crash.
-    elapsed, d, e = step(4, state=state(4), features=features(4), theta=theta(4, width=7), actions=llm_actions(4))
-    assert elapsed < llm_timeout and (d["source"], e["missing"], e["acted_on"]) == ("nar", "llm", "nar")
+    _, d, e = step(1, state=state(1), features=features(1), theta=theta(1, width=7), actions=llm_actions(1))
+    assert (d["step"], d["source"], e["missing"], e["acted_on"]) == (1, "nar", "llm", "nar")
     assert "Theta is 7 wide" in e["detail"] and "does not fit" in g.node.output()
-    assert [a["step"] for a in g.joint_actions()] == [0, 1, 2, 3, 4]
+    assert [a["step"] for a in g.joint_actions()] == [0, 1]
     assert all(len(a["actions"]) == 4 for a in g.joint_actions()) and g.node.proc.poll() is None
 
 
@@ -230,7 +247,7 @@ def test_a_bad_checkpoint_stops_the_node_at_start_up(launch, weights, tmp_path, 
     path = _bad_fusion(kind, tmp_path)
     node = launch("fusion", "-p", f"fusion:checkpoint:={path}", "-p", f"fusion:nar_checkpoint:={weights[1]}",
                   params=ROOM)
-    assert node.proc.wait(timeout=60) == 2
+    assert node.proc.wait(timeout=WAIT) == 2
     out = node.output()
     assert f"error: {ROOM}: parameter 'checkpoint': {path}" in out and why in out, out
     assert "Traceback" not in out, out

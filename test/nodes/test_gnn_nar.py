@@ -15,6 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 ROOM = ROOT / "params" / "room-5x4_agents-4.yaml"
 RANDOM8 = ROOT / "params" / "random-8-8-10_agents-4.yaml"  # has obstacles
 ROOM_STARTS = [(0, 0), (4, 0), (0, 3), (4, 3)]
+WAIT = 60.0  # s: deadline of every wait, reached only when something is broken, not on a busy machine
 
 
 @pytest.fixture(scope="module")
@@ -44,8 +45,8 @@ def start(launch, probe, checkpoint, params=ROOM, drive=False):
            "proposal": probe.collect(String, "mapf/nar/proposal", LATCHED_QOS),
            "action": probe.collect(String, "mapf/joint_action", LATCHED_QOS)}
     pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
-    probe.wait_for_subscriber(pub, 60)  # the subscription exists once the checkpoint has loaded and run
-    probe.wait_for_publisher("mapf/nar/proposal")
+    probe.wait_for_subscriber(pub, WAIT)  # the subscription exists once the checkpoint has loaded and run
+    probe.wait_for_publisher("mapf/nar/proposal", WAIT)
     return node, pub, box
 
 
@@ -54,7 +55,7 @@ def test_features_and_proposal_answer_each_new_step(launch, probe, checkpoint):
 
     node, pub, box = start(launch, probe, checkpoint)
     pub.publish(state(ROOM, 0, ROOM_STARTS))
-    probe.spin_until(lambda: box["features"] and box["proposal"], 30, "features and proposal of step 0")
+    probe.spin_until(lambda: box["features"] and box["proposal"], WAIT, "features and proposal of step 0")
     feats = box["features"][0]
     dims = [(d.label, d.size, d.stride) for d in feats.layout.dim]
     width = NarConfig().feature_dim
@@ -74,7 +75,7 @@ def test_features_and_proposal_answer_each_new_step(launch, probe, checkpoint):
     with pytest.raises(AssertionError):
         probe.spin_until(lambda: len(box["proposal"]) > 1, 1.0, "no answer to a done state")
     pub.publish(state(ROOM, 1, [(1, 0), (4, 0), (0, 3), (4, 3)]))
-    probe.spin_until(lambda: len(box["proposal"]) > 1 and len(box["features"]) > 1, 30, "the answer to step 1")
+    probe.spin_until(lambda: len(box["proposal"]) > 1 and len(box["features"]) > 1, WAIT, "the answer to step 1")
     assert [json.loads(m.data)["step"] for m in box["proposal"]] == [0, 1]
     assert [decode(m).step for m in box["features"]] == [0, 1]
     # Not driving: nothing on mapf/joint_action.
@@ -85,15 +86,15 @@ def test_features_and_proposal_answer_each_new_step(launch, probe, checkpoint):
 
 def test_drive_publishes_the_joint_action_of_the_same_step(launch, probe, checkpoint):
     node, pub, box = start(launch, probe, checkpoint, drive=True)
-    probe.wait_for_publisher("mapf/joint_action")
+    probe.wait_for_publisher("mapf/joint_action", WAIT)
     pub.publish(state(ROOM, 0, ROOM_STARTS, episode="ep-drive"))
-    probe.spin_until(lambda: box["action"] and box["proposal"], 30, "the joint action of step 0")
+    probe.spin_until(lambda: box["action"] and box["proposal"], WAIT, "the joint action of step 0")
     action = validate("joint_action", json.loads(box["action"][0].data))
     proposal = json.loads(box["proposal"][0].data)
     assert (action["episode"], action["step"], action["planner"]) == ("ep-drive", 0, "nar")
     assert action["actions"] == proposal["actions"]
     pub.publish(state(ROOM, 1, ROOM_STARTS, episode="ep-drive"))
-    probe.spin_until(lambda: len(box["action"]) > 1, 30, "the joint action of step 1")
+    probe.spin_until(lambda: len(box["action"]) > 1, WAIT, "the joint action of step 1")
     assert json.loads(box["action"][1].data)["step"] == 1
     assert node.proc.poll() is None
 
@@ -119,7 +120,7 @@ def _bad_checkpoint(kind, tmp_path):
 def test_a_bad_checkpoint_stops_the_node_naming_the_file(launch, probe, tmp_path, kind, why):
     path = _bad_checkpoint(kind, tmp_path)
     node = launch("gnn_nar", "-p", f"checkpoint:={path}", params=ROOM)
-    assert node.proc.wait(timeout=60) == 2
+    assert node.proc.wait(timeout=WAIT) == 2
     out = node.output()
     assert "error: parameter 'checkpoint'" in out and str(path) in out and why in out, out
 
@@ -132,11 +133,11 @@ def test_a_robot_on_an_obstacle_is_dropped_and_the_next_state_answered(launch, p
     node, pub, box = start(launch, probe, checkpoint, params=RANDOM8)
     bad = starts[:2] + [obstacle] + starts[3:]
     pub.publish(state(RANDOM8, 0, bad))
-    probe.spin_until(lambda: "dropped mapf/state" in node.output(), 30, "the warning about the bad state")
+    probe.spin_until(lambda: "dropped mapf/state" in node.output(), WAIT, "the warning about the bad state")
     out = node.output()
     assert "robot 'limo3'" in out and "on an obstacle" in out and str(obstacle) in out, out
     assert not box["proposal"] and node.proc.poll() is None
     pub.publish(state(RANDOM8, 0, starts))
-    probe.spin_until(lambda: box["proposal"] and box["features"], 30, "the answer to the good state")
+    probe.spin_until(lambda: box["proposal"] and box["features"], WAIT, "the answer to the good state")
     assert json.loads(box["proposal"][0].data)["step"] == 0 and decode(box["features"][0]).step == 0
     assert node.proc.poll() is None

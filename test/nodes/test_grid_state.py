@@ -12,6 +12,7 @@ from llm_nar_ros.core.messages import validate
 from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 
 CELL = 0.5
+WAIT = 60.0  # s: deadline of every wait, reached only when something is broken, not on a busy machine
 
 
 def write_params(path, starts, goals, extra=""):
@@ -58,7 +59,7 @@ class Feeder:
             msg.pose.orientation.w = 1.0
             pub.publish(msg)
 
-    def spin_until(self, predicate, timeout=10.0, what="condition"):
+    def spin_until(self, predicate, timeout=WAIT, what="condition"):
         def step():
             if time.monotonic() - self.last >= 0.02:
                 self.last = time.monotonic()
@@ -83,9 +84,9 @@ def start_episode(probe, launch, params, starts):
     states, events = listen(probe)
     feeder = Feeder(probe)
     action_pub = probe.node.create_publisher(String, "mapf/joint_action", LATCHED_QOS)
-    probe.wait_for_subscriber(action_pub, timeout=10.0)
+    probe.wait_for_subscriber(action_pub, timeout=WAIT)
     feeder.set(*(centre(c) for c in starts))
-    feeder.spin_until(lambda: states and with_event(events, "episode_start"), 10.0, "state 0 and episode_start")
+    feeder.spin_until(lambda: states and with_event(events, "episode_start"), WAIT, "state 0 and episode_start")
     s0 = validate("state", states[-1])
     assert s0["step"] == 0 and s0["positions"] == [list(c) for c in starts] and not s0["done"]
     return node, states, events, feeder, action_pub
@@ -101,7 +102,7 @@ def test_state_0_state_1_and_episode_finish(probe, launch, tmp_path):
     node, states, events, feeder, action_pub = start_episode(probe, launch, params, [(0, 0), (4, 3)])
     action_pub.publish(action(states[-1], [4, 2]))
     feeder.set(centre((1, 0)), centre((4, 2)))
-    feeder.spin_until(lambda: with_event(events, "episode_finish"), 10.0, "episode_finish")
+    feeder.spin_until(lambda: with_event(events, "episode_finish"), WAIT, "episode_finish")
     s1 = validate("state", states[-1])
     assert s1["step"] == 1 and s1["positions"] == [[1, 0], [4, 2]] and s1["done"]
     fin = validate("events", with_event(events, "episode_finish")[0])
@@ -116,7 +117,7 @@ def test_two_poses_in_one_cell_is_an_executed_collision(probe, launch, tmp_path)
     node, states, events, feeder, action_pub = start_episode(probe, launch, params, [(0, 0), (1, 0)])
     action_pub.publish(action(states[-1], [4, 0]))
     feeder.set(centre((1, 0)), centre((1, 0)))
-    feeder.spin_until(lambda: with_event(events, "collision"), 10.0, "a collision event")
+    feeder.spin_until(lambda: with_event(events, "collision"), WAIT, "a collision event")
     ev = validate("events", with_event(events, "collision")[0])
     assert ev["source"] == "grid_state" and "one cell [1, 0]" in ev["detail"]
 
@@ -129,10 +130,10 @@ def test_malformed_messages_are_dropped_and_the_node_answers_the_next(probe, lau
     action_pub.publish(String(data=json.dumps({"episode": s0["episode"], "step": 0, "actions": [9, 0],
                                                "planner": "test"})))
     feeder.set((float("nan"), 0.25), centre((4, 3)))
-    feeder.spin_until(lambda: False or "not finite" in node.output(), 10.0, "the NaN pose to be logged")
+    feeder.spin_until(lambda: False or "not finite" in node.output(), WAIT, "the NaN pose to be logged")
     feeder.set(centre((0, 0)), centre((4, 3)))
     action_pub.publish(action(s0, [0, 0]))  # all stay: state 1 at once
-    feeder.spin_until(lambda: states and states[-1]["step"] == 1, 10.0, "state 1")
+    feeder.spin_until(lambda: states and states[-1]["step"] == 1, WAIT, "state 1")
     assert states[-1]["positions"] == [[0, 0], [4, 3]]
     assert node.proc.poll() is None
     assert "dropped mapf/joint_action" in node.output()
@@ -141,6 +142,6 @@ def test_malformed_messages_are_dropped_and_the_node_answers_the_next(probe, lau
 def test_bad_parameter_exits_2(launch, tmp_path):
     params = write_params(tmp_path / "bad.yaml", [0, 0, 4, 3], [4, 3, 0, 0], extra="    settle_dist: -1.0\n")
     node = launch("grid_state", params=params)
-    assert node.proc.wait(timeout=15) == 2
+    assert node.proc.wait(timeout=WAIT) == 2
     out = node.output()
     assert "settle_dist" in out and "bad.yaml" in out

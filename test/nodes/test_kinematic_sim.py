@@ -1,10 +1,16 @@
-"""kinematic_sim as an installed process over real DDS: motion under cmd_vel, timeout, /clock, bad params."""
+"""kinematic_sim as an installed process over real DDS: motion under cmd_vel, timeout, /clock, bad params.
+
+Motion is judged on the simulator's own stamps (its clock), never on when this process read a pose: on a
+busy machine the readings lag and bunch, the stamps do not.
+"""
 
 from __future__ import annotations
 
 import time
 
 import pytest
+
+WAIT = 60.0  # s: deadline of every wait, reached only when something is broken, not on a busy machine
 
 FLEET = """/**:
   ros__parameters:
@@ -38,9 +44,9 @@ def test_constant_twist_moves_along_x_then_stops(launch, probe, tmp_path):
     poses = probe.collect(PoseStamped, "sim/limo1/pose", SENSOR_QOS)
     others = probe.collect(PoseStamped, "sim/limo2/pose", SENSOR_QOS)
     cmd_pub = probe.node.create_publisher(Twist, "limo1/cmd_vel", 10)
-    probe.wait_for_publisher("sim/limo1/pose")
-    probe.wait_for_subscriber(cmd_pub)
-    probe.spin_until(lambda: poses and others, 10, "first poses")
+    probe.wait_for_publisher("sim/limo1/pose", WAIT)
+    probe.wait_for_subscriber(cmd_pub, WAIT)
+    probe.spin_until(lambda: poses and others, WAIT, "first poses")
     first = poses[-1]
     assert first.header.frame_id == "map"
     assert (first.pose.position.x, first.pose.position.y) == pytest.approx((0.25, 0.25))  # centre of (0, 0)
@@ -51,31 +57,44 @@ def test_constant_twist_moves_along_x_then_stops(launch, probe, tmp_path):
     bad = Twist()
     bad.linear.x = float("nan")
     cmd_pub.publish(bad)
-    probe.spin_until(lambda: "non-finite" in sim.output(), 5, "the non-finite twist warning")
+    probe.spin_until(lambda: "non-finite" in sim.output(), WAIT, "the non-finite twist warning")
     assert sim.proc.poll() is None
 
     go = Twist()
     go.linear.x = 0.2
-    timer = probe.node.create_timer(0.02, lambda: cmd_pub.publish(go))
-    t0 = time.time()  # speedup 1: pose stamps are system time, comparable with the test's clock
     x0 = poses[-1].pose.position.x
-    probe.spin_until(lambda: stamp_s(poses[-1]) > t0 + 1.5, 10, "1.5 s of motion")
-    moving = [p for p in poses if stamp_s(p) > t0 + 0.7]
+    timer = probe.node.create_timer(0.02, lambda: cmd_pub.publish(go))
+    # The motion starts when the simulator reads the first command, which a busy machine delays: take it from
+    # the stamps, between the last pose at rest (t_rest) and the first moved one (t_move).
+    probe.spin_until(lambda: poses[-1].pose.position.x > x0 + 1e-6, WAIT, "the robot to move")
+    t_move = stamp_s(next(p for p in poses if p.pose.position.x > x0 + 1e-6))
+    t_rest = max(stamp_s(p) for p in poses if stamp_s(p) < t_move)
+    probe.spin_until(lambda: stamp_s(poses[-1]) > t_move + 1.5, WAIT, "1.5 s of motion")
+    moving = [p for p in poses if stamp_s(p) > t_move + 0.7]
     a, b = moving[0], moving[-1]
     speed = (b.pose.position.x - a.pose.position.x) / (stamp_s(b) - stamp_s(a))
     assert speed == pytest.approx(0.2, abs=0.02)
-    # First-order lag: x(t) ~ 0.2 (t - tau), tau = 0.15 s (plus delivery and the accel limit)
-    t = stamp_s(b) - t0
-    assert b.pose.position.x - x0 == pytest.approx(0.2 * (t - 0.15), abs=0.04)
+    # First-order lag: x(t) ~ 0.2 (t - start - tau), tau = 0.15 s (plus the accel limit), start in
+    # [t_rest, t_move]
+    travelled = b.pose.position.x - x0
+    assert 0.2 * (stamp_s(b) - t_move - 0.15) - 0.04 <= travelled <= 0.2 * (stamp_s(b) - t_rest - 0.15) + 0.04
     assert b.pose.position.y == pytest.approx(0.25, abs=1e-6)
 
     timer.cancel()
-    t_stop = time.time()
-    # cmd_timeout 0.5 s, then the first-order decay (3 tau) brings it to rest
-    probe.spin_until(lambda: stamp_s(poses[-1]) > t_stop + 1.2, 10, "the robot to stop")
+    t_stop = time.time()   # speedup 1: pose stamps are system time; no command is sent after this
+    # cmd_timeout 0.5 s, then the first-order decay brings it to rest: wait until the stamps show 0.2 s without
+    # motion, past the timeout (the simulator may read the last commands late, so no fixed time is assumed).
+    def at_rest() -> bool:
+        late = [p for p in poses if stamp_s(p) > t_stop + 0.5]
+        if not late or stamp_s(late[-1]) - stamp_s(late[0]) < 0.2:
+            return False
+        window = [p for p in late if stamp_s(p) >= stamp_s(late[-1]) - 0.2]
+        return abs(window[-1].pose.position.x - window[0].pose.position.x) < 5e-4
+
+    probe.spin_until(at_rest, WAIT, "the robot to stop")
     x_rest = poses[-1].pose.position.x
     n = len(poses)
-    probe.spin_until(lambda: len(poses) > n + 10, 5, "more poses at rest")
+    probe.spin_until(lambda: len(poses) > n + 10, WAIT, "more poses at rest")
     assert poses[-1].pose.position.x == pytest.approx(x_rest, abs=1e-3)
     assert x_rest > x0 + 0.2
 
@@ -87,18 +106,24 @@ def test_speedup_publishes_fast_clock(launch, probe, tmp_path):
 
     sim = launch("kinematic_sim", "-p", "use_sim_time:=true",
                  params=write_params(tmp_path, "    rate_hz: 50.0\n    speedup: 5.0\n"))
-    clocks = probe.collect(Clock, "/clock", 10)
+    clocks = probe.collect(Clock, "/clock", 1000)
     poses = probe.collect(PoseStamped, "sim/limo1/pose", SENSOR_QOS)
-    probe.wait_for_publisher("/clock")
-    probe.spin_until(lambda: clocks, 10, "a /clock message")
-    c0, w0 = clocks[-1].clock, time.monotonic()
-    probe.spin_until(lambda: time.monotonic() - w0 > 1.0, 5, "1 s of wall time")
-    c1, w1 = clocks[-1].clock, time.monotonic()
-    ratio = ((c1.sec - c0.sec) + 1e-9 * (c1.nanosec - c0.nanosec)) / (w1 - w0)
-    assert 4.0 < ratio < 6.0, ratio
-    # poses are stamped in simulated time: within a tick or two of the latest clock
-    probe.spin_until(lambda: poses, 5, "a pose")
-    assert abs(stamp_s(poses[-1]) - (clocks[-1].clock.sec + 1e-9 * clocks[-1].clock.nanosec)) < 0.5
+    probe.wait_for_publisher("/clock", WAIT)
+    probe.spin_until(lambda: len(clocks) >= 50 and poses, WAIT, "50 /clock messages and a pose")
+
+    def ns(t) -> int:
+        return t.sec * 10**9 + t.nanosec
+
+    # Simulated time is the simulator's own: every wall tick (1 / rate_hz) advances it by speedup / rate_hz,
+    # 0.1 s, five times the tick. How many ticks a wall second holds depends on the machine's load (a late
+    # tick is not made up), so the speedup is checked per tick, not against the wall clock.
+    ticks = [ns(c.clock) for c in clocks]
+    steps = [b - a for a, b in zip(ticks, ticks[1:])]
+    assert all(d > 0 and d % 100_000_000 == 0 for d in steps), steps   # a multiple only where a read was missed
+    assert 100_000_000 in steps, steps
+    # Poses are stamped with those ticks.
+    stamps = [ns(p.header.stamp) for p in poses]
+    assert all((t - ticks[0]) % 100_000_000 == 0 for t in stamps), stamps
     assert "use_sim_time is true on kinematic_sim: ignored" in sim.output()
 
 
@@ -110,7 +135,7 @@ def test_speedup_publishes_fast_clock(launch, probe, tmp_path):
 def test_bad_parameter_exits_2(launch, tmp_path, node_block, map_rows, name):
     params = write_params(tmp_path, node_block, map_rows)
     sim = launch("kinematic_sim", params=params)
-    assert sim.proc.wait(timeout=15) == 2, sim.output()
+    assert sim.proc.wait(timeout=WAIT) == 2, sim.output()
     out = sim.output()
     assert f"parameter '{name}'" in out and str(params) in out, out
     assert "Traceback" not in out

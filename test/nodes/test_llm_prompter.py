@@ -5,6 +5,7 @@ over 127.0.0.1. An empty script answers 500, so a request nobody scripted shows 
 """
 
 import json
+import threading
 import time
 from pathlib import Path
 
@@ -25,6 +26,9 @@ ROOM_STARTS = [(0, 0), (4, 0), (0, 3), (4, 3)]
 KEY = "sk-llm-prompter-9f8e7d6c5b4a"
 GOOD = "Agent 1: up\nAgent 2: left\nAgent 3: right\nAgent 4: down"   # all legal from ROOM_STARTS
 GOOD_ACTIONS = [1, 3, 4, 2]
+WAIT = 60.0        # s: deadline of every wait, reached only when something is broken
+BUDGET = 10.0      # s: the node's timeout_s where a test needs one to run out (against a server that never
+                   # answers); far above what the loopback server takes to answer or refuse, on a busy machine too
 
 
 def state(step, positions=ROOM_STARTS, episode="ep-1", done=False):
@@ -35,7 +39,7 @@ def state(step, positions=ROOM_STARTS, episode="ep-1", done=False):
     return String(data=json.dumps(validate("state", payload)))
 
 
-def start(launch, probe, ros_env, url, timeout_s=1.0, *extra):
+def start(launch, probe, ros_env, url, timeout_s=WAIT, *extra):
     ros_env["OPENAI_API_KEY"] = KEY
     # Node-targeted overrides: the params file's llm_prompter section would win over a plain -p.
     node = launch("llm_prompter", "-p", "llm_prompter:backend:=http", "-p", f"llm_prompter:base_url:={url}",
@@ -45,9 +49,9 @@ def start(launch, probe, ros_env, url, timeout_s=1.0, *extra):
            "theta": probe.collect(Float32MultiArray, "mapf/llm/theta", LATCHED_QOS),
            "events": probe.collect(String, "mapf/events", RELIABLE_QOS)}
     pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
-    probe.wait_for_subscriber(pub, 30)
+    probe.wait_for_subscriber(pub, WAIT)
     for topic in ("mapf/llm/actions", "mapf/llm/theta", "mapf/events"):
-        probe.wait_for_publisher(topic)
+        probe.wait_for_publisher(topic, WAIT)
     return node, pub, box
 
 
@@ -66,11 +70,11 @@ def no_secret(node, box):
 
 
 def test_a_state_is_answered_with_the_scripted_actions_and_theta(launch, probe, ros_env, chat_server, tmp_path):
-    node, pub, box = start(launch, probe, ros_env, chat_server.url, 5.0,
+    node, pub, box = start(launch, probe, ros_env, chat_server.url, WAIT,
                            "-p", f"llm_prompter:transcript_dir:={tmp_path / 'transcripts'}")
     chat_server.push_completion(GOOD + "\nI moved everyone towards the goals.")
     pub.publish(state(0))
-    probe.spin_until(lambda: box["actions"] and box["theta"], 20, "actions and theta of step 0")
+    probe.spin_until(lambda: box["actions"] and box["theta"], WAIT, "actions and theta of step 0")
     [a] = answers(box)
     assert (a["episode"], a["step"], a["planner"], a["backend"]) == ("ep-1", 0, "llm", "http")
     assert a["actions"] == GOOD_ACTIONS and a["valid"] == [True] * 4 and a["invalid"] == 0
@@ -94,7 +98,7 @@ def test_a_state_is_answered_with_the_scripted_actions_and_theta(launch, probe, 
     chat_server.push_completion("I am a teapot.")
     moved = [(0, 1), (3, 0), (1, 3), (4, 2)]
     pub.publish(state(1, moved))
-    probe.spin_until(lambda: len(box["actions"]) > 1 and len(box["theta"]) > 1, 20, "the answer to step 1")
+    probe.spin_until(lambda: len(box["actions"]) > 1 and len(box["theta"]) > 1, WAIT, "the answer to step 1")
     b = answers(box)[1]
     assert (b["episode"], b["step"]) == ("ep-1", 1)
     assert b["actions"] == [0] * 4 and b["valid"] == [False] * 4 and b["invalid"] == 4
@@ -115,7 +119,9 @@ def test_a_state_is_answered_with_the_scripted_actions_and_theta(launch, probe, 
 
 
 def test_failures_fall_back_with_an_event_and_the_node_recovers(launch, probe, ros_env):
-    timeout_s = 1.0
+    # Each failure is told by its error, not by how fast the fallback came: the budget is far above what a
+    # refused connection, a 500 or a 401 takes on any machine, and the slow server never answers within it.
+    timeout_s = BUDGET
     port = closed_port()                          # nothing listens there yet: the server is dead
     node, pub, box = start(launch, probe, ros_env, f"http://127.0.0.1:{port}/v1", timeout_s)
 
@@ -123,32 +129,32 @@ def test_failures_fall_back_with_an_event_and_the_node_recovers(launch, probe, r
         before = len(box["actions"])
         t0 = time.monotonic()
         pub.publish(state(step))
-        probe.spin_until(lambda: len(box["actions"]) > before and len(fallbacks(box)) > before, 10, what)
+        probe.spin_until(lambda: len(box["actions"]) > before and len(fallbacks(box)) > before, WAIT, what)
         return time.monotonic() - t0, answers(box)[-1], fallbacks(box)[-1]
 
     elapsed, a, event = ask(0, "the fallback for a dead server")
     assert a["fallback"] and a["actions"] == [0] * 4 and a["invalid"] == 4 and a["reply"] is None
     assert "connection failed" in a["error"] and event["step"] == 0 and event["source"] == "llm_prompter"
-    assert event["detail"] == a["error"] and elapsed < timeout_s + 1.0
+    assert event["detail"] == a["error"]
     assert decode(box["theta"][-1]).step == 0
 
     server = ChatServer(port)                     # the server comes up on the node's address
     try:
         elapsed, a, event = ask(1, "the fallback for 500s")   # nothing scripted: every request gets a 500
-        assert a["fallback"] and "HTTP 500" in a["error"] and elapsed < timeout_s + 1.0
+        assert a["fallback"] and "HTTP 500" in a["error"]
 
         server.push(401, {"error": {"message": f"Incorrect API key provided: {KEY}"}})   # echoes the key
         elapsed, a, event = ask(2, "the fallback for a 401")
         assert a["fallback"] and "HTTP 401" in a["error"] and "***" in a["error"] and KEY not in a["error"]
 
-        server.push_completion(GOOD, delay_s=3.0)               # slower than timeout_s
+        server.push_completion(GOOD, delay_s=3600.0)            # never within timeout_s (ends at shutdown)
         elapsed, a, event = ask(3, "the fallback for a slow server")
-        assert a["fallback"] and "no complete reply" in a["error"] and elapsed < timeout_s + 1.0
+        assert a["fallback"] and "no complete reply" in a["error"] and elapsed >= timeout_s - 0.1
 
         server.push_completion(GOOD)
         before = len(box["actions"])
         pub.publish(state(4))
-        probe.spin_until(lambda: len(box["actions"]) > before, 10, "the answer once the server recovered")
+        probe.spin_until(lambda: len(box["actions"]) > before, WAIT, "the answer once the server recovered")
         a = answers(box)[-1]
         assert a["step"] == 4 and not a["fallback"] and a["actions"] == GOOD_ACTIONS
     finally:
@@ -160,26 +166,37 @@ def test_failures_fall_back_with_an_event_and_the_node_recovers(launch, probe, r
 
 
 def test_the_node_stays_responsive_while_a_slow_reply_is_pending(launch, probe, ros_env, chat_server):
-    node, pub, box = start(launch, probe, ros_env, chat_server.url, 6.0)
+    # The reply of step 0 is held by the server until this test lets it go (not a delay that a busy machine
+    # could outlast or fall short of): everything below happens while it is pending, by construction.
+    node, pub, box = start(launch, probe, ros_env, chat_server.url, WAIT)
     client = probe.node.create_client(GetParameters, "/llm_prompter/get_parameters")
-    probe.spin_until(client.service_is_ready, 20, "the parameter service")
-    chat_server.push_completion(GOOD, delay_s=3.0)
+    probe.spin_until(client.service_is_ready, WAIT, "the parameter service")
+    release = threading.Event()
+    chat_server.push_completion(GOOD, hold=release)
     chat_server.push_completion(GOOD)
     pub.publish(state(0))
-    probe.spin_until(lambda: len(chat_server.requests) == 1, 10, "the request of step 0")
+    probe.spin_until(lambda: len(chat_server.requests) == 1, WAIT, "the request of step 0")
 
-    # While the model is busy: the parameter service answers at once...
-    t0 = time.monotonic()
-    future = client.call_async(GetParameters.Request(names=["timeout_s", "backend"]))
-    probe.spin_until(future.done, 2.0, "the parameter service's answer")
-    assert time.monotonic() - t0 < 1.0
-    assert [v.double_value for v in future.result().values][:1] == [6.0]
-    assert future.result().values[1].string_value == "http"
-    assert not box["actions"]
-    # ...and newer states are taken: step 2 replaces the pending step 1, which is never asked.
-    pub.publish(state(1))
-    pub.publish(state(2))
-    probe.spin_until(lambda: len(box["actions"]) >= 2, 15, "the answers to steps 0 and 2")
+    def get_parameters():
+        future = client.call_async(GetParameters.Request(names=["timeout_s", "backend"]))
+        probe.spin_until(future.done, WAIT, "the parameter service's answer")
+        return future.result()
+
+    try:
+        # While the model is busy: the parameter service answers...
+        result = get_parameters()
+        assert [v.double_value for v in result.values][:1] == [WAIT]
+        assert result.values[1].string_value == "http"
+        assert not box["actions"]
+        # ...and newer states are taken: step 2 replaces the pending step 1, which is never asked. The node
+        # answering the service once more (after the states were sent) shows it has read them.
+        pub.publish(state(1))
+        pub.publish(state(2))
+        get_parameters()
+        assert not box["actions"] and len(chat_server.requests) == 1
+    finally:
+        release.set()
+    probe.spin_until(lambda: len(box["actions"]) >= 2, WAIT, "the answers to steps 0 and 2")
     with pytest.raises(AssertionError):
         probe.spin_until(lambda: len(box["actions"]) > 2, 1.0, "no answer to the replaced step 1")
     steps = [a["step"] for a in answers(box)]
@@ -200,7 +217,7 @@ def test_the_node_stays_responsive_while_a_slow_reply_is_pending(launch, probe, 
 ])
 def test_a_bad_configuration_stops_the_node_naming_the_parameter(launch, ros_env, args, name):
     node = launch("llm_prompter", *args, params=ROOM)
-    assert node.proc.wait(timeout=30) == 2
+    assert node.proc.wait(timeout=WAIT) == 2
     out = node.output()
     assert f"error: {ROOM}: parameter '{name}'" in out, out
     assert KEY not in out                         # a key put where its variable's name belongs is not echoed

@@ -40,7 +40,7 @@ def test_llm_nar_runs_an_episode_and_counts_nar_only_steps(fusion_file, chat_ser
     chat_server.push(500, body="boom")
     for _ in range(200):
         chat_server.push_completion("Agent 1: stay\nAgent 2: left\nAgent 3: right")
-    backend = HttpBackend(chat_server.url, "m", timeout_s=5, retries=1)
+    backend = HttpBackend(chat_server.url, "m", timeout_s=60, retries=1)
     planner = make_planner("llm_nar", backend=backend, fusion_checkpoint=fusion_file)
     m = _episode(planner, inst)
     st = planner.stats()
@@ -52,7 +52,7 @@ def test_llm_nar_runs_an_episode_and_counts_nar_only_steps(fusion_file, chat_ser
 
 def test_fusion_that_does_not_fit_the_nar_fails_at_start(tmp_path, chat_server):
     bad = save_fusion(tmp_path / "bad.pt", FusionNet(FusionConfig(theta_dim=6, nar_dim=64, d_model=32)))
-    backend = HttpBackend(chat_server.url, "m", timeout_s=5)
+    backend = HttpBackend(chat_server.url, "m", timeout_s=60)
     with pytest.raises(FusionCheckpointError, match="feature_dim 128"):
         LlmNarPlanner(backend, bad)
     hidden = save_fusion(tmp_path / "hidden.pt", FusionNet(FusionConfig(theta_kind="hidden", theta_dim=576,

@@ -7,6 +7,8 @@ queue empty it answers 500 "no scripted answer", so a test that sends one reques
 request is recorded (path, lower-cased headers, JSON body) in ``requests``; every stream it sends keeps a
 ``StreamLog`` in ``streams`` saying how many of its chunks went out and whether the client hung up first.
 Scripted waits end at ``shutdown``, so a handler still sleeping for a test that is over does not linger.
+An answer pushed with ``hold=event`` waits (before its status line) until the test sets that event: a reply
+that is pending for exactly as long as the test wants, whatever the machine's speed.
 
 ``closed_port()`` gives a loopback port that nothing listens on. The pytest fixtures ``chat_server`` and
 ``closed_port_url`` (test/conftest.py) wrap both for every test directory; node tests run the server in the
@@ -47,6 +49,7 @@ class _Answer:
     body: bytes = b""
     content_type: str = "application/json"
     delay_s: float = 0.0                                   # before the status line
+    hold: Optional[threading.Event] = None                 # before the status line too: until it is set
     chunks: Optional[list[tuple[float, bytes]]] = None     # a chunked SSE body: (wait before, bytes)
     log: Optional[StreamLog] = None
 
@@ -71,19 +74,22 @@ class ChatServer:
     # -- scripting
 
     def push(self, status: int = 200, json_body: Any = None, body: bytes | str | None = None,
-             delay_s: float = 0.0, content_type: str = "application/json") -> None:
+             delay_s: float = 0.0, content_type: str = "application/json",
+             hold: Optional[threading.Event] = None) -> None:
         """One plain answer: ``json_body`` serialised, or ``body`` sent as it is."""
         raw = json.dumps(json_body).encode() if json_body is not None else body or b""
-        self._queue(_Answer(status, raw.encode() if isinstance(raw, str) else raw, content_type, delay_s))
+        self._queue(_Answer(status, raw.encode() if isinstance(raw, str) else raw, content_type, delay_s,
+                            hold=hold))
 
     def push_completion(self, content: str, model: str = "served-model", usage: tuple[int, int] = (11, 7),
-                        finish_reason: str = "stop", delay_s: float = 0.0) -> None:
+                        finish_reason: str = "stop", delay_s: float = 0.0,
+                        hold: Optional[threading.Event] = None) -> None:
         self.push(json_body={
             "id": "chatcmpl-1", "object": "chat.completion", "created": 0, "model": model,
             "choices": [{"index": 0, "message": {"role": "assistant", "content": content},
                          "finish_reason": finish_reason}],
             "usage": {"prompt_tokens": usage[0], "completion_tokens": usage[1],
-                      "total_tokens": usage[0] + usage[1]}}, delay_s=delay_s)
+                      "total_tokens": usage[0] + usage[1]}}, delay_s=delay_s, hold=hold)
 
     def push_stream(self, pieces: list, interval_s: float = 0.0, model: str = "served-model",
                     usage: Optional[tuple[int, int]] = None, finish: bool = True, done: bool = True) -> StreamLog:
@@ -134,6 +140,10 @@ class ChatServer:
     def wait(self, seconds: float) -> None:
         self._stop.wait(seconds)
 
+    def wait_for(self, event: threading.Event) -> None:
+        while not event.is_set() and not self._stop.is_set():
+            event.wait(0.05)
+
     def shutdown(self) -> None:
         self._stop.set()
         self._httpd.shutdown()
@@ -168,6 +178,8 @@ class _Handler(BaseHTTPRequestHandler):
             body = raw.decode("utf-8", "replace")
         answer = chat._take(Received(self.path, {k.lower(): v for k, v in self.headers.items()}, body))
         try:
+            if answer.hold is not None:
+                chat.wait_for(answer.hold)
             if answer.delay_s:
                 chat.wait(answer.delay_s)
             if answer.chunks is None:
