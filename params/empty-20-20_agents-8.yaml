@@ -24,7 +24,7 @@ grid_state:
     check_rate_hz: 50.0, max_pose_age_s: 0.5, action_timeout_s: 60.0, start_timeout_s: 10.0, stop_on_collision: true,
     node_lease_s: 1.0, lost_grace_s: 15.0}
 dispatcher:
-  ros__parameters: {max_speed: 0.3, max_accel: 0.8, arrival_tol: 0.02, k_p: 2.0, control_rate_hz: 50.0, stale_timeout_s: 0.5,
+  ros__parameters: {max_speed: 0.3, max_accel: 0.8, arrival_tol: 0.02, k_p: 2.0, control_rate_hz: 50.0, stale_timeout_s: 0.4,
     node_lease_s: 1.0}
 expert:
   ros__parameters: {time_limit_s: 5.0}

@@ -25,7 +25,7 @@ DEFAULT_NODE_PARAMETERS: dict[str, dict[str, Any]] = {
                    "step_timeout_s": 20.0, "check_rate_hz": 50.0, "max_pose_age_s": 0.5, "action_timeout_s": 60.0,
                    "start_timeout_s": 10.0, "stop_on_collision": True, "node_lease_s": 1.0, "lost_grace_s": 15.0},
     "dispatcher": {"max_speed": 0.3, "max_accel": 0.8, "arrival_tol": 0.02, "k_p": 2.0,
-                   "control_rate_hz": 50.0, "stale_timeout_s": 0.5, "node_lease_s": 1.0},
+                   "control_rate_hz": 50.0, "stale_timeout_s": 0.4, "node_lease_s": 1.0},
     "expert": {"time_limit_s": 5.0},
     # checkpoint is left to its default (the shipped weights); drive: true only when the NAR runs the fleet.
     "gnn_nar": {"acting": "shielded", "seed": 0, "threads": 1, "drive": False},

@@ -6,7 +6,6 @@ Nothing here plans or simulates; it only moves data between ROS and the pure cor
 from __future__ import annotations
 
 import json
-import math
 import signal
 import sys
 import threading

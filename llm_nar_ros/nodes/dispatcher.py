@@ -52,7 +52,7 @@ class DispatcherNode(Node):
             k_p=declare(self, "k_p", 2.0, "proportional gain on the position error, 1/s", low=0.0, high=50.0),
         )
         rate = declare(self, "control_rate_hz", 50.0, "control loop rate, Hz", low=1.0, high=1000.0)
-        self.stale_timeout = declare(self, "stale_timeout_s", 0.5, "a pose older than this by its stamp (graph "
+        self.stale_timeout = declare(self, "stale_timeout_s", 0.4, "a pose older than this by its stamp (graph "
                                      "clock), or none for this many wall seconds: every robot stops, seconds",
                                      low=0.01, high=60.0)
         lease = declare(self, "node_lease_s", 1.0, "a watched node silent this long (wall clock) is lost: every "

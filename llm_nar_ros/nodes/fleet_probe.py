@@ -15,13 +15,17 @@ import time
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from .common import HEARTBEAT_TOPIC, RELIABLE_QOS, declare, run
+from ..core.errors import ConfigError
+from .common import HEARTBEAT_TOPIC, RELIABLE_QOS, declare, params_source, run
 
 
 class FleetProbe(Node):
     def __init__(self):
         super().__init__("fleet_probe")
         self.names = [n for n in declare(self, "names", [""], "node names a new graph will use") if n]
+        if not self.names:
+            raise ConfigError(f"{params_source(self)}: parameter 'names': must name at least one node "
+                              "(e.g. -p 'names:=[dispatcher,grid_state]')")
         self.probe_s = declare(self, "probe_s", 3.0, "how long to listen, wall seconds", low=0.0, high=60.0)
         self.fleet = declare(self, "fleet_id", "", "fleet id of the graph about to start")
         self.found: dict[str, str] = {}

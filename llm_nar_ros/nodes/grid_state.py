@@ -84,10 +84,12 @@ class GridStateNode(Node):
         self.create_timer(1.0 / rate, self.on_timer)
         # Steady clock: the liveness check must run when the graph's clock has stopped.
         self.create_timer(1.0 / WATCH_HZ, self.on_watch, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        resumed = self._resume_from_journal()
+        # The journal is read at the first tick of the graph's clock, after start_delay_s: under sim time the
+        # clock is 0 until /clock arrives, and the deadlines of a resumed step count from a valid time.
+        self.resume_pending = bool(self.journal)
+        self.early_action = None
         self.get_logger().info(f"grid_state ready: episode {self.clock_core.episode}, fleet {self.config.fleet_id}, "
-                               f"{len(self.config.robots)} robots, t_max {self.config.t_max}"
-                               + (f", resumed at step {self.clock_core.step} from {self.journal}" if resumed else ""))
+                               f"{len(self.config.robots)} robots, t_max {self.config.t_max}")
 
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -108,7 +110,6 @@ class GridStateNode(Node):
         except (KeyError, TypeError, ValueError) as exc:
             self.get_logger().warning(f"journal {self.journal} does not fit ({exc}): a new episode starts")
             return False
-        self.ready_at = None
         now = self.now()
         state = self.clock_core.state(now)
         self.publish([state], [self.clock_core.event("info", now, f"grid_state restarted: episode "
@@ -138,16 +139,33 @@ class GridStateNode(Node):
         payload = parse_or_drop(self.throttled, "joint_action", msg)
         if payload is None:
             return
+        if self.resume_pending:
+            self.early_action = payload  # latched, it came before the journal was read: offered after it
+            return
+        self._offer_action(payload)
+
+    def _offer_action(self, payload: dict) -> None:
+        phase = self.clock_core.phase
         states, events, why = self.clock_core.on_joint_action(payload, self.now())
         if why:
             self.throttled.warn(f"dropped mapf/joint_action: {why}")
         self.publish(states, events)
+        if self.clock_core.phase != phase:
+            self._write_journal()  # the step's action is part of the episode: a restart must know it
 
     def on_timer(self) -> None:
         if self.ready_at is not None:
             if time.monotonic() < self.ready_at:
                 return
             self.ready_at = None
+        if self.resume_pending:
+            self.resume_pending = False
+            if self._resume_from_journal():
+                self.get_logger().info(f"resumed episode {self.clock_core.episode} at step {self.clock_core.step} "
+                                       f"from {self.journal}")
+            early, self.early_action = self.early_action, None
+            if early is not None:
+                self._offer_action(early)
         self.publish(*self.clock_core.tick(self.now()))
 
     def on_watch(self) -> None:

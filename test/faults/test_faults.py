@@ -7,7 +7,6 @@ must stop the fleet, the fault named in an event, the episode's log kept. bench/
 """
 
 import itertools
-import os
 
 import pytest
 

@@ -58,7 +58,7 @@ CASES = {
     "episode_monitor": (lambda tmp: [], subscribed("mapf/events"), "its mapf/events subscription"),
     "bag_record": (lambda tmp: ["-p", f"output:={tmp / 'rec'}"], log_says("recording"), "its recording log"),
     "bag_play": (lambda tmp: ["-p", f"bag:={BAG}", "-p", "loop:=true"], log_says("playing"), "its playing log"),
-    "fleet_probe": (lambda tmp: ["-p", "fleet_probe:probe_s:=60.0"], subscribed("mapf/heartbeat"),
+    "fleet_probe": (lambda tmp: ["-p", "probe_s:=60.0", "-p", "names:=[nobody_here]"], subscribed("mapf/heartbeat"),
                     "its mapf/heartbeat subscription"),
 }
 LLM = "llm_prompter"   # its own test below: signalled while it answers
