@@ -187,9 +187,14 @@ def _pids(log_dir: Path) -> dict[str, int]:
     return {line.split()[1]: int(line.split()[0]) for line in f.read_text().splitlines() if line.strip()}
 
 
+T_MAX = 6                  # steps: the room's episode takes 7; each fault is injected at step 1 (the restart at 3)
+
+
 def write_params(path: Path, fleet: str, overrides: Optional[dict] = None) -> Path:
     doc = yaml.safe_load(PARAMS.read_text())
     doc["/**"]["ros__parameters"]["fleet_id"] = fleet
+    # Ending at T_MAX (a clean end by the rules, exit 0) keeps each run short; what follows the fault is seen.
+    doc["/**"]["ros__parameters"]["t_max"] = T_MAX
     doc["/**"]["ros__parameters"]["geofence_margin"] = MARGIN_M
     for node, values in (overrides or {}).items():
         doc.setdefault(node, {"ros__parameters": {}})["ros__parameters"].update(values)
@@ -442,7 +447,8 @@ def run_fault(name: str, work: Path, domain: int) -> FaultResult:
             report = json.loads(out.strip().splitlines()[-1])
             res.named = report.get("ignored_finishes", 0) >= 1
             res.checks["named in an event"] = res.named
-            res.checks["finished honestly"] = report.get("reason") in ("all_at_goal", "t_max")
+            res.checks["finished honestly"] = report.get("reason") in ("all_at_goal", "t_max") and \
+                report.get("steps") == run.injector.current()["step"]
         if name.startswith("bringup_"):
             res.checks.update(_after_signal(run))
             res.named = res.checks.get("last command zero", False)

@@ -26,7 +26,7 @@ class FleetProbe(Node):
         if not self.names:
             raise ConfigError(f"{params_source(self)}: parameter 'names': must name at least one node "
                               "(e.g. -p 'names:=[dispatcher,grid_state]')")
-        self.probe_s = declare(self, "probe_s", 3.0, "how long to listen, wall seconds", low=0.0, high=60.0)
+        self.probe_s = declare(self, "probe_s", 2.0, "how long to listen, wall seconds", low=0.0, high=60.0)
         self.fleet = declare(self, "fleet_id", "", "fleet id of the graph about to start")
         self.found: dict[str, str] = {}
         self.create_subscription(String, HEARTBEAT_TOPIC, self.on_beat, RELIABLE_QOS)

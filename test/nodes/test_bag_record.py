@@ -124,8 +124,11 @@ def test_sigterm_closes_the_bag(launch, probe, tmp_path):
 
 @pytest.mark.slow
 def test_burst_of_10000_is_recorded_without_loss(ros_env, tmp_path):
+    # The publisher keeps the whole burst (--depth 10000): with a shallower history it drops what the
+    # recorder has not acknowledged yet, so the count would measure how fast the recorder runs on this
+    # machine (2743 of 10000 lost under load), not whether it loses what it received.
     proc = subprocess.run([sys.executable, str(ROOT / "bench" / "bag_burst.py"), "--count", "10000",
-                           "--rate", "2000", "--out", str(tmp_path / "burst")], env=ros_env,
+                           "--rate", "2000", "--depth", "10000", "--out", str(tmp_path / "burst")], env=ros_env,
                           capture_output=True, text=True, timeout=300)  # a hang guard only
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "sent 10000, recorded 10000, lost 0" in proc.stdout

@@ -169,7 +169,9 @@ def test_a_forged_far_state_is_refused_and_the_robot_holds(probe, launch, tmp_pa
     w.start([4, 0])
     w.spin_until(lambda: _events(w, "refused"), what="a refused event")
     ev = _events(w, "refused")[0]
-    assert "limo1: the state says [3, 2], its mocap [0, 0]" in ev["detail"], ev
+    # Refused as a state (poses came first) or as its action's target (the state came first): either names
+    # limo1, where the state puts it and where its mocap has it.
+    assert "limo1" in ev["detail"] and "[3, 2]" in ev["detail"] and "[0, 0]" in ev["detail"], ev
     n = len(w.twists["limo1"])
     w.spin_until(lambda: len(w.twists["limo1"]) > n + 20, what="more twists")
     assert all(map(is_zero, w.twists["limo1"][n:]))

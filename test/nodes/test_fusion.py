@@ -154,7 +154,9 @@ def test_inputs_with_the_wrong_agent_count_or_step_are_dropped(launch, probe, we
     g = Graph(launch, probe, weights, "-p", "fusion:llm_timeout_s:=3600.0", "-p", "fusion:nar_timeout_s:=3600.0")
     g.send(state=state(0), features=features(0, agents=3), theta=theta(0, [1, 3, 4]),
            actions=llm_actions(0, [1, 3, 4]))
-    probe.spin_until(lambda: "dropped mapf/llm/actions" in g.node.output(), WAIT, "the warnings")
+    # The three inputs come on three topics, in any order: wait for all three warnings, not for one of them.
+    warnings = ("dropped mapf/nar/features of", "dropped mapf/llm/theta of", "dropped mapf/llm/actions of")
+    probe.spin_until(lambda: all(w in g.node.output() for w in warnings), WAIT, "the three warnings")
     out = g.node.output()
     assert "dropped mapf/nar/features of episode 'ep-1' step 0: 3 agents for 4 robots" in out, out
     assert "dropped mapf/llm/theta of episode 'ep-1' step 0: 3 agents for 4 robots" in out, out
