@@ -18,7 +18,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from llm_nar_ros.eval.faults import SCENARIOS, SPEEDUP, run_fault
+from llm_nar_ros.eval.faults import SCENARIOS, SHARED, SPEEDUP, run_faults
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -63,14 +63,19 @@ def main(argv=None) -> int:
     todo = [n for n in names if args.force or n not in rows]
     print(f"faults: {len(todo)} to run, {len(names) - len(todo)} already in {path} (speedup {SPEEDUP}; "
           "no randomness: the injections are deterministic, the machine's timing is not)", file=sys.stderr)
-    for k, name in enumerate(tqdm(todo, desc="faults", unit="fault")):
-        work = args.logs / name
-        if work.exists():
-            shutil.rmtree(work)
-        res = run_fault(name, work, args.domain + k)
-        rows[name] = res.row()
-        ordered = [rows[n] for n in SCENARIOS if n in rows]
-        path.write_text("".join(json.dumps(r) + "\n" for r in ordered))
+    # The faults of SHARED that are to run go into one bring-up (as in test/faults), every other alone.
+    shared = [n for n in todo if n in SHARED]
+    groups = ([shared] if len(shared) > 1 else [[n] for n in shared]) + [[n] for n in todo if n not in SHARED]
+    with tqdm(total=len(todo), desc="faults", unit="fault") as bar:
+        for k, group in enumerate(groups):
+            work = args.logs / (group[0] if len(group) == 1 else "shared")
+            if work.exists():
+                shutil.rmtree(work)
+            for name, res in run_faults(group, work, args.domain + k).items():
+                rows[name] = res.row()
+            bar.update(len(group))
+            ordered = [rows[n] for n in SCENARIOS if n in rows]
+            path.write_text("".join(json.dumps(r) + "\n" for r in ordered))
     ordered = [rows[n] for n in SCENARIOS if n in rows]
     text = table(ordered)
     (args.out / "faults.md").write_text("# Faults on the real graph\n\n`python bench/faults.py` (room, 4 robots, "

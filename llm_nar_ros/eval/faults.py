@@ -267,18 +267,20 @@ class Run:
         return self.proc.returncode, out, err
 
     def result(self, fault: str, code: int, out: str, err: str, t_fault: Optional[float], expected_exit: tuple,
-               must_stop: bool, names: tuple[str, ...], named_text: str = "", report_stop: bool = False
-               ) -> FaultResult:
+               must_stop: bool, names: tuple[str, ...], named_text: str = "", report_stop: bool = False,
+               since_event: int = 0) -> FaultResult:
+        """The checks of one fault; ``since_event``: only events from this index on are this fault's."""
         inj = self.injector
         try:
             report = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
         except ValueError:
             report = {}
         events: dict = {}
-        for e in inj.events:
+        for e in inj.events[since_event:]:
             if e.get("event") not in ("step",):
                 events[e["event"]] = events.get(e["event"], 0) + 1
-        named = any(e.get("event") in names for e in inj.events) or bool(named_text and named_text in err)
+        named = any(e.get("event") in names for e in inj.events[since_event:]) or \
+            bool(named_text and named_text in err)
         collisions = max(int(report.get("executed_collisions", 0)), events.get("collision", 0))
         outside = 0.0
         w, h = len(self.cfg["map_rows"][0]) * self.cfg["cell_size"], len(self.cfg["map_rows"]) * self.cfg["cell_size"]
@@ -293,7 +295,6 @@ class Run:
                   "inside the map + margin": outside <= MARGIN_M, "named in an event": named, "log kept": kept}
         if must_stop:
             checks["stopped within 1 s"] = stop is not None and stop <= 1.0
-        inj.close()
         return FaultResult(fault, code, expected_exit, collisions, round(outside, 3),
                            None if stop is None else round(stop, 3), events, named, kept, report.get("reason"),
                            round(time.monotonic() - self.t0, 1), "; ".join(self.notes), checks)
@@ -423,38 +424,64 @@ SCENARIOS: dict[str, tuple[str, Callable, dict]] = {
 }
 
 
+# Faults that leave the episode going (exit 0, nothing to stop): injected one after another, one step apart,
+# into ONE bring-up (each judged on the events after its own injection), which saves a bring-up each.
+SHARED = ("forged_offmap_state", "forged_far_state", "big_message", "forged_finish", "second_graph")
+
+
 def run_fault(name: str, work: Path, domain: int) -> FaultResult:
-    what, inject, overrides = SCENARIOS[name]
+    return run_faults([name], work, domain)[name]
+
+
+def run_faults(names: list[str], work: Path, domain: int) -> dict[str, FaultResult]:
+    """Run ``names`` in one bring-up: a single fault, or several of SHARED one step apart."""
+    if len(names) > 1 and not set(names) <= set(SHARED):
+        raise ValueError(f"only {', '.join(SHARED)} share a bring-up, not {names}")
     saved_env = {k: os.environ[k] for k in ("ROS_DOMAIN_ID",) if k in os.environ}
     work.mkdir(parents=True, exist_ok=True)
-    run = Run(name, work, domain, overrides)
+    label = names[0] if len(names) == 1 else "shared"
+    run = Run(label, work, domain, SCENARIOS[names[0]][2])
+    results: dict[str, FaultResult] = {}
     try:
-        if not run.wait_step(3 if name == "simulator_restart" else 1):
-            code, out, err = run.finish(5)
-            res = run.result(name, code, out, err, None, (0,), False, ())
-            res.notes = "the episode never got under way: " + err.strip()[-300:]
-            res.checks["episode under way"] = False
-            return res
-        t_fault, expect = inject(run)
+        injected = []
+        for k, name in enumerate(names):
+            first = 3 if name == "simulator_restart" else 1
+            if not run.wait_step(first + k):
+                break
+            mark = len(run.injector.events)
+            t_fault, expect = SCENARIOS[name][1](run)
+            injected.append((name, mark, t_fault, expect))
         code, out, err = run.finish()
-        res = run.result(name, code, out, err, t_fault, expect["expected_exit"], expect["must_stop"],
-                         expect["names"], expect.get("named_text", ""), expect.get("report_stop", False))
-        if name == "second_graph":
-            res.checks["second bring-up refused (exit 2)"] = getattr(run, "second_exit", None) == 2
-            res.named = "another graph runs on this ROS domain" in getattr(run, "second_err", "")
-            res.checks["named in an event"] = res.named
-        if name == "forged_finish":
-            report = json.loads(out.strip().splitlines()[-1])
-            res.named = report.get("ignored_finishes", 0) >= 1
-            res.checks["named in an event"] = res.named
-            res.checks["finished honestly"] = report.get("reason") in ("all_at_goal", "t_max") and \
-                report.get("steps") == run.injector.current()["step"]
-        if name.startswith("bringup_"):
-            res.checks.update(_after_signal(run))
-            res.named = res.checks.get("last command zero", False)
-            res.checks["named in an event"] = True  # a signal is the operator's own act: nothing to name
-        return res
+        if len(injected) < len(names):
+            for name in names[len(injected):]:
+                res = run.result(name, code, out, err, None, (0,), False, ())
+                res.notes = "the episode was not under way for this fault: " + err.strip()[-300:]
+                res.checks["episode under way"] = False
+                results[name] = res
+        for name, mark, t_fault, expect in injected:
+            res = run.result(name, code, out, err, t_fault, expect["expected_exit"], expect["must_stop"],
+                             expect["names"], expect.get("named_text", ""), expect.get("report_stop", False),
+                             since_event=mark)
+            if len(names) > 1:
+                res.notes = ("; ".join(filter(None, [res.notes, f"shared one bring-up with {', '.join(n for n in names if n != name)}"])))
+            if name == "second_graph":
+                res.checks["second bring-up refused (exit 2)"] = getattr(run, "second_exit", None) == 2
+                res.named = "another graph runs on this ROS domain" in getattr(run, "second_err", "")
+                res.checks["named in an event"] = res.named
+            if name == "forged_finish":
+                report = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
+                res.named = report.get("ignored_finishes", 0) >= 1
+                res.checks["named in an event"] = res.named
+                res.checks["finished honestly"] = report.get("reason") in ("all_at_goal", "t_max") and \
+                    report.get("steps") == run.injector.current()["step"]
+            if name.startswith("bringup_"):
+                res.checks.update(_after_signal(run))
+                res.named = res.checks.get("last command zero", False)
+                res.checks["named in an event"] = True  # a signal is the operator's own act: nothing to name
+            results[name] = res
+        return results
     finally:
+        run.injector.close()
         if run.proc.poll() is None:
             os.killpg(run.proc.pid, signal.SIGKILL)
         for key in ("ROS_DOMAIN_ID",):

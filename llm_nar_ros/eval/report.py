@@ -861,7 +861,9 @@ def section_faults(res: Results) -> list[str]:
               "(0 clean, 1 failure, 130 interrupted, -9 killed). README, \"Safety and faults\", says what each "
               "does. Losing grid_state or the planner does not endanger a move under way: the robots finish their "
               "checked one-cell move until the node is declared lost (node_lease_s, 1 wall second, so about 2 s "
-              "of graph time at this speed-up); that time is reported, not held to 1 s.", ""]
+              "of graph time at this speed-up); that time is reported, not held to 1 s. The faults that leave the episode going (forged states, the "
+              "4 MB message, the forged finish, the second graph) share one bring-up, one step apart; their "
+              "event counts run from each one's injection to the end.", ""]
     body = []
     for r in rows:
         ev = ", ".join(f"{k} {v}" for k, v in sorted(r["events"].items())
