@@ -230,8 +230,9 @@ def test_a_finish_stops_the_fleet_but_another_episodes_finish_does_not(probe, la
     pub.publish(String(data=json.dumps({"event": "episode_finish", "episode": "ep-t", "step": 0, "stamp": 0.0,
                                         "source": "grid_state", "metrics": metrics, "fleet": "another"})))
     n = len(w.twists["limo1"])
-    w.spin_until(lambda: len(w.twists["limo1"]) > n + 20, what="more twists")
-    assert w.twists["limo1"][-1].linear.x > 0.0     # neither is this fleet's current episode: still driving
+    # Neither is this fleet's current episode: it still drives (a moving twist after them; the last one alone
+    # could be a stale-pose stop if this busy test process fed its poses late).
+    w.spin_until(lambda: any(t.linear.x > 0.0 for t in w.twists["limo1"][n + 5:]), what="still driving")
     pub.publish(String(data=json.dumps({"event": "episode_finish", "episode": "ep-t", "step": 0, "stamp": 0.0,
                                         "source": "grid_state", "metrics": metrics})))
     w.spin_until(lambda: is_zero(w.twists["limo1"][-1]), what="a stop on this episode's finish")

@@ -98,7 +98,8 @@ def test_a_state_is_answered_with_the_scripted_actions_and_theta(launch, probe, 
     chat_server.push_completion("I am a teapot.")
     moved = [(0, 1), (3, 0), (1, 3), (4, 2)]
     pub.publish(state(1, moved))
-    probe.spin_until(lambda: len(box["actions"]) > 1 and len(box["theta"]) > 1, WAIT, "the answer to step 1")
+    probe.spin_until(lambda: len(box["actions"]) > 1 and len(box["theta"]) > 1, WAIT,
+                     "the answer to step 1")
     b = answers(box)[1]
     assert (b["episode"], b["step"]) == ("ep-1", 1)
     assert b["actions"] == [0] * 4 and b["valid"] == [False] * 4 and b["invalid"] == 4
@@ -178,9 +179,19 @@ def test_the_node_stays_responsive_while_a_slow_reply_is_pending(launch, probe, 
     probe.spin_until(lambda: len(chat_server.requests) == 1, WAIT, "the request of step 0")
 
     def get_parameters():
-        future = client.call_async(GetParameters.Request(names=["timeout_s", "backend"]))
-        probe.spin_until(future.done, WAIT, "the parameter service's answer")
-        return future.result()
+        # Sent again every 5 s until one is answered: a ready service only means this client has found the
+        # server, which may not have found the client's reply reader yet (Fast DDS then drops the reply).
+        futures: list = []
+        last = {"sent": 0.0}
+
+        def answered() -> bool:
+            if time.monotonic() - last["sent"] >= 5.0:
+                last["sent"] = time.monotonic()
+                futures.append(client.call_async(GetParameters.Request(names=["timeout_s", "backend"])))
+            return any(f.done() for f in futures)
+
+        probe.spin_until(answered, WAIT, "the parameter service's answer")
+        return next(f for f in futures if f.done()).result()
 
     try:
         # While the model is busy: the parameter service answers...

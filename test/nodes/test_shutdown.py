@@ -15,6 +15,7 @@ import os
 import re
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -65,11 +66,23 @@ LLM = "llm_prompter"   # its own test below: signalled while it answers
 
 
 def spinning(probe, name: str) -> None:
-    """Wait until node ``name`` answers a parameter service call: its executor is spinning."""
+    """Wait until node ``name`` answers a parameter service call: its executor is spinning.
+
+    The call is sent again every 5 s until one is answered: a ready service only means this client has found
+    the server; the server may not have found the client's reply reader yet, and Fast DDS then drops the reply
+    ("failed to send response (timeout)", seen on a busy machine)."""
     client = probe.node.create_client(ListParameters, f"/{name}/list_parameters")
     probe.spin_until(client.service_is_ready, 60, f"{name}'s parameter services")
-    future = client.call_async(ListParameters.Request())
-    probe.spin_until(future.done, 60, f"{name} to answer list_parameters (spinning)")
+    futures: list = []
+    last = {"sent": 0.0}
+
+    def answered() -> bool:
+        if time.monotonic() - last["sent"] >= 5.0:
+            last["sent"] = time.monotonic()
+            futures.append(client.call_async(ListParameters.Request()))
+        return any(f.done() for f in futures)
+
+    probe.spin_until(answered, 60, f"{name} to answer list_parameters (spinning)")
     probe.node.destroy_client(client)
 
 
