@@ -11,7 +11,7 @@ entered by another.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional, Sequence
+from typing import Sequence
 
 from .env import resolve_joint_action
 from .grid import ACTION_DELTAS, Cell, GridMap
@@ -62,6 +62,3 @@ def guard_step(grid: GridMap, mocap_cells: Sequence[Cell], state_cells: Sequence
 def cells_apart(a: Cell, b: Cell) -> int:
     return abs(a[0] - b[0]) + abs(a[1] - b[1])
 
-
-def first_unknown(cells: Sequence[Optional[Cell]]) -> Optional[int]:
-    return next((i for i, c in enumerate(cells) if c is None), None)

@@ -43,23 +43,18 @@ class FleetConfig:
     fleet_id: str = DEFAULT_FLEET_ID
     geofence_margin: float = 0.5  # metres outside the map's edge
 
-    def outside_geofence(self, x: float, y: float) -> float:
-        """How far (metres) the point is beyond the map plus the margin; 0.0 inside."""
-        g, m = self.grid, self.geofence_margin
-        x0, y0 = g.origin
-        x1, y1 = x0 + g.width * g.cell_size, y0 + g.height * g.cell_size
-        dx = max(x0 - m - x, 0.0, x - (x1 + m))
-        dy = max(y0 - m - y, 0.0, y - (y1 + m))
-        return float((dx * dx + dy * dy) ** 0.5)
-
-    def outside_map(self, x: float, y: float) -> float:
-        """How far (metres) the point is beyond the map's edge; 0.0 on the map."""
+    def outside_map(self, x: float, y: float, margin: float = 0.0) -> float:
+        """How far (metres) the point is beyond the map grown by ``margin``; 0.0 inside."""
         g = self.grid
         x0, y0 = g.origin
         x1, y1 = x0 + g.width * g.cell_size, y0 + g.height * g.cell_size
-        dx = max(x0 - x, 0.0, x - x1)
-        dy = max(y0 - y, 0.0, y - y1)
+        dx = max(x0 - margin - x, 0.0, x - (x1 + margin))
+        dy = max(y0 - margin - y, 0.0, y - (y1 + margin))
         return float((dx * dx + dy * dy) ** 0.5)
+
+    def outside_geofence(self, x: float, y: float) -> float:
+        """How far (metres) the point is beyond the geofence (the map plus ``geofence_margin``); 0.0 inside."""
+        return self.outside_map(x, y, self.geofence_margin)
 
     @property
     def instance(self) -> MAPFInstance:

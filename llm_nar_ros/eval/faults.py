@@ -25,6 +25,8 @@ from typing import Callable, Optional
 
 import yaml
 
+from ..core.params_file import read_params
+
 
 
 def _repository() -> Path:
@@ -282,11 +284,8 @@ class Run:
         named = any(e.get("event") in names for e in inj.events[since_event:]) or \
             bool(named_text and named_text in err)
         collisions = max(int(report.get("executed_collisions", 0)), events.get("collision", 0))
-        outside = 0.0
-        w, h = len(self.cfg["map_rows"][0]) * self.cfg["cell_size"], len(self.cfg["map_rows"]) * self.cfg["cell_size"]
-        for tr in inj.truth.values():
-            for _, x, y in tr:
-                outside = max(outside, math.hypot(max(-x, 0.0, x - w), max(-y, 0.0, y - h)))
+        fleet = read_params(self.params)[1]
+        outside = max((fleet.outside_map(x, y) for tr in inj.truth.values() for _, x, y in tr), default=0.0)
         stop = time_to_stop(inj.truth, t_fault) if t_fault is not None and (must_stop or report_stop) else None
         kept = (self.log_dir / "events.jsonl").is_file() and (self.log_dir / "episode_monitor.log").is_file()
         if report.get("episode"):
