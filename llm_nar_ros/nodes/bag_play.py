@@ -21,7 +21,7 @@ from rosgraph_msgs.msg import Clock
 
 from ..bags.reader import BagReader
 from ..core.errors import BagError, ConfigError
-from .common import LATCHED_QOS, SENSOR_QOS, declare, params_source, run
+from .common import LATCHED_QOS, SENSOR_QOS, declare, params_source, run, stop_requested
 from .bag_record import _msg_class
 
 RELIABLE_100 = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -104,10 +104,16 @@ class BagPlay(Node):
         deadline = time.monotonic() + self.wait_timeout
         for topic, pub in self.pubs.items():
             while pub.get_subscription_count() < self.wait_subs:
-                if time.monotonic() > deadline or not rclpy.ok(context=self.context):
+                if not self.playing():
+                    return
+                if time.monotonic() > deadline:
                     raise ConfigError(f"{self.reader.path}: topic '{topic}': {pub.get_subscription_count()} of "
                                       f"{self.wait_subs} subscribers after {self.wait_timeout} s")
                 time.sleep(0.01)
+
+    def playing(self) -> bool:
+        """Neither a signal (common.run's flag) nor a shut-down context ended the playback."""
+        return not stop_requested() and rclpy.ok(context=self.context)
 
     def send_clock(self, stamp_ns: int) -> None:
         if self.clock_pub is not None:
@@ -123,7 +129,7 @@ class BagPlay(Node):
                 continue
             due = t0 + (stamp - first) * 1e-9 / self.rate
             while True:
-                if not rclpy.ok(context=self.context):
+                if not self.playing():
                     return
                 left = due - time.monotonic()
                 if left <= 0:
@@ -144,14 +150,14 @@ class BagPlay(Node):
             self.wait_for_subscribers()
         while True:
             self.play_once()
-            if not self.loop or not rclpy.ok(context=self.context):
+            if not self.loop or not self.playing():
                 break
         first, last = self.span
         took = 0.0 if first is None else last - first
         # Publish times measured here: a test judges the pacing by them, not by when its own (possibly
         # starved) process happened to read the samples.
         self.get_logger().info(f"played {self.count} messages, first to last in {took:.4f} s")
-        if rclpy.ok(context=self.context):
+        if self.playing():
             # Reliable readers may still need a resend of the last samples: let them ack before exiting.
             for pub in self.pubs.values():
                 pub.wait_for_all_acked(Duration(seconds=2))

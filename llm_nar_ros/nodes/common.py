@@ -255,8 +255,8 @@ class Heartbeat:
             try:
                 stamp = self.node.get_clock().now().nanoseconds * 1e-9
                 self.pub.publish(String(data=json.dumps(
-                    {"fleet": fleet_id(), "node": self.name, "pid": os.getpid(), "seq": seq, "stamp": stamp,
-                     "dropped": _dropped}, separators=(",", ":"))))
+                    {"fleet": fleet_id(), "node": self.name, "pid": os.getpid(), "host": PROCESS_SPACE, "seq": seq,
+                     "stamp": stamp, "dropped": _dropped}, separators=(",", ":"))))
             except Exception:  # noqa: BLE001 - the context is going away: stop beating
                 return
             seq += 1
@@ -265,6 +265,22 @@ class Heartbeat:
     def stop(self) -> None:
         self._stop.set()
         self.thread.join(timeout=1.0)
+
+
+def _process_space() -> str:
+    """This machine's boot id and this process's pid namespace: two nodes with the same value can check each
+    other's pid (empty when /proc cannot tell, and then no node is taken for local)."""
+    import os
+
+    try:
+        with open("/proc/sys/kernel/random/boot_id") as fh:
+            boot = fh.read().strip()
+        return f"{boot}/{os.readlink('/proc/self/ns/pid')}"
+    except OSError:
+        return ""
+
+
+PROCESS_SPACE = _process_space()
 
 
 def _process_alive(pid: int) -> bool:
@@ -308,11 +324,13 @@ class HeartbeatWatch:
                 # topics (PoseStamped carries no fleet id), so nothing of ours can be trusted while it lasts.
                 self.rivals[beat["node"]] = (beat["fleet"], time.monotonic())
             return
-        if self.watch.beat(beat["node"], time.monotonic(), beat.get("pid")):
+        local = bool(PROCESS_SPACE) and beat.get("host") == PROCESS_SPACE
+        if self.watch.beat(beat["node"], time.monotonic(), beat.get("pid"), local):
             self.restarted.append(beat["node"])
 
     def poll(self) -> tuple[list[str], list[str]]:
-        return self.watch.check(time.monotonic())
+        # Local nodes' pids are checked too: a killed node is lost within one watch period, not one lease.
+        return self.watch.check(time.monotonic(), _process_alive)
 
     def rival_graphs(self) -> dict[str, str]:
         """Our node names that another fleet's node also runs now (heard within the lease) -> that fleet."""
@@ -331,19 +349,29 @@ def wait_acked(publishers: list, timeout_s: float = 0.5) -> None:
             pass
 
 
+_stop_requested = threading.Event()
+
+
+def stop_requested() -> bool:
+    """True once SIGINT or SIGTERM arrived: a body that loops on its own (bag_play) ends when it turns."""
+    return _stop_requested.is_set()
+
+
 def _spin(node: Node) -> None:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    while True:
+    while not _stop_requested.is_set():
         executor.spin_once(timeout_sec=0.1)  # our signal handler runs between two waits
 
 
-def _raise_interrupt(signum, frame) -> None:
+def _request_stop(signum, frame) -> None:
     # rclpy's own handlers would shut the context down at once, and a node could not send its last
-    # commands (zero twists) any more. Ours only ends the spin; later signals are ignored while it stops.
+    # commands (zero twists) any more. Ours only sets a flag the body polls: raising KeyboardInterrupt
+    # from here was lost whenever the signal landed inside a finalizer (rclpy's Future.__del__ ran at
+    # that moment and Python only printed "Exception ignored"), and the node never exited.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    raise KeyboardInterrupt(signal.Signals(signum).name)
+    _stop_requested.set()
 
 
 def run(make_node: Callable[[], Node], args: Optional[list[str]] = None,
@@ -366,7 +394,7 @@ def run(make_node: Callable[[], Node], args: Optional[list[str]] = None,
         return 2
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, _raise_interrupt)
+        signal.signal(sig, _request_stop)
     node = None
     beating = None
     code = 0

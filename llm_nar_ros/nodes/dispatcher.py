@@ -10,7 +10,7 @@ robot holds. Every robot is stopped (zero twists, published every control period
   arrived for ``stale_timeout_s`` wall seconds (a dead simulator also stops sim time) - ``stale`` event;
 - a robot is beyond the geofence (the map plus ``geofence_margin``) - ``geofence`` event, whatever the plan;
 - a robot has left the cells of its move (pushed, or a restarted simulator put it elsewhere) - ``refused``;
-- a watched node is lost (no heartbeat for ``node_lease_s`` wall seconds) - grid_state raises ``node_lost``;
+- a watched node is lost (no heartbeat for ``node_lease_s`` wall seconds, or its process on this machine exited) - grid_state raises ``node_lost``;
 - another fleet's heartbeat comes from a node of ours by name (a second graph on the domain) - ``stall``;
 - on SIGINT/SIGTERM, before it exits (``on_shutdown``: zero twists sent several times, acknowledged).
 
@@ -250,7 +250,7 @@ class DispatcherNode(Node):
         else:
             self.holds.pop("missing", None)
         for node in lost:
-            self.hold(f"lost:{node}", f"{node} is lost (no heartbeat for {self.watch.watch.lease_s} s)",
+            self.hold(f"lost:{node}", f"{node} is lost: {self.watch.watch.why_lost(node, time.monotonic())}",
                       "stall")
         for node in back:
             self.release(f"lost:{node}")

@@ -16,7 +16,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from ..core.errors import ConfigError
-from .common import HEARTBEAT_TOPIC, RELIABLE_QOS, declare, params_source, run
+from .common import HEARTBEAT_TOPIC, RELIABLE_QOS, declare, params_source, run, stop_requested
 
 
 class FleetProbe(Node):
@@ -52,7 +52,7 @@ class FleetProbe(Node):
         executor = SingleThreadedExecutor()
         executor.add_node(self)
         deadline = time.monotonic() + self.probe_s
-        while time.monotonic() < deadline and not self.found:
+        while time.monotonic() < deadline and not self.found and not stop_requested():
             executor.spin_once(timeout_sec=0.05)
             self.graph_nodes()
         if self.found:

@@ -4,8 +4,8 @@ All step logic lives in core/step_clock.py; this node converts messages, reads t
 watches the graph's heartbeats (core/liveness.py) and keeps the episode's journal.
 
 - Poses are judged by their header stamps in the graph's clock (a pose older than ``max_pose_age_s`` is stale).
-- A node of ``watch_nodes`` silent for ``node_lease_s`` wall seconds
-  pauses the episode (``node_lost``); its return resumes it (``node_back``); past ``lost_grace_s`` the episode
+- A node of ``watch_nodes`` silent for ``node_lease_s`` wall seconds, or whose process has exited (nodes on
+  this machine, checked by pid: core.liveness), pauses the episode (``node_lost``); its return resumes it (``node_back``); past ``lost_grace_s`` the episode
   fails with reason ``node_lost``. Wall time on purpose: a dead simulator stops the graph's clock.
 - ``journal``: a JSON file rewritten (atomically) at every change of the episode; a restarted grid_state with
   the same file goes on with the episode where it was, and a killed one leaves its steps and metrics there.
@@ -182,9 +182,9 @@ class GridStateNode(Node):
                                          f"{waited:.1f} s after start-up: the episode does not start", value=waited))
         for node in lost:
             silent = self.watch.watch.silent_for(node, time.monotonic())
-            events.append({**core.event("node_lost", now, f"{node} silent for {silent:.2f} s (node_lease_s "
-                                        f"{self.watch.watch.lease_s}): episode paused, robots held", value=silent),
-                           "node": node})
+            why = self.watch.watch.why_lost(node, time.monotonic())
+            events.append({**core.event("node_lost", now, f"{node} {why}: episode paused, robots held",
+                                        value=silent), "node": node})
             events.extend(core.pause(f"{node} lost", now))
         for node in back:
             restarted = node in self.watch.restarted

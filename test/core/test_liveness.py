@@ -24,3 +24,22 @@ def test_only_required_nodes_are_watched():
 
 def test_names_are_fully_qualified():
     assert NodeWatch.names(["a", "/b"]) == ("/a", "/b")
+
+
+def test_a_local_process_that_exited_is_lost_before_the_lease():
+    alive = {10: True}
+    w = NodeWatch(lease_s=1.0, required=("/a", "/remote"), started=0.0)
+    w.beat("/a", 5.0, pid=10, local=True)
+    w.beat("/remote", 5.0, pid=10, local=False)          # same pid number on another machine: not ours to check
+    assert w.check(5.05, lambda pid: alive[pid]) == ([], [])
+    alive[10] = False
+    assert w.check(5.1, lambda pid: alive[pid]) == (["/a"], [])   # 0.1 s after its last beat, not 1 s
+    assert "pid 10" in w.why_lost("/a", 5.1) and "exited" in w.why_lost("/a", 5.1)
+    assert w.beat("/a", 5.12, pid=10, local=True) is False          # a late sample of the dead process
+    assert w.check(5.2, lambda pid: alive[pid]) == ([], [])          # does not bring it back
+    assert w.beat("/a", 6.0, pid=11, local=True) is True             # a new process does
+    alive[11] = True
+    w.beat("/remote", 6.0, pid=10, local=False)
+    assert w.check(6.05, lambda pid: alive[pid]) == ([], ["/a"])
+    assert w.check(7.1, lambda pid: alive[pid]) == (["/a", "/remote"], [])  # the remote one only by its lease
+    assert "silent for" in w.why_lost("/remote", 7.1)
