@@ -28,6 +28,8 @@ build: $(BUILD_STAMP)
 $(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
 	$(VENV)/bin/colcon --log-base log build --paths . --build-base build --install-base install \
 		--event-handlers console_cohesion- console_stderr- summary-
+	# Only the CLI goes on PATH (scripts/env.sh); the nodes are started with `ros2 run llm_nar_ros <node>`.
+	mkdir -p install/llm_nar_ros/bin && ln -sf ../lib/llm_nar_ros/llm-nar install/llm_nar_ros/bin/llm-nar
 	touch $@
 
 demo: build

@@ -1,18 +1,27 @@
 # Source me: `source scripts/env.sh` (from the repository root, after `make build`).
-# Puts the venv, the colcon install space and the `ros2 run` stand-in on the environment, and keeps
-# DDS traffic on this machine.
+# Puts the venv and the colcon install space on the environment, `llm-nar` on PATH (not the node
+# executables: `ros2 run llm_nar_ros <node>` starts those), the `ros2 run` stand-in only where no `ros2` is on
+# PATH already (a real ros2cli is never shadowed), and keeps DDS traffic on this machine.
+# AMENT_PREFIX_PATH gets the install space once and the venv prefix, whose share/ament_index holds the ROS
+# wheels' packages (std_msgs, geometry_msgs, ...), so a real `ros2 pkg list` / `ros2 interface show` sees them.
 _llm_nar_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 if [ ! -f "$_llm_nar_root/install/setup.bash" ]; then
   echo "scripts/env.sh: $_llm_nar_root/install is missing: run 'make build' first" >&2
   return 1 2>/dev/null || exit 1
 fi
+_llm_nar_had_ros2="$(command -v ros2 2>/dev/null || true)"
 # shellcheck disable=SC1091
 source "$_llm_nar_root/.venv/bin/activate"
 # shellcheck disable=SC1091
 source "$_llm_nar_root/install/setup.bash"
-export AMENT_PREFIX_PATH="$_llm_nar_root/install/llm_nar_ros${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
-export PATH="$_llm_nar_root/scripts/bin:$_llm_nar_root/install/llm_nar_ros/lib/llm_nar_ros:$PATH"
+_llm_nar_prefixes=""
+for _llm_nar_p in "$_llm_nar_root/install/llm_nar_ros" ${AMENT_PREFIX_PATH//:/ } "$VIRTUAL_ENV"; do
+  case ":$_llm_nar_prefixes:" in *":$_llm_nar_p:"*) ;; *) _llm_nar_prefixes="${_llm_nar_prefixes:+$_llm_nar_prefixes:}$_llm_nar_p" ;; esac
+done
+export AMENT_PREFIX_PATH="$_llm_nar_prefixes"
+export PATH="$_llm_nar_root/install/llm_nar_ros/bin:$PATH"
+[ -n "$_llm_nar_had_ros2" ] || export PATH="$_llm_nar_root/scripts/bin:$PATH"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export ROS_HOME="${ROS_HOME:-$_llm_nar_root/.ros}"
 export MPLBACKEND="${MPLBACKEND:-Agg}"
-unset _llm_nar_root
+unset _llm_nar_root _llm_nar_had_ros2 _llm_nar_prefixes _llm_nar_p

@@ -75,19 +75,39 @@ def _wait(predicate, timeout: float, what: str) -> None:
         time.sleep(0.1)
 
 
+KEEPS_SIGTERM = ROOT / "test" / "support" / "ros2_keeps_sigterm"  # a `ros2 run` that, like the real one, keeps SIGTERM
+
+
+def _group(pgid: int) -> list[int]:
+    """Every process of a process group (the launcher and the node it started)."""
+    out = subprocess.run(["pgrep", "-g", str(pgid)], capture_output=True, text=True)
+    return [int(p) for p in out.stdout.split()]
+
+
+def _no_sigterm_env(domain: int) -> dict:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    env["PATH"] = f"{KEEPS_SIGTERM}:{env['PATH']}"
+    return env
+
+
 @pytest.mark.slow
-def test_ctrl_c_stops_exactly_the_started_processes(tmp_path):
-    logs = tmp_path / "logs"
+def test_sigterm_stops_every_node_and_closes_the_bag_whatever_ros2_run_forwards(tmp_path):
+    """bring-up under a `ros2 run` that does not pass SIGTERM on (as the real one): SIGTERM to bring-up
+    stops exactly the started processes, launchers and nodes, and the recorder writes its bag's metadata."""
+    logs, bag = tmp_path / "logs", tmp_path / "bag"
     proc = subprocess.Popen([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / "room-5x4_agents-4.yaml"),
-                             "--domain", "93", "--log-dir", str(logs)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    _wait(lambda: len(_pids(logs)) == 6, 60, "five nodes and the episode monitor")
-    pids = _pids(logs)
-    assert all(_alive(p) for p in pids)
-    proc.send_signal(signal.SIGINT)
-    proc.wait(timeout=60)
-    _wait(lambda: not any(_alive(p) for p in pids), 60, "every started node to stop")
+                             "--domain", "93", "--log-dir", str(logs), "--record", str(bag)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_no_sigterm_env(93))
+    _wait(lambda: len(_pids(logs)) == 7, 90, "five nodes, the episode monitor and the recorder")
+    _wait(lambda: all(len(_group(g)) >= 2 for g in _pids(logs)), 60, "every launcher's node")
+    started = [p for g in _pids(logs) for p in _group(g)]
+    assert all(_alive(p) for p in started)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=90)
+    assert proc.returncode == 130, err
+    _wait(lambda: not any(_alive(p) for p in started), 60, "every launcher and node to stop")
     assert not (logs / "pids").exists()
+    assert (bag / "metadata.yaml").is_file(), "the recorder was not closed"
 
 
 @pytest.mark.slow
@@ -117,15 +137,19 @@ def test_teardown_stops_nodes_left_running_by_group(tmp_path):
     logs.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "LLM_NAR_SUPERVISOR_PID"}
     env["ROS_DOMAIN_ID"] = "96"
-    procs = [subprocess.Popen([str(ROOT / "scripts/bin/ros2"), "run", "llm_nar_ros", name, "--ros-args",
+    # Started by a `ros2 run` that keeps SIGTERM to itself: only stopping the whole group reaches the node.
+    procs = [subprocess.Popen([str(KEEPS_SIGTERM / "ros2"), "run", "llm_nar_ros", name, "--ros-args",
                                "--params-file", str(ROOT / "params" / "room-5x4_agents-4.yaml")], env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
              for name in ("kinematic_sim", "dispatcher")]
     (logs / "pids").write_text("".join(f"{p.pid} {n}\n" for p, n in zip(procs, ("kinematic_sim", "dispatcher"))))
+    _wait(lambda: all(len(_group(p.pid)) >= 2 for p in procs), 60, "both launchers' nodes")
+    started = [q for p in procs for q in _group(p.pid)]
     out = subprocess.run([str(ROOT / "scripts/teardown.sh"), str(logs)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     for p in procs:
         p.wait(timeout=30)
+    _wait(lambda: not any(_alive(q) for q in started), 30, "the nodes, not only their launchers, to stop")
     assert out.stdout.count("stopped ") == 2 and not (logs / "pids").exists()
 
 

@@ -31,15 +31,51 @@ def _ros2_run(*args: str, cwd: Path = Path("/")) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=120)
 
 
-def test_package_xml_is_format_3_ament_python_with_the_ros_dependencies():
+# Top-level import -> rosdep key (an apt key where rosdep has one, else its -pip key).
+ROSDEP_KEYS = {
+    "rclpy": "rclpy", "builtin_interfaces": "builtin_interfaces", "geometry_msgs": "geometry_msgs",
+    "rcl_interfaces": "rcl_interfaces", "rosgraph_msgs": "rosgraph_msgs", "std_msgs": "std_msgs",
+    "visualization_msgs": "visualization_msgs", "tf2_msgs": "tf2_msgs", "nav_msgs": "nav_msgs",
+    "httpx": "python3-httpx", "jsonschema": "python3-jsonschema", "matplotlib": "python3-matplotlib",
+    "numpy": "python3-numpy", "rosbags": "python3-rosbags-pip", "torch": "python3-torch", "tqdm": "python3-tqdm",
+    "transformers": "python3-transformers-pip", "yaml": "python3-yaml",
+    "mcap": "mcap-ros2-support", "mcap_ros2": "mcap-ros2-support", "catkin_pkg": "python3-catkin-pkg",
+    "hypothesis": "python3-hypothesis", "pytest": "python3-pytest",
+}
+
+
+def _third_party_imports(*dirs: str) -> set[str]:
+    import ast
+
+    found, local = set(), set()
+    for d in dirs:
+        local |= {p.stem for p in (ROOT / d).rglob("*.py")} | {p.name for p in (ROOT / d).rglob("*") if p.is_dir()}
+        for path in (ROOT / d).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    names = [node.module]
+                else:
+                    continue
+                found |= {n.split(".")[0] for n in names}
+    return {n for n in found - local if n not in sys.stdlib_module_names and n != "llm_nar_ros"
+            and not n.startswith("_")}
+
+
+def test_package_xml_declares_exactly_what_the_code_imports():
     from catkin_pkg.package import parse_package
 
     pkg = parse_package(str(ROOT / "package.xml"))
     assert pkg.package_format == 3
     assert pkg.name == "llm_nar_ros"
     assert pkg.get_build_type() == "ament_python"
-    deps = {d.name for d in pkg.exec_depends}
-    assert {"rclpy", "std_msgs", "geometry_msgs", "nav_msgs", "visualization_msgs"} <= deps
+    code = _third_party_imports("llm_nar_ros")
+    tests = _third_party_imports("test", "bench") - code
+    unknown = (code | tests) - set(ROSDEP_KEYS)
+    assert not unknown, f"imports without a rosdep key in ROSDEP_KEYS: {sorted(unknown)}"
+    assert {d.name for d in pkg.exec_depends} == {ROSDEP_KEYS[n] for n in code}
+    assert {d.name for d in pkg.test_depends} == {ROSDEP_KEYS[n] for n in tests} - {ROSDEP_KEYS[n] for n in code}
 
 
 def test_install_space_has_the_ros2_run_layout():
@@ -121,3 +157,33 @@ def test_no_unused_imports_or_undefined_names():
     proc = subprocess.run([sys.executable, "-m", "pyflakes", "llm_nar_ros", "bench", "test"], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
     assert proc.stdout == "" and proc.returncode == 0, proc.stdout
+
+
+def _sourced(command: str, path: str = "/usr/bin:/bin") -> subprocess.CompletedProcess:
+    """``command`` in a bash that sourced scripts/env.sh from a bare environment (PATH=``path``)."""
+    env = {"PATH": path, "HOME": os.environ.get("HOME", "/root")}
+    return subprocess.run(["bash", "-c", f'source "{ROOT}/scripts/env.sh" && {command}'], env=env, cwd="/",
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_env_sh_never_shadows_a_ros2_already_on_path(tmp_path):
+    real = tmp_path / "ros2"
+    real.write_text("#!/bin/sh\necho the real one\n")
+    real.chmod(0o755)
+    assert _sourced("command -v ros2", f"{tmp_path}:/usr/bin:/bin").stdout.strip() == str(real)
+    # With none on PATH, the stand-in is used.
+    assert _sourced("command -v ros2").stdout.strip() == str(ROOT / "scripts/bin/ros2")
+
+
+def test_env_sh_puts_only_the_cli_on_path_and_the_wheels_in_the_ament_index():
+    proc = _sourced("command -v llm-nar; command -v mocap expert fusion || echo no-nodes; "
+                    "echo $AMENT_PREFIX_PATH; python -c \"from ament_index_python.packages import "
+                    "get_package_share_directory as share, get_packages_with_prefixes as pkgs; "
+                    "print(share('std_msgs')); print(len(pkgs()))\"")
+    assert proc.returncode == 0, proc.stderr
+    cli, nodes, prefixes, std_msgs, count = proc.stdout.strip().splitlines()
+    assert cli.endswith("/llm-nar") and nodes == "no-nodes"
+    assert prefixes.split(":").count(str(PREFIX)) == 1
+    # What `ros2 interface show std_msgs/msg/String` reads, and more packages than the install space alone.
+    assert (Path(std_msgs) / "msg" / "String.msg").is_file()
+    assert int(count) > 20

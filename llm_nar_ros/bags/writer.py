@@ -6,6 +6,11 @@
 
 Types come from the Jazzy typestore, so each topic carries Jazzy's message definition and RIHS01 hash
 (what `ros2 bag` and BagReader check). Errors are BagError naming the bag (and topic).
+
+`ros_distro` reads `rosbags`, not `jazzy`: rosbags 0.11.9 writes that literal in three places when it closes a
+bag (metadata.yaml, the MCAP file's own rosbag2 metadata record, the sqlite3 schema table) and has no option for
+it. Rewriting metadata.yaml afterwards would make it disagree with the record inside the data file, so the bag
+says `jazzy` where rosbags lets us: the custom data key DISTRO_KEY.
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ from .reader import TYPESTORE
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 _NS = 1_000_000_000
+DISTRO_KEY = "llm_nar_ros/ros_distro"  # custom data: the distro whose definitions the bag's types carry
+DISTRO = "jazzy"
 
 
 def _enum(cls, value: Any):
@@ -77,6 +84,7 @@ class BagWriter:
             self._writer.open()
         except (WriterError, OSError) as exc:
             raise BagError(f"{self.path}: cannot create bag ({exc})") from None
+        self._writer.set_custom_data(DISTRO_KEY, DISTRO)
 
     def add_topic(self, topic: str, msgtype: str, qos_profiles: Iterable[Any] = ()) -> None:
         if topic in self._conns:

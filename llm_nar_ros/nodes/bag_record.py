@@ -29,7 +29,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..core.errors import BagError, ConfigError
 from ..core.fleet_config import FleetConfig
 from ..bags.writer import BagWriter
-from .common import check_undeclared, declare, declare_fleet, params_source
+from .common import build_node, check_undeclared, declare, declare_fleet, log_error, params_source
 
 FLEET_KEY = "llm_nar_ros/fleet"
 MAX_EARLY = 100_000  # messages held while sim time has not started
@@ -195,9 +195,9 @@ def main(args=None) -> int:
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(True))
-    node, code = None, 0
+    node, code, partial = None, 0, []
     try:
-        node = BagRecord()
+        node = build_node(BagRecord, partial)
         check_undeclared(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
@@ -206,10 +206,16 @@ def main(args=None) -> int:
         node.drain(executor)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        log_error(node or (partial[0] if partial else None), f"error: {exc}")
         code = 2
     finally:
         if node is not None:
             node.destroy_node()
+        elif partial:
+            try:
+                partial[0].destroy_node()
+            except Exception:  # noqa: BLE001 - half-built: release what there is
+                pass
         rclpy.try_shutdown()
     return code
 

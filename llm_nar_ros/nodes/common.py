@@ -374,6 +374,27 @@ def _request_stop(signum, frame) -> None:
     _stop_requested.set()
 
 
+def build_node(make_node: Callable[[], Node], partial: list) -> Node:
+    """``make_node()``; a Node class is built in two steps so that ``partial`` holds the half-built node when
+    its constructor raises (a parameter refused at start-up is then logged by that node: log_error)."""
+    if isinstance(make_node, type):
+        made = make_node.__new__(make_node)
+        partial.append(made)
+        made.__init__()
+        return made
+    return make_node()
+
+
+def log_error(node: Optional[Node], text: str) -> None:
+    """``text`` through the node's logger as well (its log file and /rosout), when the node got that far."""
+    if node is None:
+        return
+    try:
+        node.get_logger().error(text)
+    except Exception:  # noqa: BLE001 - failed before rclpy's Node.__init__: stderr has it already
+        pass
+
+
 def run(make_node: Callable[[], Node], args: Optional[list[str]] = None,
         body: Callable[[Node], None] = _spin, heartbeat: bool = True) -> int:
     """Init, run ``body`` (spin by default) until done or SIGINT/SIGTERM, shut down cleanly (Jazzy has no
@@ -398,13 +419,15 @@ def run(make_node: Callable[[], Node], args: Optional[list[str]] = None,
     node = None
     beating = None
     code = 0
+    partial: list[Node] = []  # the node under construction: a start-up error goes to its logger too
     try:
-        node = make_node()
+        node = build_node(make_node, partial)
         check_undeclared(node)
         beating = Heartbeat(node) if heartbeat else None
         body(node)
     except (ConfigError, BagError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        log_error(node or (partial[0] if partial else None), f"error: {exc}")
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -429,5 +452,10 @@ def run(make_node: Callable[[], Node], args: Optional[list[str]] = None,
                 node.destroy_node()
             except RCLError:
                 pass  # the context went away with the signal: nothing left to release
+        elif partial:
+            try:
+                partial[0].destroy_node()
+            except Exception:  # noqa: BLE001 - half-built: release what there is
+                pass
         rclpy.try_shutdown()
     return code

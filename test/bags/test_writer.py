@@ -47,6 +47,8 @@ def test_round_trip_with_bag_reader(tmp_path, storage):
         assert {t: (i.msgtype, i.count) for t, i in bag.topics.items()} == {
             "/mapf/events": (STRING, 10), "/mocap/limo1/pose": (POSE, 10)}
         assert json.loads(bag.custom_data["llm_nar_ros/fleet"]) == {"robots": ["limo1"]}
+        # rosbags has no option for metadata's ros_distro (writer.py says why): the distro is custom data.
+        assert bag.custom_data["llm_nar_ros/ros_distro"] == "jazzy"
         got = [(t, s, r) for t, _, s, r in bag.messages()]
         assert got == sent
         assert bag.deserialize(got[1][2], STRING).data == "e1"

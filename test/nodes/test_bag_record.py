@@ -116,7 +116,7 @@ def test_sigterm_closes_the_bag(launch, probe, tmp_path):
     rec.proc.send_signal(signal.SIGTERM)
     assert rec.proc.wait(timeout=WAIT) == 0, rec.output()
     with BagReader(out) as bag:
-        assert bag.custom_data == {}  # no fleet config given
+        assert bag.custom_data == {"llm_nar_ros/ros_distro": "jazzy"}  # no fleet config given
         # Acked by the recorder's reader means queued there: the stop drains it into the bag.
         texts = [bag.deserialize(r, "std_msgs/msg/String").data for *_, r in bag.messages()]
         assert texts[-5:] == [f"e{i}" for i in range(5)] and set(texts[:-5]) == {"warm-up"}

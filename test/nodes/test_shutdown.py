@@ -192,3 +192,14 @@ def test_bringup_checks_the_params_file_before_starting_anything(tmp_path, ros_e
                                         "integer and double values ('0.5' is double): a ROS list holds one type "
                                         "(write 1.0, not 1, in a list of doubles)"]
     assert not (tmp_path / "logs").exists()      # nothing was started
+
+
+def test_a_parameter_refused_at_start_up_is_logged_by_the_node_too(launch):
+    """The same `error:` line on stderr and through the node's logger (its ROS log file and /rosout)."""
+    node = launch("dispatcher", "-p", "geofence_margin:=-1.0", params=ROOM)
+    assert node.proc.wait(timeout=120) == 2, node.output()
+    errors = [ln for ln in node.output().splitlines() if ln.startswith("error: ")]
+    assert len(errors) == 1 and "geofence_margin" in errors[0], node.output()
+    logs = list(Path(os.environ["ROS_LOG_DIR"]).glob(f"*_{node.proc.pid}_*.log"))
+    assert len(logs) == 1, f"no ROS log file of pid {node.proc.pid}"
+    assert errors[0] in logs[0].read_text()
