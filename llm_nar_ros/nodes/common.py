@@ -13,7 +13,7 @@ import time
 from typing import Any, Callable, Optional
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy._rclpy_pybind11 import RCLError
@@ -57,9 +57,15 @@ def params_source(node: Node) -> str:
 
 
 def declare(node: Node, name: str, default: Any, description: str, *, low: float | None = None,
-            high: float | None = None, choices: tuple | None = None) -> Any:
-    """Declare one parameter with its description and range; return its value, validated."""
-    desc = ParameterDescriptor(description=description)
+            high: float | None = None, choices: tuple | None = None,
+            live: bool | Callable[[Any], None] = False) -> Any:
+    """Declare one parameter with its description and range; return its value, validated.
+
+    ``live``: the parameter may change while the node runs (``ros2 param set``): True sets the node's
+    attribute of the same name, a callable is called with the new value. Anything else is declared read-only,
+    so ``ros2 param set`` is refused instead of answering "successful" for a value the node never reads again.
+    """
+    desc = ParameterDescriptor(description=description, read_only=not live)
     if low is not None and high is not None:
         if isinstance(default, bool):
             pass
@@ -71,12 +77,67 @@ def declare(node: Node, name: str, default: Any, description: str, *, low: float
         value = node.declare_parameter(name, default, desc).value
     except Exception as exc:  # noqa: BLE001 - rclpy raises several types for bad overrides
         raise ConfigError(f"{params_source(node)}: parameter '{name}': {exc}") from None
-    if low is not None and high is not None and not isinstance(value, (bool, str, list)):
-        if not low <= value <= high:
-            raise ConfigError(f"{params_source(node)}: parameter '{name}': {value} is outside [{low}, {high}]")
-    if choices is not None and value not in choices:
-        raise ConfigError(f"{params_source(node)}: parameter '{name}': {value!r} is not one of {choices}")
+    why = _out_of_bounds(value, low, high, choices)
+    if why:
+        raise ConfigError(f"{params_source(node)}: parameter '{name}': {why}")
+    if live:
+        apply = live if callable(live) else (lambda v, n=name: setattr(node, n, v))
+        specs = node.__dict__.setdefault("_live_parameters", {})
+        if not specs:
+            # Registered with the first live parameter: rclpy also calls it for every later declaration,
+            # which it lets through (only names already in specs are checked and applied).
+            node.add_on_set_parameters_callback(lambda params: _on_set_live(node, params))
+        specs[name] = (low, high, choices, apply)
     return value
+
+
+def _out_of_bounds(value: Any, low, high, choices) -> str | None:
+    """Why ``value`` is outside [low, high] or not one of ``choices`` (None when it is fine)."""
+    if low is not None and high is not None and not isinstance(value, (bool, str, list, tuple)):
+        if not low <= value <= high:  # also refuses NaN
+            return f"{value} is outside [{low}, {high}]"
+    if choices is not None and value not in choices:
+        return f"{value!r} is not one of {choices}"
+    return None
+
+
+def _on_set_live(node: Node, params: list) -> SetParametersResult:
+    """Check every live parameter of one set request, then apply them all and log each change.
+
+    rclpy has already refused read-only parameters and wrong types; ranges are checked again here because
+    rclpy's range check lets a value through within a tolerance of the bound. Names without a spec pass
+    (``use_sim_time`` is rclpy's own; declarations of other parameters also come through here).
+    """
+    specs = node.__dict__.get("_live_parameters", {})
+    changes = []
+    for p in params:
+        if p.name not in specs:
+            continue
+        low, high, choices, apply = specs[p.name]
+        why = _out_of_bounds(p.value, low, high, choices)
+        if why:
+            return SetParametersResult(successful=False, reason=f"parameter '{p.name}': {why}")
+        changes.append((p.name, p.value, apply))
+    applied = []
+    for name, value, apply in changes:
+        old = node.get_parameter(name).value
+        try:
+            apply(value)
+        except (ValueError, TypeError, ConfigError) as exc:
+            # rclpy keeps every old value of a refused request: undo what this request already applied, or
+            # the node would run on values its parameters no longer show.
+            for done_old, done_apply in reversed(applied):
+                done_apply(done_old)
+            return SetParametersResult(successful=False, reason=f"parameter '{name}': {exc}")
+        applied.append((old, apply))
+    for (name, value, _), (old, _) in zip(changes, applied):
+        node.get_logger().info(f"{node.get_fully_qualified_name()}: parameter {name}: {old!r} -> {value!r}")
+    return SetParametersResult(successful=True)
+
+
+def live_parameters(node: Node) -> list[str]:
+    """The parameters of ``node`` that may change while it runs."""
+    return sorted(node.__dict__.get("_live_parameters", {}))
 
 
 def declare_fleet(node: Node) -> FleetConfig:
@@ -89,7 +150,7 @@ def declare_fleet(node: Node) -> FleetConfig:
         if name == "cell_size":
             default = 1.0
         # Empty-list defaults need an explicit type for rclpy: declare with the dynamic typing off.
-        desc = ParameterDescriptor(description=description, dynamic_typing=kind is list)
+        desc = ParameterDescriptor(description=description, dynamic_typing=kind is list, read_only=True)
         try:
             values[name] = node.declare_parameter(name, None if kind is list else default, desc).value
         except Exception as exc:  # noqa: BLE001
@@ -133,24 +194,64 @@ class Throttled:
             self.suppressed += 1
 
 
+def section_applies(section: str, fqn: str) -> bool:
+    """Whether the params-file section ``section`` applies to the node ``fqn``, as rclpy decides it.
+
+    rclpy (node.cpp) puts a '/' in front of the section name, turns every "/*" into "(/\\w+)" (so "/**" is
+    any namespace, "/*" one level) and matches the result against the whole fully qualified name:
+    ``/**`` and ``/**/kinematic_sim`` apply to /fleetA/kinematic_sim, ``kinematic_sim`` only to /kinematic_sim.
+    """
+    import re
+
+    name = section if section.startswith("/") else "/" + section
+    try:
+        return re.fullmatch(name.replace("/*", r"(/\w+)"), fqn) is not None
+    except re.error:
+        return False
+
+
+def _sections(doc: Any, path: tuple = ()) -> list[tuple[str, dict]]:
+    """Every (section name, parameters) of a params document; nested namespace keys joined by '/'."""
+    found = []
+    for key, body in (doc or {}).items() if isinstance(doc, dict) else ():
+        if key == "ros__parameters" and path:
+            found.append(("/".join(path), body if isinstance(body, dict) else {}))
+        elif isinstance(body, dict):
+            found += _sections(body, path + (str(key),))
+    return found
+
+
+def _names(params: dict, prefix: str = "") -> list[str]:
+    """Parameter names of a section; nested mappings are dotted names (``a: {b: 1}`` is ``a.b``), as in rcl."""
+    out = []
+    for key, value in params.items():
+        out += _names(value, f"{prefix}{key}.") if isinstance(value, dict) else [f"{prefix}{key}"]
+    return out
+
+
 def check_undeclared(node: Node, argv: Optional[list[str]] = None) -> None:
-    """Reject keys of this node's params-file sections that it never declared (rclpy ignores them)."""
+    """Reject keys of this node's own params-file sections that it never declared (rclpy ignores them).
+
+    A section that names this node (``kinematic_sim``, ``/**/kinematic_sim``, ``/fleetA/kinematic_sim``) is its
+    own: an unknown key there is a typo. A section whose node name is a wildcard (``/**``, ``/fleetA/*``) is
+    shared by every node it matches, and as in ROS each node takes only the keys it declares.
+    """
     import yaml
 
-    files = params_files(argv)
-    names = {"/**", node.get_name(), node.get_fully_qualified_name(), node.get_fully_qualified_name().lstrip("/")}
-    for path in files:
+    fqn = node.get_fully_qualified_name()
+    who = f"'{node.get_name()}'" + (f" ({fqn})" if node.get_namespace() != "/" else "")
+    for path in params_files(argv):
         try:
             doc = yaml.safe_load(open(path)) or {}
         except (OSError, yaml.YAMLError) as exc:
             raise ConfigError(f"{path}: cannot read params file ({exc})") from None
-        for section, body in doc.items():
-            if section not in names or not isinstance(body, dict):
+        for section, params in _sections(doc):
+            if "*" in section.rsplit("/", 1)[-1] or not section_applies(section, fqn):
                 continue
-            for key in (body.get("ros__parameters") or {}):
+            for key in _names(params):
                 if not node.has_parameter(key):
                     raise ConfigError(f"{path}: parameter '{key}' in section '{section}' is not a parameter of "
-                                      f"node '{node.get_name()}' (a typo?)")
+                                      f"node {who} (a typo?)")
 
 
 TOPICS = {"state": "mapf/state", "joint_action": "mapf/joint_action", "events": "mapf/events",

@@ -42,21 +42,26 @@ class DispatcherNode(Node):
     def __init__(self):
         super().__init__("dispatcher")
         self.config = declare_fleet(self)
+        # Driving limits, gain and timeouts change at run time (`ros2 param set /dispatcher max_speed 0.1`);
+        # the control rate and the watched nodes are fixed.
+        drive_knob = self._drive_knob
         drive = dict(
             max_speed=declare(self, "max_speed", 0.3, "speed limit of the commanded velocity, m/s",
-                              low=0.001, high=5.0),
+                              low=0.001, high=5.0, live=drive_knob("max_speed")),
             max_accel=declare(self, "max_accel", 0.8, "limit on the change of the commanded velocity, m/s^2",
-                              low=0.0, high=20.0),
+                              low=0.0, high=20.0, live=drive_knob("max_accel")),
             arrival_tol=declare(self, "arrival_tol", 0.02, "closer than this to the cell centre: zero command, "
-                                "metres", low=0.0, high=1.0),
-            k_p=declare(self, "k_p", 2.0, "proportional gain on the position error, 1/s", low=0.0, high=50.0),
+                                "metres", low=0.0, high=1.0, live=drive_knob("arrival_tol")),
+            k_p=declare(self, "k_p", 2.0, "proportional gain on the position error, 1/s", low=0.0, high=50.0,
+                        live=drive_knob("k_p")),
         )
         rate = declare(self, "control_rate_hz", 50.0, "control loop rate, Hz", low=1.0, high=1000.0)
         self.stale_timeout = declare(self, "stale_timeout_s", 0.4, "a pose older than this by its stamp (graph "
                                      "clock), or none for this many wall seconds: every robot stops, seconds",
-                                     low=0.01, high=60.0)
+                                     low=0.01, high=60.0, live=lambda v: setattr(self, "stale_timeout", v))
         lease = declare(self, "node_lease_s", 1.0, "a watched node silent this long (wall clock) is lost: every "
-                        "robot stops, seconds", low=0.05, high=600.0)
+                        "robot stops, seconds", low=0.05, high=600.0,
+                        live=lambda v: setattr(self.watch.watch, "lease_s", v))
         watch = declare(self, "watch_nodes", [""], "nodes that must be alive (fully qualified names, e.g. "
                         "/grid_state); scripts/bringup.sh names every node it starts")
         n = len(self.config.robots)
@@ -86,6 +91,10 @@ class DispatcherNode(Node):
         self.create_timer(1.0 / WATCH_HZ, self.on_watch, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"dispatcher ready: {n} robots, fleet {self.config.fleet_id}, {drive}, "
                                f"stale after {self.stale_timeout} s, geofence {self.config.geofence_margin} m")
+
+    def _drive_knob(self, name: str):
+        """The apply hook of a live driving parameter: every robot's controller, from its next command on."""
+        return lambda value: [setattr(d, name, value) for d in self.drives]
 
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

@@ -35,7 +35,7 @@ class EpisodeMonitor(Node):
         super().__init__("episode_monitor")
         self.config = declare_fleet(self)
         self.timeout_s = declare(self, "timeout_s", 300.0, "give up after this many wall-clock seconds",
-                                 low=1.0, high=86400.0)
+                                 low=1.0, high=86400.0, live=True)
         self.picture = declare(self, "picture", "", "PNG file for the robots' mocap tracks ('' for none)")
         self.log_dir = declare(self, "log_dir", "", "directory for events.jsonl and tracks.json, the "
                                "episode's record ('' for none)")

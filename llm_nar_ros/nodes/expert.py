@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -16,8 +18,8 @@ class ExpertNode(Node):
     def __init__(self):
         super().__init__("expert")
         self.config = declare_fleet(self)
-        time_limit = declare(self, "time_limit_s", 5.0, "CBS time budget per (re)plan, seconds",
-                             low=0.01, high=600.0)
+        time_limit = declare(self, "time_limit_s", 5.0, "CBS time budget per (re)plan, seconds (live: from the "
+                             "next plan on)", low=0.01, high=600.0, live=self._set_time_limit)
         self.planner = ExpertPlanner(CBSOptions(time_limit_s=time_limit))
         self.episode = None
         self.last_step = None
@@ -27,6 +29,9 @@ class ExpertNode(Node):
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         self.get_logger().info(f"expert ready: {len(self.config.robots)} robots, CBS budget {time_limit} s")
+
+    def _set_time_limit(self, seconds: float) -> None:
+        self.planner.options = replace(self.planner.options, time_limit_s=seconds)
 
     def on_state(self, msg: String) -> None:
         state = parse_or_drop(self.throttled, "state", msg)

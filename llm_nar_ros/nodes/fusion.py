@@ -101,10 +101,11 @@ class FusionNode(Node):
                          "softmax) or shielded (PIBT collision shielding)", choices=ACTING_MODES)
         self.llm_timeout_s = declare(self, "llm_timeout_s", 12.0, "wait this long (wall clock, from the state's "
                                      "arrival) for the LLM's Theta and actions, then act on the NAR alone for "
-                                     "that step; keep it above llm_prompter's timeout_s", low=0.0, high=3600.0)
+                                     "that step; keep it above llm_prompter's timeout_s", low=0.0, high=3600.0,
+                                     live=True)
         self.nar_timeout_s = declare(self, "nar_timeout_s", 3.0, "wait this long (wall clock, from the state's "
                                      "arrival) for X_L, then act on the LLM alone for that step",
-                                     low=0.0, high=3600.0)
+                                     low=0.0, high=3600.0, live=True)
         seed = declare(self, "seed", 0, "seed of the acting generator (reset each episode)", low=0, high=2**31 - 1)
         threads = declare(self, "threads", 1, "torch CPU threads (0: torch's default)", low=0, high=256)
         for name, path in (("checkpoint", checkpoint), ("nar_checkpoint", nar_checkpoint)):

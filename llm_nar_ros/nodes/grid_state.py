@@ -35,25 +35,32 @@ class GridStateNode(Node):
     def __init__(self):
         super().__init__("grid_state")
         self.config = declare_fleet(self)
+        # The step clock's tolerances and timeouts change at run time (`ros2 param set /grid_state
+        # action_timeout_s 5.0`); the check rate, start delay, watched nodes, journal and episode are fixed.
+        knob = self._knob
         p = dict(
             settle_dist=declare(self, "settle_dist", 0.05, "a robot is on a cell within this distance of its "
-                                "centre, metres", low=1e-4, high=10.0),
-            settle_speed=declare(self, "settle_speed", 0.03, "and slower than this, m/s", low=1e-4, high=10.0),
-            settle_time=declare(self, "settle_time", 0.2, "for this long, seconds", low=0.0, high=60.0),
+                                "centre, metres", low=1e-4, high=10.0, live=knob("settle_dist")),
+            settle_speed=declare(self, "settle_speed", 0.03, "and slower than this, m/s", low=1e-4, high=10.0,
+                                 live=knob("settle_speed")),
+            settle_time=declare(self, "settle_time", 0.2, "for this long, seconds", low=0.0, high=60.0,
+                                live=knob("settle_time")),
             collision_dist=declare(self, "collision_dist", 0.2, "robots closer than this (metres) have "
-                                   "collided", low=0.0, high=10.0),
+                                   "collided", low=0.0, high=10.0, live=knob("collision_dist")),
             step_timeout_s=declare(self, "step_timeout_s", 20.0, "a robot not settled this long after a joint "
-                                   "action ends the episode (robot_timeout), seconds", low=0.1, high=3600.0),
+                                   "action ends the episode (robot_timeout), seconds", low=0.1, high=3600.0,
+                                   live=knob("step_timeout_s")),
             max_pose_age_s=declare(self, "max_pose_age_s", 0.5, "a pose older than this by its stamp (graph "
                                    "clock) is stale: no robot is taken as settled on it, seconds",
-                                   low=0.01, high=60.0),
+                                   low=0.01, high=60.0, live=knob("max_pose_age_s")),
             action_timeout_s=declare(self, "action_timeout_s", 60.0, "no joint action this long after a state "
-                                     "ends the episode (action_timeout), seconds", low=0.1, high=3600.0),
+                                     "ends the episode (action_timeout), seconds", low=0.1, high=3600.0,
+                                     live=knob("action_timeout_s")),
             start_timeout_s=declare(self, "start_timeout_s", 10.0, "robots missing or not settled on their "
                                     "start cells this long after start-up: a stall event, seconds",
-                                    low=0.1, high=3600.0),
+                                    low=0.1, high=3600.0, live=knob("start_timeout_s")),
             stop_on_collision=declare(self, "stop_on_collision", True, "an executed collision ends the "
-                                      "episode (reason collision)"),
+                                      "episode (reason collision)", live=knob("stop_on_collision")),
         )
         rate = declare(self, "check_rate_hz", 50.0, "how often the step clock is checked, Hz", low=0.1, high=1000.0)
         # joint_action is reliable but volatile: a dispatcher that has not yet discovered the planner would
@@ -61,9 +68,10 @@ class GridStateNode(Node):
         delay = declare(self, "start_delay_s", 3.0, "no state 0 before this many wall-clock seconds after "
                         "start-up (lets the planner and dispatcher discover each other)", low=0.0, high=600.0)
         lease = declare(self, "node_lease_s", 1.0, "a watched node silent this long (wall clock) is lost: the "
-                        "episode pauses, seconds", low=0.05, high=600.0)
+                        "episode pauses, seconds", low=0.05, high=600.0,
+                        live=lambda v: setattr(self.watch.watch, "lease_s", v))
         self.lost_grace_s = declare(self, "lost_grace_s", 15.0, "a node lost this long (wall clock) ends the "
-                                    "episode (node_lost), seconds", low=0.0, high=3600.0)
+                                    "episode (node_lost), seconds", low=0.0, high=3600.0, live=True)
         watch = declare(self, "watch_nodes", [""], "nodes that must be alive (fully qualified names, e.g. "
                         "/dispatcher); scripts/bringup.sh names every node it starts")
         self.journal = declare(self, "journal", "", "JSON file of the episode's progress; a restarted "
@@ -90,6 +98,11 @@ class GridStateNode(Node):
         self.early_action = None
         self.get_logger().info(f"grid_state ready: episode {self.clock_core.episode}, fleet {self.config.fleet_id}, "
                                f"{len(self.config.robots)} robots, t_max {self.config.t_max}")
+
+    def _knob(self, name: str):
+        """The apply hook of a live step-clock parameter. A deadline already set (a step's robot timeout) keeps
+        its old value; waits measured at every check (action, start, pose age) use the new one at once."""
+        return lambda value: setattr(self.clock_core, name, value)
 
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

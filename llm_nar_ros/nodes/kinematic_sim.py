@@ -14,6 +14,7 @@ use_sim_time:=true. Pose stamps and the cmd_vel timeout are in simulated time.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -35,15 +36,21 @@ class KinematicSim(Node):
         self.fleet = declare_fleet(self)
         self.rate_hz = declare(self, "rate_hz", 50.0, "simulation and pose publishing rate, Hz (wall clock)",
                                low=0.1, high=1000.0)
+        # The motion limits, noise and timeout change at run time (`ros2 param set /kinematic_sim max_speed 0.1`):
+        # every robot's model gets the new value at its next tick. Rate, speedup and seed are fixed.
+        limit = lambda field: (lambda v: self._set_model(**{field: v}))  # noqa: E731
         tau = declare(self, "time_constant", 0.15, "first-order velocity response time constant, s",
-                      low=0.0, high=10.0)
-        max_speed = declare(self, "max_speed", 0.5, "speed limit per linear axis (vx, vy), m/s", low=0.0, high=10.0)
-        max_accel = declare(self, "max_accel", 1.0, "acceleration limit per linear axis, m/s^2", low=0.0, high=100.0)
-        max_yaw_rate = declare(self, "max_yaw_rate", 1.0, "yaw rate limit, rad/s", low=0.0, high=20.0)
+                      low=0.0, high=10.0, live=limit("time_constant"))
+        max_speed = declare(self, "max_speed", 0.5, "speed limit per linear axis (vx, vy), m/s", low=0.0, high=10.0,
+                            live=lambda v: self._set_model(max_vx=v, max_vy=v))
+        max_accel = declare(self, "max_accel", 1.0, "acceleration limit per linear axis, m/s^2", low=0.0, high=100.0,
+                            live=lambda v: self._set_model(max_accel=v, max_yaw_accel=2.0 * v))
+        max_yaw_rate = declare(self, "max_yaw_rate", 1.0, "yaw rate limit, rad/s", low=0.0, high=20.0,
+                               live=limit("max_wz"))
         noise_std = declare(self, "noise_std", 0.0, "std of Gaussian noise on the realised linear velocity, m/s",
-                            low=0.0, high=1.0)
+                            low=0.0, high=1.0, live=limit("noise_std"))
         cmd_timeout = declare(self, "cmd_timeout", 0.5, "a cmd_vel older than this (simulated s) counts as zero",
-                              low=0.0, high=60.0)
+                              low=0.0, high=60.0, live=limit("cmd_timeout"))
         self.speedup = declare(self, "speedup", 1.0, "simulated seconds per wall second; != 1 publishes /clock",
                                low=0.01, high=100.0)
         seed = declare(self, "seed", 0, "seed of the velocity noise", low=0, high=2**31 - 1)
@@ -75,6 +82,11 @@ class KinematicSim(Node):
         self.get_logger().info(
             f"simulating {len(self.robots)} robots at {self.rate_hz} Hz, speedup {self.speedup}, seed {seed}"
             + (", publishing /clock" if self.owns_time else ""))
+
+    def _set_model(self, **changes) -> None:
+        """A live parameter change: the same new limits for every robot (MecanumParams checks them)."""
+        for robot in self.robots.values():
+            robot.params = replace(robot.params, **changes)
 
     def now_s(self) -> float:
         return self.sim_ns * 1e-9

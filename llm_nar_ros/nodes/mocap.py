@@ -41,18 +41,17 @@ class Mocap(Node):
                          "input topics are <input_prefix>/<robot>/pose (default 'sim', or 'vrpn' for external)")
         self.rate_hz = declare(self, "rate_hz", 100.0, "publishing rate in node time, Hz (source sim)",
                                low=0.1, high=1000.0)
+        # The degradation changes at run time (`ros2 param set /mocap latency_s 1.0`): faults are injected that
+        # way (bench/faults.py). Source, prefix, rate and seed are fixed.
         self.noise_std = declare(self, "noise_std", 0.0, "std of Gaussian noise on x and y, m (source sim)",
-                                 low=0.0, high=1.0)
-        self.latency_ns = int(round(1e9 * declare(self, "latency_s", 0.0, "delay of every sample after its "
-                                                  "stamp, in node time, s (source sim)", low=0.0, high=10.0)))
+                                 low=0.0, high=1.0, live=True)
+        self._set_latency(declare(self, "latency_s", 0.0, "delay of every sample after its stamp, in node time, "
+                                  "s (source sim)", low=0.0, high=10.0, live=self._set_latency))
         self.dropout_prob = declare(self, "dropout_prob", 0.0, "probability that a sample is not published "
-                                    "(source sim)", low=0.0, high=1.0)
-        self.dropout_robots = [r for r in declare(self, "dropout_robots", [""], "robots the dropouts apply to "
-                                                  "(empty: every robot)") if r]
+                                    "(source sim)", low=0.0, high=1.0, live=True)
+        self._set_dropout_robots(declare(self, "dropout_robots", [""], "robots the dropouts apply to (empty: "
+                                         "every robot)", live=self._set_dropout_robots))
         seed = declare(self, "seed", 0, "seed of noise and dropouts", low=0, high=2**31 - 1)
-        # The degradation can be changed while running (`ros2 param set /mocap latency_s 1.0`): faults are
-        # injected that way (bench/faults.py); the rest is read once.
-        self.add_on_set_parameters_callback(self._on_set)
         prefix = prefix.strip("/")
         if not prefix:
             raise ConfigError(f"{params_source(self)}: parameter 'input_prefix': must not be empty")
@@ -71,29 +70,11 @@ class Mocap(Node):
             + (f", {self.rate_hz} Hz, noise {self.noise_std} m, latency {self.latency_ns * 1e-9} s, "
                f"dropout {self.dropout_prob}, seed {seed}" if self.source == "sim" else ""))
 
-    def _on_set(self, params):
-        from rcl_interfaces.msg import SetParametersResult
+    def _set_latency(self, seconds: float) -> None:
+        self.latency_ns = int(round(1e9 * seconds))
 
-        live = {"latency_s", "dropout_prob", "noise_std", "dropout_robots"}
-        for p in params:
-            if p.name not in live and p.name != "use_sim_time":
-                return SetParametersResult(successful=False, reason=f"{p.name} is read at start-up only")
-            if p.name in ("latency_s", "dropout_prob", "noise_std"):
-                high = {"latency_s": 10.0, "dropout_prob": 1.0, "noise_std": 1.0}[p.name]
-                if not isinstance(p.value, float) or not 0.0 <= p.value <= high:
-                    return SetParametersResult(successful=False, reason=f"{p.name} must be a float in [0, {high}]")
-        for p in params:
-            if p.name == "latency_s":
-                self.latency_ns = int(round(1e9 * p.value))
-            elif p.name == "dropout_prob":
-                self.dropout_prob = p.value
-            elif p.name == "noise_std":
-                self.noise_std = p.value
-            elif p.name == "dropout_robots":
-                self.dropout_robots = [r for r in p.value if r]
-        if any(p.name != "use_sim_time" for p in params):
-            self.get_logger().warning("degradation changed: " + ", ".join(f"{p.name}={p.value}" for p in params))
-        return SetParametersResult(successful=True)
+    def _set_dropout_robots(self, robots: list) -> None:
+        self.dropout_robots = [r for r in robots if r]
 
     def on_pose(self, name: str, msg: PoseStamped) -> None:
         msg.header.frame_id = "map"

@@ -134,6 +134,23 @@ class Probe:
         self.spin_until(lambda: publisher.get_subscription_count() > 0, timeout,
                         f"a subscriber on {publisher.topic_name}")
 
+    def set_parameters(self, node: str, timeout: float = 60.0, **values) -> list:
+        """Set parameters of ``node`` (fully qualified) through its set_parameters service, as
+        ``ros2 param set`` does; the results (``successful``, ``reason``), one per parameter."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        client = self.node.create_client(SetParameters, f"{node}/set_parameters")
+        try:
+            self.spin_until(client.service_is_ready, timeout, f"the service {node}/set_parameters")
+            request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                        for k, v in values.items()])
+            future = client.call_async(request)
+            self.spin_until(future.done, timeout, f"the answer of {node}/set_parameters")
+            return list(future.result().results)
+        finally:
+            self.node.destroy_client(client)
+
     def close(self) -> None:
         self.node.destroy_node()
         self.rclpy.try_shutdown()

@@ -251,3 +251,40 @@ def test_sigterm_sends_zero_twists_and_exits_0(probe, launch, tmp_path):
     w.spin_until(lambda: True, 0.1)
     assert node.proc.returncode == 0, node.output()
     assert is_zero(w.twists["limo1"][-1]) and "zero twists sent" in node.output()
+
+
+def test_max_speed_and_stale_timeout_change_while_running(probe, launch, tmp_path):
+    """Live parameters through the SetParameters service: a lower max_speed caps the very next commands of a
+    robot being driven; a bad value or a read-only parameter is refused with a reason and changes nothing."""
+    node = launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
+    w = World(probe, [(0, 0), (4, 3)])
+    w.start([4, 0])
+    # The pose stays put 0.5 m from the target: k_p 2 saturates, the command ramps up to max_speed 0.3.
+    w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.29, what="limo1 at 0.3 m/s")
+    [result] = probe.set_parameters("/dispatcher", max_speed=0.1)
+    assert result.successful, result.reason
+    # The command comes down to the new limit at max_accel (no jump), then never goes above it.
+    n = len(w.twists["limo1"])
+    w.spin_until(lambda: any(0.09 < t.linear.x <= 0.1 + 1e-9 for t in w.twists["limo1"][n:]), what="0.1 m/s")
+    first = next(i for i in range(n, len(w.twists["limo1"])) if w.twists["limo1"][i].linear.x <= 0.1 + 1e-9)
+    w.spin_until(lambda: len(w.twists["limo1"]) > first + 30, what="more twists at the new limit")
+    after = [t.linear.x for t in w.twists["limo1"][first:]]
+    assert max(after) <= 0.1 + 1e-9, after
+    assert "/dispatcher: parameter max_speed: 0.3 -> 0.1" in node.output()
+
+    for bad in ({"max_speed": 0.0}, {"k_p": -1.0}, {"stale_timeout_s": "long"}):
+        [result] = probe.set_parameters("/dispatcher", **bad)
+        assert not result.successful and result.reason, bad
+    for fixed in ({"control_rate_hz": 10.0}, {"watch_nodes": ["/x"]}, {"fleet_id": "other"}):
+        [result] = probe.set_parameters("/dispatcher", **fixed)
+        assert not result.successful and "read-only" in result.reason, (fixed, result.reason)
+
+    # stale_timeout_s 0.5 -> 30: poses 2 s old by their stamps no longer stop the robots.
+    [result] = probe.set_parameters("/dispatcher", stale_timeout_s=30.0)
+    assert result.successful, result.reason
+    stale = len(_events(w, "stale"))     # (a busy machine may have stopped it before: not counted)
+    w.stamp_age = 2.0
+    n = len(w.twists["limo1"])
+    w.spin_until(lambda: len(w.twists["limo1"]) > n + 30, what="more twists on 2 s old poses")
+    assert w.twists["limo1"][-1].linear.x > 0.09 and len(_events(w, "stale")) == stale
+    assert node.proc.poll() is None

@@ -145,3 +145,24 @@ def test_bad_parameter_exits_2(launch, tmp_path):
     assert node.proc.wait(timeout=WAIT) == 2
     out = node.output()
     assert "settle_dist" in out and "bad.yaml" in out
+
+
+def test_action_timeout_changes_while_running(probe, launch, tmp_path):
+    """action_timeout_s 3600 never fires by itself; set to 0.5 s through the SetParameters service while the
+    episode waits for its first joint action, it ends the episode (action_timeout) naming the new value. Bad
+    values and read-only parameters are refused with a reason."""
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3], [4, 3, 0, 0], extra="    action_timeout_s: 3600.0\n")
+    node, states, events, feeder, action_pub = start_episode(probe, launch, params, [(0, 0), (4, 3)])
+    for bad in ({"action_timeout_s": -1.0}, {"action_timeout_s": 0}, {"stop_on_collision": "yes"}):
+        [result] = probe.set_parameters("/grid_state", **bad)
+        assert not result.successful and result.reason, bad
+    for fixed in ({"check_rate_hz": 5.0}, {"journal": "/tmp/j.json"}, {"goals": [0, 0, 1, 1]}):
+        [result] = probe.set_parameters("/grid_state", **fixed)
+        assert not result.successful and "read-only" in result.reason, (fixed, result.reason)
+    assert not with_event(events, "episode_finish")
+    [result] = probe.set_parameters("/grid_state", action_timeout_s=0.5)
+    assert result.successful, result.reason
+    feeder.spin_until(lambda: with_event(events, "episode_finish"), WAIT, "the episode to fail")
+    assert with_event(events, "episode_finish")[0]["metrics"]["reason"] == "action_timeout"
+    assert any("action_timeout_s 0.5" in e.get("detail", "") for e in events), events
+    assert "/grid_state: parameter action_timeout_s: 3600.0 -> 0.5" in node.output()

@@ -139,3 +139,48 @@ def test_bad_parameter_exits_2(launch, tmp_path, node_block, map_rows, name):
     out = sim.output()
     assert f"parameter '{name}'" in out and str(params) in out, out
     assert "Traceback" not in out
+
+
+def test_max_speed_changes_while_running_bad_and_read_only_values_are_refused(launch, probe, tmp_path):
+    """`ros2 param set /kinematic_sim max_speed 0.1` (the SetParameters service) takes effect on the moving
+    robot: its speed by the simulator's stamps follows the new limit. A value out of range, of the wrong type,
+    or for a read-only parameter is refused with a reason and changes nothing."""
+    from geometry_msgs.msg import PoseStamped, Twist
+    from llm_nar_ros.nodes.common import SENSOR_QOS
+
+    sim = launch("kinematic_sim", params=write_params(tmp_path, "    rate_hz: 50.0\n    max_speed: 0.5\n"))
+    poses = probe.collect(PoseStamped, "sim/limo1/pose", SENSOR_QOS)
+    cmd_pub = probe.node.create_publisher(Twist, "limo1/cmd_vel", 10)
+    probe.wait_for_publisher("sim/limo1/pose", WAIT)
+    probe.wait_for_subscriber(cmd_pub, WAIT)
+    go = Twist()
+    go.linear.x = 0.4
+    probe.node.create_timer(0.02, lambda: cmd_pub.publish(go))
+
+    def speed_after(t0: float) -> float:
+        """Speed along x over the poses stamped from t0 + 0.5 s on (past the lag), once they span 1 s."""
+        probe.spin_until(lambda: poses and stamp_s(poses[-1]) > t0 + 1.5, WAIT, "1.5 s of motion")
+        window = [p for p in poses if stamp_s(p) > t0 + 0.5]
+        a, b = window[0], window[-1]
+        return (b.pose.position.x - a.pose.position.x) / (stamp_s(b) - stamp_s(a))
+
+    probe.spin_until(lambda: poses and poses[-1].pose.position.x > 0.3, WAIT, "the robot to move")
+    assert speed_after(stamp_s(poses[-1])) == pytest.approx(0.4, abs=0.03)   # under the 0.5 limit
+
+    [result] = probe.set_parameters("/kinematic_sim", max_speed=0.1)
+    assert result.successful, result.reason
+    t_set = time.time()   # speedup 1: the stamps are system time; the change is in force from here on
+    assert speed_after(t_set) == pytest.approx(0.1, abs=0.02)
+    probe.spin_until(lambda: "/kinematic_sim: parameter max_speed: 0.5 -> 0.1" in sim.output(), WAIT,
+                     "the INFO line of the change")
+
+    for bad in ({"max_speed": -1.0}, {"max_speed": float("nan")}, {"max_speed": "fast"}, {"max_speed": 1}):
+        [result] = probe.set_parameters("/kinematic_sim", **bad)
+        assert not result.successful and result.reason, bad
+    for fixed in ({"rate_hz": 10.0}, {"seed": 3}, {"map_rows": ["....."]}, {"robots": ["limo1"]}):
+        [result] = probe.set_parameters("/kinematic_sim", **fixed)
+        assert not result.successful and "read-only" in result.reason, (fixed, result.reason)
+    [result] = probe.set_parameters("/kinematic_sim", use_sim_time=False)   # rclpy's own: still settable
+    assert result.successful, result.reason
+    assert speed_after(time.time()) == pytest.approx(0.1, abs=0.02)         # the refused values changed nothing
+    assert sim.proc.poll() is None
