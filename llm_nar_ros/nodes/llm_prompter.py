@@ -196,7 +196,8 @@ class LlmPrompterNode(Node):
         self.api_key_env = declare(self, "api_key_env", "OPENAI_API_KEY", "http: the environment variable that "
                                    "holds the API key ('' = no key); the key itself is never a parameter")
         timeout_s = declare(self, "timeout_s", 10.0, "deadline of one LLM round in seconds; later -> every robot "
-                            "stays (fallback) and a llm_fallback event", low=0.05, high=3600.0)
+                            "stays (fallback) and a llm_fallback event (live: from the next round on)",
+                            low=0.05, high=3600.0, live=self._set_timeout)
         self.rounds = declare(self, "rounds_per_session", 5, "reset the conversation after this many rounds "
                               "(the paper's m)", low=1, high=10000)
         self.invalid_rounds = declare(self, "invalid_rounds", 3, "reset the conversation after this many "
@@ -271,6 +272,13 @@ class LlmPrompterNode(Node):
                                f"invalid, theta {self.theta_kind} ({self.theta_dim} wide)")
 
     # ------------------------------------------------------------------------------------------ set-up
+
+    def _set_timeout(self, seconds: float) -> None:
+        """``ros2 param set /llm_prompter timeout_s 5.0``: both backends read their budget when a round starts,
+        so the round in flight keeps its deadline and the next one gets the new one (a float store: the worker
+        thread reads it whole)."""
+        self.timeout_s = seconds
+        self.backend.timeout_s = seconds
 
     def _make_backend(self, model_path: str, base_url: str, model: str, timeout_s: float, threads: int,
                       seed: int):

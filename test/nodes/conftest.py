@@ -145,9 +145,20 @@ class Probe:
             self.spin_until(client.service_is_ready, timeout, f"the service {node}/set_parameters")
             request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
                                                         for k, v in values.items()])
-            future = client.call_async(request)
-            self.spin_until(future.done, timeout, f"the answer of {node}/set_parameters")
-            return list(future.result().results)
+            # Sent again every 5 s until one is answered: a ready service only means this client has found the
+            # server, which may not have found the client's reply reader yet (Fast DDS then drops the reply).
+            # Setting the same values twice changes nothing more.
+            futures: list = []
+            last = [-1e9]
+
+            def answered() -> bool:
+                if time.monotonic() - last[0] >= 5.0:
+                    last[0] = time.monotonic()
+                    futures.append(client.call_async(request))
+                return any(f.done() for f in futures)
+
+            self.spin_until(answered, timeout, f"the answer of {node}/set_parameters")
+            return list(next(f for f in futures if f.done()).result().results)
         finally:
             self.node.destroy_client(client)
 

@@ -253,3 +253,25 @@ def test_a_bad_checkpoint_stops_the_node_at_start_up(launch, weights, tmp_path, 
     out = node.output()
     assert f"error: {ROOM}: parameter 'checkpoint': {path}" in out and why in out, out
     assert "Traceback" not in out, out
+
+
+def test_llm_timeout_s_changes_while_waiting(launch, probe, weights):
+    """`ros2 param set /fusion llm_timeout_s 0.5` (the SetParameters service) while a step waits for an LLM that
+    never answers: started with an hour, the step is decided on the NAR alone soon after, naming the new value.
+    A bad value and a read-only parameter are refused."""
+    g = Graph(launch, probe, weights, "-p", "fusion:llm_timeout_s:=3600.0")
+    g.send(state=state(0), features=features(0))
+    g.no_decision(0, 1.0)
+    for bad in ({"llm_timeout_s": -1.0}, {"nar_timeout_s": "never"}):
+        [result] = probe.set_parameters("/fusion", **bad)
+        assert not result.successful and result.reason, bad
+    for fixed in ({"mode": "nar"}, {"acting": "greedy"}, {"checkpoint": "/tmp/other.pt"}):
+        [result] = probe.set_parameters("/fusion", **fixed)
+        assert not result.successful and "read-only" in result.reason, (fixed, result.reason)
+    [result] = probe.set_parameters("/fusion", llm_timeout_s=0.5)
+    assert result.successful, result.reason
+    d = g.decision(1, what="the step decided on the NAR alone")
+    assert (d["step"], d["source"], d["missing"]) == (0, "nar", ["llm"])
+    probe.spin_until(lambda: any("llm_timeout_s 0.5" in e["detail"] for e in g.degraded()), WAIT,
+                     "the fusion_degraded event naming llm_timeout_s 0.5")
+    assert "/fusion: parameter llm_timeout_s: 3600.0 -> 0.5" in g.node.output()

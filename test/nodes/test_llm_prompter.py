@@ -217,6 +217,31 @@ def test_the_node_stays_responsive_while_a_slow_reply_is_pending(launch, probe, 
     assert not any(a["fallback"] for a in answers(box)) and node.proc.poll() is None
 
 
+def test_timeout_s_changes_while_running_and_fixed_parameters_are_refused(launch, probe, ros_env, chat_server):
+    """`ros2 param set /llm_prompter timeout_s 1.0` (the SetParameters service) gives the next round the new
+    budget. The node starts with 60 s and the server holds its reply until the test ends, so a fallback within
+    the 1 s budget can only come from the new value. A bad value and a read-only parameter are refused."""
+    node, pub, box = start(launch, probe, ros_env, chat_server.url, WAIT)
+    for bad in ({"timeout_s": 0.0}, {"timeout_s": "soon"}):
+        [result] = probe.set_parameters("/llm_prompter", **bad)
+        assert not result.successful and result.reason, bad
+    for fixed in ({"backend": "embedded"}, {"base_url": "http://127.0.0.1:9/v1"}, {"rounds_per_session": 2}):
+        [result] = probe.set_parameters("/llm_prompter", **fixed)
+        assert not result.successful and "read-only" in result.reason, (fixed, result.reason)
+    [result] = probe.set_parameters("/llm_prompter", timeout_s=1.0)
+    assert result.successful, result.reason
+    release = threading.Event()
+    chat_server.push_completion(GOOD, hold=release)
+    try:
+        pub.publish(state(0))
+        probe.spin_until(lambda: fallbacks(box), WAIT, "the fallback of step 0")
+    finally:
+        release.set()
+    assert "within 1 s" in fallbacks(box)[0]["detail"], fallbacks(box)
+    assert f"/llm_prompter: parameter timeout_s: {WAIT!r} -> 1.0" in node.output()
+    assert no_secret(node, box) and node.proc.poll() is None
+
+
 @pytest.mark.parametrize("args,name", [
     (["-p", "llm_prompter:backend:=grpc"], "backend"),
     (["-p", "llm_prompter:backend:=http", "-p", "llm_prompter:model:=m"], "base_url"),
