@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import time
+from pathlib import Path
 
 import pytest
 
@@ -13,6 +14,7 @@ from llm_nar_ros.bags.writer import BagWriter
 STRING, POSE = "std_msgs/msg/String", "geometry_msgs/msg/PoseStamped"
 T0 = 1_700_000_000_000_000_000
 GAP = 0.1  # recorded seconds between two events
+ROOM = Path(__file__).resolve().parents[2] / "params" / "room-5x4_agents-4.yaml"
 WAIT = 60.0  # s: deadline of every wait, reached only when something is broken, not on a busy machine
 
 
@@ -127,3 +129,26 @@ def test_unknown_topic_missing_and_corrupt_bag_exit_2(launch, tmp_path):
     play = launch("bag_play", "-p", f"bag:={bag}", name="corrupt")
     assert play.proc.wait(timeout=WAIT) == 2
     assert str(bag) in play.output(), play.output()
+
+
+def test_shared_keys_of_a_fleet_params_file_are_ignored_a_typo_in_its_own_section_exits_2(launch, probe, tmp_path):
+    """`--params-file params/room-5x4_agents-4.yaml`: bag_play declares none of the map keys under `/**` and,
+    as in ROS, ignores them: it plays. A key of its own section that it does not declare is a typo: exit 2
+    naming the key, the section and the file, also with the node in a namespace."""
+    from std_msgs.msg import String
+
+    bag = write_bag(tmp_path / "b")
+    got = collect_timed(probe, String, "mapf/events")
+    play = launch("bag_play", "-p", f"bag:={bag}", "-p", "wait_for_subscribers:=1", params=ROOM)
+    probe.spin_until(lambda: len(got) == 6, WAIT, "6 events")
+    assert play.proc.wait(timeout=WAIT) == 0, play.output()
+    assert "error" not in play.output(), play.output()
+
+    typo = tmp_path / "typo.yaml"
+    typo.write_text(ROOM.read_text() + "/**/bag_play:\n  ros__parameters:\n    rat: 2.0\n")
+    for ns, who in (([], "'bag_play'"), (["-r", "__ns:=/fleetA"], "'bag_play' (/fleetA/bag_play)")):
+        play = launch("bag_play", "-p", f"bag:={bag}", *ns, params=typo, name=f"typo{len(ns)}")
+        assert play.proc.wait(timeout=WAIT) == 2, play.output()
+        out = play.output()
+        assert (f"{typo}: parameter 'rat' in section '/**/bag_play' is not a parameter of node {who}" in out
+                and "Traceback" not in out), out
