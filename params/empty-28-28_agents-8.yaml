@@ -17,25 +17,25 @@
     fleet_id: ''
     geofence_margin: 0.0
     use_sim_time: false
-kinematic_sim:
+/**/kinematic_sim:
   ros__parameters: {rate_hz: 50.0, time_constant: 0.15, max_speed: 0.5, max_accel: 1.0, max_yaw_rate: 1.0, noise_std: 0.0,
     cmd_timeout: 0.5, speedup: 1.0, seed: 0}
-mocap:
+/**/mocap:
   ros__parameters: {rate_hz: 100.0, noise_std: 0.002, latency_s: 0.01, dropout_prob: 0.02, seed: 0, source: sim}
-grid_state:
+/**/grid_state:
   ros__parameters: {settle_dist: 0.05, settle_speed: 0.03, settle_time: 0.2, collision_dist: 0.2, step_timeout_s: 20.0,
     check_rate_hz: 50.0, max_pose_age_s: 0.5, action_timeout_s: 60.0, start_timeout_s: 10.0, stop_on_collision: true,
     node_lease_s: 1.0, lost_grace_s: 15.0}
-dispatcher:
+/**/dispatcher:
   ros__parameters: {max_speed: 0.3, max_accel: 0.8, arrival_tol: 0.02, k_p: 2.0, control_rate_hz: 50.0, stale_timeout_s: 0.4,
     node_lease_s: 1.0}
-expert:
+/**/expert:
   ros__parameters: {time_limit_s: 5.0}
-gnn_nar:
+/**/gnn_nar:
   ros__parameters: {acting: shielded, seed: 0, threads: 1, drive: false}
-llm_prompter:
+/**/llm_prompter:
   ros__parameters: {backend: embedded, model_path: '', base_url: '', model: '', api_key_env: OPENAI_API_KEY, timeout_s: 10.0,
     rounds_per_session: 5, invalid_rounds: 3, theta: onehot, transcript_dir: '', threads: 1, seed: 0, decoding: constrained,
     dtype: bfloat16}
-fusion:
+/**/fusion:
   ros__parameters: {mode: llm_nar, acting: shielded, llm_timeout_s: 12.0, nar_timeout_s: 3.0, seed: 0, threads: 1}

@@ -3,13 +3,17 @@
 #
 #   scripts/bringup.sh PARAMS [--planner expert|nar|llm_nar] [--fusion-mode llm_nar|nar|llm]
 #                             [--fusion-checkpoint FILE] [--domain N] [--speedup X] [--timeout S] [--log-dir DIR]
-#                             [--record BAG]
+#                             [--record BAG] [--namespace NS] [--fleet-id ID]
 #
 # --planner expert (default) plans with CBS; --planner nar runs gnn_nar with drive:=true (the GNN-NAR alone,
 # default checkpoint: the shipped weights); --planner llm_nar runs the paper's system: llm_prompter (the LLM,
 # embedded SmolLM2 by default), gnn_nar (drive:=false) and fusion, which drives the fleet (--fusion-mode: the
 # fusion's mode, default the params file's; --fusion-checkpoint: its weights, default the params file's or the
 # shipped fusion.pt). --record BAG also runs bag_record for the whole episode.
+# --namespace NS runs every node as /NS/<node> (`-r __ns:=/NS`): all topics are relative, /clock is remapped to
+# /NS/clock, so two fleets in two namespaces run side by side on one ROS domain. The params file's node
+# sections must then be written `/**/<node>:` (a plain `<node>:` applies only to /<node>: the node says so and
+# stops). --fleet-id ID replaces the file's fleet_id.
 # The step clock (grid_state) starts only once every planner node and the dispatcher say they are ready (the
 # LLM's model load takes seconds), so no step is planned by a half-started graph.
 # Waits for the episode's finish event, prints the metrics (the last line of output is one JSON object with
@@ -18,7 +22,10 @@
 # (SIGINT, then SIGTERM, then SIGKILL), so nothing survives whichever `ros2` started it; their PIDs (= process
 # group ids) are recorded in DIR/pids for scripts/teardown.sh. If this script itself is killed (SIGKILL), every
 # node notices within a heartbeat and stops by itself (the dispatcher sends zero twists first).
-# The fleet id is the params file's `fleet_id` or made here (<map>-<pid>-<random>); every node gets it.
+# The fleet id is --fleet-id, the params file's `fleet_id` or made here ([<ns>-]<map>-<pid>-<random>); every node
+# gets it. The overrides of each node (speedup, use_sim_time, watch_nodes, ...) go into DIR/params/<node>.yaml,
+# one section named by the node's full name, given after the params file: it wins over the file's sections in
+# any namespace (a node-targeted `-p node:param:=v` would not apply to /NS/node).
 # Refuses to start (exit 2) when nodes of the same names already run on the ROS domain (another graph).
 #
 # Exit status: 0 an episode finished with no executed collision and no failure; 1 the episode ended in a
@@ -40,6 +47,8 @@ speedup=""
 timeout_s=300
 log_dir=""
 record=""
+namespace=""
+fleet_id=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --planner) planner="$2"; shift 2 ;;
@@ -50,11 +59,22 @@ while [ $# -gt 0 ]; do
     --timeout) timeout_s="$2"; shift 2 ;;
     --log-dir) log_dir="$2"; shift 2 ;;
     --record) record="$2"; shift 2 ;;
+    --namespace) namespace="$2"; shift 2 ;;
+    --fleet-id) fleet_id="$2"; shift 2 ;;
     -h|--help) usage ;;
     *) echo "bringup.sh: unknown option $1" >&2; usage ;;
   esac
 done
 [ -f "$params" ] || { echo "bringup.sh: params file '$params' not found" >&2; exit 2; }
+namespace="${namespace#/}"; namespace="${namespace%/}"
+if [ -n "$namespace" ] && ! printf '%s' "$namespace" | grep -Eq '^[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$'; then
+  echo "bringup.sh: --namespace '$namespace' is not a ROS namespace (names of letters, digits and '_', not" \
+       "starting with a digit, joined by '/')" >&2; exit 2
+fi
+ns="${namespace:+/$namespace}"   # '' or /fleetA: every node's full name is $ns/<node>
+ns_args=()
+# /clock is absolute in ROS (rclpy's time source reads /clock): remapped, or two simulators' clocks would mix.
+[ -z "$ns" ] || ns_args=(-r "__ns:=$ns" -r "/clock:=$ns/clock")
 # YAML syntax and parameter types checked before any node starts (prints one `error: FILE:LINE: ...` line).
 PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" "$root/.venv/bin/python" -m llm_nar_ros.core.params_check "$params" \
   || exit 2
@@ -68,6 +88,9 @@ esac
 if [ "$planner" != llm_nar ] && [ -n "$fusion_mode$fusion_checkpoint" ]; then
   echo "bringup.sh: --fusion-mode and --fusion-checkpoint go with --planner llm_nar" >&2; exit 2
 fi
+if [ -n "$fleet_id" ] && ! printf '%s' "$fleet_id" | grep -Eq '^[A-Za-z0-9_.-]{1,64}$'; then
+  echo "bringup.sh: --fleet-id '$fleet_id': 1 to 64 letters, digits, '_', '.' or '-'" >&2; exit 2
+fi
 case "${fusion_mode:-llm_nar}" in
   llm_nar|nar|llm) ;;
   *) echo "bringup.sh: unknown fusion mode '$fusion_mode' (known: llm_nar, nar, llm)" >&2; exit 2 ;;
@@ -76,27 +99,28 @@ if [ -n "$fusion_checkpoint" ]; then
   [ -f "$fusion_checkpoint" ] || { echo "bringup.sh: fusion checkpoint '$fusion_checkpoint' not found" >&2; exit 2; }
   fusion_checkpoint="$(cd "$(dirname "$fusion_checkpoint")" && pwd)/$(basename "$fusion_checkpoint")"
 fi
-node_args() {  # node_args NAME: the planner-specific overrides of one planner node, one word a line
+yaml_str() { local q="'"; printf "'%s'" "${1//$q/$q$q}"; }  # a YAML single-quoted string
+node_args() {  # node_args NAME: the planner-specific overrides of one planner node, KEY VALUE (YAML) a line each
   case "$planner:$1" in
-    nar:gnn_nar) printf '%s\n' -p gnn_nar:drive:=true ;;
-    llm_nar:gnn_nar) printf '%s\n' -p gnn_nar:drive:=false ;;
+    nar:gnn_nar) printf '%s\n' drive true ;;
+    llm_nar:gnn_nar) printf '%s\n' drive false ;;
     llm_nar:fusion)
-      [ -z "$fusion_mode" ] || printf '%s\n' -p "fusion:mode:=$fusion_mode"
-      [ -z "$fusion_checkpoint" ] || printf '%s\n' -p "fusion:checkpoint:=$fusion_checkpoint" ;;
+      [ -z "$fusion_mode" ] || printf '%s\n' mode "$fusion_mode"
+      [ -z "$fusion_checkpoint" ] || printf '%s\n' checkpoint "$(yaml_str "$fusion_checkpoint")" ;;
   esac
 }
 params="$(cd "$(dirname "$params")" && pwd)/$(basename "$params")"
-fleet_id="$("$root/.venv/bin/python" -c 'import sys, yaml
+[ -n "$fleet_id" ] || fleet_id="$("$root/.venv/bin/python" -c 'import sys, yaml
 print((((yaml.safe_load(open(sys.argv[1])) or {}).get("/**") or {}).get("ros__parameters") or {}).get("fleet_id") or "")' \
   "$params")"
-[ -n "$fleet_id" ] || fleet_id="$(basename "$params" .yaml | tr -c 'A-Za-z0-9_.\n-' '_')-$$-$RANDOM"
+[ -n "$fleet_id" ] || fleet_id="$(printf '%s' "${namespace:+$namespace-}$(basename "$params" .yaml)" | tr -c 'A-Za-z0-9_.-' '_')-$$-$RANDOM"
 if [ -z "${AMENT_PREFIX_PATH:-}" ] || ! command -v ros2 >/dev/null; then
   # shellcheck disable=SC1091
   source "$root/scripts/env.sh"
 fi
 export ROS_DOMAIN_ID="$domain"
 log_dir="${log_dir:-$root/out/bringup/$(basename "$params" .yaml)-$(date +%Y%m%d-%H%M%S)}"
-mkdir -p "$log_dir"
+mkdir -p "$log_dir/params"
 export ROS_LOG_DIR="$log_dir/ros"
 : > "$log_dir/pids"
 
@@ -137,39 +161,50 @@ if [ -n "$speedup" ]; then
   awk "BEGIN{exit !($speedup != 1.0)}" && sim_time=true
 fi
 
-start() {  # start NAME [ARGS...]: one process, its own log file
+overrides() {  # overrides NAME [KEY VALUE]...: write DIR/params/NAME.yaml, the node's own overrides (YAML values)
   local name="$1"; shift
-  # Node-targeted overrides (name:param:=value): a global -p loses to the file's node sections.
-  local extra=()
-  if [ "$name" = kinematic_sim ]; then
-    [ -n "$speedup" ] && extra=(-p "kinematic_sim:speedup:=$speedup" -p "kinematic_sim:use_sim_time:=false")
-  else
-    extra=(-p "$name:use_sim_time:=$sim_time")
-  fi
+  # A section named by the node's full name, in a file given after the params file: rcl applies the matching
+  # sections in the order it first met their names, so this one comes last and wins (a global -p would lose
+  # to the file's node sections, and a node-targeted -p does not reach /NS/node).
+  {
+    printf '%s:\n  ros__parameters:\n' "$ns/$name"
+    if [ "$name" = kinematic_sim ]; then
+      printf '    use_sim_time: false\n'
+      [ -z "$speedup" ] || printf '    speedup: %s\n' "$speedup"
+    else
+      printf '    use_sim_time: %s\n' "$sim_time"
+    fi
+    while [ $# -ge 2 ]; do printf '    %s: %s\n' "$1" "$2"; shift 2; done
+  } > "$log_dir/params/$name.yaml"
+}
+start() {  # start NAME [KEY VALUE]...: one process, its own log file, its own overrides
+  local name="$1"; shift
+  overrides "$name" "$@"
   # setsid: its own session and process group (the pid is the group id), stopped by group in cleanup.
-  setsid ros2 run llm_nar_ros "$name" --ros-args --params-file "$params" -p "fleet_id:=$fleet_id" "${extra[@]}" \
-    "$@" > "$log_dir/$name.log" 2>&1 < /dev/null &
+  setsid ros2 run llm_nar_ros "$name" --ros-args --params-file "$params" --params-file "$log_dir/params/$name.yaml" \
+    -p "fleet_id:=$fleet_id" ${ns_args[@]+"${ns_args[@]}"} > "$log_dir/$name.log" 2>&1 < /dev/null &
   pids+=("$!")
   echo "$! $name" >> "$log_dir/pids"
 }
+logger_of() {  # logger_of NAME: the node's logger name as its log lines show it ([fleetA.dispatcher])
+  local n="${ns#/}"
+  printf '%s' "${n:+${n//\//.}.}$1"
+}
 
 # Another graph of the same node names on this domain would mix its poses, states and commands with ours.
-if ! ros2 run llm_nar_ros fleet_probe --ros-args -p "fleet_id:=$fleet_id" \
+if ! ros2 run llm_nar_ros fleet_probe --ros-args ${ns_args[@]+"${ns_args[@]}"} -p "fleet_id:=$fleet_id" \
     -p "names:=[kinematic_sim,mocap,grid_state,dispatcher,episode_monitor,${planner_nodes[*]// /,}]" \
     > "$log_dir/fleet_probe.log" 2>&1; then
   grep -h "^error:" "$log_dir/fleet_probe.log" >&2 || tail -n 5 "$log_dir/fleet_probe.log" >&2
   exit 2
 fi
 # The monitor first, so that it hears every event of the episode.
-setsid ros2 run llm_nar_ros episode_monitor --ros-args --params-file "$params" -p "fleet_id:=$fleet_id" \
-  -p "episode_monitor:use_sim_time:=$sim_time" -p "timeout_s:=${timeout_s%.*}.0" -p "picture:=$log_dir/tracks.png" \
-  -p "log_dir:=$log_dir" > "$log_dir/episode_monitor.log" 2>&1 < /dev/null &
-monitor=$!
-pids+=("$monitor")
-echo "$monitor episode_monitor" >> "$log_dir/pids"
+start episode_monitor timeout_s "${timeout_s%.*}.0" picture "$(yaml_str "$log_dir/tracks.png")" \
+  log_dir "$(yaml_str "$log_dir")"
+monitor="${pids[-1]}"
 if [ -n "$record" ]; then
   [ -e "$record" ] && { echo "bringup.sh: '$record' exists already (a bag is never overwritten)" >&2; exit 2; }
-  start bag_record -p "bag_record:output:=$(cd "$(dirname "$record")" && pwd)/$(basename "$record")"
+  start bag_record output "$(yaml_str "$(cd "$(dirname "$record")" && pwd)/$(basename "$record")")"
   # The recorder subscribes before the graph starts (a slow import on a loaded machine must not cost steps).
   for _ in $(seq 300); do
     grep -q "recording [0-9]* topics" "$log_dir/bag_record.log" 2>/dev/null && break
@@ -184,10 +219,10 @@ stopped() {  # stopped NAME: it exited (a bad parameter or checkpoint at start-u
   tail -n 5 "$log_dir/$1.log" >&2
   exit 2
 }
-watched="[/kinematic_sim,/mocap,/dispatcher,/grid_state$(printf ',/%s' "${planner_nodes[@]}")]"
+watched="[$ns/kinematic_sim,$ns/mocap,$ns/dispatcher,$ns/grid_state$(printf ",$ns/%s" "${planner_nodes[@]}")]"
 start kinematic_sim
 start mocap
-start dispatcher -p "dispatcher:watch_nodes:=$watched"
+start dispatcher watch_nodes "$watched"
 node_pid[dispatcher]="${pids[-1]}"
 for name in "${planner_nodes[@]}"; do
   mapfile -t args < <(node_args "$name")
@@ -198,15 +233,15 @@ done
 # clock starts; a node that exits meanwhile ends the bring-up at once.
 for name in "${planner_nodes[@]}" dispatcher; do
   for _ in $(seq $((${timeout_s%.*} * 10))); do
-    grep -qF "[$name]: $name ready" "$log_dir/$name.log" 2>/dev/null && break
+    grep -qF "[$(logger_of "$name")]: $name ready" "$log_dir/$name.log" 2>/dev/null && break
     running "${node_pid[$name]}" || stopped "$name"
     running "$monitor" || break 2
     sleep 0.1
   done
 done
-start grid_state -p "grid_state:watch_nodes:=$watched" -p "grid_state:journal:=$log_dir/journal.json"
+start grid_state watch_nodes "$watched" journal "$(yaml_str "$log_dir/journal.json")"
 node_pid[grid_state]="${pids[-1]}"
-echo "bring-up: $(basename "$params"), planner $planner (${planner_nodes[*]}), fleet $fleet_id, domain $ROS_DOMAIN_ID${speedup:+, speedup $speedup}; logs in $log_dir" >&2
+echo "bring-up: $(basename "$params"), planner $planner (${planner_nodes[*]}), fleet $fleet_id, domain $ROS_DOMAIN_ID${ns:+, namespace $ns}${speedup:+, speedup $speedup}; logs in $log_dir" >&2
 
 # A node that stops before the episode started (a bad input at start-up) ends the bring-up now (exit 2);
 # once the episode runs, a lost node is the graph's business: grid_state pauses it and names the node, and

@@ -182,7 +182,7 @@ def _params_with_checkpoint(tmp_path: Path, checkpoint: Path) -> Path:
     import yaml
 
     doc = yaml.safe_load((ROOT / "params" / "room-5x4_agents-4.yaml").read_text())
-    doc["gnn_nar"]["ros__parameters"]["checkpoint"] = str(checkpoint)
+    doc["/**/gnn_nar"]["ros__parameters"]["checkpoint"] = str(checkpoint)
     path = tmp_path / "room-nar.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
@@ -258,3 +258,44 @@ def test_llm_nar_graph_with_the_embedded_llm_finishes_the_room(tmp_path):
     assert all(src in ("llm_nar", "nar") for _, src in acted), acted
     degraded = sum(src == "nar" for _, src in acted)
     assert result["events"].get("fusion_degraded", 0) == degraded, (acted, result["events"])
+
+
+@pytest.mark.slow
+def test_two_fleets_in_two_namespaces_run_side_by_side_on_one_domain(tmp_path):
+    """`bringup.sh --namespace fleetA` and `--namespace fleetB` at once on one ROS domain, from the same params
+    file: both finish their own episode cleanly (exit 0), each under its own fleet id, and nothing of one
+    reached the other. fleetA's bag holds only /fleetA topics (/clock remapped to /fleetA/clock: two
+    simulators' clocks would otherwise mix) and only its own fleet's events; no node of either logged a
+    message, heartbeat or finish of another fleet."""
+    from llm_nar_ros.bags.reader import TYPESTORE, BagReader
+
+    env = dict(os.environ)
+    env.pop("ROS_DOMAIN_ID", None)
+    bag = tmp_path / "fleetA.bag"
+    runs = {}
+    for ns in ("fleetA", "fleetB"):
+        out, err = (tmp_path / f"{ns}.out").open("w"), (tmp_path / f"{ns}.err").open("w")
+        cmd = [str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / "room-5x4_agents-4.yaml"), "--domain", "100",
+               "--speedup", "2.0", "--timeout", "240", "--namespace", ns, "--log-dir", str(tmp_path / ns)]
+        runs[ns] = subprocess.Popen(cmd + (["--record", str(bag)] if ns == "fleetA" else []), stdout=out,
+                                    stderr=err, text=True, env=env)
+    results = {}
+    for ns, proc in runs.items():
+        proc.wait(timeout=300)
+        err, logs = (tmp_path / f"{ns}.err").read_text(), tmp_path / ns
+        why = err + "".join(f"\n--- {f.name} ---\n" + "\n".join(f.read_text().splitlines()[-15:])
+                            for f in sorted(logs.glob("*.log")))
+        assert proc.returncode == 0, why
+        results[ns] = result = json.loads((tmp_path / f"{ns}.out").read_text().strip().splitlines()[-1])
+        assert result["ok"] is True and result["reason"] == "all_at_goal" and result["executed_collisions"] == 0
+        assert f"fleet {result['fleet']}, domain 100, namespace /{ns}," in err, err
+        assert f"[{ns}.dispatcher]: dispatcher ready" in (logs / "dispatcher.log").read_text()
+        for log in sorted(logs.glob("*.log")):
+            assert not re.search(r"of fleet|ignored an episode_finish", log.read_text()), log
+    assert results["fleetA"]["fleet"] != results["fleetB"]["fleet"]
+    reader = BagReader(bag)
+    assert all(t.startswith("/fleetA/") for t in reader.topics), sorted(reader.topics)
+    assert {"/fleetA/clock", "/fleetA/mapf/state", "/fleetA/mapf/events"} <= set(reader.topics)
+    fleets = {json.loads(TYPESTORE.deserialize_cdr(raw, "std_msgs/msg/String").data).get("fleet")
+              for _, _, _, raw in reader.messages(["/fleetA/mapf/events", "/fleetA/mapf/state"])}
+    assert fleets == {results["fleetA"]["fleet"]}, fleets

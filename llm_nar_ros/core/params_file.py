@@ -1,7 +1,7 @@
 """Write and read the per-map ROS 2 parameter files (params/<map>.yaml) without ROS.
 
 ``/**`` holds what every node shares (the map, cell size, robots, starts, goals, t_max, use_sim_time);
-one block per node holds its knobs. The files are plain ROS 2 ``--params-file`` YAML.
+one block per node holds its knobs, named ``/**/<node>`` so that it applies in any namespace. The files are plain ROS 2 ``--params-file`` YAML.
 """
 
 from __future__ import annotations
@@ -58,8 +58,14 @@ def params_document(instance: MAPFInstance, robots: list[str], cell_size: float,
     }
     doc = {"/**": {"ros__parameters": shared}}
     for node, values in (nodes or DEFAULT_NODE_PARAMETERS).items():
-        doc[node] = {"ros__parameters": dict(values)}
+        doc[node_section(node)] = {"ros__parameters": dict(values)}
     return doc
+
+
+def node_section(node: str) -> str:
+    """The params-file section of one node, in any namespace: rcl matches a plain ``kinematic_sim:`` only
+    against /kinematic_sim, so under ``__ns:=/fleetA`` the node would silently run on its defaults."""
+    return f"/**/{node}"
 
 
 def write_params(path: str | Path, document: dict, header: str = "") -> Path:

@@ -25,7 +25,7 @@ from typing import Callable, Optional
 
 import yaml
 
-from ..core.params_file import read_params
+from ..core.params_file import node_section, read_params
 
 
 
@@ -199,7 +199,7 @@ def write_params(path: Path, fleet: str, overrides: Optional[dict] = None) -> Pa
     doc["/**"]["ros__parameters"]["t_max"] = T_MAX
     doc["/**"]["ros__parameters"]["geofence_margin"] = MARGIN_M
     for node, values in (overrides or {}).items():
-        doc.setdefault(node, {"ros__parameters": {}})["ros__parameters"].update(values)
+        doc.setdefault(node_section(node), {"ros__parameters": {}})["ros__parameters"].update(values)
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
 

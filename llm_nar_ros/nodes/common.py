@@ -230,7 +230,8 @@ def _names(params: dict, prefix: str = "") -> list[str]:
 
 
 def check_undeclared(node: Node, argv: Optional[list[str]] = None) -> None:
-    """Reject keys of this node's own params-file sections that it never declared (rclpy ignores them).
+    """Reject keys of this node's own params-file sections that it never declared (rclpy ignores them), and a
+    plain section of its name (``kinematic_sim:``) when the node runs in a namespace (rcl would not apply it).
 
     A section that names this node (``kinematic_sim``, ``/**/kinematic_sim``, ``/fleetA/kinematic_sim``) is its
     own: an unknown key there is a typo. A section whose node name is a wildcard (``/**``, ``/fleetA/*``) is
@@ -246,6 +247,11 @@ def check_undeclared(node: Node, argv: Optional[list[str]] = None) -> None:
         except (OSError, yaml.YAMLError) as exc:
             raise ConfigError(f"{path}: cannot read params file ({exc})") from None
         for section, params in _sections(doc):
+            if section == node.get_name() and node.get_namespace() != "/":
+                # rcl reads a plain 'kinematic_sim:' as /kinematic_sim: in a namespace the node would run on
+                # its defaults without a word (the bug of issue 14).
+                raise ConfigError(f"{path}: section '{section}' applies only to /{section}, not to {fqn}: name it "
+                                  f"'/**/{section}' (any namespace) or '{fqn}'")
             if "*" in section.rsplit("/", 1)[-1] or not section_applies(section, fqn):
                 continue
             for key in _names(params):

@@ -45,5 +45,8 @@ def test_every_shipped_params_file_is_valid_and_solvable():
     for f in files:
         doc, cfg = read_params(f)
         assert len(cfg.robots) == int(f.stem.split("_agents-")[1])
-        assert set(doc) >= {"/**", "kinematic_sim", "mocap", "grid_state", "dispatcher", "expert"}
+        # Node sections that apply in any namespace (a plain 'mocap:' does not apply to /fleetA/mocap).
+        assert set(doc) >= {"/**"} | {f"/**/{n}" for n in ("kinematic_sim", "mocap", "grid_state", "dispatcher",
+                                                            "expert")}
+        assert not [k for k in doc if not k.startswith("/**")]
         assert solve_cbs(cfg.instance).solved

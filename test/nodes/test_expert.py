@@ -50,7 +50,7 @@ def test_expert_rejects_an_undeclared_parameter(launch, probe, tmp_path):
     bad.write_text(ROOM.read_text().replace("time_limit_s: 5.0", "time_limit_s: 5.0, time_limt: 3.0"))
     node = launch("expert", params=bad)
     assert node.proc.wait(timeout=WAIT) == 2
-    assert "parameter 'time_limt' in section 'expert' is not a parameter of node 'expert'" in node.output()
+    assert "parameter 'time_limt' in section '/**/expert' is not a parameter of node 'expert'" in node.output()
     assert str(bad) in node.output()
 
 

@@ -184,3 +184,34 @@ def test_max_speed_changes_while_running_bad_and_read_only_values_are_refused(la
     assert result.successful, result.reason
     assert speed_after(time.time()) == pytest.approx(0.1, abs=0.02)         # the refused values changed nothing
     assert sim.proc.poll() is None
+
+
+def test_params_sections_apply_in_a_namespace_and_a_plain_section_there_exits_2(launch, probe, tmp_path):
+    """With `-r __ns:=/fleetA`, the shipped file's `/**/kinematic_sim:` section applies (read back through the
+    node's GetParameters service, as `ros2 param get` does) and so does `/**`; its topics are under /fleetA.
+    A plain `kinematic_sim:` section, which rcl matches only against /kinematic_sim, stops the node (exit 2)
+    instead of letting it run on its defaults."""
+    from pathlib import Path
+
+    from geometry_msgs.msg import PoseStamped
+
+    from llm_nar_ros.nodes.common import SENSOR_QOS
+
+    room = (Path(__file__).resolve().parents[2] / "params" / "room-5x4_agents-4.yaml").read_text()
+    assert "\n/**/kinematic_sim:\n" in room
+    params = tmp_path / "room.yaml"
+    params.write_text(room.replace("max_speed: 0.5, max_accel: 1.0", "max_speed: 0.25, max_accel: 1.0"))
+    sim = launch("kinematic_sim", "-r", "__ns:=/fleetA", params=params)
+    poses = probe.collect(PoseStamped, "/fleetA/sim/limo1/pose", SENSOR_QOS)
+    assert probe.get_parameters("/fleetA/kinematic_sim", "max_speed", "rate_hz", "cell_size") == [0.25, 50.0, 0.6]
+    probe.spin_until(lambda: poses, WAIT, "a pose on /fleetA/sim/limo1/pose")
+    assert abs(poses[-1].pose.position.x - 0.3) < 1e-9   # the centre of cell (0, 0) of 0.6 m cells
+    assert sim.proc.poll() is None, sim.output()
+
+    plain = tmp_path / "plain.yaml"
+    plain.write_text(params.read_text().replace("/**/kinematic_sim:", "kinematic_sim:"))
+    sim = launch("kinematic_sim", "-r", "__ns:=/fleetA", params=plain, name="plain")
+    assert sim.proc.wait(timeout=WAIT) == 2, sim.output()
+    out = sim.output()
+    assert (f"{plain}: section 'kinematic_sim' applies only to /kinematic_sim, not to /fleetA/kinematic_sim"
+            in out and "'/**/kinematic_sim'" in out and "Traceback" not in out), out
