@@ -182,7 +182,7 @@ start() {  # start NAME [KEY VALUE]...: one process, its own log file, its own o
   overrides "$name" "$@"
   # setsid: its own session and process group (the pid is the group id), stopped by group in cleanup.
   setsid ros2 run llm_nar_ros "$name" --ros-args --params-file "$params" --params-file "$log_dir/params/$name.yaml" \
-    -p "fleet_id:=$fleet_id" ${ns_args[@]+"${ns_args[@]}"} > "$log_dir/$name.log" 2>&1 < /dev/null &
+    -p "fleet_id:=$(yaml_str "$fleet_id")" ${ns_args[@]+"${ns_args[@]}"} > "$log_dir/$name.log" 2>&1 < /dev/null &
   pids+=("$!")
   echo "$! $name" >> "$log_dir/pids"
 }
@@ -192,7 +192,7 @@ logger_of() {  # logger_of NAME: the node's logger name as its log lines show it
 }
 
 # Another graph of the same node names on this domain would mix its poses, states and commands with ours.
-if ! ros2 run llm_nar_ros fleet_probe --ros-args ${ns_args[@]+"${ns_args[@]}"} -p "fleet_id:=$fleet_id" \
+if ! ros2 run llm_nar_ros fleet_probe --ros-args ${ns_args[@]+"${ns_args[@]}"} -p "fleet_id:=$(yaml_str "$fleet_id")" \
     -p "names:=[kinematic_sim,mocap,grid_state,dispatcher,episode_monitor,${planner_nodes[*]// /,}]" \
     > "$log_dir/fleet_probe.log" 2>&1; then
   grep -h "^error:" "$log_dir/fleet_probe.log" >&2 || tail -n 5 "$log_dir/fleet_probe.log" >&2
