@@ -18,6 +18,8 @@ setup(
         (f"share/{package_name}", ["package.xml"]),
         (f"share/{package_name}/params", glob("params/*.yaml")),
         (f"share/{package_name}/msg_schemas", glob("msg_schemas/*.json")),
+        (f"share/{package_name}/rviz", glob("rviz/*.rviz")),
+        (f"share/{package_name}/foxglove", glob("foxglove/*.json")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -40,6 +42,7 @@ setup(
             "llm_prompter = llm_nar_ros.nodes.llm_prompter:main",
             "fusion = llm_nar_ros.nodes.fusion:main",
             "fleet_probe = llm_nar_ros.nodes.fleet_probe:main",
+            "fleet_view = llm_nar_ros.nodes.fleet_view:main",
         ],
     },
 )

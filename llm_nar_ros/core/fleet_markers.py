@@ -1,0 +1,134 @@
+"""What the fleet looks like: the markers of a MAPF state as plain data, for RViz2 and Foxglove.
+
+ROS-free: ``fleet_markers`` turns the map, a ``mapf/state`` payload and (when it answers that state) the
+``mapf/joint_action`` into ``MarkerSpec`` records; nodes/fleet_view.py copies them into a
+visualization_msgs/MarkerArray. Every array is complete (map, robots, goals, next cells), so the last one
+alone, latched, draws the whole scene. Positions are metres in the map frame (cell centres:
+``origin + (x + 0.5, y + 0.5) * cell_size``, DESIGN.md section 2); each robot keeps one colour everywhere.
+
+Namespaces (ids: the robot's index, 0 for the map's):
+- ``floor`` one flat cube under the map; ``grid`` a line list of the cell borders;
+  ``obstacles`` a cube list, one cube per obstacle cell (deleted when the map has none);
+- ``robots`` a cylinder per robot on its state cell, ``labels`` its name above it;
+- ``goals`` a flat, half-transparent square on each robot's goal;
+- ``next_cells`` a flat square on the cell the joint action sends the robot to (deleted while there is
+  no joint action for this state, or the episode is done);
+- ``bodies`` (only with ``body_frames``) an arrow in each robot's own TF frame ``<robot>/base_link``,
+  frame-locked, so the viewer moves it with the live mocap pose.
+"""
+
+from __future__ import annotations
+
+import colorsys
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+from .grid import ACTION_DELTAS, GridMap
+
+# Marker types and actions, named as visualization_msgs/Marker has them.
+ARROW, CUBE, SPHERE, CYLINDER, LINE_STRIP, LINE_LIST, CUBE_LIST = 0, 1, 2, 3, 4, 5, 6
+TEXT_VIEW_FACING = 9
+ADD, DELETE = 0, 2
+
+Point = tuple[float, float, float]
+Colour = tuple[float, float, float, float]   # r, g, b, a in [0, 1]
+
+# Distinct, colour-blind-friendly first colours (Okabe-Ito, then Tableau); golden-ratio hues beyond them.
+PALETTE: tuple[tuple[float, float, float], ...] = (
+    (0.0, 0.447, 0.698), (0.835, 0.369, 0.0), (0.0, 0.620, 0.451), (0.800, 0.475, 0.655),
+    (0.941, 0.894, 0.259), (0.337, 0.706, 0.914), (0.902, 0.624, 0.0), (0.580, 0.404, 0.741),
+    (0.549, 0.337, 0.294), (0.498, 0.498, 0.498),
+)
+FLOOR_COLOUR: Colour = (0.93, 0.93, 0.93, 1.0)
+GRID_COLOUR: Colour = (0.55, 0.55, 0.55, 1.0)
+OBSTACLE_COLOUR: Colour = (0.2, 0.2, 0.2, 1.0)
+LABEL_COLOUR: Colour = (0.1, 0.1, 0.1, 1.0)
+
+
+@dataclass(frozen=True)
+class MarkerSpec:
+    """One visualization_msgs/Marker, without ROS: ``position`` is the pose's, ``points`` the list types'."""
+
+    ns: str
+    id: int
+    type: int
+    frame_id: str
+    action: int = ADD
+    position: Point = (0.0, 0.0, 0.0)
+    scale: Point = (1.0, 1.0, 1.0)
+    colour: Colour = (1.0, 1.0, 1.0, 1.0)
+    points: tuple[Point, ...] = field(default_factory=tuple)
+    text: str = ""
+    frame_locked: bool = False
+
+
+def robot_colour(index: int, alpha: float = 1.0) -> Colour:
+    """The colour of robot ``index``: the palette first, then hues spread by the golden ratio."""
+    if index < len(PALETTE):
+        r, g, b = PALETTE[index]
+    else:
+        r, g, b = colorsys.hsv_to_rgb(((index - len(PALETTE)) * 0.618033988749895) % 1.0, 0.75, 0.9)
+    return (r, g, b, alpha)
+
+
+def map_markers(grid: GridMap, frame_id: str) -> list[MarkerSpec]:
+    """Floor, cell borders and obstacles of the map."""
+    s = grid.cell_size
+    x0, y0 = grid.origin
+    w, h = grid.width * s, grid.height * s
+    floor = MarkerSpec("floor", 0, CUBE, frame_id, position=(x0 + w / 2, y0 + h / 2, -0.005),
+                       scale=(w, h, 0.01), colour=FLOOR_COLOUR)
+    lines: list[Point] = []
+    for i in range(grid.width + 1):
+        lines += [(x0 + i * s, y0, 0.001), (x0 + i * s, y0 + h, 0.001)]
+    for j in range(grid.height + 1):
+        lines += [(x0, y0 + j * s, 0.001), (x0 + w, y0 + j * s, 0.001)]
+    borders = MarkerSpec("grid", 0, LINE_LIST, frame_id, scale=(0.01 * s, 0.0, 0.0), colour=GRID_COLOUR,
+                         points=tuple(lines))
+    cells = tuple((*grid.cell_centre(c), 0.25 * s) for c in grid.obstacles())
+    # RViz warns about a list marker without points: no obstacles, no marker.
+    obstacles = MarkerSpec("obstacles", 0, CUBE_LIST, frame_id, action=ADD if cells else DELETE,
+                           scale=(s, s, 0.5 * s), colour=OBSTACLE_COLOUR, points=cells)
+    return [floor, borders, obstacles]
+
+
+def next_cells(state: dict, joint_action: Optional[dict]) -> Optional[list[tuple[int, int]]]:
+    """The cells the joint action sends the robots to, or None when it does not answer this state."""
+    if joint_action is None or state["done"]:
+        return None
+    if (joint_action["episode"], joint_action["step"]) != (state["episode"], state["step"]):
+        return None
+    return [(x + ACTION_DELTAS[a][0], y + ACTION_DELTAS[a][1])
+            for (x, y), a in zip(state["positions"], joint_action["actions"])]
+
+
+def fleet_markers(grid: GridMap, robots: Sequence[str], state: dict, joint_action: Optional[dict] = None,
+                  frame_id: str = "map", body_frames: bool = False) -> list[MarkerSpec]:
+    """Every marker of the scene: the map, then per robot its body, label, goal and next cell."""
+    s = grid.cell_size
+    height = 0.3 * s
+    targets = next_cells(state, joint_action)
+    specs = map_markers(grid, frame_id)
+    for i, name in enumerate(robots):
+        colour = robot_colour(i)
+        x, y = grid.cell_centre(tuple(state["positions"][i]))
+        gx, gy = grid.cell_centre(tuple(state["goals"][i]))
+        specs += [
+            MarkerSpec("robots", i, CYLINDER, frame_id, position=(x, y, height / 2),
+                       scale=(0.6 * s, 0.6 * s, height), colour=colour),
+            MarkerSpec("labels", i, TEXT_VIEW_FACING, frame_id, position=(x, y, height + 0.15 * s),
+                       scale=(0.0, 0.0, 0.25 * s), colour=LABEL_COLOUR, text=name),
+            MarkerSpec("goals", i, CUBE, frame_id, position=(gx, gy, 0.005),
+                       scale=(0.8 * s, 0.8 * s, 0.01), colour=robot_colour(i, 0.45)),
+        ]
+        if targets is None:
+            specs.append(MarkerSpec("next_cells", i, CUBE, frame_id, action=DELETE))
+        else:
+            nx, ny = grid.cell_centre(targets[i])
+            specs.append(MarkerSpec("next_cells", i, CUBE, frame_id, position=(nx, ny, 0.01),
+                                    scale=(0.4 * s, 0.4 * s, 0.02), colour=robot_colour(i, 0.85)))
+        if body_frames:
+            # Length along the body's x axis (its heading); the viewer places it by the robot's live TF.
+            specs.append(MarkerSpec("bodies", i, ARROW, f"{name}/base_link", position=(0.0, 0.0, height + 0.02),
+                                    scale=(0.5 * s, 0.08 * s, 0.08 * s), colour=colour, frame_locked=True))
+    return specs

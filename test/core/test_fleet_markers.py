@@ -1,0 +1,74 @@
+"""core.fleet_markers: the scene's markers from a state, checked cell by cell against the map convention."""
+
+from __future__ import annotations
+
+from llm_nar_ros.core.fleet_markers import (ADD, CUBE_LIST, DELETE, PALETTE, fleet_markers, next_cells,
+                                            robot_colour)
+from llm_nar_ros.core.grid import GridMap
+
+ROWS = ["..@.", "....", "@..."]  # top row first: obstacles at (2, 2) and (0, 0)
+GRID = GridMap.from_rows(ROWS, cell_size=0.5, origin=(1.0, -2.0))
+ROBOTS = ("limo1", "limo2")
+STATE = {"episode": "e1", "step": 3, "stamp": 1.0, "robots": list(ROBOTS), "positions": [[1, 0], [3, 2]],
+         "goals": [[3, 1], [0, 2]], "t_max": 12, "done": False}
+
+
+def by_ns(specs, ns):
+    return sorted((s for s in specs if s.ns == ns), key=lambda s: s.id)
+
+
+def test_robots_stand_on_their_state_cell_centres_and_goals_on_theirs():
+    specs = fleet_markers(GRID, ROBOTS, STATE)
+    robots, goals = by_ns(specs, "robots"), by_ns(specs, "goals")
+    # origin + (x + 0.5, y + 0.5) * cell_size
+    assert [s.position[:2] for s in robots] == [(1.75, -1.75), (2.75, -0.75)]
+    assert [s.position[:2] for s in goals] == [(2.75, -1.25), (1.25, -0.75)]
+    assert [s.text for s in by_ns(specs, "labels")] == list(ROBOTS)
+    assert all(s.frame_id == "map" for s in specs)
+
+
+def test_obstacles_are_one_cube_per_blocked_cell():
+    (obstacles,) = by_ns(fleet_markers(GRID, ROBOTS, STATE), "obstacles")
+    assert obstacles.type == CUBE_LIST and obstacles.action == ADD
+    assert sorted(p[:2] for p in obstacles.points) == [(1.25, -1.75), (2.25, -0.75)]
+    (none,) = by_ns(fleet_markers(GridMap.empty(4, 3), ROBOTS, STATE), "obstacles")
+    assert none.action == DELETE and none.points == ()
+
+
+def test_grid_lines_border_every_cell():
+    (grid,) = by_ns(fleet_markers(GRID, ROBOTS, STATE), "grid")
+    assert len(grid.points) == 2 * ((4 + 1) + (3 + 1))
+    xs = {p[0] for p in grid.points}
+    assert min(xs) == 1.0 and max(xs) == 3.0
+
+
+def test_next_cells_only_for_the_joint_action_of_this_state():
+    action = {"episode": "e1", "step": 3, "actions": [4, 2], "planner": "expert"}  # right, down
+    assert next_cells(STATE, action) == [(2, 0), (3, 1)]
+    nxt = by_ns(fleet_markers(GRID, ROBOTS, STATE, action), "next_cells")
+    assert [s.position[:2] for s in nxt] == [(2.25, -1.75), (2.75, -1.25)]
+    for stale in ({**action, "step": 2}, {**action, "episode": "e0"}, None):
+        assert all(s.action == DELETE for s in by_ns(fleet_markers(GRID, ROBOTS, STATE, stale), "next_cells"))
+    done = {**STATE, "done": True}
+    assert next_cells(done, action) is None
+
+
+def test_one_colour_per_robot_everywhere():
+    specs = fleet_markers(GRID, ROBOTS, STATE, body_frames=True)
+    for i in range(len(ROBOTS)):
+        mine = [s for s in specs if s.id == i and s.ns in ("robots", "goals", "bodies")]
+        assert len({s.colour[:3] for s in mine}) == 1
+    colours = {robot_colour(i)[:3] for i in range(64)}
+    assert len(colours) == 64 and robot_colour(0)[:3] == PALETTE[0]
+
+
+def test_bodies_are_frame_locked_in_each_robots_base_link():
+    bodies = by_ns(fleet_markers(GRID, ROBOTS, STATE, body_frames=True), "bodies")
+    assert [(s.frame_id, s.frame_locked) for s in bodies] == [("limo1/base_link", True), ("limo2/base_link", True)]
+    assert not by_ns(fleet_markers(GRID, ROBOTS, STATE), "bodies")
+
+
+def test_marker_keys_are_unique_so_each_array_replaces_the_last():
+    specs = fleet_markers(GRID, ROBOTS, STATE, body_frames=True)
+    keys = [(s.ns, s.id) for s in specs]
+    assert len(keys) == len(set(keys))
