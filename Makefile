@@ -5,8 +5,13 @@ PYTHON ?= python3
 VENV := .venv
 VENV_STAMP := $(VENV)/.requirements-installed
 BUILD_STAMP := install/.llm_nar_ros-built
-SOURCES := $(shell find llm_nar_ros msg_schemas params resource -type f -not -name '*.pyc' 2>/dev/null) \
+SOURCES := $(shell find llm_nar_ros msg_schemas params resource rviz foxglove vendor -type f -not -name '*.pyc' 2>/dev/null) \
            setup.py setup.cfg package.xml
+# tf2_msgs has no wheel on PyPI: vendor/tf2_msgs builds its TFMessage (upstream definition, same type hash)
+# with the rosidl wheels, unless another prefix on AMENT_PREFIX_PATH has tf2_msgs (a normal Jazzy install).
+SYSTEM_TF2_MSGS := $(wildcard $(addsuffix /share/ament_index/resource_index/packages/tf2_msgs,\
+                     $(filter-out $(CURDIR)/install/%,$(subst :, ,$(AMENT_PREFIX_PATH)))))
+VENDORED := $(if $(SYSTEM_TF2_MSGS),,vendor/tf2_msgs)
 RUN := source scripts/env.sh &&
 
 .PHONY: all venv build demo test bench-cbs report results clean
@@ -26,7 +31,9 @@ $(VENV_STAMP): requirements.txt
 build: $(BUILD_STAMP)
 
 $(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
-	$(VENV)/bin/colcon --log-base log build --paths . --build-base build --install-base install \
+	PATH="$(abspath $(VENV))/bin:$$PATH" CMAKE_PREFIX_PATH="$(abspath $(VENV))$${CMAKE_PREFIX_PATH:+:$$CMAKE_PREFIX_PATH}" \
+	AMENT_PREFIX_PATH="$(abspath $(VENV))$${AMENT_PREFIX_PATH:+:$$AMENT_PREFIX_PATH}" \
+	$(VENV)/bin/colcon --log-base log build --paths . $(VENDORED) --build-base build --install-base install \
 		--event-handlers console_cohesion- console_stderr- summary-
 	touch $@
 
