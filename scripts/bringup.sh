@@ -3,13 +3,15 @@
 #
 #   scripts/bringup.sh PARAMS [--planner expert|nar|llm_nar] [--fusion-mode llm_nar|nar|llm]
 #                             [--fusion-checkpoint FILE] [--domain N] [--speedup X] [--timeout S] [--log-dir DIR]
-#                             [--record BAG]
+#                             [--record BAG] [--no-view]
 #
 # --planner expert (default) plans with CBS; --planner nar runs gnn_nar with drive:=true (the GNN-NAR alone,
 # default checkpoint: the shipped weights); --planner llm_nar runs the paper's system: llm_prompter (the LLM,
 # embedded SmolLM2 by default), gnn_nar (drive:=false) and fusion, which drives the fleet (--fusion-mode: the
 # fusion's mode, default the params file's; --fusion-checkpoint: its weights, default the params file's or the
-# shipped fusion.pt). --record BAG also runs bag_record for the whole episode.
+# shipped fusion.pt). --record BAG also runs bag_record for the whole episode. fleet_view publishes the fleet
+# for RViz2 and Foxglove (mapf/markers, /tf; README "Views"); it only watches, no node waits for it, and
+# --no-view leaves it out.
 # The step clock (grid_state) starts only once every planner node and the dispatcher say they are ready (the
 # LLM's model load takes seconds), so no step is planned by a half-started graph.
 # Waits for the episode's finish event, prints the metrics (the last line of output is one JSON object with
@@ -40,6 +42,7 @@ speedup=""
 timeout_s=300
 log_dir=""
 record=""
+view=true
 while [ $# -gt 0 ]; do
   case "$1" in
     --planner) planner="$2"; shift 2 ;;
@@ -50,6 +53,7 @@ while [ $# -gt 0 ]; do
     --timeout) timeout_s="$2"; shift 2 ;;
     --log-dir) log_dir="$2"; shift 2 ;;
     --record) record="$2"; shift 2 ;;
+    --no-view) view=false; shift ;;
     -h|--help) usage ;;
     *) echo "bringup.sh: unknown option $1" >&2; usage ;;
   esac
@@ -187,6 +191,7 @@ stopped() {  # stopped NAME: it exited (a bad parameter or checkpoint at start-u
 watched="[/kinematic_sim,/mocap,/dispatcher,/grid_state$(printf ',/%s' "${planner_nodes[@]}")]"
 start kinematic_sim
 start mocap
+[ "$view" = false ] || start fleet_view
 start dispatcher -p "dispatcher:watch_nodes:=$watched"
 node_pid[dispatcher]="${pids[-1]}"
 for name in "${planner_nodes[@]}"; do
@@ -223,7 +228,7 @@ set +e
 wait "$monitor"
 status=$?
 set -e
-for name in kinematic_sim mocap grid_state dispatcher "${planner_nodes[@]}"; do
+for name in kinematic_sim mocap grid_state dispatcher fleet_view "${planner_nodes[@]}"; do
   grep -h "Traceback\|error:" "$log_dir/$name.log" >/dev/null 2>&1 && echo "warning: $name logged errors (see $log_dir/$name.log)" >&2
 done
 result="$(tail -n 1 "$log_dir/episode_monitor.log")"

@@ -81,7 +81,7 @@ def test_ctrl_c_stops_exactly_the_started_processes(tmp_path):
     proc = subprocess.Popen([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / "room-5x4_agents-4.yaml"),
                              "--domain", "93", "--log-dir", str(logs)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    _wait(lambda: len(_pids(logs)) == 6, 60, "five nodes and the episode monitor")
+    _wait(lambda: len(_pids(logs)) == 7, 60, "six nodes (fleet_view too) and the episode monitor")
     pids = _pids(logs)
     assert all(_alive(p) for p in pids)
     proc.send_signal(signal.SIGINT)
@@ -98,7 +98,7 @@ def test_a_killed_bringup_leaves_no_node_running(tmp_path):
     proc = subprocess.Popen([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / "room-5x4_agents-4.yaml"),
                              "--domain", "94", "--log-dir", str(logs)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
-    _wait(lambda: len(_pids(logs)) == 6, 60, "five nodes and the episode monitor")
+    _wait(lambda: len(_pids(logs)) == 7, 60, "six nodes (fleet_view too) and the episode monitor")
     pids = _pids(logs)
     os.kill(proc.pid, signal.SIGKILL)  # the script dies without its trap
     proc.wait()

@@ -13,6 +13,9 @@ Namespaces (ids: the robot's index, 0 for the map's):
 - ``goals`` a flat, half-transparent square on each robot's goal;
 - ``next_cells`` a flat square on the cell the joint action sends the robot to (deleted while there is
   no joint action for this state, or the episode is done);
+- ``paths`` a line strip through the cells the planner's whole plan (``mapf/plan``) still puts the robot
+  on, from its state cell on (deleted while no plan answers this state, and where the robot has no move
+  left: only the CBS expert publishes plans; the GNN-NAR, the LLM and the fusion decide step by step);
 - ``bodies`` (only with ``body_frames``) an arrow in each robot's own TF frame ``<robot>/base_link``,
   frame-locked, so the viewer moves it with the live mocap pose.
 """
@@ -102,12 +105,27 @@ def next_cells(state: dict, joint_action: Optional[dict]) -> Optional[list[tuple
             for (x, y), a in zip(state["positions"], joint_action["actions"])]
 
 
+def planned_paths(state: dict, plan: Optional[dict]) -> Optional[list[list[tuple[int, int]]]]:
+    """Each robot's remaining planned cells from its state cell on, or None when the plan does not start
+    from this state (another step or episode, or cells the robots are not on: a stale plan)."""
+    if plan is None or state["done"]:
+        return None
+    if (plan["episode"], plan["step"]) != (state["episode"], state["step"]):
+        return None
+    paths = [[(int(c[0]), int(c[1])) for c in p] for p in plan["paths"]]
+    if len(paths) != len(state["positions"]) or any(
+            p[0] != tuple(cell) for p, cell in zip(paths, state["positions"])):
+        return None
+    return paths
+
+
 def fleet_markers(grid: GridMap, robots: Sequence[str], state: dict, joint_action: Optional[dict] = None,
-                  frame_id: str = "map", body_frames: bool = False) -> list[MarkerSpec]:
-    """Every marker of the scene: the map, then per robot its body, label, goal and next cell."""
+                  frame_id: str = "map", body_frames: bool = False, plan: Optional[dict] = None) -> list[MarkerSpec]:
+    """Every marker of the scene: the map, then per robot its body, label, goal, next cell and path."""
     s = grid.cell_size
     height = 0.3 * s
     targets = next_cells(state, joint_action)
+    paths = planned_paths(state, plan)
     specs = map_markers(grid, frame_id)
     for i, name in enumerate(robots):
         colour = robot_colour(i)
@@ -127,6 +145,14 @@ def fleet_markers(grid: GridMap, robots: Sequence[str], state: dict, joint_actio
             nx, ny = grid.cell_centre(targets[i])
             specs.append(MarkerSpec("next_cells", i, CUBE, frame_id, position=(nx, ny, 0.01),
                                     scale=(0.4 * s, 0.4 * s, 0.02), colour=robot_colour(i, 0.85)))
+        path = paths[i] if paths is not None else []
+        # A line strip needs two points (RViz warns about fewer): a robot with no move left draws none.
+        if len(path) < 2:
+            specs.append(MarkerSpec("paths", i, LINE_STRIP, frame_id, action=DELETE))
+        else:
+            specs.append(MarkerSpec("paths", i, LINE_STRIP, frame_id, scale=(0.06 * s, 0.0, 0.0),
+                                    colour=robot_colour(i, 0.9),
+                                    points=tuple((*grid.cell_centre(c), 0.03) for c in path)))
         if body_frames:
             # Length along the body's x axis (its heading); the viewer places it by the robot's live TF.
             specs.append(MarkerSpec("bodies", i, ARROW, f"{name}/base_link", position=(0.0, 0.0, height + 0.02),

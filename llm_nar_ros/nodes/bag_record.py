@@ -5,17 +5,16 @@ dropped. Timestamps are the receive time on the node clock (follows /clock under
 of each topic is fixed by its name (project topics only). A topic enters the bag with its first message,
 together with the QoS its publishers offered (what bag_play and `ros2 bag play` reuse).
 
-Default topics: mapf/state, mapf/joint_action, mapf/events, mapf/markers, /clock, /tf (where tf2_msgs is
-installed) and per robot of the fleet config <robot>/cmd_vel, sim/<robot>/pose, mocap/<robot>/pose. With
-``embed_fleet`` the validated fleet config is stored as JSON under the bag's custom data key
-"llm_nar_ros/fleet". SIGINT/SIGTERM stop it: what DDS already delivered is still written, then the bag is
-closed and the count per topic logged.
+Default topics: mapf/state, mapf/joint_action, mapf/plan, mapf/events, mapf/markers, /clock, /tf (where
+tf2_msgs can be loaded: nodes/tf_message.py) and per robot of the fleet config <robot>/cmd_vel,
+sim/<robot>/pose, mocap/<robot>/pose. With ``embed_fleet`` the validated fleet config is stored as JSON
+under the bag's custom data key "llm_nar_ros/fleet". SIGINT/SIGTERM stop it: what DDS already delivered is
+still written, then the bag is closed and the count per topic logged.
 """
 
 from __future__ import annotations
 
 import importlib
-import importlib.util
 import json
 import signal
 import sys
@@ -32,11 +31,12 @@ from ..core.errors import BagError, ConfigError
 from ..core.fleet_config import FleetConfig
 from ..bags.writer import BagWriter
 from .common import check_undeclared, declare, declare_fleet, params_source
+from .tf_message import load_tf_message
 
 FLEET_KEY = "llm_nar_ros/fleet"
 MAX_EARLY = 100_000  # messages held while sim time has not started
 TYPES = {"mapf/state": "std_msgs/msg/String", "mapf/joint_action": "std_msgs/msg/String",
-         "mapf/events": "std_msgs/msg/String", "clock": "rosgraph_msgs/msg/Clock",
+         "mapf/plan": "std_msgs/msg/String", "mapf/events": "std_msgs/msg/String", "clock": "rosgraph_msgs/msg/Clock",
          "mapf/markers": "visualization_msgs/msg/MarkerArray", "tf": "tf2_msgs/msg/TFMessage"}
 # Volatile for most topics: a volatile reader matches volatile and transient-local writers alike.
 RELIABLE_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
@@ -46,7 +46,7 @@ RELIABLE_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=Reliabilit
 # matched it with the recorder - the step-0 state of an episode started right beside the recorder.
 LATCHED_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-LATCHED_TOPICS = ("mapf/state", "mapf/joint_action", "mapf/markers")
+LATCHED_TOPICS = ("mapf/state", "mapf/joint_action", "mapf/plan", "mapf/markers")
 # Best effort for poses: it receives from best-effort (sensor) and reliable publishers; reliable would not
 # match the sensor-QoS publishers at all.
 BEST_EFFORT_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -96,14 +96,18 @@ class BagRecord(Node):
             fleet = None
         if not topics:
             robots = fleet.robots
-            topics = ["mapf/state", "mapf/joint_action", "mapf/events", "mapf/markers", "/clock"]
-            topics += ["/tf"] if importlib.util.find_spec("tf2_msgs") is not None else []
+            topics = ["mapf/state", "mapf/joint_action", "mapf/plan", "mapf/events", "mapf/markers", "/clock"]
+            tf_type, why_not = load_tf_message()
+            if tf_type is not None:
+                topics.append("/tf")
+            else:
+                self.get_logger().warning(f"not recording /tf: {why_not}")
             topics += [t for r in robots for t in (f"{r}/cmd_vel", f"sim/{r}/pose", f"mocap/{r}/pose")]
         unknown = [t for t in topics if topic_type(t) is None]
         if unknown:
             raise ConfigError(f"{params_source(self)}: parameter 'topics': {', '.join(map(repr, unknown))} "
-                              "is not a project topic (known: mapf/state, mapf/joint_action, mapf/events, "
-                              "mapf/markers, /clock, /tf, <robot>/cmd_vel, <prefix>/<robot>/pose)")
+                              "is not a project topic (known: mapf/state, mapf/joint_action, mapf/plan, "
+                              "mapf/events, mapf/markers, /clock, /tf, <robot>/cmd_vel, <prefix>/<robot>/pose)")
         try:
             self.bag = BagWriter(output, storage)
         except BagError as exc:
@@ -124,10 +128,12 @@ class BagRecord(Node):
                 qos = LATCHED_ALL if topic.strip("/") in LATCHED_TOPICS else RELIABLE_ALL
             # The resolved name (/ns/topic) is what the bag stores, as rosbag2 does.
             name = self.resolve_topic_name(topic)
-            try:
+            if msgtype == TYPES["tf"]:
+                msg_class, why_not = load_tf_message()
+                if msg_class is None:
+                    raise ConfigError(f"parameter 'topics': {topic!r}: {why_not}")
+            else:
                 msg_class = _msg_class(msgtype)
-            except ImportError:
-                raise ConfigError(f"parameter 'topics': {topic!r} needs {msgtype}, which is not installed") from None
             self.subs.append(self.create_subscription(
                 msg_class, topic, lambda raw, n=name, m=msgtype: self.on_message(n, m, raw), qos,
                 raw=True))

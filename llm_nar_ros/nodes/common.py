@@ -154,7 +154,8 @@ def check_undeclared(node: Node, argv: Optional[list[str]] = None) -> None:
 
 
 TOPICS = {"state": "mapf/state", "joint_action": "mapf/joint_action", "events": "mapf/events",
-          "heartbeat": HEARTBEAT_TOPIC, "llm_actions": "mapf/llm/actions", "nar_proposal": "mapf/nar/proposal"}
+          "heartbeat": HEARTBEAT_TOPIC, "llm_actions": "mapf/llm/actions", "nar_proposal": "mapf/nar/proposal",
+          "plan": "mapf/plan"}
 
 
 _foreign_fleets: set = set()
@@ -214,6 +215,8 @@ def parse_or_drop(throttled: Throttled, kind: str, msg: String) -> Optional[dict
             why = f"{len(payload['positions'])} positions and {len(payload['goals'])} goals for {n} robots"
     elif kind == "joint_action" and len(payload["actions"]) != n:
         why = f"{len(payload['actions'])} actions for {n} robots"
+    elif kind == "plan" and len(payload["paths"]) != n:
+        why = f"{len(payload['paths'])} paths for {n} robots"
     if why is not None:
         _count_drop(throttled, topic, why)
         return None

@@ -1,4 +1,8 @@
-"""expert node: the CBS planner. mapf/state in, mapf/joint_action of the same step out."""
+"""expert node: the CBS planner. mapf/state in, mapf/joint_action of the same step out.
+
+Beside each joint action it publishes the rest of its whole plan on ``mapf/plan`` (latched), for
+viewers: fleet_view draws each robot's planned path. Nothing acts on it.
+"""
 
 from __future__ import annotations
 
@@ -25,6 +29,7 @@ class ExpertNode(Node):
         self.throttled = Throttled(self)
         self.pub_action = self.create_publisher(String, "mapf/joint_action", LATCHED_QOS)
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
+        self.pub_plan = self.create_publisher(String, "mapf/plan", LATCHED_QOS)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         self.get_logger().info(f"expert ready: {len(self.config.robots)} robots, CBS budget {time_limit} s")
 
@@ -52,6 +57,11 @@ class ExpertNode(Node):
         self.pub_action.publish(to_json_msg({"episode": state["episode"], "step": state["step"],
                                              "actions": actions, "planner": "expert", "stamp": stamp,
                                              "state": state_digest(state["positions"])}))
+        paths = self.planner.remaining_paths(state["step"])
+        if paths is not None:
+            self.pub_plan.publish(to_json_msg({"episode": state["episode"], "step": state["step"],
+                                               "planner": "expert", "paths": [[list(c) for c in p] for p in paths],
+                                               "stamp": stamp, "state": state_digest(state["positions"])}))
         if self.planner.replans > replans:
             detail = ("replanned from the current cells" if self.planner.paths is not None
                       else "no plan within the CBS budget: all robots stay")

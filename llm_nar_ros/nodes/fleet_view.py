@@ -1,17 +1,20 @@
-"""fleet_view node: the fleet for RViz2 and Foxglove. mapf/state, mapf/joint_action, poses in; markers and TF out.
+"""fleet_view node: the fleet for RViz2 and Foxglove. mapf/state, mapf/joint_action, mapf/plan, poses in;
+markers and TF out.
 
 - ``mapf/markers`` (visualization_msgs/MarkerArray, latched): the whole scene in frame ``frame_id`` (``map``)
-  every time the state or its joint action changes - map, obstacles, robots on their state cells, goals, next
-  cells, one colour per robot (core/fleet_markers.py). Stamps are zero ("the latest transform"), so a latched
-  array or one replayed from a bag is drawn whatever the clock says.
-- ``/tf`` (tf2_msgs/TFMessage), where a tf2_msgs package can be imported: ``map`` -> ``<robot>/base_link``
-  from ``mocap/<robot>/pose`` and ``map`` -> ``<robot>/truth`` from the simulator's ``sim/<robot>/pose``,
-  ``tf_rate_hz`` times a second with each robot's newest pose (its own stamp); the markers then carry a
-  frame-locked arrow per robot in its ``base_link`` frame. The PyPI wheels have no tf2_msgs: ``make build``
-  builds one (interfaces/tf2_msgs) when the ROS build tools are installed; without it, markers only.
+  whenever the state, its joint action or its plan changes, at most ``max_marker_rate_hz`` arrays a second
+  (a burst - state, action and plan of one step - becomes one array) - map, obstacles, robots on their
+  state cells, goals, next cells, planned paths where the planner publishes a plan (the CBS expert), one
+  colour per robot (core/fleet_markers.py). Stamps are zero ("the latest transform"), so a latched array
+  or one replayed from a bag is drawn whatever the clock says.
+- ``/tf`` (tf2_msgs/TFMessage): ``map`` -> ``<robot>/base_link`` from ``mocap/<robot>/pose`` and ``map`` ->
+  ``<robot>/truth`` from the simulator's ``sim/<robot>/pose``, ``tf_rate_hz`` times a second with each
+  robot's newest pose (its own stamp); the markers then carry a frame-locked arrow per robot in its
+  ``base_link`` frame. The PyPI wheels have no tf2_msgs: ``make build`` builds vendor/tf2_msgs; where no
+  tf2_msgs can be loaded the node says so once and publishes markers only (nodes/tf_message.py).
 
-A malformed or foreign state or joint action is dropped by common.parse_or_drop (counted, reason named). The
-node only watches: bring-up starts it with ``--view`` and no watcher waits for it, so its death stops nothing.
+A malformed or foreign state, joint action or plan is dropped by common.parse_or_drop (counted, reason
+named). The node only watches: no watcher waits for it, so its death stops nothing.
 """
 
 from __future__ import annotations
@@ -20,17 +23,14 @@ import math
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point as PointMsg, PoseStamped, TransformStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core.fleet_markers import MarkerSpec, fleet_markers
 from .common import LATCHED_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, parse_or_drop, run
-
-try:
-    from tf2_msgs.msg import TFMessage
-except ImportError:  # the ros-jazzy-* wheels ship no tf2_msgs; see interfaces/tf2_msgs
-    TFMessage = None
+from .tf_message import load_tf_message
 
 MARKERS_TOPIC = "mapf/markers"
 MOCAP_FRAME = "{robot}/base_link"
@@ -59,25 +59,35 @@ class FleetViewNode(Node):
         want_tf = declare(self, "publish_tf", True, "publish /tf (map -> <robot>/base_link from mocap, "
                           "map -> <robot>/truth from the simulator) when tf2_msgs is installed")
         tf_rate = declare(self, "tf_rate_hz", 20.0, "how often /tf carries the newest poses, Hz", low=0.5, high=500.0)
+        marker_rate = declare(self, "max_marker_rate_hz", 10.0, "most marker arrays a second (one per change "
+                              "otherwise), Hz", low=0.1, high=100.0)
         self.throttled = Throttled(self)
         self.state = None
         self.joint_action = None
+        self.plan = None
+        self.changed = False      # something arrived that the last published array does not show yet
+        self.last_specs = None    # the last published scene: an identical one (a repeated latched sample) is not sent
         self.pub_markers = self.create_publisher(MarkerArray, MARKERS_TOPIC, LATCHED_QOS)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
-        self.tf = want_tf and TFMessage is not None
+        self.create_subscription(String, "mapf/plan", self.on_plan, LATCHED_QOS)
+        # Wall-clock timers: a viewer's rates hold whatever /clock does (sim time, or none yet).
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(1.0 / marker_rate, self.publish_markers, clock=steady)
+        tf_type, why_not = load_tf_message() if want_tf else (None, "")
+        self.tf = tf_type is not None
         self.fresh: dict[str, TransformStamped] = {}   # child frame -> newest transform not yet on /tf
         if self.tf:
-            self.pub_tf = self.create_publisher(TFMessage, "/tf", 100)
+            self.pub_tf = self.create_publisher(tf_type, "/tf", 100)
             for robot in self.config.robots:
                 for topic, frame in ((f"mocap/{robot}/pose", MOCAP_FRAME), (f"sim/{robot}/pose", TRUTH_FRAME)):
                     child = frame.format(robot=robot)
                     self.create_subscription(PoseStamped, topic,
                                              lambda msg, t=topic, c=child: self.on_pose(t, c, msg), SENSOR_QOS)
-            self.create_timer(1.0 / tf_rate, self.publish_tf)
+            self.create_timer(1.0 / tf_rate, self.publish_tf, clock=steady)
         elif want_tf:
-            self.get_logger().warning("tf2_msgs is not installed: no /tf, markers only (all in frame "
-                                      f"'{self.frame}'); see interfaces/tf2_msgs")
+            self.get_logger().warning(f"no /tf, markers only (all in frame '{self.frame}'): {why_not}")
+        self.tf_type = tf_type
         self.get_logger().info(f"fleet_view ready: {len(self.config.robots)} robots, markers on {MARKERS_TOPIC} "
                                f"in frame '{self.frame}', TF {'on' if self.tf else 'off'}")
 
@@ -86,20 +96,31 @@ class FleetViewNode(Node):
         if state is None:
             return
         self.state = state
-        self.publish_markers()
+        self.changed = True
 
     def on_joint_action(self, msg: String) -> None:
         action = parse_or_drop(self.throttled, "joint_action", msg)
         if action is None:
             return
         self.joint_action = action
-        self.publish_markers()
+        self.changed = True
+
+    def on_plan(self, msg: String) -> None:
+        plan = parse_or_drop(self.throttled, "plan", msg)
+        if plan is None:
+            return
+        self.plan = plan
+        self.changed = True
 
     def publish_markers(self) -> None:
-        if self.state is None:
+        if self.state is None or not self.changed:
             return
+        self.changed = False
         specs = fleet_markers(self.config.grid, self.config.robots, self.state, self.joint_action,
-                              frame_id=self.frame, body_frames=self.tf)
+                              frame_id=self.frame, body_frames=self.tf, plan=self.plan)
+        if specs == self.last_specs:
+            return
+        self.last_specs = specs
         self.pub_markers.publish(MarkerArray(markers=[to_marker(s) for s in specs]))
 
     def on_pose(self, topic: str, child: str, msg: PoseStamped) -> None:
@@ -123,7 +144,7 @@ class FleetViewNode(Node):
     def publish_tf(self) -> None:
         if self.fresh:
             fresh, self.fresh = self.fresh, {}
-            self.pub_tf.publish(TFMessage(transforms=list(fresh.values())))
+            self.pub_tf.publish(self.tf_type(transforms=list(fresh.values())))
 
 
 def main(args=None) -> int:

@@ -54,6 +54,13 @@ class ExpertPlanner:
         t = step - self.plan_start
         return [p[min(max(t, 0), len(p) - 1)] for p in self.paths]
 
+    def remaining_paths(self, step: int) -> Optional[list[list[Cell]]]:
+        """Each robot's planned cells from ``step`` to the end of its path (None without a plan)."""
+        if self.paths is None:
+            return None
+        t = step - self.plan_start
+        return [list(p[min(max(t, 0), len(p) - 1):]) for p in self.paths]
+
     def act(self, positions: Sequence[Cell], step: int) -> list[int]:
         if self.instance is None:
             raise RuntimeError("act() before reset()")

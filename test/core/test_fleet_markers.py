@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from llm_nar_ros.core.fleet_markers import (ADD, CUBE_LIST, DELETE, PALETTE, fleet_markers, next_cells,
-                                            robot_colour)
+from llm_nar_ros.core.fleet_markers import (ADD, CUBE_LIST, DELETE, LINE_STRIP, PALETTE, fleet_markers,
+                                            next_cells, planned_paths, robot_colour)
 from llm_nar_ros.core.grid import GridMap
 
 ROWS = ["..@.", "....", "@..."]  # top row first: obstacles at (2, 2) and (0, 0)
@@ -72,3 +72,34 @@ def test_marker_keys_are_unique_so_each_array_replaces_the_last():
     specs = fleet_markers(GRID, ROBOTS, STATE, body_frames=True)
     keys = [(s.ns, s.id) for s in specs]
     assert len(keys) == len(set(keys))
+
+
+PLAN = {"episode": "e1", "step": 3, "planner": "expert", "paths": [[[1, 0], [2, 0], [2, 1]], [[3, 2]]]}
+
+
+def test_planned_paths_run_from_each_robots_cell_through_its_plan():
+    paths = by_ns(fleet_markers(GRID, ROBOTS, STATE, plan=PLAN), "paths")
+    assert paths[0].type == LINE_STRIP and paths[0].action == ADD
+    assert [p[:2] for p in paths[0].points] == [(1.75, -1.75), (2.25, -1.75), (2.25, -1.25)]
+    # limo2 has no move left in the plan: no line of one point (RViz warns about it).
+    assert paths[1].action == DELETE and paths[1].points == ()
+
+
+def test_a_plan_of_another_step_or_other_cells_draws_no_path():
+    assert planned_paths(STATE, PLAN) == [[(1, 0), (2, 0), (2, 1)], [(3, 2)]]
+    off_cells = {**PLAN, "paths": [[[0, 1], [1, 1]], [[3, 2]]]}  # limo1 is not on (0, 1)
+    for stale in ({**PLAN, "step": 2}, {**PLAN, "episode": "e0"}, off_cells, None):
+        assert planned_paths(STATE, stale) is None
+        assert all(s.action == DELETE for s in by_ns(fleet_markers(GRID, ROBOTS, STATE, plan=stale), "paths"))
+    assert planned_paths({**STATE, "done": True}, PLAN) is None
+
+
+def test_the_plan_example_of_the_schema_is_a_plan_the_markers_draw():
+    import json
+
+    from llm_nar_ros.core.messages import schema_directory, validate
+
+    example = json.loads((schema_directory() / "mapf_plan.schema.json").read_text())["examples"][0]
+    validate("plan", example)
+    state = {**STATE, "episode": example["episode"], "step": example["step"]}
+    assert planned_paths(state, example) is not None

@@ -38,6 +38,12 @@ def node_env(domain: int) -> dict:
         "PYTHONUNBUFFERED": "1",
     })
     env.setdefault("HOME", "/root")
+    # tf2_msgs built from vendor/tf2_msgs (no wheel on PyPI) lives in its own prefix of the install space.
+    tf2 = ROOT / "install" / "tf2_msgs"
+    if tf2.is_dir():
+        env["PYTHONPATH"] += f":{tf2 / site.relative_to(PREFIX)}"
+        env["AMENT_PREFIX_PATH"] += f":{tf2}"
+        env["LD_LIBRARY_PATH"] = f"{tf2 / 'lib'}:{env.get('LD_LIBRARY_PATH', '')}".rstrip(":")
     return env
 
 

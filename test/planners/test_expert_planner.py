@@ -39,3 +39,21 @@ def test_no_plan_within_budget_means_everyone_stays():
     planner.reset(inst)
     assert planner.paths is None and planner.failures == 1
     assert planner.act(inst.starts, 0) == [0] * 16
+
+
+def test_remaining_paths_start_on_the_robots_cells_and_end_on_their_goals():
+    inst = generate_instance(8, 0.1, 4, 3)
+    planner = ExpertPlanner()
+    planner.reset(inst)
+    env = MAPFEnv(inst)
+    while not env.done:
+        rest = planner.remaining_paths(env.t)
+        actions = planner.act(env.positions, env.t)
+        assert [tuple(p[0]) for p in rest] == list(env.positions)
+        assert [tuple(p[-1]) for p in rest] == list(inst.goals)
+        # The next planned cell is where the joint action sends each robot.
+        nxt = [p[1] if len(p) > 1 else p[0] for p in rest]
+        env.step(actions)
+        assert nxt == list(env.positions)
+    planner.paths = None
+    assert planner.remaining_paths(0) is None
