@@ -367,6 +367,17 @@ def _spin(node: Node) -> None:
         executor.spin_once(timeout_sec=0.1)  # our signal handler runs between two waits
 
 
+def spin_events(node: Node) -> None:
+    """A ``run`` body for nodes that take thousands of messages a second only to keep the newest (a
+    viewer of every pose): rclpy's EventsExecutor (C++) costs about a third of the default one's CPU."""
+    from rclpy.experimental import EventsExecutor
+
+    executor = EventsExecutor()
+    executor.add_node(node)
+    while not _stop_requested.is_set():
+        executor.spin_once(timeout_sec=0.1)
+
+
 def _request_stop(signum, frame) -> None:
     # rclpy's own handlers would shut the context down at once, and a node could not send its last
     # commands (zero twists) any more. Ours only sets a flag the body polls: raising KeyboardInterrupt

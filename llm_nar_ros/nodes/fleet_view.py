@@ -20,16 +20,19 @@ named). The node only watches: no watcher waits for it, so its death stops nothi
 from __future__ import annotations
 
 import math
+from typing import Optional
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point as PointMsg, PoseStamped, TransformStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core.fleet_markers import MarkerSpec, fleet_markers
-from .common import LATCHED_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, parse_or_drop, run
+from .common import (LATCHED_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, parse_or_drop, run,
+                     spin_events)
 from .tf_message import load_tf_message
 
 MARKERS_TOPIC = "mapf/markers"
@@ -76,14 +79,18 @@ class FleetViewNode(Node):
         self.create_timer(1.0 / marker_rate, self.publish_markers, clock=steady)
         tf_type, why_not = load_tf_message() if want_tf else (None, "")
         self.tf = tf_type is not None
-        self.fresh: dict[str, TransformStamped] = {}   # child frame -> newest transform not yet on /tf
+        # child frame -> (topic, CDR bytes) of its newest pose not yet on /tf. Poses arrive at 100 Hz or more
+        # per robot and most are superseded before the next TF tick: kept raw, and only the newest one per
+        # frame is deserialised, which keeps this viewer from taking CPU the control loop needs.
+        self.fresh: dict[str, tuple[str, bytes]] = {}
         if self.tf:
             self.pub_tf = self.create_publisher(tf_type, "/tf", 100)
             for robot in self.config.robots:
                 for topic, frame in ((f"mocap/{robot}/pose", MOCAP_FRAME), (f"sim/{robot}/pose", TRUTH_FRAME)):
                     child = frame.format(robot=robot)
                     self.create_subscription(PoseStamped, topic,
-                                             lambda msg, t=topic, c=child: self.on_pose(t, c, msg), SENSOR_QOS)
+                                             lambda raw, t=topic, c=child: self.fresh.__setitem__(c, (t, raw)),
+                                             SENSOR_QOS, raw=True)
             self.create_timer(1.0 / tf_rate, self.publish_tf, clock=steady)
         elif want_tf:
             self.get_logger().warning(f"no /tf, markers only (all in frame '{self.frame}'): {why_not}")
@@ -123,11 +130,17 @@ class FleetViewNode(Node):
         self.last_specs = specs
         self.pub_markers.publish(MarkerArray(markers=[to_marker(s) for s in specs]))
 
-    def on_pose(self, topic: str, child: str, msg: PoseStamped) -> None:
+    def transform(self, topic: str, child: str, raw: bytes) -> Optional[TransformStamped]:
+        """``map`` -> ``child`` at the pose in ``raw``, or None (a warning) for a pose that is not one."""
+        try:
+            msg = deserialize_message(raw, PoseStamped)
+        except Exception as exc:  # noqa: BLE001 - rclpy raises its own types for bad CDR
+            self.throttled.warn(f"dropped {topic}: not a PoseStamped ({exc})")
+            return None
         p, q = msg.pose.position, msg.pose.orientation
         if not all(math.isfinite(v) for v in (p.x, p.y, p.z, q.x, q.y, q.z, q.w)):
             self.throttled.warn(f"dropped {topic}: not a finite pose")
-            return
+            return None
         t = TransformStamped(child_frame_id=child)
         t.header.frame_id = self.frame
         stamp = msg.header.stamp
@@ -139,16 +152,21 @@ class FleetViewNode(Node):
         else:
             t.transform.rotation.x, t.transform.rotation.y = q.x / norm, q.y / norm
             t.transform.rotation.z, t.transform.rotation.w = q.z / norm, q.w / norm
-        self.fresh[child] = t
+        return t
 
     def publish_tf(self) -> None:
-        if self.fresh:
-            fresh, self.fresh = self.fresh, {}
-            self.pub_tf.publish(self.tf_type(transforms=list(fresh.values())))
+        fresh, self.fresh = self.fresh, {}
+        transforms = [t for t in (self.transform(topic, child, raw) for child, (topic, raw) in fresh.items())
+                      if t is not None]
+        if transforms:
+            self.pub_tf.publish(self.tf_type(transforms=transforms))
 
 
 def main(args=None) -> int:
-    return run(FleetViewNode, args)
+    # Poses arrive by the thousand a second: the default executor made this viewer one of the graph's busiest
+    # processes (1.5 s of CPU per 10 s beside 4 robots, as much as mocap); raw poses and the events
+    # executor: 0.46 s.
+    return run(FleetViewNode, args, body=spin_events)
 
 
 if __name__ == "__main__":

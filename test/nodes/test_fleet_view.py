@@ -194,3 +194,6 @@ def test_without_tf2_msgs_it_says_so_once_and_still_draws(launch, probe, ros_env
     assert robot0.pose.position.y == pytest.approx(centre(moved["positions"][0], fleet["cell_size"],
                                                           fleet["map_origin"])[1])
     assert len(arrays) == 2
+    # SIGINT ends the events executor's spin like every node's: exit 0.
+    view.proc.send_signal(signal.SIGINT)
+    assert view.proc.wait(timeout=WAIT) == 0, view.output()
