@@ -56,6 +56,7 @@ CASES = {
     "expert": (lambda tmp: [], log_says("expert ready"), "its ready log"),
     "gnn_nar": (lambda tmp: [], log_says("gnn_nar ready"), "its ready log"),
     "fusion": (lambda tmp: [], log_says("fusion ready"), "its ready log"),
+    "fleet_view": (lambda tmp: [], log_says("fleet_view ready"), "its ready log"),
     "episode_monitor": (lambda tmp: [], subscribed("mapf/events"), "its mapf/events subscription"),
     "bag_record": (lambda tmp: ["-p", f"output:={tmp / 'rec'}"], log_says("recording"), "its recording log"),
     "bag_play": (lambda tmp: ["-p", f"bag:={BAG}", "-p", "loop:=true"], log_says("playing"), "its playing log"),
