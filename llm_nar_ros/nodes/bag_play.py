@@ -23,6 +23,7 @@ from ..bags.reader import BagReader
 from ..core.errors import BagError, ConfigError
 from .common import LATCHED_QOS, SENSOR_QOS, declare, params_source, run, stop_requested
 from .bag_record import _msg_class
+from .tf_message import load_tf_message
 
 RELIABLE_100 = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # matches best-effort readers too
@@ -91,6 +92,13 @@ class BagPlay(Node):
         names = names or sorted(known)
         if self.publish_clock and "/clock" in names:
             names.remove("/clock")  # one clock only: the one we publish
+        tf_type, why_not = load_tf_message() if "/tf" in names else (True, "")
+        if tf_type is None:
+            if topics:  # asked for by name: it cannot be played here
+                raise ConfigError(f"{path}: parameter 'topics': '/tf': {why_not}")
+            # A bag recorded with TF, played where tf2_msgs cannot be loaded: everything else still plays.
+            names.remove("/tf")
+            self.get_logger().warning(f"not playing /tf: {why_not}")
         self.topics = names
         self.pubs = {t: self.create_publisher(_msg_class(known[t].msgtype), t,
                                               playback_qos(t, known[t].qos_profiles)) for t in names}

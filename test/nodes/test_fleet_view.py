@@ -197,3 +197,41 @@ def test_without_tf2_msgs_it_says_so_once_and_still_draws(launch, probe, ros_env
     # SIGINT ends the events executor's spin like every node's: exit 0.
     view.proc.send_signal(signal.SIGINT)
     assert view.proc.wait(timeout=WAIT) == 0, view.output()
+
+
+def test_a_bag_with_tf_plays_the_rest_where_tf2_msgs_is_missing(launch, probe, ros_env, tmp_path):
+    """bag_play of a recorded view (here written with rosbags' own Jazzy types) without tf2_msgs: /tf is
+    left out with a warning and the other topics play; asked for by name, /tf is a start-up error."""
+    from rosbags.typesys import Stores, get_typestore
+    from std_msgs.msg import String
+
+    from llm_nar_ros.bags.writer import BagWriter
+    from llm_nar_ros.nodes.common import RELIABLE_QOS
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    T = store.types
+    stamp = T["builtin_interfaces/msg/Time"](sec=1, nanosec=0)
+    tf = T["tf2_msgs/msg/TFMessage"](transforms=[T["geometry_msgs/msg/TransformStamped"](
+        header=T["std_msgs/msg/Header"](stamp=stamp, frame_id="map"), child_frame_id="limo1/base_link",
+        transform=T["geometry_msgs/msg/Transform"](
+            translation=T["geometry_msgs/msg/Vector3"](x=0.25, y=0.25, z=0.0),
+            rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)))])
+    bag = tmp_path / "tf.bag"
+    with BagWriter(bag) as writer:
+        writer.add_topic("/tf", "tf2_msgs/msg/TFMessage", [RELIABLE_QOS])
+        writer.add_topic("/mapf/events", "std_msgs/msg/String", [RELIABLE_QOS])
+        for i in range(3):
+            writer.write("/tf", (i + 1) * 10**8, bytes(store.serialize_cdr(tf, "tf2_msgs/msg/TFMessage")))
+            writer.write("/mapf/events", (i + 1) * 10**8, bytes(store.serialize_cdr(
+                T["std_msgs/msg/String"](data=f"event {i}"), "std_msgs/msg/String")))
+    for key in ("PYTHONPATH", "AMENT_PREFIX_PATH", "LD_LIBRARY_PATH"):
+        ros_env[key] = ":".join(p for p in ros_env.get(key, "").split(":") if "tf2_msgs" not in p)
+    events = probe.collect(String, "mapf/events", RELIABLE_QOS)
+    play = launch("bag_play", "-p", f"bag:={bag}", "-p", "wait_for_subscribers:=1")
+    probe.spin_until(lambda: len(events) == 3 or play.proc.poll() is not None, WAIT, "three events played")
+    assert [e.data for e in events] == ["event 0", "event 1", "event 2"], play.output()
+    assert play.proc.wait(timeout=WAIT) == 0, play.output()
+    assert "not playing /tf: tf2_msgs is not installed" in play.output()
+    named = launch("bag_play", "-p", f"bag:={bag}", "-p", "topics:=[/tf]", name="named")
+    assert named.proc.wait(timeout=WAIT) == 2, named.output()
+    assert "parameter 'topics': '/tf': tf2_msgs is not installed" in named.output()
