@@ -5,13 +5,16 @@ PYTHON ?= python3
 VENV := .venv
 VENV_STAMP := $(VENV)/.requirements-installed
 BUILD_STAMP := install/.llm_nar_ros-built
-SOURCES := $(shell find llm_nar_ros msg_schemas params resource rviz foxglove vendor -type f -not -name '*.pyc' 2>/dev/null) \
+SOURCES := $(shell find llm_nar_ros msg_schemas params resource rviz foxglove -type f -not -name '*.pyc' 2>/dev/null) \
            setup.py setup.cfg package.xml
 # tf2_msgs has no wheel on PyPI: vendor/tf2_msgs builds its TFMessage (upstream definition, same type hash)
 # with the rosidl wheels, unless another prefix on AMENT_PREFIX_PATH has tf2_msgs (a normal Jazzy install).
+# Its own stamp: a change of the Python package does not rebuild it (a C build, 10 CPU-seconds).
 SYSTEM_TF2_MSGS := $(wildcard $(addsuffix /share/ament_index/resource_index/packages/tf2_msgs,\
                      $(filter-out $(CURDIR)/install/%,$(subst :, ,$(AMENT_PREFIX_PATH)))))
-VENDORED := $(if $(SYSTEM_TF2_MSGS),,vendor/tf2_msgs)
+TF2_STAMP := $(if $(SYSTEM_TF2_MSGS),,install/.tf2_msgs-built)
+COLCON := $(VENV)/bin/colcon --log-base log build --build-base build --install-base install \
+          --event-handlers console_cohesion- console_stderr- summary-
 RUN := source scripts/env.sh &&
 
 .PHONY: all venv build demo test bench-cbs report results clean
@@ -30,11 +33,16 @@ $(VENV_STAMP): requirements.txt
 
 build: $(BUILD_STAMP)
 
-$(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
+$(BUILD_STAMP): $(VENV_STAMP) $(SOURCES) $(TF2_STAMP)
+	$(COLCON) --paths .
+	touch $@
+
+# CMake finds ament_cmake and the generators in the venv prefix; rosidl looks its type supports up in the
+# ament index on AMENT_PREFIX_PATH.
+install/.tf2_msgs-built: $(VENV_STAMP) $(shell find vendor/tf2_msgs -type f 2>/dev/null)
 	PATH="$(abspath $(VENV))/bin:$$PATH" CMAKE_PREFIX_PATH="$(abspath $(VENV))$${CMAKE_PREFIX_PATH:+:$$CMAKE_PREFIX_PATH}" \
 	AMENT_PREFIX_PATH="$(abspath $(VENV))$${AMENT_PREFIX_PATH:+:$$AMENT_PREFIX_PATH}" \
-	$(VENV)/bin/colcon --log-base log build --paths . $(VENDORED) --build-base build --install-base install \
-		--event-handlers console_cohesion- console_stderr- summary-
+	$(COLCON) --paths vendor/tf2_msgs
 	touch $@
 
 demo: build
