@@ -147,6 +147,10 @@ def test_recording_a_live_episode_captures_every_step(tmp_path):
     assert [s.step for s in steps] == list(range(result["steps"] + 1))
     assert steps[-1].done and steps[0].episode == result["episode"]
     assert all(r.same for r in replay(bag))
+    # The views in the bag (fleet_view runs in every bring-up): markers and TF follow the recorded steps.
+    from support.views import check_recorded_views
+    seen = check_recorded_views(bag, ROOT / "params" / "room-5x4_agents-4.yaml")
+    assert seen["states"] == result["steps"] + 1 and seen["plans"] >= 1, seen
 
 
 def check_nar_episode(result: dict, proc: subprocess.CompletedProcess, logs: Path, t_max: int) -> None:
