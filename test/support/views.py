@@ -85,7 +85,8 @@ def check_recorded_views(bag: Path, params: Path) -> dict[str, int]:
     for plan in plans:
         want = [[centre(c) for c in p] if len(p) > 1 else None for p in plan["paths"]]
         assert any([[(round(q.x, 6), round(q.y, 6)) for q in m.points] if m.action == ADD else None
-                    for m in drawn(a, "paths")] == want for a in arrays), f"the plan of step {plan['step']} was not drawn"
+                    for m in drawn(a, "paths")] == want for a in arrays), \
+            f"the plan of step {plan['step']} was not drawn"
 
     # Mocap TF of every robot just before each state: on the state's cells, as grid_state saw them settle.
     tol = settle["settle_dist"] + 6 * noise
