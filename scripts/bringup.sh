@@ -3,7 +3,7 @@
 #
 #   scripts/bringup.sh PARAMS [--planner expert|nar|llm_nar] [--fusion-mode llm_nar|nar|llm]
 #                             [--fusion-checkpoint FILE] [--domain N] [--speedup X] [--timeout S] [--log-dir DIR]
-#                             [--record BAG] [--namespace NS] [--fleet-id ID]
+#                             [--record BAG] [--namespace NS] [--fleet-id ID] [--no-view]
 #
 # --planner expert (default) plans with CBS; --planner nar runs gnn_nar with drive:=true (the GNN-NAR alone,
 # default checkpoint: the shipped weights); --planner llm_nar runs the paper's system: llm_prompter (the LLM,
@@ -14,6 +14,8 @@
 # /NS/clock, so two fleets in two namespaces run side by side on one ROS domain. The params file's node
 # sections must then be written `/**/<node>:` (a plain `<node>:` applies only to /<node>: the node says so and
 # stops). --fleet-id ID replaces the file's fleet_id.
+# fleet_view publishes the fleet for RViz2 and Foxglove (mapf/markers, /tf; README "Views"); it only
+# watches, no node waits for it, and --no-view leaves it out.
 # The step clock (grid_state) starts only once every planner node and the dispatcher say they are ready (the
 # LLM's model load takes seconds), so no step is planned by a half-started graph.
 # Waits for the episode's finish event, prints the metrics (the last line of output is one JSON object with
@@ -49,6 +51,7 @@ log_dir=""
 record=""
 namespace=""
 fleet_id=""
+view=true
 while [ $# -gt 0 ]; do
   case "$1" in
     --planner) planner="$2"; shift 2 ;;
@@ -61,6 +64,7 @@ while [ $# -gt 0 ]; do
     --record) record="$2"; shift 2 ;;
     --namespace) namespace="$2"; shift 2 ;;
     --fleet-id) fleet_id="$2"; shift 2 ;;
+    --no-view) view=false; shift ;;
     -h|--help) usage ;;
     *) echo "bringup.sh: unknown option $1" >&2; usage ;;
   esac
@@ -222,6 +226,7 @@ stopped() {  # stopped NAME: it exited (a bad parameter or checkpoint at start-u
 watched="[$ns/kinematic_sim,$ns/mocap,$ns/dispatcher,$ns/grid_state$(printf ",$ns/%s" "${planner_nodes[@]}")]"
 start kinematic_sim
 start mocap
+[ "$view" = false ] || start fleet_view
 start dispatcher watch_nodes "$watched"
 node_pid[dispatcher]="${pids[-1]}"
 for name in "${planner_nodes[@]}"; do
@@ -258,7 +263,7 @@ set +e
 wait "$monitor"
 status=$?
 set -e
-for name in kinematic_sim mocap grid_state dispatcher "${planner_nodes[@]}"; do
+for name in kinematic_sim mocap grid_state dispatcher fleet_view "${planner_nodes[@]}"; do
   grep -h "Traceback\|error:" "$log_dir/$name.log" >/dev/null 2>&1 && echo "warning: $name logged errors (see $log_dir/$name.log)" >&2
 done
 result="$(tail -n 1 "$log_dir/episode_monitor.log")"

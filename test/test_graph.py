@@ -98,7 +98,7 @@ def test_sigterm_stops_every_node_and_closes_the_bag_whatever_ros2_run_forwards(
     proc = subprocess.Popen([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / "room-5x4_agents-4.yaml"),
                              "--domain", "93", "--log-dir", str(logs), "--record", str(bag)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_no_sigterm_env(93))
-    _wait(lambda: len(_pids(logs)) == 7, 90, "five nodes, the episode monitor and the recorder")
+    _wait(lambda: len(_pids(logs)) == 8, 90, "six nodes (fleet_view too), the episode monitor and the recorder")
     _wait(lambda: all(len(_group(g)) >= 2 for g in _pids(logs)), 60, "every launcher's node")
     started = [p for g in _pids(logs) for p in _group(g)]
     assert all(_alive(p) for p in started)
@@ -118,7 +118,7 @@ def test_a_killed_bringup_leaves_no_node_running(tmp_path):
     proc = subprocess.Popen([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / "room-5x4_agents-4.yaml"),
                              "--domain", "94", "--log-dir", str(logs)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
-    _wait(lambda: len(_pids(logs)) == 6, 60, "five nodes and the episode monitor")
+    _wait(lambda: len(_pids(logs)) == 7, 60, "six nodes (fleet_view too) and the episode monitor")
     pids = _pids(logs)
     os.kill(proc.pid, signal.SIGKILL)  # the script dies without its trap
     proc.wait()
@@ -171,6 +171,10 @@ def test_recording_a_live_episode_captures_every_step(tmp_path):
     assert [s.step for s in steps] == list(range(result["steps"] + 1))
     assert steps[-1].done and steps[0].episode == result["episode"]
     assert all(r.same for r in replay(bag))
+    # The views in the bag (fleet_view runs in every bring-up): markers and TF follow the recorded steps.
+    from support.views import check_recorded_views
+    seen = check_recorded_views(bag, ROOT / "params" / "room-5x4_agents-4.yaml")
+    assert seen["states"] == result["steps"] + 1 and seen["plans"] >= 1, seen
 
 
 def check_nar_episode(result: dict, proc: subprocess.CompletedProcess, logs: Path, t_max: int) -> None:

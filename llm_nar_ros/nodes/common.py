@@ -261,7 +261,8 @@ def check_undeclared(node: Node, argv: Optional[list[str]] = None) -> None:
 
 
 TOPICS = {"state": "mapf/state", "joint_action": "mapf/joint_action", "events": "mapf/events",
-          "heartbeat": HEARTBEAT_TOPIC, "llm_actions": "mapf/llm/actions", "nar_proposal": "mapf/nar/proposal"}
+          "heartbeat": HEARTBEAT_TOPIC, "llm_actions": "mapf/llm/actions", "nar_proposal": "mapf/nar/proposal",
+          "plan": "mapf/plan"}
 
 
 _foreign_fleets: set = set()
@@ -321,6 +322,8 @@ def parse_or_drop(throttled: Throttled, kind: str, msg: String) -> Optional[dict
             why = f"{len(payload['positions'])} positions and {len(payload['goals'])} goals for {n} robots"
     elif kind == "joint_action" and len(payload["actions"]) != n:
         why = f"{len(payload['actions'])} actions for {n} robots"
+    elif kind == "plan" and len(payload["paths"]) != n:
+        why = f"{len(payload['paths'])} paths for {n} robots"
     if why is not None:
         _count_drop(throttled, topic, why)
         return None
@@ -469,6 +472,17 @@ def _spin(node: Node) -> None:
     executor.add_node(node)
     while not _stop_requested.is_set():
         executor.spin_once(timeout_sec=0.1)  # our signal handler runs between two waits
+
+
+def spin_events(node: Node) -> None:
+    """A ``run`` body for nodes that take thousands of messages a second only to keep the newest (a
+    viewer of every pose): rclpy's EventsExecutor (C++) costs about a third of the default one's CPU."""
+    from rclpy.experimental import EventsExecutor
+
+    executor = EventsExecutor()
+    executor.add_node(node)
+    while not _stop_requested.is_set():
+        executor.spin_once(timeout_sec=0.1)
 
 
 def _request_stop(signum, frame) -> None:
