@@ -10,10 +10,10 @@
 # embedded SmolLM2 by default), gnn_nar (drive:=false) and fusion, which drives the fleet (--fusion-mode: the
 # fusion's mode, default the params file's; --fusion-checkpoint: its weights, default the params file's or the
 # shipped fusion.pt). --record BAG also runs bag_record for the whole episode.
-# --namespace NS runs every node as /NS/<node> (`-r __ns:=/NS`): all topics are relative, /clock is remapped to
-# /NS/clock, so two fleets in two namespaces run side by side on one ROS domain. The params file's node
-# sections must then be written `/**/<node>:` (a plain `<node>:` applies only to /<node>: the node says so and
-# stops). --fleet-id ID replaces the file's fleet_id.
+# --namespace NS runs every node as /NS/<node> (`-r __ns:=/NS`): all topics are relative, /clock and /tf are
+# remapped to /NS/clock and /NS/tf, so two fleets in two namespaces run side by side on one ROS domain. The
+# params file's node sections must then be written `/**/<node>:` (a plain `<node>:` applies only to /<node>:
+# the node says so and stops). --fleet-id ID replaces the file's fleet_id.
 # fleet_view publishes the fleet for RViz2 and Foxglove (mapf/markers, /tf; README "Views"); it only
 # watches, no node waits for it, and --no-view leaves it out.
 # The step clock (grid_state) starts only once every planner node and the dispatcher say they are ready (the
@@ -77,8 +77,9 @@ if [ -n "$namespace" ] && ! printf '%s' "$namespace" | grep -Eq '^[A-Za-z_][A-Za
 fi
 ns="${namespace:+/$namespace}"   # '' or /fleetA: every node's full name is $ns/<node>
 ns_args=()
-# /clock is absolute in ROS (rclpy's time source reads /clock): remapped, or two simulators' clocks would mix.
-[ -z "$ns" ] || ns_args=(-r "__ns:=$ns" -r "/clock:=$ns/clock")
+# /clock and /tf are absolute in ROS (rclpy's time source reads /clock; TF is /tf): remapped, or two simulators'
+# clocks and two fleets' frames would mix (as multi-robot ROS setups remap /tf into the robot's namespace).
+[ -z "$ns" ] || ns_args=(-r "__ns:=$ns" -r "/clock:=$ns/clock" -r "/tf:=$ns/tf")
 # YAML syntax and parameter types checked before any node starts (prints one `error: FILE:LINE: ...` line).
 PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" "$root/.venv/bin/python" -m llm_nar_ros.core.params_check "$params" \
   || exit 2

@@ -19,7 +19,7 @@ ADD, DELETE = 0, 2
 
 def fleet_params() -> tuple[dict, dict]:
     doc = yaml.safe_load(PARAMS.read_text())
-    return doc["/**"]["ros__parameters"], doc["mocap"]["ros__parameters"]
+    return doc["/**"]["ros__parameters"], doc["/**/mocap"]["ros__parameters"]
 
 
 def centre(cell, size: float, origin) -> tuple[float, float]:

@@ -46,8 +46,8 @@ def check_recorded_views(bag: Path, params: Path) -> dict[str, int]:
     doc = yaml.safe_load(Path(params).read_text())
     fleet = doc["/**"]["ros__parameters"]
     size, (ox, oy), robots = fleet["cell_size"], fleet["map_origin"], fleet["robots"]
-    settle = doc["grid_state"]["ros__parameters"]
-    noise = doc["mocap"]["ros__parameters"]["noise_std"]
+    settle = doc["/**/grid_state"]["ros__parameters"]
+    noise = doc["/**/mocap"]["ros__parameters"]["noise_std"]
 
     def centre(cell) -> tuple[float, float]:
         return (round(ox + (cell[0] + 0.5) * size, 6), round(oy + (cell[1] + 0.5) * size, 6))
