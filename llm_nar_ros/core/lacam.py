@@ -1,0 +1,421 @@
+"""LaCAM*: a complete, anytime search over joint configurations (Okumura, AAAI 2023 and IJCAI 2023).
+
+A configuration puts every agent on one cell. The high level is a depth-first search over configurations;
+each high-level node keeps a queue of low-level *constraints* ("agent i goes to cell v next", grown one agent
+at a time in the node's priority order, breadth first). Each time a node is visited, one constraint is taken
+from its queue and PIBT completes it into the next configuration. Since every combination of next cells is
+eventually tried from every configuration, the search is complete: it returns a plan whenever one exists and
+says ``infeasible`` when nothing is left to try.
+
+LaCAM* goes on after its first solution (anytime): a configuration reached again by a cheaper route rewires
+the search tree (a Dijkstra pass over the known successors), and a node whose ``f = g + h`` cannot beat the
+best solution is dropped. The cost is the sum of loss - every step an agent is not resting on its goal costs 1,
+the cost LaCAM* minimises - with ``h`` the sum of distances to the goals (admissible). The paths returned are
+trimmed after each agent's last arrival, so ``soc`` is the usual sum of arrival steps (``check_plan``'s).
+
+``guide`` lets a learned policy order PIBT's candidate cells (``lacam_nar``): called once per configuration
+that PIBT completes, it returns a score per agent and action (higher first, ``core.grid.ACTIONS`` order); the
+search around it, and so completeness, stays the same.
+"""
+
+from __future__ import annotations
+
+import random
+import sys
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from .grid import Cell
+from .instance import MAPFInstance
+
+# One score per agent and action (stay, up, down, left, right) for a configuration of cell ids.
+Guide = Callable[[Sequence[int]], np.ndarray]
+
+_UNREACHABLE = 1 << 30
+
+
+@dataclass(frozen=True)
+class LaCAMOptions:
+    time_limit_s: float = 10.0
+    anytime: bool = True          # refine after the first solution until the time limit (LaCAM*)
+    seed: int = 0
+    restart_rate: float = 0.001   # after a solution: chance per iteration to search again from the start
+    node_limit: int = 0           # configurations kept; 0: about 20 M agent-cells (memory stays near 1 GB)
+
+    def __post_init__(self) -> None:
+        if not self.time_limit_s > 0:
+            raise ValueError(f"time_limit_s must be > 0, got {self.time_limit_s}")
+        if not 0.0 <= self.restart_rate <= 1.0:
+            raise ValueError(f"restart_rate must be in [0, 1], got {self.restart_rate}")
+        if self.node_limit < 0:
+            raise ValueError(f"node_limit must be >= 0, got {self.node_limit}")
+
+
+@dataclass
+class LaCAMResult:
+    """Outcome of one search. ``status``: ``solved``, ``time_limit`` or ``node_limit`` (no solution within the
+    budget), ``infeasible`` (proven: no plan exists). ``optimal``: the refinement ran out of nodes to try, so
+    the sum of loss of the plan is the least possible."""
+
+    solved: bool
+    status: str
+    paths: Optional[list[list[Cell]]]
+    soc: Optional[int]
+    makespan: Optional[int]
+    runtime_s: float
+    first_solution_s: Optional[float]
+    first_soc: Optional[int]
+    optimal: bool
+    nodes_generated: int
+    iterations: int
+    stats: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class _Constraint:
+    """Low-level node: the agents ``who`` (in priority order) must go to ``where``."""
+
+    __slots__ = ("who", "where", "depth")
+
+    def __init__(self, who: tuple, where: tuple):
+        self.who, self.where, self.depth = who, where, len(who)
+
+
+class _Node:
+    """High-level node: one configuration (cell ids, packed into ``key``), reached by ``parent``."""
+
+    __slots__ = ("key", "parent", "neighbors", "g", "h", "f", "priorities", "tree")
+
+    def __init__(self, key: bytes, parent: Optional["_Node"], g: int, h: int, priorities: np.ndarray):
+        self.key, self.parent, self.g, self.h, self.f = key, parent, g, h, g + h
+        self.neighbors: set = set()
+        self.priorities = priorities   # float32 per agent; the integer part counts steps away from the goal
+        self.tree = deque((_Constraint((), ()),))
+
+
+def _pack(config: Sequence[int]) -> bytes:
+    return np.asarray(config, dtype=np.uint32).tobytes()
+
+
+def _unpack(key: bytes) -> list[int]:
+    return np.frombuffer(key, dtype=np.uint32).tolist()
+
+
+class LaCAM:
+    """LaCAM* for one instance; ``solve()`` may be called once per object."""
+
+    def __init__(self, instance: MAPFInstance, options: LaCAMOptions | None = None,
+                 guide: Optional[Guide] = None):
+        self.instance = instance
+        self.options = options or LaCAMOptions()
+        self.guide = guide
+        grid = instance.grid
+        self.n = instance.num_agents
+        adj = grid.adjacency()
+        # Next cells of every cell in action order (stay first), and the action index of each.
+        self.moves: list[tuple[int, ...]] = [(v,) + adj[v] for v in range(grid.width * grid.height)]
+        W = grid.width
+        # Action of a move by its cell-id difference; on a one-column map +-1 is up/down, so W goes last.
+        self._action_of_delta = {0: 0, -1: 3, 1: 4, W: 1, -W: 2}
+        self.starts = [grid.index(s) for s in instance.starts]
+        self.goals = [grid.index(g) for g in instance.goals]
+        by_goal: dict[int, list[int]] = {}
+        self.dist: list[list[int]] = []
+        for g in self.goals:
+            if g not in by_goal:
+                by_goal[g] = [d if d >= 0 else _UNREACHABLE for d in grid.distance_list(grid.cell(g))]
+            self.dist.append(by_goal[g])
+        self.rng = random.Random(self.options.seed)
+        self.nodes_generated = 0
+
+    # -- costs ------------------------------------------------------------------------------------------
+    def _h(self, config: Sequence[int]) -> int:
+        dist = self.dist
+        return sum(dist[i][v] for i, v in enumerate(config))
+
+    def _edge(self, a: Sequence[int], b: Sequence[int]) -> int:
+        goals = self.goals
+        return sum(1 for i in range(self.n) if not (a[i] == goals[i] and b[i] == goals[i]))
+
+    # -- configuration generator (PIBT under constraints) -----------------------------------------------
+    def _candidates(self, i: int, v: int, scores: Optional[np.ndarray]) -> list[int]:
+        """Agent i's next cells from v, best first: the guide's scores, else distance to goal; random ties."""
+        cands = list(self.moves[v])
+        self.rng.shuffle(cands)
+        if scores is None:
+            d = self.dist[i]
+            cands.sort(key=d.__getitem__)
+        else:
+            row, action, d = scores[i], self._action_of_delta, self.dist[i]
+            cands.sort(key=lambda u: (-row[action[u - v]], d[u]))
+        return cands
+
+    def _generate(self, q_from: list[int], c: _Constraint, order: list[int]) -> Optional[list[int]]:
+        n = self.n
+        q_to: list[Optional[int]] = [None] * n
+        next_of: dict[int, int] = {}           # cell -> agent going there
+        now_of = {v: i for i, v in enumerate(q_from)}
+        for i, v in zip(c.who, c.where):
+            if v in next_of:
+                return None                    # two constrained agents on one cell
+            j = now_of.get(v)
+            if j is not None and j != i and q_to[j] == q_from[i]:
+                return None                    # two constrained agents swap
+            q_to[i] = v
+            next_of[v] = i
+        scores = self.guide(q_from) if self.guide is not None else None
+
+        def pibt(i: int) -> bool:
+            here = q_from[i]
+            cands = self._candidates(i, here, scores)
+            swapper = self._swapper(i, cands[0], q_from, q_to, now_of)
+            if swapper is not None:
+                cands.reverse()                # step back first, so that the swapper can follow (below)
+            for k_th, u in enumerate(cands):
+                if u in next_of:
+                    continue
+                k = now_of.get(u)
+                if k is not None and k != i and q_to[k] == here:
+                    continue                   # swap with k
+                q_to[i] = u
+                next_of[u] = i
+                if k is not None and k != i and q_to[k] is None and not pibt(k):
+                    continue                   # k could not leave u: k stays there, try the next cell
+                if k_th == 0 and swapper is not None and q_to[swapper] is None and here not in next_of:
+                    q_to[swapper] = here       # pulled into the cell i left
+                    next_of[here] = swapper
+                return True
+            q_to[i] = here                     # nowhere to go: stay (the caller's move into here fails)
+            next_of[here] = i
+            return False
+
+        for i in order:
+            if q_to[i] is None and not pibt(i):
+                return None
+        return q_to  # type: ignore[return-value]
+
+    # -- swaps in corridors (LaCAM*'s PIBT with swap, IJCAI 2023) ------------------------------------------
+    # Plain PIBT cannot let two agents facing each other in a corridor pass: the one pushed has nowhere to
+    # go. When a swap is needed and a branching cell lies behind, the pusher instead steps back (its
+    # candidates reversed) and pulls the other agent after it, until they reach the branch and pass.
+    def _escapes(self, v: int, v_from: int, now_of: dict) -> tuple[int, Optional[int]]:
+        """Neighbours of v an agent coming from v_from could go on to (not back, not a dead end held by an
+        agent on its goal), and one of them."""
+        adj, goals = self.moves, self.goals
+        n, nxt = 0, None
+        for u in adj[v][1:]:
+            a = now_of.get(u)
+            if u == v_from or (len(adj[u]) == 2 and a is not None and goals[a] == u):
+                continue
+            n, nxt = n + 1, u
+        return n, nxt
+
+    def _swap_required(self, pusher: int, puller: int, v_pusher: int, v_puller: int, now_of: dict) -> bool:
+        d_push, d_pull = self.dist[pusher], self.dist[puller]
+        while d_push[v_puller] < d_push[v_pusher]:
+            n, nxt = self._escapes(v_puller, v_pusher, now_of)
+            if n >= 2:
+                return False               # a branch: they can pass there without a swap
+            if n == 0:
+                break
+            v_pusher, v_puller = v_puller, nxt
+        return d_pull[v_pusher] < d_pull[v_puller] and (d_push[v_pusher] == 0 or d_push[v_puller] < d_push[v_pusher])
+
+    def _swap_possible(self, v_pusher: int, v_puller: int, now_of: dict) -> bool:
+        origin = v_pusher
+        while v_puller != origin:
+            n, nxt = self._escapes(v_puller, v_pusher, now_of)
+            if n >= 2:
+                return True
+            if n == 0:
+                return False
+            v_pusher, v_puller = v_puller, nxt
+        return False
+
+    def _swapper(self, i: int, best: int, q_from: list[int], q_to: list, now_of: dict) -> Optional[int]:
+        """The agent i should swap with (pull behind it), or None."""
+        here = q_from[i]
+        if best == here:
+            return None
+        j = now_of.get(best)
+        if (j is not None and q_to[j] is None and self._swap_required(i, j, here, best, now_of)
+                and self._swap_possible(best, here, now_of)):
+            return j                       # head-on in a corridor
+        for u in self.moves[here][1:]:
+            k = now_of.get(u)
+            if k is None or best == q_from[k]:
+                continue
+            if self._swap_required(k, i, here, best, now_of) and self._swap_possible(best, here, now_of):
+                return k                   # k behind i needs i out of its way: clear it
+        return None
+
+    # -- search -----------------------------------------------------------------------------------------
+    def _order(self, node: _Node) -> list[int]:
+        return sorted(range(self.n), key=lambda i: -node.priorities[i])
+
+    def _child_priorities(self, parent: np.ndarray, config: Sequence[int]) -> np.ndarray:
+        # As in LaCAM: an agent away from its goal gains priority each step, one on its goal drops back to
+        # its (fractional) tie-break, so agents that wait longest move first.
+        at_goal = np.fromiter((config[i] == self.goals[i] for i in range(self.n)), bool, self.n)
+        return np.where(at_goal, parent - np.floor(parent), parent + 1.0).astype(np.float32)
+
+    def _rewire(self, start: _Node, goal: Optional[_Node], open_: list) -> None:
+        """Dijkstra from ``start`` over known successors: lower g where a cheaper route is now known."""
+        stack = [start]
+        while stack:
+            a = stack.pop()
+            qa = None
+            for b in a.neighbors:
+                if qa is None:
+                    qa = _unpack(a.key)
+                g = a.g + self._edge(qa, _unpack(b.key))
+                if g < b.g:
+                    b.g, b.f, b.parent = g, g + b.h, a
+                    stack.append(b)
+                    if goal is not None and b.f < goal.f:
+                        open_.append(b)
+
+    def solve(self) -> LaCAMResult:
+        opts = self.options
+        t0 = time.perf_counter()
+        deadline = t0 + opts.time_limit_s
+        node_limit = opts.node_limit or max(1000, 20_000_000 // max(1, self.n))
+        old_limit = sys.getrecursionlimit()
+        sys.setrecursionlimit(max(old_limit, 4 * self.n + 1000))   # PIBT's push chains can be fleet-long
+        try:
+            return self._search(t0, deadline, node_limit)
+        finally:
+            sys.setrecursionlimit(old_limit)
+
+    def _search(self, t0: float, deadline: float, node_limit: int) -> LaCAMResult:
+        opts, n = self.options, self.n
+        goal_key = _pack(self.goals)
+        if any(self.dist[i][s] >= _UNREACHABLE for i, s in enumerate(self.starts)):
+            return self._result("infeasible", None, t0, None, None, 0)
+        big = max(1, max(self.dist[i][s] for i, s in enumerate(self.starts)) + 1)
+        init_prio = np.array([self.dist[i][s] / big for i, s in enumerate(self.starts)], dtype=np.float32)
+        root = _Node(_pack(self.starts), None, 0, self._h(self.starts), init_prio)
+        explored: dict[bytes, _Node] = {root.key: root}
+        self.nodes_generated = 1
+        open_: list[_Node] = [root]
+        goal: Optional[_Node] = None
+        first_s = first_soc = None
+        # LaCAM* lowers the sum of loss; the plan kept is the one of least sum of costs among those found.
+        best: Optional[list[list[int]]] = None
+        best_soc = best_loss = _UNREACHABLE
+        iterations = 0
+        status = None
+        while open_:
+            iterations += 1
+            if (iterations & 63) == 0 and time.perf_counter() > deadline:
+                status = "time_limit"
+                break
+            if goal is not None and opts.restart_rate and self.rng.random() < opts.restart_rate:
+                open_.append(root)
+            node = open_[-1]
+            if goal is None and node.key == goal_key:
+                goal = node
+                first_s = time.perf_counter() - t0
+                best = self._configs(goal)
+                first_soc = best_soc = self._soc(best)
+                best_loss = goal.g
+                if not opts.anytime:
+                    break
+            if goal is not None and node.f >= goal.f:
+                open_.pop()
+                continue
+            if not node.tree:
+                open_.pop()
+                continue
+            c = node.tree.popleft()
+            order = self._order(node)
+            q_from = _unpack(node.key)
+            if c.depth < n:
+                i = order[c.depth]
+                cells = list(self.moves[q_from[i]])
+                self.rng.shuffle(cells)
+                who = c.who + (i,)
+                for v in cells:
+                    node.tree.append(_Constraint(who, c.where + (v,)))
+            q_to = self._generate(q_from, c, order)
+            if q_to is None:
+                continue
+            key = _pack(q_to)
+            known = explored.get(key)
+            if known is not None:
+                node.neighbors.add(known)
+                open_.append(known)
+                self._rewire(node, goal, open_)
+                if goal is not None and goal.g < best_loss:
+                    best_loss = goal.g
+                    configs = self._configs(goal)
+                    soc = self._soc(configs)
+                    if soc < best_soc:
+                        best, best_soc = configs, soc
+                continue
+            if len(explored) >= node_limit:
+                status = "node_limit"
+                break
+            child = _Node(key, node, node.g + self._edge(q_from, q_to), self._h(q_to),
+                          self._child_priorities(node.priorities, q_to))
+            node.neighbors.add(child)
+            explored[key] = child
+            self.nodes_generated += 1
+            open_.append(child)
+        if best is not None:
+            # Out of nodes with a solution in hand: every plan of a lower sum of loss was ruled out.
+            optimal = not open_ and status is None and opts.anytime
+            return self._result("solved", best, t0, first_s, first_soc, iterations, optimal, len(explored),
+                                best_loss)
+        return self._result(status or "infeasible", None, t0, None, None, iterations, False, len(explored))
+
+    # -- plans ------------------------------------------------------------------------------------------
+    @staticmethod
+    def _configs(goal: _Node) -> list[list[int]]:
+        out = []
+        node: Optional[_Node] = goal
+        while node is not None:
+            out.append(_unpack(node.key))
+            node = node.parent
+        return out[::-1]
+
+    def _paths(self, configs: list[list[int]]) -> list[list[int]]:
+        paths = []
+        for i, g in enumerate(self.goals):
+            last = len(configs) - 1
+            while last > 0 and configs[last - 1][i] == g:
+                last -= 1                      # resting on its goal from here on: the path ends
+            paths.append([configs[t][i] for t in range(last + 1)])
+        return paths
+
+    def _soc(self, configs: list[list[int]]) -> int:
+        return sum(len(p) - 1 for p in self._paths(configs))
+
+    def _result(self, status: str, configs: Optional[list[list[int]]], t0: float, first_s, first_soc,
+                iterations: int, optimal: bool = False, kept: int = 0, loss: Optional[int] = None) -> LaCAMResult:
+        paths = soc = makespan = None
+        if configs is not None:
+            cell = self.instance.grid.cell
+            ids = self._paths(configs)
+            paths = [[cell(v) for v in p] for p in ids]
+            soc = sum(len(p) - 1 for p in ids)
+            makespan = max(len(p) - 1 for p in ids)
+        return LaCAMResult(solved=configs is not None, status=status, paths=paths, soc=soc, makespan=makespan,
+                           runtime_s=time.perf_counter() - t0, first_solution_s=first_s, first_soc=first_soc,
+                           optimal=optimal, nodes_generated=self.nodes_generated, iterations=iterations,
+                           stats={"configurations_kept": kept, "sum_of_loss": loss})
+
+
+def solve_lacam(instance: MAPFInstance, options: LaCAMOptions | None = None, guide: Optional[Guide] = None,
+                **overrides) -> LaCAMResult:
+    """Plan with LaCAM*; ``overrides`` replace fields of ``options`` (``time_limit_s=2``, ``anytime=False``)."""
+    from dataclasses import replace
+
+    options = replace(options or LaCAMOptions(), **overrides)
+    return LaCAM(instance, options, guide).solve()

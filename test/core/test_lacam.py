@@ -1,0 +1,148 @@
+"""LaCAM*: valid plans, completeness (proven infeasible where the brute force finds no plan), the sum of loss
+it reaches against the joint-space optimum, corridors that need PIBT's swap, a guide that cannot break it,
+determinism, and large fleets.
+
+The tiny sweep runs to exhaustion (its results do not depend on how busy the machine is: the time limit is
+far beyond what it needs), like test_cbs's node budget.
+"""
+
+import functools
+
+import numpy as np
+import pytest
+
+from brute_force import optimal_soc
+from llm_nar_ros.core.errors import MapError
+from llm_nar_ros.core.grid import GridMap
+from llm_nar_ros.core.instance import MAPFInstance, generate_instance, random_grid, random_instance
+from llm_nar_ros.core.lacam import LaCAM, LaCAMOptions, solve_lacam
+from llm_nar_ros.core.plan import check_plan, lower_bound
+
+TINY_SEEDS = range(300)
+NO_LIMIT = 600.0  # s: never reached by these instances, so the outcome is the search's own
+
+
+def instance(rows, starts, goals) -> MAPFInstance:
+    return MAPFInstance(GridMap.from_rows(rows), starts, goals)
+
+
+@functools.lru_cache(maxsize=None)
+def tiny_results():
+    """(seed, instance, brute-force optimum or None, LaCAM* result run to exhaustion)."""
+    out = []
+    for seed in TINY_SEEDS:
+        rng = np.random.default_rng(seed)
+        side = int(rng.integers(2, 6))
+        ratio = float(rng.choice([0.0, 0.1, 0.2, 0.3]))
+        agents = int(rng.integers(1, 4))
+        try:
+            inst = random_instance(random_grid(side, ratio, rng), agents, rng, source=f"tiny-seed{seed}")
+        except MapError:
+            continue
+        out.append((seed, inst, optimal_soc(inst), solve_lacam(inst, time_limit_s=NO_LIMIT)))
+    return tuple(out)
+
+
+def test_tiny_instances_complete_and_optimal_in_sum_of_loss():
+    solved = infeasible = 0
+    for seed, inst, opt, r in tiny_results():
+        if opt is None:
+            assert r.status == "infeasible" and r.paths is None, (seed, r.status)
+            infeasible += 1
+            continue
+        assert r.solved and not check_plan(inst, r.paths), (seed, check_plan(inst, r.paths or []))
+        assert r.optimal, seed          # run to exhaustion
+        # Sum of loss never exceeds the sum of costs of the same plan, so the least loss is at most opt;
+        # the plan kept costs at least opt (brute force) and LaCAM* only rarely misses it.
+        assert r.stats["sum_of_loss"] <= opt <= r.soc, (seed, r.stats, opt, r.soc)
+        assert r.soc == sum(len(p) - 1 for p in r.paths) and r.first_soc >= r.soc
+        solved += 1
+    assert solved > 200 and infeasible > 10
+    assert sum(r.soc == opt for _, _, opt, r in tiny_results() if opt is not None) >= 0.95 * solved
+
+
+def test_a_swap_in_a_dead_corridor_is_proven_impossible():
+    # A one-cell-wide corridor: the two robots can never pass each other.
+    r = solve_lacam(instance(["...."], [(0, 0), (3, 0)], [(3, 0), (0, 0)]), time_limit_s=NO_LIMIT)
+    assert r.status == "infeasible" and not r.solved and r.paths is None
+
+
+@pytest.mark.parametrize("anytime", [False, True])
+def test_robots_pass_each_other_in_a_corridor_with_one_bay(anytime):
+    # Plain PIBT deadlocks here (each pushes the other); the swap lets them pass at the bay.
+    rows = ["@@@.@@@",
+            "......."]
+    inst = instance(rows, [(0, 0), (6, 0)], [(6, 0), (0, 0)])
+    r = solve_lacam(inst, time_limit_s=NO_LIMIT, anytime=anytime)
+    assert r.solved and not check_plan(inst, r.paths)
+    assert r.first_solution_s is not None and r.soc >= lower_bound(inst) + 2
+
+
+def test_first_solution_mode_stops_at_the_first_goal():
+    inst = generate_instance(16, 0.1, 16, seed=1)
+    first = solve_lacam(inst, time_limit_s=NO_LIMIT, anytime=False)
+    assert first.solved and not first.optimal and first.soc == first.first_soc
+    assert not check_plan(inst, first.paths)
+
+
+def test_refinement_never_keeps_a_worse_plan():
+    inst = generate_instance(16, 0.1, 16, seed=1)
+    r = solve_lacam(inst, LaCAMOptions(time_limit_s=NO_LIMIT, node_limit=3000))
+    assert r.solved and r.soc <= r.first_soc and not check_plan(inst, r.paths)
+    assert r.stats["configurations_kept"] <= 3000
+
+
+def test_same_seed_same_plan_other_seed_still_valid():
+    inst = generate_instance(20, 0.1, 16, seed=2)
+    a = solve_lacam(inst, time_limit_s=NO_LIMIT, anytime=False, seed=5)
+    b = solve_lacam(inst, time_limit_s=NO_LIMIT, anytime=False, seed=5)
+    c = solve_lacam(inst, time_limit_s=NO_LIMIT, anytime=False, seed=6)
+    assert a.paths == b.paths
+    assert c.solved and not check_plan(inst, c.paths)
+
+
+def _distance_guide(inst, stubborn=None):
+    """Scores = -distance to the goal after each move; ``stubborn`` agent is told to stay, whatever."""
+    grid = inst.grid
+    dist = [grid.distance_list(g) for g in inst.goals]
+    deltas = (0, grid.width, -grid.width, -1, 1)   # stay, up, down, left, right in cell ids
+    calls = []
+
+    def guide(config):
+        calls.append(len(config))
+        scores = np.full((len(config), 5), -1e9)
+        for i, v in enumerate(config):
+            for a, d in enumerate(deltas):
+                if d == 0 or v + d in grid.adjacency()[v]:
+                    scores[i, a] = -dist[i][v + d]
+        if stubborn is not None:
+            scores[stubborn] = -1e9
+            scores[stubborn, 0] = 0.0
+        return scores
+
+    return guide, calls
+
+
+def test_a_guide_orders_the_moves_and_bad_advice_does_not_break_completeness():
+    inst = generate_instance(8, 0.1, 6, seed=3)
+    good, calls = _distance_guide(inst)
+    r = LaCAM(inst, LaCAMOptions(time_limit_s=NO_LIMIT, anytime=False), guide=good).solve()
+    assert calls and set(calls) == {6}
+    assert r.solved and not check_plan(inst, r.paths)
+    # Agent 0 told to stay forever: the low-level constraints still make it move, at the price of search.
+    bad, _ = _distance_guide(inst, stubborn=0)
+    s = LaCAM(inst, LaCAMOptions(time_limit_s=NO_LIMIT, anytime=False), guide=bad).solve()
+    assert s.solved and not check_plan(inst, s.paths) and s.iterations > r.iterations
+
+
+def test_a_large_fleet_is_planned():
+    inst = generate_instance(32, 0.1, 150, seed=4)
+    r = solve_lacam(inst, time_limit_s=NO_LIMIT, anytime=False)
+    assert r.solved and not check_plan(inst, r.paths) and r.soc >= lower_bound(inst)
+
+
+@pytest.mark.parametrize("bad", [{"time_limit_s": 0}, {"time_limit_s": float("nan")}, {"restart_rate": 2.0},
+                                 {"node_limit": -1}])
+def test_options_are_checked(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        LaCAMOptions(**bad)
