@@ -14,8 +14,9 @@ the cost LaCAM* minimises - with ``h`` the sum of distances to the goals (admiss
 trimmed after each agent's last arrival, so ``soc`` is the usual sum of arrival steps (``check_plan``'s).
 
 ``guide`` lets a learned policy order PIBT's candidate cells (``lacam_nar``): called once per configuration
-that PIBT completes, it returns a score per agent and action (higher first, ``core.grid.ACTIONS`` order); the
-search around it, and so completeness, stays the same.
+that PIBT completes, it returns a score per agent and action (logits, ``core.grid.ACTIONS`` order), turned into
+probabilities that shift each move's distance to the goal by up to ``guide_weight``; the search around it, and
+so completeness, stays the same.
 """
 
 from __future__ import annotations
@@ -41,10 +42,18 @@ _UNREACHABLE = 1 << 30
 @dataclass(frozen=True)
 class LaCAMOptions:
     time_limit_s: float = 10.0
-    anytime: bool = True          # refine after the first solution until the time limit (LaCAM*)
+    anytime: bool = True          # refine after the first solution until the time limit
+    # How: "lns" (large neighbourhood search on the plan, core/lns.py: what brings the sum of costs down at
+    # fleet size) or "lacam" (LaCAM*'s own search on: slower, but its exhaustion proves optimality).
+    refine_with: str = "lns"
+    lns_neighbourhood: int = 8
+    lns_rounds: int = 0           # stop the refinement after this many rounds (0: at the time limit)
     seed: int = 0
     restart_rate: float = 0.001   # after a solution: chance per iteration to search again from the start
     node_limit: int = 0           # configurations kept; 0: about 20 M agent-cells (memory stays near 1 GB)
+    # With a guide: a move's rank is its distance to the goal minus guide_weight x the guide's probability of
+    # it, so the guide reorders moves within guide_weight steps of each other (inf: the guide alone).
+    guide_weight: float = 1.5
 
     def __post_init__(self) -> None:
         if not self.time_limit_s > 0:
@@ -53,6 +62,14 @@ class LaCAMOptions:
             raise ValueError(f"restart_rate must be in [0, 1], got {self.restart_rate}")
         if self.node_limit < 0:
             raise ValueError(f"node_limit must be >= 0, got {self.node_limit}")
+        if self.refine_with not in ("lns", "lacam"):
+            raise ValueError(f"refine_with must be 'lns' or 'lacam', got {self.refine_with!r}")
+        if self.lns_rounds < 0:
+            raise ValueError(f"lns_rounds must be >= 0, got {self.lns_rounds}")
+        if self.lns_neighbourhood < 1:
+            raise ValueError(f"lns_neighbourhood must be >= 1, got {self.lns_neighbourhood}")
+        if not self.guide_weight >= 0:
+            raise ValueError(f"guide_weight must be >= 0, got {self.guide_weight}")
 
 
 @dataclass
@@ -152,8 +169,11 @@ class LaCAM:
             d = self.dist[i]
             cands.sort(key=d.__getitem__)
         else:
-            row, action, d = scores[i], self._action_of_delta, self.dist[i]
-            cands.sort(key=lambda u: (-row[action[u - v]], d[u]))
+            p, action, d, w = scores[i], self._action_of_delta, self.dist[i], self.options.guide_weight
+            if w == float("inf"):
+                cands.sort(key=lambda u: (-p[action[u - v]], d[u]))
+            else:
+                cands.sort(key=lambda u: d[u] - w * p[action[u - v]])
         return cands
 
     def _generate(self, q_from: list[int], c: _Constraint, order: list[int]) -> Optional[list[int]]:
@@ -169,7 +189,12 @@ class LaCAM:
                 return None                    # two constrained agents swap
             q_to[i] = v
             next_of[v] = i
-        scores = self.guide(q_from) if self.guide is not None else None
+        scores = None
+        if self.guide is not None:
+            # Probabilities: scores may be logits; softmax per agent (a constant shift changes nothing).
+            raw = np.asarray(self.guide(q_from), dtype=np.float64)
+            e = np.exp(raw - raw.max(axis=1, keepdims=True))
+            scores = (e / e.sum(axis=1, keepdims=True)).tolist()
 
         def pibt(i: int) -> bool:
             here = q_from[i]
@@ -325,7 +350,7 @@ class LaCAM:
                 best = self._configs(goal)
                 first_soc = best_soc = self._soc(best)
                 best_loss = goal.g
-                if not opts.anytime:
+                if not opts.anytime or opts.refine_with == "lns":
                     break
             if goal is not None and node.f >= goal.f:
                 open_.pop()
@@ -368,6 +393,17 @@ class LaCAM:
             explored[key] = child
             self.nodes_generated += 1
             open_.append(child)
+        if best is not None and opts.anytime and opts.refine_with == "lns":
+            from .lns import refine
+
+            paths, lns = refine(self.instance.grid, self.goals, self.dist, self._paths(best), deadline, self.rng,
+                                opts.lns_neighbourhood, opts.lns_rounds)
+            # (The sum of loss is LaCAM*'s figure; the refined plan is judged by its sum of costs alone.)
+            result = self._result("solved", None, t0, first_s, first_soc, iterations, False, len(explored),
+                                  None, paths)
+            result.stats["lns"] = {"rounds": lns.rounds, "improved": lns.improved, "failed": lns.failed,
+                                   "history": lns.history}
+            return result
         if best is not None:
             # Out of nodes with a solution in hand: every plan of a lower sum of loss was ruled out.
             optimal = not open_ and status is None and opts.anytime
@@ -398,15 +434,17 @@ class LaCAM:
         return sum(len(p) - 1 for p in self._paths(configs))
 
     def _result(self, status: str, configs: Optional[list[list[int]]], t0: float, first_s, first_soc,
-                iterations: int, optimal: bool = False, kept: int = 0, loss: Optional[int] = None) -> LaCAMResult:
+                iterations: int, optimal: bool = False, kept: int = 0, loss: Optional[int] = None,
+                ids: Optional[list[list[int]]] = None) -> LaCAMResult:
         paths = soc = makespan = None
         if configs is not None:
-            cell = self.instance.grid.cell
             ids = self._paths(configs)
+        if ids is not None:
+            cell = self.instance.grid.cell
             paths = [[cell(v) for v in p] for p in ids]
             soc = sum(len(p) - 1 for p in ids)
             makespan = max(len(p) - 1 for p in ids)
-        return LaCAMResult(solved=configs is not None, status=status, paths=paths, soc=soc, makespan=makespan,
+        return LaCAMResult(solved=ids is not None, status=status, paths=paths, soc=soc, makespan=makespan,
                            runtime_s=time.perf_counter() - t0, first_solution_s=first_s, first_soc=first_soc,
                            optimal=optimal, nodes_generated=self.nodes_generated, iterations=iterations,
                            stats={"configurations_kept": kept, "sum_of_loss": loss})

@@ -21,7 +21,7 @@ class Planner(Protocol):
     def act(self, positions: Sequence[Cell], step: int) -> list[int]: ...
 
 
-PLANNER_NAMES = ("expert", "nar", "pibt", "llm", "llm_nar")
+PLANNER_NAMES = ("expert", "nar", "pibt", "llm", "llm_nar", "lacam", "lacam_nar")
 
 
 def make_planner(name: str, **options) -> Planner:
@@ -29,7 +29,9 @@ def make_planner(name: str, **options) -> Planner:
     ``seed``, ``temperature``, ``threads``, ...), ``pibt`` (no network: the shield on true distances, a
     baseline) or ``llm`` (``backend`` = "embedded" | "http" | a backend object, ``backend_options``,
     ``rounds_per_session``, ``invalid_rounds``, ``transcript_dir``) or ``llm_nar`` (the same LLM options plus
-    ``fusion_checkpoint``, ``nar_checkpoint``, ``acting``, ``close_gates``, ...). Unknown names raise ValueError."""
+    ``fusion_checkpoint``, ``nar_checkpoint``, ``acting``, ``close_gates``, ...) or ``lacam`` / ``lacam_nar``
+    (LaCAM*, the second guided by the GNN-NAR; ``time_limit_s``, ``anytime``, ``seed``, ``checkpoint``).
+    Unknown names raise ValueError."""
     if name in ("expert", "cbs"):
         from ..core.cbs import CBSOptions
         from .expert import ExpertPlanner
@@ -55,6 +57,14 @@ def make_planner(name: str, **options) -> Planner:
         if isinstance(backend, str):
             backend = make_backend(backend, **options.pop("backend_options", {}))
         return LlmNarPlanner(backend, **options)
+    if name in ("lacam", "lacam_nar"):
+        from ..core.lacam import LaCAMOptions
+        from .lacam import LacamPlanner
+
+        opts = LaCAMOptions(time_limit_s=float(options.get("time_limit_s", 10.0)),
+                            anytime=bool(options.get("anytime", True)), seed=int(options.get("seed", 0)))
+        return LacamPlanner(opts, guided=name == "lacam_nar", checkpoint=options.get("checkpoint"),
+                            threads=int(options.get("threads", 1)))
     if name == "pibt":
         from .pibt import PibtPlanner
 

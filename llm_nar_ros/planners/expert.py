@@ -40,12 +40,16 @@ class ExpertPlanner:
             self.paths = None
             self.failures += 1
             return
-        self.last_result = solve_cbs(inst, self.options)
+        self.last_result = self._search(inst)
         if self.last_result.solved:
             self.paths, self.plan_start = self.last_result.paths, step
         else:
             self.paths = None
             self.failures += 1
+
+    def _search(self, instance: MAPFInstance):
+        """One plan from the instance's starts (a result with ``solved`` and ``paths``)."""
+        return solve_cbs(instance, self.options)
 
     def expected(self, step: int) -> Optional[list[Cell]]:
         """Where the plan puts every robot at ``step`` (None without a plan)."""

@@ -39,7 +39,7 @@ def tiny_results():
             inst = random_instance(random_grid(side, ratio, rng), agents, rng, source=f"tiny-seed{seed}")
         except MapError:
             continue
-        out.append((seed, inst, optimal_soc(inst), solve_lacam(inst, time_limit_s=NO_LIMIT)))
+        out.append((seed, inst, optimal_soc(inst), solve_lacam(inst, time_limit_s=NO_LIMIT, refine_with="lacam")))
     return tuple(out)
 
 
@@ -73,7 +73,7 @@ def test_robots_pass_each_other_in_a_corridor_with_one_bay(anytime):
     rows = ["@@@.@@@",
             "......."]
     inst = instance(rows, [(0, 0), (6, 0)], [(6, 0), (0, 0)])
-    r = solve_lacam(inst, time_limit_s=NO_LIMIT, anytime=anytime)
+    r = solve_lacam(inst, time_limit_s=NO_LIMIT, anytime=anytime, lns_rounds=50)
     assert r.solved and not check_plan(inst, r.paths)
     assert r.first_solution_s is not None and r.soc >= lower_bound(inst) + 2
 
@@ -85,9 +85,9 @@ def test_first_solution_mode_stops_at_the_first_goal():
     assert not check_plan(inst, first.paths)
 
 
-def test_refinement_never_keeps_a_worse_plan():
+def test_lacam_refinement_never_keeps_a_worse_plan():
     inst = generate_instance(16, 0.1, 16, seed=1)
-    r = solve_lacam(inst, LaCAMOptions(time_limit_s=NO_LIMIT, node_limit=3000))
+    r = solve_lacam(inst, LaCAMOptions(time_limit_s=NO_LIMIT, node_limit=3000, refine_with="lacam"))
     assert r.solved and r.soc <= r.first_soc and not check_plan(inst, r.paths)
     assert r.stats["configurations_kept"] <= 3000
 
@@ -141,8 +141,39 @@ def test_a_large_fleet_is_planned():
     assert r.solved and not check_plan(inst, r.paths) and r.soc >= lower_bound(inst)
 
 
+def test_lns_refinement_lowers_the_sum_of_costs_of_a_large_fleet():
+    inst = generate_instance(32, 0.1, 64, seed=4)
+    first = solve_lacam(inst, time_limit_s=NO_LIMIT, anytime=False)
+    r = solve_lacam(inst, time_limit_s=NO_LIMIT, lns_rounds=300)
+    assert r.solved and not check_plan(inst, r.paths)
+    assert r.first_soc == first.soc and lower_bound(inst) <= r.soc < first.soc
+    lns = r.stats["lns"]
+    assert lns["rounds"] == 300 and lns["improved"] == len(lns["history"]) > 0
+    assert lns["history"][-1][1] == r.soc and [s for _, s in lns["history"]] == sorted(
+        (s for _, s in lns["history"]), reverse=True)
+
+
+def test_lns_replans_around_everyone_else():
+    from llm_nar_ros.core.lns import _Reservations, space_time_astar
+
+    # A 3x1 corridor with a bay above its middle: the other agent sits in the middle until t = 2.
+    grid = GridMap.from_rows([".@.@", "...."])
+    N = grid.width * grid.height
+    res = _Reservations(N)
+    other = [grid.index((1, 0))] * 3 + [grid.index((1, 1))]      # waits, then steps up into the bay
+    res.add(1, other)
+    dist = grid.distance_list((3, 0))
+    path = space_time_astar(grid.adjacency(), dist, grid.index((0, 0)), grid.index((3, 0)), res, horizon=20)
+    cells = [grid.cell(v) for v in path]
+    assert cells[0] == (0, 0) and cells[-1] == (3, 0)
+    for t, c in enumerate(cells):       # never where the other is, never through it
+        assert c != grid.cell(other[min(t, len(other) - 1)])
+    assert len(path) - 1 == 5           # waits two steps for the middle to clear (3 moves + 2 waits)
+
+
 @pytest.mark.parametrize("bad", [{"time_limit_s": 0}, {"time_limit_s": float("nan")}, {"restart_rate": 2.0},
-                                 {"node_limit": -1}])
+                                 {"node_limit": -1}, {"refine_with": "cbs"}, {"lns_rounds": -1},
+                                 {"lns_neighbourhood": 0}, {"guide_weight": -1.0}])
 def test_options_are_checked(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         LaCAMOptions(**bad)

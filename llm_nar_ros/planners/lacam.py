@@ -1,0 +1,75 @@
+"""LaCAM* as a planner (``lacam``), and LaCAM* whose PIBT moves are ordered by the GNN-NAR (``lacam_nar``).
+
+Both plan once, follow the plan and replan from the current cells when the robots drift, like the CBS
+expert; unlike CBS they stay complete and fast at hundreds of robots. ``lacam_nar`` asks the network for its
+action scores once per configuration the search completes (LaGAT-style guidance: the learned policy proposes,
+the search keeps completeness); ``NarGuide`` caches them per configuration, since the search revisits.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from ..core.instance import MAPFInstance
+from ..core.lacam import Guide, LaCAMOptions, LaCAMResult, solve_lacam
+from .expert import ExpertPlanner
+
+
+class NarGuide:
+    """The GNN-NAR's logits (agents x 5, ``core.grid.ACTIONS`` order) for a configuration of cell ids."""
+
+    def __init__(self, instance: MAPFInstance, checkpoint: Optional[str | Path] = None, threads: int = 1,
+                 model=None, cache_size: int = 4096):
+        from ..nar.checkpoint import DEFAULT_CHECKPOINT
+        from .nar import NarPlanner
+
+        self.nar = NarPlanner(checkpoint or DEFAULT_CHECKPOINT, acting="greedy", threads=threads, model=model)
+        self.nar.reset(instance)
+        self.cell = instance.grid.cell
+        self.cache: dict[tuple, np.ndarray] = {}
+        self.cache_size = cache_size
+        self.calls = self.inferences = 0
+
+    def __call__(self, config: Sequence[int]) -> np.ndarray:
+        self.calls += 1
+        key = tuple(config)
+        scores = self.cache.get(key)
+        if scores is None:
+            if len(self.cache) >= self.cache_size:
+                self.cache.clear()     # the search moves on; old configurations are rarely asked again
+            logits, _ = self.nar.infer([self.cell(v) for v in config])
+            scores = self.cache[key] = logits
+            self.inferences += 1
+        return scores
+
+
+def solve_lacam_nar(instance: MAPFInstance, options: LaCAMOptions | None = None,
+                    checkpoint: Optional[str | Path] = None, threads: int = 1, model=None,
+                    **overrides) -> LaCAMResult:
+    """LaCAM* guided by the GNN-NAR; ``stats`` gains the guide's calls and network inferences."""
+    guide = NarGuide(instance, checkpoint, threads=threads, model=model)
+    result = solve_lacam(instance, options, guide, **overrides)
+    result.stats.update({"guide_calls": guide.calls, "nar_inferences": guide.inferences})
+    return result
+
+
+class LacamPlanner(ExpertPlanner):
+    """Follows a LaCAM* plan (``guided``: lacam_nar); at a state off the plan it replans from there."""
+
+    def __init__(self, options: LaCAMOptions | None = None, guided: bool = False,
+                 checkpoint: Optional[str | Path] = None, threads: int = 1):
+        super().__init__()
+        self.options = options or LaCAMOptions(time_limit_s=10.0)
+        self.guided, self.checkpoint, self.threads = guided, checkpoint, threads
+        self.name = "lacam_nar" if guided else "lacam"
+
+    def _search(self, instance: MAPFInstance) -> LaCAMResult:
+        if self.guided:
+            return solve_lacam_nar(instance, self.options, self.checkpoint, threads=self.threads)
+        return solve_lacam(instance, self.options)
+
+
+__all__ = ["Guide", "LacamPlanner", "NarGuide", "solve_lacam_nar"]
