@@ -25,7 +25,7 @@ from .core.plan import lower_bound, plan_actions
 from .cli_types import fraction, nonnegative_int, positive_float, positive_int
 from .nar.acting import ACTING_MODES
 
-PLANNERS = ("cbs", "nar", "llm", "llm_nar")
+PLANNERS = ("cbs", "lacam", "lacam_nar", "nar", "llm", "llm_nar")
 
 
 class UsageError(LlmNarError):
@@ -45,11 +45,15 @@ def _add_solve(sub) -> None:
     src.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the generated instance (default 0)")
     p.add_argument("--agents", type=positive_int, required=True, help="number of agents")
     p.add_argument("--planner", choices=PLANNERS, default="cbs",
-                   help="cbs (optimal plan), nar (GNN-NAR), llm (the LLM alone) or llm_nar (the two fused), the "
-                   "last three rolled out step by step, T_max = 3 x side")
+                   help="cbs (optimal plan), lacam (LaCAM*: complete, anytime, for large fleets), lacam_nar "
+                   "(LaCAM* with the GNN-NAR ordering its moves), nar (GNN-NAR), llm (the LLM alone) or llm_nar "
+                   "(the two fused), the last three rolled out step by step, T_max = 3 x side")
     p.add_argument("--fusion-checkpoint", help="fusion weights for --planner llm_nar (default: the shipped "
                    "llm_nar_ros/weights/fusion.pt)")
-    p.add_argument("--time-limit", type=positive_float, default=10.0, metavar="S", help="CBS time limit (default 10 s)")
+    p.add_argument("--time-limit", type=positive_float, default=10.0, metavar="S",
+                   help="time limit of cbs and lacam (default 10 s); lacam refines its first plan until then")
+    p.add_argument("--first-solution", action="store_true",
+                   help="lacam, lacam_nar: stop at the first plan (no refinement)")
     p.add_argument("--checkpoint", help="GNN-NAR checkpoint for --planner nar (default: the shipped "
                    "llm_nar_ros/weights/gnn_nar.pt)")
     p.add_argument("--acting", choices=ACTING_MODES, default="shielded",
@@ -219,7 +223,19 @@ def _cmd_solve(args) -> int:
     instance, from_files = _instance_from_args(args)
     if args.planner in ("nar", "llm", "llm_nar"):
         return _solve_rollout(args, instance, from_files)
-    result = solve_cbs(instance, CBSOptions(time_limit_s=args.time_limit))
+    if args.planner in ("lacam", "lacam_nar"):
+        from .core.lacam import LaCAMOptions, solve_lacam
+
+        options = LaCAMOptions(time_limit_s=args.time_limit, anytime=not args.first_solution,
+                               seed=args.seed)
+        if args.planner == "lacam_nar":
+            from .planners.lacam import solve_lacam_nar
+
+            result = solve_lacam_nar(instance, options, args.checkpoint)
+        else:
+            result = solve_lacam(instance, options)
+    else:
+        result = solve_cbs(instance, CBSOptions(time_limit_s=args.time_limit))
     to_out = (lambda c: list(file_cell(instance.grid, c))) if from_files else (lambda c: list(c))
     out = _solve_header(args, instance, from_files)
     out.update({
@@ -229,10 +245,14 @@ def _cmd_solve(args) -> int:
         "makespan": result.makespan,
         "lower_bound": lower_bound(instance),
         "runtime_s": round(result.runtime_s, 6),
-        "nodes_expanded": result.nodes_expanded,
+        "nodes_expanded": getattr(result, "nodes_expanded", getattr(result, "iterations", 0)),
         "nodes_generated": result.nodes_generated,
         "paths": [[to_out(c) for c in p] for p in result.paths] if result.paths else None,
     })
+    if args.planner in ("lacam", "lacam_nar"):
+        out.update({"first_solution_s": None if result.first_solution_s is None else round(result.first_solution_s, 6),
+                    "first_soc": result.first_soc, "optimal": result.optimal,
+                    "refinement_rounds": result.stats.get("lns", {}).get("rounds", 0)})
     if result.solved:
         m = rollout_metrics(instance, result.paths)
         out.update({"success_rate": m["success_rate"], "average_step": m["average_step"],
@@ -240,16 +260,19 @@ def _cmd_solve(args) -> int:
     if args.plot and result.solved:
         from .eval.plots import plot_paths
 
+        label = {"cbs": "CBS", "lacam": "LaCAM*", "lacam_nar": "LaCAM* + GNN-NAR"}[args.planner]
         plot_paths(instance, result.paths, args.plot,
-                   title=f"CBS, {instance.num_agents} agents, {instance.source} (SOC {result.soc})")
+                   title=f"{label}, {instance.num_agents} agents, {instance.source} (SOC {result.soc})")
     if args.json:
         print(f"seed: {out['seed']}", file=sys.stderr)
         print(json.dumps(out))
     else:
         print(f"seed {out['seed']}  instance {instance.source}  agents {instance.num_agents}  "
               f"map {instance.grid.width}x{instance.grid.height}")
-        print(f"planner cbs  status {result.status}  runtime {1000 * result.runtime_s:.1f} ms  "
+        print(f"planner {args.planner}  status {result.status}  runtime {1000 * result.runtime_s:.1f} ms  "
               f"HL nodes {result.nodes_generated}")
+        if args.planner in ("lacam", "lacam_nar") and result.solved:
+            print(f"first plan after {1000 * result.first_solution_s:.1f} ms: sum of costs {result.first_soc}")
         if result.solved:
             print(f"sum of costs {result.soc} (lower bound {out['lower_bound']})  makespan {result.makespan}")
             print(f"success rate {out['success_rate']:.2%}  average step {out['average_step']:.4f}  "

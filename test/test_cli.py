@@ -342,3 +342,31 @@ def test_the_console_script_exits_2_with_one_error_line(tmp_path):
                           capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert proc.stderr.splitlines()[-1] == "llm-nar solve: error: argument --agents: must be at least 1, got -3"
+
+
+@pytest.mark.parametrize("planner", ["lacam", "lacam_nar"])
+def test_solve_lacam_json(capsys, planner):
+    """LaCAM* from a MovingAI file: a valid plan in file coordinates, the first plan's figures, schema-valid."""
+    from llm_nar_ros.core.instance import load_instance
+    from llm_nar_ros.core.movingai import file_cell   # (the row flip is its own inverse)
+
+    argv = ["solve", "--map", str(MAP32), "--scen", str(SCEN32), "--agents", "30", "--planner", planner,
+            "--first-solution", "--json"]
+    rc, data, err = run_json(capsys, argv)
+    assert rc == 0 and data["solved"] and data["planner"] == planner and "seed: " in err
+    inst = load_instance(MAP32, SCEN32, 30)
+    paths = [[file_cell(inst.grid, tuple(c)) for c in p] for p in data["paths"]]
+    assert check_plan(inst, paths) == []
+    assert data["soc"] == data["first_soc"] >= data["lower_bound"] and data["refinement_rounds"] == 0
+    assert data["optimal"] is False and 0 <= data["first_solution_s"] <= data["runtime_s"]
+    jsonschema = pytest.importorskip("jsonschema")
+    jsonschema.validate(data, json.loads(SCHEMA.read_text()), cls=jsonschema.Draft202012Validator)
+
+
+def test_solve_lacam_refines_within_its_time_limit(capsys):
+    rc, data, _ = run_json(capsys, ["solve", "--random", "20", "--obstacles", "0.1", "--agents", "40",
+                                    "--planner", "lacam", "--time-limit", "2", "--json"])
+    assert rc == 0 and data["solved"] and data["soc"] <= data["first_soc"]
+    assert data["refinement_rounds"] > 0 or data["soc"] == data["lower_bound"]
+    inst = generate_instance(20, 0.1, 40, 0)
+    assert check_plan(inst, [[tuple(c) for c in p] for p in data["paths"]]) == []
