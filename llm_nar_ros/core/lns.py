@@ -185,6 +185,7 @@ def _agent_based(paths, goals, dists, res: _Reservations, adj, k: int, rng: rand
             break
         v = rng.choice([u for u in adj[v] if d[u] == d[v] - 1])
         t += 1
+    group = group[:k]
     rest = [a for a in range(n) if a not in seen]
-    group += rng.sample(rest, min(k - len(group), len(rest)))
+    group += rng.sample(rest, max(0, min(k - len(group), len(rest))))
     return group

@@ -1,4 +1,9 @@
-"""expert node: the CBS planner. mapf/state in, mapf/joint_action of the same step out.
+"""expert node: the CBS planner, LaCAM* where CBS gives up. mapf/state in, mapf/joint_action of the same step out.
+
+CBS plans optimally while it finds a plan within ``time_limit_s``; once it does not (a large fleet), the node
+plans with LaCAM* for the rest of the episode (``fallback: lacam``, budget ``lacam_time_limit_s``: the first
+plan comes in well under a second, the rest of the budget refines it). An ``info`` event says which planner
+made the first plan, every ``replan`` event says which made the new one.
 
 Beside each joint action it publishes the rest of its whole plan on ``mapf/plan`` (latched), for
 viewers: fleet_view draws each robot's planned path. Nothing acts on it.
@@ -12,8 +17,10 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from ..core.cbs import CBSOptions
+from ..core.lacam import LaCAMOptions
 from ..core.messages import state_digest
 from ..planners.expert import ExpertPlanner
+from ..planners.lacam import CbsThenLacamPlanner
 from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, parse_or_drop, run,
                      to_json_msg)
 
@@ -24,7 +31,15 @@ class ExpertNode(Node):
         self.config = declare_fleet(self)
         time_limit = declare(self, "time_limit_s", 5.0, "CBS time budget per (re)plan, seconds (live: from the "
                              "next plan on)", low=0.01, high=600.0, live=self._set_time_limit)
-        self.planner = ExpertPlanner(CBSOptions(time_limit_s=time_limit))
+        self.fallback = declare(self, "fallback", "lacam", "planner once CBS finds no plan within its budget: "
+                                "lacam (complete, any fleet size) or none (the robots stay)",
+                                choices=("lacam", "none"))
+        lacam_limit = declare(self, "lacam_time_limit_s", 2.0, "LaCAM* budget per (re)plan, seconds: its first "
+                              "plan, then refinement (live: from the next plan on)", low=0.05, high=600.0,
+                              live=self._set_lacam_time_limit)
+        cbs = CBSOptions(time_limit_s=time_limit)
+        self.planner = (CbsThenLacamPlanner(cbs, LaCAMOptions(time_limit_s=lacam_limit))
+                        if self.fallback == "lacam" else ExpertPlanner(cbs))
         self.episode = None
         self.last_step = None
         self.last_key = None
@@ -33,10 +48,25 @@ class ExpertNode(Node):
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
         self.pub_plan = self.create_publisher(String, "mapf/plan", LATCHED_QOS)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
-        self.get_logger().info(f"expert ready: {len(self.config.robots)} robots, CBS budget {time_limit} s")
+        self.get_logger().info(f"expert ready: {len(self.config.robots)} robots, CBS budget {time_limit} s, "
+                               f"fallback {self.fallback}" + (f" ({lacam_limit} s)" if self.fallback == "lacam" else ""))
 
     def _set_time_limit(self, seconds: float) -> None:
         self.planner.options = replace(self.planner.options, time_limit_s=seconds)
+
+    def _set_lacam_time_limit(self, seconds: float) -> None:
+        if isinstance(self.planner, CbsThenLacamPlanner):
+            self.planner.lacam_options = replace(self.planner.lacam_options, time_limit_s=seconds)
+
+    def _which(self) -> str:
+        """Which planner made the current plan, with its figures, for events."""
+        r = self.planner.last_result
+        if r is None or not r.solved:
+            return "no plan"
+        if getattr(self.planner, "used", "cbs") == "lacam":
+            return (f"LaCAM* (CBS found none within {self.planner.options.time_limit_s} s): first plan after "
+                    f"{r.first_solution_s:.2f} s, sum of costs {r.first_soc} -> {r.soc} in {r.runtime_s:.2f} s")
+        return f"CBS (optimal): sum of costs {r.soc} in {r.runtime_s:.2f} s"
 
     def on_state(self, msg: String) -> None:
         state = parse_or_drop(self.throttled, "state", msg)
@@ -55,6 +85,9 @@ class ExpertNode(Node):
         if state["episode"] != self.episode:
             self.episode = state["episode"]
             self.planner.reset(self.config.instance)
+            self.pub_events.publish(to_json_msg({"event": "info", "episode": state["episode"],
+                                                 "step": state["step"], "stamp": stamp, "source": "expert",
+                                                 "detail": f"planned with {self._which()}"}))
         replans = self.planner.replans
         actions = self.planner.act([tuple(p) for p in state["positions"]], state["step"])
         self.last_step = state["step"]
@@ -68,8 +101,8 @@ class ExpertNode(Node):
                                                "planner": "expert", "paths": [[list(c) for c in p] for p in paths],
                                                "stamp": stamp, "state": state_digest(state["positions"])}))
         if self.planner.replans > replans:
-            detail = ("replanned from the current cells" if self.planner.paths is not None
-                      else "no plan within the CBS budget: all robots stay")
+            detail = (f"replanned from the current cells with {self._which()}" if self.planner.paths is not None
+                      else "no plan within the budget: all robots stay")
             self.pub_events.publish(to_json_msg({"event": "replan", "episode": state["episode"],
                                                  "step": state["step"], "stamp": stamp, "source": "expert",
                                                  "detail": detail}))

@@ -56,6 +56,33 @@ def solve_lacam_nar(instance: MAPFInstance, options: LaCAMOptions | None = None,
     return result
 
 
+class CbsThenLacamPlanner(ExpertPlanner):
+    """The expert at any fleet size: CBS (optimal) while it finds a plan within its budget, LaCAM* (complete,
+    refined until its own budget) from the first time it does not, for the rest of the episode (a fleet CBS
+    could not plan once is rarely easier a step later, and each try costs the whole budget).
+    ``used``: the planner of the current plan, "cbs" or "lacam"; ``last_result`` its result."""
+
+    def __init__(self, cbs_options=None, lacam_options: LaCAMOptions | None = None):
+        self.cbs_gave_up = False
+        self.used: Optional[str] = None
+        super().__init__(cbs_options)
+        self.lacam_options = lacam_options or LaCAMOptions(time_limit_s=2.0)
+
+    def reset(self, instance: MAPFInstance) -> None:
+        self.cbs_gave_up = False
+        super().reset(instance)
+
+    def _search(self, instance: MAPFInstance):
+        if not self.cbs_gave_up:
+            result = super()._search(instance)
+            if result.solved or result.status == "infeasible":
+                self.used = "cbs"
+                return result
+            self.cbs_gave_up = True
+        self.used = "lacam"
+        return solve_lacam(instance, self.lacam_options)
+
+
 class LacamPlanner(ExpertPlanner):
     """Follows a LaCAM* plan (``guided``: lacam_nar); at a state off the plan it replans from there."""
 
@@ -72,4 +99,4 @@ class LacamPlanner(ExpertPlanner):
         return solve_lacam(instance, self.options)
 
 
-__all__ = ["Guide", "LacamPlanner", "NarGuide", "solve_lacam_nar"]
+__all__ = ["CbsThenLacamPlanner", "Guide", "LacamPlanner", "NarGuide", "solve_lacam_nar"]

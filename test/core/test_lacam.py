@@ -177,3 +177,24 @@ def test_lns_replans_around_everyone_else():
 def test_options_are_checked(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         LaCAMOptions(**bad)
+
+
+def test_agent_based_neighbourhoods_have_the_size_asked_for():
+    import random
+
+    from llm_nar_ros.core.lns import _agent_based, _Reservations
+
+    inst = generate_instance(8, 0.1, 24, seed=5)
+    r = solve_lacam(inst, time_limit_s=NO_LIMIT, anytime=False)
+    grid = inst.grid
+    ids = [[grid.index(c) for c in p] for p in r.paths]
+    goals = [grid.index(g) for g in inst.goals]
+    dists = [[d if d >= 0 else 10 ** 9 for d in grid.distance_list(g)] for g in inst.goals]
+    res = _Reservations(grid.width * grid.height)
+    for i, p in enumerate(ids):
+        res.add(i, p)
+    rng = random.Random(0)
+    for k in (1, 2, 8, 24):
+        for _ in range(50):
+            group = _agent_based(ids, goals, dists, res, grid.adjacency(), k, rng)
+            assert len(group) == k and len(set(group)) == k

@@ -60,3 +60,45 @@ def test_expert_rejects_a_bad_value(launch, probe, tmp_path):
     node = launch("expert", params=bad)
     assert node.proc.wait(timeout=WAIT) == 2
     assert "parameter 'time_limit_s'" in node.output() and str(bad) in node.output()
+
+
+def test_where_cbs_gives_up_the_expert_plans_with_lacam_and_says_so(launch, probe, tmp_path):
+    """24 robots on an 8x8 map with a 10 ms CBS budget: CBS cannot plan that in time on any machine, so the
+    node plans with LaCAM*; the info event names it, and the joint actions follow a valid plan."""
+    from llm_nar_ros.core.env import resolve_joint_action
+    from llm_nar_ros.core.instance import generate_instance
+    from llm_nar_ros.core.params_file import node_section, params_document, write_params
+
+    inst = generate_instance(8, 0.1, 24, seed=5)
+    robots = [f"limo{i + 1}" for i in range(24)]
+    doc = params_document(inst, robots, 0.5)
+    doc[node_section("expert")] = {"ros__parameters": {"time_limit_s": 0.01, "lacam_time_limit_s": 0.5}}
+    params = write_params(tmp_path / "big.yaml", doc)
+    node = launch("expert", params=params)
+    actions = probe.collect(String, "mapf/joint_action", RELIABLE_QOS)
+    events = probe.collect(String, "mapf/events", RELIABLE_QOS)
+    pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
+    probe.wait_for_subscriber(pub, WAIT)
+    probe.wait_for_publisher("mapf/joint_action", WAIT)
+    positions = list(inst.starts)
+
+    def send(step):
+        pub.publish(String(data=json.dumps(validate("state", {
+            "episode": "big", "step": step, "stamp": 0.0, "robots": robots,
+            "positions": [list(p) for p in positions], "goals": [list(g) for g in inst.goals],
+            "t_max": 200, "done": False}))))
+
+    for step in range(60):
+        send(step)
+        probe.spin_until(lambda: any(json.loads(a.data)["step"] == step for a in actions), WAIT,
+                         f"the joint action of step {step}")
+        act = next(json.loads(a.data) for a in actions if json.loads(a.data)["step"] == step)
+        positions, _, invalid, reverted = resolve_joint_action(inst.grid, positions, act["actions"])
+        assert not invalid and not reverted, (step, invalid, reverted)   # a plan, followed: nothing to fix
+        if positions == list(inst.goals):
+            break
+    assert positions == list(inst.goals), "the fleet did not get home on the LaCAM* plan"
+    infos = [json.loads(e.data)["detail"] for e in events if json.loads(e.data)["event"] == "info"]
+    probe.spin_until(lambda: any("planned with LaCAM*" in json.loads(e.data).get("detail", "") for e in events),
+                     WAIT, "the info event naming LaCAM*")
+    assert "fallback lacam (0.5 s)" in node.output() and node.proc.poll() is None, infos
