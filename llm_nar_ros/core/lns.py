@@ -77,8 +77,10 @@ class _Reservations:
 
 
 def space_time_astar(adj: Sequence[Sequence[int]], dist: Sequence[int], start: int, goal: int,
-                     res: _Reservations, horizon: int, budget: int = 200_000) -> Optional[list[int]]:
-    """Shortest path from start (t = 0) to resting on goal for good, around ``res``; None past the horizon."""
+                     res: _Reservations, horizon: int, budget: int = 200_000,
+                     deadline: float = float("inf")) -> Optional[list[int]]:
+    """Shortest path from start (t = 0) to resting on goal for good, around ``res``; None past the horizon,
+    the expansion budget or the deadline (time.perf_counter(), checked every 1,024 expansions)."""
     if not res.free(start, start, 0):
         return None
     after = res.last_visit(goal, horizon) + 1     # rest on goal only once nobody else comes there any more
@@ -97,7 +99,9 @@ def space_time_astar(adj: Sequence[Sequence[int]], dist: Sequence[int], start: i
                 key = parent[key]
             return path[::-1]
         expanded += 1
-        if t >= horizon or expanded > budget:
+        if expanded > budget or ((expanded & 1023) == 0 and time.perf_counter() > deadline):
+            return None
+        if t >= horizon:
             continue
         key = t * N + v
         for u in (v, *adj[v]):
@@ -137,7 +141,7 @@ def refine(grid: GridMap, goals: Sequence[int], dists: Sequence[Sequence[int]], 
         rng.shuffle(order)
         new: dict[int, list[int]] = {}
         for i in order:
-            p = space_time_astar(adj, dists[i], paths[i][0], goals[i], res, horizon)
+            p = space_time_astar(adj, dists[i], paths[i][0], goals[i], res, horizon, deadline=deadline)
             if p is None:
                 break
             new[i] = p
