@@ -370,3 +370,24 @@ def test_solve_lacam_refines_within_its_time_limit(capsys):
     assert data["refinement_rounds"] > 0 or data["soc"] == data["lower_bound"]
     inst = generate_instance(20, 0.1, 40, 0)
     assert check_plan(inst, [[tuple(c) for c in p] for p in data["paths"]]) == []
+
+
+def test_make_params_for_a_large_fleet_on_a_movingai_map(capsys, tmp_path):
+    """One params file for 64 robots on a MovingAI map, from its scenario or seeded random starts; the
+    fleet block validates and the starts/goals are the instance's."""
+    from llm_nar_ros.core.instance import load_instance
+    from llm_nar_ros.core.params_file import read_params
+
+    rc, out, _ = run(capsys, ["make-params", "--map", str(MAP32), "--scen", str(SCEN32), "--agents", "20",
+                              "--out", str(tmp_path)])
+    assert rc == 0 and "wrote" in out
+    doc, fleet = read_params(tmp_path / "random-32-32-10_agents-20.yaml")
+    inst = load_instance(MAP32, SCEN32, 20)
+    assert len(fleet.robots) == 20 and fleet.instance.starts == inst.starts and fleet.instance.goals == inst.goals
+    assert "/**/expert" in doc and "/**/kinematic_sim" in doc
+    rc, _, _ = run(capsys, ["make-params", "--map", str(MAP32), "--agents", "64", "--seed", "3",
+                            "--out", str(tmp_path / "r")])
+    _, fleet = read_params(tmp_path / "r" / "random-32-32-10_agents-64.yaml")
+    assert rc == 0 and len(fleet.robots) == 64 and len(set(fleet.instance.starts)) == 64
+    assert run(capsys, ["make-params", "--map", str(MAP32)])[0] == 2          # no --agents
+    assert run(capsys, ["make-params", "--scen", str(SCEN32)])[0] == 2        # --scen without --map
