@@ -46,7 +46,9 @@ class LaCAMOptions:
     # How: "lns" (large neighbourhood search on the plan, core/lns.py: what brings the sum of costs down at
     # fleet size) or "lacam" (LaCAM*'s own search on: slower, but its exhaustion proves optimality).
     refine_with: str = "lns"
-    lns_neighbourhood: int = 8
+    # Robots replanned per LNS round; 0: n / 4 within [8, 32] (measured on warehouse-128: 8 -> 11,762, 32 ->
+    # 10,978 after 10 s: in Python few rounds fit in a budget, so bigger rounds pay at fleet size).
+    lns_neighbourhood: int = 0
     lns_rounds: int = 0           # stop the refinement after this many rounds (0: at the time limit)
     seed: int = 0
     restart_rate: float = 0.001   # after a solution: chance per iteration to search again from the start
@@ -66,8 +68,8 @@ class LaCAMOptions:
             raise ValueError(f"refine_with must be 'lns' or 'lacam', got {self.refine_with!r}")
         if self.lns_rounds < 0:
             raise ValueError(f"lns_rounds must be >= 0, got {self.lns_rounds}")
-        if self.lns_neighbourhood < 1:
-            raise ValueError(f"lns_neighbourhood must be >= 1, got {self.lns_neighbourhood}")
+        if self.lns_neighbourhood < 0:
+            raise ValueError(f"lns_neighbourhood must be >= 0, got {self.lns_neighbourhood}")
         if not self.guide_weight >= 0:
             raise ValueError(f"guide_weight must be >= 0, got {self.guide_weight}")
 
@@ -397,7 +399,7 @@ class LaCAM:
             from .lns import refine
 
             paths, lns = refine(self.instance.grid, self.goals, self.dist, self._paths(best), deadline, self.rng,
-                                opts.lns_neighbourhood, opts.lns_rounds)
+                                opts.lns_neighbourhood or min(32, max(8, n // 4)), opts.lns_rounds)
             # (The sum of loss is LaCAM*'s figure; the refined plan is judged by its sum of costs alone.)
             result = self._result("solved", None, t0, first_s, first_soc, iterations, False, len(explored),
                                   None, paths)

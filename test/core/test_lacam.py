@@ -173,7 +173,7 @@ def test_lns_replans_around_everyone_else():
 
 @pytest.mark.parametrize("bad", [{"time_limit_s": 0}, {"time_limit_s": float("nan")}, {"restart_rate": 2.0},
                                  {"node_limit": -1}, {"refine_with": "cbs"}, {"lns_rounds": -1},
-                                 {"lns_neighbourhood": 0}, {"guide_weight": -1.0}])
+                                 {"lns_neighbourhood": -1}, {"guide_weight": -1.0}])
 def test_options_are_checked(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         LaCAMOptions(**bad)
