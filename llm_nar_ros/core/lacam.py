@@ -46,8 +46,8 @@ class LaCAMOptions:
     # How: "lns" (large neighbourhood search on the plan, core/lns.py: what brings the sum of costs down at
     # fleet size) or "lacam" (LaCAM*'s own search on: slower, but its exhaustion proves optimality).
     refine_with: str = "lns"
-    # Robots replanned per LNS round; 0: n / 4 within [8, 32] (measured on warehouse-128: 8 -> 11,762, 32 ->
-    # 10,978 after 10 s: in Python few rounds fit in a budget, so bigger rounds pay at fleet size).
+    # Robots replanned per LNS round at first (halved after a failed round); 0: n / 4 within [8, 32]
+    # (warehouse-128, 10 s: 8 -> 11,762, 32 -> 10,978: few rounds fit a budget in Python, bigger ones pay).
     lns_neighbourhood: int = 0
     lns_rounds: int = 0           # stop the refinement after this many rounds (0: at the time limit)
     seed: int = 0

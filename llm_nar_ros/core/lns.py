@@ -7,7 +7,8 @@ refinement for the plans of a complete search such as LaCAM* (LaCAM3 refines the
 
 Paths are lists of cell ids (``GridMap.index``), each ending where the agent then rests on its goal for good
 (``plan.check_plan``'s convention). Neighbourhoods: random agents, or one agent far behind its shortest path
-with the agents that share cells with that path (agent-based, as in the paper), chosen alternately.
+with the agents that share cells with that path (agent-based, as in the paper), chosen alternately; a round
+whose replanning fails halves the neighbourhood (down to 4 robots).
 """
 
 from __future__ import annotations
@@ -155,6 +156,9 @@ def refine(grid: GridMap, goals: Sequence[int], dists: Sequence[Sequence[int]], 
             continue
         if len(new) < len(group):
             stats.failed += 1
+            # Prioritised planning fails more often the more robots it replans at once (mazes: dead ends);
+            # halve the neighbourhood after a failure instead of failing at that size all budget long.
+            k = max(min(4, n), k // 2)
         for i, p in new.items():
             res.remove(i, p)
         for i in group:
