@@ -13,7 +13,7 @@
     use_sim_time: false
 /**/kinematic_sim:
   ros__parameters: {rate_hz: 50.0, time_constant: 0.15, max_speed: 0.5, max_accel: 1.0, max_yaw_rate: 1.0, noise_std: 0.0,
-    cmd_timeout: 0.5, speedup: 1.0, seed: 0}
+    cmd_timeout: 0.3, speedup: 1.0, seed: 0}
 /**/mocap:
   ros__parameters: {rate_hz: 100.0, noise_std: 0.002, latency_s: 0.01, dropout_prob: 0.02, seed: 0, source: sim}
 /**/grid_state:

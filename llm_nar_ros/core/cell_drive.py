@@ -1,8 +1,9 @@
 """Drive one mecanum robot to a cell centre (no ROS here): pose in, body-frame twist out.
 
-Proportional on the position error, the commanded world velocity limited in magnitude (``max_speed``) and
-in change per second (``max_accel``), zero inside ``arrival_tol``, rotated into the body frame by the yaw,
-and a proportional yaw hold at 0.
+Proportional on the position error, the commanded world velocity limited in magnitude (``max_speed``, or a
+lower ``speed_limit`` for one command) and in change per second (``max_accel``), zero inside ``arrival_tol``,
+rotated into the body frame by the yaw, and a proportional yaw hold at 0. A speed limit below the last
+command brakes at once (as a hold does); speeding up again is accel-limited.
 """
 
 from __future__ import annotations
@@ -38,17 +39,22 @@ class CellDrive:
     def arrived(self, x: float, y: float, tx: float, ty: float) -> bool:
         return math.hypot(tx - x, ty - y) <= self.arrival_tol
 
-    def command(self, x: float, y: float, yaw: float, tx: float, ty: float, dt: float
-                ) -> tuple[float, float, float]:
-        """Body-frame (linear.x, linear.y, angular.z) toward (tx, ty) for a control period of ``dt`` s."""
+    def command(self, x: float, y: float, yaw: float, tx: float, ty: float, dt: float,
+                speed_limit: float | None = None) -> tuple[float, float, float]:
+        """Body-frame (linear.x, linear.y, angular.z) toward (tx, ty) for a control period of ``dt`` s, no
+        faster than ``speed_limit`` (m/s) when given."""
         if self.arrived(x, y, tx, ty):
             self.reset()
             return 0.0, 0.0, 0.0
+        cap = self.max_speed if speed_limit is None else max(0.0, min(self.max_speed, speed_limit))
+        last = math.hypot(self.vx, self.vy)
+        if last > cap:
+            self.vx, self.vy = self.vx * cap / last, self.vy * cap / last
         ex, ey = tx - x, ty - y
         wx, wy = self.k_p * ex, self.k_p * ey
         speed = math.hypot(wx, wy)
-        if speed > self.max_speed:
-            wx, wy = wx * self.max_speed / speed, wy * self.max_speed / speed
+        if speed > cap:
+            wx, wy = wx * cap / speed, wy * cap / speed
         dvx, dvy = wx - self.vx, wy - self.vy
         dv, dv_max = math.hypot(dvx, dvy), self.max_accel * max(dt, 0.0)
         if dv > dv_max:

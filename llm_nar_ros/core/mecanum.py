@@ -38,7 +38,7 @@ class MecanumParams:
     max_yaw_accel: float = 2.0     # rad/s^2
     noise_std: float = 0.0         # std of Gaussian noise added to the realised linear velocity, m/s
     yaw_noise_std: float = 0.0     # the same for wz, rad/s
-    cmd_timeout: float = 0.5       # a command older than this (s) counts as zero
+    cmd_timeout: float = 0.3       # a command older than this (s) counts as zero (the robot's watchdog)
 
     def __post_init__(self) -> None:
         for name in ("time_constant", "max_vx", "max_vy", "max_wz", "max_accel", "max_yaw_accel",

@@ -18,7 +18,7 @@ from .instance import MAPFInstance
 # Node knobs written into every generated file (the nodes declare the same names with ranges).
 DEFAULT_NODE_PARAMETERS: dict[str, dict[str, Any]] = {
     "kinematic_sim": {"rate_hz": 50.0, "time_constant": 0.15, "max_speed": 0.5, "max_accel": 1.0,
-                      "max_yaw_rate": 1.0, "noise_std": 0.0, "cmd_timeout": 0.5, "speedup": 1.0, "seed": 0},
+                      "max_yaw_rate": 1.0, "noise_std": 0.0, "cmd_timeout": 0.3, "speedup": 1.0, "seed": 0},
     "mocap": {"rate_hz": 100.0, "noise_std": 0.002, "latency_s": 0.01, "dropout_prob": 0.02, "seed": 0,
               "source": "sim"},
     "grid_state": {"settle_dist": 0.05, "settle_speed": 0.03, "settle_time": 0.2, "collision_dist": 0.2,

@@ -27,6 +27,7 @@ from typing import Optional
 from .env import episode_metrics, resolve_joint_action
 from .fleet_config import FleetConfig
 from .messages import state_digest
+from .stamps import describe_age, fresh, replaces
 from .grid import Cell
 
 WAITING_START, WAITING_ACTION, MOVING, DONE = "waiting_start", "waiting_action", "moving", "done"
@@ -100,8 +101,11 @@ class StepClock:
         if not all(math.isfinite(v) for v in (x, y, t)):
             raise ValueError(f"robot {self.config.robots[index]}: pose is not finite ({x}, {y}, t={t})")
         tr = self.tracks[index]
-        if tr.seen and t < tr.t:
+        if tr.seen and not replaces(tr.t, t, self.max_pose_age_s):
             return  # out-of-order sample: keep the newer one
+        if tr.seen and t < tr.t:  # the clock jumped back (a restarted clock source): start the track afresh
+            tr.window.clear()
+            tr.speed, tr.still_since = None, None
         if velocity is not None:
             tr.speed = math.hypot(*velocity)
         else:
@@ -137,9 +141,10 @@ class StepClock:
         return math.hypot(vx, vy)
 
     def fresh(self, index: int, now: float) -> bool:
-        """The robot's newest pose is younger than max_pose_age_s (by its stamp, in the graph's clock)."""
+        """The robot's newest pose is within max_pose_age_s of ``now`` (by its stamp, in the graph's clock):
+        neither older nor, after the clock jumped back, ahead of it."""
         tr = self.tracks[index]
-        return tr.seen and now - tr.t <= self.max_pose_age_s
+        return tr.seen and fresh(now, tr.t, self.max_pose_age_s)
 
     def settled_robot(self, index: int, now: float) -> bool:
         tr = self.tracks[index]
@@ -305,7 +310,7 @@ class StepClock:
             return f"{name}: no pose"
         parts = []
         if not self.fresh(i, now):
-            parts.append(f"pose {now - tr.t:.2f} s old > max_pose_age_s {self.max_pose_age_s}")
+            parts.append(f"pose {describe_age(now, tr.t)}, max_pose_age_s {self.max_pose_age_s}")
         if tr.dist > self.settle_dist:
             parts.append(f"{tr.dist:.3f} m from the centre of {list(tr.cell)} > settle_dist {self.settle_dist}")
         if tr.speed is None or tr.speed >= self.settle_speed:
@@ -324,8 +329,9 @@ class StepClock:
             if not self.fresh(i, now):
                 if i not in self._stale:
                     self._stale.add(i)
-                    events.append(self.event("stale", now, f"mocap of {self.config.robots[i]} is {now - tr.t:.2f} s "
-                                             f"old (max_pose_age_s {self.max_pose_age_s}): not settled on it",
+                    events.append(self.event("stale", now, f"mocap of {self.config.robots[i]} is "
+                                             f"{describe_age(now, tr.t)} (max_pose_age_s {self.max_pose_age_s}): "
+                                             "not settled on it",
                                              robots=[self.config.robots[i]], value=now - tr.t))
             else:
                 self._stale.discard(i)
@@ -356,6 +362,10 @@ class StepClock:
                 # Distance, not cells, while moving: a robot following another into the cell it leaves is
                 # legal MAPF and briefly puts both centres in one cell a whole cell apart.
                 o = self.tracks[j]
+                # Only poses of one moment meet: after the clock jumped back, one robot's pre-restart pose
+                # beside another's new one is no contact.
+                if not (self.fresh(i, now) and self.fresh(j, now) and fresh(tr.t, o.t, self.max_pose_age_s)):
+                    continue
                 d = math.hypot(tr.x - o.x, tr.y - o.y)
                 if d < self.collision_dist:
                     where = f" in one cell {list(tr.cell)}" if tr.cell == o.cell else ""

@@ -143,7 +143,9 @@ class Injector:
         return future.done() and all(r.successful for r in future.result().results)
 
     def now(self) -> float:
-        """The graph's clock as the simulator's newest stamp."""
+        """The graph's clock as the simulator's newest stamp, after taking what is waiting: on a busy machine
+        this process reads the poses late, and a fault time from an old one would count against the graph."""
+        self.spin_for(0.05)
         return max((tr[-1][0] for tr in self.truth.values() if tr), default=0.0)
 
     def current(self) -> Optional[dict]:

@@ -29,6 +29,10 @@ from ..core.fleet_config import DEFAULT_FLEET_ID, FLEET_PARAMETERS, OPTIONAL_DEF
 
 SENSOR_QOS = qos_profile_sensor_data  # poses: best effort, keep last 5
 RELIABLE_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+# cmd_vel: reliable, only the newest command kept. A robot (or the simulator) that falls behind must act on
+# the dispatcher's latest command, a stop included, never work through a queue of old ones: with depth 50 a
+# starved simulator replayed up to a second of stale drive commands after the dispatcher had stopped.
+COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 # Latched (transient local, depth 1) for mapf/state and mapf/joint_action: a late-joining subscriber still
 # gets the current step, and the episode/step check in every receiver drops a replayed old one.
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,

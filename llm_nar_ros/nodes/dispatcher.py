@@ -14,7 +14,8 @@ robot holds. Every robot is stopped (zero twists, published every control period
 - another fleet's heartbeat comes from a node of ours by name (a second graph on the domain) - ``stall``;
 - on SIGINT/SIGTERM, before it exits (``on_shutdown``: zero twists sent several times, acknowledged).
 
-Driving is core/cell_drive.py (bounded speed and acceleration).
+Driving is core/cell_drive.py (bounded speed and acceleration). A robot slows down as its pose ages past half
+``stale_timeout_s`` (core/stamps.speed_scale), so it is already braking when the bound stops it.
 """
 
 from __future__ import annotations
@@ -30,8 +31,9 @@ from std_msgs.msg import String
 from ..core.cell_drive import CellDrive, yaw_from_quaternion
 from ..core.dispatch_guard import cells_apart, guard_step
 from ..core.messages import state_digest
-from .common import (LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, HeartbeatWatch, Throttled, declare, declare_fleet,
-                     parse_or_drop, run, to_json_msg, wait_acked)
+from ..core.stamps import describe_age, fresh, replaces, speed_scale
+from .common import (COMMAND_QOS, LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, HeartbeatWatch, Throttled, declare,
+                     declare_fleet, parse_or_drop, run, to_json_msg, wait_acked)
 
 STOP_REPEATS = 5          # zero twists sent on shutdown (reliable, and acknowledged)
 WATCH_HZ = 10.0           # wall-clock rate of the liveness and topic checks
@@ -77,7 +79,7 @@ class DispatcherNode(Node):
         self.refusals = 0                       # moves refused so far (reported in the events)
         self.dt = 1.0 / rate
         self.throttled = Throttled(self)
-        self.pub_cmd = [self.create_publisher(Twist, f"{r}/cmd_vel", RELIABLE_QOS) for r in self.names]
+        self.pub_cmd = [self.create_publisher(Twist, f"{r}/cmd_vel", COMMAND_QOS) for r in self.names]
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
         for i, robot in enumerate(self.names):
             self.create_subscription(PoseStamped, f"mocap/{robot}/pose",
@@ -133,8 +135,8 @@ class DispatcherNode(Node):
             return
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         old = self.poses[index]
-        if old is not None and 0 < stamp < old[3]:
-            return  # out of order: keep the newer one
+        if old is not None and stamp > 0 and not replaces(old[3], stamp, self.stale_timeout):
+            return  # out of order: keep the newer one (much older: the clock jumped back, take it)
         self.poses[index] = (p.x, p.y, yaw_from_quaternion(q.z, q.w), stamp if stamp > 0 else self.now(),
                              time.monotonic())
 
@@ -153,7 +155,7 @@ class DispatcherNode(Node):
         now = self.now()
         far = [f"{self.names[i]}: the state says {c}, its mocap {list(grid.cell_at(pose[:2]))}"
                for i, (c, pose) in enumerate(zip(state["positions"], self.poses))
-               if pose is not None and now - pose[3] <= self.stale_timeout and grid.cell_at(pose[:2]) != tuple(c)]
+               if pose is not None and fresh(now, pose[3], self.stale_timeout) and grid.cell_at(pose[:2]) != tuple(c)]
         if far and not state["done"]:
             # grid_state declares a state only with every robot settled on its cell: a state elsewhere is not
             # where the robots are (forged, or replayed from another run). The step being driven goes on.
@@ -229,7 +231,7 @@ class DispatcherNode(Node):
         now, grid = self.now(), self.config.grid
         cells = []
         for i, pose in enumerate(self.poses):
-            if pose is None or now - pose[3] > self.stale_timeout:
+            if pose is None or not fresh(now, pose[3], self.stale_timeout):
                 # Not refused: held until every pose is fresh (a restarted dispatcher gets the latched state
                 # and action before its first poses), then guarded like any other; nothing moves meanwhile.
                 self.unguarded = action
@@ -285,7 +287,7 @@ class DispatcherNode(Node):
         if waiting is not None and self.state is not None and self.plan is None:
             if (waiting["episode"], waiting["step"]) != (self.state["episode"], self.state["step"]):
                 self.unguarded = None
-            elif all(p is not None and now - p[3] <= self.stale_timeout for p in self.poses):
+            elif all(p is not None and fresh(now, p[3], self.stale_timeout) for p in self.poses):
                 self._apply(waiting)
         self._check_poses(now)
         plan = self.plan
@@ -296,7 +298,9 @@ class DispatcherNode(Node):
                 self.drives[i].reset()
             else:
                 tx, ty = self.config.grid.cell_centre(plan[2][i])
-                vx, vy, wz = self.drives[i].command(pose[0], pose[1], pose[2], tx, ty, self.dt)
+                # Slower as the pose ages: at the stale bound the robot is already braking, not at full speed.
+                limit = self.drives[i].max_speed * speed_scale(now, pose[3], self.stale_timeout)
+                vx, vy, wz = self.drives[i].command(pose[0], pose[1], pose[2], tx, ty, self.dt, limit)
                 twist.linear.x, twist.linear.y, twist.angular.z = vx, vy, wz
             pub.publish(twist)
 
@@ -308,10 +312,10 @@ class DispatcherNode(Node):
             if pose is None:
                 continue
             age = now - pose[3]
-            if age > self.stale_timeout:
-                self.hold(f"stale:{robot}", f"mocap of {robot} is {age:.2f} s old (stale_timeout_s "
+            if not fresh(now, pose[3], self.stale_timeout):
+                self.hold(f"stale:{robot}", f"mocap of {robot} is {describe_age(now, pose[3])} (stale_timeout_s "
                           f"{self.stale_timeout})", "stale", [robot], age)
-            elif age < self.stale_timeout / 2:  # hysteresis: a pose age near the bound must not flap
+            elif abs(age) < self.stale_timeout / 2:  # hysteresis: a pose age near the bound must not flap
                 self.release(f"stale:{robot}")
             beyond = self.config.outside_geofence(pose[0], pose[1])
             if beyond > 0:

@@ -1,8 +1,8 @@
 """kinematic_sim: every robot of the fleet as a mecanum model (core/mecanum.py), driven by cmd_vel.
 
-Subscribes ``<robot>/cmd_vel`` (geometry_msgs/Twist, reliable) and publishes the true pose on
-``sim/<robot>/pose`` (geometry_msgs/PoseStamped, frame "map", sensor QoS) at ``rate_hz``. Robots start at
-the centres of their start cells with yaw 0.
+Subscribes ``<robot>/cmd_vel`` (geometry_msgs/Twist, reliable, only the newest kept) and publishes the true
+pose on ``sim/<robot>/pose`` (geometry_msgs/PoseStamped, frame "map", sensor QoS) at ``rate_hz``. Robots start
+at the centres of their start cells with yaw 0.
 
 Time: this node is the clock source and never follows ``/clock`` itself (use_sim_time on it is ignored,
 with a warning). With ``speedup == 1`` simulated time is the system clock. With any other ``speedup`` it
@@ -25,7 +25,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from ..core.mecanum import MecanumParams, MecanumRobot, MecanumState, yaw_to_quaternion
-from .common import RELIABLE_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, run
+from .common import COMMAND_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, run
 
 CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # matches best-effort /clock readers
 
@@ -49,7 +49,7 @@ class KinematicSim(Node):
                                live=limit("max_wz"))
         noise_std = declare(self, "noise_std", 0.0, "std of Gaussian noise on the realised linear velocity, m/s",
                             low=0.0, high=1.0, live=limit("noise_std"))
-        cmd_timeout = declare(self, "cmd_timeout", 0.5, "a cmd_vel older than this (simulated s) counts as zero",
+        cmd_timeout = declare(self, "cmd_timeout", 0.3, "a cmd_vel older than this (simulated s) counts as zero",
                               low=0.0, high=60.0, live=limit("cmd_timeout"))
         self.speedup = declare(self, "speedup", 1.0, "simulated seconds per wall second; != 1 publishes /clock",
                                low=0.01, high=100.0)
@@ -70,7 +70,7 @@ class KinematicSim(Node):
             x, y = grid.cell_centre(start)
             self.robots[name] = MecanumRobot(params, MecanumState(x=x, y=y, yaw=0.0), rng=rng)
             self.pubs[name] = self.create_publisher(PoseStamped, f"sim/{name}/pose", SENSOR_QOS)
-            self.create_subscription(Twist, f"{name}/cmd_vel", lambda msg, n=name: self.on_cmd(n, msg), RELIABLE_QOS)
+            self.create_subscription(Twist, f"{name}/cmd_vel", lambda msg, n=name: self.on_cmd(n, msg), COMMAND_QOS)
 
         self.wall = Clock(clock_type=ClockType.SYSTEM_TIME)
         self.owns_time = self.speedup != 1.0

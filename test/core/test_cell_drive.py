@@ -56,3 +56,13 @@ def test_quaternion_yaw():
     assert yaw_from_quaternion(0.0, 1.0) == 0.0
     assert yaw_from_quaternion(0.0, -1.0) == pytest.approx(0.0, abs=1e-12)  # q and -q are one rotation
     assert wrap(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
+
+
+def test_a_lower_speed_limit_brakes_at_once_and_speeding_up_again_is_ramped():
+    drive = CellDrive(max_speed=0.3, max_accel=1.0, arrival_tol=0.02, k_p=2.0)
+    for _ in range(50):                                   # up to full speed east
+        drive.command(0.0, 0.0, 0.0, 2.0, 0.0, 0.02)
+    assert drive.command(0.0, 0.0, 0.0, 2.0, 0.0, 0.02)[0] == pytest.approx(0.3)
+    assert drive.command(0.0, 0.0, 0.0, 2.0, 0.0, 0.02, speed_limit=0.1)[0] == pytest.approx(0.1)  # at once
+    assert drive.command(0.0, 0.0, 0.0, 2.0, 0.0, 0.02, speed_limit=0.0)[0] == pytest.approx(0.0)
+    assert drive.command(0.0, 0.0, 0.0, 2.0, 0.0, 0.02)[0] == pytest.approx(0.02)   # back up at max_accel

@@ -365,3 +365,32 @@ def test_the_journal_carries_an_episode_across_a_restart():
     feed(again, [(2, 0), (4, 3)], 10.1)
     states, events = check(*again.tick(10.3))
     assert states[0]["step"] == 2 and states[0]["positions"] == [[2, 0], [4, 3]]
+
+
+def test_after_the_clock_jumps_back_old_and_new_poses_never_meet():
+    """A restarted simulator under --speedup: its clock starts behind the old one. Its first poses replace
+    the old ones (not dropped as out of order), and one robot's pre-restart pose beside another's new pose
+    is no collision: the CI failure of simulator_restart (limo1's old pose and limo3's new one 0.02 m apart)."""
+    clock = make_safe(max_pose_age_s=0.5, starts=(0, 0, 1, 0), goals=(3, 0, 4, 0))
+    start(clock, cells=((0, 0), (1, 0)), t0=100.0)
+    clock.on_joint_action({"episode": "ep-1", "step": 0, "actions": [4, 4], "planner": "t"}, 100.5)
+    clock.update_pose(1, 1.25, 0.25, 100.6)        # limo2 on to (2, 0)
+    clock.update_pose(0, 0.75, 0.25, 100.6)        # limo1 follows onto (1, 0), where limo2 starts; killed here
+    assert "collision" not in names(check(*clock.tick(100.6))[1])
+    # The new clock is at 90 s: limo2 is back on its start cell (1, 0), limo1's new pose has not come yet.
+    clock.update_pose(1, 0.75, 0.25, 90.0)
+    assert clock.tracks[1].t == 90.0 and clock.tracks[1].cell == (1, 0)   # replaced, not dropped
+    _, events = check(*clock.tick(90.0))
+    assert "collision" not in names(events) and clock.executed_collisions == 0
+    assert names(events) == ["stale"] and "ahead of the graph clock" in events[0]["detail"]  # limo1's old pose
+    clock.update_pose(0, 0.25, 0.25, 90.01)        # limo1's new pose: on its start cell (0, 0)
+    assert clock.tracks[0].t == 90.01 and clock.tracks[0].speed is None  # a new track, no speed across
+    _, events = check(*clock.tick(90.01))
+    assert clock.executed_collisions == 0 and names(events) == []
+
+
+def test_a_slightly_late_sample_is_still_dropped_as_out_of_order():
+    clock = make_safe(max_pose_age_s=0.5)
+    clock.update_pose(0, 0.25, 0.25, 10.0)
+    clock.update_pose(0, 0.30, 0.25, 9.8)          # 0.2 s older: reordered in transport, not a new clock
+    assert clock.tracks[0].t == 10.0 and clock.tracks[0].x == 0.25
