@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Launch-free bring-up of the fleet graph: every node in its own process, one log file each.
 #
-#   scripts/bringup.sh PARAMS [--planner expert|nar|llm_nar] [--fusion-mode llm_nar|nar|llm]
+#   scripts/bringup.sh PARAMS [--planner expert|lacam|lacam_nar|nar|llm_nar] [--fusion-mode llm_nar|nar|llm]
 #                             [--fusion-checkpoint FILE] [--domain N] [--speedup X] [--timeout S] [--log-dir DIR]
 #                             [--record BAG] [--namespace NS] [--fleet-id ID] [--no-view]
 #
-# --planner expert (default) plans with CBS; --planner nar runs gnn_nar with drive:=true (the GNN-NAR alone,
+# --planner expert (default) plans with CBS (LaCAM* where CBS finds no plan in its budget); --planner lacam and
+# lacam_nar run the same expert node planning with LaCAM* (lacam_nar: the GNN-NAR orders its moves) from the
+# first plan on, once per episode, replanning on drift; --planner nar runs gnn_nar with drive:=true (the GNN-NAR alone,
 # default checkpoint: the shipped weights); --planner llm_nar runs the paper's system: llm_prompter (the LLM,
 # embedded SmolLM2 by default), gnn_nar (drive:=false) and fusion, which drives the fleet (--fusion-mode: the
 # fusion's mode, default the params file's; --fusion-checkpoint: its weights, default the params file's or the
@@ -85,10 +87,10 @@ PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" "$root/.venv/bin/python" -m llm_na
   || exit 2
 # planner_nodes: the executables (and node names) of the planner; the last one drives the fleet.
 case "$planner" in
-  expert) planner_nodes=(expert) ;;
+  expert|lacam|lacam_nar) planner_nodes=(expert) ;;
   nar) planner_nodes=(gnn_nar) ;;
   llm_nar) planner_nodes=(llm_prompter gnn_nar fusion) ;;
-  *) echo "bringup.sh: unknown planner '$planner' (known: expert, nar, llm_nar)" >&2; exit 2 ;;
+  *) echo "bringup.sh: unknown planner '$planner' (known: expert, lacam, lacam_nar, nar, llm_nar)" >&2; exit 2 ;;
 esac
 if [ "$planner" != llm_nar ] && [ -n "$fusion_mode$fusion_checkpoint" ]; then
   echo "bringup.sh: --fusion-mode and --fusion-checkpoint go with --planner llm_nar" >&2; exit 2
@@ -107,6 +109,7 @@ fi
 yaml_str() { local q="'"; printf "'%s'" "${1//$q/$q$q}"; }  # a YAML single-quoted string
 node_args() {  # node_args NAME: the planner-specific overrides of one planner node, KEY VALUE (YAML) a line each
   case "$planner:$1" in
+    lacam:expert|lacam_nar:expert) printf '%s\n' planner "$planner" ;;
     nar:gnn_nar) printf '%s\n' drive true ;;
     llm_nar:gnn_nar) printf '%s\n' drive false ;;
     llm_nar:fusion)

@@ -17,6 +17,9 @@ PAPER_MAPS: tuple[tuple[int, float], ...] = ((8, 0.0), (20, 0.0), (28, 0.0), (8,
 PAPER_AGENTS: tuple[int, ...] = (2, 4, 8, 10, 16)
 
 
+INSTANCE_HORIZON_FACTOR = 2  # the instance horizon: this many times the longest shortest path
+
+
 @dataclass(frozen=True)
 class MAPFInstance:
     grid: GridMap
@@ -37,6 +40,16 @@ class MAPFInstance:
     def t_max(self) -> int:
         """The paper's episode limit: three times the map side (the longer side for a rectangle)."""
         return 3 * max(self.grid.width, self.grid.height)
+
+    def shortest_path_lengths(self) -> list[int]:
+        """Each agent's shortest start-goal distance on the map (-1: unreachable)."""
+        return [self.grid.distance_list(g)[self.grid.index(s)] for s, g in zip(self.starts, self.goals)]
+
+    def horizon(self, factor: int = INSTANCE_HORIZON_FACTOR) -> int:
+        """A limit tied to the instance: ``factor`` x its longest shortest path, at least the paper's 3 x side.
+        On maze-32-32-2 some agent's shortest path is up to 139 steps, longer than 3 x 32 = 96: there no
+        plan can reach every goal within the paper's limit."""
+        return max(self.t_max, factor * max(self.shortest_path_lengths()))
 
     def validate(self) -> None:
         """Raise ``MapError`` naming the agent for any start/goal that makes the instance ill-posed."""

@@ -16,7 +16,8 @@ SUITES = {
               "llm_cells": "paper", "episodes": 50, "time_limit": 10.0, "subdir": ""},
     # LLM-NAR only where the embedded LLM's conversation fits its 8,192-token context before a reset
     # (bench/prompt_tokens.py: 8,028 tokens for 32 agents on random-32-32-10; every other scale cell is over).
-    "scale": {"planners": ("expert", "nar", "pibt"), "llm_planners": ("llm_nar",), "cells": "scale",
+    "scale": {"planners": ("expert", "nar", "pibt", "lacam", "lacam_nar"), "llm_planners": ("llm_nar",),
+              "cells": "scale",
               "llm_cells": "random-32-32-10-32a", "episodes": 5, "time_limit": 30.0, "subdir": "scale"},
 }
 
@@ -32,16 +33,18 @@ def add_evaluate(sub) -> None:
                                    "write a Markdown table against the paper's LLM-NAR row and plots.")
     p.add_argument("--suite", choices=tuple(SUITES), help="run every planner of a suite instead of one: paper "
                    "(cbs, nar, pibt on the 30 cells x --episodes, default 50; llm and llm_nar x --llm-episodes, "
-                   "default 5, run episode-major) or scale (cbs with --time-limit default 30 s, nar, pibt on "
-                   "random-32-32-10, warehouse-10-20-10-2-1 and maze-32-32-2 with 32-256 agents x --episodes, "
-                   "default 5; llm_nar x --llm-episodes on random-32-32-10 with 32 agents, the one scale cell that fits the "
-                   "embedded LLM's context; results in OUT/scale)")
+                   "default 5, run episode-major) or scale (cbs, lacam and lacam_nar with --time-limit default "
+                   "30 s, nar, pibt on random-32-32-10, warehouse-10-20-10-2-1 and maze-32-32-2 with 32-256 agents "
+                   "x --episodes, default 5, under the instance horizon; llm_nar x --llm-episodes on "
+                   "random-32-32-10 with 32 agents, the one scale cell that fits the embedded LLM's context; "
+                   "results in OUT/scale)")
     p.add_argument("--llm-episodes", type=positive_int, default=5, help="--suite: episodes per cell of the LLM "
                    "planners (default 5)")
     p.add_argument("--planner", choices=EVAL_PLANNERS + ("cbs",), default=None,
                    help="nar (GNN-NAR, the default), expert or cbs (CBS, the optimal reference), pibt (no network: the "
                    "shield on true distances, a baseline), llm (the LLM alone; backend options below) or llm_nar "
-                   "(the LLM and the GNN-NAR fused; --fusion-checkpoint)")
+                   "(the LLM and the GNN-NAR fused; --fusion-checkpoint), lacam (LaCAM*: complete, anytime; --time-limit) or "
+                   "lacam_nar (LaCAM* with the GNN-NAR ordering PIBT's moves; --checkpoint)")
     p.add_argument("--fusion-checkpoint", help="llm_nar: fusion weights (default: the shipped "
                    "llm_nar_ros/weights/fusion.pt)")
     p.add_argument("--close-gates", action="store_true", help="llm_nar ablation: shut the cross-attention gates "
@@ -57,7 +60,13 @@ def add_evaluate(sub) -> None:
                    "cell names such as 8x8-0pct-2a,20x20-10pct-16a,warehouse-10-20-10-2-1-64a")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"results directory (default {DEFAULT_OUT})")
     p.add_argument("--time-limit", type=positive_float, default=None, metavar="S",
-                   help="CBS budget per episode for --planner expert (default 10 s; 30 s for --suite scale)")
+                   help="search budget per episode for --planner expert, lacam and lacam_nar (default 10 s; 30 s "
+                   "for --suite scale); LaCAM* refines its first solution until the budget ends")
+    p.add_argument("--horizon", default="auto", metavar="RULE", help="episode limit: paper (T_max = 3 x side), "
+                   "instance (2 x the longest shortest path, at least 3 x side), a number of steps, or auto (the "
+                   "default: paper on the paper's cells, instance on the MovingAI cells); recorded per episode")
+    p.add_argument("--workers", type=positive_int, default=1, help="episodes in parallel processes (default 1; "
+                   "not for the LLM planners); each worker loads its planner once, the results file stays resumable")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     p.add_argument("--no-spare-parked", action="store_true", help="shielded acting without the tie-break that "
                    "avoids pushing agents parked on their goals when an equally short move exists")
@@ -132,10 +141,16 @@ def command_line(args) -> str:
                  else (["--model-path", args.model_path] if args.model_path else [])
                  + ["--llm-decoding", args.llm_decoding, "--llm-dtype", args.llm_dtype,
                     "--llm-threads", str(args.llm_threads)])
-    if args.planner == "expert":
+    if args.planner == "lacam_nar" and args.checkpoint:
+        argv += ["--checkpoint", args.checkpoint]
+    if args.planner in ("expert", "lacam", "lacam_nar"):
         argv += ["--time-limit", f"{args.time_limit:g}"]
-    else:
+    if args.planner != "expert":
         argv += ["--threads", str(args.threads)]
+    if args.horizon != "auto":
+        argv += ["--horizon", args.horizon]
+    if args.workers != 1:
+        argv += ["--workers", str(args.workers)]
     return shlex.join(argv)
 
 
@@ -192,7 +207,8 @@ def _evaluate_one(args) -> dict:
                        episodes=args.episodes, cells=args.cells, out=args.out, time_limit_s=args.time_limit,
                        threads=args.threads, spare_parked=not args.no_spare_parked,
                        livelock_noise=args.livelock_noise, escape=not args.no_escape, progress=not args.no_progress, plots=not args.no_plots,
-                       note=args.note, command=command_line(args), tag=args.tag)
+                       note=args.note, command=command_line(args), tag=args.tag, horizon=args.horizon,
+                       workers=args.workers)
     print(f"seed 0..{args.episodes - 1}", file=sys.stderr)
     res = run_evaluation(opts)
     rows = [r for r in res["summary"] if r["episodes"]]

@@ -15,6 +15,7 @@ Cells: ``paper`` = the paper's six maps x (2, 4, 8, 10, 16) agents, instances fr
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -41,7 +42,10 @@ LARGE_AGENTS = (64, 128)
 SCALE_MAPS = ("random-32-32-10", "warehouse-10-20-10-2-1", "maze-32-32-2")
 SCALE_AGENTS = (32, 64, 128, 256)
 CELL_SETS = ("paper", "large", "scale", "all")
-EVAL_PLANNERS = ("nar", "expert", "pibt", "llm", "llm_nar")
+EVAL_PLANNERS = ("nar", "expert", "pibt", "llm", "llm_nar", "lacam", "lacam_nar")
+# --horizon: "paper" is T_max = 3 x side; "instance" is core.instance.MAPFInstance.horizon (2 x the longest
+# shortest path, at least 3 x side); "auto" is paper on the paper's cells and instance on the MovingAI cells.
+HORIZONS = ("auto", "paper", "instance")
 TRAJECTORY_AGENTS = 16
 
 
@@ -153,6 +157,33 @@ class CbsReference:
                 "cbs_runtime_s": round(r.runtime_s, 6) if r else None, "replans": self.inner.replans}
 
 
+class SearchReference:
+    """LaCAM* (``lacam``) or LaCAM* with the GNN-NAR ordering PIBT's moves (``lacam_nar``): plans once per
+    episode within its budget (first solution, then refinement until the budget ends) and follows the plan."""
+
+    def __init__(self, name: str, time_limit_s: float, checkpoint: Optional[str] = None, threads: int = 1):
+        from ..planners import make_planner
+
+        self.name = name
+        self.inner = make_planner(name, time_limit_s=time_limit_s, checkpoint=checkpoint, threads=threads)
+
+    def reset(self, instance: MAPFInstance) -> None:
+        self.inner.reset(instance)
+
+    def act(self, positions, step: int) -> list[int]:
+        if self.inner.paths is None:
+            return [0] * len(positions)
+        return self.inner.act(positions, step)
+
+    def stats(self) -> dict:
+        r = self.inner.last_result
+        if r is None:
+            return {"search_status": None, "replans": self.inner.replans}
+        return {"search_status": r.status, "search_soc": r.soc, "search_runtime_s": round(r.runtime_s, 6),
+                "first_solution_s": None if r.first_solution_s is None else round(r.first_solution_s, 6),
+                "first_soc": r.first_soc, "search_optimal": r.optimal, "replans": self.inner.replans}
+
+
 @dataclass
 class EvalOptions:
     planner: str = "nar"
@@ -161,8 +192,10 @@ class EvalOptions:
     episodes: int = 50
     cells: str = "paper"
     out: str = "bench/results"
-    time_limit_s: float = 10.0            # CBS budget per episode (planner expert)
+    time_limit_s: float = 10.0            # search budget per episode (planners expert, lacam, lacam_nar)
     threads: int = 1
+    horizon: str = "auto"                 # HORIZONS, or a number of steps
+    workers: int = 1                      # episodes in parallel processes (not for the LLM planners)
     spare_parked: bool = True             # shielded acting: the parked-agent tie-break
     livelock_noise: float = 0.0           # shielded acting: noise when the fleet repeats a joint state
     escape: bool = True                   # shielded acting: detours out of a repeated joint state
@@ -213,7 +246,35 @@ def make_eval_planner(opts: EvalOptions):
         from ..planners import make_planner
 
         return make_planner("pibt"), {"planner": "pibt"}
+    if opts.planner in ("lacam", "lacam_nar"):
+        config = {"planner": opts.planner, "time_limit_s": float(opts.time_limit_s)}
+        ckpt = None
+        if opts.planner == "lacam_nar":
+            from ..nar.checkpoint import DEFAULT_CHECKPOINT
+
+            ckpt = Path(opts.checkpoint) if opts.checkpoint else DEFAULT_CHECKPOINT
+            config.update(checkpoint=str(ckpt), checkpoint_sha256=_sha256(ckpt))
+        return SearchReference(opts.planner, opts.time_limit_s, ckpt, opts.threads), config
     raise EvalError(f"--planner: unknown planner {opts.planner!r} (known: {', '.join(EVAL_PLANNERS)})")
+
+
+def horizon_rule(cell: EvalCell, horizon: str) -> str:
+    """The horizon a cell is run with: ``paper``, ``instance`` or a number of steps (as text)."""
+    if horizon == "auto":
+        return "instance" if cell.map_file else "paper"
+    if horizon in ("paper", "instance"):
+        return horizon
+    if not str(horizon).isdigit() or int(horizon) < 1:
+        raise EvalError(f"--horizon: give {', '.join(HORIZONS)} or a positive number of steps, not {horizon!r}")
+    return str(int(horizon))
+
+
+def episode_t_max(instance: MAPFInstance, rule: str) -> int:
+    if rule == "paper":
+        return instance.t_max
+    if rule == "instance":
+        return instance.horizon()
+    return int(rule)
 
 
 def _same_config(a: dict, b: dict) -> bool:
@@ -244,9 +305,12 @@ def load_results(path: Path) -> list[dict]:
     return good
 
 
-def _episode_record(cell: EvalCell, seed: int, config: dict, res: dict, extra: dict) -> dict:
+def _episode_record(cell: EvalCell, seed: int, config: dict, res: dict, extra: dict, horizon: str = "paper",
+                    lower_bound: Optional[int] = None) -> dict:
     rec = {"cell": cell.name, "map": cell.map_label, "side": cell.side, "ratio": cell.ratio,
-           "agents": cell.agents, "seed": seed, "config": config}
+           "agents": cell.agents, "seed": seed, "config": config, "horizon": horizon}
+    if lower_bound is not None:
+        rec["soc_lower_bound"] = lower_bound  # sum of the agents' shortest paths: no plan costs less
     for k in ("success_rate", "average_step", "csr", "soc", "makespan", "steps", "t_max", "planner_invalid",
               "planner_reverted", "executed_collisions", "collision_details", "planner_ms", "time_source",
               "reset_ms", "wall_s", "step_ms"):
@@ -266,7 +330,15 @@ def run_evaluation(opts: EvalOptions) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     name = result_name(opts.planner, opts.acting, opts.tag)
     jsonl = out / f"{name}.jsonl"
+    if opts.workers < 1:
+        raise EvalError(f"--workers must be >= 1, got {opts.workers}")
+    if opts.workers > 1 and opts.planner in ("llm", "llm_nar"):
+        raise EvalError(f"--workers {opts.workers}: the LLM planners run in one process (one model in memory); "
+                        "use --workers 1")
+    rules = {horizon_rule(c, opts.horizon) for c in cells}
     planner, config = make_eval_planner(opts)
+    if rules != {"paper"}:  # the paper's horizon is what every results file before --horizon was run with
+        config["horizon"] = opts.horizon
     records = load_results(jsonl)
     for r in records:
         if not _same_config(r.get("config", {}), config):
@@ -286,19 +358,13 @@ def run_evaluation(opts: EvalOptions) -> dict:
             bar = None
     t0 = time.perf_counter()
     with open(jsonl, "a") as f:
-        for cell, seed in todo:
-            inst = cell.instance(seed)
-            if hasattr(planner, "seed"):
-                planner.seed = seed  # the sampled acting mode draws from a per-episode seeded generator
-            res = run_episode(planner, inst)
-            extra = planner.stats() if hasattr(planner, "stats") else {}
-            rec = _episode_record(cell, seed, config, res, extra)
+        for rec in _episodes(opts, planner, config, todo):
             f.write(json.dumps(rec) + "\n")
             f.flush()
             records.append(rec)
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix_str(f"{cell.name} R={res['success_rate']:.2f}")
+                bar.set_postfix_str(f"{rec['cell']} R={rec['success_rate']:.2f}")
     if bar is not None:
         bar.close()
     run_s = time.perf_counter() - t0
@@ -330,6 +396,55 @@ def run_evaluation(opts: EvalOptions) -> dict:
     return {"name": name, "files": files, "summary": summary, "ran": len(todo), "run_s": run_s}
 
 
+def run_cell_episode(planner, config: dict, cell: EvalCell, seed: int, horizon: str) -> dict:
+    """One episode of ``cell`` with ``seed`` under the horizon option, as its results line."""
+    inst = cell.instance(seed)
+    rule = horizon_rule(cell, horizon)
+    if hasattr(planner, "seed"):
+        planner.seed = seed  # the sampled acting mode draws from a per-episode seeded generator
+    res = run_episode(planner, inst, episode_t_max(inst, rule))
+    extra = planner.stats() if hasattr(planner, "stats") else {}
+    lower = sum(inst.shortest_path_lengths()) if cell.map_file else None
+    return _episode_record(cell, seed, config, res, extra, rule, lower)
+
+
+_worker: dict = {}
+
+
+def _worker_start(opts: EvalOptions) -> None:
+    import torch
+
+    torch.set_num_threads(opts.threads)
+    _worker["planner"], _worker["config"] = make_eval_planner(opts)
+    _worker["horizon"] = opts.horizon
+
+
+def _worker_episode(job: tuple[EvalCell, int]) -> dict:
+    cell, seed = job
+    return run_cell_episode(_worker["planner"], _worker["config"], cell, seed, _worker["horizon"])
+
+
+def _episodes(opts: EvalOptions, planner, config: dict, todo: list[tuple[EvalCell, int]]):
+    """The records of ``todo``, in order with one worker, as they finish with several (each worker process
+    builds its own planner once; the parent writes every line, so resuming works as with one)."""
+    if opts.workers == 1 or len(todo) <= 1:
+        for cell, seed in todo:
+            yield run_cell_episode(planner, config, cell, seed, opts.horizon)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    worker_opts = dataclasses.replace(opts, llm_planner=None, progress=False)
+    ctx = multiprocessing.get_context("spawn")  # no torch state shared through fork
+    with ProcessPoolExecutor(max_workers=min(opts.workers, len(todo)), mp_context=ctx,
+                             initializer=_worker_start, initargs=(worker_opts,)) as pool:
+        futures = [pool.submit(_worker_episode, job) for job in todo]
+        for fut in as_completed(futures):
+            rec = fut.result()
+            rec["config"] = config
+            yield rec
+
+
 def summarise(records: Sequence[dict], cells: Sequence[EvalCell], episodes: int) -> list[dict]:
     """One row per cell over the episodes with seed < ``episodes``."""
     rows = []
@@ -351,7 +466,14 @@ def summarise(records: Sequence[dict], cells: Sequence[EvalCell], episodes: int)
                 "reset_ms_p50": float(np.median([r["reset_ms"] for r in recs])),
                 "cbs_solved": sum(r.get("cbs_status") == "solved" for r in recs)
                 if any("cbs_status" in r for r in recs) else None,
+                "t_max": max(int(r["t_max"]) for r in recs),
+                "soc_vs_lower_bound": _soc_ratio(recs),
             })
+            if any("search_status" in r for r in recs):
+                firsts = [r["first_solution_s"] for r in recs if r.get("first_solution_s") is not None]
+                row.update({"search_solved": sum(r.get("search_status") == "solved" for r in recs),
+                            "first_solution_s_max": max(firsts) if firsts else None,
+                            "first_solution_s_p50": float(np.median(firsts)) if firsts else None})
             llm = [r["llm"] for r in recs if r.get("llm")]
             if llm:
                 answers = sum(x["answers"] for x in llm)
@@ -369,9 +491,17 @@ def summarise(records: Sequence[dict], cells: Sequence[EvalCell], episodes: int)
         else:
             row.update({"success": None, "csr": None, "avg_step": None, "collisions": None, "rule_fixes": None,
                         "step_ms_p50": None, "step_ms_p95": None, "reset_ms_p50": None, "cbs_solved": None,
-                        "success_ok": None, "avg_step_ok": None})
+                        "success_ok": None, "avg_step_ok": None, "t_max": None, "soc_vs_lower_bound": None})
         rows.append(row)
     return rows
+
+
+def _soc_ratio(recs: Sequence[dict]) -> Optional[float]:
+    """Mean sum of costs / its lower bound (the sum of shortest paths) over the episodes where every agent
+    got home (only there is the executed sum of costs a plan's cost); None without such episodes."""
+    ratios = [r["soc"] / r["soc_lower_bound"] for r in recs
+              if r.get("csr") and r.get("soc_lower_bound") and r.get("soc") is not None]
+    return float(np.mean(ratios)) if ratios else None
 
 
 def _pct(v: Optional[float]) -> str:
@@ -401,6 +531,10 @@ def _paper_llms(cell_name: str) -> str:
     return " / ".join("–" if v is None else f"{100 * v:.0f}%" for v in rates)
 
 
+_HORIZON_WORDS = {"paper": "T_max = 3 x map side (the paper's)",
+                  "instance": "T_max = 2 x the longest shortest path, at least 3 x side (the instance horizon)"}
+
+
 def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name: str, run_s: float, ran: int,
                     with_cbs: bool) -> str:
     e = opts.episodes
@@ -418,7 +552,13 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
             f"{(opts.llm_config or {}).get('model', '?')}, acting `{opts.acting}`"
             + (", cross-attention gates closed" if (opts.llm_config or {}).get("close_gates") else "") + ")"
             if opts.planner == "llm_nar"
+            else f"LaCAM* ({opts.time_limit_s:g} s budget per episode: first solution, then refinement)"
+            if opts.planner == "lacam"
+            else f"LaCAM* with the GNN-NAR ordering PIBT's moves ({opts.time_limit_s:g} s budget per episode)"
+            if opts.planner == "lacam_nar"
             else f"the GNN-NAR, acting `{opts.acting}`")
+    search = opts.planner in ("lacam", "lacam_nar")
+    horizons = sorted({horizon_rule(c, opts.horizon) for c in select_cells(opts.cells)})
     lines = [
         f"# Evaluation `{name}`: {what}, against the paper's LLM-NAR",
         "",
@@ -428,8 +568,8 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
         "- instances: paper cells `generate_instance(side, ratio, agents, seed)` (seeded map, starts and goals "
         "distinct, in one connected component); large cells: MovingAI `random-32-32-10.map` with "
         "`random_instance(map, agents, default_rng(seed))`",
-        "- episode: T_max = 3 x map side; every executed step re-checked (no vertex/swap collision, no jump, "
-        "no blocked cell)",
+        "- episode: " + ", ".join(_HORIZON_WORDS.get(h, f"T_max = {h} steps") for h in horizons)
+        + " (column *T_max*); every executed step re-checked (no vertex/swap collision, no jump, no blocked cell)",
     ]
     if config.get("checkpoint"):
         lines.append(f"- checkpoint: `{config['checkpoint']}` (sha256 {config['checkpoint_sha256'][:12]})")
@@ -447,7 +587,9 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
         head += ["CBS avg step", "CBS solved"]
     elif opts.planner == "expert":
         head += ["CBS solved"]
-    head += ["collisions", "rule fixes", "step ms p50", "step ms p95", "reset ms p50"]
+    if search:
+        head += ["solved", "first solution s p50", "max"]
+    head += ["T_max", "SoC / lower bound", "collisions", "rule fixes", "step ms p50", "step ms p95", "reset ms p50"]
     if opts.planner in ("llm", "llm_nar"):
         head += ["invalid answers", "resets / episode", "fallbacks"]
     if opts.planner == "llm":
@@ -471,7 +613,11 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
             cells += [_num(cbs) + flag, solved]
         elif opts.planner == "expert":
             cells.append("–" if r["cbs_solved"] is None else f"{r['cbs_solved']}/{r['episodes']}")
-        cells += ["–" if r["collisions"] is None else str(r["collisions"]),
+        if search:
+            cells += ["–" if r.get("search_solved") is None else f"{r['search_solved']}/{r['episodes']}",
+                      _num(r.get("first_solution_s_p50"), 2), _num(r.get("first_solution_s_max"), 2)]
+        cells += ["–" if r.get("t_max") is None else str(r["t_max"]), _num(r.get("soc_vs_lower_bound")),
+                  "–" if r["collisions"] is None else str(r["collisions"]),
                   "–" if r["rule_fixes"] is None else str(r["rule_fixes"]),
                   _num(r["step_ms_p50"], 2), _num(r["step_ms_p95"], 2), _num(r["reset_ms_p50"], 1)]
         if opts.planner in ("llm", "llm_nar"):
@@ -492,7 +638,9 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
         "the planner's answers that the environment's rules sent back to stay (invalid or conflicting), summed "
         "over the episodes; *step ms* the planner's time per step (the network's forward pass and acting, from "
         "`last_inference_s`, or the wall time of `act`), pooled over all steps; *reset ms* the per-episode "
-        "set-up (for CBS: the whole search).",
+        "set-up (for CBS and LaCAM*: the whole search); *T_max* the episode's horizon (the largest in the cell); "
+        "*SoC / lower bound* the executed sum of costs over the sum of the agents' shortest paths, averaged over "
+        "the episodes that got every agent home (MovingAI cells).",
     ]
     if opts.planner == "llm":
         lines += ["", "*paper's LLMs* are the LLM-only success rates of the paper's Table I (Qwen2, Gemma2, LLaMA3 — "

@@ -1,9 +1,12 @@
 """expert node: the CBS planner, LaCAM* where CBS gives up. mapf/state in, mapf/joint_action of the same step out.
 
-CBS plans optimally while it finds a plan within ``time_limit_s``; once it does not (a large fleet), the node
-plans with LaCAM* for the rest of the episode (``fallback: lacam``, budget ``lacam_time_limit_s``: the first
-plan comes in well under a second, the rest of the budget refines it). An ``info`` event says which planner
-made the first plan, every ``replan`` event says which made the new one.
+With ``planner: cbs`` (the default) CBS plans optimally while it finds a plan within ``time_limit_s``; once it
+does not (a large fleet), the node plans with LaCAM* for the rest of the episode (``fallback: lacam``, budget
+``lacam_time_limit_s``: the first plan comes in well under a second, the rest of the budget refines it). With
+``planner: lacam`` or ``lacam_nar`` (LaCAM* whose PIBT moves the GNN-NAR orders, weights ``checkpoint``) it
+plans with the search from the start. Either way it plans once and follows the plan, replanning from the
+robots' cells when they are not where the plan has them. An ``info`` event says which planner made the first
+plan, every ``replan`` event says which made the new one.
 
 Beside each joint action it publishes the rest of its whole plan on ``mapf/plan`` (latched), for
 viewers: fleet_view draws each robot's planned path. Nothing acts on it.
@@ -20,7 +23,7 @@ from ..core.cbs import CBSOptions
 from ..core.lacam import LaCAMOptions
 from ..core.messages import state_digest
 from ..planners.expert import ExpertPlanner
-from ..planners.lacam import CbsThenLacamPlanner
+from ..planners.lacam import CbsThenLacamPlanner, LacamPlanner
 from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, parse_or_drop, run,
                      to_json_msg)
 
@@ -37,9 +40,19 @@ class ExpertNode(Node):
         lacam_limit = declare(self, "lacam_time_limit_s", 2.0, "LaCAM* budget per (re)plan, seconds: its first "
                               "plan, then refinement (live: from the next plan on)", low=0.05, high=600.0,
                               live=self._set_lacam_time_limit)
+        self.search = declare(self, "planner", "cbs", "cbs (optimal; `fallback` where it finds no plan), lacam "
+                              "or lacam_nar (LaCAM*, with the GNN-NAR ordering its moves) from the first plan on",
+                              choices=("cbs", "lacam", "lacam_nar"))
+        checkpoint = declare(self, "checkpoint", "", "planner lacam_nar: GNN-NAR weights ('' = the shipped ones)")
+        threads = declare(self, "threads", 1, "planner lacam_nar: torch threads", low=1, high=64)
         cbs = CBSOptions(time_limit_s=time_limit)
-        self.planner = (CbsThenLacamPlanner(cbs, LaCAMOptions(time_limit_s=lacam_limit))
-                        if self.fallback == "lacam" else ExpertPlanner(cbs))
+        if self.search != "cbs":
+            self.planner = LacamPlanner(LaCAMOptions(time_limit_s=lacam_limit), guided=self.search == "lacam_nar",
+                                        checkpoint=checkpoint or None, threads=threads)
+        elif self.fallback == "lacam":
+            self.planner = CbsThenLacamPlanner(cbs, LaCAMOptions(time_limit_s=lacam_limit))
+        else:
+            self.planner = ExpertPlanner(cbs)
         self.episode = None
         self.last_step = None
         self.last_key = None
@@ -48,21 +61,33 @@ class ExpertNode(Node):
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
         self.pub_plan = self.create_publisher(String, "mapf/plan", LATCHED_QOS)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
-        self.get_logger().info(f"expert ready: {len(self.config.robots)} robots, CBS budget {time_limit} s, "
-                               f"fallback {self.fallback}" + (f" ({lacam_limit} s)" if self.fallback == "lacam" else ""))
+        if self.search == "cbs":
+            self.get_logger().info(f"expert ready: {len(self.config.robots)} robots, CBS budget {time_limit} s, "
+                                   f"fallback {self.fallback}"
+                                   + (f" ({lacam_limit} s)" if self.fallback == "lacam" else ""))
+        else:
+            self.get_logger().info(f"expert ready: {len(self.config.robots)} robots, planner {self.search}, "
+                                   f"LaCAM* budget {lacam_limit} s")
 
     def _set_time_limit(self, seconds: float) -> None:
-        self.planner.options = replace(self.planner.options, time_limit_s=seconds)
+        if not isinstance(self.planner, LacamPlanner):  # a CBS budget; LaCAM* alone has none
+            self.planner.options = replace(self.planner.options, time_limit_s=seconds)
 
     def _set_lacam_time_limit(self, seconds: float) -> None:
         if isinstance(self.planner, CbsThenLacamPlanner):
             self.planner.lacam_options = replace(self.planner.lacam_options, time_limit_s=seconds)
+        elif isinstance(self.planner, LacamPlanner):
+            self.planner.options = replace(self.planner.options, time_limit_s=seconds)
 
     def _which(self) -> str:
         """Which planner made the current plan, with its figures, for events."""
         r = self.planner.last_result
         if r is None or not r.solved:
             return "no plan"
+        if isinstance(self.planner, LacamPlanner):
+            what = "LaCAM* guided by the GNN-NAR" if self.planner.guided else "LaCAM*"
+            return (f"{what}: first plan after {r.first_solution_s:.2f} s, sum of costs {r.first_soc} -> {r.soc} "
+                    f"in {r.runtime_s:.2f} s")
         if getattr(self.planner, "used", "cbs") == "lacam":
             return (f"LaCAM* (CBS found none within {self.planner.options.time_limit_s} s): first plan after "
                     f"{r.first_solution_s:.2f} s, sum of costs {r.first_soc} -> {r.soc} in {r.runtime_s:.2f} s")

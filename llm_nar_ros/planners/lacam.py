@@ -92,10 +92,15 @@ class LacamPlanner(ExpertPlanner):
         self.options = options or LaCAMOptions(time_limit_s=10.0)
         self.guided, self.checkpoint, self.threads = guided, checkpoint, threads
         self.name = "lacam_nar" if guided else "lacam"
+        self.model = None
+        if guided:  # loaded once, here: a (re)plan must not spend its budget (or a node its heartbeat) on it
+            from ..nar.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
+
+            self.model, _ = load_checkpoint(checkpoint or DEFAULT_CHECKPOINT)
 
     def _search(self, instance: MAPFInstance) -> LaCAMResult:
         if self.guided:
-            return solve_lacam_nar(instance, self.options, self.checkpoint, threads=self.threads)
+            return solve_lacam_nar(instance, self.options, self.checkpoint, threads=self.threads, model=self.model)
         return solve_lacam(instance, self.options)
 
 

@@ -174,3 +174,68 @@ def test_suite_runs_every_planner_resumably(tmp_path, chat_server, capsys, monke
     assert all(p["ran"] == 0 for p in summary["planners"])
     assert main(["evaluate", "--suite", "paper", "--planner", "nar", "--out", str(tmp_path)]) == 2
     assert "drop --planner" in capsys.readouterr().err
+
+
+def test_lacam_and_lacam_nar_plan_once_and_record_their_search(capsys, tmp_path, random_checkpoint):
+    out = tmp_path / "res"
+    rc, o, e = evaluate(capsys, out, "--planner", "lacam", "--time-limit", "0.5")
+    assert rc == 0, e
+    recs = lines(out / "lacam.jsonl")
+    assert len(recs) == 4 and all(r["search_status"] == "solved" and r["csr"] for r in recs)
+    assert all(0 < r["first_solution_s"] <= r["search_runtime_s"] and r["horizon"] == "paper" for r in recs)
+    assert recs[0]["config"] == {"planner": "lacam", "time_limit_s": 0.5}     # the paper's horizon: not stamped
+    md = (out / "lacam.md").read_text()
+    assert "LaCAM* (0.5 s budget" in md and "| 8x8-0pct-2a | 2 |" in md and "first solution s p50" in md
+    assert "--time-limit 0.5" in md
+    rc, o, e = evaluate(capsys, out, "--planner", "lacam_nar", "--time-limit", "0.5", "--checkpoint",
+                        str(random_checkpoint))
+    assert rc == 0, e
+    recs = lines(out / "lacam_nar.jsonl")
+    assert all(r["search_status"] == "solved" and r["csr"] for r in recs)   # complete whatever the guide
+    assert recs[0]["config"]["checkpoint_sha256"] and recs[0]["config"]["planner"] == "lacam_nar"
+
+
+def test_the_instance_horizon_is_recorded_and_stamped(capsys, tmp_path):
+    out = tmp_path / "res"
+    rc, o, e = evaluate(capsys, out, "--planner", "pibt", "--horizon", "instance")
+    assert rc == 0, e
+    recs = lines(out / "pibt.jsonl")
+    cells = {c.name: c for c in select_cells(CELLS)}
+    for r in recs:
+        inst = cells[r["cell"]].instance(r["seed"])
+        assert r["horizon"] == "instance" and r["t_max"] == max(24, 2 * max(inst.shortest_path_lengths()))
+    assert recs[0]["config"]["horizon"] == "instance"
+    # resuming the same file under the paper's horizon would mix two limits: refused
+    rc, o, e = evaluate(capsys, out, "--planner", "pibt")
+    assert rc == 2 and "another configuration" in e
+    rc, o, e = evaluate(capsys, tmp_path / "fixed", "--planner", "pibt", "--horizon", "40")
+    assert rc == 0 and all(r["t_max"] == 40 and r["horizon"] == "40" for r in lines(tmp_path / "fixed" / "pibt.jsonl"))
+    rc, o, e = evaluate(capsys, tmp_path / "bad", "--planner", "pibt", "--horizon", "soon")
+    assert rc == 2 and "--horizon" in e
+
+
+def test_maze_needs_more_than_the_papers_horizon():
+    from llm_nar_ros.eval.evaluate import horizon_rule
+
+    maze = select_cells("maze-32-32-2-32a")[0]
+    inst = maze.instance(0)
+    assert horizon_rule(maze, "auto") == "instance" and horizon_rule(select_cells("8x8-0pct-2a")[0], "auto") == "paper"
+    assert max(inst.shortest_path_lengths()) > inst.t_max == 96          # no plan reaches every goal by step 96
+    assert inst.horizon() == 2 * max(inst.shortest_path_lengths())
+
+
+def test_workers_give_the_same_episodes_and_resume(capsys, tmp_path):
+    rc, o, e = evaluate(capsys, tmp_path / "one", "--planner", "pibt")
+    assert rc == 0, e
+    rc, o, e = evaluate(capsys, tmp_path / "two", "--planner", "pibt", "--workers", "2")
+    assert rc == 0, e
+    key = lambda r: (r["cell"], r["seed"])                                            # noqa: E731
+    one = sorted(lines(tmp_path / "one" / "pibt.jsonl"), key=key)
+    two = sorted(lines(tmp_path / "two" / "pibt.jsonl"), key=key)
+    assert [(key(r), r["soc"], r["positions"] if "positions" in r else None) for r in one] == \
+        [(key(r), r["soc"], r["positions"] if "positions" in r else None) for r in two]
+    assert "--workers 2" in (tmp_path / "two" / "pibt.md").read_text()
+    rc, o, e = evaluate(capsys, tmp_path / "two", "--planner", "pibt", "--workers", "2")
+    assert rc == 0 and json.loads(o.strip().splitlines()[-1])["ran"] == 0
+    rc, o, e = evaluate(capsys, tmp_path / "llm", "--planner", "llm", "--workers", "2")
+    assert rc == 2 and "--workers 1" in e

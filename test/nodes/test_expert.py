@@ -102,3 +102,39 @@ def test_where_cbs_gives_up_the_expert_plans_with_lacam_and_says_so(launch, prob
     probe.spin_until(lambda: any("planned with LaCAM*" in json.loads(e.data).get("detail", "") for e in events),
                      WAIT, "the info event naming LaCAM*")
     assert "fallback lacam (0.5 s)" in node.output() and node.proc.poll() is None, infos
+
+
+def test_planner_lacam_nar_plans_with_the_guided_search_from_the_start(launch, probe, tmp_path):
+    """planner: lacam_nar (what `bringup.sh --planner lacam_nar` sets): no CBS at all, the first plan is the
+    GNN-NAR-guided LaCAM*; the info event says so and the fleet gets home on the plan."""
+    from llm_nar_ros.core.env import resolve_joint_action
+    from llm_nar_ros.core.instance import generate_instance
+    from llm_nar_ros.core.params_file import node_section, params_document, write_params
+
+    inst = generate_instance(8, 0.1, 12, seed=2)
+    robots = [f"limo{i + 1}" for i in range(12)]
+    doc = params_document(inst, robots, 0.5)
+    doc[node_section("expert")] = {"ros__parameters": {"planner": "lacam_nar", "lacam_time_limit_s": 0.5}}
+    node = launch("expert", params=write_params(tmp_path / "guided.yaml", doc))
+    actions = probe.collect(String, "mapf/joint_action", RELIABLE_QOS)
+    events = probe.collect(String, "mapf/events", RELIABLE_QOS)
+    pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
+    probe.wait_for_subscriber(pub, WAIT)
+    probe.wait_for_publisher("mapf/joint_action", WAIT)
+    positions = list(inst.starts)
+    for step in range(40):
+        pub.publish(String(data=json.dumps(validate("state", {
+            "episode": "guided", "step": step, "stamp": 0.0, "robots": robots,
+            "positions": [list(p) for p in positions], "goals": [list(g) for g in inst.goals],
+            "t_max": 100, "done": False}))))
+        probe.spin_until(lambda: any(json.loads(a.data)["step"] == step for a in actions), WAIT,
+                         f"the joint action of step {step}")
+        act = next(json.loads(a.data) for a in actions if json.loads(a.data)["step"] == step)
+        positions, _, invalid, reverted = resolve_joint_action(inst.grid, positions, act["actions"])
+        assert not invalid and not reverted, (step, invalid, reverted)
+        if positions == list(inst.goals):
+            break
+    assert positions == list(inst.goals), "the fleet did not get home on the guided plan"
+    probe.spin_until(lambda: any("planned with LaCAM* guided by the GNN-NAR" in json.loads(e.data).get("detail", "")
+                                 for e in events), WAIT, "the info event naming the guided search")
+    assert "planner lacam_nar, LaCAM* budget 0.5 s" in node.output() and node.proc.poll() is None
