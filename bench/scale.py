@@ -12,6 +12,10 @@ prints the table (also written to ``bench/results/scale-lacam.md``).
     python bench/scale.py                                  # lacam, 10 s budget, every cell and seed
     python bench/scale.py --planner lacam_nar --budget 30  # guided by the GNN-NAR
     python bench/scale.py --cells maze-32-32-2-256a --seeds 0
+    python bench/scale.py --cells fleet --budget 60         # 512 and 1,000 robots (evaluate --cells fleet)
+
+Each row also records the instance horizon (``evaluate --horizon instance``): a plan longer than it would not
+get every robot home in an episode under that limit; the table counts the plans within it.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from tqdm import tqdm
 
 from llm_nar_ros.core.lacam import LaCAMOptions, solve_lacam
 from llm_nar_ros.core.plan import check_plan, lower_bound
-from llm_nar_ros.eval.evaluate import scale_cells, select_cells
+from llm_nar_ros.eval.evaluate import fleet_cells, scale_cells, select_cells
 
 RESULTS = Path(__file__).resolve().parent / "results"
 # ../shared/reference/lacam3-scale.md, "LaCAM3 10 s": mean sum of costs over seeds 0..4, first solution (s).
@@ -54,6 +58,7 @@ def run_one(cell, seed: int, planner: str, budget: float) -> dict:
             "solved": r.solved and not problems, "status": r.status, "problems": problems[:3],
             "first_solution_s": r.first_solution_s, "first_soc": r.first_soc, "soc": r.soc,
             "makespan": r.makespan, "lower_bound": lower_bound(inst), "runtime_s": r.runtime_s,
+            "horizon": inst.horizon(),
             "lns_rounds": r.stats.get("lns", {}).get("rounds", 0)}
 
 
@@ -62,9 +67,9 @@ def table(rows: list[dict], planner: str, budget: float) -> str:
            "`python bench/scale.py" + (f" --planner {planner}" if planner != "lacam" else "")
            + (f" --budget {budget:g}" if budget != 10 else "") + "`. LaCAM3: ../shared/reference/lacam3-scale.md "
            "(10 s, mean of the same 5 instances).", "",
-           "| cell | solved | first plan: max s, mean SoC | after refinement: mean SoC | SoC / lower bound | "
-           "LaCAM3 10 s: SoC, first plan | SoC / LaCAM3 |", "|---|---:|---|---:|---:|---|---:|"]
-    for cell in scale_cells():
+           "| cell | solved | within the instance horizon | first plan: max s, mean SoC | after refinement: mean SoC "
+           "| SoC / lower bound | LaCAM3 10 s: SoC, first plan | SoC / LaCAM3 |", "|---|---:|---:|---|---:|---:|---|---:|"]
+    for cell in scale_cells() + fleet_cells():
         rs = [r for r in rows if r["cell"] == cell.name]
         if not rs:
             continue
@@ -75,11 +80,13 @@ def table(rows: list[dict], planner: str, budget: float) -> str:
             first = f"{max(r['first_solution_s'] for r in ok):.2f} s, {statistics.mean(r['first_soc'] for r in ok):.0f}"
             lb = statistics.mean(r["soc"] / r["lower_bound"] for r in ok)
             vs = f"{soc / ref[0]:.2f}" if ref and len(ok) == len(rs) == 5 else "-"   # the same 5 instances
-            out.append(f"| {cell.name} | {len(ok)}/{len(rs)} | {first} | {soc:.0f} | {lb:.2f} | "
+            within = [r for r in ok if "horizon" in r]
+            fits = f"{sum(r['makespan'] <= r['horizon'] for r in within)}/{len(within)}" if within else "-"
+            out.append(f"| {cell.name} | {len(ok)}/{len(rs)} | {fits} | {first} | {soc:.0f} | {lb:.2f} | "
                        f"{ref[0]}, {ref[1]} s | {vs} |" if ref else
-                       f"| {cell.name} | {len(ok)}/{len(rs)} | {first} | {soc:.0f} | {lb:.2f} | - | - |")
+                       f"| {cell.name} | {len(ok)}/{len(rs)} | {fits} | {first} | {soc:.0f} | {lb:.2f} | - | - |")
         else:
-            out.append(f"| {cell.name} | 0/{len(rs)} | - | - | - | - | - |")
+            out.append(f"| {cell.name} | 0/{len(rs)} | - | - | - | - | - | - |")
     return "\n".join(out) + "\n"
 
 
@@ -87,7 +94,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--planner", choices=("lacam", "lacam_nar"), default="lacam")
     ap.add_argument("--budget", type=float, default=10.0, help="seconds per instance (default 10)")
-    ap.add_argument("--cells", default="scale", help="'scale' or cell names, comma-separated")
+    ap.add_argument("--cells", default="scale", help="'scale', 'fleet' (512 and 1,000 robots) or cell names, "
+                    "comma-separated")
     ap.add_argument("--seeds", default="0,1,2,3,4", help="instance seeds (default 0..4)")
     ap.add_argument("--out", type=Path, default=None, help="results file (default bench/results/scale-<planner>.jsonl)")
     args = ap.parse_args(argv)

@@ -17,7 +17,10 @@ PAPER_MAPS: tuple[tuple[int, float], ...] = ((8, 0.0), (20, 0.0), (28, 0.0), (8,
 PAPER_AGENTS: tuple[int, ...] = (2, 4, 8, 10, 16)
 
 
-INSTANCE_HORIZON_FACTOR = 2  # the instance horizon: this many times the longest shortest path
+# The instance horizon: this many times the longest shortest path (at least the paper's 3 x side). Room for
+# a complete planner's unrefined plan in dense fleets: LaCAM*'s first plan for 1,000 robots on den312d runs
+# to 3.4 x the longest shortest path (455 steps, seed 0).
+INSTANCE_HORIZON_FACTOR = 4
 
 
 @dataclass(frozen=True)

@@ -56,14 +56,15 @@ def add_evaluate(sub) -> None:
     p.add_argument("--episodes", type=positive_int, default=None, help="episodes (seeds 0..E-1) per cell (default 50; "
                    "5 for --suite scale)")
     p.add_argument("--cells", default=None, help="paper (30 cells, the default), large (random-32-32-10 with 64 "
-                   "and 128 agents), scale (the scale suite's 12 cells), all (paper + large), or comma-separated "
+                   "and 128 agents), scale (the scale suite's 12 cells), fleet (512 and 1,000 robots on random-64-64-10 "
+                   "and den312d, 512 on room-32-32-4), all (paper + large), or comma-separated "
                    "cell names such as 8x8-0pct-2a,20x20-10pct-16a,warehouse-10-20-10-2-1-64a")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"results directory (default {DEFAULT_OUT})")
     p.add_argument("--time-limit", type=positive_float, default=None, metavar="S",
                    help="search budget per episode for --planner expert, lacam and lacam_nar (default 10 s; 30 s "
                    "for --suite scale); LaCAM* refines its first solution until the budget ends")
     p.add_argument("--horizon", default="auto", metavar="RULE", help="episode limit: paper (T_max = 3 x side), "
-                   "instance (2 x the longest shortest path, at least 3 x side), a number of steps, or auto (the "
+                   "instance (4 x the longest shortest path, at least 3 x side), a number of steps, or auto (the "
                    "default: paper on the paper's cells, instance on the MovingAI cells); recorded per episode")
     p.add_argument("--workers", type=positive_int, default=1, help="episodes in parallel processes (default 1; "
                    "not for the LLM planners); each worker loads its planner once, the results file stays resumable")

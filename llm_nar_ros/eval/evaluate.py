@@ -41,9 +41,12 @@ LARGE_AGENTS = (64, 128)
 # The scale suite: MovingAI maps (copied from the benchmark into the package) with large fleets.
 SCALE_MAPS = ("random-32-32-10", "warehouse-10-20-10-2-1", "maze-32-32-2")
 SCALE_AGENTS = (32, 64, 128, 256)
-CELL_SETS = ("paper", "large", "scale", "all")
+# Fleet cells: 512 and 1,000 robots on the larger maps (room-32-32-4 has 682 free cells: 512 only).
+FLEET_CELLS = (("random-64-64-10", 512), ("random-64-64-10", 1000), ("den312d", 512), ("den312d", 1000),
+               ("room-32-32-4", 512))
+CELL_SETS = ("paper", "large", "scale", "fleet", "all")
 EVAL_PLANNERS = ("nar", "expert", "pibt", "llm", "llm_nar", "lacam", "lacam_nar")
-# --horizon: "paper" is T_max = 3 x side; "instance" is core.instance.MAPFInstance.horizon (2 x the longest
+# --horizon: "paper" is T_max = 3 x side; "instance" is core.instance.MAPFInstance.horizon (4 x the longest
 # shortest path, at least 3 x side); "auto" is paper on the paper's cells and instance on the MovingAI cells.
 HORIZONS = ("auto", "paper", "instance")
 TRAJECTORY_AGENTS = 16
@@ -101,27 +104,35 @@ def large_cells() -> list[EvalCell]:
 
 def scale_cells() -> list[EvalCell]:
     """SCALE_MAPS x SCALE_AGENTS; ``side`` is the map's longer side (T_max = 3 x side), ``ratio`` its blocked share."""
-    cells = []
-    for name in SCALE_MAPS:
-        path = MAPS_DIR / f"{name}.map"
-        grid = read_map(path)
-        blocked = float(np.count_nonzero(grid.blocked)) / grid.blocked.size
-        cells += [EvalCell(max(grid.width, grid.height), round(blocked, 3), n, str(path)) for n in SCALE_AGENTS]
-    return cells
+    return [_map_cell(name, n) for name in SCALE_MAPS for n in SCALE_AGENTS]
+
+
+def _map_cell(name: str, agents: int) -> EvalCell:
+    """A packaged MovingAI map with ``agents`` robots; ``side`` is the longer side, ``ratio`` the blocked share."""
+    path = MAPS_DIR / f"{name}.map"
+    grid = read_map(path)
+    blocked = float(np.count_nonzero(grid.blocked)) / grid.blocked.size
+    return EvalCell(max(grid.width, grid.height), round(blocked, 3), agents, str(path))
+
+
+def fleet_cells() -> list[EvalCell]:
+    return [_map_cell(name, n) for name, n in FLEET_CELLS]
 
 
 def select_cells(spec: str) -> list[EvalCell]:
-    """``paper``, ``large``, ``scale``, ``all`` (paper + large), or a comma-separated list of cell names
-    (``8x8-0pct-2a``, ``warehouse-10-20-10-2-1-64a``, ...)."""
+    """``paper``, ``large``, ``scale``, ``fleet``, ``all`` (paper + large), or a comma-separated list of cell
+    names (``8x8-0pct-2a``, ``warehouse-10-20-10-2-1-64a``, ``den312d-1000a``, ...)."""
     if spec == "paper":
         return paper_cells()
     if spec == "large":
         return large_cells()
     if spec == "scale":
         return scale_cells()
+    if spec == "fleet":
+        return fleet_cells()
     if spec == "all":
         return paper_cells() + large_cells()
-    known = {c.name: c for c in paper_cells() + large_cells() + scale_cells()}
+    known = {c.name: c for c in paper_cells() + large_cells() + scale_cells() + fleet_cells()}
     names = [s.strip() for s in spec.split(",") if s.strip()]
     unknown = [n for n in names if n not in known]
     if unknown or not names:
@@ -532,7 +543,7 @@ def _paper_llms(cell_name: str) -> str:
 
 
 _HORIZON_WORDS = {"paper": "T_max = 3 x map side (the paper's)",
-                  "instance": "T_max = 2 x the longest shortest path, at least 3 x side (the instance horizon)"}
+                  "instance": "T_max = 4 x the longest shortest path, at least 3 x side (the instance horizon)"}
 
 
 def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name: str, run_s: float, ran: int,

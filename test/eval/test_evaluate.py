@@ -203,7 +203,7 @@ def test_the_instance_horizon_is_recorded_and_stamped(capsys, tmp_path):
     cells = {c.name: c for c in select_cells(CELLS)}
     for r in recs:
         inst = cells[r["cell"]].instance(r["seed"])
-        assert r["horizon"] == "instance" and r["t_max"] == max(24, 2 * max(inst.shortest_path_lengths()))
+        assert r["horizon"] == "instance" and r["t_max"] == max(24, 4 * max(inst.shortest_path_lengths()))
     assert recs[0]["config"]["horizon"] == "instance"
     # resuming the same file under the paper's horizon would mix two limits: refused
     rc, o, e = evaluate(capsys, out, "--planner", "pibt")
@@ -221,7 +221,7 @@ def test_maze_needs_more_than_the_papers_horizon():
     inst = maze.instance(0)
     assert horizon_rule(maze, "auto") == "instance" and horizon_rule(select_cells("8x8-0pct-2a")[0], "auto") == "paper"
     assert max(inst.shortest_path_lengths()) > inst.t_max == 96          # no plan reaches every goal by step 96
-    assert inst.horizon() == 2 * max(inst.shortest_path_lengths())
+    assert inst.horizon() == 4 * max(inst.shortest_path_lengths())
 
 
 def test_workers_give_the_same_episodes_and_resume(capsys, tmp_path):
@@ -239,3 +239,14 @@ def test_workers_give_the_same_episodes_and_resume(capsys, tmp_path):
     assert rc == 0 and json.loads(o.strip().splitlines()[-1])["ran"] == 0
     rc, o, e = evaluate(capsys, tmp_path / "llm", "--planner", "llm", "--workers", "2")
     assert rc == 2 and "--workers 1" in e
+
+
+def test_fleet_cells_put_512_and_1000_robots_on_the_larger_maps():
+    from llm_nar_ros.eval.evaluate import fleet_cells
+
+    names = [c.name for c in fleet_cells()]
+    assert names == ["random-64-64-10-512a", "random-64-64-10-1000a", "den312d-512a", "den312d-1000a",
+                     "room-32-32-4-512a"]
+    big = select_cells("den312d-1000a")[0].instance(0)
+    assert big.num_agents == 1000 and (big.grid.width, big.grid.height) == (65, 81)
+    assert len(set(big.starts)) == len(set(big.goals)) == 1000
