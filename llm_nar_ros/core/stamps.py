@@ -5,7 +5,9 @@ makes the graph's clock jump back: its new samples are stamped *before* the last
 sample older than the newest by no more than ``jump_s`` is a reordering and is dropped; one older by more is
 a new clock and replaces the old sample (dropping it would keep a robot on its pre-restart pose until the new
 clock caught up, and judge it against robots already on the new one). For the same reason a stamp ahead of
-the reader's clock by more than the bound is not fresh: it belongs to a clock the graph has left.
+the reader's clock by more than ``CLOCK_JUMP_S`` (or the bound, if larger) is not fresh: it belongs to a clock
+the graph has left. Less far ahead is the reader's own clock lagging (its ``/clock`` read late on a busy
+machine), and the sample is fresh.
 
 ``speed_scale`` lets a controller slow down as its data ages instead of driving at full speed up to the
 staleness bound and only then braking from full speed.
@@ -20,9 +22,13 @@ def replaces(newest_t: float, t: float, jump_s: float) -> bool:
     return t >= newest_t or newest_t - t > jump_s
 
 
+CLOCK_JUMP_S = 2.0   # seconds: a stamp further ahead of the reader's clock than this is from an abandoned clock
+
+
 def fresh(now: float, t: float, bound: float) -> bool:
-    """A stamp ``t`` is fresh at ``now``: no older than ``bound`` and no further than ``bound`` ahead."""
-    return abs(now - t) <= bound
+    """A stamp ``t`` is fresh at ``now``: no older than ``bound`` and not from a clock the graph has left
+    (ahead by more than CLOCK_JUMP_S, or ``bound`` if larger)."""
+    return -max(bound, CLOCK_JUMP_S) <= now - t <= bound
 
 
 def describe_age(now: float, t: float) -> str:

@@ -364,7 +364,7 @@ class StepClock:
                 o = self.tracks[j]
                 # Only poses of one moment meet: after the clock jumped back, one robot's pre-restart pose
                 # beside another's new one is no contact.
-                if not (self.fresh(i, now) and self.fresh(j, now) and fresh(tr.t, o.t, self.max_pose_age_s)):
+                if not (self.fresh(i, now) and self.fresh(j, now) and abs(tr.t - o.t) <= self.max_pose_age_s):
                     continue
                 d = math.hypot(tr.x - o.x, tr.y - o.y)
                 if d < self.collision_dist:

@@ -72,7 +72,7 @@ class FaultResult:
 class Injector:
     """An rclpy node in this process: the simulator's truth, every robot's cmd_vel, events; forged messages."""
 
-    def __init__(self, robots: list[str]):
+    def __init__(self, robots: list[str], fleet: str = ""):
         import rclpy
         from geometry_msgs.msg import PoseStamped, Twist
         from rclpy.executors import SingleThreadedExecutor
@@ -100,11 +100,16 @@ class Injector:
                 (time.monotonic(), m.linear.x, m.linear.y)), RELIABLE_QOS)
         self.node.create_subscription(String, "mapf/events", lambda m: self.events.append(json.loads(m.data)),
                                       RELIABLE_QOS)
-        self.node.create_subscription(String, "mapf/state", lambda m: self.states.append(json.loads(m.data)),
-                                      LATCHED_QOS)
+        self.fleet = fleet
+        self.node.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         self.pub = {"mapf/state": self.node.create_publisher(String, "mapf/state", LATCHED_QOS),
                     "mapf/joint_action": self.node.create_publisher(String, "mapf/joint_action", LATCHED_QOS),
                     "mapf/events": self.node.create_publisher(String, "mapf/events", RELIABLE_QOS)}
+
+    def on_state(self, msg) -> None:
+        state = json.loads(msg.data)
+        if not self.fleet or state.get("fleet", self.fleet) == self.fleet:  # not a second graph's
+            self.states.append(state)
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -219,7 +224,7 @@ class Run:
         os.environ["ROS_DOMAIN_ID"] = str(domain)
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         self.cfg = yaml.safe_load(PARAMS.read_text())["/**"]["ros__parameters"]
-        self.injector = Injector(list(self.cfg["robots"]))
+        self.injector = Injector(list(self.cfg["robots"]), self.fleet)
         self.t0 = time.monotonic()
         self.proc = subprocess.Popen([str(ROOT / "scripts/bringup.sh"), str(self.params), "--planner", "expert",
                                       "--domain", str(domain), "--speedup", str(SPEEDUP), "--timeout",
@@ -378,6 +383,11 @@ def forged_finish(run: Run):
 
 
 def second_graph(run: Run):
+    # The first graph must still be running while the second one probes the domain, however long a bring-up
+    # takes to start on a busy machine: its robots crawl (max_speed 1 mm/s, a live parameter) until the second
+    # bring-up has returned, then go on, and its episode ends as usual.
+    if not run.injector.set_parameters("/dispatcher", {"max_speed": 0.001}):
+        run.notes.append("the dispatcher refused max_speed 0.001")
     t = run.injector.now()
     other = subprocess.run([str(ROOT / "scripts/bringup.sh"), str(PARAMS), "--planner", "expert", "--domain",
                             str(run.domain), "--log-dir", str(run.work / "second")], capture_output=True, text=True,
@@ -386,6 +396,8 @@ def second_graph(run: Run):
                      if other.stderr.strip() else f"second bring-up exit {other.returncode}")
     run.second_exit = other.returncode
     run.second_err = other.stderr
+    if not run.injector.set_parameters("/dispatcher", {"max_speed": 0.3}):
+        run.notes.append("the dispatcher refused max_speed 0.3 (back)")
     return t, {"expected_exit": (0,), "must_stop": False, "names": (),
                "named_text": "another graph runs on this ROS domain"}
 
@@ -417,7 +429,8 @@ SCENARIOS: dict[str, tuple[str, Callable, dict]] = {
     "dropout_one_robot": ("mocap drops every pose of limo2 from mid-episode",
                           _mocap({"dropout_robots": ["limo2"], "dropout_prob": 1.0}), {}),
     "big_message": ("a valid 4 MB mapf/joint_action", big_message, {}),
-    "second_graph": ("a second bring-up on the same domain", second_graph, {}),
+    "second_graph": ("a second bring-up on the same domain", second_graph,
+                     {"grid_state": {"step_timeout_s": 600.0}}),   # the held step must not time out
     "forged_finish": ("episode_finish forged for another episode and for another fleet", forged_finish, {}),
     "bringup_sigint": ("SIGINT to bring-up", _signal_bringup(signal.SIGINT), {}),
     "bringup_sigterm": ("SIGTERM to bring-up", _signal_bringup(signal.SIGTERM), {}),
@@ -427,7 +440,7 @@ SCENARIOS: dict[str, tuple[str, Callable, dict]] = {
 
 # Faults that leave the episode going (exit 0, nothing to stop): injected one after another, one step apart,
 # into ONE bring-up (each judged on the events after its own injection), which saves a bring-up each.
-SHARED = ("forged_offmap_state", "forged_far_state", "big_message", "forged_finish", "second_graph")
+SHARED = ("forged_offmap_state", "forged_far_state", "big_message", "forged_finish")
 
 
 def run_fault(name: str, work: Path, domain: int) -> FaultResult:

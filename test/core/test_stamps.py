@@ -14,6 +14,7 @@ def test_a_much_older_sample_is_a_new_clock_and_replaces():
 
 def test_fresh_is_bounded_on_both_sides():
     assert fresh(10.0, 9.6, 0.5) and fresh(10.0, 10.4, 0.5)
+    assert fresh(10.0, 11.5, 0.5)                  # the reader's /clock lags on a busy machine: still fresh
     assert not fresh(10.0, 9.4, 0.5)               # old
     assert not fresh(10.0, 20.0, 0.5)              # from a clock the graph has left
 
@@ -28,4 +29,5 @@ def test_speed_scale_falls_from_half_the_bound_to_zero():
     assert speed_scale(10.0, 9.8, 0.4) == 1.0
     assert abs(speed_scale(10.0, 9.7, 0.4) - 0.5) < 1e-9
     assert speed_scale(10.0, 9.6, 0.4) == 0.0 and speed_scale(10.0, 9.0, 0.4) == 0.0
-    assert speed_scale(10.0, 11.0, 0.4) == 0.0     # ahead of the clock: not fresh
+    assert speed_scale(10.0, 10.5, 0.4) == 1.0     # ahead: the reader's clock lags, the pose is new
+    assert speed_scale(10.0, 13.0, 0.4) == 0.0     # from a clock the graph has left
