@@ -68,7 +68,8 @@ def table(rows: list[dict], planner: str, budget: float) -> str:
            + (f" --budget {budget:g}" if budget != 10 else "") + "`. LaCAM3: ../shared/reference/lacam3-scale.md "
            "(10 s, mean of the same 5 instances).", "",
            "| cell | solved | within the instance horizon | first plan: max s, mean SoC | after refinement: mean SoC "
-           "| SoC / lower bound | LaCAM3 10 s: SoC, first plan | SoC / LaCAM3 |", "|---|---:|---:|---|---:|---:|---|---:|"]
+           "| SoC / lower bound | LaCAM3 10 s: SoC, first plan | SoC / LaCAM3 |",
+           "|---|---:|---:|---|---:|---:|---|---:|"]
     for cell in scale_cells() + fleet_cells():
         rs = [r for r in rows if r["cell"] == cell.name]
         if not rs:

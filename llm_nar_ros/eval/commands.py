@@ -43,8 +43,8 @@ def add_evaluate(sub) -> None:
     p.add_argument("--planner", choices=EVAL_PLANNERS + ("cbs",), default=None,
                    help="nar (GNN-NAR, the default), expert or cbs (CBS, the optimal reference), pibt (no network: the "
                    "shield on true distances, a baseline), llm (the LLM alone; backend options below) or llm_nar "
-                   "(the LLM and the GNN-NAR fused; --fusion-checkpoint), lacam (LaCAM*: complete, anytime; --time-limit) or "
-                   "lacam_nar (LaCAM* with the GNN-NAR ordering PIBT's moves; --checkpoint)")
+                   "(the LLM and the GNN-NAR fused; --fusion-checkpoint), lacam (LaCAM*: complete, anytime; "
+                   "--time-limit) or lacam_nar (LaCAM* with the GNN-NAR ordering PIBT's moves; --checkpoint)")
     p.add_argument("--fusion-checkpoint", help="llm_nar: fusion weights (default: the shipped "
                    "llm_nar_ros/weights/fusion.pt)")
     p.add_argument("--close-gates", action="store_true", help="llm_nar ablation: shut the cross-attention gates "
@@ -56,8 +56,8 @@ def add_evaluate(sub) -> None:
     p.add_argument("--episodes", type=positive_int, default=None, help="episodes (seeds 0..E-1) per cell (default 50; "
                    "5 for --suite scale)")
     p.add_argument("--cells", default=None, help="paper (30 cells, the default), large (random-32-32-10 with 64 "
-                   "and 128 agents), scale (the scale suite's 12 cells), fleet (512 and 1,000 robots on random-64-64-10 "
-                   "and den312d, 512 on room-32-32-4), all (paper + large), or comma-separated "
+                   "and 128 agents), scale (the scale suite's 12 cells), fleet (512 and 1,000 robots on "
+                   "random-64-64-10 and den312d, 512 on room-32-32-4), all (paper + large), or comma-separated "
                    "cell names such as 8x8-0pct-2a,20x20-10pct-16a,warehouse-10-20-10-2-1-64a")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"results directory (default {DEFAULT_OUT})")
     p.add_argument("--time-limit", type=positive_float, default=None, metavar="S",

@@ -248,9 +248,12 @@ class DispatcherNode(Node):
             detail = f"step {st['step']}: " + guarded.detail(self.names) + " (they hold)"
             self.get_logger().warning(f"refused: {detail}")
             self.event("refused", detail, [self.names[i] for i in sorted(guarded.refused)], self.refusals)
-        self.plan = (st["episode"], st["step"], guarded.targets)
-        for d in self.drives:
-            d.reset()
+        old, self.plan = self.plan, (st["episode"], st["step"], guarded.targets)
+        for i, d in enumerate(self.drives):
+            # The same joint action again (re-sent, a latched copy) keeps a moving robot's ramp: resetting it
+            # would drop its command from full speed to one acceleration step, a jerk, at every copy.
+            if old is None or old[:2] != self.plan[:2] or old[2][i] != self.plan[2][i]:
+                d.reset()
 
     # -- control ------------------------------------------------------------------------------------
     def on_watch(self) -> None:

@@ -14,7 +14,7 @@ CELL = 0.5
 WAIT = 60.0  # s: deadline of every wait, reached only when something is broken, not on a busy machine
 
 
-def write_params(path, starts, max_speed="0.3"):
+def write_params(path, starts, max_speed="0.3", stale_timeout="0.5"):
     path.write_text(f"""/**:
   ros__parameters:
     map_rows: [".....", ".....", ".....", "....."]
@@ -27,7 +27,7 @@ def write_params(path, starts, max_speed="0.3"):
 dispatcher:
   ros__parameters:
     max_speed: {max_speed}
-    stale_timeout_s: 0.5
+    stale_timeout_s: {stale_timeout}
 """)
     return path
 
@@ -105,6 +105,21 @@ def test_moves_limo1_right_and_stops_at_the_target(probe, launch, tmp_path):
     n = len(w.twists["limo1"])
     w.spin_until(lambda: len(w.twists["limo1"]) > n + 10 and all(map(is_zero, w.twists["limo1"][-5:])),
                  what="zero twist at the target")
+
+
+def test_the_same_joint_action_again_keeps_the_robot_at_speed(probe, launch, tmp_path):
+    """The World re-sends its joint action every 0.5 s (as a latched copy or a re-publishing planner would):
+    a copy must not reset the speed ramp, which dropped the command from 0.3 to 0.016 m/s at every copy.
+    (stale_timeout_s 5: a stall of this test process must not slow the robot by the pose age instead.)"""
+    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3], stale_timeout="5.0"))
+    w = World(probe, [(0, 0), (4, 3)])
+    w.start([4, 0])
+    w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.29, what="limo1 at 0.3 m/s")
+    n, resent = len(w.twists["limo1"]), w.last_action
+    # two more copies of the action, and the twists after them
+    w.spin_until(lambda: w.last_action > resent + 0.9 and len(w.twists["limo1"]) > n + 20, what="two copies")
+    after = [t.linear.x for t in w.twists["limo1"][n:]]
+    assert min(after) > 0.29, after
 
 
 def test_conflicting_joint_action_moves_neither(probe, launch, tmp_path):
