@@ -389,5 +389,6 @@ def test_make_params_for_a_large_fleet_on_a_movingai_map(capsys, tmp_path):
                             "--out", str(tmp_path / "r")])
     _, fleet = read_params(tmp_path / "r" / "random-32-32-10_agents-64.yaml")
     assert rc == 0 and len(fleet.robots) == 64 and len(set(fleet.instance.starts)) == 64
+    assert fleet.pose_topics == "fleet"                           # one PoseArray per frame from 32 robots on
     assert run(capsys, ["make-params", "--map", str(MAP32)])[0] == 2          # no --agents
     assert run(capsys, ["make-params", "--scen", str(SCEN32)])[0] == 2        # --scen without --map

@@ -53,6 +53,22 @@ def test_expert_graph_finishes_the_episode_without_collisions(params, domain, tm
         assert (logs / f"{name}.log").is_file(), name
 
 
+@pytest.mark.slow
+def test_the_graph_runs_on_fleet_frames(tmp_path):
+    """pose_topics: fleet (one PoseArray per frame, as make-params writes from 32 robots on): the same
+    episode, no per-robot pose topic anywhere in the graph."""
+    text = (ROOT / "params" / "room-5x4_agents-4.yaml").read_text()
+    assert "pose_topics: per_robot" in text
+    params = tmp_path / "room-frames.yaml"
+    params.write_text(text.replace("pose_topics: per_robot", "pose_topics: fleet"))
+    result, proc = bringup(str(params), 90, tmp_path)
+    logs = tmp_path / "logs"
+    assert proc.returncode == 0, diagnosis(proc, logs)
+    assert result["success_rate"] == 1.0 and result["executed_collisions"] == 0, diagnosis(proc, logs)
+    assert "sim/poses (one PoseArray per frame)" in (logs / "mocap.log").read_text()
+    assert result["events"].get("stale", 0) == 0, result
+
+
 def _pids(log_dir: Path) -> list[int]:
     f = log_dir / "pids"
     return [int(line.split()[0]) for line in f.read_text().splitlines()] if f.exists() else []

@@ -26,9 +26,13 @@ FLEET_PARAMETERS: dict[str, tuple[type, str]] = {
                       "another fleet are ignored ('' = 'default'; scripts/bringup.sh makes one per run)"),
     "geofence_margin": (float, "a robot farther than this (metres) outside the map is stopped and the episode "
                                "fails (0 = half a cell)"),
+    "pose_topics": (str, "how poses travel: 'per_robot' (sim/<robot>/pose, mocap/<robot>/pose, one PoseStamped "
+                         "each) or 'fleet' (sim/poses, mocap/poses: one PoseArray per frame in `robots` order, an "
+                         "untracked robot's entry NaN), for fleets of many robots"),
 }
 # Keys a params file may leave out (older files), with the value they take then.
-OPTIONAL_DEFAULTS: dict[str, Any] = {"fleet_id": "", "geofence_margin": 0.0}
+OPTIONAL_DEFAULTS: dict[str, Any] = {"fleet_id": "", "geofence_margin": 0.0, "pose_topics": "per_robot"}
+POSE_TOPICS = ("per_robot", "fleet")
 DEFAULT_FLEET_ID = "default"
 
 
@@ -42,6 +46,7 @@ class FleetConfig:
     source: str = ""
     fleet_id: str = DEFAULT_FLEET_ID
     geofence_margin: float = 0.5  # metres outside the map's edge
+    pose_topics: str = "per_robot"  # one of POSE_TOPICS
 
     def outside_map(self, x: float, y: float, margin: float = 0.0) -> float:
         """How far (metres) the point is beyond the map grown by ``margin``; 0.0 inside."""
@@ -111,8 +116,11 @@ class FleetConfig:
         margin = values["geofence_margin"]
         if not isinstance(margin, (int, float)) or isinstance(margin, bool) or not 0 <= margin < 1e6:
             raise fail("geofence_margin", f"must be a number >= 0 (metres), got {margin!r}")
+        pose_topics = values["pose_topics"]
+        if pose_topics not in POSE_TOPICS:
+            raise fail("pose_topics", f"must be one of {', '.join(POSE_TOPICS)}, got {pose_topics!r}")
         return cls(grid, robots, inst.starts, inst.goals, t_max or inst.t_max, source,
-                   fleet_id or DEFAULT_FLEET_ID, float(margin) or 0.5 * float(cell_size))
+                   fleet_id or DEFAULT_FLEET_ID, float(margin) or 0.5 * float(cell_size), pose_topics)
 
 
 def flatten(cells: Sequence[Cell]) -> list[int]:

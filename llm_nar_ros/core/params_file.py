@@ -42,6 +42,9 @@ DEFAULT_NODE_PARAMETERS: dict[str, dict[str, Any]] = {
 }
 
 
+FLEET_FRAMES_FROM = 32  # robots
+
+
 def params_document(instance: MAPFInstance, robots: list[str], cell_size: float, *, t_max: int = 0,
                     use_sim_time: bool = False, nodes: dict[str, dict[str, Any]] | None = None) -> dict:
     shared = {
@@ -54,6 +57,9 @@ def params_document(instance: MAPFInstance, robots: list[str], cell_size: float,
         "t_max": int(t_max),
         "fleet_id": "",
         "geofence_margin": 0.0,
+        # One PoseArray per frame instead of a PoseStamped per robot from FLEET_FRAMES_FROM robots on
+        # (nodes/pose_topics.py): per-robot topics at 64 robots were more messages than the graph kept up with.
+        "pose_topics": "fleet" if len(robots) >= FLEET_FRAMES_FROM else "per_robot",
         "use_sim_time": bool(use_sim_time),
     }
     doc = {"/**": {"ros__parameters": shared}}

@@ -33,6 +33,8 @@ from .grid import Cell
 WAITING_START, WAITING_ACTION, MOVING, DONE = "waiting_start", "waiting_action", "moving", "done"
 # Reasons an episode ends by its rules; every other reason is a failure (metrics "ok": false).
 CLEAN_REASONS = ("all_at_goal", "t_max")
+# A robot at rest is moving again only above this multiple of settle_speed (or off its settle radius).
+REST_BREAK = 2.0
 
 
 @dataclass
@@ -45,6 +47,7 @@ class RobotTrack:
     speed: Optional[float] = None          # None until two samples far enough apart (or a given velocity)
     window: list = field(default_factory=list)  # (t, x, y) samples of the last speed_window seconds
     still_since: Optional[float] = None    # start of the current run of "near a centre and slow"
+    at_rest: bool = False                  # still for settle_time, and not moved off since (see update_pose)
     cell: Optional[Cell] = None
     dist: float = math.inf                 # to the centre of ``cell``, metres
 
@@ -105,19 +108,29 @@ class StepClock:
             return  # out-of-order sample: keep the newer one
         if tr.seen and t < tr.t:  # the clock jumped back (a restarted clock source): start the track afresh
             tr.window.clear()
-            tr.speed, tr.still_since = None, None
+            tr.speed, tr.still_since, tr.at_rest = None, None, False
         if velocity is not None:
             tr.speed = math.hypot(*velocity)
         else:
             tr.speed = self._fit_speed(tr, x, y, t)
+        rest_cell = tr.cell
         tr.x, tr.y, tr.t = x, y, t
         grid = self.config.grid
         tr.cell = grid.cell_at((x, y))
         cx, cy = grid.cell_centre(tr.cell)
         tr.dist = math.hypot(x - cx, y - cy)
+        # A robot at rest stays at rest until it leaves the settle radius or clearly moves (REST_BREAK x
+        # settle_speed): mocap noise of 2 mm lifts the fitted speed over settle_speed now and then (a few %
+        # of samples), and a step needs every robot settled at one moment - at 64 robots one of them was
+        # always inside such a blip, and the fleet never started.
+        if tr.still_since is not None and t - tr.still_since >= self.settle_time - 1e-9:
+            tr.at_rest = True
         still = tr.speed is not None and tr.speed < self.settle_speed and tr.dist <= self.settle_dist
         if not still:
             tr.still_since = None
+            if tr.at_rest and (tr.dist > self.settle_dist or tr.cell != rest_cell
+                               or tr.speed is None or tr.speed >= REST_BREAK * self.settle_speed):
+                tr.at_rest = False
         elif tr.still_since is None:
             tr.still_since = t
         # Leaving the cell's settle radius (not a noisy speed blip) is what counts as having moved.
@@ -148,8 +161,8 @@ class StepClock:
 
     def settled_robot(self, index: int, now: float) -> bool:
         tr = self.tracks[index]
-        return (tr.still_since is not None and now - tr.still_since >= self.settle_time - 1e-9
-                and self.config.grid.in_bounds(tr.cell) and self.fresh(index, now))
+        still = tr.at_rest or (tr.still_since is not None and now - tr.still_since >= self.settle_time - 1e-9)
+        return still and self.config.grid.in_bounds(tr.cell) and self.fresh(index, now)
 
     def settled(self, now: float) -> bool:
         """Every robot within settle_dist of a centre, slower than settle_speed, for settle_time."""

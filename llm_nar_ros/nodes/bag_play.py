@@ -32,7 +32,7 @@ CLOCK_PERIOD = 0.01  # wall seconds between /clock messages while waiting for th
 
 def default_qos(topic: str) -> QoSProfile:
     name = topic.strip("/")
-    if name.endswith("/pose"):
+    if name.endswith("/pose") or name.endswith("/poses"):
         return SENSOR_QOS
     if name in ("mapf/state", "mapf/joint_action"):
         return LATCHED_QOS

@@ -31,6 +31,7 @@ from ..core.errors import BagError, ConfigError
 from ..core.fleet_config import FleetConfig
 from ..bags.writer import BagWriter
 from .common import build_node, check_undeclared, declare, declare_fleet, log_error, params_source
+from .pose_topics import pose_topic_names
 from .tf_message import load_tf_message
 
 FLEET_KEY = "llm_nar_ros/fleet"
@@ -61,6 +62,8 @@ def topic_type(topic: str) -> str | None:
     parts = name.split("/")
     if name.endswith("/cmd_vel"):
         return "geometry_msgs/msg/Twist"
+    if name in ("sim/poses", "mocap/poses"):  # fleet frames (pose_topics: fleet)
+        return "geometry_msgs/msg/PoseArray"
     if name.endswith("/pose") and len(parts) >= 2:
         return "geometry_msgs/msg/PoseStamped"
     return None
@@ -102,12 +105,14 @@ class BagRecord(Node):
                 topics.append("/tf")
             else:
                 self.get_logger().warning(f"not recording /tf: {why_not}")
-            topics += [t for r in robots for t in (f"{r}/cmd_vel", f"sim/{r}/pose", f"mocap/{r}/pose")]
+            topics += [f"{r}/cmd_vel" for r in robots]
+            topics += pose_topic_names(fleet, "sim") + pose_topic_names(fleet, "mocap")
         unknown = [t for t in topics if topic_type(t) is None]
         if unknown:
             raise ConfigError(f"{params_source(self)}: parameter 'topics': {', '.join(map(repr, unknown))} "
                               "is not a project topic (known: mapf/state, mapf/joint_action, mapf/plan, "
-                              "mapf/events, mapf/markers, /clock, /tf, <robot>/cmd_vel, <prefix>/<robot>/pose)")
+                              "mapf/events, mapf/markers, /clock, /tf, <robot>/cmd_vel, <prefix>/<robot>/pose, "
+                              "sim/poses, mocap/poses)")
         try:
             self.bag = BagWriter(output, storage)
         except BagError as exc:

@@ -479,8 +479,10 @@ def _spin(node: Node) -> None:
 
 
 def spin_events(node: Node) -> None:
-    """A ``run`` body for nodes that take thousands of messages a second only to keep the newest (a
-    viewer of every pose): rclpy's EventsExecutor (C++) costs about a third of the default one's CPU."""
+    """A ``run`` body for nodes with many topics or messages (the fleet's nodes, a viewer of every pose):
+    rclpy's EventsExecutor (C++) costs about a third of the default one's CPU. The default executor rebuilds
+    its wait set at every wake-up, with two QoS event handlers per publisher and subscription: at 64 robots
+    (64 cmd_vel topics) that rebuild was a third of the dispatcher's and the simulator's time."""
     from rclpy.experimental import EventsExecutor
 
     executor = EventsExecutor()

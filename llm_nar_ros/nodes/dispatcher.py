@@ -23,7 +23,8 @@ from __future__ import annotations
 import math
 import time
 
-from geometry_msgs.msg import PoseStamped, Twist
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Pose, Twist
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
@@ -32,11 +33,13 @@ from ..core.cell_drive import CellDrive, yaw_from_quaternion
 from ..core.dispatch_guard import cells_apart, guard_step
 from ..core.messages import state_digest
 from ..core.stamps import describe_age, fresh, replaces, speed_scale
-from .common import (COMMAND_QOS, LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, HeartbeatWatch, Throttled, declare,
-                     declare_fleet, parse_or_drop, run, to_json_msg, wait_acked)
+from .common import (COMMAND_QOS, LATCHED_QOS, RELIABLE_QOS, HeartbeatWatch, Throttled, declare,
+                     declare_fleet, parse_or_drop, run, to_json_msg, wait_acked, spin_events)
+from .pose_topics import subscribe_poses
 
 STOP_REPEATS = 5          # zero twists sent on shutdown (reliable, and acknowledged)
 WATCH_HZ = 10.0           # wall-clock rate of the liveness and topic checks
+ZERO_EVERY = 5            # a robot held still gets a zero twist every this many control periods (50 Hz: 10 Hz)
 FAILURES = ("collision", "geofence", "robot_timeout")  # events that stop the fleet at once
 
 
@@ -58,6 +61,11 @@ class DispatcherNode(Node):
                         live=drive_knob("k_p")),
         )
         rate = declare(self, "control_rate_hz", 50.0, "control loop rate, Hz", low=1.0, high=1000.0)
+        self.log_step_timing = declare(self, "log_step_timing", False, "log one line per step: when its joint "
+                                       "action arrived and when every robot it moves had a drive command, after "
+                                       "the state's stamp (graph clock; bench/graph.py reads it)", live=True)
+        self.step_timing: dict | None = None    # the step being timed (log_step_timing)
+        self.zero_sent = [0] * len(self.config.robots)  # periods each robot has been commanded zero in a row
         self.stale_timeout = declare(self, "stale_timeout_s", 0.4, "a pose older than this by its stamp (graph "
                                      "clock), or none for this many wall seconds: every robot stops, seconds",
                                      low=0.01, high=60.0, live=lambda v: setattr(self, "stale_timeout", v))
@@ -81,9 +89,7 @@ class DispatcherNode(Node):
         self.throttled = Throttled(self)
         self.pub_cmd = [self.create_publisher(Twist, f"{r}/cmd_vel", COMMAND_QOS) for r in self.names]
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
-        for i, robot in enumerate(self.names):
-            self.create_subscription(PoseStamped, f"mocap/{robot}/pose",
-                                     lambda msg, i=i: self.on_pose(i, msg), SENSOR_QOS)
+        subscribe_poses(self, self.config, "mocap", self.on_pose)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
         self.create_subscription(String, "mapf/events", self.on_event, RELIABLE_QOS)
@@ -128,12 +134,12 @@ class DispatcherNode(Node):
                                                          if self.holds else ""))
 
     # -- input --------------------------------------------------------------------------------------
-    def on_pose(self, index: int, msg: PoseStamped) -> None:
-        p, q = msg.pose.position, msg.pose.orientation
+    def on_pose(self, index: int, pose: Pose, stamp_msg: Time) -> None:
+        p, q = pose.position, pose.orientation
         if not all(math.isfinite(v) for v in (p.x, p.y, q.z, q.w)) or (q.z == 0.0 and q.w == 0.0):
             self.throttled.warn(f"dropped mocap/{self.names[index]}/pose: not a finite planar pose")
             return
-        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        stamp = stamp_msg.sec + 1e-9 * stamp_msg.nanosec
         old = self.poses[index]
         if old is not None and stamp > 0 and not replaces(old[3], stamp, self.stale_timeout):
             return  # out of order: keep the newer one (much older: the clock jumped back, take it)
@@ -249,6 +255,9 @@ class DispatcherNode(Node):
             self.get_logger().warning(f"refused: {detail}")
             self.event("refused", detail, [self.names[i] for i in sorted(guarded.refused)], self.refusals)
         old, self.plan = self.plan, (st["episode"], st["step"], guarded.targets)
+        if self.log_step_timing and (old is None or old[:2] != self.plan[:2]):
+            movers = [i for i, (c, t) in enumerate(zip(cells, guarded.targets)) if tuple(c) != tuple(t)]
+            self.step_timing = {"step": st["step"], "state": float(st["stamp"]), "action": now, "movers": movers}
         for i, d in enumerate(self.drives):
             # The same joint action again (re-sent, a latched copy) keeps a moving robot's ramp: resetting it
             # would drop its command from full speed to one acceleration step, a jerk, at every copy.
@@ -294,6 +303,7 @@ class DispatcherNode(Node):
                 self._apply(waiting)
         self._check_poses(now)
         plan = self.plan
+        commanded = []
         for i, pub in enumerate(self.pub_cmd):
             twist = Twist()
             pose = self.poses[i]
@@ -305,7 +315,21 @@ class DispatcherNode(Node):
                 limit = self.drives[i].max_speed * speed_scale(now, pose[3], self.stale_timeout)
                 vx, vy, wz = self.drives[i].command(pose[0], pose[1], pose[2], tx, ty, self.dt, limit)
                 twist.linear.x, twist.linear.y, twist.angular.z = vx, vy, wz
-            pub.publish(twist)
+            moving = twist.linear.x != 0.0 or twist.linear.y != 0.0 or twist.angular.z != 0.0
+            commanded.append(moving)
+            # A robot kept still gets its zero at once and then every ZERO_EVERY-th period (well inside the
+            # base's cmd_vel watchdog), not at the full rate: at 128 robots the repeats of zero twists were
+            # most of the graph's messages late in an episode, with most robots parked on their goals.
+            if moving or self.zero_sent[i] % ZERO_EVERY == 0:
+                pub.publish(twist)
+            self.zero_sent[i] = 0 if moving else self.zero_sent[i] + 1
+        timing = self.step_timing
+        if timing is not None and plan is not None and all(commanded[i] for i in timing["movers"]):
+            self.step_timing = None
+            self.get_logger().info(
+                f"step timing: step {timing['step']}, {len(timing['movers'])} robots to move, joint action "
+                f"{1000 * (timing['action'] - timing['state']):.1f} ms and every robot commanded "
+                f"{1000 * (now - timing['state']):.1f} ms after the state")
 
     def _check_poses(self, now: float) -> None:
         """Stamp staleness, the geofence and the one-cell rule, every control period."""
@@ -349,7 +373,7 @@ class DispatcherNode(Node):
 
 
 def main(args=None) -> int:
-    return run(DispatcherNode, args)
+    return run(DispatcherNode, args, body=spin_events)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,8 @@ markers and TF out.
   or one replayed from a bag is drawn whatever the clock says.
 - ``/tf`` (tf2_msgs/TFMessage): ``map`` -> ``<robot>/base_link`` from ``mocap/<robot>/pose`` and ``map`` ->
   ``<robot>/truth`` from the simulator's ``sim/<robot>/pose``, ``tf_rate_hz`` times a second with each
-  robot's newest pose (its own stamp); the markers then carry a frame-locked arrow per robot in its
+  robot's newest pose (its own stamp; with ``pose_topics: fleet`` from the frames ``mocap/poses`` and
+  ``sim/poses``); the markers then carry a frame-locked arrow per robot in its
   ``base_link`` frame. The PyPI wheels have no tf2_msgs: ``make build`` builds vendor/tf2_msgs; where no
   tf2_msgs can be loaded the node says so once and publishes markers only (nodes/tf_message.py).
 
@@ -23,7 +24,7 @@ import math
 from typing import Optional
 
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point as PointMsg, PoseStamped, TransformStamped
+from geometry_msgs.msg import Point as PointMsg, PoseArray, PoseStamped, TransformStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
@@ -33,6 +34,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from ..core.fleet_markers import MarkerSpec, fleet_markers
 from .common import (LATCHED_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, parse_or_drop, run,
                      spin_events)
+from .pose_topics import FLEET_TOPIC, tracked
 from .tf_message import load_tf_message
 
 MARKERS_TOPIC = "mapf/markers"
@@ -85,7 +87,14 @@ class FleetViewNode(Node):
         self.fresh: dict[str, tuple[str, bytes]] = {}
         if self.tf:
             self.pub_tf = self.create_publisher(tf_type, "/tf", 100)
-            for robot in self.config.robots:
+            # With pose_topics 'fleet', one raw PoseArray per prefix and frame (the newest one kept).
+            self.fresh_frames: dict[str, bytes] = {}
+            if self.config.pose_topics == "fleet":
+                for prefix in ("mocap", "sim"):
+                    self.create_subscription(PoseArray, f"{prefix}/{FLEET_TOPIC}",
+                                             lambda raw, k=prefix: self.fresh_frames.__setitem__(k, raw),
+                                             SENSOR_QOS, raw=True)
+            for robot in () if self.config.pose_topics == "fleet" else self.config.robots:
                 for topic, frame in ((f"mocap/{robot}/pose", MOCAP_FRAME), (f"sim/{robot}/pose", TRUTH_FRAME)):
                     child = frame.format(robot=robot)
                     self.create_subscription(PoseStamped, topic,
@@ -137,13 +146,30 @@ class FleetViewNode(Node):
         except Exception as exc:  # noqa: BLE001 - rclpy raises its own types for bad CDR
             self.throttled.warn(f"dropped {topic}: not a PoseStamped ({exc})")
             return None
-        p, q = msg.pose.position, msg.pose.orientation
+        return self.pose_transform(topic, child, msg.pose, msg.header.stamp)
+
+    def frame_transforms(self, prefix: str, raw: bytes) -> list[TransformStamped]:
+        """One transform per tracked robot of a fleet frame (``<prefix>/poses``)."""
+        topic = f"{prefix}/{FLEET_TOPIC}"
+        try:
+            msg = deserialize_message(raw, PoseArray)
+        except Exception as exc:  # noqa: BLE001
+            self.throttled.warn(f"dropped {topic}: not a PoseArray ({exc})")
+            return []
+        if len(msg.poses) != len(self.config.robots):
+            return []  # another fleet's frame
+        frame = MOCAP_FRAME if prefix == "mocap" else TRUTH_FRAME
+        out = (self.pose_transform(topic, frame.format(robot=r), pose, msg.header.stamp)
+               for r, pose in zip(self.config.robots, msg.poses) if tracked(pose))
+        return [t for t in out if t is not None]
+
+    def pose_transform(self, topic: str, child: str, pose, stamp) -> Optional[TransformStamped]:
+        p, q = pose.position, pose.orientation
         if not all(math.isfinite(v) for v in (p.x, p.y, p.z, q.x, q.y, q.z, q.w)):
             self.throttled.warn(f"dropped {topic}: not a finite pose")
             return None
         t = TransformStamped(child_frame_id=child)
         t.header.frame_id = self.frame
-        stamp = msg.header.stamp
         t.header.stamp = stamp if (stamp.sec or stamp.nanosec) else self.get_clock().now().to_msg()
         t.transform.translation.x, t.transform.translation.y, t.transform.translation.z = p.x, p.y, p.z
         norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
@@ -158,6 +184,9 @@ class FleetViewNode(Node):
         fresh, self.fresh = self.fresh, {}
         transforms = [t for t in (self.transform(topic, child, raw) for child, (topic, raw) in fresh.items())
                       if t is not None]
+        frames, self.fresh_frames = self.fresh_frames, {}
+        for prefix, raw in frames.items():
+            transforms += self.frame_transforms(prefix, raw)
         if transforms:
             self.pub_tf.publish(self.tf_type(transforms=transforms))
 

@@ -19,14 +19,16 @@ import os
 import time
 from pathlib import Path
 
-from geometry_msgs.msg import PoseStamped
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Pose
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
 from ..core.step_clock import DONE, WAITING_START, StepClock
-from .common import (LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, HeartbeatWatch, Throttled, declare, declare_fleet,
-                     parse_or_drop, run, to_json_msg)
+from .common import (LATCHED_QOS, RELIABLE_QOS, HeartbeatWatch, Throttled, declare, declare_fleet,
+                     parse_or_drop, run, to_json_msg, spin_events)
+from .pose_topics import subscribe_poses
 
 WATCH_HZ = 10.0  # wall-clock rate of the liveness check
 
@@ -83,9 +85,7 @@ class GridStateNode(Node):
         self.throttled = Throttled(self)
         self.pub_state = self.create_publisher(String, "mapf/state", LATCHED_QOS)
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
-        for i, robot in enumerate(self.config.robots):
-            self.create_subscription(PoseStamped, f"mocap/{robot}/pose",
-                                     lambda msg, i=i: self.on_pose(i, msg), SENSOR_QOS)
+        subscribe_poses(self, self.config, "mocap", self.on_pose)
         self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
         self.watch = HeartbeatWatch(self, [n for n in watch if n], lease)
         self.missing_reported = False
@@ -139,9 +139,9 @@ class GridStateNode(Node):
         os.replace(tmp, path)  # atomic: a kill never leaves half a journal
 
     # -- input --------------------------------------------------------------------------------------
-    def on_pose(self, index: int, msg: PoseStamped) -> None:
-        x, y = msg.pose.position.x, msg.pose.position.y
-        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+    def on_pose(self, index: int, pose: Pose, stamp_msg: Time) -> None:
+        x, y = pose.position.x, pose.position.y
+        stamp = stamp_msg.sec + 1e-9 * stamp_msg.nanosec
         if not (math.isfinite(x) and math.isfinite(y)):
             self.throttled.warn(f"dropped mocap/{self.config.robots[index]}/pose: not finite ({x}, {y})")
             return
@@ -239,7 +239,7 @@ class GridStateNode(Node):
 
 
 def main(args=None) -> int:
-    return run(GridStateNode, args)
+    return run(GridStateNode, args, body=spin_events)
 
 
 if __name__ == "__main__":

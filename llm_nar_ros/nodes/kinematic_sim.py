@@ -1,8 +1,9 @@
 """kinematic_sim: every robot of the fleet as a mecanum model (core/mecanum.py), driven by cmd_vel.
 
 Subscribes ``<robot>/cmd_vel`` (geometry_msgs/Twist, reliable, only the newest kept) and publishes the true
-pose on ``sim/<robot>/pose`` (geometry_msgs/PoseStamped, frame "map", sensor QoS) at ``rate_hz``. Robots start
-at the centres of their start cells with yaw 0.
+poses at ``rate_hz`` (frame "map", sensor QoS): on ``sim/<robot>/pose`` (geometry_msgs/PoseStamped), or with the
+fleet's ``pose_topics: fleet`` as one geometry_msgs/PoseArray per tick on ``sim/poses`` (nodes/pose_topics.py).
+Robots start at the centres of their start cells with yaw 0.
 
 Time: this node is the clock source and never follows ``/clock`` itself (use_sim_time on it is ignored,
 with a warning). With ``speedup == 1`` simulated time is the system clock. With any other ``speedup`` it
@@ -18,14 +19,15 @@ from dataclasses import replace
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import PoseStamped, Twist
+from geometry_msgs.msg import Pose, Twist
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from ..core.mecanum import MecanumParams, MecanumRobot, MecanumState, yaw_to_quaternion
-from .common import COMMAND_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, run
+from .common import COMMAND_QOS, Throttled, declare, declare_fleet, run, spin_events
+from .pose_topics import PosePublisher
 
 CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # matches best-effort /clock readers
 
@@ -64,12 +66,11 @@ class KinematicSim(Node):
         rng = np.random.default_rng(seed)  # one stream for the fleet, robots in config order: reproducible
         grid = self.fleet.grid
         self.robots: dict[str, MecanumRobot] = {}
-        self.pubs = {}
+        self.pose_pub = PosePublisher(self, self.fleet, "sim")
         self.bad_cmd = Throttled(self)
         for name, start in zip(self.fleet.robots, self.fleet.starts):
             x, y = grid.cell_centre(start)
             self.robots[name] = MecanumRobot(params, MecanumState(x=x, y=y, yaw=0.0), rng=rng)
-            self.pubs[name] = self.create_publisher(PoseStamped, f"sim/{name}/pose", SENSOR_QOS)
             self.create_subscription(Twist, f"{name}/cmd_vel", lambda msg, n=name: self.on_cmd(n, msg), COMMAND_QOS)
 
         self.wall = Clock(clock_type=ClockType.SYSTEM_TIME)
@@ -108,23 +109,22 @@ class KinematicSim(Node):
         stamp = self._stamp()
         if self.clock_pub is not None:
             self.clock_pub.publish(ClockMsg(clock=stamp))
-        for name, robot in self.robots.items():
+        poses = []
+        for robot in self.robots.values():
             s = robot.step(dt, self.now_s())
-            msg = PoseStamped()
-            msg.header.stamp = stamp
-            msg.header.frame_id = "map"
-            msg.pose.position.x, msg.pose.position.y = s.x, s.y
-            q = yaw_to_quaternion(s.yaw)
-            (msg.pose.orientation.x, msg.pose.orientation.y,
-             msg.pose.orientation.z, msg.pose.orientation.w) = q
-            self.pubs[name].publish(msg)
+            pose = Pose()
+            pose.position.x, pose.position.y = s.x, s.y
+            o = pose.orientation
+            o.x, o.y, o.z, o.w = yaw_to_quaternion(s.yaw)
+            poses.append(pose)
+        self.pose_pub.publish(stamp, poses)
 
     def _stamp(self) -> Time:
         return Time(sec=self.sim_ns // 1_000_000_000, nanosec=self.sim_ns % 1_000_000_000)
 
 
 def main(args=None) -> int:
-    raise SystemExit(run(KinematicSim, args))
+    raise SystemExit(run(KinematicSim, args, body=spin_events))
 
 
 if __name__ == "__main__":

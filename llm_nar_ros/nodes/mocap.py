@@ -11,10 +11,14 @@ of the fleet config.
   newest visible sample, dropping it with probability ``dropout_prob`` and adding Gaussian noise of
   ``noise_std`` metres to x and y. A sample is published at most once (a faster timer does not repeat
   it: consumers that differentiate poses never see dt = 0) and keeps its original stamp (capture time).
+- With the fleet's ``pose_topics: fleet`` (source sim) it reads ``<input_prefix>/poses`` and publishes
+  ``mocap/poses`` (geometry_msgs/PoseArray, nodes/pose_topics.py): the same latency and noise per frame; a
+  dropped robot's entry is NaN (untracked) in its frame. A frame is published whenever any robot is seen.
 - ``source: external``: relays ``<input_prefix>/<robot>/pose`` (default prefix "vrpn") unchanged, as it
   arrives, with the frame set to "map" (the external world frame is taken to be the map frame).
 
-All topic names are relative, so ``__ns`` and remapping work.
+A motion-capture bridge that already publishes one PoseArray per frame needs no relay: remap its topic to
+``mocap/poses``. All topic names are relative, so ``__ns`` and remapping work.
 """
 
 from __future__ import annotations
@@ -22,11 +26,12 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.node import Node
 
 from ..core.errors import ConfigError
-from .common import SENSOR_QOS, declare, declare_fleet, params_source, run
+from .common import SENSOR_QOS, declare, declare_fleet, params_source, run, spin_events
+from .pose_topics import FLEET_TOPIC, FRAME_ID, untracked_pose
 
 MAX_BUFFER = 100_000  # samples held per robot while they wait out the latency
 
@@ -58,15 +63,27 @@ class Mocap(Node):
         self.rng = np.random.default_rng(seed)
         self.pubs = {}
         self.pending: dict[str, deque] = {}
-        for name in self.fleet.robots:
+        self.frames = self.fleet.pose_topics == "fleet"
+        if self.frames and self.source == "external":
+            raise ConfigError(f"{params_source(self)}: parameter 'pose_topics': 'fleet' relays the simulator's frames "
+                              "(source 'sim'); a bridge that publishes a PoseArray per frame needs no mocap node: "
+                              "remap its topic to mocap/poses")
+        if self.frames:
+            self.frame_pub = self.create_publisher(PoseArray, f"mocap/{FLEET_TOPIC}", SENSOR_QOS)
+            self.pending_frames: deque = deque(maxlen=MAX_BUFFER)
+            self.create_subscription(PoseArray, f"{prefix}/{FLEET_TOPIC}", self.on_frame, SENSOR_QOS)
+        for name in () if self.frames else self.fleet.robots:
             self.pubs[name] = self.create_publisher(PoseStamped, f"mocap/{name}/pose", SENSOR_QOS)
             self.pending[name] = deque(maxlen=MAX_BUFFER)
             self.create_subscription(PoseStamped, f"{prefix}/{name}/pose",
                                      lambda msg, n=name: self.on_pose(n, msg), SENSOR_QOS)
         if self.source == "sim":
-            self.create_timer(1.0 / self.rate_hz, self.on_tick)  # node clock: follows /clock under sim time
+            # node clock: follows /clock under sim time
+            self.create_timer(1.0 / self.rate_hz, self.on_frame_tick if self.frames else self.on_tick)
         self.get_logger().info(
-            f"mocap for {len(self.pubs)} robots from {prefix}/<robot>/pose, source {self.source}"
+            f"mocap for {len(self.fleet.robots)} robots from {prefix}/"
+            + (f"{FLEET_TOPIC} (one PoseArray per frame)" if self.frames else "<robot>/pose")
+            + f", source {self.source}"
             + (f", {self.rate_hz} Hz, noise {self.noise_std} m, latency {self.latency_ns * 1e-9} s, "
                f"dropout {self.dropout_prob}, seed {seed}" if self.source == "sim" else ""))
 
@@ -90,6 +107,33 @@ class Mocap(Node):
             queue.pop()
         queue.append((visible_at, msg))
 
+    def on_frame(self, msg: PoseArray) -> None:
+        if len(msg.poses) != len(self.fleet.robots):
+            return  # another fleet's frame
+        stamp = msg.header.stamp
+        visible_at = stamp.sec * 1_000_000_000 + stamp.nanosec + self.latency_ns
+        while self.pending_frames and self.pending_frames[-1][0] > visible_at:  # a new timeline (see on_pose)
+            self.pending_frames.pop()
+        self.pending_frames.append((visible_at, msg))
+
+    def on_frame_tick(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        latest = None
+        while self.pending_frames and self.pending_frames[0][0] <= now:
+            latest = self.pending_frames.popleft()[1]
+        if latest is None:
+            return
+        poses = latest.poses
+        for i, name in enumerate(self.fleet.robots):
+            if (self.dropout_prob > 0 and (not self.dropout_robots or name in self.dropout_robots)
+                    and self.rng.random() < self.dropout_prob):
+                poses[i] = untracked_pose()
+            elif self.noise_std > 0:
+                poses[i].position.x += float(self.rng.normal(0.0, self.noise_std))
+                poses[i].position.y += float(self.rng.normal(0.0, self.noise_std))
+        latest.header.frame_id = FRAME_ID
+        self.frame_pub.publish(latest)
+
     def on_tick(self) -> None:
         now = self.get_clock().now().nanoseconds
         for name, queue in self.pending.items():
@@ -108,7 +152,7 @@ class Mocap(Node):
 
 
 def main(args=None) -> int:
-    raise SystemExit(run(Mocap, args))
+    raise SystemExit(run(Mocap, args, body=spin_events))
 
 
 if __name__ == "__main__":

@@ -394,3 +394,23 @@ def test_a_slightly_late_sample_is_still_dropped_as_out_of_order():
     clock.update_pose(0, 0.25, 0.25, 10.0)
     clock.update_pose(0, 0.30, 0.25, 9.8)          # 0.2 s older: reordered in transport, not a new clock
     assert clock.tracks[0].t == 10.0 and clock.tracks[0].x == 0.25
+
+
+def test_a_robot_at_rest_stays_settled_through_a_noisy_speed_blip():
+    """Mocap noise lifts the fitted speed over settle_speed now and then; at 64 robots one was always in such a
+    blip, so a step that needs every robot settled at one moment never came. Only a clear move (2 x
+    settle_speed) or leaving the settle radius ends a rest."""
+    clock = make()
+    start(clock)
+    c0 = clock.config.grid.cell_centre((0, 0))
+    assert clock.settled_robot(0, 0.3)
+    clock.update_pose(0, c0[0], c0[1], 0.32, velocity=(0.04, 0.0))     # a blip: 0.04 m/s >= settle_speed 0.03
+    assert clock.settled_robot(0, 0.32)
+    clock.update_pose(0, c0[0] + 0.01, c0[1], 0.34, velocity=(0.07, 0.0))  # a real start: > 2 x settle_speed
+    assert not clock.settled_robot(0, 0.34)
+    clock.update_pose(0, c0[0], c0[1], 0.36, velocity=(0.0, 0.0))
+    assert not clock.settled_robot(0, 0.36)                            # settle_time again before it counts
+    clock.update_pose(0, c0[0], c0[1], 0.56, velocity=(0.0, 0.0))
+    assert clock.settled_robot(0, 0.56)
+    clock.update_pose(0, c0[0] + 0.06, c0[1], 0.58, velocity=(0.01, 0.0))  # slow, but off the settle radius
+    assert not clock.settled_robot(0, 0.58)

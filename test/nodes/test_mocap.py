@@ -135,6 +135,50 @@ def test_external_source_relays_vrpn(launch, probe, tmp_path):
     assert probe.node.count_subscribers("sim/limo1/pose") == 0
 
 
+def test_fleet_frames_keep_stamps_and_mark_a_dropped_robot_untracked(launch, probe, tmp_path):
+    """pose_topics: fleet: one PoseArray per frame in, one out; limo2's dropouts are NaN entries, limo1 exact."""
+    import math
+
+    from geometry_msgs.msg import PoseArray
+    from llm_nar_ros.nodes.common import SENSOR_QOS
+
+    params = tmp_path / "fleet.yaml"
+    params.write_text(FLEET.replace("    t_max: 0\n", "    t_max: 0\n    pose_topics: fleet\n").format(
+        node="    dropout_prob: 1.0\n    dropout_robots: [limo2]\n"))
+    launch("mocap", params=params)
+    got = probe.collect(PoseArray, "mocap/poses", SENSOR_QOS)
+    pub = probe.node.create_publisher(PoseArray, "sim/poses", SENSOR_QOS)
+    sent: list = []
+
+    def tick():
+        msg = PoseArray()
+        msg.header.frame_id = "world"
+        msg.header.stamp = probe.node.get_clock().now().to_msg()
+        for i in range(2):
+            msg.poses.append(_pose(0.01 * len(sent), 1.0 + i))
+        pub.publish(msg)
+        sent.append(msg)
+
+    probe.node.create_timer(0.02, tick)
+    matched(probe, pub, "mocap/poses")
+    probe.spin_until(lambda: len(got) >= 5, WAIT, "5 mocap frames")
+    by_stamp = {key(m): m for m in sent}
+    for msg in got:
+        assert msg.header.frame_id == "map" and len(msg.poses) == 2
+        assert msg.poses[0].position.x == by_stamp[key(msg)].poses[0].position.x  # stamp kept, exact
+        assert math.isnan(msg.poses[1].position.x)                                # limo2 dropped: untracked
+    assert len({key(m) for m in got}) == len(got)  # no frame published twice
+    assert probe.node.count_subscribers("sim/limo1/pose") == 0
+
+
+def _pose(x: float, y: float):
+    from geometry_msgs.msg import Pose
+
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.orientation.w = x, y, 1.0
+    return pose
+
+
 def test_bad_source_exits_2(launch, tmp_path):
     params = write_params(tmp_path, "    source: gazebo\n")
     node = launch("mocap", params=params)
