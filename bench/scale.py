@@ -31,17 +31,9 @@ from tqdm import tqdm
 from llm_nar_ros.core.lacam import LaCAMOptions, solve_lacam
 from llm_nar_ros.core.plan import check_plan, lower_bound
 from llm_nar_ros.eval.evaluate import fleet_cells, scale_cells, select_cells
+from llm_nar_ros.eval.reference import LACAM3
 
 RESULTS = Path(__file__).resolve().parent / "results"
-# ../shared/reference/lacam3-scale.md, "LaCAM3 10 s": mean sum of costs over seeds 0..4, first solution (s).
-LACAM3 = {
-    "random-32-32-10-32a": (689, 0.19), "random-32-32-10-64a": (1412, 0.16),
-    "random-32-32-10-128a": (2861, 0.16), "random-32-32-10-256a": (6700, 0.47),
-    "warehouse-10-20-10-2-1-32a": (2589, 0.36), "warehouse-10-20-10-2-1-64a": (5157, 0.40),
-    "warehouse-10-20-10-2-1-128a": (10447, 0.84), "warehouse-10-20-10-2-1-256a": (22458, 1.80),
-    "maze-32-32-2-32a": (1948, 0.19), "maze-32-32-2-64a": (4070, 0.42),
-    "maze-32-32-2-128a": (10547, 0.51), "maze-32-32-2-256a": (45614, 2.15),
-}
 
 
 def run_one(cell, seed: int, planner: str, budget: float) -> dict:

@@ -15,8 +15,8 @@ trimmed after each agent's last arrival, so ``soc`` is the usual sum of arrival 
 
 ``guide`` lets a learned policy order PIBT's candidate cells (``lacam_nar``): called once per configuration
 that PIBT completes, it returns a score per agent and action (logits, ``core.grid.ACTIONS`` order), turned into
-probabilities that shift each move's distance to the goal by up to ``guide_weight``; the search around it, and
-so completeness, stays the same.
+probabilities that shift each move's distance to the goal by up to ``guide_weight``, or None (no advice: that
+configuration's moves go by distance alone); the search around it, and so completeness, stays the same.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from .grid import Cell
 from .instance import MAPFInstance
 
 # One score per agent and action (stay, up, down, left, right) for a configuration of cell ids.
-Guide = Callable[[Sequence[int]], np.ndarray]
+Guide = Callable[[Sequence[int]], Optional[np.ndarray]]
 
 _UNREACHABLE = 1 << 30
 
@@ -192,9 +192,10 @@ class LaCAM:
             q_to[i] = v
             next_of[v] = i
         scores = None
-        if self.guide is not None:
+        advice = self.guide(q_from) if self.guide is not None else None
+        if advice is not None:
             # Probabilities: scores may be logits; softmax per agent (a constant shift changes nothing).
-            raw = np.asarray(self.guide(q_from), dtype=np.float64)
+            raw = np.asarray(advice, dtype=np.float64)
             e = np.exp(raw - raw.max(axis=1, keepdims=True))
             scores = (e / e.sum(axis=1, keepdims=True)).tolist()
 

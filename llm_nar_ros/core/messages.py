@@ -66,7 +66,27 @@ def validator(kind: str) -> jsonschema.protocols.Validator:
     schema = json.loads((schema_directory() / SCHEMAS[kind]).read_text())
     cls = jsonschema.validators.validator_for(schema)
     cls.check_schema(schema)
-    return cls(schema)
+    return cls(_inline_refs(schema))
+
+
+def _inline_refs(schema: dict) -> dict:
+    """The schema with its local ``{"$ref": "#/$defs/name"}`` replaced by the definitions themselves: the same
+    rules, but jsonschema no longer resolves a reference per array item (a 128-robot state: 17 -> 10 ms)."""
+    defs = schema.get("$defs", {})
+
+    def inline(node, depth: int = 0):
+        if depth > 32:
+            raise ValueError("schema definitions refer to themselves")
+        if isinstance(node, dict):
+            ref = node.get("$ref")
+            if len(node) == 1 and isinstance(ref, str) and ref.startswith("#/$defs/") and ref[8:] in defs:
+                return inline(defs[ref[8:]], depth + 1)
+            return {k: inline(v, depth) for k, v in node.items()}
+        if isinstance(node, list):
+            return [inline(v, depth) for v in node]
+        return node
+
+    return inline(schema)
 
 
 def validate(kind: str, payload: dict) -> dict:

@@ -68,6 +68,9 @@ def add_evaluate(sub) -> None:
                    "default: paper on the paper's cells, instance on the MovingAI cells); recorded per episode")
     p.add_argument("--workers", type=positive_int, default=1, help="episodes in parallel processes (default 1; "
                    "not for the LLM planners); each worker loads its planner once, the results file stays resumable")
+    p.add_argument("--guide-share", type=nonnegative_float, default=None, metavar="X", help="lacam_nar: the "
+                   "network time the GNN-NAR may spend guiding, as a share of --time-limit (default 0.2; 1: the "
+                   "whole budget); past it the search goes on by distances alone")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     p.add_argument("--no-spare-parked", action="store_true", help="shielded acting without the tie-break that "
                    "avoids pushing agents parked on their goals when an equally short move exists")
@@ -144,6 +147,8 @@ def command_line(args) -> str:
                     "--llm-threads", str(args.llm_threads)])
     if args.planner == "lacam_nar" and args.checkpoint:
         argv += ["--checkpoint", args.checkpoint]
+    if args.planner == "lacam_nar" and args.guide_share is not None:
+        argv += ["--guide-share", f"{args.guide_share:g}"]
     if args.planner in ("expert", "lacam", "lacam_nar"):
         argv += ["--time-limit", f"{args.time_limit:g}"]
     if args.planner != "expert":
@@ -209,7 +214,7 @@ def _evaluate_one(args) -> dict:
                        threads=args.threads, spare_parked=not args.no_spare_parked,
                        livelock_noise=args.livelock_noise, escape=not args.no_escape, progress=not args.no_progress, plots=not args.no_plots,
                        note=args.note, command=command_line(args), tag=args.tag, horizon=args.horizon,
-                       workers=args.workers)
+                       workers=args.workers, guide_share=args.guide_share)
     print(f"seed 0..{args.episodes - 1}", file=sys.stderr)
     res = run_evaluation(opts)
     rows = [r for r in res["summary"] if r["episodes"]]

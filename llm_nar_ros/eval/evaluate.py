@@ -172,11 +172,13 @@ class SearchReference:
     """LaCAM* (``lacam``) or LaCAM* with the GNN-NAR ordering PIBT's moves (``lacam_nar``): plans once per
     episode within its budget (first solution, then refinement until the budget ends) and follows the plan."""
 
-    def __init__(self, name: str, time_limit_s: float, checkpoint: Optional[str] = None, threads: int = 1):
+    def __init__(self, name: str, time_limit_s: float, checkpoint: Optional[str] = None, threads: int = 1,
+                 guide_share: Optional[float] = None):
         from ..planners import make_planner
 
         self.name = name
-        self.inner = make_planner(name, time_limit_s=time_limit_s, checkpoint=checkpoint, threads=threads)
+        extra = {} if guide_share is None else {"guide_share": guide_share}
+        self.inner = make_planner(name, time_limit_s=time_limit_s, checkpoint=checkpoint, threads=threads, **extra)
 
     def reset(self, instance: MAPFInstance) -> None:
         self.inner.reset(instance)
@@ -213,6 +215,7 @@ class EvalOptions:
     llm_planner: object = None            # planner llm: an LlmPlanner built by the CLI from its options
     llm_config: dict = None               # planner llm: what identifies the backend (stored per episode)
     tag: str = ""                         # appended to the result name (ablations: e.g. llm_nar-gate-closed)
+    guide_share: Optional[float] = None   # lacam_nar: the guide's share of the budget (None: GUIDE_SHARE)
     progress: bool = True
     plots: bool = True
     note: str = ""
@@ -263,8 +266,12 @@ def make_eval_planner(opts: EvalOptions):
         if opts.planner == "lacam_nar":
             from ..nar.checkpoint import DEFAULT_CHECKPOINT
 
+            from ..planners.lacam import GUIDE_SHARE
+
             ckpt = Path(opts.checkpoint) if opts.checkpoint else DEFAULT_CHECKPOINT
-            config.update(checkpoint=str(ckpt), checkpoint_sha256=_sha256(ckpt))
+            share = GUIDE_SHARE if opts.guide_share is None else float(opts.guide_share)
+            config.update(checkpoint=str(ckpt), checkpoint_sha256=_sha256(ckpt), guide_share=share)
+            return SearchReference(opts.planner, opts.time_limit_s, ckpt, opts.threads, share), config
         return SearchReference(opts.planner, opts.time_limit_s, ckpt, opts.threads), config
     raise EvalError(f"--planner: unknown planner {opts.planner!r} (known: {', '.join(EVAL_PLANNERS)})")
 
@@ -330,6 +337,12 @@ def _episode_record(cell: EvalCell, seed: int, config: dict, res: dict, extra: d
     if seed == 0:  # one executed trajectory per cell, for pictures
         rec["positions"] = res["positions"]
     return rec
+
+
+def _guide_share_text(opts: EvalOptions) -> str:
+    from ..planners.lacam import GUIDE_SHARE
+
+    return f"{GUIDE_SHARE if opts.guide_share is None else opts.guide_share:g}"
 
 
 def run_evaluation(opts: EvalOptions) -> dict:
@@ -565,7 +578,8 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
             if opts.planner == "llm_nar"
             else f"LaCAM* ({opts.time_limit_s:g} s budget per episode: first solution, then refinement)"
             if opts.planner == "lacam"
-            else f"LaCAM* with the GNN-NAR ordering PIBT's moves ({opts.time_limit_s:g} s budget per episode)"
+            else f"LaCAM* with the GNN-NAR ordering PIBT's moves ({opts.time_limit_s:g} s budget per episode, "
+            f"guide share {_guide_share_text(opts)})"
             if opts.planner == "lacam_nar"
             else f"the GNN-NAR, acting `{opts.acting}`")
     search = opts.planner in ("lacam", "lacam_nar")

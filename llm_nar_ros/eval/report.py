@@ -30,6 +30,7 @@ from ..core.instance import PAPER_AGENTS, PAPER_MAPS
 from .episodes import paths_of
 from .evaluate import EvalCell, paper_cells, summarise
 from .evaluate import _num as _f, _pct  # the per-planner reports' number formats
+from .reference import LACAM3, LACAM3_BUDGET_S, LACAM3_SOURCE
 from .paper import AVERAGE_STEP, METHODS, RUNNING_TIME_AGENTS, RUNNING_TIME_S, SUCCESS_RATE, TRAINING_STEPS
 
 DEFAULT_RESULTS = "bench/results"
@@ -89,7 +90,8 @@ RENDERED_TABLES = (("fusion-ablation.md", "fusion ablation in rollouts (bench/fu
                    ("ablation/llm_nar-hidden.md", "LLM-NAR with hidden-state Θ, per cell"),
                    ("ablation/llm_nar-gate-closed.md", "LLM-NAR with the gates closed, per cell"))
 COLOURS = {CBS.file: "tab:green", NAR.file: "tab:blue", PIBT.file: "tab:orange", LLM.file: "tab:purple",
-           LLM_NAR.file: "tab:red", NAR_GREEDY.file: "tab:cyan"}
+           LLM_NAR.file: "tab:red", NAR_GREEDY.file: "tab:cyan", "lacam.jsonl": "tab:brown",
+           "lacam_nar.jsonl": "tab:pink"}
 
 
 @dataclass
@@ -671,14 +673,50 @@ def _scale_rows(res: Results, rel: str, cells: Sequence[RecordedCell]) -> list[l
         mine = [r for r in recs if r["cell"] == c.name]
         status = Counter(r["cbs_status"] for r in mine if r.get("cbs_status"))
         cbs = ", ".join(f"{k} {v}" for k, v in sorted(status.items())) if status else "–"
+        horizons = sorted({int(r["t_max"]) for r in mine})
         rows.append([c.map_label, str(c.agents), f"`{name}`", str(row["episodes"]), _pct(row["success"]),
-                     _pct(row["csr"]), _f(row["avg_step"], 3), cbs, _f(row["step_ms_p50"], 2),
-                     _duration([float(r["wall_s"]) for r in mine]), str(row["collisions"])])
+                     _pct(row["csr"]), _f(row["avg_step"], 3), _f(row["soc_vs_lower_bound"], 3), cbs,
+                     _f(row.get("first_solution_s_max"), 2), _f(row["step_ms_p50"], 2),
+                     "-".join(str(h) for h in (horizons[0], horizons[-1]) if h) if len(horizons) > 1
+                     else str(horizons[0]), _duration([float(r["wall_s"]) for r in mine]), str(row["collisions"])])
     return rows
 
 
-SCALE_HEAD = ["map", "agents", "planner", "episodes", "success", "CSR", "average step", "CBS status",
-              "step ms p50", "episode wall time", "collisions"]
+SCALE_HEAD = ["map", "agents", "planner", "episodes", "success", "CSR", "average step", "SoC / lower bound",
+              "CBS status", "first plan s (max)", "step ms p50", "horizon", "episode wall time", "collisions"]
+
+
+def _lacam3_lines(res: Results, files: Sequence[str], cells: Sequence[RecordedCell]) -> list[str]:
+    """The search planners' sum of costs beside LaCAM3's (C++) on the same instances."""
+    search = [f for f in files if any("search_status" in r for r in res.episodes[f])]
+    known = [c for c in cells if c.name in LACAM3]
+    if not search or not known:
+        return []
+    names = [Path(f).name[:-len(".jsonl")] for f in search]
+    budgets = [res.episodes[f][0].get("config", {}).get("time_limit_s") for f in search]
+    head = ["cell", f"LaCAM3 {LACAM3_BUDGET_S:g} s: SoC, first plan"] + [
+        f"`{n}` {b:g} s: SoC (CSR episodes), first plan max" if b else f"`{n}`" for n, b in zip(names, budgets)] + [
+        f"`{n}` / LaCAM3" for n in names]
+    rows, wins = [], {n: 0 for n in names}
+    for c in known:
+        ref_soc, ref_first = LACAM3[c.name]
+        cells_out, ratios = [], []
+        for f, n in zip(search, names):
+            mine = [r for r in res.episodes[f] if r["cell"] == c.name]
+            ok = [r for r in mine if r.get("csr")]
+            firsts = [r["first_solution_s"] for r in mine if r.get("first_solution_s") is not None]
+            soc = mean([float(r["soc"]) for r in ok])
+            cells_out.append("–" if soc is None else f"{soc:.0f} ({len(ok)}/{len(mine)}), "
+                             f"{max(firsts):.2f} s" if firsts else f"{soc:.0f} ({len(ok)}/{len(mine)})")
+            ratio = None if soc is None or len(ok) < len(mine) else soc / ref_soc
+            ratios.append(_f(ratio, 3))
+            wins[n] += ratio is not None and ratio <= 1.0
+        rows.append([c.name, f"{ref_soc}, {ref_first:.2f} s"] + cells_out + ratios)
+    return ([f"Beside LaCAM3 ({LACAM3_SOURCE}: C++, default settings, mean over the same 5 instances; its times "
+             "were taken under load). The ratio is over cells where every episode got every robot home; at most "
+             "1.000 (as good as LaCAM3 or better) in: " + "; ".join(f"`{n}` {wins[n]} of {len(known)} cells"
+                                                                   for n in names) + ".", ""]
+            + table(head, rows) + [""])
 
 
 def section_scale(res: Results, label: str) -> list[str]:
@@ -694,9 +732,14 @@ def section_scale(res: Results, label: str) -> list[str]:
         rows.sort(key=lambda r: (r[0], int(r[1]), r[2]))
         lines += [f"Scale suite (`{label}/{SCALE_DIR}/`): MovingAI maps with large fleets, the paper has no such "
                   "table. *CBS status* counts the CBS searches by outcome (an unsolved episode is executed as "
-                  "everyone staying); *step ms p50* the planner's median time per step.", ""]
-        lines += table(SCALE_HEAD, rows, left=3) + [""] + _scale_summary(res, files) + [
-            "![scale: success rate](figures/scale-success.png)", ""]
+                  "everyone staying); *SoC / lower bound* is the mean sum of costs over the sum of shortest "
+                  "paths on the episodes that got every robot home; *first plan s* the search planners' time to "
+                  "their first complete plan (then refined until the budget ends); *step ms p50* the planner's "
+                  "median time per step; *horizon* the episode limit (T_max; the instance horizon, 4 x the "
+                  "longest shortest path and at least 3 x side, unless the file says otherwise).", ""]
+        lines += table(SCALE_HEAD, rows, left=3) + [""] + _scale_summary(res, files) + _lacam3_lines(
+            res, files, cells) + ["![scale: success, CSR and time to the first plan against the fleet size]"
+                                  "(figures/scale-success.png)", ""]
     lines += _prompt_fit_lines(res)
     names = _paper_names()
     large = [r for r in res.rows(NAR) if r["cell"] not in names]
@@ -1199,7 +1242,8 @@ def plot_learning_curves(res: Results, out: Path) -> Path:
 
 
 def plot_scale(res: Results, out: Path) -> Optional[Path]:
-    """Success rate against the agent count per scale map, one line per planner file."""
+    """Per scale map against the agent count, one line per planner file: success rate (solid) and CSR
+    (dashed); time to the first move (search planners: first plan; the others: median step time)."""
     files = res.scale_files()
     if not files:
         return None
@@ -1207,24 +1251,37 @@ def plot_scale(res: Results, out: Path) -> Optional[Path]:
     recs = [r for f in files for r in res.episodes[f]]
     cells = _scale_cells(recs)
     maps = sorted({c.map_label for c in cells})
-    fig, axes = plt.subplots(1, len(maps), figsize=(3.8 * len(maps), 3.4), squeeze=False, sharey=True)
+    fig, axes = plt.subplots(2, len(maps), figsize=(3.8 * len(maps), 6.4), squeeze=False, sharey="row")
     for f in files:
         summary = per_cell(res.episodes[f], cells)
         name = Path(f).name.split(".")[0]
-        for ax, m in zip(axes[0], maps):
-            pts = [(c.agents, summary[c.name]["success"]) for c in cells
-                   if c.map_label == m and summary[c.name]["episodes"]]
-            if pts:   # the same colour per planner as the other figures (keyed by the file's base name)
-                ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=4 if len(pts) > 1 else 6, label=name,
-                        color=COLOURS.get(Path(f).name))
-    for ax, m in zip(axes[0], maps):
-        ax.set_title(m, fontsize=9)
-        ax.set_xscale("log", base=2)
-        ax.set_xlabel("agents", fontsize=8)
-        ax.set_ylim(-0.03, 1.03)
-        ax.grid(True, color="#dddddd", lw=0.5)
-        ax.legend(fontsize=7)
-    axes[0][0].set_ylabel("success rate", fontsize=8)
+        colour = COLOURS.get(Path(f).name)  # the same colour per planner as the other figures
+        for col, m in enumerate(maps):
+            here = [c for c in cells if c.map_label == m and summary[c.name]["episodes"]]
+            if not here:
+                continue
+            xs = [c.agents for c in here]
+            ms = 4 if len(xs) > 1 else 6
+            axes[0][col].plot(xs, [summary[c.name]["success"] for c in here], "o-", ms=ms, label=name, color=colour)
+            axes[0][col].plot(xs, [summary[c.name]["csr"] for c in here], "s--", ms=ms - 1, color=colour, alpha=0.7)
+            first = [summary[c.name].get("first_solution_s_max") for c in here]
+            times = first if any(v is not None for v in first) else [
+                None if summary[c.name]["step_ms_p50"] is None else summary[c.name]["step_ms_p50"] / 1000
+                for c in here]
+            pts = [(x, t) for x, t in zip(xs, times) if t]
+            if pts:
+                axes[1][col].plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=ms, label=name, color=colour)
+    for col, m in enumerate(maps):
+        axes[0][col].set_title(m, fontsize=9)
+        axes[0][col].set_ylim(-0.03, 1.03)
+        axes[0][col].legend(fontsize=6)
+        for ax in axes[:, col]:
+            ax.set_xscale("log", base=2)
+            ax.set_xlabel("agents", fontsize=8)
+            ax.grid(True, color="#dddddd", lw=0.5)
+        axes[1][col].set_yscale("log")
+    axes[0][0].set_ylabel("success rate (solid), CSR (dashed)", fontsize=8)
+    axes[1][0].set_ylabel("s to the first move: first plan (max)\nor one step (p50)", fontsize=8)
     fig.tight_layout()
     return _save(fig, out)
 

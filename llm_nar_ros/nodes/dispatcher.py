@@ -257,7 +257,8 @@ class DispatcherNode(Node):
         old, self.plan = self.plan, (st["episode"], st["step"], guarded.targets)
         if self.log_step_timing and (old is None or old[:2] != self.plan[:2]):
             movers = [i for i, (c, t) in enumerate(zip(cells, guarded.targets)) if tuple(c) != tuple(t)]
-            self.step_timing = {"step": st["step"], "state": float(st["stamp"]), "action": now, "movers": movers}
+            self.step_timing = {"step": st["step"], "state": float(st["stamp"]), "action": now, "movers": movers,
+                                "planner": float(action.get("stamp", math.nan))}
         for i, d in enumerate(self.drives):
             # The same joint action again (re-sent, a latched copy) keeps a moving robot's ramp: resetting it
             # would drop its command from full speed to one acceleration step, a jerk, at every copy.
@@ -329,7 +330,8 @@ class DispatcherNode(Node):
             self.get_logger().info(
                 f"step timing: step {timing['step']}, {len(timing['movers'])} robots to move, joint action "
                 f"{1000 * (timing['action'] - timing['state']):.1f} ms and every robot commanded "
-                f"{1000 * (now - timing['state']):.1f} ms after the state")
+                f"{1000 * (now - timing['state']):.1f} ms after the state (the planner had it after "
+                f"{1000 * (timing['planner'] - timing['state']):.1f} ms)")
 
     def _check_poses(self, now: float) -> None:
         """Stamp staleness, the geofence and the one-cell rule, every control period."""

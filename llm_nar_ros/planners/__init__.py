@@ -63,8 +63,11 @@ def make_planner(name: str, **options) -> Planner:
 
         opts = LaCAMOptions(time_limit_s=float(options.get("time_limit_s", 10.0)),
                             anytime=bool(options.get("anytime", True)), seed=int(options.get("seed", 0)))
+        from .lacam import GUIDE_SHARE
+
         return LacamPlanner(opts, guided=name == "lacam_nar", checkpoint=options.get("checkpoint"),
-                            threads=int(options.get("threads", 1)))
+                            threads=int(options.get("threads", 1)),
+                            guide_share=float(options.get("guide_share", GUIDE_SHARE)))
     if name == "pibt":
         from .pibt import PibtPlanner
 

@@ -8,6 +8,7 @@ the search keeps completeness); ``NarGuide`` caches them per configuration, sinc
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -18,11 +19,19 @@ from ..core.lacam import Guide, LaCAMOptions, LaCAMResult, solve_lacam
 from .expert import ExpertPlanner
 
 
+# Network time the guide may spend, as a share of the search's time limit. Each inference costs tens of ms
+# here, so at 256 robots a fully guided search found its first plan after 17-28 s (warehouse, 30 s budget: 2
+# of 5 none at all) where PIBT's own order takes under 0.4 s. Past the share the search goes on unguided
+# (completeness is the search's either way) and the rest of the budget refines.
+GUIDE_SHARE = 0.2
+
+
 class NarGuide:
-    """The GNN-NAR's logits (agents x 5, ``core.grid.ACTIONS`` order) for a configuration of cell ids."""
+    """The GNN-NAR's logits (agents x 5, ``core.grid.ACTIONS`` order) for a configuration of cell ids; None
+    (no advice) for a new configuration once ``budget_s`` seconds of inference are spent."""
 
     def __init__(self, instance: MAPFInstance, checkpoint: Optional[str | Path] = None, threads: int = 1,
-                 model=None, cache_size: int = 4096):
+                 model=None, cache_size: int = 4096, budget_s: float = float("inf")):
         from ..nar.checkpoint import DEFAULT_CHECKPOINT
         from .nar import NarPlanner
 
@@ -32,15 +41,20 @@ class NarGuide:
         self.cache: dict[tuple, np.ndarray] = {}
         self.cache_size = cache_size
         self.calls = self.inferences = 0
+        self.budget_s, self.spent_s = budget_s, 0.0
 
-    def __call__(self, config: Sequence[int]) -> np.ndarray:
+    def __call__(self, config: Sequence[int]) -> Optional[np.ndarray]:
         self.calls += 1
         key = tuple(config)
         scores = self.cache.get(key)
         if scores is None:
+            if self.spent_s >= self.budget_s:
+                return None
             if len(self.cache) >= self.cache_size:
                 self.cache.clear()     # the search moves on; old configurations are rarely asked again
+            t0 = time.perf_counter()
             logits, _ = self.nar.infer([self.cell(v) for v in config])
+            self.spent_s += time.perf_counter() - t0
             scores = self.cache[key] = logits
             self.inferences += 1
         return scores
@@ -48,11 +62,15 @@ class NarGuide:
 
 def solve_lacam_nar(instance: MAPFInstance, options: LaCAMOptions | None = None,
                     checkpoint: Optional[str | Path] = None, threads: int = 1, model=None,
-                    **overrides) -> LaCAMResult:
-    """LaCAM* guided by the GNN-NAR; ``stats`` gains the guide's calls and network inferences."""
-    guide = NarGuide(instance, checkpoint, threads=threads, model=model)
+                    guide_share: float = GUIDE_SHARE, **overrides) -> LaCAMResult:
+    """LaCAM* guided by the GNN-NAR for ``guide_share`` of the time limit (1.0: all of it); ``stats`` gains the
+    guide's calls, network inferences and seconds spent in them."""
+    options = options or LaCAMOptions()
+    guide = NarGuide(instance, checkpoint, threads=threads, model=model,
+                     budget_s=guide_share * options.time_limit_s)
     result = solve_lacam(instance, options, guide, **overrides)
-    result.stats.update({"guide_calls": guide.calls, "nar_inferences": guide.inferences})
+    result.stats.update({"guide_calls": guide.calls, "nar_inferences": guide.inferences,
+                         "guide_s": round(guide.spent_s, 3), "guide_budget_s": guide.budget_s})
     return result
 
 
@@ -87,10 +105,10 @@ class LacamPlanner(ExpertPlanner):
     """Follows a LaCAM* plan (``guided``: lacam_nar); at a state off the plan it replans from there."""
 
     def __init__(self, options: LaCAMOptions | None = None, guided: bool = False,
-                 checkpoint: Optional[str | Path] = None, threads: int = 1):
+                 checkpoint: Optional[str | Path] = None, threads: int = 1, guide_share: float = GUIDE_SHARE):
         super().__init__()
         self.options = options or LaCAMOptions(time_limit_s=10.0)
-        self.guided, self.checkpoint, self.threads = guided, checkpoint, threads
+        self.guided, self.checkpoint, self.threads, self.guide_share = guided, checkpoint, threads, guide_share
         self.name = "lacam_nar" if guided else "lacam"
         self.model = None
         if guided:  # loaded once, here: a (re)plan must not spend its budget (or a node its heartbeat) on it
@@ -100,8 +118,9 @@ class LacamPlanner(ExpertPlanner):
 
     def _search(self, instance: MAPFInstance) -> LaCAMResult:
         if self.guided:
-            return solve_lacam_nar(instance, self.options, self.checkpoint, threads=self.threads, model=self.model)
+            return solve_lacam_nar(instance, self.options, self.checkpoint, threads=self.threads, model=self.model,
+                                   guide_share=self.guide_share)
         return solve_lacam(instance, self.options)
 
 
-__all__ = ["CbsThenLacamPlanner", "Guide", "LacamPlanner", "NarGuide", "solve_lacam_nar"]
+__all__ = ["GUIDE_SHARE", "CbsThenLacamPlanner", "Guide", "LacamPlanner", "NarGuide", "solve_lacam_nar"]

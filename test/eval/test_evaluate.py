@@ -193,6 +193,16 @@ def test_lacam_and_lacam_nar_plan_once_and_record_their_search(capsys, tmp_path,
     recs = lines(out / "lacam_nar.jsonl")
     assert all(r["search_status"] == "solved" and r["csr"] for r in recs)   # complete whatever the guide
     assert recs[0]["config"]["checkpoint_sha256"] and recs[0]["config"]["planner"] == "lacam_nar"
+    assert recs[0]["config"]["guide_share"] == 0.2                          # the default share, stamped
+    # Another share is another configuration: refused in the same file, fine under its own tag.
+    rc, o, e = evaluate(capsys, out, "--planner", "lacam_nar", "--time-limit", "0.5", "--checkpoint",
+                        str(random_checkpoint), "--guide-share", "1")
+    assert rc == 2 and "another configuration" in e
+    rc, o, e = evaluate(capsys, out, "--planner", "lacam_nar", "--time-limit", "0.5", "--checkpoint",
+                        str(random_checkpoint), "--guide-share", "1", "--tag", "full-guide")
+    assert rc == 0, e
+    assert lines(out / "lacam_nar-full-guide.jsonl")[0]["config"]["guide_share"] == 1.0
+    assert "--guide-share 1" in (out / "lacam_nar-full-guide.md").read_text()
 
 
 def test_the_instance_horizon_is_recorded_and_stamped(capsys, tmp_path):
