@@ -126,15 +126,28 @@ def replay(path: str | Path, planner: str = "expert", params: str | Path | None 
 
 
 def poses(path: str | Path) -> dict[str, list[tuple[float, float, float, float]]]:
-    """Recorded mocap poses per robot: (time s, x m, y m, yaw rad) from ``mocap/<robot>/pose``."""
+    """Recorded mocap poses per robot: (time s, x m, y m, yaw rad) from ``mocap/<robot>/pose``, or from the
+    fleet frames ``mocap/poses`` (``pose_topics: fleet``; robots in the order of the embedded fleet config,
+    untracked entries left out)."""
     out: dict[str, list[tuple[float, float, float, float]]] = {}
+
+    def add(robot: str, pose, stamp) -> None:
+        q = pose.orientation
+        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+        t = stamp.sec + 1e-9 * stamp.nanosec
+        out.setdefault(robot, []).append((t, pose.position.x, pose.position.y, yaw))
+
     with BagReader(path) as bag:
         names = [t for t in bag.topics if t.strip("/").startswith("mocap/") and t.endswith("/pose")]
         for topic, msgtype, stamp, raw in bag.messages(names):
             msg = bag.deserialize(raw, msgtype)
-            q = msg.pose.orientation
-            yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-            robot = topic.strip("/").split("/")[1]
-            t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-            out.setdefault(robot, []).append((t, msg.pose.position.x, msg.pose.position.y, yaw))
+            add(topic.strip("/").split("/")[1], msg.pose, msg.header.stamp)
+        frames = [t for t in bag.topics if t.strip("/") == "mocap/poses"]
+        if frames:
+            robots = fleet_config(bag).robots
+            for topic, msgtype, stamp, raw in bag.messages(frames):
+                msg = bag.deserialize(raw, msgtype)
+                for robot, pose in zip(robots, msg.poses):
+                    if not (math.isnan(pose.position.x) or math.isnan(pose.position.y)):
+                        add(robot, pose, msg.header.stamp)
     return out

@@ -86,6 +86,8 @@ class BagReader:
                                f"(it has {', '.join(sorted(self.topics))})")
             names = set(wanted) | {"/" + t for t in wanted}
             conns = [c for c in conns if c.topic in names]
+            if not conns:
+                return  # rosbags reads every connection when given none
         try:
             for conn, stamp, raw in self._reader.messages(connections=conns):
                 yield conn.topic, conn.msgtype, stamp, bytes(raw)

@@ -76,6 +76,7 @@ def fleet_json(fleet: FleetConfig, values: dict) -> str:
         "map_origin": [float(v) for v in values["map_origin"]], "robots": list(fleet.robots),
         "starts": [int(c) for cell in fleet.starts for c in cell],
         "goals": [int(c) for cell in fleet.goals for c in cell], "t_max": int(fleet.t_max),
+        "pose_topics": fleet.pose_topics,
     }, separators=(",", ":"))
 
 

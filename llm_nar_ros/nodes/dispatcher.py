@@ -66,6 +66,7 @@ class DispatcherNode(Node):
                                        "the state's stamp (graph clock; bench/graph.py reads it)", live=True)
         self.step_timing: dict | None = None    # the step being timed (log_step_timing)
         self.zero_sent = [0] * len(self.config.robots)  # periods each robot has been commanded zero in a row
+        self.in_control = False                 # inside a control period (on_timer)
         self.stale_timeout = declare(self, "stale_timeout_s", 0.4, "a pose older than this by its stamp (graph "
                                      "clock), or none for this many wall seconds: every robot stops, seconds",
                                      low=0.01, high=60.0, live=lambda v: setattr(self, "stale_timeout", v))
@@ -94,7 +95,7 @@ class DispatcherNode(Node):
         self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
         self.create_subscription(String, "mapf/events", self.on_event, RELIABLE_QOS)
         self.watch = HeartbeatWatch(self, [w for w in watch if w], lease)
-        self.create_timer(self.dt, self.on_timer)
+        self.control_timer = self.create_timer(self.dt, self.on_timer)
         # Steady clock: a lost node or a dead /clock must still stop the fleet.
         self.create_timer(1.0 / WATCH_HZ, self.on_watch, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"dispatcher ready: {n} robots, fleet {self.config.fleet_id}, {drive}, "
@@ -137,7 +138,7 @@ class DispatcherNode(Node):
     def on_pose(self, index: int, pose: Pose, stamp_msg: Time) -> None:
         p, q = pose.position, pose.orientation
         if not all(math.isfinite(v) for v in (p.x, p.y, q.z, q.w)) or (q.z == 0.0 and q.w == 0.0):
-            self.throttled.warn(f"dropped mocap/{self.names[index]}/pose: not a finite planar pose")
+            self.throttled.warn(f"dropped a mocap pose of {self.names[index]}: not a finite planar pose")
             return
         stamp = stamp_msg.sec + 1e-9 * stamp_msg.nanosec
         old = self.poses[index]
@@ -255,7 +256,8 @@ class DispatcherNode(Node):
             self.get_logger().warning(f"refused: {detail}")
             self.event("refused", detail, [self.names[i] for i in sorted(guarded.refused)], self.refusals)
         old, self.plan = self.plan, (st["episode"], st["step"], guarded.targets)
-        if self.log_step_timing and (old is None or old[:2] != self.plan[:2]):
+        new_step = old is None or old[:2] != self.plan[:2]
+        if self.log_step_timing and new_step:
             movers = [i for i, (c, t) in enumerate(zip(cells, guarded.targets)) if tuple(c) != tuple(t)]
             self.step_timing = {"step": st["step"], "state": float(st["stamp"]), "action": now, "movers": movers,
                                 "planner": float(action.get("stamp", math.nan))}
@@ -264,6 +266,12 @@ class DispatcherNode(Node):
             # would drop its command from full speed to one acceleration step, a jerk, at every copy.
             if old is None or old[:2] != self.plan[:2] or old[2][i] != self.plan[2][i]:
                 d.reset()
+        if new_step and not self.in_control:
+            # Drive the new step now, not at the next period (up to 1 / control_rate_hz later), and restart
+            # the period from here so that no robot gets two acceleration steps in one period. (Applied from
+            # within the control period itself, that period drives it.)
+            self.on_timer()
+            self.control_timer.reset()
 
     # -- control ------------------------------------------------------------------------------------
     def on_watch(self) -> None:
@@ -293,8 +301,14 @@ class DispatcherNode(Node):
             elif pose is not None:
                 self.release(f"silent:{robot}")
 
-
     def on_timer(self) -> None:
+        self.in_control = True
+        try:
+            self._control()
+        finally:
+            self.in_control = False
+
+    def _control(self) -> None:
         now = self.now()
         waiting = self.unguarded
         if waiting is not None and self.state is not None and self.plan is None:

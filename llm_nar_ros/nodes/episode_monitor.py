@@ -18,12 +18,14 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from geometry_msgs.msg import PoseStamped
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Pose
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from .common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, parse_or_drop, run
+from .common import LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, parse_or_drop, run
+from .pose_topics import subscribe_poses
 
 INCIDENTS = ("collision", "robot_timeout", "stale", "refused", "geofence", "node_lost", "node_back", "stall",
              "episode_paused", "episode_resumed", "replan", "llm_fallback", "fusion_degraded", "dropped_message",
@@ -53,15 +55,13 @@ class EpisodeMonitor(Node):
             self.events_file = open(Path(self.log_dir) / "events.jsonl", "a")
         self.create_subscription(String, "mapf/events", self.on_event, RELIABLE_QOS)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
-        for robot in self.config.robots:
-            self.create_subscription(PoseStamped, f"mocap/{robot}/pose",
-                                     lambda msg, r=robot: self.on_pose(r, msg), SENSOR_QOS)
+        subscribe_poses(self, self.config, "mocap", self.on_pose)
         # A wall-clock timer: under use_sim_time a ROS timer would stop with a dead simulator.
         self.create_timer(0.1, self.check_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def on_pose(self, robot: str, msg: PoseStamped) -> None:
-        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        self.tracks[robot].append((t, msg.pose.position.x, msg.pose.position.y))
+    def on_pose(self, index: int, pose: Pose, stamp: Time) -> None:
+        t = stamp.sec + 1e-9 * stamp.nanosec
+        self.tracks[self.config.robots[index]].append((t, pose.position.x, pose.position.y))
 
     def on_state(self, msg: String) -> None:
         state = parse_or_drop(self.throttled, "state", msg)

@@ -143,7 +143,7 @@ class GridStateNode(Node):
         x, y = pose.position.x, pose.position.y
         stamp = stamp_msg.sec + 1e-9 * stamp_msg.nanosec
         if not (math.isfinite(x) and math.isfinite(y)):
-            self.throttled.warn(f"dropped mocap/{self.config.robots[index]}/pose: not finite ({x}, {y})")
+            self.throttled.warn(f"dropped a mocap pose of {self.config.robots[index]}: not finite ({x}, {y})")
             return
         # A bridge that does not stamp (0) is taken at arrival; anything else is judged by its capture time.
         self.clock_core.update_pose(index, x, y, stamp if stamp > 0 else self.now())

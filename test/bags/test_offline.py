@@ -126,3 +126,32 @@ def test_other_distro_definitions_and_unknown_types_are_refused(tmp_path):
     w.close()
     with pytest.raises(BagError, match=r"topic '/x': unknown message type 'foo_msgs/msg/Bar'"):
         BagReader(tmp_path / "unknown")
+
+
+def test_poses_come_from_fleet_frames_in_the_fleet_order(tmp_path):
+    """pose_topics: fleet bags hold mocap/poses (PoseArray): each entry is its robot's pose; NaN = unseen."""
+    import math
+
+    from llm_nar_ros.bags.offline import poses
+
+    doc, cfg = read_params(ROOM)
+    w = Writer(tmp_path / "b", version=9, storage_plugin=StoragePlugin.MCAP)
+    w.open()
+    w.set_custom_data(FLEET_KEY, json.dumps({**doc["/**"]["ros__parameters"], "pose_topics": "fleet"}))
+    kind = "geometry_msgs/msg/PoseArray"
+    conn = w.add_connection("/mocap/poses", kind, typestore=TYPESTORE)
+    T = TYPESTORE.types
+    for k in range(3):
+        entries = [T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=math.nan if (i, k) == (1, 1) else 0.1 * i + k, y=1.0, z=0.0),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)) for i in range(4)]
+        header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=10 + k, nanosec=0),
+                                          frame_id="map")
+        msg = T[kind](header=header, poses=entries)
+        w.write(conn, (10 + k) * 1_000_000_000, bytes(TYPESTORE.serialize_cdr(msg, kind)))
+    w.close()
+    tracks = poses(tmp_path / "b")
+    assert sorted(tracks) == sorted(cfg.robots)
+    assert [t for t, *_ in tracks[cfg.robots[0]]] == [10.0, 11.0, 12.0]
+    assert [round(x, 6) for _, x, _, _ in tracks[cfg.robots[2]]] == [0.2, 1.2, 2.2]
+    assert len(tracks[cfg.robots[1]]) == 2                   # its frame-1 entry was NaN: not seen
