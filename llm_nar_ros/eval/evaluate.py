@@ -141,11 +141,24 @@ def select_cells(spec: str) -> list[EvalCell]:
     return [known[n] for n in names]
 
 
-class CbsReference:
-    """The CBS expert for reference numbers: plans once per episode within its budget and follows the plan.
+class _PlanOnce:
+    """A search planner (``inner``) that plans once per episode within its budget and follows the plan; where
+    the search finds none the agents stay (the episode is recorded as unsolved) instead of searching again at
+    every step."""
 
-    Wraps ``planners.expert.ExpertPlanner``; where CBS gives up within the budget the agents stay (and the
-    episode is recorded as unsolved by CBS) instead of retrying a full CBS search at every step."""
+    inner = None
+
+    def reset(self, instance: MAPFInstance) -> None:
+        self.inner.reset(instance)
+
+    def act(self, positions, step: int) -> list[int]:
+        if self.inner.paths is None:
+            return [0] * len(positions)
+        return self.inner.act(positions, step)
+
+
+class CbsReference(_PlanOnce):
+    """The CBS expert (``planners.expert.ExpertPlanner``) for reference numbers."""
 
     name = "expert"
 
@@ -154,23 +167,15 @@ class CbsReference:
 
         self.inner = make_planner("expert", time_limit_s=time_limit_s)
 
-    def reset(self, instance: MAPFInstance) -> None:
-        self.inner.reset(instance)
-
-    def act(self, positions, step: int) -> list[int]:
-        if self.inner.paths is None:
-            return [0] * len(positions)
-        return self.inner.act(positions, step)
-
     def stats(self) -> dict:
         r = self.inner.last_result
         return {"cbs_status": r.status if r else None, "cbs_soc": r.soc if r else None,
                 "cbs_runtime_s": round(r.runtime_s, 6) if r else None, "replans": self.inner.replans}
 
 
-class SearchReference:
-    """LaCAM* (``lacam``) or LaCAM* with the GNN-NAR ordering PIBT's moves (``lacam_nar``): plans once per
-    episode within its budget (first solution, then refinement until the budget ends) and follows the plan."""
+class SearchReference(_PlanOnce):
+    """LaCAM* (``lacam``) or LaCAM* with the GNN-NAR ordering PIBT's moves (``lacam_nar``): the first
+    solution, then refinement until the budget ends."""
 
     def __init__(self, name: str, time_limit_s: float, checkpoint: Optional[str] = None, threads: int = 1,
                  guide_share: Optional[float] = None):
@@ -179,14 +184,6 @@ class SearchReference:
         self.name = name
         extra = {} if guide_share is None else {"guide_share": guide_share}
         self.inner = make_planner(name, time_limit_s=time_limit_s, checkpoint=checkpoint, threads=threads, **extra)
-
-    def reset(self, instance: MAPFInstance) -> None:
-        self.inner.reset(instance)
-
-    def act(self, positions, step: int) -> list[int]:
-        if self.inner.paths is None:
-            return [0] * len(positions)
-        return self.inner.act(positions, step)
 
     def stats(self) -> dict:
         r = self.inner.last_result

@@ -370,7 +370,8 @@ def section_header(res: Results, label: str) -> list[str]:
         "```",
         "",
         "Re-measure with `llm-nar evaluate --suite paper` (CBS, GNN-NAR and PIBT with 50 seeds per cell, the LLM "
-        "and LLM-NAR with 5) and `llm-nar evaluate --suite scale` (CBS, GNN-NAR and PIBT on large MovingAI maps, "
+        "and LLM-NAR with 5) and `llm-nar evaluate --suite scale` (CBS, GNN-NAR, PIBT, LaCAM* and LaCAM* guided "
+        "by the GNN-NAR on large MovingAI maps under the instance horizon, LLM-NAR where its prompt fits, "
         f"into `{label}/{SCALE_DIR}/`), then `python bench/fusion_ablation.py --run` (the fusion ablation) — "
         "`make results` runs all four and this report; a run resumes the episodes already in a file. Each file "
         "below holds one JSON line per episode, with the command that wrote it (from the file's rendered `.md`) "
