@@ -261,13 +261,15 @@ def fleet_table(rows: list[dict]) -> str:
            "`python bench/graph.py --robots " + ",".join(str(r["robots"]) for r in rows) + "` on this 2-core machine "
            "(random-32-32-10, one episode per size; `pose_topics: fleet`). Step overhead: from the state's stamp "
            "until every robot the step moves had a drive command (dispatcher's clock), steps 1.. (step 0 includes "
-           "the search). CPU: share of one core over the episode's wall time.", "",
+           "the search). CPU: share of one core over the episode's wall time. Sim frames missed: about (the span of the "
+           "stamps at the simulator's rate, less the frames a probe beside the graph saw); mocap frames missed: "
+           "simulator frames the probe saw that mocap never relayed.", "",
            "| robots | planner | speedup | exit | steps | success | overhead p50 / p95 ms | action p50 ms | wall s "
            "| CPU per node | sim frames missed (probe) | mocap frames missed | dropped by nodes | stale events |",
            "|---:|---|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|"]
     for r in rows:
         cpus = ", ".join(f"{k} {v:.2f}" for k, v in r["cpu_share"].items())
-        missed_sim = r["sim_frames_expected"] - r["sim_frames_seen"]
+        missed_sim = max(0, r["sim_frames_expected"] - r["sim_frames_seen"])  # about: stamps follow the wall clock
         missed_mocap = r["sim_frames_seen"] - r["mocap_frames_seen"]
         out.append(f"| {r['robots']} | {r['planner']} | {r['speedup']:g} | {r['exit']} | {r['steps']} | "
                    f"{r['success_rate']} | {r['overhead_p50_ms']} / {r['overhead_p95_ms']} | {r['action_p50_ms']} | "
