@@ -261,8 +261,8 @@ def fleet_table(rows: list[dict]) -> str:
            "`python bench/graph.py --robots " + ",".join(str(r["robots"]) for r in rows) + "` on this 2-core machine "
            "(random-32-32-10, one episode per size; `pose_topics: fleet`). Step overhead: from the state's stamp "
            "until every robot the step moves had a drive command (dispatcher's clock), steps 1.. (step 0 includes "
-           "the search). CPU: share of one core over the episode's wall time. Sim frames missed: about (the span of the "
-           "stamps at the simulator's rate, less the frames a probe beside the graph saw); mocap frames missed: "
+           "the search). CPU: share of one core over the episode's wall time. Sim frames missed: about (the span "
+           "of the stamps at the simulator's rate, less the frames a probe beside the graph saw); mocap frames missed: "
            "simulator frames the probe saw that mocap never relayed.", "",
            "| robots | planner | speedup | exit | steps | success | overhead p50 / p95 ms | action p50 ms | wall s "
            "| CPU per node | sim frames missed (probe) | mocap frames missed | dropped by nodes | stale events |",

@@ -6,8 +6,8 @@ same instances as the suite and as ../shared/reference/lacam3-scale.md): solved,
 sum of costs, the sum of costs after the budget's refinement, the ratio to the lower bound (sum of shortest
 paths), and LaCAM3's 10 s sum of costs on the same instances beside it. Every plan is replayed with
 ``core.plan.check_plan`` (no invalid or reverted move, every robot resting on its goal). Rows go to
-``bench/results/scale-lacam.jsonl`` as they finish; a second run skips the rows already there (resume), and
-prints the table (also written to ``bench/results/scale-lacam.md``).
+``bench/results/scale-lacam.jsonl`` (``fleet-lacam.jsonl`` for ``--cells fleet``) as they finish; a second run
+skips the rows already there (resume), and prints the table (also written beside it as ``.md``).
 
     python bench/scale.py                                  # lacam, 10 s budget, every cell and seed
     python bench/scale.py --planner lacam_nar --budget 30  # guided by the GNN-NAR
@@ -90,11 +90,12 @@ def main(argv=None) -> int:
     ap.add_argument("--cells", default="scale", help="'scale', 'fleet' (512 and 1,000 robots) or cell names, "
                     "comma-separated")
     ap.add_argument("--seeds", default="0,1,2,3,4", help="instance seeds (default 0..4)")
-    ap.add_argument("--out", type=Path, default=None, help="results file (default bench/results/scale-<planner>.jsonl)")
+    ap.add_argument("--out", type=Path, default=None, help="results file (default bench/results/scale-<planner>.jsonl, "
+                    "fleet-<planner>.jsonl for --cells fleet)")
     args = ap.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     print(f"seeds: {seeds} (instance seeds; LaCAM* is seeded with the same)", file=sys.stderr)
-    out = args.out or RESULTS / f"scale-{args.planner}.jsonl"
+    out = args.out or RESULTS / f"{'fleet' if args.cells == 'fleet' else 'scale'}-{args.planner}.jsonl"
     done = {}
     if out.is_file():
         for line in out.read_text().splitlines():
