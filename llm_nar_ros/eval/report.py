@@ -91,7 +91,7 @@ RENDERED_TABLES = (("fusion-ablation.md", "fusion ablation in rollouts (bench/fu
                    ("ablation/llm_nar-gate-closed.md", "LLM-NAR with the gates closed, per cell"))
 COLOURS = {CBS.file: "tab:green", NAR.file: "tab:blue", PIBT.file: "tab:orange", LLM.file: "tab:purple",
            LLM_NAR.file: "tab:red", NAR_GREEDY.file: "tab:cyan", "lacam.jsonl": "tab:brown",
-           "lacam_nar.jsonl": "tab:pink"}
+           "lacam_nar.jsonl": "tab:pink", "lacam_nar-full-guide.jsonl": "tab:gray"}
 
 
 @dataclass
@@ -720,7 +720,12 @@ def _lacam3_lines(res: Results, files: Sequence[str], cells: Sequence[RecordedCe
             + table(head, rows) + [""])
 
 
-def section_scale(res: Results, label: str) -> list[str]:
+SCALE_TABLES = (("scale-lacam.md", "LaCAM* with a 10 s budget per instance, every plan replayed (bench/scale.py)"),
+                ("fleet-lacam.md", "LaCAM* on the fleet cells: 512 and 1,000 robots (bench/scale.py --cells fleet)"),
+                ("graph-fleet.md", "the node graph with 32, 64 and 128 robots (bench/graph.py --robots)"))
+
+
+def section_scale(res: Results, label: str, link: str = ".") -> list[str]:
     lines = ["## Scale", ""]
     files = res.scale_files()
     if not files:
@@ -741,6 +746,10 @@ def section_scale(res: Results, label: str) -> list[str]:
         lines += table(SCALE_HEAD, rows, left=3) + [""] + _scale_summary(res, files) + _lacam3_lines(
             res, files, cells) + ["![scale: success, CSR and time to the first plan against the fleet size]"
                                   "(figures/scale-success.png)", ""]
+    rendered = [(f, what) for f, what in SCALE_TABLES if (res.root / f).is_file()]
+    if rendered:
+        lines += ["Scale benchmarks outside the suite (rendered tables):", ""]
+        lines += [f"- [{what}]({link}/{f})" for f, what in rendered] + [""]
     lines += _prompt_fit_lines(res)
     names = _paper_names()
     large = [r for r in res.rows(NAR) if r["cell"] not in names]
@@ -1110,7 +1119,7 @@ def render_markdown(res: Results, label: str, link: str) -> str:
     lines += section_training(res)
     lines += section_csr(res)
     lines += section_soc_gap(res)
-    lines += section_scale(res, label)
+    lines += section_scale(res, label, link)
     lines += section_ablations(res, link)
     lines += section_collisions(res)
     lines += section_faults(res)
@@ -1266,9 +1275,15 @@ def plot_scale(res: Results, out: Path) -> Optional[Path]:
             axes[0][col].plot(xs, [summary[c.name]["success"] for c in here], "o-", ms=ms, label=name, color=colour)
             axes[0][col].plot(xs, [summary[c.name]["csr"] for c in here], "s--", ms=ms - 1, color=colour, alpha=0.7)
             first = [summary[c.name].get("first_solution_s_max") for c in here]
-            times = first if any(v is not None for v in first) else [
-                None if summary[c.name]["step_ms_p50"] is None else summary[c.name]["step_ms_p50"] / 1000
-                for c in here]
+            cbs = [[r["cbs_runtime_s"] for r in res.episodes[f] if r["cell"] == c.name and r.get("cbs_runtime_s")]
+                   for c in here]
+            if any(v is not None for v in first):
+                times = first
+            elif any(cbs):   # CBS plans once, at step 0: its search time, not its (instant) steps
+                times = [statistics.median(v) if v else None for v in cbs]
+            else:
+                times = [None if summary[c.name]["step_ms_p50"] is None else summary[c.name]["step_ms_p50"] / 1000
+                         for c in here]
             pts = [(x, t) for x, t in zip(xs, times) if t]
             if pts:
                 axes[1][col].plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=ms, label=name, color=colour)
@@ -1282,7 +1297,7 @@ def plot_scale(res: Results, out: Path) -> Optional[Path]:
             ax.grid(True, color="#dddddd", lw=0.5)
         axes[1][col].set_yscale("log")
     axes[0][0].set_ylabel("success rate (solid), CSR (dashed)", fontsize=8)
-    axes[1][0].set_ylabel("s to the first move: first plan (max)\nor one step (p50)", fontsize=8)
+    axes[1][0].set_ylabel("s to the first move: first plan (max;\nCBS: search, median) or one step (p50)", fontsize=8)
     fig.tight_layout()
     return _save(fig, out)
 
