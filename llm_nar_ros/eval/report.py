@@ -711,7 +711,7 @@ def _lacam3_lines(res: Results, files: Sequence[str], cells: Sequence[RecordedCe
                              f"{max(firsts):.2f} s" if firsts else f"{soc:.0f} ({len(ok)}/{len(mine)})")
             ratio = None if soc is None or len(ok) < len(mine) else soc / ref_soc
             ratios.append(_f(ratio, 3))
-            wins[n] += ratio is not None and ratio <= 1.0
+            wins[n] += ratio is not None and round(ratio, 3) <= 1.0   # at the precision shown
         rows.append([c.name, f"{ref_soc}, {ref_first:.2f} s"] + cells_out + ratios)
     return ([f"Beside LaCAM3 ({LACAM3_SOURCE}: C++, default settings, mean over the same 5 instances; its times "
              "were taken under load). The ratio is over cells where every episode got every robot home; at most "
