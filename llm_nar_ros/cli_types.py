@@ -9,6 +9,12 @@ from __future__ import annotations
 import argparse
 import math
 
+from .core.errors import LlmNarError
+
+
+class UsageError(LlmNarError):
+    """A command line that names no instance or two of them, or options that do not go together."""
+
 
 def _int(text: str) -> int:
     try:

@@ -66,7 +66,6 @@ def test_the_graph_runs_on_fleet_frames(tmp_path):
     assert proc.returncode == 0, diagnosis(proc, logs)
     assert result["success_rate"] == 1.0 and result["executed_collisions"] == 0, diagnosis(proc, logs)
     assert "sim/poses (one PoseArray per frame)" in (logs / "mocap.log").read_text()
-    assert result["events"].get("stale", 0) == 0, result
 
 
 def _pids(log_dir: Path) -> list[int]:

@@ -79,7 +79,7 @@ def add_evaluate(sub) -> None:
     p.add_argument("--livelock-noise", type=nonnegative_float, default=0.0, metavar="X", help="shielded acting: Gumbel "
                    "noise scale when the fleet returns to a joint state (default 0: off)")
     p.add_argument("--note", default="", help="free text for the machine line of the report")
-    from ..cli import add_llm_arguments
+    from ..llm.options import add_llm_arguments
 
     add_llm_arguments(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -89,7 +89,7 @@ def add_evaluate(sub) -> None:
 
 def _llm(args):
     """(planner, config stamp) for --planner llm, from the shared LLM options."""
-    from ..cli import llm_planner_from_args
+    from ..llm.options import llm_planner_from_args
 
     if args.backend == "http":
         config = {"backend": "http", "base_url": args.base_url, "model": args.model}
@@ -104,7 +104,7 @@ def _llm(args):
 def _llm_nar(args, config: dict):
     from pathlib import Path
 
-    from ..cli import llm_backend_options
+    from ..llm.options import llm_backend_options
     from ..fusion.checkpoint import DEFAULT_CHECKPOINT
     from ..nar.checkpoint import DEFAULT_CHECKPOINT as NAR_DEFAULT
     from ..planners import make_planner

@@ -11,7 +11,7 @@ DEFAULT_OUT = "data/llm"
 
 
 def add_collect(sub) -> None:
-    from ..cli import add_llm_arguments
+    from ..llm.options import add_llm_arguments
     from .collect import COLLECT_SEED_BASE, SOURCES
     from .theta import THETA_KINDS
 
@@ -45,7 +45,7 @@ def parse_cells(text: str) -> list[tuple[int, float, int]]:
 
 
 def _cmd_collect(args) -> int:
-    from ..cli import llm_planner_from_args
+    from ..llm.options import llm_planner_from_args
     from .collect import collect
 
     print(f"seed {args.seed}", file=sys.stderr)
