@@ -125,12 +125,8 @@ class Mocap(Node):
             return
         poses = latest.poses
         for i, name in enumerate(self.fleet.robots):
-            if (self.dropout_prob > 0 and (not self.dropout_robots or name in self.dropout_robots)
-                    and self.rng.random() < self.dropout_prob):
+            if not self._degrade(name, poses[i]):
                 poses[i] = untracked_pose()
-            elif self.noise_std > 0:
-                poses[i].position.x += float(self.rng.normal(0.0, self.noise_std))
-                poses[i].position.y += float(self.rng.normal(0.0, self.noise_std))
         latest.header.frame_id = FRAME_ID
         self.frame_pub.publish(latest)
 
@@ -142,13 +138,18 @@ class Mocap(Node):
                 latest = queue.popleft()[1]
             if latest is None:
                 continue
-            if (self.dropout_prob > 0 and (not self.dropout_robots or name in self.dropout_robots)
-                    and self.rng.random() < self.dropout_prob):
-                continue
-            if self.noise_std > 0:
-                latest.pose.position.x += float(self.rng.normal(0.0, self.noise_std))
-                latest.pose.position.y += float(self.rng.normal(0.0, self.noise_std))
-            self.pubs[name].publish(latest)
+            if self._degrade(name, latest.pose):
+                self.pubs[name].publish(latest)
+
+    def _degrade(self, name: str, pose) -> bool:
+        """False: the sample is dropped (dropout); else the noise is added to ``pose`` in place."""
+        if (self.dropout_prob > 0 and (not self.dropout_robots or name in self.dropout_robots)
+                and self.rng.random() < self.dropout_prob):
+            return False
+        if self.noise_std > 0:
+            pose.position.x += float(self.rng.normal(0.0, self.noise_std))
+            pose.position.y += float(self.rng.normal(0.0, self.noise_std))
+        return True
 
 
 def main(args=None) -> int:
