@@ -72,6 +72,7 @@ def pct(xs: list[float], q: float) -> float:
 def run_config(backend: EmbeddedBackend, inst, positions, cache: str, decoding: str) -> dict:
     backend.draft = decoding in ("draft", "constrained")
     backend.constrained_moves = decoding == "constrained"
+    backend.scored = decoding == "scored"
     backend.reset_cache()
     dist = GoalDistances(inst.grid, inst.goals)
     session = LlmSession(backend, inst.grid, inst.goals, t_max=inst.t_max)
@@ -129,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
 
     t0 = time.perf_counter()
     backends = {("fp32", args.threads): EmbeddedBackend(model_path=args.model, threads=args.threads,
-                                                         seed=args.seed)}
+                                                         seed=args.seed, dtype="float32")}
     load_s = time.perf_counter() - t0
     backend = backends[("fp32", args.threads)]
     speed_before = calibrate(backend)

@@ -34,7 +34,7 @@ DEFAULT_NODE_PARAMETERS: dict[str, dict[str, Any]] = {
     "llm_prompter": {"backend": "embedded", "model_path": "", "base_url": "", "model": "",
                      "api_key_env": "OPENAI_API_KEY", "timeout_s": 10.0, "rounds_per_session": 5,
                      "invalid_rounds": 3, "theta": "onehot", "transcript_dir": "", "threads": 1, "seed": 0,
-                     "decoding": "constrained", "dtype": "bfloat16"},
+                     "decoding": "constrained", "dtype": "auto"},
     # checkpoint and nar_checkpoint are left to their defaults (the shipped fusion and GNN-NAR weights);
     # llm_timeout_s stays above llm_prompter's timeout_s, so a slow LLM shows up as its own fallback first.
     "fusion": {"mode": "llm_nar", "acting": "shielded", "llm_timeout_s": 12.0, "nar_timeout_s": 3.0, "seed": 0,

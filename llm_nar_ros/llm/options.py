@@ -7,6 +7,7 @@ each other.
 from __future__ import annotations
 
 from ..cli_types import UsageError, positive_float, positive_int
+from .backends import DECODINGS, DTYPES
 
 
 def add_llm_arguments(p) -> None:
@@ -21,11 +22,13 @@ def add_llm_arguments(p) -> None:
     g.add_argument("--api-key-env", default="OPENAI_API_KEY", help="http: environment variable holding the key")
     g.add_argument("--llm-timeout", type=positive_float, default=30.0, metavar="S", help="per step (default 30 s)")
     g.add_argument("--llm-threads", type=positive_int, default=1, help="embedded: torch threads (default 1)")
-    g.add_argument("--llm-decoding", choices=("constrained", "free"), default="constrained",
-                   help="embedded: constrained (each agent's line forced, the move the best of the five words; "
-                   "default) or free (the model's own text, parsed)")
-    g.add_argument("--llm-dtype", choices=("bfloat16", "float32"), default="bfloat16",
-                   help="embedded: weights and activations (default bfloat16; float32 on CPUs without bf16)")
+    g.add_argument("--llm-decoding", choices=DECODINGS, default="constrained",
+                   help="embedded: constrained (the paper's joint reply, each agent's line forced, the move the "
+                   "best of the five words; default), free (the model's own text, parsed) or scored (every agent's "
+                   "five moves scored in one batched pass)")
+    g.add_argument("--llm-dtype", choices=DTYPES, default="auto",
+                   help="embedded: weights and activations (default auto: bfloat16 where the CPU has bf16 "
+                   "instructions, else float32)")
     g.add_argument("--transcript-dir", help="write each episode's conversation as JSON lines here")
 
 
@@ -38,7 +41,7 @@ def llm_backend_options(args) -> tuple[str, dict]:
                 "timeout_s": args.llm_timeout, "seed": getattr(args, "seed", None)}
     else:
         opts = {"model_path": args.model_path, "threads": args.llm_threads, "timeout_s": args.llm_timeout,
-                "constrained_moves": args.llm_decoding == "constrained", "dtype": args.llm_dtype}
+                "decoding": args.llm_decoding, "dtype": args.llm_dtype}
     return args.backend, opts
 
 

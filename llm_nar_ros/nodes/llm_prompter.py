@@ -209,11 +209,12 @@ class LlmPrompterNode(Node):
                                  "('' = none)")
         threads = declare(self, "threads", 1, "embedded: torch CPU threads", low=1, high=256)
         seed = declare(self, "seed", 0, "embedded: torch seed; http: the request's seed", low=0, high=2**31 - 1)
-        self.decoding = declare(self, "decoding", "constrained", "embedded: constrained (each robot's line forced, "
-                                "the move the best of the five words) or free (the model's own text, parsed)",
+        self.decoding = declare(self, "decoding", "constrained", "embedded: constrained (the paper's joint reply, "
+                                "each robot's line forced, the move the best of the five words), free (the "
+                                "model's own text, parsed) or scored (every robot's moves scored in one pass)",
                                 choices=DECODINGS)
-        self.dtype = declare(self, "dtype", "bfloat16", "embedded: bfloat16 (fast where the CPU has bf16 "
-                             "instructions) or float32", choices=DTYPES)
+        self.dtype = declare(self, "dtype", "auto", "embedded: auto (bfloat16 where the CPU has bf16 "
+                             "instructions, else float32), bfloat16 or float32", choices=DTYPES)
         self.timeout_s = timeout_s
 
         if self.api_key_env and not _ENV_NAME.fullmatch(self.api_key_env):
@@ -266,7 +267,7 @@ class LlmPrompterNode(Node):
                      else f"http {_safe_url(base_url)} model {model}, no API key")
         else:
             where = (f"embedded {getattr(self.backend, 'model_name', model_path or 'default model')} "
-                     f"({self.decoding} decoding, {self.dtype})")
+                     f"({self.decoding} decoding, {getattr(self.backend, 'dtype', self.dtype)})")
         self.get_logger().info(f"llm_prompter ready: {len(self.config.robots)} robots, {where}, timeout "
                                f"{timeout_s:g} s, reset after {self.rounds} rounds or {self.invalid_rounds} "
                                f"invalid, theta {self.theta_kind} ({self.theta_dim} wide)")
@@ -297,7 +298,7 @@ class LlmPrompterNode(Node):
         try:
             return make_backend("embedded", model_path=model_path or None, threads=threads, seed=seed,
                                 hidden_states=self.theta_kind != "onehot", timeout_s=timeout_s,
-                                constrained_moves=self.decoding == "constrained", dtype=self.dtype)
+                                decoding=self.decoding, dtype=self.dtype)
         except LlmNarError as exc:  # BackendError: missing wheel or file, a model that does not load
             raise self._bad("model_path", str(exc)) from None
 

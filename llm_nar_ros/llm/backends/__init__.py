@@ -7,8 +7,8 @@ one pulls in transformers; the HTTP one only httpx).
 from __future__ import annotations
 
 BACKENDS = ("embedded", "http")
-DECODINGS = ("constrained", "free")     # embedded: constrained_moves True / False
-DTYPES = ("bfloat16", "float32")        # embedded
+DECODINGS = ("constrained", "free", "scored")   # embedded (EmbeddedBackend(decoding=...))
+DTYPES = ("auto", "bfloat16", "float32")   # embedded; auto: bfloat16 only where the CPU has bf16 instructions
 
 
 def make_backend(name: str, **options):
