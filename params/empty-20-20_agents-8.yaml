@@ -36,4 +36,5 @@
     rounds_per_session: 5, invalid_rounds: 3, theta: onehot, transcript_dir: '', threads: 1, seed: 0, decoding: constrained,
     dtype: auto}
 /**/fusion:
-  ros__parameters: {mode: llm_nar, acting: shielded, llm_timeout_s: 12.0, nar_timeout_s: 3.0, seed: 0, threads: 1}
+  ros__parameters: {mode: llm_nar, acting: shielded, timing: realtime, llm_max_age_steps: 2, step_budget_s: 0.5,
+    llm_timeout_s: 12.0, nar_timeout_s: 3.0, seed: 0, threads: 1}

@@ -292,8 +292,8 @@ def test_llm_nar_graph_with_the_embedded_llm_finishes_the_room(tmp_path):
     assert "embedded SmolLM2" in (logs / "llm_prompter.log").read_text()
     assert "not driving" in (logs / "gnn_nar.log").read_text()
     fusion_log = (logs / "fusion.log").read_text()
-    assert f"checkpoint {fusion}" in fusion_log and "mode llm_nar" in fusion_log
-    acted = re.findall(r"step (\d+): acted on (\w+) after", fusion_log)
+    assert f"checkpoint {fusion}" in fusion_log and "mode llm_nar" in fusion_log and "timing realtime" in fusion_log
+    acted = re.findall(r"step (\d+): acted on (\w+) after [\d.]+ ms \(LLM answer (?:fresh|stale|none)", fusion_log)
     assert [int(k) for k, _ in acted] == list(range(result["steps"])), why
     # Whether the embedded LLM answers within llm_timeout_s depends on how busy the machine is, so the share of
     # fused steps is not judged here (bench/llm.py measures the LLM's speed); what must hold on any machine:

@@ -36,9 +36,11 @@ DEFAULT_NODE_PARAMETERS: dict[str, dict[str, Any]] = {
                      "invalid_rounds": 3, "theta": "onehot", "transcript_dir": "", "threads": 1, "seed": 0,
                      "decoding": "constrained", "dtype": "auto"},
     # checkpoint and nar_checkpoint are left to their defaults (the shipped fusion and GNN-NAR weights);
-    # llm_timeout_s stays above llm_prompter's timeout_s, so a slow LLM shows up as its own fallback first.
-    "fusion": {"mode": "llm_nar", "acting": "shielded", "llm_timeout_s": 12.0, "nar_timeout_s": 3.0, "seed": 0,
-               "threads": 1},
+    # timing realtime: a step acts once X_L is there, fusing the newest LLM answer (at most llm_max_age_steps
+    # old) and waiting at most step_budget_s for this step's; sync (the paper's tables) waits llm_timeout_s,
+    # which stays above llm_prompter's timeout_s, so a slow LLM shows up as its own fallback first.
+    "fusion": {"mode": "llm_nar", "acting": "shielded", "timing": "realtime", "llm_max_age_steps": 2,
+               "step_budget_s": 0.5, "llm_timeout_s": 12.0, "nar_timeout_s": 3.0, "seed": 0, "threads": 1},
 }
 
 

@@ -9,6 +9,13 @@ with ``planners.llm_nar.FusionDecider`` as soon as what ``mode`` needs is there:
   PIBT shield of the NAR planner) makes the joint action executable;
 - ``nar``: the NAR's own head over X_L, then acting; ``llm``: the LLM's parsed actions under the conflict rules.
 
+Timing (``timing``, llm_nar mode). ``realtime`` (default): the fleet never waits for the LLM. A step acts
+once X_L is there: with this step's own LLM answer if it comes within ``step_budget_s`` of the state
+(``fresh``), else with the newest answer to an earlier state of the episode at most ``llm_max_age_steps``
+old (``stale``: its Theta fused with this step's X_L), else on the NAR alone (``none``, with the event
+below). llm_prompter answers the newest state at its own pace, so a slow LLM costs freshness, not time.
+``sync`` (the paper's, as the offline tables run): wait up to ``llm_timeout_s`` for this step's answer.
+
 Degrading, never hanging. Waits are measured on the wall clock from the state's arrival. Without a usable
 LLM answer ``llm_timeout_s`` after the state (none, a ``fallback`` answer, or a Theta that does not fit the
 checkpoint) the step acts on the NAR alone; without X_L ``nar_timeout_s`` after the state it acts on the
@@ -17,7 +24,8 @@ event on ``mapf/events`` naming what was missing and what it acted on.
 
 Out: ``mapf/joint_action`` (latched, as the expert and ``gnn_nar drive:=true`` publish it, planner
 ``fusion``), the events, and ``mapf/fusion/decision`` (JSON: episode, step, mode, source, actions, missing,
-waited_ms, stamp) for bags and tests.
+waited_ms, stamp, timing, llm = fresh | stale | none, llm_age in steps, llm_use_counts so far) for bags and
+tests.
 
 Input checks. An input whose agent count is not the fleet's, whose layout is broken, or that names an
 episode/step other than the current state's is dropped with a throttled warning. One exception: an input of
@@ -64,6 +72,7 @@ ACTIONS_TOPIC = "mapf/llm/actions"
 DECISION_TOPIC = "mapf/fusion/decision"
 CHECK_HZ = 20.0
 MAX_HELD = 4          # inputs held for states not seen yet (the next step, step 0 of a new episode)
+TIMINGS = ("realtime", "sync")
 
 Key = tuple[str, int]
 _KIND = {"x_l": "features", "theta": "theta", "theta_bad": "theta", "llm": "actions"}   # input -> its warning
@@ -106,6 +115,16 @@ class FusionNode(Node):
         self.nar_timeout_s = declare(self, "nar_timeout_s", 3.0, "wait this long (wall clock, from the state's "
                                      "arrival) for X_L, then act on the LLM alone for that step",
                                      low=0.0, high=3600.0, live=True)
+        self.timing = declare(self, "timing", "realtime", "llm_nar mode: realtime (act once X_L is there, with the "
+                              "newest LLM answer at most llm_max_age_steps old; never wait longer than "
+                              "step_budget_s for the LLM) or sync (the paper's: wait up to llm_timeout_s for the "
+                              "LLM's answer to this very step)", choices=TIMINGS)
+        self.llm_max_age_steps = declare(self, "llm_max_age_steps", 2, "realtime: fuse an LLM answer to a state "
+                                         "at most this many steps older than the current one", low=0, high=1000,
+                                         live=True)
+        self.step_budget_s = declare(self, "step_budget_s", 0.5, "realtime: the longest a step waits (wall clock, "
+                                     "from the state's arrival) for the LLM's answer to that step before fusing "
+                                     "an older answer or acting on the NAR alone", low=0.0, high=3600.0, live=True)
         seed = declare(self, "seed", 0, "seed of the acting generator (reset each episode)", low=0, high=2**31 - 1)
         threads = declare(self, "threads", 1, "torch CPU threads (0: torch's default)", low=0, high=256)
         for name, path in (("checkpoint", checkpoint), ("nar_checkpoint", nar_checkpoint)):
@@ -130,6 +149,8 @@ class FusionNode(Node):
         self.current_key: Optional[Key] = None       # the last state seen (decided, pending or done)
         self.episode: Optional[str] = None
         self.held: dict[Key, dict] = {}              # inputs that overtook their state
+        self.answers: dict[int, dict] = {}           # realtime: this episode's LLM inputs by step (theta, llm)
+        self.llm_use: dict[str, int] = {"fresh": 0, "stale": 0, "none": 0}   # steps by the LLM answer they used
         self.throttled = {k: Throttled(self) for k in ("state", "features", "theta", "actions", "degraded")}
         self.pub_action = self.create_publisher(String, "mapf/joint_action", LATCHED_QOS)
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
@@ -144,7 +165,14 @@ class FusionNode(Node):
         self.get_logger().info(
             f"fusion ready: {self.n} robots, mode {self.mode}, acting {acting}, checkpoint {checkpoint} "
             f"(Theta {self.theta_kind} {self.theta_dim} wide, X_L {self.nar_dim} wide), NAR {nar_checkpoint}, "
-            f"LLM timeout {self.llm_timeout_s:g} s, NAR timeout {self.nar_timeout_s:g} s")
+            f"LLM timeout {self.llm_timeout_s:g} s, NAR timeout {self.nar_timeout_s:g} s, timing {self.timing}"
+            + (f" (step budget {self.step_budget_s:g} s, LLM answers up to {self.llm_max_age_steps} steps old)"
+               if self.realtime else ""))
+
+    @property
+    def realtime(self) -> bool:
+        """Real-time fusion applies to the llm_nar mode (the LLM alone would execute stale moves)."""
+        return self.timing == "realtime" and self.mode == "llm_nar"
 
     # ------------------------------------------------------------------------------------------ set-up
 
@@ -209,7 +237,14 @@ class FusionNode(Node):
             return
         if key[0] != self.episode:
             self.episode = key[0]
+            self.answers.clear()
             self.decider.reset(self.config.instance)
+        # Realtime: the held LLM inputs of the new step count as its answers too; answers too old to use go.
+        for name in ("theta", "llm"):
+            if name in held:
+                self._keep_answer(key[1], name, held[name])
+        for old_step in [k for k in self.answers if k < key[1] - self.llm_max_age_steps]:
+            del self.answers[old_step]
         self.current = _Step(key[0], key[1], [tuple(p) for p in state["positions"]], time.monotonic(),
                              self.now(), dict(held))
         self.check()
@@ -272,6 +307,12 @@ class FusionNode(Node):
         """File one input under its (episode, step): the current step's, held for the next, or dropped."""
         kind = _KIND[name]
         cur = self.current_key
+        if self.realtime and name in ("theta", "llm") and cur is not None and key[0] == cur[0] and key[1] <= cur[1]:
+            # Realtime: an answer to this or an earlier state of the episode may still be fused (stale).
+            self._keep_answer(key[1], name, value)
+            if key[1] < cur[1]:
+                self.check()
+                return
         if cur is not None and key == cur:
             if self.current is None or self.current.decided:
                 self.get_logger().debug(f"{topic} of episode {key[0]!r} step {key[1]} came after the decision")
@@ -291,6 +332,19 @@ class FusionNode(Node):
             self.throttled[kind].warn(f"dropped {', '.join(self.held.pop(old))} of episode {old[0]!r} step "
                                       f"{old[1]}: no state of that step")
 
+    def _keep_answer(self, step: int, name: str, value) -> None:
+        if self.current_key is not None and step >= self.current_key[1] - self.llm_max_age_steps:
+            self.answers.setdefault(step, {})[name] = value
+
+    def newest_answer(self, step: int) -> Optional[tuple[int, dict]]:
+        """Realtime: (age in steps, inputs) of the newest usable LLM answer to a state before ``step``."""
+        for k in sorted(self.answers, reverse=True):
+            a = self.answers[k]
+            if k < step and step - k <= self.llm_max_age_steps and "theta" in a and "llm" in a \
+                    and not a["llm"]["fallback"]:
+                return step - k, a
+        return None
+
     # ------------------------------------------------------------------------------------------ deciding
 
     def check(self) -> None:
@@ -298,6 +352,8 @@ class FusionNode(Node):
         s = self.current
         if s is None or s.decided:
             return
+        if self.realtime:
+            return self._check_realtime(s)
         waited = time.monotonic() - s.t0
         nar_late, llm_late = waited >= self.nar_timeout_s, waited >= self.llm_timeout_s
         x_l, theta, llm = s.inputs.get("x_l"), s.inputs.get("theta"), s.inputs.get("llm")
@@ -343,8 +399,40 @@ class FusionNode(Node):
                     return self._decide(s, "stay", missing="llm+nar", why=f"{nar_missing}; {llm_failed}")
         return None
 
+    def _check_realtime(self, s: _Step) -> None:
+        """Realtime llm_nar: act once X_L is there, fusing this step's LLM answer if it comes within
+        step_budget_s, else the newest answer at most llm_max_age_steps old, else the NAR alone."""
+        waited = time.monotonic() - s.t0
+        x_l, theta, llm = s.inputs.get("x_l"), s.inputs.get("theta"), s.inputs.get("llm")
+        if x_l is None:
+            if waited < self.nar_timeout_s:
+                return None
+            nar_missing = f"no X_L within nar_timeout_s {self.nar_timeout_s:g} s"
+            # Without X_L only this step's own LLM answer may drive (an older one would act on a stale state).
+            if llm is not None and not llm["fallback"]:
+                return self._decide(s, "llm", llm=llm, missing="nar", why=nar_missing, llm_use="fresh")
+            return self._decide(s, "stay", missing="llm+nar", why=f"{nar_missing}; no LLM answer to this step",
+                                llm_use="none")
+        if theta is not None and llm is not None and not llm["fallback"] and "theta_bad" not in s.inputs:
+            return self._decide(s, "llm_nar", theta=theta, x_l=x_l, llm_use="fresh", llm_age=0)
+        this_failed = (llm is not None and llm["fallback"]) or "theta_bad" in s.inputs
+        if waited < self.step_budget_s and not this_failed:
+            return None
+        older = self.newest_answer(s.step)
+        if older is not None:
+            age, a = older
+            return self._decide(s, "llm_nar", theta=a["theta"], x_l=x_l, llm_use="stale", llm_age=age)
+        if "theta_bad" in s.inputs:
+            why = s.inputs["theta_bad"]
+        elif llm is not None and llm["fallback"]:
+            why = f"the LLM fell back ({llm['error'] or 'backend failure'})"
+        else:
+            why = (f"no LLM answer within step_budget_s {self.step_budget_s:g} s and none from the last "
+                   f"{self.llm_max_age_steps} steps")
+        return self._decide(s, "nar", x_l=x_l, missing="llm", why=why, llm_use="none")
+
     def _decide(self, s: _Step, source: str, *, theta=None, x_l=None, llm=None, missing: str = "",
-                why: str = "") -> None:
+                why: str = "", llm_use: Optional[str] = None, llm_age: Optional[int] = None) -> None:
         s.decided = True
         waited_ms = round((time.monotonic() - s.t0) * 1e3, 1)
         actions = [0] * self.n
@@ -362,13 +450,23 @@ class FusionNode(Node):
                 why = f"{why + '; ' if why else ''}deciding on {source} failed: {exc}"
                 actions, source = [0] * self.n, "stay"
         actions = [int(a) for a in actions]
+        if llm_use is None:   # sync: this step's own answer, or none
+            llm_use = "fresh" if source in ("llm_nar", "llm") else "none"
+            llm_age = 0 if llm_use == "fresh" else None
+        if source == "stay":
+            llm_use, llm_age = "none", None
+        self.llm_use[llm_use] += 1
         self.pub_action.publish(to_json_msg({"episode": s.episode, "step": s.step, "actions": actions,
                                              "planner": "fusion", "stamp": s.stamp,
                                              "state": state_digest(s.positions)}))
         self.pub_decision.publish(to_json_msg({
             "episode": s.episode, "step": s.step, "mode": self.mode, "source": source, "actions": actions,
-            "missing": missing.split("+") if missing else [], "waited_ms": waited_ms, "stamp": s.stamp}))
-        self.get_logger().info(f"step {s.step}: acted on {source} after {waited_ms:g} ms: {actions}")
+            "missing": missing.split("+") if missing else [], "waited_ms": waited_ms, "stamp": s.stamp,
+            "timing": "realtime" if self.realtime else "sync", "llm": llm_use, "llm_age": llm_age,
+            "llm_use_counts": dict(self.llm_use)}))
+        age = f", {llm_age} step{'s' if llm_age != 1 else ''} old" if llm_use == "stale" else ""
+        self.get_logger().info(f"step {s.step}: acted on {source} after {waited_ms:g} ms (LLM answer {llm_use}"
+                               f"{age}): {actions}")
         if missing:
             self.pub_events.publish(to_json_msg({
                 "event": "fusion_degraded", "episode": s.episode, "step": s.step, "stamp": self.now(),

@@ -82,8 +82,9 @@ class Graph:
     def __init__(self, launch, probe, weights, *overrides):
         fusion, nar = weights
         # Node-targeted overrides: the params file's fusion section would win over a plain -p.
+        # The paper's sync timing unless a test asks for realtime (a later -p of the same name wins).
         self.node = launch("fusion", "-p", f"fusion:checkpoint:={fusion}", "-p", f"fusion:nar_checkpoint:={nar}",
-                           *overrides, params=ROOM)
+                           "-p", "fusion:timing:=sync", *overrides, params=ROOM)
         self.probe = probe
         self.actions = probe.collect(String, "mapf/joint_action", LATCHED_QOS)
         self.decisions = probe.collect(String, "mapf/fusion/decision", RELIABLE_QOS)
@@ -228,6 +229,44 @@ def test_a_failed_llm_input_degrades_at_once(launch, probe, weights):
     assert "Theta is 7 wide" in e["detail"] and "does not fit" in g.node.output()
     assert [a["step"] for a in g.joint_actions()] == [0, 1]
     assert all(len(a["actions"]) == 4 for a in g.joint_actions()) and g.node.proc.poll() is None
+
+
+def test_realtime_fuses_the_newest_llm_answer_at_most_max_age_old(launch, probe, weights):
+    """Realtime timing: a step acts once X_L is there; this step's own LLM answer if it comes within
+    step_budget_s (fresh), else the newest answer to an earlier state at most llm_max_age_steps old (stale),
+    else the NAR alone with an event. The budget is only a lower bound on the stale steps' waits."""
+    budget = 3.0
+    g = Graph(launch, probe, weights, "-p", "fusion:timing:=realtime", "-p", f"fusion:step_budget_s:={budget}",
+              "-p", "fusion:llm_max_age_steps:=2", "-p", "fusion:nar_timeout_s:=3600.0")
+    g.send(state=state(0), features=features(0), theta=theta(0), actions=llm_actions(0))
+    d = g.decision(1, what="the fresh decision of step 0")
+    assert (d["timing"], d["source"], d["llm"], d["llm_age"], d["missing"]) == ("realtime", "llm_nar", "fresh", 0, [])
+    for k, (use, age) in enumerate([("stale", 1), ("stale", 2), ("none", None)], start=1):
+        t0 = time.monotonic()
+        g.send(state=state(k, MOVED if k % 2 else ROOM_STARTS), features=features(k))
+        d = g.decision(k + 1, what=f"the decision of step {k}")
+        assert time.monotonic() - t0 >= budget - 0.1, "decided before the budget ran out"
+        assert (d["step"], d["llm"], d["llm_age"]) == (k, use, age), d
+        assert d["source"] == ("llm_nar" if use == "stale" else "nar")
+    probe.spin_until(lambda: g.degraded(), WAIT, "the event of the step without an LLM answer")
+    [e] = g.degraded()
+    assert (e["step"], e["missing"], e["acted_on"]) == (3, "llm", "nar") and "step_budget_s" in e["detail"]
+    assert d["llm_use_counts"] == {"fresh": 1, "stale": 2, "none": 1}
+    assert "(LLM answer stale, 2 steps old)" in g.node.output()
+
+
+def test_realtime_waits_for_this_steps_answer_within_the_budget(launch, probe, weights):
+    g = Graph(launch, probe, weights, "-p", "fusion:timing:=realtime", "-p", "fusion:step_budget_s:=3600.0")
+    g.send(state=state(0), features=features(0))
+    g.no_decision(0, 1.5)
+    g.send(theta=theta(0), actions=llm_actions(0))
+    d = g.decision(1, what="the decision once the answer came")
+    assert (d["source"], d["llm"], d["llm_age"]) == ("llm_nar", "fresh", 0)
+    # A fallback answer to this step ends the wait at once: no older answer yet, so the NAR alone.
+    g.send(state=state(1, MOVED), features=features(1), theta=theta(1, [0] * 4), actions=llm_actions(1, fallback=True))
+    d = g.decision(2, what="the decision after the fallback")
+    assert (d["step"], d["source"], d["llm"]) in {(1, "llm_nar", "stale"), (1, "nar", "none")}
+    assert g.node.proc.poll() is None
 
 
 def _bad_fusion(kind, tmp_path):
