@@ -9,10 +9,12 @@ every 5 rounds, the session's reply budget ``16 + 12 * agents`` tokens, stop aft
 Each configuration is ``cache/decoding[/dtype[/tTHREADS]]``: cache ``warm`` (the prefix cache kept between
 steps, as in use) or ``cold`` (reset before every step); decoding ``greedy`` (plain greedy, one token per
 forward pass), ``draft`` (greedy with guessed continuations verified in the same pass; the same text) or
-``constrained`` (``Agent i:`` forced, each move the best of the five words); dtype ``fp32`` or ``bf16``;
-threads (default ``--threads``). It reports p50/p95 of the session's wall time per step, where the time
-goes (prefill vs decode), the share of agent answers that parse to a legal move, and the share of those
-that move the agent closer to its goal (a crude quality signal: the expert's moves score about 90%).
+``constrained`` (the paper's joint reply with ``Agent i:`` forced, each move the best of the five words:
+a forward pass per agent) or ``scored`` (every agent's five move words scored after its own ``Agent i:`` in
+one batched pass); dtype ``fp32`` or ``bf16``; threads (default ``--threads``). It reports p50/p95 of the
+session's wall time per step, where the time goes (prefill vs decode), the share of agent answers that
+parse to a legal move, the share of those that move the agent closer to its goal (a crude quality signal:
+the expert's moves score about 90%), and the share of agents whose move is the CBS expert's at that step.
 
     python bench/llm.py                         # -> bench/results/llm-backend.md (+ .jsonl)
     python bench/llm.py --steps 4 --scenes 8x8:4 --configs warm/draft,cold/constrained/bf16/t2
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -30,21 +33,25 @@ from pathlib import Path
 from llm_nar_ros.core.cbs import CBSOptions, solve_cbs
 from llm_nar_ros.core.grid import ACTION_DELTAS
 from llm_nar_ros.core.instance import generate_instance
-from llm_nar_ros.llm.backends.embedded import EmbeddedBackend
+from llm_nar_ros.llm.backends.embedded import EmbeddedBackend, cpu_has_bf16
 from llm_nar_ros.llm.session import LlmSession
 from llm_nar_ros.nar.features import GoalDistances
 
-TARGETS = {(8, 4): 1.5, (20, 16): 3.0}   # seconds per step (the issue's targets on this 2-core machine)
-DEFAULT_CONFIGS = ("warm/draft,cold/draft,warm/greedy,warm/constrained,warm/draft/bf16,warm/constrained/bf16,"
-                   "warm/constrained/bf16/t2")
-DTYPES = {"fp32": "float32", "bf16": "bfloat16"}
+TARGETS = {(8, 4): 0.2, (20, 16): 0.5}   # seconds per step (issue 16's targets for one pass per step)
+DEFAULT_CONFIGS = "warm/constrained,warm/scored,warm/constrained/fp32/t2,warm/scored/fp32/t2,warm/draft"
+DTYPES = {"fp32": "float32", "bf16": "bfloat16", "auto": "auto"}
 
 
 def expert_positions(inst, steps: int) -> list[list[tuple[int, int]]]:
+    """The CBS expert's positions for steps 0 .. steps (one more than the steps run: the last step's moves)."""
     res = solve_cbs(inst, CBSOptions(time_limit_s=30.0))
     if not res.solved:
-        return [list(inst.starts)] * steps
-    return [[tuple(p[min(t, len(p) - 1)]) for p in res.paths] for t in range(steps)]
+        return [list(inst.starts)] * (steps + 1)
+    return [[tuple(p[min(t, len(p) - 1)]) for p in res.paths] for t in range(steps + 1)]
+
+
+def expert_action(here, there) -> int:
+    return ACTION_DELTAS.index((there[0] - here[0], there[1] - here[1]))
 
 
 def calibrate(backend: EmbeddedBackend) -> str:
@@ -64,6 +71,16 @@ def calibrate(backend: EmbeddedBackend) -> str:
     return f"512-token prefill {t1 - t0:.2f} s, one-token pass {1000 * (t2 - t1) / 16:.0f} ms"
 
 
+def cpu_name() -> str:
+    try:
+        for line in open("/proc/cpuinfo", encoding="ascii", errors="replace"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip() + ("" if cpu_has_bf16() else ", no bf16 instructions")
+    except OSError:
+        pass
+    return "unknown CPU"
+
+
 def pct(xs: list[float], q: float) -> float:
     xs = sorted(xs)
     return xs[min(len(xs) - 1, int(round(q * (len(xs) - 1))))]
@@ -77,7 +94,7 @@ def run_config(backend: EmbeddedBackend, inst, positions, cache: str, decoding: 
     dist = GoalDistances(inst.grid, inst.goals)
     session = LlmSession(backend, inst.grid, inst.goals, t_max=inst.t_max)
     rows = []
-    for step, pos in enumerate(positions):
+    for step, (pos, after) in enumerate(zip(positions, positions[1:])):
         if cache == "cold":
             backend.reset_cache()
         r = session.step(pos, step)
@@ -87,7 +104,8 @@ def run_config(backend: EmbeddedBackend, inst, positions, cache: str, decoding: 
                      < dist.at(i, pos[i]))
         at_goal_stay = sum(1 for i, (a, ok) in enumerate(zip(r.parse.actions, r.parse.valid))
                            if ok and a == 0 and tuple(pos[i]) == tuple(inst.goals[i]))
-        rows.append({"step": step, "positions": [list(p) for p in pos], "latency_s": r.latency_s,
+        agree = sum(1 for i, a in enumerate(r.parse.actions) if a == expert_action(pos[i], after[i]))
+        rows.append({"step": step, "positions": [list(p) for p in pos], "latency_s": r.latency_s, "agree": agree,
                      "fallback": r.fallback,
                      "prompt_tokens": r.reply.prompt_tokens if r.reply else 0,
                      "cached_tokens": m.get("cached_tokens", 0), "prefill_tokens": m.get("prefill_tokens", 0),
@@ -113,6 +131,7 @@ def summarize(res: dict, n: int, target: float | None) -> dict:
             "prefill_s": mean("prefill_s"), "decode_s": mean("decode_s"), "reply": mean("reply_tokens"),
             "passes": mean("forward_passes"), "valid": valid / (n * len(res["steps"])),
             "good": sum(s["good"] for s in res["steps"]) / valid if valid else 0.0,
+            "agree": sum(s["agree"] for s in res["steps"]) / (n * len(res["steps"])),
             "ok": "" if target is None else ("yes" if p50 <= target else f"no (+{p50 - target:.2f} s)")}
 
 
@@ -136,16 +155,19 @@ def main(argv: list[str] | None = None) -> int:
     speed_before = calibrate(backend)
     cmd = " ".join(["python bench/llm.py", *(argv if argv is not None else sys.argv[1:])])
     lines = [f"# Embedded LLM backend: time per step ({backend.model_name})", "",
-             f"`{cmd}` on this 2-core machine. Model load: {load_s:.1f} s "
+             f"`{cmd}` on this machine ({cpu_name()}, {os.cpu_count()} cores). Model load: {load_s:.1f} s "
              f"({'from the safetensors cache' if backend.load_info.get('from_cache') else 'from the GGUF'}).",
              "Per step: p50 / p95 wall time of `LlmSession.step` (prompt building, the backend's `chat`, parsing) "
              "over the steps of an expert-driven episode (seed 0); mean prompt, cached and prefilled tokens; mean "
              "prefill and decode seconds; reply tokens and forward passes; `legal`: agent answers that parse to a "
-             "legal move; `useful`: legal answers that move the agent closer to its goal or keep it on its goal. "
+             "legal move; `useful`: legal answers that move the agent closer to its goal or keep it on its goal; "
+             "`= CBS`: agents whose move is the CBS expert's. "
              "Target: the issue's limit on the p50.",
              "Rows: prefix cache (`warm` kept between steps, `cold` reset before each) / decoding (`greedy`: one "
              "token per pass; `draft`: guessed continuations verified in the same pass, the same text as greedy; "
-             "`constrained`: `Agent i:` forced, each move the best of the five words) / dtype [/ `t2`: 2 threads].",
+             "`constrained`: the paper's joint reply, `Agent i:` forced, each move the best of the five words, a pass "
+             "per agent; `scored`: every agent's five move words scored in one batched pass) / dtype [/ `t2`: 2 "
+             "threads]. `auto` dtype: bf16 where the CPU has bf16 instructions, else fp32.",
              ""]
     raw = []
     for spec in args.scenes.split(","):
@@ -157,22 +179,24 @@ def main(argv: list[str] | None = None) -> int:
         lines += [f"## {side}x{side}, 10% obstacles, {n} agents (target {target} s per step)" if target else
                   f"## {side}x{side}, 10% obstacles, {n} agents", "",
                   "| cache/decoding/dtype | p50 s | p95 s | prompt | cached | prefilled | prefill s | decode s "
-                  "| reply tok | passes | legal | useful | target |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+                  "| reply tok | passes | legal | useful | = CBS | target |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
         for cfg in args.configs.split(","):
             cache, decoding, *rest = cfg.split("/")
-            dt = rest[0] if rest else "fp32"
+            dt = rest[0] if rest else "auto"
             threads = int(rest[1][1:]) if len(rest) > 1 else args.threads
             if (dt, threads) not in backends:
                 backends[(dt, threads)] = EmbeddedBackend(model_path=args.model, threads=threads, seed=args.seed,
                                                           dtype=DTYPES[dt])
             res = run_config(backends[(dt, threads)], inst, positions, cache, decoding)
-            res["dtype"], res["threads"] = dt, threads
+            res["dtype"] = {"float32": "fp32", "bfloat16": "bf16"}[backends[(dt, threads)].dtype]
+            res["threads"] = threads
             s = summarize(res, n, target)
             raw.append({"scene": spec, **res})
             lines.append(f"| {s['config']} | {s['p50']:.2f} | {s['p95']:.2f} | {s['prompt']:.0f} | {s['cached']:.0f} "
                          f"| {s['prefill']:.0f} | {s['prefill_s']:.2f} | {s['decode_s']:.2f} | {s['reply']:.0f} "
-                         f"| {s['passes']:.0f} | {100 * s['valid']:.0f}% | {100 * s['good']:.0f}% | {s['ok']} |")
+                         f"| {s['passes']:.0f} | {100 * s['valid']:.0f}% | {100 * s['good']:.0f}% | {100 * s['agree']:.0f}% "
+                         f"| {s['ok']} |")
             print(lines[-1], file=sys.stderr, flush=True)
         lines.append("")
         last = raw[-1]["steps"][-1]["text"] if raw else ""
