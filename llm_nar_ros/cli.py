@@ -114,7 +114,7 @@ def _solve_rollout(args, instance: MAPFInstance, from_files: bool) -> int:
         planner = make_planner("llm_nar", backend=name, backend_options=opts, acting=args.acting, seed=args.seed,
                                fusion_checkpoint=Path(args.fusion_checkpoint or FUSION_DEFAULT),
                                nar_checkpoint=Path(args.checkpoint) if args.checkpoint else DEFAULT_CHECKPOINT,
-                               transcript_dir=args.transcript_dir)
+                               transcript_dir=args.transcript_dir, prompt=args.llm_prompt)
         label, short = f"LLM-NAR ({args.backend}, {args.acting})", f"llm_nar ({args.backend}, {args.acting})"
     else:
         planner = make_planner("nar", checkpoint=Path(args.checkpoint) if args.checkpoint else DEFAULT_CHECKPOINT,

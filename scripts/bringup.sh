@@ -2,7 +2,8 @@
 # Launch-free bring-up of the fleet graph: every node in its own process, one log file each.
 #
 #   scripts/bringup.sh PARAMS [--planner expert|lacam|lacam_nar|nar|llm_nar] [--fusion-mode llm_nar|nar|llm]
-#                             [--fusion-checkpoint FILE] [--domain N] [--speedup X] [--timeout S] [--log-dir DIR]
+#                             [--fusion-checkpoint FILE] [--fusion-timing realtime|sync] [--domain N]
+#                             [--speedup X] [--timeout S] [--log-dir DIR]
 #                             [--record BAG] [--namespace NS] [--fleet-id ID] [--no-view]
 #
 # --planner expert (default) plans with CBS (LaCAM* where CBS finds no plan in its budget); --planner lacam and
@@ -11,7 +12,9 @@
 # default checkpoint: the shipped weights); --planner llm_nar runs the paper's system: llm_prompter (the LLM,
 # embedded SmolLM2 by default), gnn_nar (drive:=false) and fusion, which drives the fleet (--fusion-mode: the
 # fusion's mode, default the params file's; --fusion-checkpoint: its weights, default the params file's or the
-# shipped fusion.pt). --record BAG also runs bag_record for the whole episode.
+# shipped fusion.pt; --fusion-timing: realtime, the params file's default, acts once X_L is there with the newest
+# LLM answer, sync waits for this step's answer as the paper's tables do). --record BAG also runs bag_record
+# for the whole episode.
 # --namespace NS runs every node as /NS/<node> (`-r __ns:=/NS`): all topics are relative, /clock and /tf are
 # remapped to /NS/clock and /NS/tf, so two fleets in two namespaces run side by side on one ROS domain. The
 # params file's node sections must then be written `/**/<node>:` (a plain `<node>:` applies only to /<node>:
@@ -45,6 +48,7 @@ usage() { awk 'NR > 1 && !/^#/ { exit } NR > 1' "$0" | sed 's/^# \{0,1\}//'; exi
 params="$1"; shift
 planner=expert
 fusion_mode=""
+fusion_timing=""
 fusion_checkpoint=""
 domain="${ROS_DOMAIN_ID:-0}"
 speedup=""
@@ -58,6 +62,7 @@ while [ $# -gt 0 ]; do
   case "$1" in
     --planner) planner="$2"; shift 2 ;;
     --fusion-mode) fusion_mode="$2"; shift 2 ;;
+    --fusion-timing) fusion_timing="$2"; shift 2 ;;
     --fusion-checkpoint) fusion_checkpoint="$2"; shift 2 ;;
     --domain) domain="$2"; shift 2 ;;
     --speedup) speedup="$2"; shift 2 ;;
@@ -92,12 +97,16 @@ case "$planner" in
   llm_nar) planner_nodes=(llm_prompter gnn_nar fusion) ;;
   *) echo "bringup.sh: unknown planner '$planner' (known: expert, lacam, lacam_nar, nar, llm_nar)" >&2; exit 2 ;;
 esac
-if [ "$planner" != llm_nar ] && [ -n "$fusion_mode$fusion_checkpoint" ]; then
-  echo "bringup.sh: --fusion-mode and --fusion-checkpoint go with --planner llm_nar" >&2; exit 2
+if [ "$planner" != llm_nar ] && [ -n "$fusion_mode$fusion_checkpoint$fusion_timing" ]; then
+  echo "bringup.sh: --fusion-mode, --fusion-checkpoint and --fusion-timing go with --planner llm_nar" >&2; exit 2
 fi
 if [ -n "$fleet_id" ] && ! printf '%s' "$fleet_id" | grep -Eq '^[A-Za-z0-9_.-]{1,64}$'; then
   echo "bringup.sh: --fleet-id '$fleet_id': 1 to 64 letters, digits, '_', '.' or '-'" >&2; exit 2
 fi
+case "${fusion_timing:-realtime}" in
+  realtime|sync) ;;
+  *) echo "bringup.sh: unknown fusion timing '$fusion_timing' (known: realtime, sync)" >&2; exit 2 ;;
+esac
 case "${fusion_mode:-llm_nar}" in
   llm_nar|nar|llm) ;;
   *) echo "bringup.sh: unknown fusion mode '$fusion_mode' (known: llm_nar, nar, llm)" >&2; exit 2 ;;
@@ -114,6 +123,7 @@ node_args() {  # node_args NAME: the planner-specific overrides of one planner n
     llm_nar:gnn_nar) printf '%s\n' drive false ;;
     llm_nar:fusion)
       [ -z "$fusion_mode" ] || printf '%s\n' mode "$fusion_mode"
+      [ -z "$fusion_timing" ] || printf '%s\n' timing "$fusion_timing"
       [ -z "$fusion_checkpoint" ] || printf '%s\n' checkpoint "$(yaml_str "$fusion_checkpoint")" ;;
   esac
 }

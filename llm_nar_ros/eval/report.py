@@ -30,6 +30,7 @@ from ..core.instance import PAPER_AGENTS, PAPER_MAPS
 from .episodes import paths_of
 from .evaluate import EvalCell, paper_cells, summarise
 from .evaluate import _num as _f, _pct  # the per-planner reports' number formats
+from .llm_report import section_llm_leg
 from .reference import LACAM3, LACAM3_BUDGET_S, LACAM3_SOURCE
 from .paper import AVERAGE_STEP, METHODS, RUNNING_TIME_AGENTS, RUNNING_TIME_S, SUCCESS_RATE, TRAINING_STEPS
 
@@ -87,6 +88,8 @@ RENDERED_TABLES = (("fusion-ablation.md", "fusion ablation in rollouts (bench/fu
                    ("nar-variants.md", "GNN-NAR acting modes, shield rules, data aggregation"),
                    ("cbs-ablation.md", "CBS improvements switched off one at a time"),
                    ("llm-backend.md", "embedded LLM backend: decoding, dtype, cache"),
+                   ("llm-local.md", "the LLM with local prompts at 64 and 128 robots"),
+                   ("llm-realtime.md", "the LLM-NAR graph with realtime and sync fusion timing"),
                    ("ablation/llm_nar-hidden.md", "LLM-NAR with hidden-state Θ, per cell"),
                    ("ablation/llm_nar-gate-closed.md", "LLM-NAR with the gates closed, per cell"))
 COLOURS = {CBS.file: "tab:green", NAR.file: "tab:blue", PIBT.file: "tab:orange", LLM.file: "tab:purple",
@@ -1120,6 +1123,7 @@ def render_markdown(res: Results, label: str, link: str) -> str:
     lines += section_csr(res)
     lines += section_soc_gap(res)
     lines += section_scale(res, label, link)
+    lines += section_llm_leg(res.root)
     lines += section_ablations(res, link)
     lines += section_collisions(res)
     lines += section_faults(res)

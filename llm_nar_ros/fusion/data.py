@@ -37,7 +37,7 @@ def slice_theta(theta: np.ndarray, stored_kind: str, kind: str) -> np.ndarray:
         raise FusionDataError(f"theta kind {kind!r} unknown (known: {', '.join(THETA_KINDS)})")
     if kind == stored_kind:
         return theta
-    if stored_kind == "both":
+    if stored_kind == "both" and kind in ("onehot", "hidden"):
         return theta[..., :ONEHOT_WIDTH] if kind == "onehot" else theta[..., ONEHOT_WIDTH:]
     raise FusionDataError(f"the dataset holds Theta {stored_kind!r}; {kind!r} needs a dataset collected with "
                           f"--theta {kind} or --theta both")

@@ -47,13 +47,14 @@ def parse_cells(text: str) -> list[tuple[int, float, int]]:
 def _cmd_collect(args) -> int:
     from ..llm.options import llm_planner_from_args
     from .collect import collect
+    from .theta import needs_hidden
 
     print(f"seed {args.seed}", file=sys.stderr)
     cells = parse_cells(args.cells)
     planner = llm_planner_from_args(args)  # builds the backend from the shared options
     backend = planner.backend
     width = int(getattr(backend, "width", 0) or 0)
-    if args.theta != "onehot":
+    if needs_hidden(args.theta):
         if not width or not hasattr(backend, "hidden_states"):
             print(f"error: --theta {args.theta}: the {args.backend} backend exposes no hidden states",
                   file=sys.stderr)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from ..cli_types import UsageError, positive_float, positive_int
 from .backends import DECODINGS, DTYPES
+from .local_session import PROMPTS
 
 
 def add_llm_arguments(p) -> None:
@@ -29,6 +30,10 @@ def add_llm_arguments(p) -> None:
     g.add_argument("--llm-dtype", choices=DTYPES, default="auto",
                    help="embedded: weights and activations (default auto: bfloat16 where the CPU has bf16 "
                    "instructions, else float32)")
+    g.add_argument("--llm-prompt", choices=PROMPTS, default="auto",
+                   help="paper (the whole map and every agent, one conversation), local (each agent's own window "
+                   "of the map, all agents scored in one batched pass; embedded only) or auto (default: local "
+                   "where a session of paper prompts would not fit the model's context)")
     g.add_argument("--transcript-dir", help="write each episode's conversation as JSON lines here")
 
 
@@ -49,4 +54,5 @@ def llm_planner_from_args(args):
     from ..planners import make_planner
 
     name, opts = llm_backend_options(args)
-    return make_planner("llm", backend=name, backend_options=opts, transcript_dir=args.transcript_dir)
+    return make_planner("llm", backend=name, backend_options=opts, transcript_dir=args.transcript_dir,
+                        prompt=args.llm_prompt)

@@ -73,3 +73,56 @@ def step_prompt(positions: Sequence[Cell], goals: Sequence[Cell], step: int, t_m
     ]
     return "\n".join(lines)
 
+
+
+# ------------------------------------------------------------------------------------ local prompts (fleets)
+LOCAL_RADIUS = 3   # the window is (2r + 1) x (2r + 1) cells around the agent
+
+
+def local_system_prompt() -> str:
+    """The rules and answer format without a map: the same text for every agent and step (cached)."""
+    return "\n".join([
+        "You are the path planner of one robot (agent) in a team on a grid map. Each step you choose the next "
+        "move of your agent so that it reaches its goal in as few steps as possible.",
+        "Moves: up (y + 1), down (y - 1), left (x - 1), right (x + 1), stay.",
+        "Rules: an agent cannot leave the map or enter an obstacle; two agents cannot enter the same cell, "
+        "and two agents cannot swap cells. A move that breaks a rule becomes stay. An agent on its goal "
+        "should stay unless it must make way.",
+        "You see the map around your agent, top row first: '@' an obstacle, '#' outside the map, '.' a free "
+        "cell, 'A' your agent, 'a' another agent. Answer with one line: Agent i: up, down, left, right or stay.",
+    ])
+
+
+def _offset(d: int, pos: str, neg: str) -> str:
+    return f"{abs(d)} {pos if d > 0 else neg}" if d else ""
+
+
+def local_step_prompt(grid: GridMap, positions: Sequence[Cell], goals: Sequence[Cell], agent: int, step: int,
+                      t_max: int, radius: int = LOCAL_RADIUS) -> str:
+    """Agent ``agent`` (an index)'s view, kept short (every agent's is prefilled every step): its position and
+    goal, the window of the map around it (top row first) and the agents in it."""
+    x, y = map(int, positions[agent])
+    g = tuple(map(int, goals[agent]))
+    occupied = {tuple(map(int, p)): j for j, p in enumerate(positions)}
+    rows, near = [], []
+    for yy in range(y + radius, y - radius - 1, -1):
+        row = []
+        for xx in range(x - radius, x + radius + 1):
+            c = (xx, yy)
+            if not grid.in_bounds(c):
+                row.append("#")
+            elif c == (x, y):
+                row.append("A")
+            elif c in occupied:
+                row.append("a")
+                near.append(occupied[c])
+            else:
+                row.append("." if grid.is_free(c) else "@")
+        rows.append("".join(row))
+    where = ", ".join(w for w in (_offset(g[0] - x, "right", "left"), _offset(g[1] - y, "up", "down")) if w)
+    goal = "on its goal" if (x, y) == g else f"goal {_cell(g)}: {where}"
+    lines = [f"Step {step}/{t_max}. Agent {agent + 1} at {_cell((x, y))}, {goal}.",
+             f"Around it (x {x - radius} to {x + radius}, y {y + radius} down to {y - radius}):", *rows]
+    if near:
+        lines.append("Near: " + ", ".join(f"Agent {j + 1} at {_cell(positions[j])}" for j in sorted(near)) + ".")
+    return "\n".join(lines)

@@ -4,6 +4,9 @@ Two kinds, selectable and combinable:
 
 - ``onehot``: the parsed action as a one-hot over the five actions plus the validity flag (6 wide) —
   what the paper's released code feeds the fusion;
+- ``dist``: the LLM's 5-way distribution over the moves (scored decoding and local prompts:
+  ``Reply.meta["move_probs"]``) plus the validity flag (6 wide); without a distribution (other decodings,
+  HTTP) the one-hot of the parsed action stands in for it;
 - ``hidden``: the mean of the LLM's last-layer hidden states over the tokens of that agent's reply line
   (the backend's ``Reply.hidden`` and ``token_spans``; the model's width, 576 for SmolLM2-135M); zeros for an
   agent with no line, or when the backend exposes no hidden states (HTTP servers).
@@ -21,14 +24,20 @@ import numpy as np
 from .backends.base import Reply
 from .parse import ParseResult
 
-THETA_KINDS = ("onehot", "hidden", "both")
+THETA_KINDS = ("onehot", "hidden", "both", "dist")
 ONEHOT_WIDTH = 6
+
+
+def needs_hidden(kind: str) -> bool:
+    """Whether the kind reads the LLM's hidden states (the backend must expose them)."""
+    return kind in ("hidden", "both")
 
 
 def theta_width(kind: str, hidden_width: int = 0) -> int:
     if kind not in THETA_KINDS:
         raise ValueError(f"theta: unknown kind {kind!r} (known: {', '.join(THETA_KINDS)})")
-    return {"onehot": ONEHOT_WIDTH, "hidden": hidden_width, "both": ONEHOT_WIDTH + hidden_width}[kind]
+    return {"onehot": ONEHOT_WIDTH, "hidden": hidden_width, "both": ONEHOT_WIDTH + hidden_width,
+            "dist": ONEHOT_WIDTH}[kind]
 
 
 def onehot_theta(parse: ParseResult) -> np.ndarray:
@@ -36,6 +45,14 @@ def onehot_theta(parse: ParseResult) -> np.ndarray:
     out = np.zeros((n, ONEHOT_WIDTH), np.float32)
     out[np.arange(n), parse.actions] = 1.0
     out[:, 5] = np.asarray(parse.valid, np.float32)
+    return out
+
+
+def dist_theta(parse: ParseResult, reply: Optional[Reply]) -> np.ndarray:
+    out = onehot_theta(parse)
+    probs = (reply.meta.get("move_probs") if reply is not None else None) or None
+    if probs is not None and len(probs) == len(parse.actions):
+        out[:, :5] = np.asarray(probs, np.float32)
     return out
 
 
@@ -65,4 +82,6 @@ def theta(kind: str, parse: ParseResult, reply: Optional[Reply], hidden_width: i
         return onehot_theta(parse)
     if kind == "hidden":
         return hidden_theta(parse, reply, hidden_width)
+    if kind == "dist":
+        return dist_theta(parse, reply)
     return np.concatenate([onehot_theta(parse), hidden_theta(parse, reply, hidden_width)], axis=1)

@@ -65,8 +65,9 @@ from std_msgs.msg import Float32MultiArray, String
 from ..core.errors import ConfigError, LlmNarError
 from ..llm.backends import BACKENDS, DECODINGS, DTYPES, make_backend
 from ..llm.parse import parse_reply
+from ..llm.local_session import PROMPTS, LocalLlmSession, open_session
 from ..llm.session import LlmSession, StepResult
-from ..llm.theta import THETA_KINDS, theta, theta_width
+from ..llm.theta import THETA_KINDS, needs_hidden, theta, theta_width
 from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, params_source, parse_or_drop,
                      run, to_json_msg)
 from .feature_array import encode
@@ -205,6 +206,10 @@ class LlmPrompterNode(Node):
         self.theta_kind = declare(self, "theta", "onehot", "Theta features on mapf/llm/theta: onehot (action + "
                                   "validity), hidden (the LLM's hidden states; embedded only) or both",
                                   choices=THETA_KINDS)
+        self.prompt = declare(self, "prompt", "auto", "paper (the whole map and every robot, one conversation), "
+                              "local (each robot's own window of the map, all robots scored in one batched pass; "
+                              "embedded only) or auto (local where a session of paper prompts would not fit the "
+                              "model's context)", choices=PROMPTS)
         transcript_dir = declare(self, "transcript_dir", "", "directory for one JSON-lines transcript per episode "
                                  "('' = none)")
         threads = declare(self, "threads", 1, "embedded: torch CPU threads", low=1, high=256)
@@ -231,7 +236,7 @@ class LlmPrompterNode(Node):
 
         self.backend = self._make_backend(model_path, base_url, model, timeout_s, threads, seed)
         self.hidden_width = 0
-        if self.theta_kind != "onehot":
+        if needs_hidden(self.theta_kind):
             self.hidden_width = int(getattr(self.backend, "width", 0) or 0)
             if self.hidden_width <= 0:
                 self.backend.close()
@@ -254,7 +259,7 @@ class LlmPrompterNode(Node):
         self.pub_actions = self.create_publisher(String, ACTIONS_TOPIC, LATCHED_QOS)
         self.pub_theta = self.create_publisher(Float32MultiArray, THETA_TOPIC, LATCHED_QOS)
         self.pub_events = self.create_publisher(String, EVENTS_TOPIC, RELIABLE_QOS)
-        self.session: Optional[LlmSession] = None     # the worker's; never touched by the executor thread
+        self.session: Optional[LlmSession | LocalLlmSession] = None   # the worker's; never touched by the executor
         self.mailbox = _Mailbox()
         self._cancel = threading.Event()             # set by destroy_node: the reply in flight stops
         self._cancel_hooks = _cancel_between_layers(self.backend, self._cancel)
@@ -297,7 +302,7 @@ class LlmPrompterNode(Node):
                 raise self._bad(name, self.redact(str(exc))) from None
         try:
             return make_backend("embedded", model_path=model_path or None, threads=threads, seed=seed,
-                                hidden_states=self.theta_kind != "onehot", timeout_s=timeout_s,
+                                hidden_states=needs_hidden(self.theta_kind), timeout_s=timeout_s,
                                 decoding=self.decoding, dtype=self.dtype)
         except LlmNarError as exc:  # BackendError: missing wheel or file, a model that does not load
             raise self._bad("model_path", str(exc)) from None
@@ -355,7 +360,7 @@ class LlmPrompterNode(Node):
                 self.worker_throttled.warn(f"llm_prompter: step {job.step} of {job.episode!r} failed: "
                                            f"{type(exc).__name__}: {self.redact(str(exc))}")
 
-    def _session_for(self, job: _Job) -> LlmSession:
+    def _session_for(self, job: _Job) -> LlmSession | LocalLlmSession:
         if self.session is not None and self.session.episode == job.episode:
             return self.session
         if self.session is not None:
@@ -364,15 +369,15 @@ class LlmPrompterNode(Node):
         transcript = None
         if self.transcript_dir is not None:
             transcript = self.transcript_dir / (re.sub(r"[^A-Za-z0-9._-]", "_", job.episode) + ".jsonl")
+        def session(transcript):
+            return open_session(self.backend, self.config.grid, job.positions, job.goals, job.t_max,
+                                prompt=self.prompt, rounds_per_session=self.rounds,
+                                invalid_rounds=self.invalid_rounds, transcript=transcript, episode=job.episode)
         try:
-            self.session = LlmSession(self.backend, self.config.grid, job.goals, t_max=job.t_max,
-                                      rounds_per_session=self.rounds, invalid_rounds=self.invalid_rounds,
-                                      transcript=transcript, episode=job.episode)
+            self.session = session(transcript)
         except OSError as exc:
             self.worker_throttled.warn(f"transcript {transcript}: {exc}; episode {job.episode!r} runs without one")
-            self.session = LlmSession(self.backend, self.config.grid, job.goals, t_max=job.t_max,
-                                      rounds_per_session=self.rounds, invalid_rounds=self.invalid_rounds,
-                                      episode=job.episode)
+            self.session = session(None)
         return self.session
 
     def _answer(self, job: _Job) -> None:

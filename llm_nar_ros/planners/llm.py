@@ -13,6 +13,7 @@ from ..core.env import resolve_joint_action
 from ..core.grid import Cell
 from ..core.instance import MAPFInstance
 from ..llm.backends.base import LlmBackend
+from ..llm.local_session import LocalLlmSession, open_session
 from ..llm.session import LlmSession, StepResult
 
 
@@ -20,11 +21,11 @@ class LlmPlanner:
     name = "llm"
 
     def __init__(self, backend: LlmBackend, *, rounds_per_session: int = 5, invalid_rounds: int = 3,
-                 transcript_dir: Optional[str | Path] = None):
-        self.backend = backend
+                 transcript_dir: Optional[str | Path] = None, prompt: str = "auto"):
+        self.backend, self.prompt = backend, prompt
         self.m, self.k = rounds_per_session, invalid_rounds
         self.transcript_dir = Path(transcript_dir) if transcript_dir else None
-        self.session: Optional[LlmSession] = None
+        self.session: Optional[LlmSession | LocalLlmSession] = None
         self.instance: Optional[MAPFInstance] = None
         self.last: Optional[StepResult] = None
         self.episodes = 0
@@ -39,9 +40,9 @@ class LlmPlanner:
             self.transcript_dir.mkdir(parents=True, exist_ok=True)
             name = (instance.source or "episode").replace("/", "_")
             transcript = self.transcript_dir / f"{name}-{self.episodes:04d}.jsonl"
-        self.session = LlmSession(self.backend, instance.grid, instance.goals, t_max=instance.t_max,
-                                  rounds_per_session=self.m, invalid_rounds=self.k, transcript=transcript,
-                                  episode=instance.source)
+        self.session = open_session(self.backend, instance.grid, instance.starts, instance.goals, instance.t_max,
+                                    prompt=self.prompt, rounds_per_session=self.m, invalid_rounds=self.k,
+                                    transcript=transcript, episode=instance.source)
 
     def stats(self) -> dict:
         """The current episode's counts, JSON-ready (under the key ``llm`` in evaluation records)."""

@@ -26,9 +26,10 @@ from ..core.observation import agent_graph
 from ..fusion.checkpoint import DEFAULT_CHECKPOINT, check_fits_nar, load_fusion
 from ..fusion.model import FusionNet
 from ..llm.backends.base import LlmBackend
+from ..llm.local_session import LocalLlmSession, open_session
 from ..llm.session import LlmSession
 from ..llm.theta import theta as theta_of
-from ..llm.theta import theta_width
+from ..llm.theta import needs_hidden, theta_width
 from ..nar.acting import choose_actions
 from ..nar.checkpoint import DEFAULT_CHECKPOINT as NAR_CHECKPOINT
 from .nar import NarPlanner
@@ -58,8 +59,9 @@ class LlmNarPlanner:
                  nar_checkpoint: str | Path = NAR_CHECKPOINT, *, acting: str = "shielded", seed: int = 0,
                  threads: int = 1, close_gates: bool = False, fusion_model: Optional[FusionNet] = None,
                  nar_model=None, rounds_per_session: int = 5, invalid_rounds: int = 3,
-                 transcript_dir: Optional[str | Path] = None, spare_parked: bool = True, escape: bool = True):
-        self.backend = backend
+                 transcript_dir: Optional[str | Path] = None, spare_parked: bool = True, escape: bool = True,
+                 prompt: str = "auto"):
+        self.backend, self.prompt = backend, prompt
         self.nar = NarPlanner(nar_checkpoint, acting=acting, seed=seed, threads=threads, model=nar_model,
                               spare_parked=spare_parked, escape=escape)
         if fusion_model is None:
@@ -72,7 +74,7 @@ class LlmNarPlanner:
             self.fusion.close_gates()
         self.kind = self.fusion.cfg.theta_kind
         self.hidden_width = 0
-        if self.kind != "onehot":
+        if needs_hidden(self.kind):
             self.hidden_width = int(getattr(backend, "width", 0) or 0)
             if not self.hidden_width or not hasattr(backend, "hidden_states"):
                 raise ValueError(f"the fusion expects Theta {self.kind!r}, which needs the LLM's hidden states; "
@@ -86,7 +88,7 @@ class LlmNarPlanner:
         self.decider = FusionDecider(self.fusion, self.nar, "llm_nar")   # the one fuse-and-act path
         self.m, self.k = rounds_per_session, invalid_rounds
         self.transcript_dir = Path(transcript_dir) if transcript_dir else None
-        self.session: Optional[LlmSession] = None
+        self.session: Optional[LlmSession | LocalLlmSession] = None
         self.instance: Optional[MAPFInstance] = None
         self.episodes = 0
         self.last_llm = None
@@ -114,9 +116,9 @@ class LlmNarPlanner:
         if self.transcript_dir is not None:
             self.transcript_dir.mkdir(parents=True, exist_ok=True)
             transcript = self.transcript_dir / f"{(instance.source or 'episode').replace('/', '_')}-{self.episodes:04d}.jsonl"
-        self.session = LlmSession(self.backend, instance.grid, instance.goals, t_max=instance.t_max,
-                                  rounds_per_session=self.m, invalid_rounds=self.k, transcript=transcript,
-                                  episode=instance.source)
+        self.session = open_session(self.backend, instance.grid, instance.starts, instance.goals, instance.t_max,
+                                    prompt=self.prompt, rounds_per_session=self.m, invalid_rounds=self.k,
+                                    transcript=transcript, episode=instance.source)
         self.nar_only_steps = self.agree_llm = self.agree_nar = self.decisions = 0
 
     def stats(self) -> dict:

@@ -39,3 +39,20 @@ def test_tree_mask_leaves_see_their_whole_branch_and_themselves():
 def test_probs_renormalise_the_five_words():
     s = MoveScores(logprobs=np.log(np.array([[0.1, 0.1, 0.1, 0.1, 0.2]], np.float32)), moves=[4])
     np.testing.assert_allclose(s.probs, [[1 / 6, 1 / 6, 1 / 6, 1 / 6, 2 / 6]], rtol=1e-5)
+
+
+def test_dist_theta_is_the_five_way_distribution_with_the_validity_flag():
+    from llm_nar_ros.llm.backends.base import Reply
+    from llm_nar_ros.llm.parse import parse_reply
+    from llm_nar_ros.llm.theta import needs_hidden, theta, theta_width
+    from llm_nar_ros.core.grid import GridMap
+
+    grid = GridMap.from_rows(["...", "...", "..."])
+    parse = parse_reply("Agent 1: up\nAgent 2: left", grid, [(1, 1), (0, 0)])    # agent 2's move leaves the map
+    probs = [[0.1, 0.6, 0.1, 0.1, 0.1], [0.2, 0.2, 0.2, 0.3, 0.1]]
+    t = theta("dist", parse, Reply(text="", latency_s=0.0, meta={"move_probs": probs}))
+    assert t.shape == (2, theta_width("dist")) == (2, 6)
+    np.testing.assert_allclose(t[:, :5], probs)
+    assert list(t[:, 5]) == [1.0, 0.0] and not needs_hidden("dist") and needs_hidden("both")
+    # Without a distribution (joint reply, HTTP): the one-hot of the parsed action.
+    np.testing.assert_array_equal(theta("dist", parse, None), theta("onehot", parse, None))

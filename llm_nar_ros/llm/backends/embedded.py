@@ -514,6 +514,15 @@ class EmbeddedBackend:
                 self._cache, self._cache_ids = None, []
                 raise BackendError(f"{self.model_name}: scoring failed: {type(exc).__name__}: {exc}") from exc
 
+    @property
+    def context_tokens(self) -> int:
+        """The model's context length in tokens."""
+        return self._ctx
+
+    def count_prompt_tokens(self, messages: Sequence[dict]) -> int:
+        """Tokens of ``messages`` under the chat template (generation prompt included)."""
+        return len(self._prompt_ids([{"role": str(m["role"]), "content": str(m["content"])} for m in messages]))
+
     # ------------------------------------------------------------------------------------- internals
     def _scored_reply(self, msgs: list[dict], n: int) -> Reply:
         """The joint prompt answered by scoring: one line per agent, each move the best of the five words."""

@@ -1,0 +1,126 @@
+"""Local prompts for fleets: each agent asked about its own neighbourhood, every agent scored in one batch.
+
+The paper's prompt holds the whole map and every agent; from 64 robots on random-32-32-10 (and on every
+warehouse cell) it no longer fits SmolLM2's context (``bench/prompt_tokens.py``). Here each step gives every
+agent its own short user turn (``prompts.local_step_prompt``: its position, goal and the window of the map
+around it with the agents in it) after one shared system prompt (rules, no map), and the backend scores all
+agents' five move words in one batched pass (``EmbeddedBackend.score_moves``: the shared prefix cached, one
+branch per agent). There is no conversation to keep, so there are no resets: each step stands alone. A
+backend failure makes every agent stay for that step (``fallback``), as in the paper's session.
+
+``open_session(backend, grid, starts, goals, t_max, prompt=...)`` picks the session: ``paper``, ``local``, or ``auto`` (local
+where the paper's prompt of the start state would not fit the model's context with its reply).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import IO, Optional, Sequence
+
+from ..core.grid import Cell, GridMap
+from .backends.base import BackendError, LlmBackend, Reply
+from .backends.embedded import MOVE_WORDS
+from .parse import parse_reply
+from .prompts import LOCAL_RADIUS, local_step_prompt, local_system_prompt, step_prompt, system_prompt
+from .session import LlmSession, SessionStats, StepResult
+
+PROMPTS = ("auto", "paper", "local")
+
+
+class LocalLlmSession:
+    """One episode, each step scored per agent on local prompts; same ``step``/``stats``/``close`` as
+    LlmSession."""
+
+    def __init__(self, backend: LlmBackend, grid: GridMap, goals: Sequence[Cell], *, t_max: int,
+                 radius: int = LOCAL_RADIUS, transcript: Optional[str | Path | IO[str]] = None, episode: str = ""):
+        if not hasattr(backend, "score_moves"):
+            raise BackendError(f"local prompts need a backend that scores moves (embedded); the "
+                               f"{getattr(backend, 'name', 'given')} backend does not")
+        self.backend, self.grid, self.radius = backend, grid, radius
+        self.goals = [tuple(g) for g in goals]
+        self.t_max = t_max
+        self.system = {"role": "system", "content": local_system_prompt()}
+        self.stats = SessionStats()
+        self.episode = episode
+        self._own_file = isinstance(transcript, (str, Path))
+        self._transcript = open(transcript, "a", encoding="utf-8") if self._own_file else transcript
+
+    def step(self, positions: Sequence[Cell], step: int) -> StepResult:
+        positions = [tuple(map(int, p)) for p in positions]
+        n = len(positions)
+        convs = [[self.system, {"role": "user", "content": local_step_prompt(
+            self.grid, positions, self.goals, i, step, self.t_max, self.radius)}] for i in range(n)]
+        answers = [f"Agent {i + 1}:" for i in range(n)]
+        t0 = time.perf_counter()
+        reply, error = None, ""
+        try:
+            scores = self.backend.score_moves(convs, answers)
+            lines = [f"{a} {MOVE_WORDS[m]}" for a, m in zip(answers, scores.moves)]
+            text = "\n".join(lines)
+            spans, at = [], 0
+            for line in lines:
+                spans.append((at, at + len(line)))
+                at += len(line) + 1
+            reply = Reply(text=text, latency_s=scores.latency_s, prompt_tokens=scores.prompt_tokens,
+                          model=getattr(self.backend, "model_name", ""), hidden=scores.hidden, token_spans=spans,
+                          meta=dict(scores.meta, prompt="local", move_probs=scores.probs.round(4).tolist()))
+            parsed = parse_reply(text, self.grid, positions)
+        except BackendError as exc:
+            error = str(exc)
+            parsed = parse_reply("", self.grid, positions)
+        latency = time.perf_counter() - t0
+        self.stats.rounds += 1
+        self.stats.latencies.append(latency)
+        if reply is None:
+            self.stats.fallbacks += 1
+        else:
+            self.stats.answers += n
+            self.stats.invalid_answers += parsed.invalid
+        result = StepResult(actions=list(parsed.actions), parse=parsed, reply=reply, fallback=reply is None,
+                            error=error, round_in_session=1, latency_s=latency)
+        if self._transcript is not None:
+            rec = {"episode": self.episode, "step": step, "prompt": "local", "radius": self.radius,
+                   "user": [c[1]["content"] for c in convs], "reply": reply.text if reply else None,
+                   "error": error, "fallback": reply is None, "parse": parsed.as_dict(),
+                   "latency_s": round(latency, 4), "backend_meta": reply.meta if reply else {}}
+            self._transcript.write(json.dumps(rec) + "\n")
+            self._transcript.flush()
+        return result
+
+    def close(self) -> None:
+        if self._own_file and self._transcript is not None:
+            self._transcript.close()
+            self._transcript = None
+
+
+def paper_prompt_fits(backend: LlmBackend, grid: GridMap, starts: Sequence[Cell], goals: Sequence[Cell],
+                      t_max: int, rounds_per_session: int = 5) -> bool:
+    """Whether a whole session of the paper's prompts fits the backend's context: the system prompt (rules and
+    map) and ``rounds_per_session`` rounds of step prompt and a one-line-per-agent reply, measured on the start
+    state (True where the backend cannot tell: a server's context is unknown here)."""
+    count, ctx = getattr(backend, "count_prompt_tokens", None), getattr(backend, "context_tokens", None)
+    if count is None or not ctx:
+        return True
+    messages = [{"role": "system", "content": system_prompt(grid)}]
+    user = {"role": "user", "content": step_prompt(starts, goals, 0, t_max)}
+    reply = {"role": "assistant", "content": "\n".join(f"Agent {i + 1}: stay" for i in range(len(goals)))}
+    messages += [user, reply] * rounds_per_session   # bench/prompt_tokens.py's measure
+    return count(messages) <= ctx
+
+
+def open_session(backend: LlmBackend, grid: GridMap, starts: Sequence[Cell], goals: Sequence[Cell], t_max: int, *,
+                 prompt: str = "auto", rounds_per_session: int = 5, invalid_rounds: int = 3, transcript=None,
+                 episode: str = ""):
+    """The LLM session of one episode (``starts``: the state it begins from): the paper's (LlmSession) or the
+    local one (LocalLlmSession)."""
+    if prompt not in PROMPTS:
+        raise ValueError(f"unknown prompt {prompt!r} (known: {', '.join(PROMPTS)})")
+    if prompt == "auto":
+        fits = paper_prompt_fits(backend, grid, starts, goals, t_max, rounds_per_session)
+        prompt = "paper" if fits or not hasattr(backend, "score_moves") else "local"
+    if prompt == "local":
+        return LocalLlmSession(backend, grid, goals, t_max=t_max, transcript=transcript, episode=episode)
+    return LlmSession(backend, grid, goals, t_max=t_max, rounds_per_session=rounds_per_session,
+                      invalid_rounds=invalid_rounds, transcript=transcript, episode=episode)
