@@ -235,12 +235,15 @@ def test_realtime_fuses_the_newest_llm_answer_at_most_max_age_old(launch, probe,
     """Realtime timing: a step acts once X_L is there; this step's own LLM answer if it comes within
     step_budget_s (fresh), else the newest answer to an earlier state at most llm_max_age_steps old (stale),
     else the NAR alone with an event. The budget is only a lower bound on the stale steps' waits."""
-    budget = 3.0
-    g = Graph(launch, probe, weights, "-p", "fusion:timing:=realtime", "-p", f"fusion:step_budget_s:={budget}",
+    # Step 0 with an hour's budget: fresh however late its inputs come; then a budget of 1 s (`ros2 param set`).
+    g = Graph(launch, probe, weights, "-p", "fusion:timing:=realtime", "-p", "fusion:step_budget_s:=3600.0",
               "-p", "fusion:llm_max_age_steps:=2", "-p", "fusion:nar_timeout_s:=3600.0")
     g.send(state=state(0), features=features(0), theta=theta(0), actions=llm_actions(0))
     d = g.decision(1, what="the fresh decision of step 0")
     assert (d["timing"], d["source"], d["llm"], d["llm_age"], d["missing"]) == ("realtime", "llm_nar", "fresh", 0, [])
+    budget = 1.0
+    [result] = probe.set_parameters("/fusion", step_budget_s=budget)
+    assert result.successful, result.reason
     for k, (use, age) in enumerate([("stale", 1), ("stale", 2), ("none", None)], start=1):
         t0 = time.monotonic()
         g.send(state=state(k, MOVED if k % 2 else ROOM_STARTS), features=features(k))
