@@ -243,6 +243,10 @@ class LlmPrompterNode(Node):
                 raise self._bad("theta", f"{self.theta_kind!r} needs the LLM's hidden states, which the "
                                 f"{self.backend_name} backend does not expose (use onehot)")
         self.theta_dim = theta_width(self.theta_kind, self.hidden_width)
+        if self.prompt == "local" and not hasattr(self.backend, "score_moves"):
+            self.backend.close()
+            raise self._bad("prompt", f"'local' scores every robot's moves, which the {self.backend_name} backend "
+                            "cannot (use embedded, or prompt auto / paper)")
 
         # HTTP retries and other backend notes go into this node's log, key masked.
         self._log_handler = _ToRosLog(self)

@@ -250,6 +250,8 @@ def test_timeout_s_changes_while_running_and_fixed_parameters_are_refused(launch
     (["-p", "llm_prompter:backend:=http", "-p", "llm_prompter:base_url:=http://127.0.0.1:9/v1",
       "-p", "llm_prompter:model:=m", "-p", f"llm_prompter:api_key_env:={KEY}"], "api_key_env"),
     (["-p", "llm_prompter:model_path:=/nonexistent/model.gguf"], "model_path"),
+    (["-p", "llm_prompter:backend:=http", "-p", "llm_prompter:base_url:=http://127.0.0.1:9/v1",
+      "-p", "llm_prompter:model:=m", "-p", "llm_prompter:prompt:=local"], "prompt"),
 ])
 def test_a_bad_configuration_stops_the_node_naming_the_parameter(launch, ros_env, args, name):
     node = launch("llm_prompter", *args, params=ROOM)
