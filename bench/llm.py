@@ -33,7 +33,8 @@ from pathlib import Path
 from llm_nar_ros.core.cbs import CBSOptions, solve_cbs
 from llm_nar_ros.core.grid import ACTION_DELTAS
 from llm_nar_ros.core.instance import generate_instance
-from llm_nar_ros.llm.backends.embedded import EmbeddedBackend, cpu_has_bf16
+from llm_nar_ros.llm.backends.dtype import cpu_has_bf16
+from llm_nar_ros.llm.backends.embedded import EmbeddedBackend
 from llm_nar_ros.llm.session import LlmSession
 from llm_nar_ros.nar.features import GoalDistances
 
@@ -195,7 +196,8 @@ def main(argv: list[str] | None = None) -> int:
             raw.append({"scene": spec, **res})
             lines.append(f"| {s['config']} | {s['p50']:.2f} | {s['p95']:.2f} | {s['prompt']:.0f} | {s['cached']:.0f} "
                          f"| {s['prefill']:.0f} | {s['prefill_s']:.2f} | {s['decode_s']:.2f} | {s['reply']:.0f} "
-                         f"| {s['passes']:.0f} | {100 * s['valid']:.0f}% | {100 * s['good']:.0f}% | {100 * s['agree']:.0f}% "
+                         f"| {s['passes']:.0f} | {100 * s['valid']:.0f}% | {100 * s['good']:.0f}% "
+                         f"| {100 * s['agree']:.0f}% "
                          f"| {s['ok']} |")
             print(lines[-1], file=sys.stderr, flush=True)
         lines.append("")

@@ -89,7 +89,7 @@ def add_evaluate(sub) -> None:
 
 def _llm(args):
     """(planner, config stamp) for --planner llm, from the shared LLM options."""
-    from ..llm.backends.embedded import resolve_dtype
+    from ..llm.backends.dtype import resolve_dtype
     from ..llm.options import llm_planner_from_args
 
     if args.backend == "http":

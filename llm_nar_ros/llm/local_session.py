@@ -8,8 +8,9 @@ agents' five move words in one batched pass (``EmbeddedBackend.score_moves``: th
 branch per agent). There is no conversation to keep, so there are no resets: each step stands alone. A
 backend failure makes every agent stay for that step (``fallback``), as in the paper's session.
 
-``open_session(backend, grid, starts, goals, t_max, prompt=...)`` picks the session: ``paper``, ``local``, or ``auto`` (local
-where the paper's prompt of the start state would not fit the model's context with its reply).
+``open_session(backend, grid, starts, goals, t_max, prompt=...)`` picks the session: ``paper``, ``local``,
+or ``auto`` (local where a session of the paper's prompts from the start state would not fit the model's
+context).
 """
 
 from __future__ import annotations
