@@ -21,8 +21,7 @@ from pathlib import Path
 from typing import IO, Optional, Sequence
 
 from ..core.grid import Cell, GridMap
-from .backends.base import BackendError, LlmBackend, Reply
-from .backends.embedded import MOVE_WORDS
+from .backends.base import BackendError, LlmBackend
 from .parse import parse_reply
 from .prompts import LOCAL_RADIUS, local_step_prompt, local_system_prompt, step_prompt, system_prompt
 from .session import LlmSession, SessionStats, StepResult
@@ -58,16 +57,8 @@ class LocalLlmSession:
         reply, error = None, ""
         try:
             scores = self.backend.score_moves(convs, answers)
-            lines = [f"{a} {MOVE_WORDS[m]}" for a, m in zip(answers, scores.moves)]
-            text = "\n".join(lines)
-            spans, at = [], 0
-            for line in lines:
-                spans.append((at, at + len(line)))
-                at += len(line) + 1
-            reply = Reply(text=text, latency_s=scores.latency_s, prompt_tokens=scores.prompt_tokens,
-                          model=getattr(self.backend, "model_name", ""), hidden=scores.hidden, token_spans=spans,
-                          meta=dict(scores.meta, prompt="local", move_probs=scores.probs.round(4).tolist()))
-            parsed = parse_reply(text, self.grid, positions)
+            reply = scores.to_reply(answers, getattr(self.backend, "model_name", ""), prompt="local")
+            parsed = parse_reply(reply.text, self.grid, positions)
         except BackendError as exc:
             error = str(exc)
             parsed = parse_reply("", self.grid, positions)

@@ -25,7 +25,9 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .base import BackendError, BackendTimeout
+from .base import BackendError, BackendTimeout, Reply
+
+MOVE_WORDS = ("up", "down", "left", "right", "stay")   # the action order: index = action
 
 MAX_PASS_TOKENS = 1024
 
@@ -47,6 +49,20 @@ class MoveScores:
         z = self.logprobs - self.logprobs.max(axis=1, keepdims=True)
         e = np.exp(z)
         return (e / e.sum(axis=1, keepdims=True)).astype(np.float32)
+
+
+    def to_reply(self, answer_prefixes: Sequence[str], model: str, **meta) -> Reply:
+        """The scores as a reply: one line ``<answer prefix> <best word>`` per agent, each line one row of
+        ``hidden`` and one span; the log-probabilities and 5-way distributions in ``meta``."""
+        lines = [f"{a} {MOVE_WORDS[m]}" for a, m in zip(answer_prefixes, self.moves)]
+        spans, at = [], 0
+        for line in lines:
+            spans.append((at, at + len(line)))
+            at += len(line) + 1
+        return Reply(text="\n".join(lines), latency_s=self.latency_s, prompt_tokens=self.prompt_tokens,
+                     completion_tokens=0, model=model, hidden=self.hidden, token_spans=spans,
+                     meta=dict(self.meta, **meta, move_logprobs=self.logprobs.round(4).tolist(),
+                               move_probs=self.probs.round(4).tolist()))
 
 
 def common_prefix(seqs: Sequence[Sequence[int]]) -> int:
