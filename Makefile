@@ -17,7 +17,7 @@ COLCON := $(VENV)/bin/colcon --log-base log build --build-base build --install-b
           --event-handlers console_cohesion- console_stderr- summary-
 RUN := source scripts/env.sh &&
 
-.PHONY: all venv build demo test bench-cbs report results clean
+.PHONY: all venv build demo lint test bench-cbs report results clean
 
 all: demo
 
@@ -50,7 +50,12 @@ install/.tf2_msgs-built: $(VENV_STAMP) $(shell find vendor/tf2_msgs -type f 2>/d
 demo: build
 	$(RUN) scripts/demo.sh
 
-test: build
+# ruff (pinned; a small rule set in ruff.toml): mistakes such as unused or undefined names, late-bound loop
+# variables, lines past 120 columns. `make test` runs it first: a lint finding fails the test run.
+lint: venv
+	$(VENV)/bin/ruff check .
+
+test: build lint
 	$(RUN) python -m pytest
 
 bench-cbs: build

@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from llm_nar_ros.domains import domain as project_domain
 from llm_nar_ros.eval.faults import SCENARIOS, SHARED, SPEEDUP, run_faults
+from llm_nar_ros.eval.jsonl import read_json_lines
 from record import add_out_arguments, out_path  # bench/record.py: measuring apart from recording
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,10 +60,8 @@ def main(argv=None) -> int:
     args.out = path.parent
     rows = {}
     if path.exists():
-        for line in path.read_text().splitlines():
-            if line.strip():
-                row = json.loads(line)
-                rows[row["fault"]] = row
+        for row in read_json_lines(path)[0]:
+            rows[row["fault"]] = row
     todo = [n for n in names if args.force or n not in rows]
     print(f"faults: {len(todo)} to run, {len(names) - len(todo)} already in {path} (speedup {SPEEDUP}; "
           "no randomness: the injections are deterministic, the machine's timing is not)", file=sys.stderr)

@@ -36,6 +36,7 @@ import time
 from pathlib import Path
 
 from llm_nar_ros.domains import domain as project_domain
+from llm_nar_ros.eval.jsonl import read_json_lines
 from record import add_out_arguments, out_path  # bench/record.py: measuring apart from recording
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -282,7 +283,7 @@ def fleet_table(rows: list[dict]) -> str:
 
 
 def fleet_main(args) -> int:
-    rows = [json.loads(line) for line in args.fleet_out.read_text().splitlines()] if args.fleet_out.is_file() else []
+    rows = read_json_lines(args.fleet_out)[0] if args.fleet_out.is_file() else []
     for n in [int(v) for v in args.robots.split(",")]:
         if not args.force and any(r["robots"] == n and r["planner"] == args.planner and r["speedup"] == args.speedup
                                   for r in rows):

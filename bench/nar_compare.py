@@ -4,27 +4,24 @@
     python bench/nar_compare.py --out bench/results/nar-variants.md \
         "v1 greedy=bench/results/nar-greedy.jsonl" "DAgger greedy=out/eval-dagger/nar-greedy.jsonl" ...
 
-Each argument is LABEL=PATH (.jsonl or .jsonl.gz); cells present in every file are compared: success rate (paper definition) and
-average step, means over the episodes; the last row is the mean over those cells. A header line for the
-report can be given with --title / --note.
+Each argument is LABEL=PATH (.jsonl or .jsonl.gz); cells present in every file are compared: success rate
+(paper definition) and average step, means over the episodes; the last row is the mean over those cells. A
+header line for the report can be given with --title / --note.
 """
 
 from __future__ import annotations
 
 import argparse
-import gzip
-import json
 from collections import defaultdict
 from pathlib import Path
+
+from llm_nar_ros.eval.jsonl import read_json_lines
 
 
 def load(path: str) -> dict[str, list[dict]]:
     cells: dict[str, list[dict]] = defaultdict(list)
-    text = gzip.decompress(Path(path).read_bytes()).decode() if path.endswith(".gz") else Path(path).read_text()
-    for line in text.splitlines():
-        if line.strip():
-            rec = json.loads(line)
-            cells[rec["cell"]].append(rec)
+    for rec in read_json_lines(path)[0]:
+        cells[rec["cell"]].append(rec)
     return cells
 
 

@@ -45,7 +45,7 @@ def out_path(args: argparse.Namespace, name: str, *, script: str | None = None) 
         path = RECORD / name
     else:
         sys.path.insert(0, str(ROOT))
-        from llm_nar_ros.cli_types import fresh_run_dir
+        from llm_nar_ros.core.run_dir import fresh_run_dir
 
         stem = script or Path(sys.argv[0]).stem
         path = Path(fresh_run_dir(str(ROOT / "out" / "bench" / stem))) / name

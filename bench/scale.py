@@ -30,6 +30,7 @@ from tqdm import tqdm
 from llm_nar_ros.core.lacam import LaCAMOptions, solve_lacam
 from llm_nar_ros.core.plan import check_plan, lower_bound
 from llm_nar_ros.eval.evaluate import fleet_cells, scale_cells, select_cells
+from llm_nar_ros.eval.jsonl import read_json_lines
 from llm_nar_ros.eval.reference import LACAM3
 from record import add_out_arguments, out_path  # bench/record.py: measuring apart from recording
 
@@ -96,8 +97,7 @@ def main(argv=None) -> int:
     out = out_path(args, f"{'fleet' if args.cells == 'fleet' else 'scale'}-{args.planner}.jsonl", script="scale")
     done = {}
     if out.is_file():
-        for line in out.read_text().splitlines():
-            r = json.loads(line)
+        for r in read_json_lines(out)[0]:
             if r["budget_s"] == args.budget:
                 done[(r["cell"], r["seed"])] = r
     todo = [(c, s) for c in select_cells(args.cells) for s in seeds if (c.name, s) not in done]

@@ -17,6 +17,8 @@ from __future__ import annotations
 import os
 import sys
 
+from .core.errors import ConfigError
+
 BASE_VARIABLE = "LLM_NAR_DOMAIN_BASE"
 HIGHEST = 101
 
@@ -38,7 +40,7 @@ def base() -> int:
     try:
         return int(raw)
     except ValueError:
-        raise ValueError(f"${BASE_VARIABLE}: {raw!r} is not an integer") from None
+        raise ConfigError(f"${BASE_VARIABLE}: {raw!r} is not an integer") from None
 
 
 def domain(block: str, index: int = 0) -> int:
@@ -53,7 +55,7 @@ def domain(block: str, index: int = 0) -> int:
 
 def table() -> str:
     lines = [f"${BASE_VARIABLE} = {base()} (domains wrap into 1..{HIGHEST})", ""]
-    for name, (first, size, what) in BLOCKS.items():
+    for name, (_first, size, what) in BLOCKS.items():
         ids = [domain(name, i) for i in range(size)]
         runs = [[ids[0]]]
         for d in ids[1:]:   # a block that wraps past HIGHEST shows as two runs

@@ -1,7 +1,7 @@
 """Recorded fleet runs as core types, and planners re-run on their recorded states (no ROS needed).
 
     steps = recorded_steps("run.bag")                 # mapf/state paired with mapf/joint_action
-    for row in replay("run.bag"):                     # re-plan every recorded state
+    for row in replay("run.bag", ExpertPlanner()):    # re-plan every recorded state
         print(row.step, row.recorded, row.recomputed)
 """
 
@@ -97,12 +97,9 @@ def _has(bag: BagReader, topic: str) -> bool:
     return topic in bag.topics or "/" + topic in bag.topics
 
 
-def replay(path: str | Path, planner: str = "expert", params: str | Path | None = None) -> list[StepComparison]:
-    """Re-run ``planner`` on every recorded state that was not final; compare with the recorded action."""
-    from ..planners.expert import ExpertPlanner
-
-    if planner != "expert":
-        raise ValueError(f"unknown planner {planner!r} (known: expert)")
+def replay(path: str | Path, planner, params: str | Path | None = None) -> list[StepComparison]:
+    """Re-run ``planner`` (a ``planners.Planner``: reset per recorded episode on the bag's fleet, then asked
+    for each step) on every recorded state that was not final; compare with the recorded action."""
     with BagReader(path) as bag:
         config = fleet_config(bag, params)
     steps = recorded_steps(path)
@@ -110,7 +107,6 @@ def replay(path: str | Path, planner: str = "expert", params: str | Path | None 
         raise BagError(f"{path}: no mapf/state messages to replay")
     out: list[StepComparison] = []
     current = None
-    policy = ExpertPlanner()
     for s in steps:
         if s.done:
             continue
@@ -119,9 +115,9 @@ def replay(path: str | Path, planner: str = "expert", params: str | Path | None 
                            f"{len(config.robots)} robots")
         if s.episode != current:
             current = s.episode
-            policy.reset(config.instance)
+            planner.reset(config.instance)
         out.append(StepComparison(s.episode, s.step, s.positions, s.recorded,
-                                  tuple(policy.act(list(s.positions), s.step))))
+                                  tuple(planner.act(list(s.positions), s.step))))
     return out
 
 
@@ -139,13 +135,13 @@ def poses(path: str | Path) -> dict[str, list[tuple[float, float, float, float]]
 
     with BagReader(path) as bag:
         names = [t for t in bag.topics if t.strip("/").startswith("mocap/") and t.endswith("/pose")]
-        for topic, msgtype, stamp, raw in bag.messages(names):
+        for topic, msgtype, _stamp, raw in bag.messages(names):
             msg = bag.deserialize(raw, msgtype)
             add(topic.strip("/").split("/")[1], msg.pose, msg.header.stamp)
         frames = [t for t in bag.topics if t.strip("/") == "mocap/poses"]
         if frames:
             robots = fleet_config(bag).robots
-            for topic, msgtype, stamp, raw in bag.messages(frames):
+            for _topic, msgtype, _stamp, raw in bag.messages(frames):
                 msg = bag.deserialize(raw, msgtype)
                 for robot, pose in zip(robots, msg.poses):
                     if not (math.isnan(pose.position.x) or math.isnan(pose.position.y)):

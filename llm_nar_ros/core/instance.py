@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import MapError
+from .errors import ConfigError, MapError
 from .grid import Cell, GridMap
 from .movingai import read_map, read_scen
 
@@ -88,10 +88,10 @@ def cell_name(side: int, obstacle_ratio: float, num_agents: int) -> str:
 
 
 def parse_cell_name(name: str) -> tuple[int, float, int]:
-    """``8x8-10pct-4a`` -> ``(8, 0.1, 4)``; anything else is a ``ValueError`` that quotes it."""
+    """``8x8-10pct-4a`` -> ``(8, 0.1, 4)``; anything else is a ``ConfigError`` (a ``ValueError``) that quotes it."""
     m = re.fullmatch(r"(\d+)x\1-(\d+)pct-(\d+)a", name.strip())
     if not m:
-        raise ValueError(f"{name!r} is not a cell name like 8x8-0pct-4a")
+        raise ConfigError(f"{name!r} is not a cell name like 8x8-0pct-4a")
     return int(m.group(1)), int(m.group(2)) / 100, int(m.group(3))
 
 

@@ -30,6 +30,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
+from .errors import ConfigError
 from .grid import Cell
 from .instance import MAPFInstance
 
@@ -59,19 +60,19 @@ class LaCAMOptions:
 
     def __post_init__(self) -> None:
         if not self.time_limit_s > 0:
-            raise ValueError(f"time_limit_s must be > 0, got {self.time_limit_s}")
+            raise ConfigError(f"time_limit_s must be > 0, got {self.time_limit_s}")
         if not 0.0 <= self.restart_rate <= 1.0:
-            raise ValueError(f"restart_rate must be in [0, 1], got {self.restart_rate}")
+            raise ConfigError(f"restart_rate must be in [0, 1], got {self.restart_rate}")
         if self.node_limit < 0:
-            raise ValueError(f"node_limit must be >= 0, got {self.node_limit}")
+            raise ConfigError(f"node_limit must be >= 0, got {self.node_limit}")
         if self.refine_with not in ("lns", "lacam"):
-            raise ValueError(f"refine_with must be 'lns' or 'lacam', got {self.refine_with!r}")
+            raise ConfigError(f"refine_with must be 'lns' or 'lacam', got {self.refine_with!r}")
         if self.lns_rounds < 0:
-            raise ValueError(f"lns_rounds must be >= 0, got {self.lns_rounds}")
+            raise ConfigError(f"lns_rounds must be >= 0, got {self.lns_rounds}")
         if self.lns_neighbourhood < 0:
-            raise ValueError(f"lns_neighbourhood must be >= 0, got {self.lns_neighbourhood}")
+            raise ConfigError(f"lns_neighbourhood must be >= 0, got {self.lns_neighbourhood}")
         if not self.guide_weight >= 0:
-            raise ValueError(f"guide_weight must be >= 0, got {self.guide_weight}")
+            raise ConfigError(f"guide_weight must be >= 0, got {self.guide_weight}")
 
 
 @dataclass

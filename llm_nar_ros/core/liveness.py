@@ -7,8 +7,8 @@ be noticed), and *back* with its next heartbeat. A node whose heartbeat says it 
 process space (same machine and pid namespace) is lost sooner: as soon as its process has exited, which the
 watcher checks by pid on every ``check`` (a SIGKILLed node is seen in one watch period, not one lease; the
 lease stays the signal for nodes on other machines and for hung processes). Late heartbeats of an exited
-process are ignored, so only a new process brings the node back. Only the nodes named in ``required`` are watched (a tool
-that comes and goes, like a probe or a recorder, must not pause the fleet). A required node never heard yet
+process are ignored, so only a new process brings the node back. Only the nodes named in ``required`` are watched
+(a tool that comes and goes, like a probe or a recorder, must not pause the fleet). A required node never heard yet
 is *missing*, not lost (a bring-up starts its nodes one after the other): ``missing()`` names them, and the
 watcher waits for them before anything moves.
 

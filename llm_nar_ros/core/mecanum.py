@@ -25,6 +25,8 @@ from typing import Optional
 
 import numpy as np
 
+from .errors import ConfigError
+
 
 @dataclass(frozen=True)
 class MecanumParams:
@@ -45,7 +47,7 @@ class MecanumParams:
                      "noise_std", "yaw_noise_std", "cmd_timeout"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"MecanumParams.{name} must be a finite number >= 0, got {value!r}")
+                raise ConfigError(f"MecanumParams.{name} must be a finite number >= 0, got {value!r}")
 
 
 @dataclass

@@ -20,6 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .errors import ConfigError
 from .grid import Cell, GridMap
 
 CHANNEL_OBSTACLES, CHANNEL_AGENTS, CHANNEL_GOAL = 0, 1, 2
@@ -41,7 +42,7 @@ def project_goal(offset: tuple[int, int], radius: int) -> tuple[int, int]:
 def field_of_view(grid: GridMap, positions: Sequence[Cell], goals: Sequence[Cell], fov: int = 9) -> np.ndarray:
     """Field of view of every agent: ``(agents, 3, fov, fov)`` float32 (see the module docstring)."""
     if fov < 1 or fov % 2 == 0:
-        raise ValueError(f"fov must be a positive odd number, got {fov}")
+        raise ConfigError(f"fov must be a positive odd number, got {fov}")
     r = fov // 2
     n = len(positions)
     out = np.zeros((n, NUM_CHANNELS, fov, fov), dtype=np.float32)

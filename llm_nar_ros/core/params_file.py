@@ -1,7 +1,8 @@
 """Write and read the per-map ROS 2 parameter files (params/<map>.yaml) without ROS.
 
 ``/**`` holds what every node shares (the map, cell size, robots, starts, goals, t_max, use_sim_time);
-one block per node holds its knobs, named ``/**/<node>`` so that it applies in any namespace. The files are plain ROS 2 ``--params-file`` YAML.
+one block per node holds its knobs, named ``/**/<node>`` so that it applies in any namespace. The files are plain
+ROS 2 ``--params-file`` YAML.
 """
 
 from __future__ import annotations

@@ -34,6 +34,8 @@ from ..core.instance import (PAPER_AGENTS, PAPER_MAPS, MAPFInstance, cell_name, 
                              random_instance)
 from ..core.movingai import read_map
 from .episodes import paths_of, run_episode
+from .formats import mark, num, pct
+from .jsonl import read_json_lines
 from .paper import paper_average_step, paper_success_rate
 
 MAPS_DIR = Path(__file__).resolve().parent / "maps"
@@ -302,17 +304,9 @@ def load_results(path: Path) -> list[dict]:
     """The episodes of a results file; a torn last line (an interrupted write) is dropped from the file."""
     if not path.is_file():
         return []
-    good, bad = [], 0
-    for line in path.read_text().splitlines():
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-            if not isinstance(rec, dict) or "cell" not in rec or "seed" not in rec:
-                raise ValueError("not an episode record")
-            good.append(rec)
-        except ValueError:
-            bad += 1
+    rows, bad = read_json_lines(path)
+    good = [r for r in rows if "cell" in r and "seed" in r]
+    bad += len(rows) - len(good)  # JSON objects, but not episodes
     if bad:
         print(f"warning: {path}: dropping {bad} unreadable line(s) (an interrupted write?)", file=sys.stderr)
         tmp = path.with_suffix(path.suffix + ".tmp")
@@ -567,18 +561,6 @@ def _soc_ratio(recs: Sequence[dict]) -> Optional[float]:
     return float(np.mean(ratios)) if ratios else None
 
 
-def _pct(v: Optional[float]) -> str:
-    return "–" if v is None else f"{100 * v:.2f}%"
-
-
-def _num(v: Optional[float], digits: int = 3) -> str:
-    return "–" if v is None else f"{v:.{digits}f}"
-
-
-def _mark(ok: Optional[bool]) -> str:
-    return "–" if ok is None else ("pass" if ok else "miss")
-
-
 def cpu_model() -> str:
     """The CPU's model name (``/proc/cpuinfo``), or the platform's word for it where that is not readable."""
     try:
@@ -683,8 +665,8 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
     lines.append("|" + "|".join("---" if i == 0 else "---:" for i in range(len(head))) + "|")
     below_cbs = []
     for r in rows:
-        cells = [r["cell"], f"{r['episodes']}", _pct(r["success"]), _pct(r["paper_success"]), _mark(r["success_ok"]),
-                 _pct(r["csr"]), _num(r["avg_step"]), _num(r["paper_avg_step"], 2), _mark(r["avg_step_ok"])]
+        cells = [r["cell"], f"{r['episodes']}", pct(r["success"]), pct(r["paper_success"]), mark(r["success_ok"]),
+                 pct(r["csr"]), num(r["avg_step"]), num(r["paper_avg_step"], 2), mark(r["avg_step_ok"])]
         if with_cbs:
             cbs = r.get("cbs_avg_step")
             flag = ""
@@ -693,23 +675,23 @@ def render_markdown(rows: Sequence[dict], opts: EvalOptions, config: dict, name:
                 flag = " †"
                 below_cbs.append(r["cell"])
             solved = "–" if r.get("cbs_solved") is None else f"{r['cbs_solved']}/{r.get('cbs_episodes')}"
-            cells += [_num(cbs) + flag, solved]
+            cells += [num(cbs) + flag, solved]
         elif opts.planner == "expert":
             cells.append("–" if r["cbs_solved"] is None else f"{r['cbs_solved']}/{r['episodes']}")
         if search:
             cells += ["–" if r.get("search_solved") is None else f"{r['search_solved']}/{r['episodes']}",
-                      _num(r.get("first_solution_s_p50"), 2), _num(r.get("first_solution_s_max"), 2)]
-        cells += ["–" if r.get("t_max") is None else str(r["t_max"]), _num(r.get("soc_vs_lower_bound")),
+                      num(r.get("first_solution_s_p50"), 2), num(r.get("first_solution_s_max"), 2)]
+        cells += ["–" if r.get("t_max") is None else str(r["t_max"]), num(r.get("soc_vs_lower_bound")),
                   "–" if r["collisions"] is None else str(r["collisions"]),
                   "–" if r["rule_fixes"] is None else str(r["rule_fixes"]),
-                  _num(r["step_ms_p50"], 2), _num(r["step_ms_p95"], 2), _num(r["reset_ms_p50"], 1)]
+                  num(r["step_ms_p50"], 2), num(r["step_ms_p95"], 2), num(r["reset_ms_p50"], 1)]
         if opts.planner in ("llm", "llm_nar"):
-            cells += [_pct(r.get("llm_invalid_rate")), _num(r.get("llm_resets"), 2),
+            cells += [pct(r.get("llm_invalid_rate")), num(r.get("llm_resets"), 2),
                       "–" if r.get("llm_fallbacks") is None else str(r["llm_fallbacks"])]
         if opts.planner == "llm":
             cells.append(_paper_llms(r["cell"]))
         if opts.planner == "llm_nar":
-            cells += ["–" if r.get("nar_only_steps") is None else str(r["nar_only_steps"]), _pct(r.get("agree_nar"))]
+            cells += ["–" if r.get("nar_only_steps") is None else str(r["nar_only_steps"]), pct(r.get("agree_nar"))]
         lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",

@@ -477,7 +477,8 @@ def run_faults(names: list[str], work: Path, domain: int) -> dict[str, FaultResu
                              expect["names"], expect.get("named_text", ""), expect.get("report_stop", False),
                              since_event=mark)
             if len(names) > 1:
-                res.notes = ("; ".join(filter(None, [res.notes, f"shared one bring-up with {', '.join(n for n in names if n != name)}"])))
+                others = ", ".join(n for n in names if n != name)
+                res.notes = "; ".join(filter(None, [res.notes, f"shared one bring-up with {others}"]))
             if name == "second_graph":
                 res.checks["second bring-up refused (exit 2)"] = getattr(run, "second_exit", None) == 2
                 res.named = "another graph runs on this ROS domain" in getattr(run, "second_err", "")

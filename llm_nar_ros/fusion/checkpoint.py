@@ -13,10 +13,11 @@ from pathlib import Path
 import torch
 
 from ..core.errors import LlmNarError
+from ..nar.checkpoint import save_atomic
 from .model import FusionConfig, FusionNet
+from .settings import DEFAULT_CHECKPOINT
 
 FORMAT = "llm_nar_ros.fusion/1"
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "weights" / "fusion.pt"
 
 
 class FusionCheckpointError(LlmNarError):
@@ -24,13 +25,8 @@ class FusionCheckpointError(LlmNarError):
 
 
 def save_fusion(path: str | Path, model: FusionNet, meta: dict | None = None) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save({"format": FORMAT, "config": model.cfg.as_dict(), "state_dict": model.state_dict(),
-                "meta": dict(meta or {})}, tmp)
-    tmp.replace(path)
-    return path
+    return save_atomic(path, {"format": FORMAT, "config": model.cfg.as_dict(), "state_dict": model.state_dict(),
+                              "meta": dict(meta or {})})
 
 
 def load_fusion(path: str | Path = DEFAULT_CHECKPOINT) -> tuple[FusionNet, dict]:

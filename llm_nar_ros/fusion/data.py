@@ -141,7 +141,8 @@ def load_fusion_data(roots: Sequence[str | Path], nar_model, kind: str, max_case
     groups = [Group(n, *(np.concatenate(a[k]) for k in ("theta", "x_l", "nar_logits", "adj", "labels",
                                                           "llm_actions", "instance", "source")))
               for n, a in sorted(acc.items())]
-    info.update(cases=len(train_cases), val_cases=len(val_cases), val_every=val_every, states=sum(len(g.labels) for g in groups),
+    info.update(cases=len(train_cases), val_cases=len(val_cases), val_every=val_every,
+                states=sum(len(g.labels) for g in groups),
                 agent_samples=int(sum(g.labels.size for g in groups)),
                 theta_width=int(groups[0].theta.shape[-1]), nar_dim=int(groups[0].x_l.shape[-1]))
     return groups, info

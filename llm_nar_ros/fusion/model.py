@@ -28,6 +28,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from ..core.errors import ConfigError
+
 NUM_ACTIONS = 5
 
 
@@ -58,7 +60,7 @@ class _Attention(nn.Module):
     def __init__(self, d: int, d_kv: int, heads: int, self_bias: bool):
         super().__init__()
         if d % heads:
-            raise ValueError(f"d_model {d} is not a multiple of heads {heads}")
+            raise ConfigError(f"d_model {d} is not a multiple of heads {heads}")
         self.h, self.dk = heads, d // heads
         self.q = nn.Linear(d, d)
         self.kv = nn.Linear(d_kv, 2 * d)

@@ -14,32 +14,25 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 import torch
 
+from ..core.errors import LlmNarError
 from .checkpoint import load_fusion, save_fusion
 from .data import Group
 from .model import FusionConfig, FusionNet, cross_entropy
+from .settings import FusionTrainOptions
 
 
-@dataclass
-class FusionTrainOptions:
-    steps: int = 5000
-    batch_states: int = 32
-    lr: float = 1e-3
-    weight_decay: float = 1e-4
-    warmup_steps: int = 200
-    eval_every: int = 250
-    val_every: int = 5            # instance seed % val_every == 0 -> validation
-    seed: int = 0
-    threads: int = 1
-    d_model: int = 128
-    heads: int = 4
-    layers: int = 3
+class FusionTrainError(LlmNarError, ValueError):
+    """Training cannot start: too few cases for both splits, or a damaged ``last.pt`` in the run directory.
+
+    A ValueError too, as these errors were before the package had its own family.
+    """
 
 
 def split(groups: Sequence[Group], val_every: int) -> tuple[list[Group], list[Group]]:
@@ -116,8 +109,8 @@ def train_fusion(groups: Sequence[Group], info: dict, out_dir: str | Path, opts:
     out.mkdir(parents=True, exist_ok=True)
     train_groups, val_groups = split(groups, opts.val_every)
     if not train_groups or not val_groups:
-        raise ValueError(f"need training and validation cases (validation = seed % {opts.val_every} == 0); have "
-                         f"{info.get('cases')} case(s)")
+        raise FusionTrainError(f"need training and validation cases (validation = seed % {opts.val_every} == 0); "
+                               f"have {info.get('cases')} case(s)")
     cfg = FusionConfig(theta_kind=info["theta_kind"], theta_dim=info["theta_width"], nar_dim=info["nar_dim"],
                        d_model=opts.d_model, heads=opts.heads, layers=opts.layers)
     model = FusionNet(cfg)
@@ -136,7 +129,13 @@ def train_fusion(groups: Sequence[Group], info: dict, out_dir: str | Path, opts:
     history, start, best = [], 0, float("inf")
     last = out / "last.pt"
     if last.is_file():
-        blob = torch.load(last, map_location="cpu", weights_only=True)
+        try:
+            blob = torch.load(last, map_location="cpu", weights_only=True)
+        except Exception as exc:  # torch.load raises many kinds on a damaged file (EOFError, UnpicklingError, ...)
+            raise FusionTrainError(f"{last}: not a resumable run ({type(exc).__name__}: {exc}); "
+                                   "delete it or use another --out") from None
+        if not isinstance(blob, dict):
+            raise FusionTrainError(f"{last}: not a resumable run; delete it or use another --out")
         if blob.get("config") == cfg.as_dict() and blob.get("options") == asdict(opts):
             model.load_state_dict(blob["model"])
             optim.load_state_dict(blob["optim"])

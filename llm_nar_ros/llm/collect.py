@@ -32,6 +32,7 @@ import numpy as np
 
 from ..core.cbs import CBSOptions, solve_cbs
 from ..core.env import MAPFEnv
+from ..core.errors import ConfigError
 from ..core.instance import cell_name, generate_instance
 from ..core.plan import plan_actions
 from .session import LlmSession
@@ -70,7 +71,7 @@ def collect_episode(backend, instance, source: str, kind: str, hidden_width: int
             _add(rows, positions, r, kind, hidden_width, label, ok, env.t)
             env.step(r.actions)
     else:
-        raise ValueError(f"source: unknown {source!r} (known: {', '.join(SOURCES)})")
+        raise ConfigError(f"source: unknown {source!r} (known: {', '.join(SOURCES)})")
     return rows
 
 
@@ -107,7 +108,7 @@ def collect(root: str | Path, backend, cells: Sequence[tuple[int, float, int]], 
         print(f"nothing to collect: every shard is already in {root}; nothing written", file=sys.stderr)
         return json.loads((root / "manifest.json").read_text())
     with tqdm(total=sum(len(j[5]) for j in jobs), desc="collect-llm episodes", disable=not progress) as bar:
-        for source, cell, side, ratio, n, seeds, out in jobs:
+        for source, _cell, side, ratio, n, seeds, out in jobs:
             out.parent.mkdir(parents=True, exist_ok=True)
             acc: dict[str, list] = {}
             inst_ids: list[int] = []

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import IO, Optional, Sequence
 
+from ..core.errors import ConfigError
 from ..core.grid import Cell, GridMap
 from .backends.base import BackendError, LlmBackend
 from .parse import parse_reply
@@ -114,7 +115,7 @@ def open_session(backend: LlmBackend, grid: GridMap, starts: Sequence[Cell], goa
     """The LLM session of one episode (``starts``: the state it begins from): the paper's (LlmSession) or the
     local one (LocalLlmSession)."""
     if prompt not in PROMPTS:
-        raise ValueError(f"unknown prompt {prompt!r} (known: {', '.join(PROMPTS)})")
+        raise ConfigError(f"unknown prompt {prompt!r} (known: {', '.join(PROMPTS)})")
     if prompt == "auto":
         fits = paper_prompt_fits(backend, grid, starts, goals, t_max, rounds_per_session)
         prompt = "paper" if fits or not hasattr(backend, "score_moves") else "local"

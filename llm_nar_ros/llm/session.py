@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Optional, Sequence
 
+from ..core.errors import ConfigError
 from ..core.grid import Cell, GridMap
 from .backends.base import BackendError, LlmBackend, Reply
 from .parse import ParseResult, parse_reply
@@ -60,7 +61,8 @@ class LlmSession:
                  rounds_per_session: int = 5, invalid_rounds: int = 3, max_tokens: Optional[int] = None,
                  transcript: Optional[str | Path | IO[str]] = None, episode: str = ""):
         if rounds_per_session < 1 or invalid_rounds < 1:
-            raise ValueError("rounds_per_session and invalid_rounds must be >= 1")
+            raise ConfigError(f"rounds_per_session and invalid_rounds must be >= 1, got {rounds_per_session} and "
+                              f"{invalid_rounds}")
         self.backend, self.grid = backend, grid
         self.goals = [tuple(g) for g in goals]
         self.t_max, self.m, self.k = t_max, rounds_per_session, invalid_rounds

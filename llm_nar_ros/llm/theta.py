@@ -21,6 +21,7 @@ from typing import Optional
 
 import numpy as np
 
+from ..core.errors import ConfigError
 from .backends.base import Reply
 from .parse import ParseResult
 
@@ -35,7 +36,7 @@ def needs_hidden(kind: str) -> bool:
 
 def theta_width(kind: str, hidden_width: int = 0) -> int:
     if kind not in THETA_KINDS:
-        raise ValueError(f"theta: unknown kind {kind!r} (known: {', '.join(THETA_KINDS)})")
+        raise ConfigError(f"theta: unknown kind {kind!r} (known: {', '.join(THETA_KINDS)})")
     return {"onehot": ONEHOT_WIDTH, "hidden": hidden_width, "both": ONEHOT_WIDTH + hidden_width,
             "dist": ONEHOT_WIDTH}[kind]
 

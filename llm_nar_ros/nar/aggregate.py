@@ -102,7 +102,8 @@ def aggregate(root: str | Path, cells: Sequence[DataCell], instances: int, check
                 shards.append({"cell": cell.name, "side": cell.side, "ratio": cell.ratio, "agents": cell.agents,
                                "file": str(path.relative_to(root)), **shard_info(path)})
     manifest = {"features": asdict(spec), "seed": seed, "instances_per_cell": instances, "policy": str(checkpoint),
-                "acting": acting, "every": every, "per_episode": per_episode, "states": sum(s["states"] for s in shards), "shards": shards,
+                "acting": acting, "every": every, "per_episode": per_episode,
+                "states": sum(s["states"] for s in shards), "shards": shards,
                 "visited_this_run": visited, "labelled_this_run": labelled}
     (root / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return manifest

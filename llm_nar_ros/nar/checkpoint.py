@@ -14,24 +14,29 @@ import torch
 
 from ..core.errors import LlmNarError
 from .model import GnnNar, NarConfig
+from .settings import DEFAULT_CHECKPOINT
 
 FORMAT = "llm_nar_ros.gnn_nar/1"
-# The shipped, trained weights (see llm_nar_ros/weights/README.md for the command that made them).
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "weights" / "gnn_nar.pt"
 
 
 class CheckpointError(LlmNarError):
     """A checkpoint that cannot be read, or one made for another configuration."""
 
 
-def save_checkpoint(path: str | Path, model: GnnNar, meta: dict | None = None) -> Path:
+def save_atomic(path: str | Path, payload: dict) -> Path:
+    """``torch.save(payload)`` to ``path`` (its directory made), written beside it first and renamed: never a
+    half-written checkpoint under the real name. The fusion checkpoints are saved with it too."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save({"format": FORMAT, "config": model.cfg.as_dict(), "state_dict": model.state_dict(),
-                "meta": dict(meta or {})}, tmp)
-    tmp.replace(path)  # never a half-written checkpoint under the real name
+    torch.save(payload, tmp)
+    tmp.replace(path)
     return path
+
+
+def save_checkpoint(path: str | Path, model: GnnNar, meta: dict | None = None) -> Path:
+    return save_atomic(path, {"format": FORMAT, "config": model.cfg.as_dict(), "state_dict": model.state_dict(),
+                              "meta": dict(meta or {})})
 
 
 def _flat(d: dict, prefix: str = "") -> dict:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -28,12 +29,20 @@ from typing import Iterator, Sequence
 import numpy as np
 
 from ..core.cbs import CBSOptions, solve_cbs
+from ..core.errors import LlmNarError
 from ..core.grid import Cell
 from ..core.instance import PAPER_AGENTS, PAPER_MAPS, MAPFInstance, cell_name, generate_instance
 from ..core.plan import plan_actions
 from .features import FeatureSpec, GoalDistances, state_features
 
 TRAIN_SEED_BASE = 1_000_000  # training instances never share a seed with the evaluation's 0, 1, 2, ...
+
+
+class NarDataError(LlmNarError, ValueError):
+    """A missing, malformed or mismatched expert-data directory; the message names the directory or file.
+
+    A ValueError too, as these errors were before the package had its own family.
+    """
 
 
 @dataclass(frozen=True)
@@ -137,10 +146,16 @@ def generate(root: str | Path, cells: Sequence[DataCell], instances: int, spec: 
     manifest_path = root / "manifest.json"
     spec_d = asdict(spec)
     if manifest_path.exists():
-        old = json.loads(manifest_path.read_text())
+        try:
+            old = json.loads(manifest_path.read_text())
+            if not isinstance(old, dict):
+                raise ValueError("not a JSON object")
+        except ValueError as exc:
+            raise NarDataError(f"{manifest_path}: not an expert-data manifest ({exc}); "
+                               "use another directory") from None
         if old.get("features") != spec_d:
-            raise ValueError(f"{root}: holds data of another feature spec {old.get('features')}; "
-                             f"use another directory for {spec_d}")
+            raise NarDataError(f"{root}: holds data of another feature spec {old.get('features')}; "
+                               f"use another directory for {spec_d}")
     jobs, skipped = [], 0
     for ci, cell in enumerate(cells):
         base = seed + 10_000 * ci  # each cell its own seed range
@@ -184,17 +199,38 @@ def generate(root: str | Path, cells: Sequence[DataCell], instances: int, spec: 
     return manifest
 
 
+def read_manifest(root: str | Path) -> tuple[dict, FeatureSpec]:
+    """The manifest of a data directory and its feature spec; ``NarDataError`` naming the file if either is bad."""
+    path = Path(root) / "manifest.json"
+    if not path.is_file():
+        raise NarDataError(f"{path}: no expert data (run `llm-nar gen-data --out {root}` first)")
+    try:
+        manifest = json.loads(path.read_text())
+        spec = FeatureSpec(**manifest["features"])
+        shards = manifest["shards"]
+        if not isinstance(shards, list) or not all(isinstance(x, dict) and {"cell", "file"} <= x.keys()
+                                                   for x in shards):
+            raise TypeError("'shards' is not a list of {'cell': ..., 'file': ...}")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        detail = f"no field {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
+        raise NarDataError(f"{path}: not an expert-data manifest ({detail})") from None
+    return manifest, spec
+
+
 def load_shards(root: str | Path, cells: Sequence[str] | None = None) -> tuple[dict, list[dict]]:
     """(manifest, [arrays of one shard, ...]) — arrays decoded to float32 fov."""
     root = Path(root)
-    manifest = json.loads((root / "manifest.json").read_text())
-    spec = FeatureSpec(**manifest["features"])
+    manifest, spec = read_manifest(root)
     out = []
     for s in manifest["shards"]:
         if cells is not None and s["cell"] not in cells:
             continue
-        with np.load(root / s["file"]) as z:
-            d = {k: z[k] for k in z.files}
+        try:
+            with np.load(root / s["file"]) as z:
+                d = {k: z[k] for k in z.files}
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise NarDataError(f"{root / s['file']}: unreadable shard ({type(exc).__name__}: {exc}); "
+                               "delete it and rerun the command that wrote it") from None
         d["cell"] = s["cell"]
         d["spec"] = spec
         out.append(d)

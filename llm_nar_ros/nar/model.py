@@ -13,40 +13,13 @@ runs on 128). Information travels K hops per layer, only along edges within the 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
-
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .features import FeatureSpec
+from .settings import NarConfig
 
 NUM_ACTIONS = 5
-
-
-@dataclass(frozen=True)
-class NarConfig:
-    """Everything that shapes the weights; saved inside every checkpoint."""
-
-    features: FeatureSpec = field(default_factory=FeatureSpec)
-    cnn_channels: tuple[int, ...] = (32, 64, 64)
-    cnn_out: int = 128
-    feature_dim: int = 128          # width of X_L, what the fusion consumes
-    graph_layers: int = 2
-    hops: int = 2                   # K: powers of S per layer
-    mlp_hidden: int = 128
-
-    def as_dict(self) -> dict:
-        d = asdict(self)
-        d["cnn_channels"] = list(self.cnn_channels)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "NarConfig":
-        d = dict(d)
-        d["features"] = FeatureSpec(**d.get("features", {}))
-        d["cnn_channels"] = tuple(d.get("cnn_channels", cls.cnn_channels))
-        return cls(**d)
 
 
 class FovEncoder(nn.Module):

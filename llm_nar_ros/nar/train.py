@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Sequence
 
@@ -19,24 +19,19 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ..core.errors import LlmNarError
 from .checkpoint import load_checkpoint, save_checkpoint
-from .data import decode_fov, load_shards
+from .data import NarDataError, decode_fov, load_shards
 from .features import FeatureSpec
 from .model import GnnNar, NarConfig
+from .settings import TrainOptions
 
 
-@dataclass
-class TrainOptions:
-    epochs: int = 12
-    lr: float = 2e-3
-    weight_decay: float = 1e-4
-    batch_agents: int = 1024      # agents per batch (whole states of one agent count)
-    warmup_steps: int = 200
-    val_every: int = 10           # instance seed % val_every == 0 -> validation
-    seed: int = 0
-    threads: int = 2
-    max_batches_per_epoch: int = 0  # 0: all (a cap for quick runs)
-    drop_cost_to_go: bool = False   # ablation: train on the first three channels only
+class NarTrainError(LlmNarError, ValueError):
+    """Training cannot start: the model does not fit the data, or ``--out`` holds a run with other settings.
+
+    A ValueError too, as these errors were before the package had its own family.
+    """
 
 
 class Batches:
@@ -141,10 +136,13 @@ def train(data_dir: str | Path | Sequence[str | Path], out_dir: str | Path, opts
     for d in dirs:
         manifest, part = load_shards(d, cells)
         if not part:
-            raise ValueError(f"{d}: no shards (run `llm-nar gen-data` first)")
+            if cells is not None and manifest["shards"]:
+                have = sorted({s["cell"] for s in manifest["shards"]})
+                raise NarDataError(f"{d}: no shards of the cells {', '.join(cells)} (it has {', '.join(have)})")
+            raise NarDataError(f"{d}: no shards (run `llm-nar gen-data` first)")
         s_d = FeatureSpec(**manifest["features"])
         if spec is not None and s_d != spec:
-            raise ValueError(f"{d}: features {s_d} differ from {dirs[0]}'s {spec}")
+            raise NarDataError(f"{d}: features {s_d} differ from {dirs[0]}'s {spec}")
         spec = s_d
         shards += part
     if opts.drop_cost_to_go:
@@ -153,7 +151,7 @@ def train(data_dir: str | Path | Sequence[str | Path], out_dir: str | Path, opts
         spec_used = spec
     cfg = cfg or NarConfig(features=spec_used)
     if cfg.features != spec_used:
-        raise ValueError(f"model features {cfg.features} do not match the data's {spec_used}")
+        raise NarTrainError(f"model features {cfg.features} do not match the data's {spec_used}")
     train_b = Batches(shards, spec, "train", opts.val_every, opts.drop_cost_to_go)
     val_b = Batches(shards, spec, "val", opts.val_every, opts.drop_cost_to_go)
     del shards
@@ -179,9 +177,14 @@ def train(data_dir: str | Path | Sequence[str | Path], out_dir: str | Path, opts
     history, start_epoch, best = [], 0, float("inf")
     state_path = out / "last.pt"
     if state_path.exists():  # resume
-        blob = torch.load(state_path, map_location="cpu", weights_only=False)
-        if blob["config"] != cfg.as_dict() or blob["options"] != asdict(opts):
-            raise ValueError(f"{state_path}: a run with other settings; use another --out")
+        try:
+            blob = torch.load(state_path, map_location="cpu", weights_only=False)
+            same = blob["config"] == cfg.as_dict() and blob["options"] == asdict(opts)
+        except Exception as exc:  # torch.load raises many kinds on a damaged file (EOFError, RuntimeError, ...)
+            raise NarTrainError(f"{state_path}: not a resumable run ({type(exc).__name__}: {exc}); "
+                                "delete it or use another --out") from None
+        if not same:
+            raise NarTrainError(f"{state_path}: a run with other settings; use another --out")
         model.load_state_dict(blob["model"])
         optim.load_state_dict(blob["optim"])
         history, start_epoch, best = blob["history"], blob["epoch"] + 1, blob["best"]
@@ -214,7 +217,8 @@ def train(data_dir: str | Path | Sequence[str | Path], out_dir: str | Path, opts
                "val_acc": val_acc, "lr": lr_at(step), "wall_s": round(time.time() - t_start, 1)}
         history.append(rec)
         log(json.dumps(rec))
-        meta = {"data": [str(d) for d in dirs], "init": str(init) if init else None, "epoch": epoch + 1, "val_loss": val_loss, "val_acc": val_acc,
+        meta = {"data": [str(d) for d in dirs], "init": str(init) if init else None, "epoch": epoch + 1,
+                "val_loss": val_loss, "val_acc": val_acc,
                 "options": asdict(opts), "train_states": train_b.states}
         if val_loss < best:
             best = val_loss

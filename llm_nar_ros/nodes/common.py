@@ -410,7 +410,7 @@ class HeartbeatWatch:
     """The node side of core.liveness.NodeWatch: heartbeats of this fleet in, lost/back nodes out.
 
     ``poll()`` is called from a steady-clock timer; heartbeats of another fleet are ignored (and the first
-    one of each foreign fleet logged). 
+    one of each foreign fleet logged).
     """
 
     def __init__(self, node: Node, required: list[str], lease_s: float):

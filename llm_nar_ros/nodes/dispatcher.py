@@ -10,7 +10,8 @@ robot holds. Every robot is stopped (zero twists, published every control period
   arrived for ``stale_timeout_s`` wall seconds (a dead simulator also stops sim time) - ``stale`` event;
 - a robot is beyond the geofence (the map plus ``geofence_margin``) - ``geofence`` event, whatever the plan;
 - a robot has left the cells of its move (pushed, or a restarted simulator put it elsewhere) - ``refused``;
-- a watched node is lost (no heartbeat for ``node_lease_s`` wall seconds, or its process on this machine exited) - grid_state raises ``node_lost``;
+- a watched node is lost (no heartbeat for ``node_lease_s`` wall seconds, or its process on this machine exited) -
+  grid_state raises ``node_lost``;
 - another fleet's heartbeat comes from a node of ours by name (a second graph on the domain) - ``stall``;
 - on SIGINT/SIGTERM, before it exits (``on_shutdown``: zero twists sent several times, acknowledged).
 
@@ -237,7 +238,7 @@ class DispatcherNode(Node):
             return
         now, grid = self.now(), self.config.grid
         cells = []
-        for i, pose in enumerate(self.poses):
+        for pose in self.poses:
             if pose is None or not fresh(now, pose[3], self.stale_timeout):
                 # Not refused: held until every pose is fresh (a restarted dispatcher gets the latched state
                 # and action before its first poses), then guarded like any other; nothing moves meanwhile.

@@ -22,6 +22,7 @@ from std_msgs.msg import String
 from ..core.cbs import CBSOptions
 from ..core.lacam import LaCAMOptions
 from ..core.messages import state_digest
+from ..core.step_gate import StepGate
 from ..planners.expert import ExpertPlanner
 from ..planners.lacam import CbsThenLacamPlanner, LacamPlanner
 from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, parse_or_drop, run,
@@ -53,9 +54,9 @@ class ExpertNode(Node):
             self.planner = CbsThenLacamPlanner(cbs, LaCAMOptions(time_limit_s=lacam_limit))
         else:
             self.planner = ExpertPlanner(cbs)
-        self.episode = None
-        self.last_step = None
-        self.last_key = None
+        # The same step with other cells is answered again (a forged state of this step must not leave the
+        # real one unanswered); the same step with the same cells is a repeat (latched, or a restart).
+        self.gate = StepGate(self.config.robots, by_cells=True)
         self.throttled = Throttled(self)
         self.pub_action = self.create_publisher(String, "mapf/joint_action", LATCHED_QOS)
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
@@ -97,26 +98,20 @@ class ExpertNode(Node):
         state = parse_or_drop(self.throttled, "state", msg)
         if state is None:
             return
-        if len(state["positions"]) != len(self.config.robots):
-            self.throttled.warn(f"dropped mapf/state: {len(state['positions'])} positions for "
-                                f"{len(self.config.robots)} robots")
-            return
-        # The same step with other cells is answered again (a forged state of this step must not leave the
-        # real one unanswered); the same step with the same cells is a repeat (latched, or a restart).
-        key = (state["episode"], state["step"], str(state["positions"]))
-        if state["done"] or key == self.last_key:
+        gate = self.gate.admit(state)
+        if gate.reason:
+            self.throttled.warn(gate.reason)
+        if not gate.go:   # dropped, a repeat, or done
             return
         stamp = self.get_clock().now().nanoseconds * 1e-9
-        if state["episode"] != self.episode:
-            self.episode = state["episode"]
+        if gate.new_episode:
             self.planner.reset(self.config.instance)
             self.pub_events.publish(to_json_msg({"event": "info", "episode": state["episode"],
                                                  "step": state["step"], "stamp": stamp, "source": "expert",
                                                  "detail": f"planned with {self._which()}"}))
         replans = self.planner.replans
         actions = self.planner.act([tuple(p) for p in state["positions"]], state["step"])
-        self.last_step = state["step"]
-        self.last_key = key
+        self.gate.record(gate)
         self.pub_action.publish(to_json_msg({"episode": state["episode"], "step": state["step"],
                                              "actions": actions, "planner": "expert", "stamp": stamp,
                                              "state": state_digest(state["positions"])}))

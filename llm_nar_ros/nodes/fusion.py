@@ -3,7 +3,8 @@
 Subscribes ``mapf/state`` (the step clock), ``mapf/nar/features`` (X_L, from gnn_nar), ``mapf/llm/theta`` and
 ``mapf/llm/actions`` (from llm_prompter). For every new (episode, step) that is not done it collects the
 inputs tagged with exactly that episode and step (inputs of different steps are never paired) and decides
-with ``planners.llm_nar.FusionDecider`` as soon as what ``mode`` needs is there:
+with ``planners.llm_nar.FusionDecider`` as soon as what ``mode`` needs is there (``core.source_choice`` picks
+the inputs; ``core.step_gate`` filters the states):
 
 - ``llm_nar`` (default): Theta and X_L fused by the fusion network, then acting (``shielded`` by default: the
   PIBT shield of the NAR planner) makes the joint action executable;
@@ -55,6 +56,8 @@ from std_msgs.msg import Float32MultiArray, String
 from ..core.errors import ConfigError
 from ..core.fleet_config import DEFAULT_FLEET_ID
 from ..core.messages import MessageError, max_bytes, parse, state_digest
+from ..core.source_choice import Limits, choose_source
+from ..core.step_gate import DONE, GO, StepGate
 from ..fusion.checkpoint import (DEFAULT_CHECKPOINT, FusionCheckpointError, check_fits_nar, check_fits_theta,
                                 load_fusion)
 from ..nar.acting import ACTING_MODES
@@ -146,8 +149,7 @@ class FusionNode(Node):
 
         self.n = len(self.config.robots)
         self.current: Optional[_Step] = None
-        self.current_key: Optional[Key] = None       # the last state seen (decided, pending or done)
-        self.episode: Optional[str] = None
+        self.gate = StepGate(self.config.robots, self.config.grid, drop_older=True)
         self.held: dict[Key, dict] = {}              # inputs that overtook their state
         self.answers: dict[int, dict] = {}           # realtime: this episode's LLM inputs by step (theta, llm)
         self.llm_use: dict[str, int] = {"fresh": 0, "stale": 0, "none": 0}   # steps by the LLM answer they used
@@ -168,6 +170,11 @@ class FusionNode(Node):
             f"LLM timeout {self.llm_timeout_s:g} s, NAR timeout {self.nar_timeout_s:g} s, timing {self.timing}"
             + (f" (step budget {self.step_budget_s:g} s, LLM answers up to {self.llm_max_age_steps} steps old)"
                if self.realtime else ""))
+
+    @property
+    def current_key(self) -> Optional[Key]:
+        """The last state seen (decided, pending or done): inputs are filed against it."""
+        return self.gate.last
 
     @property
     def realtime(self) -> bool:
@@ -203,40 +210,26 @@ class FusionNode(Node):
         state = parse_or_drop(self.throttled["state"], "state", msg)
         if state is None:
             return
-        if len(state["positions"]) != self.n:
-            self.throttled["state"].warn(f"dropped mapf/state: {len(state['positions'])} positions for "
-                                         f"{self.n} robots")
+        gate = self.gate.admit(state)
+        if gate.reason:
+            self.throttled["state"].warn(gate.reason)
+        if gate.kind not in (GO, DONE):   # dropped or a repeat
             return
-        key = (state["episode"], state["step"])
-        if key == self.current_key:
-            return
-        if self.current_key is not None and key[0] == self.current_key[0] and key[1] < self.current_key[1]:
-            self.throttled["state"].warn(f"dropped mapf/state of episode {key[0]!r} step {key[1]}: older than "
-                                         f"the current step {self.current_key[1]}")
-            return
-        grid = self.config.grid
-        for i, cell in enumerate(state["positions"]):
-            cell = tuple(cell)
-            why = "off the map" if not grid.in_bounds(cell) else "on an obstacle" if not grid.is_free(cell) else ""
-            if why:
-                self.throttled["state"].warn(f"dropped mapf/state of episode {key[0]!r} step {key[1]}: robot "
-                                             f"'{self.config.robots[i]}' at {cell} is {why}")
-                return
+        key = gate.key
         if self.current is not None and not self.current.decided:
             self.get_logger().warning(f"step {self.current.step} of episode {self.current.episode!r} was never "
                                       f"decided: state {key[1]} came first")
-        self.current_key = key
+        self.gate.record(gate)
         held = self.held.pop(key, {})
         for (episode, step), inputs in self.held.items():
             self.throttled[_KIND[next(iter(inputs))]].warn(
                 f"dropped {', '.join(inputs)} of episode {episode!r} step {step}: its state never came "
                 f"(the current one is episode {key[0]!r} step {key[1]})")
         self.held.clear()
-        if state["done"]:
+        if gate.kind == DONE:
             self.current = None
             return
-        if key[0] != self.episode:
-            self.episode = key[0]
+        if gate.new_episode:
             self.answers.clear()
             self.decider.reset(self.config.instance)
         # Realtime: the held LLM inputs of the new step count as its answers too; answers too old to use go.
@@ -336,15 +329,6 @@ class FusionNode(Node):
         if self.current_key is not None and step >= self.current_key[1] - self.llm_max_age_steps:
             self.answers.setdefault(step, {})[name] = value
 
-    def newest_answer(self, step: int) -> Optional[tuple[int, dict]]:
-        """Realtime: (age in steps, inputs) of the newest usable LLM answer to a state before ``step``."""
-        for k in sorted(self.answers, reverse=True):
-            a = self.answers[k]
-            if k < step and step - k <= self.llm_max_age_steps and "theta" in a and "llm" in a \
-                    and not a["llm"]["fallback"]:
-                return step - k, a
-        return None
-
     # ------------------------------------------------------------------------------------------ deciding
 
     def check(self) -> None:
@@ -352,84 +336,12 @@ class FusionNode(Node):
         s = self.current
         if s is None or s.decided:
             return
-        if self.realtime:
-            return self._check_realtime(s)
-        waited = time.monotonic() - s.t0
-        nar_late, llm_late = waited >= self.nar_timeout_s, waited >= self.llm_timeout_s
-        x_l, theta, llm = s.inputs.get("x_l"), s.inputs.get("theta"), s.inputs.get("llm")
-        llm_ok = llm is not None and not llm["fallback"]
-        # Why the LLM cannot be fused (None while it may still come).
-        llm_failed = None
-        if llm is not None and llm["fallback"]:
-            llm_failed = f"the LLM fell back ({llm['error'] or 'backend failure'})"
-        elif llm_late and not llm_ok:
-            llm_failed = f"no LLM answer within llm_timeout_s {self.llm_timeout_s:g} s"
-        fuse_failed = llm_failed
-        if fuse_failed is None and "theta_bad" in s.inputs:
-            fuse_failed = s.inputs["theta_bad"]
-        elif fuse_failed is None and llm_late and theta is None:
-            fuse_failed = f"no Theta within llm_timeout_s {self.llm_timeout_s:g} s"
-        nar_missing = f"no X_L within nar_timeout_s {self.nar_timeout_s:g} s"
-
-        if self.mode == "llm_nar":
-            if x_l is not None and theta is not None and llm_ok:
-                return self._decide(s, "llm_nar", theta=theta, x_l=x_l)
-            if x_l is not None and fuse_failed:
-                return self._decide(s, "nar", x_l=x_l, missing="llm", why=fuse_failed)
-            if x_l is None and nar_late:
-                if llm_ok:
-                    return self._decide(s, "llm", llm=llm, missing="nar", why=nar_missing)
-                if llm_failed:
-                    return self._decide(s, "stay", missing="llm+nar", why=f"{nar_missing}; {llm_failed}")
-        elif self.mode == "nar":
-            if x_l is not None:
-                return self._decide(s, "nar", x_l=x_l)
-            if nar_late:
-                if llm_ok:
-                    return self._decide(s, "llm", llm=llm, missing="nar", why=nar_missing)
-                if llm_failed:
-                    return self._decide(s, "stay", missing="llm+nar", why=f"{nar_missing}; {llm_failed}")
-        else:  # llm
-            if llm_ok:
-                return self._decide(s, "llm", llm=llm)
-            if llm_failed:
-                if x_l is not None:
-                    return self._decide(s, "nar", x_l=x_l, missing="llm", why=llm_failed)
-                if nar_late:
-                    return self._decide(s, "stay", missing="llm+nar", why=f"{nar_missing}; {llm_failed}")
-        return None
-
-    def _check_realtime(self, s: _Step) -> None:
-        """Realtime llm_nar: act once X_L is there, fusing this step's LLM answer if it comes within
-        step_budget_s, else the newest answer at most llm_max_age_steps old, else the NAR alone."""
-        waited = time.monotonic() - s.t0
-        x_l, theta, llm = s.inputs.get("x_l"), s.inputs.get("theta"), s.inputs.get("llm")
-        if x_l is None:
-            if waited < self.nar_timeout_s:
-                return None
-            nar_missing = f"no X_L within nar_timeout_s {self.nar_timeout_s:g} s"
-            # Without X_L only this step's own LLM answer may drive (an older one would act on a stale state).
-            if llm is not None and not llm["fallback"]:
-                return self._decide(s, "llm", llm=llm, missing="nar", why=nar_missing, llm_use="fresh")
-            return self._decide(s, "stay", missing="llm+nar", why=f"{nar_missing}; no LLM answer to this step",
-                                llm_use="none")
-        if theta is not None and llm is not None and not llm["fallback"] and "theta_bad" not in s.inputs:
-            return self._decide(s, "llm_nar", theta=theta, x_l=x_l, llm_use="fresh", llm_age=0)
-        this_failed = (llm is not None and llm["fallback"]) or "theta_bad" in s.inputs
-        if waited < self.step_budget_s and not this_failed:
-            return None
-        older = self.newest_answer(s.step)
-        if older is not None:
-            age, a = older
-            return self._decide(s, "llm_nar", theta=a["theta"], x_l=x_l, llm_use="stale", llm_age=age)
-        if "theta_bad" in s.inputs:
-            why = s.inputs["theta_bad"]
-        elif llm is not None and llm["fallback"]:
-            why = f"the LLM fell back ({llm['error'] or 'backend failure'})"
-        else:
-            why = (f"no LLM answer within step_budget_s {self.step_budget_s:g} s and none from the last "
-                   f"{self.llm_max_age_steps} steps")
-        return self._decide(s, "nar", x_l=x_l, missing="llm", why=why, llm_use="none")
+        limits = Limits(self.llm_timeout_s, self.nar_timeout_s, self.step_budget_s, self.llm_max_age_steps)
+        c = choose_source(self.mode, s.inputs, time.monotonic() - s.t0, limits, realtime=self.realtime,
+                          step=s.step, answers=self.answers)
+        if c is not None:
+            self._decide(s, c.source, theta=c.theta, x_l=c.x_l, llm=c.llm, missing=c.missing, why=c.why,
+                         llm_use=c.llm_use, llm_age=c.llm_age)
 
     def _decide(self, s: _Step, source: str, *, theta=None, x_l=None, llm=None, missing: str = "",
                 why: str = "", llm_use: Optional[str] = None, llm_age: Optional[int] = None) -> None:

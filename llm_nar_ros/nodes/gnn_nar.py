@@ -21,6 +21,7 @@ from std_msgs.msg import Float32MultiArray, String
 
 from ..core.errors import ConfigError, MapError
 from ..core.messages import state_digest
+from ..core.step_gate import StepGate
 from ..nar.acting import ACTING_MODES
 from ..nar.checkpoint import DEFAULT_CHECKPOINT, CheckpointError
 from ..planners.nar import NarPlanner
@@ -59,9 +60,10 @@ class GnnNarNode(Node):
                               f"{self.config.instance.grid.width}x{self.config.instance.grid.height} map "
                               f"({type(exc).__name__}: {exc})") from None
         self.acting = acting
-        self.episode = None
-        self.last_step = None
-        self.last_key = None
+        # The same step with other cells is answered again (a forged state of this step must not leave the
+        # real one unanswered); the same step with the same cells is a repeat (latched, or a restart). The
+        # cells are checked by the planner (MapError), which names what is wrong with them.
+        self.gate = StepGate(self.config.robots, by_cells=True)
         self.throttled = Throttled(self)
         self.pub_features = self.create_publisher(Float32MultiArray, FEATURES_TOPIC, LATCHED_QOS)
         self.pub_proposal = self.create_publisher(String, PROPOSAL_TOPIC, LATCHED_QOS)
@@ -76,19 +78,14 @@ class GnnNarNode(Node):
         state = parse_or_drop(self.throttled, "state", msg)
         if state is None:
             return
-        if len(state["positions"]) != len(self.config.robots):
-            self.throttled.warn(f"dropped mapf/state: {len(state['positions'])} positions for "
-                                f"{len(self.config.robots)} robots")
+        gate = self.gate.admit(state)
+        if gate.reason:
+            self.throttled.warn(gate.reason)
+        if not gate.go:   # dropped, a repeat, or done
             return
         episode, step = state["episode"], state["step"]
-        # The same step with other cells is answered again (a forged state of this step must not leave the
-        # real one unanswered); the same step with the same cells is a repeat (latched, or a restart).
-        key = (episode, step, str(state["positions"]))
-        if state["done"] or key == self.last_key:
-            return
         stamp = self.get_clock().now().nanoseconds * 1e-9
-        if episode != self.episode:
-            self.episode, self.last_step = episode, None
+        if gate.new_episode:
             self.planner.reset(self.config.instance)
         try:
             actions = self.planner.act([tuple(p) for p in state["positions"]], step)
@@ -97,8 +94,7 @@ class GnnNarNode(Node):
                      and 0 <= exc.agent < len(self.config.robots) else "a robot")
             self.throttled.warn(f"dropped mapf/state of episode {episode!r} step {step}: {robot}: {exc}")
             return
-        self.last_step = step
-        self.last_key = key
+        self.gate.record(gate)   # only once answered: after a MapError the same state is tried again
         actions = [int(a) for a in actions]
         self.pub_features.publish(encode(self.planner.last_features, episode, step))
         self.pub_proposal.publish(to_json_msg({

@@ -5,8 +5,9 @@ watches the graph's heartbeats (core/liveness.py) and keeps the episode's journa
 
 - Poses are judged by their header stamps in the graph's clock (a pose older than ``max_pose_age_s`` is stale).
 - A node of ``watch_nodes`` silent for ``node_lease_s`` wall seconds, or whose process has exited (nodes on
-  this machine, checked by pid: core.liveness), pauses the episode (``node_lost``); its return resumes it (``node_back``); past ``lost_grace_s`` the episode
-  fails with reason ``node_lost``. Wall time on purpose: a dead simulator stops the graph's clock.
+  this machine, checked by pid: core.liveness), pauses the episode (``node_lost``); its return resumes it
+  (``node_back``); past ``lost_grace_s`` the episode fails with reason ``node_lost``. Wall time on purpose: a
+  dead simulator stops the graph's clock.
 - ``journal``: a JSON file rewritten (atomically) at every change of the episode; a restarted grid_state with
   the same file goes on with the episode where it was, and a killed one leaves its steps and metrics there.
 """

@@ -63,7 +63,8 @@ from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String
 
 from ..core.errors import ConfigError, LlmNarError
-from ..llm.backends import BACKENDS, DECODINGS, DTYPES, make_backend
+from ..core.step_gate import DONE, StepGate
+from ..llm.backends import BACKENDS, DECODINGS, DTYPES, BackendOptionError, backend_options, make_backend
 from ..llm.backends.base import BackendError
 from ..llm.backends.http import CHECK_TIMEOUT_S
 from ..llm.backends.speed import REFERENCE_TOKENS_PER_S
@@ -272,7 +273,9 @@ class LlmPrompterNode(Node):
 
         self.throttled = Throttled(self)          # executor thread
         self.worker_throttled = Throttled(self)   # worker thread
-        self.last_seen: Optional[tuple[str, int]] = None
+        # A done state clears the mailbox even when it repeats the step just asked (grid_state ends a failed
+        # episode with the last state again, done).
+        self.gate = StepGate(self.config.robots, self.config.grid, done_first=True)
         self._pub_lock = threading.Lock()
         self._closing = False
         self.pub_actions = self.create_publisher(String, ACTIONS_TOPIC, LATCHED_QOS)
@@ -312,24 +315,18 @@ class LlmPrompterNode(Node):
 
     def _make_backend(self, model_path: str, base_url: str, model: str, timeout_s: float, threads: int,
                       seed: int):
-        if self.backend_name == "http":
-            if not base_url:
-                raise self._bad("base_url", "empty: the http backend needs the server's OpenAI-compatible "
-                                "base URL (e.g. http://127.0.0.1:8080/v1)")
-            if not model:
-                raise self._bad("model", "empty: the http backend needs the model name to ask for")
-            try:
-                return make_backend("http", base_url=base_url, model=model, api_key_env=self.api_key_env,
-                                    timeout_s=timeout_s, seed=seed)
-            except ConfigError as exc:
-                name = "base_url" if "base_url" in str(exc) else "model" if "model" in str(exc) else "timeout_s"
-                raise self._bad(name, self.redact(str(exc))) from None
         try:
-            return make_backend("embedded", model_path=model_path or None, threads=threads, seed=seed,
-                                hidden_states=needs_hidden(self.theta_kind), timeout_s=timeout_s,
-                                decoding=self.decoding, dtype=self.dtype, adapt_timeout=self.adapt_timeout)
-        except LlmNarError as exc:  # BackendError: missing wheel or file, a model that does not load
-            raise self._bad("model_path", str(exc)) from None
+            name, options = backend_options(self.backend_name, model_path=model_path, base_url=base_url,
+                                            model=model, api_key_env=self.api_key_env, timeout_s=timeout_s,
+                                            threads=threads, decoding=self.decoding, dtype=self.dtype,
+                                            adapt_timeout=self.adapt_timeout, seed=seed,
+                                            hidden_states=needs_hidden(self.theta_kind))
+        except BackendOptionError as exc:  # its field is the parameter's name
+            raise self._bad(exc.field, self.redact(str(exc))) from None
+        try:
+            return make_backend(name, **options)
+        except LlmNarError as exc:  # embedded: a missing wheel or file, a model that does not load
+            raise self._bad("model_path" if name == "embedded" else "base_url", self.redact(str(exc))) from None
 
     def _bad(self, name: str, why: str) -> ConfigError:
         return ConfigError(f"{params_source(self)}: parameter '{name}': {why}")
@@ -349,27 +346,17 @@ class LlmPrompterNode(Node):
         state = parse_or_drop(self.throttled, "state", msg)
         if state is None:
             return
-        n = len(self.config.robots)
-        if len(state["positions"]) != n or len(state["goals"]) != n:
-            self.throttled.warn(f"dropped mapf/state: {len(state['positions'])} positions and "
-                                f"{len(state['goals'])} goals for {n} robots")
-            return
         episode, step = state["episode"], state["step"]
-        if state["done"]:
+        gate = self.gate.admit(state)
+        if gate.kind == DONE:
             if self.mailbox.clear():
                 self.get_logger().info(f"episode {episode!r} done at step {step}: the pending state is dropped")
             return
-        if (episode, step) == self.last_seen:
+        if gate.reason:
+            self.throttled.warn(gate.reason)
+        if not gate.go:   # dropped or a repeat
             return
-        grid = self.config.grid
-        for i, cell in enumerate(state["positions"]):
-            cell = tuple(cell)
-            why = "off the map" if not grid.in_bounds(cell) else "on an obstacle" if not grid.is_free(cell) else ""
-            if why:
-                self.throttled.warn(f"dropped mapf/state of episode {episode!r} step {step}: robot "
-                                    f"'{self.config.robots[i]}' at {cell} is {why}")
-                return
-        self.last_seen = (episode, step)
+        self.gate.record(gate)
         job = _Job(episode, step, [tuple(p) for p in state["positions"]], [tuple(g) for g in state["goals"]],
                    state["t_max"], self.get_clock().now().nanoseconds * 1e-9)
         if self.mailbox.put(job):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Protocol, Sequence
 
+from ..core.errors import ConfigError
 from ..core.grid import Cell
 from ..core.instance import MAPFInstance
 
@@ -31,7 +32,7 @@ def make_planner(name: str, **options) -> Planner:
     ``rounds_per_session``, ``invalid_rounds``, ``transcript_dir``) or ``llm_nar`` (the same LLM options plus
     ``fusion_checkpoint``, ``nar_checkpoint``, ``acting``, ``close_gates``, ...) or ``lacam`` / ``lacam_nar``
     (LaCAM*, the second guided by the GNN-NAR; ``time_limit_s``, ``anytime``, ``seed``, ``checkpoint``).
-    Unknown names raise ValueError."""
+    Unknown names raise ConfigError (a ValueError)."""
     if name in ("expert", "cbs"):
         from ..core.cbs import CBSOptions
         from .expert import ExpertPlanner
@@ -72,4 +73,4 @@ def make_planner(name: str, **options) -> Planner:
         from .pibt import PibtPlanner
 
         return PibtPlanner(seed=int(options.get("seed", 0)))
-    raise ValueError(f"unknown planner {name!r} (known: {', '.join(PLANNER_NAMES)})")
+    raise ConfigError(f"unknown planner {name!r} (known: {', '.join(PLANNER_NAMES)})")

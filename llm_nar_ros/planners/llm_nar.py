@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from ..core.env import resolve_joint_action
+from ..core.errors import ConfigError
 from ..core.grid import Cell
 from ..core.instance import MAPFInstance
 from ..core.observation import agent_graph
@@ -77,13 +78,13 @@ class LlmNarPlanner:
         if needs_hidden(self.kind):
             self.hidden_width = int(getattr(backend, "width", 0) or 0)
             if not self.hidden_width or not hasattr(backend, "hidden_states"):
-                raise ValueError(f"the fusion expects Theta {self.kind!r}, which needs the LLM's hidden states; "
-                                 f"the {getattr(backend, 'name', 'given')} backend does not expose them")
+                raise ConfigError(f"the fusion expects Theta {self.kind!r}, which needs the LLM's hidden states; "
+                                  f"the {getattr(backend, 'name', 'given')} backend does not expose them")
             backend.hidden_states = True
         width = theta_width(self.kind, self.hidden_width)
         if width != self.fusion.cfg.theta_dim:
-            raise ValueError(f"the fusion expects Theta {self.fusion.cfg.theta_dim} wide, the LLM gives {width} "
-                             f"({self.kind}); was it trained with another model?")
+            raise ConfigError(f"the fusion expects Theta {self.fusion.cfg.theta_dim} wide, the LLM gives {width} "
+                              f"({self.kind}); was it trained with another model?")
         self.acting = acting
         self.decider = FusionDecider(self.fusion, self.nar, "llm_nar")   # the one fuse-and-act path
         self.m, self.k = rounds_per_session, invalid_rounds
@@ -115,7 +116,8 @@ class LlmNarPlanner:
         transcript = None
         if self.transcript_dir is not None:
             self.transcript_dir.mkdir(parents=True, exist_ok=True)
-            transcript = self.transcript_dir / f"{(instance.source or 'episode').replace('/', '_')}-{self.episodes:04d}.jsonl"
+            name = (instance.source or "episode").replace("/", "_")
+            transcript = self.transcript_dir / f"{name}-{self.episodes:04d}.jsonl"
         self.session = open_session(self.backend, instance.grid, instance.starts, instance.goals, instance.t_max,
                                     prompt=self.prompt, rounds_per_session=self.m, invalid_rounds=self.k,
                                     transcript=transcript, episode=instance.source)
@@ -170,7 +172,7 @@ class FusionDecider:
 
     def __init__(self, fusion: FusionNet, nar: NarPlanner, mode: str = "llm_nar"):
         if mode not in FUSION_MODES:
-            raise ValueError(f"mode: unknown {mode!r} (known: {', '.join(FUSION_MODES)})")
+            raise ConfigError(f"mode: unknown {mode!r} (known: {', '.join(FUSION_MODES)})")
         check_fits_nar(fusion, nar.model.cfg.feature_dim)
         self.fusion, self.nar, self.mode = fusion.eval(), nar, mode
         self.instance: Optional[MAPFInstance] = None

@@ -9,6 +9,7 @@ from typing import Optional, Sequence
 import numpy as np
 import torch
 
+from ..core.errors import ConfigError
 from ..core.grid import Cell
 from ..core.instance import MAPFInstance
 from ..nar.acting import ACTING_MODES, PibtShield, choose_actions, initial_priorities
@@ -26,7 +27,7 @@ class NarPlanner:
                  temperature: float = 1.0, threads: int = 1, model=None, livelock_noise: float = 0.0,
                  spare_parked: bool = True, escape: bool = True):
         if acting not in ACTING_MODES:
-            raise ValueError(f"acting: unknown mode {acting!r} (known: {', '.join(ACTING_MODES)})")
+            raise ConfigError(f"acting: unknown mode {acting!r} (known: {', '.join(ACTING_MODES)})")
         if threads > 0:
             torch.set_num_threads(threads)  # one small forward pass: threads cost more than they give
         if model is None:

@@ -66,13 +66,13 @@ def test_recorded_steps_pair_states_with_their_actions(tmp_path):
 
 def test_replay_recomputes_the_same_joint_actions(tmp_path):
     write_episode_bag(tmp_path / "b")
-    rows = replay(tmp_path / "b")
+    rows = replay(tmp_path / "b", ExpertPlanner())
     assert rows and all(r.same for r in rows)
 
 
 def test_replay_reports_a_differing_step(tmp_path, capsys):
     write_episode_bag(tmp_path / "b", tamper_step=2)
-    rows = replay(tmp_path / "b")
+    rows = replay(tmp_path / "b", ExpertPlanner())
     assert [r.step for r in rows if not r.same] == [2]
     assert main(["replay", str(tmp_path / "b")]) == 0
     out = capsys.readouterr().out
@@ -91,8 +91,8 @@ def test_replay_json_lines(tmp_path, capsys):
 def test_missing_fleet_needs_a_params_file(tmp_path):
     write_episode_bag(tmp_path / "b", embed=False)
     with pytest.raises(BagError, match="no embedded fleet configuration"):
-        replay(tmp_path / "b")
-    assert all(r.same for r in replay(tmp_path / "b", params=ROOM))
+        replay(tmp_path / "b", ExpertPlanner())
+    assert all(r.same for r in replay(tmp_path / "b", ExpertPlanner(), params=ROOM))
 
 
 def test_bad_bags_give_clear_errors(tmp_path, capsys):

@@ -14,6 +14,7 @@ from llm_nar_ros.bags.offline import fleet_config, poses, recorded_steps, replay
 from llm_nar_ros.bags.reader import BagReader
 from llm_nar_ros.core.env import resolve_joint_action
 from llm_nar_ros.core.messages import validate
+from llm_nar_ros.planners.expert import ExpertPlanner
 
 BAGS = sorted((Path(__file__).resolve().parents[1] / "data" / "bags").glob("*/metadata.yaml"))
 IDS = [p.parent.name for p in BAGS]
@@ -65,6 +66,6 @@ def test_recorded_episode_follows_the_step_rules_and_finishes(meta):
 
 @pytest.mark.parametrize("meta", BAGS, ids=IDS)
 def test_expert_replayed_on_recorded_states_gives_the_recorded_actions(meta):
-    rows = replay(meta.parent)
+    rows = replay(meta.parent, ExpertPlanner())
     assert len(rows) == len(recorded_steps(meta.parent)) - 1
     assert all(r.same for r in rows), [r for r in rows if not r.same]

@@ -198,7 +198,7 @@ def test_scale_cells_come_from_the_packaged_movingai_maps():
 
 
 def test_suite_runs_every_planner_resumably(tmp_path, chat_server, capsys, monkeypatch):
-    from llm_nar_ros.eval import commands
+    from llm_nar_ros.commands import evaluate as commands
 
     # The paper suite shrunk to two cells; the LLM planner talks to the test's chat server (a test double
     # for an OpenAI-compatible server).

@@ -21,7 +21,7 @@ needs_results = pytest.mark.skipif(not (RESULTS / "expert.jsonl").is_file(), rea
 
 
 def episodes_of(path: Path) -> list[dict]:
-    """Plain reading, independent of report.py: every parseable episode line."""
+    """Plain reading, independent of the report package: every parseable episode line."""
     opener = gzip.open if path.name.endswith(".gz") else open
     out = []
     with opener(path, "rt") as f:

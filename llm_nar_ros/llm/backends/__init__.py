@@ -1,5 +1,6 @@
 """LLM backends behind one interface (``base.LlmBackend``): ``embedded`` (default) and ``http``.
 
+``backend_options(name, ...)`` checks a front end's settings and gives ``(name, options)``;
 ``make_backend(name, **options)`` builds one by name, importing only what that backend needs (the embedded
 one pulls in transformers; the HTTP one only httpx).
 """
@@ -9,6 +10,11 @@ from __future__ import annotations
 BACKENDS = ("embedded", "http")
 DECODINGS = ("constrained", "free", "scored")   # embedded (EmbeddedBackend(decoding=...))
 DTYPES = ("auto", "bfloat16", "float32")   # embedded; auto: bfloat16 only where the CPU has bf16 instructions
+
+# After the constants, which options.py reads from this package.
+from .options import BackendOptionError, backend_options  # noqa: E402
+
+__all__ = ["BACKENDS", "DECODINGS", "DTYPES", "BackendOptionError", "backend_options", "make_backend"]
 
 
 def make_backend(name: str, **options):

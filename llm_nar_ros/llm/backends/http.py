@@ -36,6 +36,7 @@ import httpx
 
 from ...core.errors import ConfigError
 from .base import BackendError, BackendTimeout, Reply
+from .options import check_base_url
 
 log = logging.getLogger("llm_nar_ros.llm.http")
 
@@ -97,9 +98,7 @@ class HttpBackend:
                  retries: int = 2, backoff_s: float = 0.5, temperature: float = 0.0, seed: Optional[int] = None,
                  stream: bool = False, extra_headers: Optional[Mapping[str, str]] = None,
                  client: Optional[httpx.Client] = None):
-        base = str(base_url).strip().rstrip("/")
-        if not base.startswith(("http://", "https://")):
-            raise ConfigError(f"HttpBackend: base_url {base_url!r} is not an http:// or https:// URL")
+        base = check_base_url(base_url)
         if not model:
             raise ConfigError("HttpBackend: model is empty")
         if not timeout_s > 0:

@@ -5,16 +5,16 @@ from __future__ import annotations
 import json
 import sys
 
-from ..cli_types import fresh_run_dir, nonnegative_int, positive_float, positive_int
+from ..core.run_dir import fresh_run_dir
+from ..llm.collect import COLLECT_SEED_BASE, SOURCES, collect
+from ..llm.theta import THETA_KINDS
+from .argtypes import default_of, nonnegative_int, positive_float, positive_int
+from .options import add_llm_arguments, planner_from_args
 
 MEASURE_ROOT = "out/collect-llm"   # by default a fresh directory per run; data/* (committed) only when named
 
 
 def add_collect(sub) -> None:
-    from ..llm.options import add_llm_arguments
-    from .collect import COLLECT_SEED_BASE, SOURCES
-    from .theta import THETA_KINDS
-
     p = sub.add_parser("collect-llm", help="collect the LLM's answers and Theta for fusion training",
                        description="Run the LLM on the states of CBS plans (teacher forcing) and along its own "
                                    "rollouts (labelled by CBS from each state); sharded, resumable, with "
@@ -23,19 +23,22 @@ def add_collect(sub) -> None:
                    "earlier run's directory, e.g. data/llm, resumes it)")
     p.add_argument("--cells", default="8x8-0pct-4a", help="comma-separated cells SIDExSIDE-Rpct-Na (default "
                    "8x8-0pct-4a) or 'paper' for the paper's 30")
-    p.add_argument("--episodes", type=positive_int, default=5, help="episodes per cell and source (default 5)")
+    p.add_argument("--episodes", type=positive_int, default=5,
+                   help="episodes per cell and source (default %(default)s)")
     p.add_argument("--sources", default=",".join(SOURCES), help="cbs, llm or both (default both)")
-    p.add_argument("--theta", choices=THETA_KINDS, default="onehot", help="Theta kind (default onehot)")
+    p.add_argument("--theta", choices=THETA_KINDS, default=default_of(collect, "kind"),
+                   help="Theta kind (default %(default)s)")
     p.add_argument("--seed", type=nonnegative_int, default=COLLECT_SEED_BASE,
                    help=f"first seed (default {COLLECT_SEED_BASE})")
-    p.add_argument("--time-limit", type=positive_float, default=5.0, help="CBS budget per plan (default 5 s)")
+    p.add_argument("--time-limit", type=positive_float, default=default_of(collect, "time_limit"),
+                   help="CBS budget per plan (default %(default)g s)")
     add_llm_arguments(p)
     p.set_defaults(func=_cmd_collect)
 
 
 def parse_cells(text: str) -> list[tuple[int, float, int]]:
     from ..core.instance import PAPER_AGENTS, PAPER_MAPS, parse_cell_name
-    from .backends.base import BackendError
+    from ..llm.backends.base import BackendError
 
     if text == "paper":
         return [(s, r, n) for s, r in PAPER_MAPS for n in PAPER_AGENTS]
@@ -46,16 +49,14 @@ def parse_cells(text: str) -> list[tuple[int, float, int]]:
 
 
 def _cmd_collect(args) -> int:
-    from ..llm.options import llm_planner_from_args
-    from .collect import collect
-    from .theta import needs_hidden
+    from ..llm.theta import needs_hidden
 
     print(f"seed {args.seed}", file=sys.stderr)
     cells = parse_cells(args.cells)
     if args.out is None:
         args.out = fresh_run_dir(MEASURE_ROOT)
     print(f"data: {args.out}/", file=sys.stderr)
-    planner = llm_planner_from_args(args)  # builds the backend from the shared options
+    planner = planner_from_args(args, "llm")  # builds the backend from the shared options
     backend = planner.backend
     width = int(getattr(backend, "width", 0) or 0)
     if needs_hidden(args.theta):

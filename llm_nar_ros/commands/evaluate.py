@@ -6,7 +6,10 @@ import json
 import shlex
 import sys
 
-from ..cli_types import nonnegative_float, positive_float, positive_int
+from ..fusion.settings import DEFAULT_CHECKPOINT_NAME as FUSION_CHECKPOINT_NAME
+from ..nar.settings import DEFAULT_CHECKPOINT_NAME as NAR_CHECKPOINT_NAME
+from .argtypes import nonnegative_float, positive_float, positive_int
+from .options import add_llm_arguments, fusion_checkpoint, nar_checkpoint, planner_from_args
 
 RECORD = "bench/results"      # the committed record docs/RESULTS.md is rendered from: written only with --record
 MEASURE_ROOT = "out/evaluate"  # where a run goes by default: a fresh directory per run
@@ -25,8 +28,8 @@ SUITES = {
 
 
 def add_evaluate(sub) -> None:
+    from ..eval.evaluate import EVAL_PLANNERS
     from ..nar.acting import ACTING_MODES
-    from .evaluate import EVAL_PLANNERS
 
     p = sub.add_parser("evaluate", help="evaluate a planner on the paper's cells and compare with the paper",
                        description="Roll a planner out on seeded instances (seeds 0..E-1) of the paper's 30 cells "
@@ -49,12 +52,12 @@ def add_evaluate(sub) -> None:
                    "(the LLM and the GNN-NAR fused; --fusion-checkpoint), lacam (LaCAM*: complete, anytime; "
                    "--time-limit) or lacam_nar (LaCAM* with the GNN-NAR ordering PIBT's moves; --checkpoint)")
     p.add_argument("--fusion-checkpoint", help="llm_nar: fusion weights (default: the shipped "
-                   "llm_nar_ros/weights/fusion.pt)")
+                   f"{FUSION_CHECKPOINT_NAME})")
     p.add_argument("--close-gates", action="store_true", help="llm_nar ablation: shut the cross-attention gates "
                    "(the fusion sees the LLM tokens alone)")
     p.add_argument("--tag", default="", help="appended to the result name, e.g. --tag gate-closed -> "
                    "llm_nar-gate-closed.jsonl")
-    p.add_argument("--checkpoint", help="GNN-NAR checkpoint (default: the shipped llm_nar_ros/weights/gnn_nar.pt)")
+    p.add_argument("--checkpoint", help=f"GNN-NAR checkpoint (default: the shipped {NAR_CHECKPOINT_NAME})")
     p.add_argument("--acting", choices=ACTING_MODES, default="shielded", help="GNN-NAR acting mode")
     p.add_argument("--episodes", type=positive_int, default=None, help="episodes (seeds 0..E-1) per cell (default 50; "
                    "5 for --suite scale)")
@@ -86,8 +89,6 @@ def add_evaluate(sub) -> None:
     p.add_argument("--livelock-noise", type=nonnegative_float, default=0.0, metavar="X", help="shielded acting: Gumbel "
                    "noise scale when the fleet returns to a joint state (default 0: off)")
     p.add_argument("--note", default="", help="free text for the machine line of the report")
-    from ..llm.options import add_llm_arguments
-
     add_llm_arguments(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="write no pictures")
@@ -95,9 +96,8 @@ def add_evaluate(sub) -> None:
 
 
 def _llm(args):
-    """(planner, config stamp) for --planner llm, from the shared LLM options."""
+    """(planner, config stamp) for --planner llm or llm_nar, from the shared LLM options."""
     from ..llm.backends.dtype import resolve_dtype
-    from ..llm.options import llm_planner_from_args
 
     if args.backend == "http":
         config = {"backend": "http", "base_url": args.base_url, "model": args.model}
@@ -106,30 +106,14 @@ def _llm(args):
                   "decoding": args.llm_decoding, "dtype": resolve_dtype(args.llm_dtype)}
     if args.llm_prompt != "auto":   # auto (the default) is the paper's prompt wherever it fits: older records
         config["prompt"] = args.llm_prompt
-    if args.planner == "llm":
-        return llm_planner_from_args(args), config
-    return _llm_nar(args, config)
+    planner = planner_from_args(args)
+    if args.planner == "llm_nar":
+        from ..eval.evaluate import _sha256
 
-
-def _llm_nar(args, config: dict):
-    from pathlib import Path
-
-    from ..llm.options import llm_backend_options
-    from ..fusion.checkpoint import DEFAULT_CHECKPOINT
-    from ..nar.checkpoint import DEFAULT_CHECKPOINT as NAR_DEFAULT
-    from ..planners import make_planner
-    from .evaluate import _sha256
-
-    fusion = Path(args.fusion_checkpoint) if args.fusion_checkpoint else DEFAULT_CHECKPOINT
-    nar = Path(args.checkpoint) if args.checkpoint else NAR_DEFAULT
-    backend_name, opts = llm_backend_options(args)
-    planner = make_planner("llm_nar", backend=backend_name, backend_options=opts, fusion_checkpoint=fusion,
-                           nar_checkpoint=nar, acting=args.acting, threads=args.threads,
-                           close_gates=args.close_gates, transcript_dir=args.transcript_dir, prompt=args.llm_prompt)
-    # the path as typed (not the install location); the sha256 is what identifies the weights
-    config.update(fusion_checkpoint=args.fusion_checkpoint or "llm_nar_ros/weights/fusion.pt",
-                  fusion_sha256=_sha256(fusion), nar_sha256=_sha256(nar),
-                  acting=args.acting, close_gates=bool(args.close_gates), theta=planner.kind)
+        # the path as typed (not the install location); the sha256 is what identifies the weights
+        config.update(fusion_checkpoint=args.fusion_checkpoint or FUSION_CHECKPOINT_NAME,
+                      fusion_sha256=_sha256(fusion_checkpoint(args)), nar_sha256=_sha256(nar_checkpoint(args)),
+                      acting=args.acting, close_gates=bool(args.close_gates), theta=planner.kind)
     return planner, config
 
 
@@ -137,7 +121,7 @@ def command_line(args) -> str:
     """The command with every option spelt out, so that the report says exactly what ran."""
     argv = ["llm-nar", "evaluate", "--planner", args.planner]
     if args.planner == "nar":
-        argv += ["--checkpoint", args.checkpoint or "llm_nar_ros/weights/gnn_nar.pt", "--acting", args.acting]
+        argv += ["--checkpoint", args.checkpoint or NAR_CHECKPOINT_NAME, "--acting", args.acting]
         if args.acting == "shielded":
             argv += ["--no-spare-parked"] if args.no_spare_parked else []
             argv += ["--no-escape"] if args.no_escape else []
@@ -145,7 +129,7 @@ def command_line(args) -> str:
     argv += ["--episodes", str(args.episodes), "--cells", args.cells, "--out", args.out]
     argv += ["--record"] if getattr(args, "record", False) else []
     if args.planner == "llm_nar":
-        argv += ["--fusion-checkpoint", args.fusion_checkpoint or "llm_nar_ros/weights/fusion.pt",
+        argv += ["--fusion-checkpoint", args.fusion_checkpoint or FUSION_CHECKPOINT_NAME,
                  "--acting", args.acting] + (["--close-gates"] if args.close_gates else []) \
             + (["--checkpoint", args.checkpoint] if args.checkpoint else [])
     if args.tag:
@@ -181,7 +165,8 @@ def resolve_out(args) -> str:
     rewrites what docs/RESULTS.md reports by accident."""
     from pathlib import Path
 
-    from ..cli_types import UsageError, fresh_run_dir
+    from ..core.run_dir import fresh_run_dir
+    from .argtypes import UsageError
 
     record = Path(RECORD).resolve()
     if args.out is None:
@@ -244,13 +229,15 @@ def _run_suite(args) -> int:
 
 
 def _evaluate_one(args) -> dict:
-    from .evaluate import EvalOptions, run_evaluation
+    from ..eval.evaluate import EvalOptions, run_evaluation
 
     llm_planner, llm_config = _llm(args) if args.planner in ("llm", "llm_nar") else (None, None)
-    opts = EvalOptions(planner=args.planner, llm_planner=llm_planner, llm_config=llm_config, checkpoint=args.checkpoint, acting=args.acting,
+    opts = EvalOptions(planner=args.planner, llm_planner=llm_planner, llm_config=llm_config,
+                       checkpoint=args.checkpoint, acting=args.acting,
                        episodes=args.episodes, cells=args.cells, out=args.out, time_limit_s=args.time_limit,
                        threads=args.threads, spare_parked=not args.no_spare_parked,
-                       livelock_noise=args.livelock_noise, escape=not args.no_escape, progress=not args.no_progress, plots=not args.no_plots,
+                       livelock_noise=args.livelock_noise, escape=not args.no_escape,
+                       progress=not args.no_progress, plots=not args.no_plots,
                        note=args.note, command=command_line(args), tag=args.tag, horizon=args.horizon,
                        workers=args.workers, guide_share=args.guide_share)
     print(f"seed 0..{args.episodes - 1}", file=sys.stderr)

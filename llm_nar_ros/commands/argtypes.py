@@ -2,14 +2,17 @@
 
 Each refuses what cannot mean anything (a negative count, a zero time limit, ``nan``, ``inf``) with an
 ``argparse.ArgumentTypeError``: argparse then prints ``error: argument --agents: ...`` and exits with 2.
+``default_of`` reads an option's default from the library field or keyword it sets, so it is written once.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import inspect
 import math
 
-from .core.errors import LlmNarError
+from ..core.errors import LlmNarError
 
 
 class UsageError(LlmNarError):
@@ -73,15 +76,17 @@ def fraction(text: str) -> float:
     return value
 
 
-def fresh_run_dir(root: str) -> str:
-    """``root/<YYYYmmdd-HHMMSS>`` (``-2``, ``-3``... where taken): where a command measures by default, so
-    that a run never writes into an earlier one's results (or the committed record) unless told to."""
-    import time
-    from pathlib import Path
-
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    out, k = Path(root) / stamp, 1
-    while out.exists():
-        k += 1
-        out = Path(root) / f"{stamp}-{k}"
-    return str(out)
+def default_of(owner, name: str):
+    """The default of field ``name`` of a dataclass, or of keyword ``name`` of a function: what an option
+    that sets it defaults to (its help can print it with ``%(default)s``)."""
+    if dataclasses.is_dataclass(owner):
+        f = {f.name: f for f in dataclasses.fields(owner)}[name]
+        if f.default is not dataclasses.MISSING:
+            return f.default
+        if f.default_factory is not dataclasses.MISSING:
+            return f.default_factory()
+    else:
+        default = inspect.signature(owner).parameters[name].default
+        if default is not inspect.Parameter.empty:
+            return default
+    raise KeyError(f"{owner.__qualname__}.{name} has no default")

@@ -1,11 +1,21 @@
-"""``llm-nar gen-data`` and ``llm-nar train-nar``: the GNN-NAR's command-line entry points."""
+"""``llm-nar gen-data``, ``train-nar`` and ``aggregate-nar``: the GNN-NAR's command-line entry points.
+
+The option defaults are the library's own (``default_of``): the feature spec, the training options, the
+keywords of ``generate`` and ``aggregate``.
+"""
 
 from __future__ import annotations
 
 import json
 import sys
 
-from ..cli_types import nonnegative_int, positive_float, positive_int
+from ..nar.acting import ACTING_MODES
+from ..nar.aggregate import DAGGER_SEED_BASE, aggregate
+from ..nar.data import TRAIN_SEED_BASE, generate
+from ..nar.features import FeatureSpec
+from ..nar.settings import DEFAULT_CHECKPOINT_NAME as NAR_CHECKPOINT_NAME
+from ..nar.settings import NarConfig, TrainOptions
+from .argtypes import default_of, nonnegative_int, positive_float, positive_int
 
 DEFAULT_DATA = "data/nar"
 
@@ -16,22 +26,22 @@ def add_gen_data(sub) -> None:
                                    "and record every state's fields of view, agent graph and CBS actions, in "
                                    "sharded files with a manifest. Resumes: existing shards are kept.")
     p.add_argument("--out", default=DEFAULT_DATA, help=f"data directory (default {DEFAULT_DATA})")
-    p.add_argument("--instances", type=positive_int, default=150, help="instances per cell (default 150)")
-    p.add_argument("--seed", type=nonnegative_int, default=None, help="first instance seed (default 1000000; each cell "
-                   "takes its own range of 10000 from there)")
+    p.add_argument("--instances", type=positive_int, default=150, help="instances per cell (default %(default)s)")
+    p.add_argument("--seed", type=nonnegative_int, default=None, help=f"first instance seed (default "
+                   f"{TRAIN_SEED_BASE}; each cell takes its own range of 10000 from there)")
     p.add_argument("--workers", type=positive_int, default=None, help="processes (default: one per core)")
-    p.add_argument("--time-limit", type=positive_float, default=5.0, help="CBS budget per instance, s (default 5)")
+    p.add_argument("--time-limit", type=positive_float, default=default_of(generate, "time_limit"),
+                   help="CBS budget per instance, s (default %(default)g)")
     p.add_argument("--no-extra", action="store_true", help="only the paper's 30 cells")
     p.add_argument("--cells", help="comma-separated subset of cell names (e.g. 8x8-0pct-4a)")
     p.add_argument("--no-cost-to-go", action="store_true", help="leave out the cost-to-go channel")
-    p.add_argument("--fov", type=positive_int, default=9)
-    p.add_argument("--comm-radius", type=positive_float, default=5.0)
+    p.add_argument("--fov", type=positive_int, default=default_of(FeatureSpec, "fov"))
+    p.add_argument("--comm-radius", type=positive_float, default=default_of(FeatureSpec, "comm_radius"))
     p.set_defaults(func=_cmd_gen_data)
 
 
 def _cmd_gen_data(args) -> int:
-    from .data import TRAIN_SEED_BASE, generate, paper_cells
-    from .features import FeatureSpec
+    from ..nar.data import paper_cells
 
     seed = TRAIN_SEED_BASE if args.seed is None else args.seed
     print(f"seed {seed}", file=sys.stderr)
@@ -61,41 +71,34 @@ def add_train_nar(sub) -> None:
                    f"(default {DEFAULT_DATA})")
     p.add_argument("--init", metavar="PT", help="start from these weights (fine-tuning)")
     p.add_argument("--out", default="out/nar-train", help="run directory (default out/nar-train)")
-    p.add_argument("--epochs", type=positive_int, default=12)
-    p.add_argument("--lr", type=positive_float, default=2e-3)
-    p.add_argument("--batch-agents", type=positive_int, default=1024, help="agents per batch (default 1024)")
-    p.add_argument("--seed", type=nonnegative_int, default=0)
-    p.add_argument("--threads", type=positive_int, default=2)
-    p.add_argument("--max-batches", type=nonnegative_int, default=0, help="cap batches per epoch (0: all)")
+    p.add_argument("--epochs", type=positive_int, default=default_of(TrainOptions, "epochs"))
+    p.add_argument("--lr", type=positive_float, default=default_of(TrainOptions, "lr"))
+    p.add_argument("--batch-agents", type=positive_int, default=default_of(TrainOptions, "batch_agents"),
+                   help="agents per batch (default %(default)s)")
+    p.add_argument("--seed", type=nonnegative_int, default=default_of(TrainOptions, "seed"))
+    p.add_argument("--threads", type=positive_int, default=default_of(TrainOptions, "threads"))
+    p.add_argument("--max-batches", type=nonnegative_int, default=default_of(TrainOptions, "max_batches_per_epoch"),
+                   help="cap batches per epoch (0: all)")
     p.add_argument("--cells", help="comma-separated subset of the data's cells")
     p.add_argument("--no-cost-to-go", action="store_true", help="ablation: drop the cost-to-go channel")
-    p.add_argument("--feature-dim", type=positive_int, default=128, help="width of X_L (default 128)")
-    p.add_argument("--ship", metavar="PT", help="also copy the best checkpoint here (e.g. "
-                   "llm_nar_ros/weights/gnn_nar.pt)")
+    p.add_argument("--feature-dim", type=positive_int, default=default_of(NarConfig, "feature_dim"),
+                   help="width of X_L (default %(default)s)")
+    p.add_argument("--ship", metavar="PT", help=f"also copy the best checkpoint here (e.g. {NAR_CHECKPOINT_NAME})")
     p.set_defaults(func=_cmd_train_nar)
 
 
 def _cmd_train_nar(args) -> int:
     import shutil
 
-    from pathlib import Path
-
-    from .features import FeatureSpec
-    from .model import NarConfig
-    from .train import TrainOptions, train
+    from ..nar.data import read_manifest
+    from ..nar.train import train
 
     print(f"seed {args.seed}", file=sys.stderr)
     opts = TrainOptions(epochs=args.epochs, lr=args.lr, batch_agents=args.batch_agents, seed=args.seed,
                         threads=args.threads, max_batches_per_epoch=args.max_batches,
                         drop_cost_to_go=args.no_cost_to_go)
     data_dirs = args.data.split(",")
-    manifest_path = Path(data_dirs[0]) / "manifest.json"
-    if not manifest_path.is_file():
-        print(f"error: {manifest_path}: no expert data (run `llm-nar gen-data --out {args.data}` first)",
-              file=sys.stderr)
-        return 2
-    manifest = json.loads(manifest_path.read_text())
-    spec = FeatureSpec(**manifest["features"])
+    _, spec = read_manifest(data_dirs[0])   # NarDataError naming the file: no data, or a bad manifest
     if args.no_cost_to_go:
         spec = FeatureSpec(spec.fov, False, spec.comm_radius)
     cfg = NarConfig(features=spec, feature_dim=args.feature_dim)
@@ -116,27 +119,29 @@ def add_aggregate(sub) -> None:
                                    "EVERY-th visited state with the first step of a CBS plan from there "
                                    "(DAgger). Writes shards like gen-data; resumable.")
     p.add_argument("--checkpoint", required=True, help="the policy to roll out")
-    p.add_argument("--acting", default="shielded", choices=("greedy", "sample", "shielded"))
+    p.add_argument("--acting", default=default_of(aggregate, "acting"), choices=ACTING_MODES)
     p.add_argument("--out", default="data/nar-dagger")
-    p.add_argument("--instances", type=positive_int, default=60, help="instances per cell (default 60)")
-    p.add_argument("--every", type=positive_int, default=2, help="label every k-th step (default 2)")
-    p.add_argument("--per-episode", type=positive_int, default=8,
-                   help="at most this many states per episode (default 8)")
-    p.add_argument("--seed", type=nonnegative_int, default=None, help="first instance seed (default 2000000)")
+    p.add_argument("--instances", type=positive_int, default=60, help="instances per cell (default %(default)s)")
+    p.add_argument("--every", type=positive_int, default=default_of(aggregate, "every"),
+                   help="label every k-th step (default %(default)s)")
+    p.add_argument("--per-episode", type=positive_int, default=default_of(aggregate, "per_episode"),
+                   help="at most this many states per episode (default %(default)s)")
+    p.add_argument("--seed", type=nonnegative_int, default=None,
+                   help=f"first instance seed (default {DAGGER_SEED_BASE})")
     p.add_argument("--workers", type=positive_int, default=None)
-    p.add_argument("--time-limit", type=positive_float, default=2.0)
+    p.add_argument("--time-limit", type=positive_float, default=default_of(aggregate, "time_limit"))
     p.add_argument("--no-extra", action="store_true", help="only the paper's 30 cells")
     p.set_defaults(func=_cmd_aggregate)
 
 
 def _cmd_aggregate(args) -> int:
-    from .aggregate import DAGGER_SEED_BASE, aggregate
-    from .data import paper_cells
+    from ..nar.data import paper_cells
 
     seed = DAGGER_SEED_BASE if args.seed is None else args.seed
     print(f"seed {seed}", file=sys.stderr)
     m = aggregate(args.out, paper_cells(extra=not args.no_extra), args.instances, args.checkpoint, args.acting,
-                  every=args.every, per_episode=args.per_episode, seed=seed, time_limit=args.time_limit, workers=args.workers)
+                  every=args.every, per_episode=args.per_episode, seed=seed, time_limit=args.time_limit,
+                  workers=args.workers)
     print(json.dumps({"out": args.out, "states": m["states"], "shards": len(m["shards"]),
                       "visited_this_run": m["visited_this_run"], "labelled_this_run": m["labelled_this_run"]}))
     return 0

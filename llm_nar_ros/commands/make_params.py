@@ -1,0 +1,73 @@
+"""``llm-nar make-params``: the per-map ROS 2 params files (the paper's settings, its robot room, or a MovingAI map)."""
+
+from __future__ import annotations
+
+from ..core.instance import MAPFInstance, generate_instance
+from .argtypes import UsageError, nonnegative_int, positive_float, positive_int
+
+# The params files of params/: the paper's six settings (one seeded instance each) and its robot room.
+PAPER_PARAMS = ((8, 0.0, 4), (20, 0.0, 8), (28, 0.0, 8), (8, 0.1, 4), (16, 0.1, 8), (20, 0.1, 10))
+
+
+def add_make_params(sub) -> None:
+    p = sub.add_parser("make-params", help="write the per-map ROS 2 params files",
+                       description="Write params/<map>_agents-<N>.yaml for the paper's six settings (seeded "
+                                   "instances) and params/room-5x4_agents-4.yaml for its 5x4 robot room; with "
+                                   "--map, one file for a fleet of --agents robots on a MovingAI map (starts "
+                                   "and goals from --scen, else seeded random ones, as the scale suite).")
+    p.add_argument("--out", default="params", help="directory (default params/)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="instance seed (default 0)")
+    p.add_argument("--cell-size", type=positive_float, default=0.5, help="cell edge in metres for the paper maps")
+    p.add_argument("--map", help="a MovingAI .map: write one params file for it (needs --agents)")
+    p.add_argument("--scen", help="with --map: the MovingAI .scen whose first --agents agents are used")
+    p.add_argument("--agents", type=positive_int, help="with --map: the fleet size (robots limo1..limoN)")
+    p.set_defaults(func=_cmd_make_params)
+
+
+def _cmd_make_params(args) -> int:
+    from pathlib import Path
+
+    from ..core.grid import GridMap
+    from ..core.params_file import params_document, write_params
+
+    print(f"seed {args.seed}")
+    out = Path(args.out)
+    if args.scen and not args.map:
+        raise UsageError("make-params: --scen needs --map")
+    if args.map:
+        import numpy as np
+
+        from ..core.instance import load_instance, random_instance
+        from ..core.movingai import read_map
+
+        if args.agents is None:
+            raise UsageError("make-params: --map needs --agents")
+        if args.scen:
+            inst = load_instance(args.map, args.scen, args.agents)
+            how = f"the first {args.agents} agents of {Path(args.scen).name}"
+        else:
+            grid = read_map(args.map)
+            inst = random_instance(grid, args.agents, np.random.default_rng(args.seed),
+                                   source=f"{Path(args.map).stem}-{args.agents}a-seed{args.seed}")
+            how = f"random starts and goals, seed {args.seed}"
+        doc = params_document(inst, [f"limo{i + 1}" for i in range(args.agents)], args.cell_size)
+        path = write_params(out / f"{Path(args.map).stem}_agents-{args.agents}.yaml", doc,
+                            f"{Path(args.map).name}, {args.agents} robots ({how}); written by `llm-nar "
+                            f"make-params --map`; the expert plans with LaCAM* where CBS gives up")
+        print(f"wrote {path}")
+        return 0
+    for side, ratio, n in PAPER_PARAMS:
+        inst = generate_instance(side, ratio, n, args.seed)
+        name = f"{'empty' if ratio == 0 else 'random'}-{side}-{side}{'' if ratio == 0 else f'-{round(ratio * 100)}'}"
+        doc = params_document(inst, [f"limo{i + 1}" for i in range(n)], args.cell_size)
+        path = write_params(out / f"{name}_agents-{n}.yaml", doc,
+                            f"{inst.source}: {n} robots; written by `llm-nar make-params --seed {args.seed}`")
+        print(f"wrote {path}")
+    # The paper's robot room: 5 x 4 cells, 4 LIMO robots crossing to the opposite corners.
+    room = MAPFInstance(GridMap.empty(5, 4, name="room-5x4"), ((0, 0), (4, 0), (0, 3), (4, 3)),
+                        ((4, 3), (0, 3), (4, 0), (0, 0)), source="room-5x4")
+    doc = params_document(room, ["limo1", "limo2", "limo3", "limo4"], 0.6)
+    path = write_params(out / "room-5x4_agents-4.yaml", doc,
+                        "the paper's 5x4 robot room with 4 LIMO robots; written by `llm-nar make-params`")
+    print(f"wrote {path}")
+    return 0
