@@ -50,3 +50,24 @@ def test_the_readme_table_is_the_module_table(monkeypatch):
     expected = {name: str(first) if size == 1 else f"{first}..{first + size - 1}"
                 for name, (first, size, _) in BLOCKS.items()}
     assert rows == expected
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3, 4])
+def test_pytest_xdist_workers_share_out_the_blocks_tests_take_domains_from(monkeypatch, workers):
+    """support.workers: under `pytest -n N` each worker takes its domains from its own share of tests-nodes and
+    tests-faults (they hand out a domain per test in turn): no domain of one worker is another's, and each
+    share has room for a few tests."""
+    from support.workers import worker_slots
+
+    monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", str(workers))
+    for block in ("tests-nodes", "tests-faults"):
+        size = BLOCKS[block][1]
+        shares = []
+        for k in range(workers):
+            monkeypatch.setenv("PYTEST_XDIST_WORKER", f"gw{k}")
+            shares.append(set(worker_slots(size)))
+        assert all(len(s) >= size // workers >= 4 for s in shares), (block, shares)
+        assert len(set().union(*shares)) == sum(map(len, shares)) and set().union(*shares) <= set(range(size))
+    monkeypatch.delenv("PYTEST_XDIST_WORKER")
+    monkeypatch.delenv("PYTEST_XDIST_WORKER_COUNT")
+    assert worker_slots(16) == list(range(16))                    # no xdist: the whole block

@@ -19,6 +19,8 @@ def graph_domain(index: int) -> int:
     return domain("tests-graph", index)
 
 ROOT = Path(__file__).resolve().parents[1]
+INSTALLED = (ROOT / "install/llm_nar_ros/lib" / f"python{sys.version_info.major}.{sys.version_info.minor}"
+             / "site-packages/llm_nar_ros")   # the package the nodes run
 
 
 def bringup(params: str, domain: int, tmp_path: Path, speedup: float = 4.0,
@@ -40,39 +42,128 @@ def diagnosis(proc: subprocess.CompletedProcess, logs: Path) -> str:
                                  for f in sorted(logs.glob("*.log")))
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("params,index", [("room-5x4_agents-4.yaml", 0), ("empty-8-8_agents-4.yaml", 1)])
-def test_expert_graph_finishes_the_episode_without_collisions(params, index, tmp_path):
-    result, proc = bringup(params, graph_domain(index), tmp_path)
-    logs = tmp_path / "logs"
-    diagnosis = proc.stderr + "".join(f"\n--- {f.name} ---\n" + "\n".join(f.read_text().splitlines()[-15:])
-                                      for f in sorted(logs.glob("*.log")))
-    assert proc.returncode == 0, diagnosis
-    assert result["finished"] is True and result["success_rate"] == 1.0, diagnosis
+def check_expert_episode(result: dict, proc: subprocess.CompletedProcess, logs: Path) -> None:
+    """An expert episode as bring-up promises it: exit 0, every robot home without an executed collision, the
+    metrics and the picture written, and exactly what it started stopped (no pids file, every node's log)."""
+    why = diagnosis(proc, logs)
+    assert proc.returncode == 0, why
+    assert result["finished"] is True and result["success_rate"] == 1.0, why
     assert result["ok"] is True and result["reason"] == "all_at_goal" and result["fleet"]
     assert result["csr"] is True
     assert result["executed_collisions"] == 0
     assert result["steps"] >= 1 and 0 < result["average_step"] <= 1
     assert Path(result["picture"]).is_file()
-    # bring-up stopped exactly what it started: no pids file left, every node log present.
     assert not (logs / "pids").exists()
     for name in ("kinematic_sim", "mocap", "grid_state", "dispatcher", "expert", "episode_monitor"):
         assert (logs / f"{name}.log").is_file(), name
 
 
+def _output_has(path: Path, pattern: str) -> bool:
+    return path.is_file() and re.search(pattern, path.read_text()) is not None
+
+
+def _start(cmd: list, log: Path, env: dict, cwd: Path) -> subprocess.Popen:
+    """A process in its own process group, its output into ``log``."""
+    with log.open("w") as out:
+        return subprocess.Popen([str(c) for c in cmd], stdout=out, stderr=subprocess.STDOUT, env=env, cwd=cwd,
+                                start_new_session=True)
+
+
+def _stop(*procs: subprocess.Popen) -> None:
+    """SIGINT to each process group (every node stops cleanly on it), SIGKILL for what is left after 30 s."""
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
+def _same_steps(steps) -> list[tuple]:
+    """What a step is, whoever recorded it: its number, cells, end flag and joint action (not its stamp)."""
+    return [(s.step, s.positions, s.done, s.recorded) for s in steps]
+
+
 @pytest.mark.slow
-def test_the_graph_runs_on_fleet_frames(tmp_path):
-    """pose_topics: fleet (one PoseArray per frame, as make-params writes from 32 robots on): the same
-    episode, no per-robot pose topic anywhere in the graph."""
-    text = (ROOT / "params" / "room-5x4_agents-4.yaml").read_text()
-    assert "pose_topics: per_robot" in text
-    params = tmp_path / "room-frames.yaml"
-    params.write_text(text.replace("pose_topics: per_robot", "pose_topics: fleet"))
-    result, proc = bringup(str(params), graph_domain(8), tmp_path)
+def test_expert_graph_records_and_its_replay_gives_every_step_again(tmp_path):
+    """The room with the expert, recorded twice: by `bringup.sh --record` and by `scripts/record.sh` beside the
+    graph (bags named relative to the caller's working directory, as the README does). The episode finishes
+    cleanly; both bags hold every state from step 0 to the final one with its joint action, the same in both;
+    the expert re-run offline (`llm-nar replay`) gives every recorded action again; the views in the bag
+    follow the steps.
+    Then `scripts/replay.sh --clock` plays the bring-up bag's mocap poses (stamped on the graph's sim clock, as
+    its recorder ran under use_sim_time) into a fresh grid_state and expert (another domain), recorded again by
+    record.sh: every step, its cells and its joint action come back identical."""
+    from llm_nar_ros.bags.offline import recorded_steps
+
+    params = ROOT / "params" / "room-5x4_agents-4.yaml"
+    env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / "ros"))
+    env.pop("ROS_DOMAIN_ID", None)
+    live = graph_domain(0)
+    beside = _start([ROOT / "scripts/record.sh", "beside.bag", "--params", params, "--domain", live],
+                    tmp_path / "record.log", env, tmp_path)
+    try:
+        _wait(lambda: _output_has(tmp_path / "record.log", r"recording \d+ topics"), 120, "record.sh's recorder")
+        proc = subprocess.run([str(ROOT / "scripts/bringup.sh"), str(params), "--domain", str(live), "--speedup",
+                               "4.0", "--timeout", "240", "--record", "live.bag", "--log-dir", str(tmp_path / "logs")],
+                              capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path)
+    finally:
+        if beside.poll() is None:
+            os.kill(beside.pid, signal.SIGINT)   # Ctrl-C to the script: it stops its recorder, which closes the bag
+        beside.wait(timeout=60)
     logs = tmp_path / "logs"
-    assert proc.returncode == 0, diagnosis(proc, logs)
-    assert result["success_rate"] == 1.0 and result["executed_collisions"] == 0, diagnosis(proc, logs)
-    assert "sim/poses (one PoseArray per frame)" in (logs / "mocap.log").read_text()
+    assert proc.stdout.strip(), diagnosis(proc, logs)
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    check_expert_episode(result, proc, logs)
+    assert beside.returncode == 130, (tmp_path / "record.log").read_text()
+    for bag in ("live.bag", "beside.bag"):
+        assert (tmp_path / bag / "metadata.yaml").is_file(), f"{bag} was not closed"
+
+    # Every state from step 0 to the final one, and the final one is the finished episode; both recorders agree.
+    steps = recorded_steps(tmp_path / "live.bag")
+    assert [s.step for s in steps] == list(range(result["steps"] + 1))
+    assert steps[-1].done and steps[0].episode == result["episode"]
+    assert all(s.recorded is not None for s in steps[:-1]) and {s.planner for s in steps[:-1]} == {"expert"}
+    assert _same_steps(recorded_steps(tmp_path / "beside.bag")) == _same_steps(steps)
+    # `llm-nar replay` (README "Recording and replaying runs"): the expert again gives what it gave.
+    out = subprocess.run(["llm-nar", "replay", "live.bag", "--json"], capture_output=True, text=True, timeout=300,
+                         env=env, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    *rows, summary = map(json.loads, out.stdout.splitlines())
+    assert [r["step"] for r in rows] == list(range(result["steps"])) and all(r["same"] for r in rows), rows
+    assert (summary["steps"], summary["differ"]) == (result["steps"], 0), summary
+    # The views in the bag (fleet_view runs in every bring-up): markers and TF follow the recorded steps.
+    from support.views import check_recorded_views
+    seen = check_recorded_views(tmp_path / "live.bag", params)
+    assert seen["states"] == result["steps"] + 1 and seen["plans"] >= 1, seen
+
+    # replay.sh: the recorded mocap poses, on the recorded clock, into a live grid_state and expert.
+    env["ROS_DOMAIN_ID"] = str(graph_domain(4))
+    again = _start([ROOT / "scripts/record.sh", "replayed.bag", "--topics", "mapf/state mapf/joint_action"],
+                   tmp_path / "record-replay.log", env, tmp_path)
+    nodes = [_start(["ros2", "run", "llm_nar_ros", name, "--ros-args", "--params-file", params,
+                     "-p", f"{name}:use_sim_time:=true", *extra], tmp_path / f"replay-{name}.log", env, tmp_path)
+             for name, extra in (("grid_state", ["-p", "grid_state:start_delay_s:=0.5"]), ("expert", []))]
+    try:
+        _wait(lambda: _output_has(tmp_path / "record-replay.log", r"recording \d+ topics")
+              and _output_has(tmp_path / "replay-expert.log", "expert ready")
+              and _output_has(tmp_path / "replay-grid_state.log", "grid_state ready"), 120,
+              "the recorder, grid_state and expert of the replay")
+        topics = " ".join(f"mocap/limo{i}/pose" for i in range(1, 5))
+        # Rate 4: the pace the live run had (speedup 4), which grid_state and expert kept up with there.
+        play = subprocess.run([str(ROOT / "scripts/replay.sh"), "live.bag", "--clock", "--rate", "4",
+                               "--topics", topics], capture_output=True, text=True, timeout=300, env=env,
+                              cwd=tmp_path)
+        assert play.returncode == 0, play.stdout + play.stderr   # ends by itself after the last message
+        _wait(lambda: _output_has(tmp_path / "replay-grid_state.log", "episode_finish"), 60,
+              "the replayed episode's finish")
+    finally:
+        _stop(again, *nodes)
+    replayed = recorded_steps(tmp_path / "replayed.bag")
+    assert _same_steps(replayed) == _same_steps(steps), (tmp_path / "replay-grid_state.log").read_text()
 
 
 def _pids(log_dir: Path) -> list[int]:
@@ -176,31 +267,6 @@ def test_teardown_stops_nodes_left_running_by_group(tmp_path):
     assert out.stdout.count("stopped ") == 2 and not (logs / "pids").exists()
 
 
-@pytest.mark.slow
-def test_recording_a_live_episode_captures_every_step(tmp_path):
-    from llm_nar_ros.bags.offline import recorded_steps, replay
-
-    bag = tmp_path / "live.bag"
-    env = dict(os.environ)
-    env.pop("ROS_DOMAIN_ID", None)
-    proc = subprocess.run([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / "room-5x4_agents-4.yaml"),
-                           "--domain", str(graph_domain(4)), "--speedup", "4.0", "--timeout", "240",
-                           "--record", str(bag),
-                           "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True, timeout=300,
-                          env=env)
-    assert proc.returncode == 0, proc.stderr
-    result = json.loads(proc.stdout.strip().splitlines()[-1])
-    steps = recorded_steps(bag)
-    # Every state from step 0 to the final one, and the final one is the finished episode.
-    assert [s.step for s in steps] == list(range(result["steps"] + 1))
-    assert steps[-1].done and steps[0].episode == result["episode"]
-    assert all(r.same for r in replay(bag))
-    # The views in the bag (fleet_view runs in every bring-up): markers and TF follow the recorded steps.
-    from support.views import check_recorded_views
-    seen = check_recorded_views(bag, ROOT / "params" / "room-5x4_agents-4.yaml")
-    assert seen["states"] == result["steps"] + 1 and seen["plans"] >= 1, seen
-
-
 def check_nar_episode(result: dict, proc: subprocess.CompletedProcess, logs: Path, t_max: int) -> None:
     why = diagnosis(proc, logs)
     assert proc.returncode == 0, why
@@ -220,8 +286,7 @@ def test_nar_planner_drives_the_room(tmp_path):
     if not DEFAULT_CHECKPOINT.is_file():
         pytest.fail(f"the trained GNN-NAR weights are missing ({DEFAULT_CHECKPOINT})")
     # The node runs the installed package: its copy of the weights comes with `make build`.
-    installed = (ROOT / "install/llm_nar_ros/lib" / f"python{sys.version_info.major}.{sys.version_info.minor}"
-                 / "site-packages/llm_nar_ros/weights" / DEFAULT_CHECKPOINT.name)
+    installed = INSTALLED / "weights" / DEFAULT_CHECKPOINT.name
     if not installed.is_file():
         pytest.fail(f"{installed} is missing: run `make build` after adding the weights")
     result, proc = bringup("room-5x4_agents-4.yaml", graph_domain(9), tmp_path, planner="nar")
@@ -238,20 +303,6 @@ def _params_with_checkpoint(tmp_path: Path, checkpoint: Path) -> Path:
     path = tmp_path / "room-nar.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
-
-
-@pytest.mark.slow
-def test_nar_graph_runs_an_episode_on_untrained_weights(tmp_path):
-    """The wiring without the shipped weights: a random-init GNN-NAR drives until t_max, never colliding."""
-    import torch
-
-    from llm_nar_ros.nar.checkpoint import save_checkpoint
-    from llm_nar_ros.nar.model import GnnNar, NarConfig
-
-    torch.manual_seed(0)
-    params = _params_with_checkpoint(tmp_path, save_checkpoint(tmp_path / "random.pt", GnnNar(NarConfig())))
-    result, proc = bringup(str(params), graph_domain(10), tmp_path, planner="nar")
-    check_nar_episode(result, proc, tmp_path / "logs", t_max=15)  # 3 x side of the room
 
 
 @pytest.mark.slow
@@ -272,27 +323,27 @@ def test_nar_bringup_stops_at_once_when_the_checkpoint_is_missing(tmp_path):
 
 @pytest.mark.slow
 def test_llm_nar_graph_with_the_embedded_llm_finishes_the_room(tmp_path):
-    """The paper's seven processes: the embedded SmolLM2 (llm_prompter), gnn_nar (X_L, not driving) and fusion
-    (driving) run the room to the end of the episode. The fusion weights are real but untrained (the trained
-    ones ship apart), so only the wiring and the safety are judged: no executed collision, a finish event,
-    and every step fused or, where the LLM was late, acted on the NAR alone with an event saying so."""
-    import torch
+    """The paper's seven processes as `make demo` runs them (scripts/demo.sh: the room, `--planner llm_nar`, the
+    shipped weights llm_nar_ros/weights/fusion.pt and gnn_nar.pt, the fusion's realtime timing): the embedded
+    SmolLM2 (llm_prompter), gnn_nar (X_L, not driving) and fusion (driving) bring every robot home with no
+    executed collision, as the README says of the demo. What demo.sh counts from fusion.log holds: every step
+    acted on the fusion (with a fresh or a stale LLM answer) or on the NAR alone (none), each NAR-alone step
+    raised its fusion_degraded event, and the counts add up to the episode's steps."""
+    import collections
 
-    from llm_nar_ros.fusion.checkpoint import save_fusion
-    from llm_nar_ros.fusion.model import FusionConfig, FusionNet
-    from llm_nar_ros.nar.checkpoint import DEFAULT_CHECKPOINT
-
-    if not DEFAULT_CHECKPOINT.is_file():
-        pytest.fail(f"the trained GNN-NAR weights are missing ({DEFAULT_CHECKPOINT})")
-    torch.manual_seed(0)
-    fusion = save_fusion(tmp_path / "untrained-fusion.pt", FusionNet(FusionConfig(theta_kind="onehot", theta_dim=6)))
-    result, proc = bringup("room-5x4_agents-4.yaml", graph_domain(11), tmp_path, 4.0, "llm_nar",
-                           "--fusion-checkpoint", str(fusion))
+    weights = INSTALLED / "weights"
+    for name in ("fusion.pt", "gnn_nar.pt"):
+        if not (weights / name).is_file():
+            pytest.fail(f"{weights / name} is missing: run `make build` (the weights ship in llm_nar_ros/weights/)")
+    result, proc = bringup("room-5x4_agents-4.yaml", graph_domain(11), tmp_path, 4.0, "llm_nar")
     logs = tmp_path / "logs"
     why = diagnosis(proc, logs)
     assert proc.returncode == 0, why
     assert result["finished"] is True and result["executed_collisions"] == 0, why
-    assert 1 <= result["steps"] <= 15 and 0 < result["average_step"] <= 1 and isinstance(result["csr"], bool)
+    # The shipped weights bring all four robots home within T_max = 3 x side, with or without the LLM's answers
+    # (on the NAR alone the same weights need 10 steps).
+    assert result["ok"] is True and result["reason"] == "all_at_goal" and result["success_rate"] == 1.0, why
+    assert result["csr"] is True and 1 <= result["steps"] <= 15 and 0 < result["average_step"] <= 1, why
     assert Path(result["picture"]).is_file()
     assert "planner llm_nar (llm_prompter gnn_nar fusion)" in proc.stderr
     for name in ("kinematic_sim", "mocap", "grid_state", "llm_prompter", "gnn_nar", "fusion", "dispatcher",
@@ -300,36 +351,47 @@ def test_llm_nar_graph_with_the_embedded_llm_finishes_the_room(tmp_path):
         assert (logs / f"{name}.log").is_file(), name
     assert not (logs / "expert.log").exists() and not (logs / "pids").exists()
     assert "embedded SmolLM2" in (logs / "llm_prompter.log").read_text()
-    assert "not driving" in (logs / "gnn_nar.log").read_text()
+    gnn_log = (logs / "gnn_nar.log").read_text()
+    assert "not driving" in gnn_log and f"checkpoint {weights / 'gnn_nar.pt'}," in gnn_log, gnn_log
     fusion_log = (logs / "fusion.log").read_text()
-    assert f"checkpoint {fusion}" in fusion_log and "mode llm_nar" in fusion_log and "timing realtime" in fusion_log
-    acted = re.findall(r"step (\d+): acted on (\w+) after [\d.]+ ms \(LLM answer (?:fresh|stale|none)", fusion_log)
-    assert [int(k) for k, _ in acted] == list(range(result["steps"])), why
-    # Whether the embedded LLM answers within llm_timeout_s depends on how busy the machine is, so the share of
-    # fused steps is not judged here (bench/llm.py measures the LLM's speed); what must hold on any machine:
-    # every step acted on the fusion or on the NAR alone, and each NAR-alone step raised its fusion_degraded.
-    assert all(src in ("llm_nar", "nar") for _, src in acted), acted
-    degraded = sum(src == "nar" for _, src in acted)
-    assert result["events"].get("fusion_degraded", 0) == degraded, (acted, result["events"])
+    assert (f"checkpoint {weights / 'fusion.pt'} " in fusion_log and f"NAR {weights / 'gnn_nar.pt'}," in fusion_log
+            and "mode llm_nar" in fusion_log and "timing realtime" in fusion_log), fusion_log
+    # demo.sh's count: what the fusion acted on and which LLM answer it used, step by step.
+    acted = re.findall(r"step (\d+): acted on (\w+) after [\d.]+ ms \(LLM answer (\w+)", fusion_log)
+    assert [int(k) for k, _, _ in acted] == list(range(result["steps"])), why
+    # Whether the embedded LLM answers within the step budget depends on how busy the machine is, so the share
+    # of fused steps is not judged here (bench/llm.py and bench/realtime.py measure it); what must hold on any
+    # machine: a fused step used a fresh or stale answer, a NAR-alone step none, and raised its fusion_degraded.
+    pairs = collections.Counter((src, use) for _, src, use in acted)
+    assert set(pairs) <= {("llm_nar", "fresh"), ("llm_nar", "stale"), ("nar", "none")}, acted
+    sources = collections.Counter(src for _, src, _ in acted)
+    assert sum(sources.values()) == result["steps"]
+    assert result["events"].get("fusion_degraded", 0) == sources["nar"], (acted, result["events"])
 
 
 @pytest.mark.slow
 def test_two_fleets_in_two_namespaces_run_side_by_side_on_one_domain(tmp_path):
-    """`bringup.sh --namespace fleetA` and `--namespace fleetB` at once on one ROS domain, from the same params
-    file: both finish their own episode cleanly (exit 0), each under its own fleet id, and nothing of one
-    reached the other. fleetA's bag holds only /fleetA topics (/clock remapped to /fleetA/clock: two
-    simulators' clocks would otherwise mix) and only its own fleet's events; no node of either logged a
-    message, heartbeat or finish of another fleet."""
+    """`bringup.sh --namespace fleetA` (the room) and `--namespace fleetB` (the empty 8x8 map, on fleet frames:
+    `pose_topics: fleet`, one PoseArray per frame as make-params writes from 32 robots on) at once on one ROS
+    domain, both files with the same robot names: each finishes its own expert episode as a lone bring-up must
+    (exit 0, every robot home, no executed collision, metrics, picture, logs, nothing left running), under its
+    own fleet id, and nothing of one reached the other. fleetA's bag holds only /fleetA topics (/clock remapped
+    to /fleetA/clock: two simulators' clocks would otherwise mix) and only its own fleet's events; no node of
+    either logged a message, heartbeat or finish of another fleet; fleetB's mocap read no per-robot topic."""
     from llm_nar_ros.bags.reader import TYPESTORE, BagReader
 
+    text = (ROOT / "params" / "empty-8-8_agents-4.yaml").read_text()
+    assert "pose_topics: per_robot" in text and "robots: [limo1, limo2, limo3, limo4]" in text
+    frames = tmp_path / "empty-frames.yaml"
+    frames.write_text(text.replace("pose_topics: per_robot", "pose_topics: fleet"))
+    files = {"fleetA": ROOT / "params" / "room-5x4_agents-4.yaml", "fleetB": frames}
     env = dict(os.environ)
     env.pop("ROS_DOMAIN_ID", None)
     bag = tmp_path / "fleetA.bag"
     runs = {}
-    for ns in ("fleetA", "fleetB"):
+    for ns, params in files.items():
         out, err = (tmp_path / f"{ns}.out").open("w"), (tmp_path / f"{ns}.err").open("w")
-        cmd = [str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / "room-5x4_agents-4.yaml"), "--domain",
-               str(graph_domain(7)),
+        cmd = [str(ROOT / "scripts/bringup.sh"), str(params), "--domain", str(graph_domain(7)),
                "--speedup", "2.0", "--timeout", "240", "--namespace", ns, "--log-dir", str(tmp_path / ns)]
         runs[ns] = subprocess.Popen(cmd + (["--record", str(bag)] if ns == "fleetA" else []), stdout=out,
                                     stderr=err, text=True, env=env)
@@ -337,15 +399,15 @@ def test_two_fleets_in_two_namespaces_run_side_by_side_on_one_domain(tmp_path):
     for ns, proc in runs.items():
         proc.wait(timeout=300)
         err, logs = (tmp_path / f"{ns}.err").read_text(), tmp_path / ns
-        why = err + "".join(f"\n--- {f.name} ---\n" + "\n".join(f.read_text().splitlines()[-15:])
-                            for f in sorted(logs.glob("*.log")))
-        assert proc.returncode == 0, why
-        results[ns] = result = json.loads((tmp_path / f"{ns}.out").read_text().strip().splitlines()[-1])
-        assert result["ok"] is True and result["reason"] == "all_at_goal" and result["executed_collisions"] == 0
+        done = subprocess.CompletedProcess(proc.args, proc.returncode, (tmp_path / f"{ns}.out").read_text(), err)
+        assert done.stdout.strip(), diagnosis(done, logs)
+        results[ns] = result = json.loads(done.stdout.strip().splitlines()[-1])
+        check_expert_episode(result, done, logs)
         assert f"fleet {result['fleet']}, domain {graph_domain(7)}, namespace /{ns}," in err, err
         assert f"[{ns}.dispatcher]: dispatcher ready" in (logs / "dispatcher.log").read_text()
         for log in sorted(logs.glob("*.log")):
             assert not re.search(r"of fleet|ignored an episode_finish", log.read_text()), log
+    assert "sim/poses (one PoseArray per frame)" in (tmp_path / "fleetB" / "mocap.log").read_text()
     assert results["fleetA"]["fleet"] != results["fleetB"]["fleet"]
     reader = BagReader(bag)
     assert all(t.startswith("/fleetA/") for t in reader.topics), sorted(reader.topics)

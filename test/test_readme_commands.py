@@ -13,8 +13,6 @@ from pathlib import Path
 
 import pytest
 
-from llm_nar_ros.domains import domain
-
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -73,14 +71,9 @@ def test_readme_command_families_run_from_a_clone_and_leave_it_clean(clone, chat
     run("python bench/cbs.py --instances 1 --cells 8x8-0%:2", timeout=300)
     assert len(list((clone / "out" / "bench" / "cbs").glob("*/*.md"))) == 1
 
-    # A recorded run and its offline replay (README "Recording and replaying runs"): the bring-up of this
-    # checkout (the clone has no build), with the clone as the working directory, so the bag lands in its out/.
-    run(f"{ROOT / 'scripts' / 'bringup.sh'} params/room-5x4_agents-4.yaml --planner expert --speedup 4 "
-        f"--no-view --record out/run.bag --domain {domain('tests-graph', 0)} --log-dir out/bringup", timeout=300)
-    assert (clone / "out" / "run.bag" / "metadata.yaml").is_file()
-    steps = [json.loads(line) for line in run("llm-nar replay out/run.bag --json").stdout.splitlines()]
-    steps = [s for s in steps if "same" in s]
-    assert steps and all(s["same"] for s in steps)                    # the expert again gives what it gave
+    # README "Recording and replaying runs" (a bring-up recorded by `--record` and by record.sh, `llm-nar replay`
+    # of its bag, replay.sh) runs in test/test_graph.py (test_expert_graph_records_and_its_replay_gives_every_
+    # step_again), the bags named relative to the caller's working directory as here: one bring-up for both.
 
     # The report (README "Results"): the committed raw results render to the committed page and figures.
     run("llm-nar report")

@@ -88,7 +88,7 @@ def test_tiny_sweep_covers_enough_instances():
 def test_tiny_unsolvable_never_claimed():
     claimed = [seed for seed, _, opt, res in tiny_results(True, False) if opt is None and res.solved]
     assert claimed == []
-    for seed, _, opt, res in tiny_results(True, False):
+    for _seed, _, opt, res in tiny_results(True, False):
         if opt is None:
             assert res.status in ("node_limit", "infeasible") and res.paths is None and res.soc is None
 

@@ -12,18 +12,22 @@ import itertools
 
 import pytest
 
-from llm_nar_ros.domains import domain
+from llm_nar_ros.domains import BLOCKS, domain
 from llm_nar_ros.eval.faults import SCENARIOS, SHARED, run_fault, run_faults
+from support.workers import worker_slots
 
-# The tests-faults block of llm_nar_ros.domains: the shared bring-up first, then one per fault.
-_domains = itertools.count(1)
+# The tests-faults block of llm_nar_ros.domains (this process's share of it under pytest-xdist): the shared
+# bring-up first, then one per fault in turn.
+_slots = worker_slots(BLOCKS["tests-faults"][1])
+_domains = itertools.cycle(_slots[1:] or _slots)   # one slot (many workers): the faults in turn on it
 _shared: dict = {}
 
 
 def _result(fault, tmp_path_factory):
     if fault in SHARED:
         if not _shared:
-            _shared.update(run_faults(list(SHARED), tmp_path_factory.mktemp("shared"), domain("tests-faults", 0)))
+            _shared.update(run_faults(list(SHARED), tmp_path_factory.mktemp("shared"),
+                                      domain("tests-faults", _slots[0])))
         return _shared[fault], None
     work = tmp_path_factory.mktemp(fault)
     return run_fault(fault, work, domain("tests-faults", next(_domains))), work

@@ -39,7 +39,8 @@ def dataset(tmp_path, chat_server):
 def test_data_joins_theta_with_the_nar_view(dataset, nar):
     groups, info = load_fusion_data([dataset], nar, "onehot", progress=False)
     (g,) = groups
-    assert (info["cases"], info["val_cases"]) == (8, 2) and g.agents == 3 and info["theta_width"] == 6 and info["nar_dim"] == 128
+    assert (info["cases"], info["val_cases"]) == (8, 2) and g.agents == 3
+    assert info["theta_width"] == 6 and info["nar_dim"] == 128
     assert g.theta.shape[1:] == (3, 6) and g.x_l.shape[1:] == (3, 128) and g.adj.shape[1:] == (3, 3)
     assert g.adj[:, range(3), range(3)].all()                 # self always linked
     assert (g.nar_logits.argmax(-1) == g.labels).mean() > 0.7  # the shipped NAR imitates CBS

@@ -1,4 +1,5 @@
-"""Node tests run real rclpy over Fast DDS on localhost, each test in its own ROS_DOMAIN_ID.
+"""Node tests run real rclpy over Fast DDS on localhost, each test in its own ROS_DOMAIN_ID (the tests-nodes
+block in turn; under pytest-xdist each worker has its own share of it: ``support.workers``).
 
 Fixtures:
 - ``ros_env``: environment for child processes (domain, localhost discovery, install space on the path);
@@ -21,11 +22,14 @@ from pathlib import Path
 
 import pytest
 
+from llm_nar_ros.domains import BLOCKS
 from llm_nar_ros.domains import domain as project_domain
+from support.workers import worker_slots
 
 ROOT = Path(__file__).resolve().parents[2]
 PREFIX = ROOT / "install" / "llm_nar_ros"
-_domains = itertools.count()   # the tests-nodes block of llm_nar_ros.domains, one domain per test in turn
+# The tests-nodes block of llm_nar_ros.domains: one domain per test in turn (this worker's share of it).
+_domains = itertools.cycle(worker_slots(BLOCKS["tests-nodes"][1]))
 
 
 def node_domain(index: int) -> int:

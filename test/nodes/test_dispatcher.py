@@ -165,9 +165,12 @@ def test_a_joint_action_that_arrives_before_its_state_is_held_and_driven(probe, 
     # The action of step 0 first (published once: no re-sending), then, a moment later, its state.
     w.pub_action.publish(String(data=json.dumps({"episode": "ep-t", "step": 0, "actions": [4, 0],
                                                  "planner": "test"})))
-    t0 = time.monotonic()
-    w.spin_until(lambda: time.monotonic() - t0 > 0.5, what="a pause")
-    assert all(map(is_zero, w.twists["limo1"][-5:]))  # nothing to drive yet
+    # A pause counted in the dispatcher's own output, not timed here: 10 more twists of limo1 (a held robot gets
+    # a zero twist every ZERO_EVERY control periods) span at least 10 of its control periods, however late this
+    # process reads them.
+    n = len(w.twists["limo1"])
+    w.spin_until(lambda: len(w.twists["limo1"]) >= n + 10, WAIT, "10 more twists of limo1")
+    assert all(map(is_zero, w.twists["limo1"][n:]))  # nothing to drive yet
     w.pub_state.publish(String(data=json.dumps(w.state)))
     w.spin_until(lambda: w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right after its state")
 

@@ -1,4 +1,4 @@
-"""expert node over real DDS, fed states by hand."""
+"""expert node over real DDS, fed states by hand; its answers are the offline planner's on the same states."""
 
 import json
 from pathlib import Path
@@ -21,9 +21,22 @@ def state(step, positions, episode="ep-1", done=False):
     return String(data=json.dumps(validate("state", payload)))
 
 
+def of_step(msgs, step):
+    """The first of the JSON messages ``msgs`` that is of ``step`` (None while there is none)."""
+    return next((m for m in (json.loads(x.data) for x in msgs) if m["step"] == step), None)
+
+
 def test_expert_answers_each_state_with_that_steps_joint_action(launch, probe):
+    """Every joint action and plan the node publishes equals what the offline expert (``make_planner("expert")``,
+    the params file's CBS budget) answers on the same states, through an episode to the goals with one drift
+    (a robot left behind, so both replan from the same cells); garbage states are dropped on the way."""
+    from llm_nar_ros.core.env import resolve_joint_action
+    from llm_nar_ros.core.params_file import read_params
+    from llm_nar_ros.planners import make_planner
+
     node = launch("expert", params=ROOM)
     actions = probe.collect(String, "mapf/joint_action", RELIABLE_QOS)
+    plans = probe.collect(String, "mapf/plan", LATCHED_QOS)
     pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
     probe.wait_for_subscriber(pub, WAIT)
     probe.wait_for_publisher("mapf/joint_action", WAIT)
@@ -35,13 +48,31 @@ def test_expert_answers_each_state_with_that_steps_joint_action(launch, probe):
 
     probe.spin_until(garbage_seen, WAIT, "the warning about a garbage state")
     pub.publish(String(data=json.dumps({"episode": "ep-1", "step": 0})))
-    starts = [(0, 0), (4, 0), (0, 3), (4, 3)]
-    pub.publish(state(0, starts))
-    probe.spin_until(lambda: actions, WAIT, "the joint action of step 0")
-    first = json.loads(actions[0].data)
-    validate("joint_action", first)
-    assert first["episode"] == "ep-1" and first["step"] == 0 and first["planner"] == "expert"
-    assert len(first["actions"]) == 4 and any(first["actions"])
+
+    doc, cfg = read_params(ROOM)
+    offline = make_planner("expert", time_limit_s=doc["/**/expert"]["ros__parameters"]["time_limit_s"])
+    offline.reset(cfg.instance)
+    positions = [tuple(p) for p in cfg.instance.starts]
+    assert positions == [(0, 0), (4, 0), (0, 3), (4, 3)]
+    for step in range(cfg.t_max):
+        pub.publish(state(step, positions))
+        probe.spin_until(lambda step=step: of_step(actions, step), WAIT, f"the joint action of step {step}")
+        got = validate("joint_action", of_step(actions, step))
+        assert (got["episode"], got["step"], got["planner"]) == ("ep-1", step, "expert")
+        expected = offline.act(positions, step)
+        assert got["actions"] == expected, (step, positions)
+        probe.spin_until(lambda step=step: of_step(plans, step), WAIT, f"the plan of step {step}")
+        plan = of_step(plans, step)
+        assert plan["paths"] == [[list(c) for c in p] for p in offline.remaining_paths(step)], step
+        before = positions
+        positions, _, invalid, reverted = resolve_joint_action(cfg.instance.grid, positions, expected)
+        assert not invalid and not reverted, step
+        if step == 1:   # a drift: the first robot that moved did not; the node and the planner replan from here
+            lagging = next(i for i, (a, b) in enumerate(zip(before, positions)) if a != b and a not in positions)
+            positions[lagging] = before[lagging]
+        if positions == list(cfg.instance.goals):
+            break
+    assert positions == list(cfg.instance.goals) and offline.replans >= 1
     assert node.proc.poll() is None
 
 
@@ -90,7 +121,7 @@ def test_where_cbs_gives_up_the_expert_plans_with_lacam_and_says_so(launch, prob
 
     for step in range(60):
         send(step)
-        probe.spin_until(lambda: any(json.loads(a.data)["step"] == step for a in actions), WAIT,
+        probe.spin_until(lambda step=step: any(json.loads(a.data)["step"] == step for a in actions), WAIT,
                          f"the joint action of step {step}")
         act = next(json.loads(a.data) for a in actions if json.loads(a.data)["step"] == step)
         positions, _, invalid, reverted = resolve_joint_action(inst.grid, positions, act["actions"])
@@ -127,7 +158,7 @@ def test_planner_lacam_nar_plans_with_the_guided_search_from_the_start(launch, p
             "episode": "guided", "step": step, "stamp": 0.0, "robots": robots,
             "positions": [list(p) for p in positions], "goals": [list(g) for g in inst.goals],
             "t_max": 100, "done": False}))))
-        probe.spin_until(lambda: any(json.loads(a.data)["step"] == step for a in actions), WAIT,
+        probe.spin_until(lambda step=step: any(json.loads(a.data)["step"] == step for a in actions), WAIT,
                          f"the joint action of step {step}")
         act = next(json.loads(a.data) for a in actions if json.loads(a.data)["step"] == step)
         positions, _, invalid, reverted = resolve_joint_action(inst.grid, positions, act["actions"])

@@ -108,11 +108,17 @@ def test_a_state_is_answered_with_the_scripted_actions_and_theta(launch, probe, 
     assert t.step == 1 and np.array_equal(t.x[:, 0], np.ones(4)) and not t.x[:, 1:].any()
     assert [m["role"] for m in chat_server.requests[1].body["messages"]] == ["system", "user", "assistant", "user"]
 
-    # A repeated step and a done state are not asked.
+    # A repeated step and a done state are not asked. The node answering its parameter service after they
+    # were sent shows it has read them; the next episode's first state is then the third request.
     pub.publish(state(1, moved))
     pub.publish(state(2, moved, done=True))
-    with pytest.raises(AssertionError):
-        probe.spin_until(lambda: len(chat_server.requests) > 2 or len(box["actions"]) > 2, 1.0, "no third request")
+    assert probe.get_parameters("/llm_prompter", "backend") == ["http"]
+    chat_server.push_completion(GOOD)
+    pub.publish(state(0, episode="ep-2"))
+    probe.spin_until(lambda: len(box["actions"]) > 2, WAIT, "the answer to the next episode's first state")
+    assert [(m["episode"], m["step"]) for m in answers(box)] == [("ep-1", 0), ("ep-1", 1), ("ep-2", 0)]
+    assert len(chat_server.requests) == 3 and [m["role"] for m in chat_server.requests[2].body["messages"]] == \
+        ["system", "user"]                        # a new episode, a new conversation
     assert not fallbacks(box) and node.proc.poll() is None
     assert "llm_prompter ready" in node.output() and no_secret(node, box)
     rounds = [json.loads(line) for line in (tmp_path / "transcripts" / "ep-1.jsonl").read_text().splitlines()]
@@ -133,12 +139,11 @@ def test_failures_fall_back_with_an_event_and_the_node_recovers(launch, probe, r
 
     def ask(step, what):
         before = len(box["actions"])
-        t0 = time.monotonic()
         pub.publish(state(step))
         probe.spin_until(lambda: len(box["actions"]) > before and len(fallbacks(box)) > before, WAIT, what)
-        return time.monotonic() - t0, answers(box)[-1], fallbacks(box)[-1]
+        return answers(box)[-1], fallbacks(box)[-1]
 
-    elapsed, a, event = ask(0, "the fallback for a dead server")
+    a, event = ask(0, "the fallback for a dead server")
     assert a["fallback"] and a["actions"] == [0] * 4 and a["invalid"] == 4 and a["reply"] is None
     assert "connection failed" in a["error"] and event["step"] == 0 and event["source"] == "llm_prompter"
     assert event["detail"] == a["error"]
@@ -146,16 +151,18 @@ def test_failures_fall_back_with_an_event_and_the_node_recovers(launch, probe, r
 
     server = ChatServer(port)                     # the server comes up on the node's address
     try:
-        elapsed, a, event = ask(1, "the fallback for 500s")   # nothing scripted: every request gets a 500
+        a, event = ask(1, "the fallback for 500s")   # nothing scripted: every request gets a 500
         assert a["fallback"] and "HTTP 500" in a["error"]
 
         server.push(401, {"error": {"message": f"Incorrect API key provided: {KEY}"}})   # echoes the key
-        elapsed, a, event = ask(2, "the fallback for a 401")
+        a, event = ask(2, "the fallback for a 401")
         assert a["fallback"] and "HTTP 401" in a["error"] and "***" in a["error"] and KEY not in a["error"]
 
         server.push_completion(GOOD, delay_s=3600.0)            # never within timeout_s (ends at shutdown)
-        elapsed, a, event = ask(3, "the fallback for a slow server")
-        assert a["fallback"] and "no complete reply" in a["error"] and elapsed >= timeout_s - 0.1
+        a, event = ask(3, "the fallback for a slow server")
+        # The round's own latency (the node's clock) is a lower bound on any machine: not before the budget.
+        assert a["fallback"] and "no complete reply" in a["error"], a
+        assert a["latency_ms"] >= (timeout_s - 0.1) * 1e3, a
 
         server.push_completion(GOOD)
         before = len(box["actions"])
@@ -212,9 +219,9 @@ def test_the_node_stays_responsive_while_a_slow_reply_is_pending(launch, probe, 
         assert not box["actions"] and len(chat_server.requests) == 1
     finally:
         release.set()
+    # Answers come in the order of their states: step 2's answer second means step 1 was never asked before it,
+    # and nothing newer than step 2 is left to ask.
     probe.spin_until(lambda: len(box["actions"]) >= 2, WAIT, "the answers to steps 0 and 2")
-    with pytest.raises(AssertionError):
-        probe.spin_until(lambda: len(box["actions"]) > 2, 1.0, "no answer to the replaced step 1")
     steps = [a["step"] for a in answers(box)]
     assert steps == [0, 2] and len(chat_server.requests) == 2
     assert "Step 2" in chat_server.requests[1].body["messages"][-1]["content"]

@@ -270,7 +270,7 @@ def test_latency_counts_sim_time_from_the_stamp(launch, probe, tmp_path):
             continue
         resend = {"last": time.monotonic()}
 
-        def arrived() -> bool:
+        def arrived(resend=resend, t_k=t_k, expected=expected) -> bool:
             if time.monotonic() - resend["last"] >= 0.25:
                 resend["last"] = time.monotonic()
                 publish_clock(min(now["clock"] + 10_000_000, t_k + dt - 10_000_000))

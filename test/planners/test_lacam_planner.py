@@ -1,4 +1,5 @@
-"""lacam_nar's guide (the shipped GNN-NAR weights): the GNN-NAR orders PIBT's moves for its share of the budget, then the search goes on alone."""
+"""lacam_nar's guide (the shipped GNN-NAR weights): the GNN-NAR orders PIBT's moves for its share of the budget,
+then the search goes on alone."""
 
 from llm_nar_ros.core.instance import generate_instance
 from llm_nar_ros.core.lacam import LaCAMOptions
