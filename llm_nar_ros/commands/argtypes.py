@@ -2,14 +2,12 @@
 
 Each refuses what cannot mean anything (a negative count, a zero time limit, ``nan``, ``inf``) with an
 ``argparse.ArgumentTypeError``: argparse then prints ``error: argument --agents: ...`` and exits with 2.
-``default_of`` reads an option's default from the library field or keyword it sets, so it is written once.
+``default_of`` (core.defaults) reads an option's default from the library field or keyword it sets.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import inspect
 import math
 
 from ..core.errors import LlmNarError
@@ -74,19 +72,3 @@ def fraction(text: str) -> float:
     if not 0 <= value < 1:
         raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text}")
     return value
-
-
-def default_of(owner, name: str):
-    """The default of field ``name`` of a dataclass, or of keyword ``name`` of a function: what an option
-    that sets it defaults to (its help can print it with ``%(default)s``)."""
-    if dataclasses.is_dataclass(owner):
-        f = {f.name: f for f in dataclasses.fields(owner)}[name]
-        if f.default is not dataclasses.MISSING:
-            return f.default
-        if f.default_factory is not dataclasses.MISSING:
-            return f.default_factory()
-    else:
-        default = inspect.signature(owner).parameters[name].default
-        if default is not inspect.Parameter.empty:
-            return default
-    raise KeyError(f"{owner.__qualname__}.{name} has no default")

@@ -8,7 +8,8 @@ import sys
 from ..core.run_dir import fresh_run_dir
 from ..llm.collect import COLLECT_SEED_BASE, SOURCES, collect
 from ..llm.theta import THETA_KINDS
-from .argtypes import default_of, nonnegative_int, positive_float, positive_int
+from ..core.defaults import default_of
+from .argtypes import nonnegative_int, positive_float, positive_int
 from .options import add_llm_arguments, planner_from_args
 
 MEASURE_ROOT = "out/collect-llm"   # by default a fresh directory per run; data/* (committed) only when named

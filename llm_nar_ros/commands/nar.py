@@ -15,7 +15,8 @@ from ..nar.data import TRAIN_SEED_BASE, generate
 from ..nar.features import FeatureSpec
 from ..nar.settings import DEFAULT_CHECKPOINT_NAME as NAR_CHECKPOINT_NAME
 from ..nar.settings import NarConfig, TrainOptions
-from .argtypes import default_of, nonnegative_int, positive_float, positive_int
+from ..core.defaults import default_of
+from .argtypes import nonnegative_int, positive_float, positive_int
 
 DEFAULT_DATA = "data/nar"
 

@@ -12,7 +12,8 @@ from ..fusion.settings import DEFAULT_CHECKPOINT as FUSION_CHECKPOINT
 from ..llm.backends import BACKENDS, DECODINGS, DTYPES, BackendOptionError, backend_options
 from ..llm.local_session import PROMPTS
 from ..nar.settings import DEFAULT_CHECKPOINT as NAR_CHECKPOINT
-from .argtypes import UsageError, default_of, positive_float, positive_int
+from ..core.defaults import default_of
+from .argtypes import UsageError, positive_float, positive_int
 
 
 def add_llm_arguments(p) -> None:

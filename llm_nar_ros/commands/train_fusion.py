@@ -9,7 +9,8 @@ from ..fusion.settings import DEFAULT_CHECKPOINT_NAME as FUSION_CHECKPOINT_NAME
 from ..fusion.settings import FusionTrainOptions
 from ..llm.theta import THETA_KINDS
 from ..nar.settings import DEFAULT_CHECKPOINT_NAME as NAR_CHECKPOINT_NAME
-from .argtypes import default_of, nonnegative_int, positive_float, positive_int
+from ..core.defaults import default_of
+from .argtypes import nonnegative_int, positive_float, positive_int
 
 DEFAULT_DATA = "data/llm"
 
