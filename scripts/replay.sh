@@ -1,15 +1,16 @@
 #!/usr/bin/env bash
 # Play a rosbag2 directory back onto the fleet's topics with the recorded timing.
 #
-#   scripts/replay.sh BAG [--domain N] [--rate R] [--topics "a b c"] [--clock] [--loop]
+#   scripts/replay.sh BAG [--domain N] [--rate R] [--topics "a b c"] [--clock] [--loop] [--wait-for N]
 #
 # --clock publishes /clock from the recorded timestamps (run the other nodes with use_sim_time:=true).
+# --wait-for N: start playing once every played topic has N subscriptions (nothing is lost to discovery).
 # Ends after the last message (unless --loop); Ctrl-C stops the player.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
 
-usage() { sed -n '2,7p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { sed -n '2,8p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 [ $# -ge 1 ] || usage
 case "$1" in -h|--help) usage ;; esac
 bag="$1"; shift
@@ -18,6 +19,7 @@ rate=1.0
 topics=""
 clock=false
 loop=false
+wait_for=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --domain) domain="$2"; shift 2 ;;
@@ -25,6 +27,7 @@ while [ $# -gt 0 ]; do
     --topics) topics="$2"; shift 2 ;;
     --clock) clock=true; shift ;;
     --loop) loop=true; shift ;;
+    --wait-for) wait_for="$2"; shift 2 ;;
     -h|--help) usage ;;
     *) echo "replay.sh: unknown option $1" >&2; usage ;;
   esac
@@ -38,7 +41,7 @@ fi
 export ROS_DOMAIN_ID="$domain"
 bag="$(cd "$bag" && pwd)"
 
-args=(-p "bag:=$bag" -p "rate:=$rate" -p "publish_clock:=$clock" -p "loop:=$loop")
+args=(-p "bag:=$bag" -p "rate:=$rate" -p "publish_clock:=$clock" -p "loop:=$loop" -p "wait_for_subscribers:=$wait_for")
 if [ -n "$topics" ]; then
   list="$(echo "$topics" | xargs | sed 's/ /, /g')"
   args+=(-p "topics:=[$list]")

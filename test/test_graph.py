@@ -153,10 +153,12 @@ def test_expert_graph_records_and_its_replay_gives_every_step_again(tmp_path):
               and _output_has(tmp_path / "replay-grid_state.log", "grid_state ready"), 120,
               "the recorder, grid_state and expert of the replay")
         topics = " ".join(f"mocap/limo{i}/pose" for i in range(1, 5))
-        # Rate 4: the pace the live run had (speedup 4), which grid_state and expert kept up with there.
-        play = subprocess.run([str(ROOT / "scripts/replay.sh"), "live.bag", "--clock", "--rate", "4",
-                               "--topics", topics], capture_output=True, text=True, timeout=300, env=env,
-                              cwd=tmp_path)
+        # Rate 2: half the live run's pace (speedup 4): the poses are played open loop and /clock stops with
+        # the last of them, so grid_state and expert must keep up on a loaded machine. --wait-for 1: no pose is
+        # lost to discovery.
+        play = subprocess.run([str(ROOT / "scripts/replay.sh"), "live.bag", "--clock", "--rate", "2",
+                               "--wait-for", "1", "--topics", topics], capture_output=True, text=True, timeout=300,
+                              env=env, cwd=tmp_path)
         assert play.returncode == 0, play.stdout + play.stderr   # ends by itself after the last message
         _wait(lambda: _output_has(tmp_path / "replay-grid_state.log", "episode_finish"), 60,
               "the replayed episode's finish")
