@@ -94,9 +94,8 @@ def test_expert_graph_records_and_its_replay_gives_every_step_again(tmp_path):
     cleanly; both bags hold every state from step 0 to the final one with its joint action, the same in both;
     the expert re-run offline (`llm-nar replay`) gives every recorded action again; the views in the bag
     follow the steps.
-    Then `scripts/replay.sh --clock` plays the bring-up bag's mocap poses (stamped on the graph's sim clock, as
-    its recorder ran under use_sim_time) into a fresh grid_state and expert (another domain), recorded again by
-    record.sh: every step, its cells and its joint action come back identical."""
+    Then `scripts/replay.sh` plays the bring-up bag's states and joint actions onto another domain, recorded
+    again by record.sh: every step, its cells and its joint action come back identical."""
     from llm_nar_ros.bags.offline import recorded_steps
 
     params = ROOT / "params" / "room-5x4_agents-4.yaml"
@@ -140,32 +139,26 @@ def test_expert_graph_records_and_its_replay_gives_every_step_again(tmp_path):
     seen = check_recorded_views(tmp_path / "live.bag", params)
     assert seen["states"] == result["steps"] + 1 and seen["plans"] >= 1, seen
 
-    # replay.sh: the recorded mocap poses, on the recorded clock, into a live grid_state and expert.
+    # replay.sh into record.sh: the live bag's states and actions played onto another domain and recorded again
+    # come back step for step (--wait-for 1: the recorder's subscriptions are matched before the first message;
+    # bag_play waits for the reliable readers' acks before it exits). What live nodes make of replayed mocap
+    # poses is test/nodes/test_bag_replay.py's check, on a committed bag.
     env["ROS_DOMAIN_ID"] = str(graph_domain(4))
     again = _start([ROOT / "scripts/record.sh", "replayed.bag", "--topics", "mapf/state mapf/joint_action"],
                    tmp_path / "record-replay.log", env, tmp_path)
-    nodes = [_start(["ros2", "run", "llm_nar_ros", name, "--ros-args", "--params-file", params,
-                     "-p", f"{name}:use_sim_time:=true", *extra], tmp_path / f"replay-{name}.log", env, tmp_path)
-             for name, extra in (("grid_state", ["-p", "grid_state:start_delay_s:=0.5"]), ("expert", []))]
     try:
-        _wait(lambda: _output_has(tmp_path / "record-replay.log", r"recording \d+ topics")
-              and _output_has(tmp_path / "replay-expert.log", "expert ready")
-              and _output_has(tmp_path / "replay-grid_state.log", "grid_state ready"), 120,
-              "the recorder, grid_state and expert of the replay")
-        topics = " ".join(f"mocap/limo{i}/pose" for i in range(1, 5))
-        # Rate 2: half the live run's pace (speedup 4): the poses are played open loop and /clock stops with
-        # the last of them, so grid_state and expert must keep up on a loaded machine. --wait-for 1: no pose is
-        # lost to discovery.
-        play = subprocess.run([str(ROOT / "scripts/replay.sh"), "live.bag", "--clock", "--rate", "2",
-                               "--wait-for", "1", "--topics", topics], capture_output=True, text=True, timeout=300,
-                              env=env, cwd=tmp_path)
+        _wait(lambda: _output_has(tmp_path / "record-replay.log", r"recording \d+ topics"), 120,
+              "the recorder of the replay")
+        play = subprocess.run([str(ROOT / "scripts/replay.sh"), "live.bag", "--rate", "8", "--wait-for", "1",
+                               "--topics", "mapf/state mapf/joint_action"], capture_output=True, text=True,
+                              timeout=300, env=env, cwd=tmp_path)
         assert play.returncode == 0, play.stdout + play.stderr   # ends by itself after the last message
-        _wait(lambda: _output_has(tmp_path / "replay-grid_state.log", "episode_finish"), 60,
-              "the replayed episode's finish")
+        assert re.search(r"played \d+ messages", play.stdout + play.stderr), play.stdout + play.stderr
     finally:
-        _stop(again, *nodes)
+        _stop(again)
+    assert (tmp_path / "replayed.bag" / "metadata.yaml").is_file(), (tmp_path / "record-replay.log").read_text()
     replayed = recorded_steps(tmp_path / "replayed.bag")
-    assert _same_steps(replayed) == _same_steps(steps), (tmp_path / "replay-grid_state.log").read_text()
+    assert _same_steps(replayed) == _same_steps(steps), (tmp_path / "record-replay.log").read_text()
 
 
 def _pids(log_dir: Path) -> list[int]:

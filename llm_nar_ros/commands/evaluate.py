@@ -108,11 +108,11 @@ def _llm(args):
         config["prompt"] = args.llm_prompt
     planner = planner_from_args(args)
     if args.planner == "llm_nar":
-        from ..eval.evaluate import _sha256
+        from ..eval.evaluate import sha256_of
 
         # the path as typed (not the install location); the sha256 is what identifies the weights
         config.update(fusion_checkpoint=args.fusion_checkpoint or FUSION_CHECKPOINT_NAME,
-                      fusion_sha256=_sha256(fusion_checkpoint(args)), nar_sha256=_sha256(nar_checkpoint(args)),
+                      fusion_sha256=sha256_of(fusion_checkpoint(args)), nar_sha256=sha256_of(nar_checkpoint(args)),
                       acting=args.acting, close_gates=bool(args.close_gates), theta=planner.kind)
     return planner, config
 

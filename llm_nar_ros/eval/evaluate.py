@@ -227,7 +227,7 @@ def result_name(planner: str, acting: str, tag: str = "") -> str:
     return f"{base}-{tag}" if tag else base
 
 
-def _sha256(path: Path) -> str:
+def sha256_of(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -248,7 +248,7 @@ def make_eval_planner(opts: EvalOptions):
                                spare_parked=opts.spare_parked, livelock_noise=opts.livelock_noise,
                                escape=opts.escape)
         config = {"planner": "nar", "acting": opts.acting, "checkpoint": str(ckpt),
-                  "checkpoint_sha256": _sha256(ckpt)}
+                  "checkpoint_sha256": sha256_of(ckpt)}
         if opts.acting == "shielded":
             config.update(spare_parked=opts.spare_parked, livelock_noise=opts.livelock_noise, escape=opts.escape)
         return planner, config
@@ -270,7 +270,7 @@ def make_eval_planner(opts: EvalOptions):
 
             ckpt = Path(opts.checkpoint) if opts.checkpoint else DEFAULT_CHECKPOINT
             share = GUIDE_SHARE if opts.guide_share is None else float(opts.guide_share)
-            config.update(checkpoint=str(ckpt), checkpoint_sha256=_sha256(ckpt), guide_share=share)
+            config.update(checkpoint=str(ckpt), checkpoint_sha256=sha256_of(ckpt), guide_share=share)
             return SearchReference(opts.planner, opts.time_limit_s, ckpt, opts.threads, share), config
         return SearchReference(opts.planner, opts.time_limit_s, ckpt, opts.threads), config
     raise EvalError(f"--planner: unknown planner {opts.planner!r} (known: {', '.join(EVAL_PLANNERS)})")

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from ..core.errors import LlmNarError
+from ..nar.checkpoint import save_atomic
 from .checkpoint import load_fusion, save_fusion
 from .data import Group
 from .model import FusionConfig, FusionNet, cross_entropy
@@ -169,10 +170,8 @@ def train_fusion(groups: Sequence[Group], info: dict, out_dir: str | Path, opts:
             if v["loss"] < best:
                 best = v["loss"]
                 save_fusion(out / "best.pt", model, {**meta, "step": step + 1, "val": v})
-            torch.save({"model": model.state_dict(), "optim": optim.state_dict(), "history": history,
-                        "step": step + 1, "best": best, "config": cfg.as_dict(), "options": asdict(opts)},
-                       last.with_suffix(".tmp"))
-            last.with_suffix(".tmp").replace(last)
+            save_atomic(last, {"model": model.state_dict(), "optim": optim.state_dict(), "history": history,
+                               "step": step + 1, "best": best, "config": cfg.as_dict(), "options": asdict(opts)})
             (out / "history.json").write_text(json.dumps(history, indent=1))
             plot_history(history, out / "learning_curve.png",
                          f"LLM-NAR fusion ({cfg.theta_kind} Theta, {info.get('cases')} cases)")

@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 
 from ..core.errors import LlmNarError
-from .checkpoint import load_checkpoint, save_checkpoint
+from .checkpoint import load_checkpoint, save_atomic, save_checkpoint
 from .data import NarDataError, decode_fov, load_shards
 from .features import FeatureSpec
 from .model import GnnNar, NarConfig
@@ -223,10 +223,8 @@ def train(data_dir: str | Path | Sequence[str | Path], out_dir: str | Path, opts
         if val_loss < best:
             best = val_loss
             save_checkpoint(out / "best.pt", model, meta)
-        torch.save({"config": cfg.as_dict(), "options": asdict(opts), "model": model.state_dict(),
-                    "optim": optim.state_dict(), "history": history, "epoch": epoch, "best": best},
-                   out / "last.pt.tmp")
-        (out / "last.pt.tmp").replace(state_path)
+        save_atomic(state_path, {"config": cfg.as_dict(), "options": asdict(opts), "model": model.state_dict(),
+                                 "optim": optim.state_dict(), "history": history, "epoch": epoch, "best": best})
         (out / "history.json").write_text(json.dumps(history, indent=1))
         plot_curve(history, out / "learning_curve.png",
                    f"GNN-NAR imitation of CBS ({train_b.agent_samples} agent samples)")
