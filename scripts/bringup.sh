@@ -4,7 +4,7 @@
 #   scripts/bringup.sh PARAMS [--planner expert|lacam|lacam_nar|nar|llm_nar] [--fusion-mode llm_nar|nar|llm]
 #                             [--fusion-checkpoint FILE] [--fusion-timing realtime|sync] [--domain N]
 #                             [--speedup X] [--timeout S] [--log-dir DIR]
-#                             [--record BAG] [--namespace NS] [--fleet-id ID] [--no-view]
+#                             [--record BAG] [--namespace NS] [--fleet-id ID] [--no-view] [--no-picture]
 #
 # --planner expert (default) plans with CBS (LaCAM* where CBS finds no plan in its budget); --planner lacam and
 # lacam_nar run the same expert node planning with LaCAM* (lacam_nar: the GNN-NAR orders its moves) from the
@@ -20,7 +20,8 @@
 # params file's node sections must then be written `/**/<node>:` (a plain `<node>:` applies only to /<node>:
 # the node says so and stops). --fleet-id ID replaces the file's fleet_id.
 # fleet_view publishes the fleet for RViz2 and Foxglove (mapf/markers, /tf; README "Views"); it only
-# watches, no node waits for it, and --no-view leaves it out.
+# watches, no node waits for it, and --no-view leaves it out. --no-picture: the monitor draws no DIR/tracks.png
+# (matplotlib, seconds of CPU at the end; DIR/tracks.json is written all the same).
 # The step clock (grid_state) starts only once every planner node and the dispatcher say they are ready (the
 # LLM's model load takes seconds), so no step is planned by a half-started graph.
 # Waits for the episode's finish event, prints the metrics (the last line of output is one JSON object with
@@ -58,6 +59,7 @@ record=""
 namespace=""
 fleet_id=""
 view=true
+picture=true
 while [ $# -gt 0 ]; do
   case "$1" in
     --planner) planner="$2"; shift 2 ;;
@@ -72,6 +74,7 @@ while [ $# -gt 0 ]; do
     --namespace) namespace="$2"; shift 2 ;;
     --fleet-id) fleet_id="$2"; shift 2 ;;
     --no-view) view=false; shift ;;
+    --no-picture) picture=false; shift ;;
     -h|--help) usage ;;
     *) echo "bringup.sh: unknown option $1" >&2; usage ;;
   esac
@@ -217,7 +220,9 @@ if ! ros2 run llm_nar_ros fleet_probe --ros-args ${ns_args[@]+"${ns_args[@]}"} -
   exit 2
 fi
 # The monitor first, so that it hears every event of the episode.
-start episode_monitor timeout_s "${timeout_s%.*}.0" picture "$(yaml_str "$log_dir/tracks.png")" \
+picture_file=""
+[ "$picture" = true ] && picture_file="$log_dir/tracks.png"
+start episode_monitor timeout_s "${timeout_s%.*}.0" picture "$(yaml_str "$picture_file")" \
   log_dir "$(yaml_str "$log_dir")"
 monitor="${pids[-1]}"
 if [ -n "$record" ]; then

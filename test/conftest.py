@@ -9,12 +9,17 @@
 DDS domains: every test takes its domain from ``llm_nar_ros.domains`` (blocks that do not overlap). Where
 ``$LLM_NAR_DOMAIN_BASE`` is unset, one base is drawn per run and put into the environment (so bring-ups and
 nodes started by the tests inherit it); the pytest header prints it, and setting it repeats a run's domains.
+
+Signals: a run started in the background (``nohup make test &``, a CI runner) ignores SIGINT, and an ignored
+signal is inherited through exec, so a command a test interrupts as from a terminal would never see it.
+Each test process takes SIGINT back (its children then start with the default disposition).
 """
 
 from __future__ import annotations
 
 import os
 import random
+import signal
 import sys
 from pathlib import Path
 
@@ -27,6 +32,9 @@ if _HERE not in sys.path:
     sys.path.insert(0, _HERE)
 
 from support.openai_server import ChatServer, closed_port  # noqa: E402
+
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 if not os.environ.get(BASE_VARIABLE, "").strip():
     # Drawn, not fixed: two checkouts testing on one host at once rarely meet on a domain.

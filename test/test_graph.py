@@ -219,23 +219,8 @@ def test_sigterm_stops_every_node_and_closes_the_bag_whatever_ros2_run_forwards(
     assert (bag / "metadata.yaml").is_file(), "the recorder was not closed"
 
 
-@pytest.mark.slow
-def test_a_killed_bringup_leaves_no_node_running(tmp_path):
-    """SIGKILL to bring-up (no cleanup runs): every node notices within a heartbeat and stops by itself;
-    teardown.sh then finds nothing left to stop."""
-    logs = tmp_path / "logs"
-    proc = subprocess.Popen([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / "room-5x4_agents-4.yaml"),
-                             "--domain", str(graph_domain(3)), "--log-dir", str(logs)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
-    _wait(lambda: len(_pids(logs)) == 7, 60, "six nodes (fleet_view too) and the episode monitor")
-    pids = _pids(logs)
-    os.kill(proc.pid, signal.SIGKILL)  # the script dies without its trap
-    proc.wait()
-    _wait(lambda: not any(_alive(p) for p in pids), 30, "every node to stop by itself")
-    out = subprocess.run([str(ROOT / "scripts/teardown.sh"), str(logs)], capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.count("stopped ") == 0 and not (logs / "pids").exists()
-    assert "the bring-up (pid" in (logs / "dispatcher.log").read_text()
+# SIGKILL to bring-up (no trap runs; every node stops by itself, teardown.sh finds nothing left) is the fault
+# bringup_sigkill of test/faults, injected mid-episode.
 
 
 @pytest.mark.slow

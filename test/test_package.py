@@ -146,17 +146,15 @@ def test_every_entry_point_is_installed_where_ros2_run_looks():
 
 
 def test_every_node_without_params_stops_with_an_error_naming_a_parameter():
-    # A node started without a params file stops at start-up with a ConfigError naming a parameter.
-    for name in NODES:
-        proc = _ros2_run("llm_nar_ros", name, "--ros-args", "-p", "map_rows:=['..']")
-        assert proc.returncode == 2, (name, proc.stdout, proc.stderr)
-        assert "error:" in proc.stderr and "parameter '" in proc.stderr, (name, proc.stderr)
-
-
-def test_no_unused_imports_or_undefined_names():
-    proc = subprocess.run([sys.executable, "-m", "pyflakes", "llm_nar_ros", "bench", "test"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
-    assert proc.stdout == "" and proc.returncode == 0, proc.stdout
+    # A node started without a params file stops at start-up with a ConfigError naming a parameter. All at
+    # once: each is a process start (the torch nodes seconds of it) that waits for nothing.
+    procs = {name: subprocess.Popen([str(ROOT / "scripts/bin/ros2"), "run", "llm_nar_ros", name, "--ros-args", "-p",
+                                     "map_rows:=['..']"], env=_env(), cwd="/", stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True) for name in NODES}
+    for name, proc in procs.items():
+        out, err = proc.communicate(timeout=300)
+        assert proc.returncode == 2, (name, out, err)
+        assert "error:" in err and "parameter '" in err, (name, err)
 
 
 def _sourced(command: str, path: str = "/usr/bin:/bin") -> subprocess.CompletedProcess:

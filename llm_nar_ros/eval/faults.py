@@ -228,7 +228,10 @@ class Run:
         self.t0 = time.monotonic()
         self.proc = subprocess.Popen([str(ROOT / "scripts/bringup.sh"), str(self.params), "--planner", "expert",
                                       "--domain", str(domain), "--speedup", str(SPEEDUP), "--timeout",
-                                      str(int(timeout_s)), "--log-dir", str(self.log_dir)],
+                                      str(int(timeout_s)), "--log-dir", str(self.log_dir),
+                                      # Neither the view nor the picture has a part in a fault; each costs
+                                      # seconds of CPU per bring-up.
+                                      "--no-view", "--no-picture"],
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.env,
                                      start_new_session=True)
         self.extra: list[subprocess.Popen] = []
@@ -406,6 +409,7 @@ def _signal_bringup(sig: int):
     def scenario(run: Run):
         t = run.injector.now()
         run.node_pids = list(_pids(run.log_dir).values())
+        run.signal = sig
         os.kill(run.proc.pid, sig)
         return t, {"expected_exit": {signal.SIGINT: (130,), signal.SIGTERM: (130,)}.get(sig, (-9,)),
                    "must_stop": False, "names": ()}
@@ -440,7 +444,8 @@ SCENARIOS: dict[str, tuple[str, Callable, dict]] = {
 
 # Faults that leave the episode going (exit 0, nothing to stop): injected one after another, one step apart,
 # into ONE bring-up (each judged on the events after its own injection), which saves a bring-up each.
-SHARED = ("forged_offmap_state", "forged_far_state", "big_message", "forged_finish")
+# second_graph goes last: its override (a step that may be held for minutes) changes nothing for the others.
+SHARED = ("forged_offmap_state", "forged_far_state", "big_message", "forged_finish", "second_graph")
 
 
 def run_fault(name: str, work: Path, domain: int) -> FaultResult:
@@ -454,7 +459,11 @@ def run_faults(names: list[str], work: Path, domain: int) -> dict[str, FaultResu
     saved_env = {k: os.environ[k] for k in ("ROS_DOMAIN_ID",) if k in os.environ}
     work.mkdir(parents=True, exist_ok=True)
     label = names[0] if len(names) == 1 else "shared"
-    run = Run(label, work, domain, SCENARIOS[names[0]][2])
+    overrides: dict = {}
+    for name in names:
+        for node, values in SCENARIOS[name][2].items():
+            overrides.setdefault(node, {}).update(values)
+    run = Run(label, work, domain, overrides)
     results: dict[str, FaultResult] = {}
     try:
         injected = []
@@ -519,4 +528,14 @@ def _after_signal(run: Run) -> dict:
             break
         time.sleep(0.2)
     last_zero = all(tw and tw[-1][1:] == (0.0, 0.0) for tw in inj.twists.values())
-    return {"every node stopped": not alive, "last command zero": last_zero}
+    checks = {"every node stopped": not alive, "last command zero": last_zero}
+    if getattr(run, "signal", None) == signal.SIGKILL:
+        # No trap ran: the nodes stopped by themselves (the dispatcher says whose death it saw), and
+        # teardown.sh finds nothing left to stop, only the stale pids file to remove.
+        out = subprocess.run([str(ROOT / "scripts/teardown.sh"), str(run.log_dir)], capture_output=True, text=True,
+                             timeout=60)
+        log = run.log_dir / "dispatcher.log"
+        checks["teardown found nothing to stop"] = out.returncode == 0 and out.stdout.count("stopped ") == 0 \
+            and not (run.log_dir / "pids").exists()
+        checks["the dispatcher saw the bring-up die"] = log.is_file() and "the bring-up (pid" in log.read_text()
+    return checks
