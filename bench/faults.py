@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
-"""Faults on the real graph: one bring-up per fault, the table of what happened (llm_nar_ros/eval/faults.py).
+"""Faults on the real graph: bring-ups of the room with faults injected, and the table of what happened.
+
+A bring-up per fault, or per group of faults after which the episode goes on (llm_nar_ros/eval/faults.py).
 
     source scripts/env.sh && python bench/faults.py                 # every fault (about 20-40 s each)
     python bench/faults.py --faults kill_dispatcher,mocap_latency_1s --force
@@ -19,7 +21,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from llm_nar_ros.domains import domain as project_domain
-from llm_nar_ros.eval.faults import SCENARIOS, SHARED, SPEEDUP, run_faults
+from llm_nar_ros.eval.faults import SCENARIOS, SPEEDUP, bring_ups, run_faults
 from llm_nar_ros.eval.jsonl import read_json_lines
 from record import add_out_arguments, out_path  # bench/record.py: measuring apart from recording
 
@@ -65,12 +67,11 @@ def main(argv=None) -> int:
     todo = [n for n in names if args.force or n not in rows]
     print(f"faults: {len(todo)} to run, {len(names) - len(todo)} already in {path} (speedup {SPEEDUP}; "
           "no randomness: the injections are deterministic, the machine's timing is not)", file=sys.stderr)
-    # The faults of SHARED that are to run go into one bring-up (as in test/faults), every other alone.
-    shared = [n for n in todo if n in SHARED]
-    groups = ([shared] if len(shared) > 1 else [[n] for n in shared]) + [[n] for n in todo if n not in SHARED]
+    # The faults of a group in eval/faults.GROUPS share a bring-up (as in test/faults), every other runs alone.
+    groups = bring_ups(todo)
     with tqdm(total=len(todo), desc="faults", unit="fault") as bar:
         for k, group in enumerate(groups):
-            work = args.logs / (group[0] if len(group) == 1 else "shared")
+            work = args.logs / (group[0] if len(group) == 1 else "+".join(group))
             if work.exists():
                 shutil.rmtree(work)
             dom = project_domain("bench-faults", k) if args.domain is None else args.domain + k

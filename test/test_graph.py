@@ -259,22 +259,6 @@ def check_nar_episode(result: dict, proc: subprocess.CompletedProcess, logs: Pat
     assert not (logs / "pids").exists()
 
 
-@pytest.mark.slow
-def test_nar_planner_drives_the_room(tmp_path):
-    from llm_nar_ros.nar.checkpoint import DEFAULT_CHECKPOINT
-
-    if not DEFAULT_CHECKPOINT.is_file():
-        pytest.fail(f"the trained GNN-NAR weights are missing ({DEFAULT_CHECKPOINT})")
-    # The node runs the installed package: its copy of the weights comes with `make build`.
-    installed = INSTALLED / "weights" / DEFAULT_CHECKPOINT.name
-    if not installed.is_file():
-        pytest.fail(f"{installed} is missing: run `make build` after adding the weights")
-    result, proc = bringup("room-5x4_agents-4.yaml", graph_domain(9), tmp_path, planner="nar")
-    check_nar_episode(result, proc, tmp_path / "logs", t_max=15)  # 3 x side of the room
-    # The trained weights bring all four robots home (offline the same policy needs 10 steps).
-    assert result["success_rate"] == 1.0 and result["csr"] is True, diagnosis(proc, tmp_path / "logs")
-
-
 def _params_with_checkpoint(tmp_path: Path, checkpoint: Path) -> Path:
     import yaml
 
@@ -351,15 +335,23 @@ def test_llm_nar_graph_with_the_embedded_llm_finishes_the_room(tmp_path):
 
 @pytest.mark.slow
 def test_two_fleets_in_two_namespaces_run_side_by_side_on_one_domain(tmp_path):
-    """`bringup.sh --namespace fleetA` (the room) and `--namespace fleetB` (the empty 8x8 map, on fleet frames:
-    `pose_topics: fleet`, one PoseArray per frame as make-params writes from 32 robots on) at once on one ROS
-    domain, both files with the same robot names: each finishes its own expert episode as a lone bring-up must
-    (exit 0, every robot home, no executed collision, metrics, picture, logs, nothing left running), under its
-    own fleet id, and nothing of one reached the other. fleetA's bag holds only /fleetA topics (/clock remapped
+    """`bringup.sh --namespace fleetA --planner nar` (the room, driven by the GNN-NAR on the shipped weights)
+    and `--namespace fleetB` (the empty 8x8 map with the expert, on fleet frames: `pose_topics: fleet`, one
+    PoseArray per frame as make-params writes from 32 robots on) at once on one ROS domain, both files with the
+    same robot names: each finishes its own episode as a lone bring-up must (exit 0, every robot home, no
+    executed collision, metrics, picture, logs, nothing left running), under its own fleet id, and nothing of
+    one reached the other. fleetA's bag holds only /fleetA topics (/clock remapped
     to /fleetA/clock: two simulators' clocks would otherwise mix) and only its own fleet's events; no node of
     either logged a message, heartbeat or finish of another fleet; fleetB's mocap read no per-robot topic."""
     from llm_nar_ros.bags.reader import TYPESTORE, BagReader
+    from llm_nar_ros.nar.checkpoint import DEFAULT_CHECKPOINT
 
+    if not DEFAULT_CHECKPOINT.is_file():
+        pytest.fail(f"the trained GNN-NAR weights are missing ({DEFAULT_CHECKPOINT})")
+    # The node runs the installed package: its copy of the weights comes with `make build`.
+    installed = INSTALLED / "weights" / DEFAULT_CHECKPOINT.name
+    if not installed.is_file():
+        pytest.fail(f"{installed} is missing: run `make build` after adding the weights")
     text = (ROOT / "params" / "empty-8-8_agents-4.yaml").read_text()
     assert "pose_topics: per_robot" in text and "robots: [limo1, limo2, limo3, limo4]" in text
     frames = tmp_path / "empty-frames.yaml"
@@ -373,8 +365,8 @@ def test_two_fleets_in_two_namespaces_run_side_by_side_on_one_domain(tmp_path):
         out, err = (tmp_path / f"{ns}.out").open("w"), (tmp_path / f"{ns}.err").open("w")
         cmd = [str(ROOT / "scripts/bringup.sh"), str(params), "--domain", str(graph_domain(7)),
                "--speedup", "2.0", "--timeout", "240", "--namespace", ns, "--log-dir", str(tmp_path / ns)]
-        runs[ns] = subprocess.Popen(cmd + (["--record", str(bag)] if ns == "fleetA" else []), stdout=out,
-                                    stderr=err, text=True, env=env)
+        runs[ns] = subprocess.Popen(cmd + (["--record", str(bag), "--planner", "nar"] if ns == "fleetA" else []),
+                                    stdout=out, stderr=err, text=True, env=env)
     results = {}
     for ns, proc in runs.items():
         proc.wait(timeout=300)
@@ -382,7 +374,13 @@ def test_two_fleets_in_two_namespaces_run_side_by_side_on_one_domain(tmp_path):
         done = subprocess.CompletedProcess(proc.args, proc.returncode, (tmp_path / f"{ns}.out").read_text(), err)
         assert done.stdout.strip(), diagnosis(done, logs)
         results[ns] = result = json.loads(done.stdout.strip().splitlines()[-1])
-        check_expert_episode(result, done, logs)
+        if ns == "fleetA":
+            check_nar_episode(result, done, logs, t_max=15)  # 3 x side of the room
+            # The trained weights bring all four robots home (offline the same policy needs 10 steps).
+            assert result["success_rate"] == 1.0 and result["csr"] is True and Path(result["picture"]).is_file(), \
+                diagnosis(done, logs)
+        else:
+            check_expert_episode(result, done, logs)
         assert f"fleet {result['fleet']}, domain {graph_domain(7)}, namespace /{ns}," in err, err
         assert f"[{ns}.dispatcher]: dispatcher ready" in (logs / "dispatcher.log").read_text()
         for log in sorted(logs.glob("*.log")):

@@ -342,9 +342,10 @@ def _kill_and_restart(node: str, expected_exit=(0,), must_stop: bool = True):
     def scenario(run: Run):
         inj = run.injector
         t = inj.now()
+        mark = len(inj.events)   # an earlier kill's events name another node, but only this one's count here
         cmd, env = run.kill_node(node)
         inj.spin_until(lambda: any(e.get("event") in ("node_lost", "stall") and node in e.get("detail", "")
-                                   for e in inj.events), 20.0)
+                                   for e in inj.events[mark:]), 20.0)
         inj.spin_for(1.0)
         run.restart(cmd, env, node)
         return t, {"expected_exit": expected_exit, "must_stop": must_stop, "report_stop": True,
@@ -442,10 +443,29 @@ SCENARIOS: dict[str, tuple[str, Callable, dict]] = {
 }
 
 
-# Faults that leave the episode going (exit 0, nothing to stop): injected one after another, one step apart,
-# into ONE bring-up (each judged on the events after its own injection), which saves a bring-up each.
-# second_graph goes last: its override (a step that may be held for minutes) changes nothing for the others.
-SHARED = ("forged_offmap_state", "forged_far_state", "big_message", "forged_finish", "second_graph")
+# Faults after which the episode goes on to a clean end (exit 0) share a bring-up: injected one after another,
+# each one step after the last and once the fleet moves again, each judged on what came after its own
+# injection (events from then on, the time to stop from its own fault time). Each saves a bring-up.
+# - the forged messages and the second graph: nothing to stop; second_graph goes last, its override (a step
+#   that may be held for minutes) changes nothing for the others;
+# - a node killed and restarted: the fleet stops, then goes on when the node is back.
+GROUPS = (("forged_offmap_state", "forged_far_state", "big_message", "forged_finish", "second_graph"),
+          ("kill_dispatcher", "kill_grid_state", "kill_mocap", "kill_expert"))
+
+
+def group_of(name: str) -> tuple[str, ...]:
+    """The faults that share ``name``'s bring-up (itself alone if none)."""
+    return next((g for g in GROUPS if name in g), (name,))
+
+
+def bring_ups(names: list[str]) -> list[list[str]]:
+    """``names`` in bring-ups: each group's members among them together, in the group's order, the rest alone."""
+    out: list[list[str]] = []
+    for name in names:
+        group = [n for n in group_of(name) if n in names]
+        if group not in out:
+            out.append(group)
+    return out
 
 
 def run_fault(name: str, work: Path, domain: int) -> FaultResult:
@@ -453,12 +473,12 @@ def run_fault(name: str, work: Path, domain: int) -> FaultResult:
 
 
 def run_faults(names: list[str], work: Path, domain: int) -> dict[str, FaultResult]:
-    """Run ``names`` in one bring-up: a single fault, or several of SHARED one step apart."""
-    if len(names) > 1 and not set(names) <= set(SHARED):
-        raise ValueError(f"only {', '.join(SHARED)} share a bring-up, not {names}")
+    """Run ``names`` in one bring-up: a single fault, or several of one of GROUPS one step apart."""
+    if len(names) > 1 and not any(set(names) <= set(g) for g in GROUPS):
+        raise ValueError(f"only the faults of one group share a bring-up ({GROUPS}), not {names}")
     saved_env = {k: os.environ[k] for k in ("ROS_DOMAIN_ID",) if k in os.environ}
     work.mkdir(parents=True, exist_ok=True)
-    label = names[0] if len(names) == 1 else "shared"
+    label = names[0] if len(names) == 1 else f"shared-{GROUPS.index(group_of(names[0]))}"
     overrides: dict = {}
     for name in names:
         for node, values in SCENARIOS[name][2].items():

@@ -3,9 +3,9 @@
 Each runs llm_nar_ros.eval.faults: a bring-up of the room with the expert planner, the fault injected mid-
 episode, then the checks every fault must pass: the exit code the README gives for it, no executed collision,
 no robot outside the map plus the geofence margin, every robot stopped within 1 s (graph clock) where the fault
-must stop the fleet, the fault named in an event, the episode's log kept. The faults that leave the episode
-going (``SHARED``) are injected one step apart into one bring-up, each judged on the events after it.
-bench/faults.py prints the table.
+must stop the fleet, the fault named in an event, the episode's log kept. The faults after which the episode goes
+on (``GROUPS``: the forged messages and the second graph; the killed and restarted nodes) are injected one step
+apart into one bring-up per group, each judged on what came after it. bench/faults.py prints the table.
 """
 
 import itertools
@@ -13,24 +13,22 @@ import itertools
 import pytest
 
 from llm_nar_ros.domains import BLOCKS, domain
-from llm_nar_ros.eval.faults import SCENARIOS, SHARED, run_fault, run_faults
+from llm_nar_ros.eval.faults import SCENARIOS, group_of, run_faults
 from support.workers import worker_slots
 
-# The tests-faults block of llm_nar_ros.domains (this process's share of it under pytest-xdist): the shared
-# bring-up first, then one per fault in turn.
-_slots = worker_slots(BLOCKS["tests-faults"][1])
-_domains = itertools.cycle(_slots[1:] or _slots)   # one slot (many workers): the faults in turn on it
-_shared: dict = {}
+# The tests-faults block of llm_nar_ros.domains (this process's share of it under pytest-xdist), one domain
+# per bring-up in turn.
+_domains = itertools.cycle(worker_slots(BLOCKS["tests-faults"][1]))
+_done: dict = {}     # fault -> (result, work directory) of the bring-ups run so far
 
 
 def _result(fault, tmp_path_factory):
-    if fault in SHARED:
-        if not _shared:
-            _shared.update(run_faults(list(SHARED), tmp_path_factory.mktemp("shared"),
-                                      domain("tests-faults", _slots[0])))
-        return _shared[fault], None
-    work = tmp_path_factory.mktemp(fault)
-    return run_fault(fault, work, domain("tests-faults", next(_domains))), work
+    if fault not in _done:
+        group = list(group_of(fault))
+        work = tmp_path_factory.mktemp(fault if len(group) == 1 else "shared")
+        for name, res in run_faults(group, work, domain("tests-faults", next(_domains))).items():
+            _done[name] = (res, work)
+    return _done[fault]
 
 
 @pytest.mark.slow
@@ -38,7 +36,7 @@ def _result(fault, tmp_path_factory):
 def test_fault(fault, tmp_path_factory):
     result, work = _result(fault, tmp_path_factory)
     failed = [name for name, ok in result.checks.items() if not ok]
-    logs = work / "logs" if work is not None else None
+    logs = work / "logs"
     tails = "".join(f"\n--- {f.name} ---\n" + "\n".join(f.read_text().splitlines()[-8:])
-                    for f in sorted(logs.glob("*.log"))) if logs is not None and logs.is_dir() else ""
+                    for f in sorted(logs.glob("*.log"))) if logs.is_dir() else ""
     assert not failed, f"{fault}: failed {failed}: {result.row()}{tails}"

@@ -333,15 +333,16 @@ def section_faults(res: Results) -> list[str]:
         return lines + ["No fault results (`python bench/faults.py` writes `faults.jsonl`).", ""]
     from ..faults import SPEEDUP
 
-    lines += [f"`python bench/faults.py`: one bring-up of the room (4 robots, the expert planner, simulated time "
-              f"{SPEEDUP:g}x) per fault, injected mid-episode from another process; time to stop is graph seconds "
+    lines += [f"`python bench/faults.py`: bring-ups of the room (4 robots, the expert planner, simulated time "
+              f"{SPEEDUP:g}x), each fault injected mid-episode from another process; time to stop is graph seconds "
               "from the fault until every robot (by the simulator's truth) is still; exit is the bring-up's status "
               "(0 clean, 1 failure, 130 interrupted, -9 killed). README, \"Safety and faults\", says what each "
               "does. Losing grid_state or the planner does not endanger a move under way: the robots finish their "
               "checked one-cell move until the node is declared lost (node_lease_s, 1 wall second, so about 2 s "
-              "of graph time at this speed-up); that time is reported, not held to 1 s. The faults that leave the "
-              "episode going (forged states, the 4 MB message, the forged finish, the second graph) share one "
-              "bring-up, one step apart; their event counts run from each one's injection to the end.", ""]
+              "of graph time at this speed-up); that time is reported, not held to 1 s. The faults after which the "
+              "episode goes on share a bring-up, one step apart, each once the fleet moves again: the forged "
+              "states, the 4 MB message, the forged finish and the second graph in one, the four killed and "
+              "restarted nodes in another; their event counts run from each one's injection to the end.", ""]
     body = []
     for r in rows:
         ev = ", ".join(f"{k} {v}" for k, v in sorted(r["events"].items())
