@@ -56,12 +56,12 @@ def committed_md() -> str:
     return RESULTS_MD.read_text()
 
 
+# That the committed raw results render to docs/RESULTS.md and its figures byte for byte is checked where a
+# user does it: `llm-nar report` in a fresh clone, then `git status` (test/test_readme_commands.py).
+
+
 @needs_results
-def test_results_md_is_what_the_raw_results_render_to(tmp_path, committed_md):
-    rep = build_report(RESULTS, tmp_path / "docs" / "RESULTS.md", tmp_path / "docs" / "figures", figures=False,
-                       label="bench/results", link="../bench/results")
-    assert rep.markdown == committed_md, "docs/RESULTS.md is stale: rerun `llm-nar report`"
-    assert (tmp_path / "docs" / "RESULTS.md").read_text() == committed_md
+def test_results_md_links_only_figures_that_exist(committed_md):
     for ref in re.findall(r"\]\((figures/[^)]+\.png)\)", committed_md):
         assert (RESULTS_MD.parent / ref).is_file(), f"RESULTS.md links a missing figure {ref}"
 

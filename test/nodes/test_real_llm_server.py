@@ -54,9 +54,10 @@ def server(tmp_path_factory):
 
 
 def test_an_llm_nar_episode_is_answered_by_the_real_server(server, tmp_path):
-    proc = subprocess.run([str(LLM_NAR), "solve", "--random", "6", "--agents", "2", "--planner", "llm_nar",
+    # A short episode (one or two steps, so as many rounds): each round of the real model costs seconds.
+    proc = subprocess.run([str(LLM_NAR), "solve", "--random", "5", "--agents", "2", "--planner", "llm_nar",
                            "--backend", "http", "--base-url", server["base_url"], "--model", server["model"],
-                           "--llm-timeout", str(WAIT), "--seed", "0", "--json",
+                           "--llm-timeout", str(WAIT), "--seed", "4", "--json",
                            "--transcript-dir", str(tmp_path / "transcripts")],
                           capture_output=True, text=True, timeout=1200, cwd=tmp_path)
     assert proc.returncode in (0, 1), proc.stderr            # 1: not every robot home, a result all the same
