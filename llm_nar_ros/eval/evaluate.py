@@ -469,11 +469,11 @@ _worker: dict = {}
 
 
 def _worker_start(opts: EvalOptions) -> None:
-    import torch
-
-    torch.set_num_threads(opts.threads)
     _worker["planner"], _worker["config"] = make_eval_planner(opts)
     _worker["horizon"] = opts.horizon
+    # Only a planner with a network brings torch in; the others (expert, pibt, lacam) spare its import.
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(opts.threads)
 
 
 def _worker_episode(job: tuple[EvalCell, int]) -> dict:

@@ -35,7 +35,7 @@ from ..core.env import MAPFEnv
 from ..core.errors import ConfigError
 from ..core.instance import cell_name, generate_instance
 from ..core.plan import plan_actions
-from .session import LlmSession
+from .local_session import open_session
 from .theta import theta, theta_width
 
 SOURCES = ("cbs", "llm")
@@ -52,8 +52,9 @@ def collect_episode(backend, instance, source: str, kind: str, hidden_width: int
     """One episode's rows (lists, one entry per state)."""
     rows: dict[str, list] = {k: [] for k in ("positions", "llm_actions", "valid", "theta", "cbs_actions",
                                              "labelled", "step")}
-    session = LlmSession(backend, instance.grid, instance.goals, t_max=instance.t_max, transcript=transcript,
-                         episode=instance.source)
+    # The paper's prompt whatever the backend: Theta is what the fusion is trained on, as in the tables.
+    session = open_session(backend, instance.grid, instance.starts, instance.goals, instance.t_max, prompt="paper",
+                           transcript=transcript, episode=instance.source)
     if source == "cbs":
         plan = solve_cbs(instance, CBSOptions(time_limit_s=time_limit))
         if not plan.solved:
