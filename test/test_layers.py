@@ -1,5 +1,6 @@
 """The package's layers, read from its imports (ast, no module is imported): commands/ and cli.py on top,
-core/ at the bottom, and no import cycle between subpackages at module top level."""
+core/ at the bottom, and no import cycle between subpackages, counting the imports inside functions too (a
+lazy import back into a layer that imports this one is a circle all the same, only deferred)."""
 
 from __future__ import annotations
 
@@ -94,12 +95,12 @@ def test_core_is_the_bottom_layer():
     assert not wrong, "core/ imports only core/, the standard library and plain third-party code:\n" + "\n".join(wrong)
 
 
-def _top_level_edges() -> dict[tuple[str, str], str]:
+def _edges(top_level_only: bool) -> dict[tuple[str, str], str]:
     edges = {}
     for m, found in IMPORTS.items():
         for t, top in found:
-            if top and t.startswith(f"{TOP}.") and _layer(m) not in ("", _layer(t)):
-                edges.setdefault((_layer(m), _layer(t)), f"{m} -> {t}")
+            if (top or not top_level_only) and t.startswith(f"{TOP}.") and _layer(m) not in ("", _layer(t)):
+                edges.setdefault((_layer(m), _layer(t)), f"{m} -> {t}" + ("" if top else " (in a function)"))
     return edges
 
 
@@ -138,12 +139,13 @@ def _cycles(edges) -> list[list[str]]:
     return out
 
 
-def test_no_import_cycle_between_subpackages_at_top_level():
-    edges = _top_level_edges()
+@pytest.mark.parametrize("top_level_only", [True, False], ids=["when loaded", "in functions too"])
+def test_no_import_cycle_between_subpackages(top_level_only):
+    edges = _edges(top_level_only)
     cycles = _cycles(edges)
     detail = "\n".join(f"{' <-> '.join(c)}: " + "; ".join(e for (a, b), e in sorted(edges.items())
                                                          if a in c and b in c) for c in cycles)
-    assert not cycles, "subpackages that import each other when loaded:\n" + detail
+    assert not cycles, "subpackages that import each other:\n" + detail
 
 
 @pytest.mark.parametrize("edges,cycles", [

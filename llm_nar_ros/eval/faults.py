@@ -79,7 +79,7 @@ class Injector:
         from rclpy.node import Node
         from std_msgs.msg import String
 
-        from ..nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
+        from ..qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 
         self.rclpy = rclpy
         rclpy.init()

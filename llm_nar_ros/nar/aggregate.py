@@ -34,7 +34,7 @@ def _job(job: tuple) -> dict:
     import torch
 
     torch.set_num_threads(1)
-    from ..planners.nar import NarPlanner
+    from .planner import NarPlanner
 
     planner = NarPlanner(checkpoint, acting=acting, threads=1)
     spec = planner.spec

@@ -18,25 +18,13 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
 from std_msgs.msg import String
 
 from ..core.errors import BagError, ConfigError
 from ..core.liveness import NodeWatch
 from ..core.messages import MessageError, max_bytes, parse
 from ..core.fleet_config import DEFAULT_FLEET_ID, FLEET_PARAMETERS, OPTIONAL_DEFAULTS, FleetConfig
-
-SENSOR_QOS = qos_profile_sensor_data  # poses: best effort, keep last 5
-RELIABLE_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-# cmd_vel: reliable, only the newest command kept. A robot (or the simulator) that falls behind must act on
-# the dispatcher's latest command, a stop included, never work through a queue of old ones: with depth 50 a
-# starved simulator replayed up to a second of stale drive commands after the dispatcher had stopped.
-COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-# Latched (transient local, depth 1) for mapf/state and mapf/joint_action: a late-joining subscriber still
-# gets the current step, and the episode/step check in every receiver drops a replayed old one.
-LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+from ..qos import COMMAND_QOS, LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS  # noqa: F401 (the nodes import them from here)
 
 _TYPE_DEFAULTS = {list: [], float: 0.0, int: 0, str: "", bool: False}
 
