@@ -25,10 +25,13 @@ def _env() -> dict:
     return env
 
 
-def _ros2_run(*args: str, cwd: Path = Path("/")) -> subprocess.CompletedProcess:
-    # Run from / so that nothing can import the source tree instead of the installed package.
-    return subprocess.run([str(ROOT / "scripts/bin/ros2"), "run", *args], env=_env(), cwd=cwd,
-                          capture_output=True, text=True, timeout=120)
+def _ros2_run(*args: str, cwd: Path = Path("/"), wait: bool = True):
+    """``ros2 run ARGS`` with the install space only, finished (CompletedProcess) or started (Popen, wait=False).
+    Run from / so that nothing can import the source tree instead of the installed package."""
+    cmd, kw = [str(ROOT / "scripts/bin/ros2"), "run", *args], dict(env=_env(), cwd=cwd, text=True)
+    if not wait:
+        return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+    return subprocess.run(cmd, capture_output=True, timeout=120, **kw)
 
 
 # Top-level import -> rosdep key (an apt key where rosdep has one, else its -pip key).
@@ -148,9 +151,8 @@ def test_every_entry_point_is_installed_where_ros2_run_looks():
 def test_every_node_without_params_stops_with_an_error_naming_a_parameter():
     # A node started without a params file stops at start-up with a ConfigError naming a parameter. All at
     # once: each is a process start (the torch nodes seconds of it) that waits for nothing.
-    procs = {name: subprocess.Popen([str(ROOT / "scripts/bin/ros2"), "run", "llm_nar_ros", name, "--ros-args", "-p",
-                                     "map_rows:=['..']"], env=_env(), cwd="/", stdout=subprocess.PIPE,
-                                    stderr=subprocess.PIPE, text=True) for name in NODES}
+    procs = {name: _ros2_run("llm_nar_ros", name, "--ros-args", "-p", "map_rows:=['..']", wait=False)
+             for name in NODES}
     for name, proc in procs.items():
         out, err = proc.communicate(timeout=300)
         assert proc.returncode == 2, (name, out, err)

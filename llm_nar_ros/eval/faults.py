@@ -468,10 +468,6 @@ def bring_ups(names: list[str]) -> list[list[str]]:
     return out
 
 
-def run_fault(name: str, work: Path, domain: int) -> FaultResult:
-    return run_faults([name], work, domain)[name]
-
-
 def run_faults(names: list[str], work: Path, domain: int) -> dict[str, FaultResult]:
     """Run ``names`` in one bring-up: a single fault, or several of one of GROUPS one step apart."""
     if len(names) > 1 and not any(set(names) <= set(g) for g in GROUPS):
