@@ -1,11 +1,22 @@
-"""The planner nodes' shared mapf/state preamble (no ROS here): which states a node acts on, and why not.
+"""The shared mapf/state preamble of every node that acts on states (no ROS here): which states it takes, and why not.
 
 A node parses a state (``nodes.common.parse_or_drop``), then asks its ``StepGate``: ``admit(state)`` checks the
-state against the fleet (robot count, each robot's cell on the fleet's map), drops a repeat of the last state
-recorded, and says whether the state opens a new episode. The node acts, then ``record``s what it acted on.
-The nodes differ in three points, set when the gate is made: what a repeat is (the same episode and step, or
-also the same cells), whether a state older than the last one of its episode is dropped, and whether a done
-state is reported before the repeat and map checks.
+state against the fleet and against the states it took before, drops a repeat of the last state recorded, and
+says whether the state opens a new episode. The node acts, then ``record``s what it acted on.
+
+A state that grid_state did not publish (forged, or replayed from another run) must not steer the fleet, and
+a state can only be checked against what the gate has seen (rclpy tells no publisher per message). So within
+an episode a state is taken only when it could follow the states recorded so far:
+
+- map check: every robot's cell is a free cell of the map;
+- step check: not older than the newest step recorded, and at most one step ahead of it. A node that missed a
+  state (a slow LLM, depth-1 latched topics) sees a step further ahead; that state is dropped, and the next
+  one, one step after it and one move from it, is taken: one latched message cannot make such a pair;
+- move check: each robot at most one cell per step from where the last recorded state of an earlier step had it
+  (grid_state fails the episode, ``robot_displaced``, before a robot moves further).
+
+The nodes differ in two points, set when the gate is made: what a repeat is (the same episode and step, or
+also the same cells), and whether a done state is reported before the repeat and map checks.
 """
 
 from __future__ import annotations
@@ -16,6 +27,7 @@ from typing import Optional, Sequence
 from .grid import GridMap
 
 GO, DROP, REPEAT, DONE = "go", "drop", "repeat", "done"
+KEPT_STEPS = 4   # recorded steps of the current episode the move check may compare with
 
 
 @dataclass(frozen=True)
@@ -27,6 +39,7 @@ class Admission:
     reason: str = ""
     new_episode: bool = False
     key: tuple = ()
+    cells: tuple = ()
 
     @property
     def go(self) -> bool:
@@ -34,22 +47,24 @@ class Admission:
 
 
 class StepGate:
-    """One node's view of the step clock: the episode it is in and the last state it recorded.
+    """One node's view of the step clock: the episode it is in and the states it recorded.
 
     ``by_cells``: a repeat is the same (episode, step) with the same cells; the same step with other cells
-    goes through again, so a forged state of a step cannot leave the real one unanswered (expert, gnn_nar).
-    Otherwise the same (episode, step) is a repeat. ``grid``: every robot's cell must be a free cell of it.
-    ``drop_older``: a state of the current episode older than the last one recorded is dropped. ``done_first``:
-    a done state is reported as ``done`` before the repeat and map checks; otherwise after them.
+    goes through again (if it passes the checks), so a forged state of a step cannot leave the real one
+    unanswered (expert, gnn_nar). Otherwise the same (episode, step) is a repeat. ``grid``: every robot's cell
+    must be a free cell of it (None: not checked, for tests of the other rules). ``done_first``: a done state is
+    reported as ``done`` before the repeat and map checks; otherwise after every check.
     """
 
     def __init__(self, robots: Sequence[str], grid: Optional[GridMap] = None, *, by_cells: bool = False,
-                 drop_older: bool = False, done_first: bool = False):
+                 done_first: bool = False):
         self.robots = tuple(robots)
         self.grid = grid
-        self.by_cells, self.drop_older, self.done_first = by_cells, drop_older, done_first
+        self.by_cells, self.done_first = by_cells, done_first
         self.episode: Optional[str] = None   # the episode of the last state that went through
         self.last: Optional[tuple] = None    # the key of the last state recorded
+        self.steps: dict[int, tuple] = {}    # step -> cells of the states recorded in ``last``'s episode
+        self.ahead: Optional[tuple] = None   # (episode, step, cells) of the last state dropped as too far ahead
 
     def key(self, state: dict) -> tuple:
         if self.by_cells:
@@ -65,22 +80,20 @@ class StepGate:
             return Admission(DROP, f"dropped mapf/state: {len(positions)} positions and {len(goals)} goals for "
                              f"{n} robots")
         key = self.key(state)
+        cells = tuple(tuple(c) for c in positions)
         if self.done_first and state["done"]:
-            return Admission(DONE, key=key)
+            return Admission(DONE, key=key, cells=cells)
         if key == self.last:
-            return Admission(REPEAT, key=key)
-        last = self.last
-        if self.drop_older and last is not None and episode == last[0] and step < last[1]:
-            return Admission(DROP, f"dropped mapf/state of episode {episode!r} step {step}: older than the current "
-                             f"step {last[1]}", key=key)
-        why = self.off_map(positions)
+            return Admission(REPEAT, key=key, cells=cells)
+        why = self.off_map(cells) or self.out_of_turn(episode, step, cells)
         if why:
-            return Admission(DROP, f"dropped mapf/state of episode {episode!r} step {step}: {why}", key=key)
+            return Admission(DROP, f"dropped mapf/state of episode {episode!r} step {step}: {why}", key=key,
+                             cells=cells)
         if state["done"]:
-            return Admission(DONE, key=key)
+            return Admission(DONE, key=key, cells=cells)
         new_episode = episode != self.episode
         self.episode = episode
-        return Admission(GO, new_episode=new_episode, key=key)
+        return Admission(GO, new_episode=new_episode, key=key, cells=cells)
 
     def off_map(self, positions: Sequence) -> str:
         """Why the first robot off the map or on an obstacle cannot be there ('' when all are on free cells or
@@ -95,6 +108,43 @@ class StepGate:
                 return f"robot '{name}' at {cell} is {why}"
         return ""
 
+    def out_of_turn(self, episode: str, step: int, cells: tuple) -> str:
+        """Why ``cells`` at ``step`` cannot follow the states recorded in ``episode`` ('' when they can, or when
+        nothing of that episode was recorded: a new episode, or a node that just started)."""
+        if self.last is None or self.last[0] != episode or not self.steps:
+            return ""
+        newest = max(self.steps)
+        if step < newest:
+            return f"older than the current step {newest}"
+        if step > newest + 1:
+            resync = self.ahead is not None and self.ahead[:2] == (episode, step - 1) and \
+                not self.far_moves(self.ahead[2], cells, 1)
+            if not resync:
+                self.ahead = (episode, step, cells)
+                return f"{step - newest} steps ahead of the current step {newest}"
+            return ""
+        earlier = [s for s in self.steps if s < step]
+        if not earlier:
+            return ""
+        base = max(earlier)
+        far = self.far_moves(self.steps[base], cells, step - base)
+        return f"{far} since step {base}" if far else ""
+
+    def far_moves(self, before: tuple, after: tuple, steps: int) -> str:
+        """The first robot that moved more than ``steps`` cells from ``before`` to ``after`` ('' when none)."""
+        for name, a, b in zip(self.robots, before, after):
+            apart = abs(a[0] - b[0]) + abs(a[1] - b[1])
+            if apart > steps:
+                return f"robot '{name}' at {list(b)} is {apart} cells from {list(a)}"
+        return ""
+
     def record(self, admission: Admission) -> None:
-        """Take the admitted state as seen: the next state with its key is a repeat."""
+        """Take the admitted state as seen: the next state with its key is a repeat, and later states are checked
+        against its cells."""
+        episode, step = admission.key[0], admission.key[1]
+        if self.last is None or self.last[0] != episode:
+            self.steps = {}
         self.last = admission.key
+        self.steps[step] = admission.cells
+        for old in sorted(self.steps)[:-KEPT_STEPS]:
+            del self.steps[old]

@@ -34,6 +34,7 @@ from ..core.cell_drive import CellDrive, yaw_from_quaternion
 from ..core.dispatch_guard import cells_apart, guard_step
 from ..core.messages import state_digest
 from ..core.stamps import describe_age, fresh, replaces, speed_scale
+from ..core.step_gate import DROP, REPEAT, StepGate
 from .common import (COMMAND_QOS, LATCHED_QOS, RELIABLE_QOS, HeartbeatWatch, Throttled, declare,
                      declare_fleet, parse_or_drop, run, to_json_msg, wait_acked, spin_events)
 from .pose_topics import subscribe_poses
@@ -81,6 +82,7 @@ class DispatcherNode(Node):
         self.drives = [CellDrive(**drive) for _ in range(n)]
         self.poses: list = [None] * n           # (x, y, yaw, stamp in graph time, arrival monotonic)
         self.state = None                       # latest valid mapf/state
+        self.gate = StepGate(self.names, self.config.grid)   # a state must follow the ones taken before
         self.plan = None                        # (episode, step, target cells)
         self.pending_action = None              # a joint action that arrived before its state
         self.unguarded = None                   # the current step's action, waiting for fresh poses of all
@@ -160,6 +162,15 @@ class DispatcherNode(Node):
             self._refuse_message(f"mapf/state of step {state['step']} puts {', '.join(bad)} off the map or on an "
                                  "obstacle")
             return
+        admission = self.gate.admit(state)
+        if admission.kind == REPEAT:
+            return
+        if admission.kind == DROP:
+            # Older than the step being driven, too far ahead, or robots farther than their moves: not a state
+            # grid_state could have sent next. The step being driven goes on.
+            self.throttled.warn(admission.reason)
+            self._refuse_message(admission.reason.replace("dropped ", "", 1))
+            return
         now = self.now()
         far = [f"{self.names[i]}: the state says {c}, its mocap {list(grid.cell_at(pose[:2]))}"
                for i, (c, pose) in enumerate(zip(state["positions"], self.poses))
@@ -173,6 +184,7 @@ class DispatcherNode(Node):
                                  + "; ".join(far) + ")")
             return
         self.state = state
+        self.gate.record(admission)
         if state["done"]:
             self.finished.add(state["episode"])
         # A new state ends the step being driven: hold still until its joint action arrives.

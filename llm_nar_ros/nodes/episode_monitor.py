@@ -24,12 +24,13 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from ..core.step_gate import DONE, GO, StepGate
 from .common import LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, parse_or_drop, run
 from .pose_topics import subscribe_poses
 
 INCIDENTS = ("collision", "robot_timeout", "stale", "refused", "geofence", "node_lost", "node_back", "stall",
              "episode_paused", "episode_resumed", "replan", "llm_fallback", "fusion_degraded", "dropped_message",
-             "robot_displaced")
+             "robot_displaced", "forged_state")
 
 
 class EpisodeMonitor(Node):
@@ -45,6 +46,9 @@ class EpisodeMonitor(Node):
         self.finish = None
         self.episode = None          # the episode whose start this monitor heard
         self.last_state_step = None
+        # Only states that could follow the ones before count (a forged one of a later step must not make the
+        # true finish look forged).
+        self.gate = StepGate(self.config.robots, self.config.grid)
         self.counts: Counter = Counter()
         self.ignored = 0
         self.started = time.monotonic()
@@ -65,9 +69,17 @@ class EpisodeMonitor(Node):
 
     def on_state(self, msg: String) -> None:
         state = parse_or_drop(self.throttled, "state", msg)
-        if state is not None and self.episode is None:
+        if state is None:
+            return
+        admission = self.gate.admit(state)
+        if admission.reason:
+            self.throttled.warn(admission.reason)
+        if admission.kind not in (GO, DONE):
+            return
+        self.gate.record(admission)
+        if self.episode is None:
             self.episode = state["episode"]  # the start event was missed (a late match): the state says it
-        if state is not None and state["episode"] == self.episode:
+        if state["episode"] == self.episode:
             self.last_state_step = state["step"]
 
     def on_event(self, msg: String) -> None:
@@ -118,8 +130,10 @@ class EpisodeMonitor(Node):
             out.setdefault("ok", False)
             out["episode"] = self.finish["episode"]
         else:
+            # No finish came: the collisions grid_state raised are all the graph knows of (the metrics always
+            # carry the figure).
             out.update({"ok": False, "reason": "monitor_timeout" if self.episode else "no_episode",
-                        "episode": self.episode})
+                        "episode": self.episode, "executed_collisions": self.counts.get("collision", 0)})
         out["events"] = dict(sorted(self.counts.items()))
         out["replans"] = self.counts.get("replan", 0)
         out["ignored_finishes"] = self.ignored

@@ -56,7 +56,7 @@ class ExpertNode(Node):
             self.planner = ExpertPlanner(cbs)
         # The same step with other cells is answered again (a forged state of this step must not leave the
         # real one unanswered); the same step with the same cells is a repeat (latched, or a restart).
-        self.gate = StepGate(self.config.robots, by_cells=True)
+        self.gate = StepGate(self.config.robots, self.config.grid, by_cells=True)
         self.throttled = Throttled(self)
         self.pub_action = self.create_publisher(String, "mapf/joint_action", LATCHED_QOS)
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)

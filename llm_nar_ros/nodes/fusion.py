@@ -149,7 +149,7 @@ class FusionNode(Node):
 
         self.n = len(self.config.robots)
         self.current: Optional[_Step] = None
-        self.gate = StepGate(self.config.robots, self.config.grid, drop_older=True)
+        self.gate = StepGate(self.config.robots, self.config.grid)
         self.held: dict[Key, dict] = {}              # inputs that overtook their state
         self.answers: dict[int, dict] = {}           # realtime: this episode's LLM inputs by step (theta, llm)
         self.llm_use: dict[str, int] = {"fresh": 0, "stale": 0, "none": 0}   # steps by the LLM answer they used

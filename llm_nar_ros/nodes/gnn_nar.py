@@ -63,7 +63,7 @@ class GnnNarNode(Node):
         # The same step with other cells is answered again (a forged state of this step must not leave the
         # real one unanswered); the same step with the same cells is a repeat (latched, or a restart). The
         # cells are checked by the planner (MapError), which names what is wrong with them.
-        self.gate = StepGate(self.config.robots, by_cells=True)
+        self.gate = StepGate(self.config.robots, self.config.grid, by_cells=True)
         self.throttled = Throttled(self)
         self.pub_features = self.create_publisher(Float32MultiArray, FEATURES_TOPIC, LATCHED_QOS)
         self.pub_proposal = self.create_publisher(String, PROPOSAL_TOPIC, LATCHED_QOS)

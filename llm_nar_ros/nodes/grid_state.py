@@ -10,6 +10,9 @@ watches the graph's heartbeats (core/liveness.py) and keeps the episode's journa
   dead simulator stops the graph's clock.
 - ``journal``: a JSON file rewritten (atomically) at every change of the episode; a restarted grid_state with
   the same file goes on with the episode where it was, and a killed one leaves its steps and metrics there.
+- It listens on its own ``mapf/state`` topic: a state of this fleet that it did not send (forged, or replayed
+  from another run) raises ``forged_state``, naming the topic's other publishers as DDS tells them, and the true
+  state goes out again at once. The receivers' StepGate (core/step_gate.py) drops what fails its checks.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import json
 import math
 import os
 import time
+from collections import deque
 from pathlib import Path
 
 from builtin_interfaces.msg import Time
@@ -32,6 +36,7 @@ from .common import (LATCHED_QOS, RELIABLE_QOS, HeartbeatWatch, Throttled, decla
 from .pose_topics import subscribe_poses
 
 WATCH_HZ = 10.0  # wall-clock rate of the liveness check
+SENT_KEPT = 32   # states sent that are still taken for ours when they come back (a late echo of an older one)
 
 
 class GridStateNode(Node):
@@ -86,6 +91,9 @@ class GridStateNode(Node):
         self.throttled = Throttled(self)
         self.pub_state = self.create_publisher(String, "mapf/state", LATCHED_QOS)
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
+        self.sent: deque = deque(maxlen=SENT_KEPT)   # the texts of the states this node published
+        self.forged = 0
+        self.create_subscription(String, "mapf/state", self.on_state_topic, LATCHED_QOS)
         subscribe_poses(self, self.config, "mocap", self.on_pose)
         self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
         self.watch = HeartbeatWatch(self, [n for n in watch if n], lease)
@@ -167,6 +175,38 @@ class GridStateNode(Node):
         if self.clock_core.phase != phase:
             self._write_journal()  # the step's action is part of the episode: a restart must know it
 
+    def on_state_topic(self, msg: String) -> None:
+        """Every mapf/state on the topic, ours included: one we did not send is forged (or another run's)."""
+        if msg.data in self.sent:
+            return
+        state = parse_or_drop(self.throttled, "state", msg)
+        if state is None:
+            return  # another fleet's, or malformed: dropped (and counted) like everywhere else
+        self.forged += 1
+        others = self.other_publishers()
+        who = ", ".join(others) if others else "a publisher DDS no longer lists"
+        truth = self.sent[-1] if self.sent else None
+        detail = (f"a mapf/state this node did not publish (episode {state['episode']!r}, step {state['step']}) "
+                  f"came from {who}; " + ("the true state re-published" if truth else "no state published yet")
+                  + f" ({self.forged} so far)")
+        self.get_logger().error(f"forged_state: {detail}")
+        event = {**self.clock_core.event("forged_state", self.now(), detail, value=self.forged), "publishers": others}
+        if truth is not None:
+            # The same text again: a receiver that took the forged state as this step's answers the truth.
+            self.pub_state.publish(String(data=truth))
+        self.pub_events.publish(to_json_msg(event))
+
+    def other_publishers(self) -> list[str]:
+        """The nodes besides this one that publish on our mapf/state (DDS graph; a second node of our name is
+        listed too, by the count)."""
+        topic = self.resolve_topic_name("mapf/state")
+        me = (self.get_name(), self.get_namespace())
+        names = [(i.node_name, i.node_namespace) for i in self.get_publishers_info_by_topic(topic)]
+        others = [f"{ns.rstrip('/')}/{name}" for name, ns in names if (name, ns) != me]
+        if names.count(me) > 1:
+            others.append(f"{names.count(me) - 1} other publisher(s) named {self.get_fully_qualified_name()}")
+        return others
+
     def on_timer(self) -> None:
         if self.ready_at is not None:
             if time.monotonic() < self.ready_at:
@@ -227,7 +267,7 @@ class GridStateNode(Node):
             if e["event"] == "episode_start":
                 self.pub_events.publish(to_json_msg(e))
         for s in states:
-            self.pub_state.publish(to_json_msg(s))
+            self.publish_state(s)
         for e in events:
             if e["event"] != "episode_start":
                 self.pub_events.publish(to_json_msg(e))
@@ -236,7 +276,12 @@ class GridStateNode(Node):
         if any(e["event"] == "episode_finish" for e in events) and not states:
             # A failure ends the episode between states: say so on mapf/state too (done), so every
             # planner and the dispatcher stop acting on the last one.
-            self.pub_state.publish(to_json_msg(self.clock_core.state(self.now())))
+            self.publish_state(self.clock_core.state(self.now()))
+
+    def publish_state(self, state: dict) -> None:
+        msg = to_json_msg(state)
+        self.sent.append(msg.data)   # before it goes out: it comes back to on_state_topic
+        self.pub_state.publish(msg)
 
 
 def main(args=None) -> int:

@@ -1,4 +1,5 @@
-"""StepGate: the planner nodes' mapf/state preamble (fleet checks, repeats, older steps, done, new episodes)."""
+"""StepGate: the mapf/state preamble of the nodes that act on states (fleet, map, step and move checks, repeats,
+done, new episodes)."""
 
 from llm_nar_ros.core.grid import GridMap
 from llm_nar_ros.core.step_gate import DONE, DROP, GO, REPEAT, StepGate
@@ -65,21 +66,52 @@ def test_cells_off_the_map_or_on_an_obstacle_are_dropped_naming_the_robot():
     assert StepGate(ROBOTS).admit(state(0, positions=[(1, 1), (9, 9)])).go   # without a map: not checked
 
 
-def test_drop_older_drops_an_earlier_step_of_the_current_episode_only():
-    gate = StepGate(ROBOTS, drop_older=True)
+def test_an_earlier_step_of_the_current_episode_is_dropped():
+    gate = StepGate(ROBOTS)
     go(gate, state(5))
     a = gate.admit(state(4))
     assert a.kind == DROP and a.reason == "dropped mapf/state of episode 'ep-1' step 4: older than the current step 5"
     assert gate.admit(state(6)).go
-    assert gate.admit(state(0, episode="ep-2")).new_episode
+    assert gate.admit(state(0, episode="ep-2")).new_episode                # another episode: nothing to follow
     assert StepGate(ROBOTS).admit(state(0)).go and go(StepGate(ROBOTS), state(0)).go
-    plain = StepGate(ROBOTS)
-    go(plain, state(5))
-    assert plain.admit(state(4)).go                                         # without drop_older it goes
+
+
+def test_a_step_more_than_one_ahead_is_dropped_and_the_pair_after_a_missed_state_is_taken():
+    gate = StepGate(ROBOTS, GRID)
+    go(gate, state(2))
+    a = gate.admit(state(5))
+    assert a.kind == DROP and a.reason == ("dropped mapf/state of episode 'ep-1' step 5: 3 steps ahead of the current "
+                                           "step 2")
+    assert gate.admit(state(3)).go                                         # the true next step still goes
+    # A node that missed a state (depth-1 latched topic) sees step 4 after 2: dropped, then 5 one move on is taken.
+    assert gate.admit(state(4)).kind == DROP
+    assert go(gate, state(5, positions=[(1, 0), (2, 2)])).go
+    assert gate.admit(state(6, positions=[(2, 0), (2, 2)])).go
+    lone = StepGate(ROBOTS, GRID)
+    go(lone, state(2))
+    assert lone.admit(state(4)).kind == DROP
+    assert lone.admit(state(5, positions=[(2, 0), (2, 2)])).kind == DROP   # not one move from the dropped one
+    assert lone.admit(state(7)).kind == DROP                               # nor one step after it
+
+
+def test_a_robot_farther_than_one_cell_per_step_is_dropped_naming_it():
+    gate = StepGate(ROBOTS, GRID)
+    go(gate, state(2))
+    a = gate.admit(state(3, positions=[(0, 2), (2, 2)]))
+    assert a.kind == DROP and a.reason == ("dropped mapf/state of episode 'ep-1' step 3: robot 'limo1' at [0, 2] is 2 "
+                                           "cells from [0, 0] since step 2")
+    assert go(gate, state(3, positions=[(0, 1), (2, 2)])).go
+    # by the steps between: two steps after the last recorded one of an earlier step, two cells are fine
+    cells = StepGate(ROBOTS, GRID, by_cells=True)
+    go(cells, state(2))
+    go(cells, state(3, positions=[(0, 1), (2, 2)]))
+    assert cells.admit(state(3, positions=[(0, 2), (2, 2)])).kind == DROP  # the same step, measured from step 2
+    assert cells.admit(state(3, positions=[(1, 0), (2, 2)])).go
+    assert cells.admit(state(4, positions=[(0, 2), (2, 2)])).go
 
 
 def test_done_after_the_checks_by_default():
-    gate = StepGate(ROBOTS, GRID, drop_older=True)
+    gate = StepGate(ROBOTS, GRID)
     go(gate, state(2))
     assert gate.admit(state(2, done=True)).kind == REPEAT                   # the step already seen
     assert gate.admit(state(1, done=True)).kind == DROP
