@@ -166,3 +166,35 @@ def test_action_timeout_changes_while_running(probe, launch, tmp_path):
     assert with_event(events, "episode_finish")[0]["metrics"]["reason"] == "action_timeout"
     assert any("action_timeout_s 0.5" in e.get("detail", "") for e in events), events
     assert "/grid_state: parameter action_timeout_s: 3600.0 -> 0.5" in node.output()
+
+
+def test_a_state_it_did_not_send_raises_forged_state_naming_the_publisher_and_the_truth_goes_out_again(
+        probe, launch, tmp_path):
+    """A latched mapf/state of the next step with limo1 off the map, from another node: grid_state knows what
+    it sent, so it raises forged_state naming that node, and the true state of step 0 goes out again; its own
+    states (sent and heard back) and another fleet's raise nothing."""
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3], [4, 3, 0, 0])
+    node, states, events, feeder, action_pub = start_episode(probe, launch, params, [(0, 0), (4, 3)])
+    true = dict(states[-1])
+    feeder.spin_until(lambda: len(with_event(events, "episode_start")) == 1 and len(states) >= 1, WAIT, "settled")
+    assert not with_event(events, "forged_state")
+    forger = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
+    probe.wait_for_subscriber(forger, timeout=WAIT)
+    forger.publish(String(data=json.dumps({**true, "fleet": "another-fleet"})))   # not ours: not forged
+    feeder.spin_until(lambda: "ignoring mapf/state of fleet 'another-fleet'" in node.output(), WAIT,
+                      "grid_state to ignore another fleet's state")
+    forged = {**true, "step": true["step"] + 1, "positions": [[99, 99], true["positions"][1]]}
+    sent = len(states)
+    forger.publish(String(data=json.dumps(forged)))
+    feeder.spin_until(lambda: with_event(events, "forged_state"), WAIT, "forged_state")
+    [ev] = with_event(events, "forged_state")
+    ev = validate("events", ev)
+    assert ev["source"] == "grid_state" and ev["step"] == true["step"] and ev["value"] == 1.0
+    assert ev["publishers"] == [f"/{probe.node.get_name()}"] and f"/{probe.node.get_name()}" in ev["detail"]
+    assert "step 1" in ev["detail"] and "the true state re-published" in ev["detail"]
+    # What the probe hears after the forgery (latched depth 1: maybe not its own forged state) ends with
+    # grid_state's true state, sent again.
+    ours = lambda: [s for s in states[sent:] if s.get("fleet") != "another-fleet"]  # noqa: E731
+    feeder.spin_until(lambda: ours() and ours()[-1] == true, WAIT, "the true state again")
+    assert all(s == true or s == forged for s in ours()), ours()
+    assert len(with_event(events, "forged_state")) == 1 and node.proc.poll() is None
