@@ -85,6 +85,7 @@ class DispatcherNode(Node):
         self.gate = StepGate(self.names, self.config.grid)   # a state must follow the ones taken before
         self.plan = None                        # (episode, step, target cells)
         self.pending_action = None              # a joint action that arrived before its state
+        self.early_state = None                 # a next step's state that arrived before this step's action
         self.unguarded = None                   # the current step's action, waiting for fresh poses of all
         self.finished: set = set()              # episodes that ended (finish or failure event)
         self.holds: dict[str, str] = {}         # why every robot is held now -> detail (empty: may drive)
@@ -183,6 +184,45 @@ class DispatcherNode(Node):
             self._refuse_message(f"mapf/state of step {state['step']} is not where the robots are ("
                                  + "; ".join(far) + ")")
             return
+        if self._ahead_of_its_step(state):
+            return
+        self._take_state(state, admission)
+
+    def _ahead_of_its_step(self, state: dict) -> bool:
+        """A state of the next step that the step being driven has not brought about: held back (True).
+
+        grid_state declares step k + 1 once the robots have settled where step k's moves take them, so its cells
+        are the targets of the step being driven. A state of step k + 1 elsewhere (a copy of the live state with
+        the step bumped, sent while the robots move) is not grid_state's, and taking it would stop the robots
+        mid-move. One that comes before step k's joint action is kept and checked once that action is driven
+        (state and action travel on two topics: the next state may overtake the action of an all-stay step)."""
+        st = self.state
+        if st is None or state["done"] or state["episode"] != st["episode"] or state["step"] != st["step"] + 1:
+            return False
+        cells = [tuple(c) for c in state["positions"]]
+        plan = self.plan
+        if plan is None or plan[:2] != (st["episode"], st["step"]):
+            self.early_state = state
+            return True
+        if cells != [tuple(c) for c in plan[2]]:
+            apart = [f"{self.names[i]}: {list(c)}, not {list(t)}" for i, (c, t) in enumerate(zip(cells, plan[2]))
+                     if c != tuple(t)]
+            self.throttled.warn(f"dropped mapf/state of episode {state['episode']!r} step {state['step']}: not where "
+                                f"step {st['step']} takes the robots ({'; '.join(apart)})")
+            self._refuse_message(f"mapf/state of step {state['step']} is not where step {st['step']} takes the "
+                                 f"robots ({'; '.join(apart)})")
+            return True
+        return False
+
+    def _offer_early(self, state: dict) -> None:
+        """A next step's state held back until this step's action was driven: taken if it is where that action
+        takes the robots (checked like any state: it may be old by now)."""
+        admission = self.gate.admit(state)
+        if admission.go and not self._ahead_of_its_step(state):
+            self._take_state(state, admission)
+
+    def _take_state(self, state: dict, admission) -> None:
+        self.early_state = None
         self.state = state
         self.gate.record(admission)
         if state["done"]:
@@ -270,6 +310,11 @@ class DispatcherNode(Node):
             self.event("refused", detail, [self.names[i] for i in sorted(guarded.refused)], self.refusals)
         old, self.plan = self.plan, (st["episode"], st["step"], guarded.targets)
         new_step = old is None or old[:2] != self.plan[:2]
+        early, self.early_state = self.early_state, None
+        if early is not None and (early["episode"], early["step"]) == (st["episode"], st["step"] + 1):
+            self._offer_early(early)
+            if self.state is not st:
+                return   # the next step is here already (an all-stay step): its action comes next
         if self.log_step_timing and new_step:
             movers = [i for i, (c, t) in enumerate(zip(cells, guarded.targets)) if tuple(c) != tuple(t)]
             self.step_timing = {"step": st["step"], "state": float(st["stamp"]), "action": now, "movers": movers,
