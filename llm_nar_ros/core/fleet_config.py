@@ -30,8 +30,14 @@ FLEET_PARAMETERS: dict[str, tuple[type, str]] = {
                          "each) or 'fleet' (sim/poses, mocap/poses: one PoseArray per frame in `robots` order, an "
                          "untracked robot's entry NaN), for fleets of many robots"),
 }
-# Keys a params file may leave out (older files), with the value they take then.
+# Keys a params file may leave out (older files), with the value they take then. Each default is safe on any
+# fleet: the fleet id only tells graphs apart, the geofence then grows with the cell (half a cell), and a fleet
+# whose poses come as PoseArrays sees no per-robot pose, so its episode never starts (it is never misdriven).
 OPTIONAL_DEFAULTS: dict[str, Any] = {"fleet_id": "", "geofence_margin": 0.0, "pose_topics": "per_robot"}
+# Every other key has no default: the map, the cell size and the origin place every robot in metres, the robots,
+# starts and goals are the fleet, and t_max ends the episode (0, written out, is the paper's 3 x map side).
+# A params file without one stops every node at start-up naming the key and the file.
+REQUIRED_PARAMETERS = tuple(name for name in FLEET_PARAMETERS if name not in OPTIONAL_DEFAULTS)
 POSE_TOPICS = ("per_robot", "fleet")
 DEFAULT_FLEET_ID = "default"
 
@@ -72,9 +78,10 @@ class FleetConfig:
             return ConfigError(f"{source}: parameter '{name}': {why}")
 
         values = {**OPTIONAL_DEFAULTS, **{k: v for k, v in values.items() if v is not None}}
-        for name in FLEET_PARAMETERS:
+        for name in REQUIRED_PARAMETERS:
             if name not in values or values[name] is None:
-                raise fail(name, "is missing")
+                raise fail(name, "is missing (it has no default: set it in the file's '/**' section; "
+                                 "`llm-nar make-params` writes every fleet key)")
         rows = list(values["map_rows"])
         if not rows or not all(isinstance(r, str) for r in rows):
             raise fail("map_rows", "must be a non-empty list of strings")

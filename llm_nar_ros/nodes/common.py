@@ -26,8 +26,6 @@ from ..core.messages import MessageError, max_bytes, parse
 from ..core.fleet_config import DEFAULT_FLEET_ID, FLEET_PARAMETERS, OPTIONAL_DEFAULTS, FleetConfig
 from ..qos import COMMAND_QOS, LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS  # noqa: F401 (the nodes import them from here)
 
-_TYPE_DEFAULTS = {list: [], float: 0.0, int: 0, str: "", bool: False}
-
 # One process runs one node: the fleet it declared is what its JSON messages carry and what it accepts
 # (set by declare_fleet; None in a process without a fleet, like a test's probe).
 _fleet: Optional[FleetConfig] = None
@@ -133,22 +131,29 @@ def live_parameters(node: Node) -> list[str]:
 
 
 def declare_fleet(node: Node) -> FleetConfig:
-    """Declare the shared ``/**`` parameters and return the validated fleet configuration."""
+    """Declare the shared ``/**`` parameters and return the validated fleet configuration.
+
+    Only the keys of OPTIONAL_DEFAULTS have a default. Every other one is declared without a value, so a params
+    file that lacks it stops the node (FleetConfig: "parameter 'cell_size': is missing") instead of running it
+    on a guess: 1 m cells on a fleet of 0.5 m cells would drive every robot to the wrong place.
+    """
+    from rclpy.parameter import Parameter
+
     values = {}
     for name, (kind, description) in FLEET_PARAMETERS.items():
-        default: Any = OPTIONAL_DEFAULTS.get(name, _TYPE_DEFAULTS[kind])
-        if name == "map_origin":
-            default = [0.0, 0.0]
-        if name == "cell_size":
-            default = 1.0
-        # Empty-list defaults need an explicit type for rclpy: declare with the dynamic typing off.
+        if kind is list:
+            # No default, and the element type comes from the file: declared with dynamic typing.
+            initial: Any = None
+        elif name in OPTIONAL_DEFAULTS:
+            initial = OPTIONAL_DEFAULTS[name]
+        else:
+            # Statically typed without a value: the parameter stays unset (None) unless the file gives it.
+            initial = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER, str: Parameter.Type.STRING}[kind]
         desc = ParameterDescriptor(description=description, dynamic_typing=kind is list, read_only=True)
         try:
-            values[name] = node.declare_parameter(name, None if kind is list else default, desc).value
+            values[name] = node.declare_parameter(name, initial, desc).value
         except Exception as exc:  # noqa: BLE001
             raise ConfigError(f"{params_source(node)}: parameter '{name}': {exc}") from None
-        if values[name] is None and kind is list and name == "map_origin":
-            values[name] = [0.0, 0.0]
     if isinstance(values.get("map_origin"), (list, tuple)):
         values["map_origin"] = [float(v) if isinstance(v, int) else v for v in values["map_origin"]]
     for name in ("cell_size", "geofence_margin"):
