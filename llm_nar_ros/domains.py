@@ -32,6 +32,8 @@ BLOCKS: dict[str, tuple[int, int, str]] = {
     "bench-graph": (81, 2, "python bench/graph.py: hop latency, then episodes"),
     "bench-realtime": (83, 1, "python bench/realtime.py"),
     "bench-faults": (84, 16, "python bench/faults.py: one bring-up per fault group"),
+    "tests-scripts": (100, 2, "script tests (test/test_scripts.py): the bring-up without the venv, then the "
+                              "exit-code bring-ups one after the other"),
 }
 
 

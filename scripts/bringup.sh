@@ -90,9 +90,21 @@ ns_args=()
 # /clock and /tf are absolute in ROS (rclpy's time source reads /clock; TF is /tf): remapped, or two simulators'
 # clocks and two fleets' frames would mix (as multi-robot ROS setups remap /tf into the robot's namespace).
 [ -z "$ns" ] || ns_args=(-r "__ns:=$ns" -r "/clock:=$ns/clock" -r "/tf:=$ns/tf")
+# A sourced ROS 2 environment (a Jazzy install and this package's install/setup.bash), else scripts/env.sh's.
+if [ -z "${AMENT_PREFIX_PATH:-}" ] || ! command -v ros2 >/dev/null; then
+  # shellcheck disable=SC1091
+  source "$root/scripts/env.sh" || exit 2
+fi
+# The python3 on PATH does the checks below: ROS 2 Jazzy's (with the package's requirements), or the venv's
+# that scripts/env.sh puts there. It must import this checkout's llm_nar_ros (PYTHONPATH) and its YAML reader.
+command -v python3 >/dev/null || { echo "bringup.sh: no python3 on PATH (source scripts/env.sh, or install ROS 2 Jazzy's)" >&2; exit 2; }
+if ! why="$(PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" python3 -c 'import llm_nar_ros.core.params_check' 2>&1)"; then
+  echo "bringup.sh: python3 on PATH ($(command -v python3)) cannot import llm_nar_ros: $(printf '%s' "$why" | tail -n 1)" \
+       "(source scripts/env.sh, or install the package and its requirements)" >&2
+  exit 2
+fi
 # YAML syntax and parameter types checked before any node starts (prints one `error: FILE:LINE: ...` line).
-PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" "$root/.venv/bin/python" -m llm_nar_ros.core.params_check "$params" \
-  || exit 2
+PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" python3 -m llm_nar_ros.core.params_check "$params" || exit 2
 # planner_nodes: the executables (and node names) of the planner; the last one drives the fleet.
 case "$planner" in
   expert|lacam|lacam_nar) planner_nodes=(expert) ;;
@@ -131,14 +143,10 @@ node_args() {  # node_args NAME: the planner-specific overrides of one planner n
   esac
 }
 params="$(cd "$(dirname "$params")" && pwd)/$(basename "$params")"
-[ -n "$fleet_id" ] || fleet_id="$("$root/.venv/bin/python" -c 'import sys, yaml
+[ -n "$fleet_id" ] || fleet_id="$(python3 -c 'import sys, yaml
 print((((yaml.safe_load(open(sys.argv[1])) or {}).get("/**") or {}).get("ros__parameters") or {}).get("fleet_id") or "")' \
   "$params")"
 [ -n "$fleet_id" ] || fleet_id="$(printf '%s' "${namespace:+$namespace-}$(basename "$params" .yaml)" | tr -c 'A-Za-z0-9_.-' '_')-$$-$RANDOM"
-if [ -z "${AMENT_PREFIX_PATH:-}" ] || ! command -v ros2 >/dev/null; then
-  # shellcheck disable=SC1091
-  source "$root/scripts/env.sh"
-fi
 export ROS_DOMAIN_ID="$domain"
 log_dir="${log_dir:-$root/out/bringup/$(basename "$params" .yaml)-$(date +%Y%m%d-%H%M%S)}"
 mkdir -p "$log_dir/params"

@@ -14,9 +14,9 @@ cd "$(dirname "$0")/.."
 log_dir="out/demo/room-5x4"
 rm -rf "$log_dir"
 result="$(scripts/bringup.sh params/room-5x4_agents-4.yaml --planner llm_nar \
-  ${FUSION_CHECKPOINT:+--fusion-checkpoint "$FUSION_CHECKPOINT"} --domain "${ROS_DOMAIN_ID:-$(python -m llm_nar_ros.domains demo)}" \
+  ${FUSION_CHECKPOINT:+--fusion-checkpoint "$FUSION_CHECKPOINT"} --domain "${ROS_DOMAIN_ID:-$(python3 -m llm_nar_ros.domains demo)}" \
   --log-dir "$log_dir" --timeout 300)"
-python - "$result" "$log_dir/fusion.log" <<'PY'
+python3 - "$result" "$log_dir/fusion.log" <<'PY'
 import collections, json, re, sys
 m = json.loads(sys.argv[1])
 if not m.get("finished"):

@@ -9,6 +9,11 @@ if [ ! -f "$_llm_nar_root/install/setup.bash" ]; then
   echo "scripts/env.sh: $_llm_nar_root/install is missing: run 'make build' first" >&2
   return 1 2>/dev/null || exit 1
 fi
+if [ ! -f "$_llm_nar_root/.venv/bin/activate" ]; then
+  echo "scripts/env.sh: $_llm_nar_root/.venv is missing: run 'make build' first (with ROS 2 Jazzy installed," \
+       "source /opt/ros/jazzy/setup.bash and install/setup.bash instead: the scripts need no venv)" >&2
+  return 1 2>/dev/null || exit 1
+fi
 _llm_nar_had_ros2="$(command -v ros2 2>/dev/null || true)"
 # shellcheck disable=SC1091
 source "$_llm_nar_root/.venv/bin/activate"

@@ -14,7 +14,7 @@
 # model take (the server needs no key: leave OPENAI_API_KEY unset or any value). The server's PID and log
 # go to DIR (default out/llm_server). stop: SIGINT to the group, then SIGTERM, then SIGKILL.
 # Exit status: 0 done; 1 the server did not come up (the log's tail is printed) or is not running (status);
-# 2 usage (or a server already running from DIR).
+# 2 usage, a server already running from DIR, or a python3 or `transformers` on PATH that lacks what it needs.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 cmd="${1:-}"; [ $# -gt 0 ] && shift
@@ -31,14 +31,25 @@ while [ $# -gt 0 ]; do
   esac
 done
 case "$port" in ''|*[!0-9]*) echo "llm_server.sh: --port must be a number, not '$port'" >&2; exit 2 ;; esac
-py="$root/.venv/bin/python"; [ -x "$py" ] || py=python3
-serve="$root/.venv/bin/transformers"; [ -x "$serve" ] || serve=transformers
+# The python3 and `transformers` on PATH: the venv's after `source scripts/env.sh`, or a ROS 2 Jazzy install's
+# with the package's requirements (README, "With an existing ROS 2 Jazzy install").
+py=python3
+serve=transformers
 pid_file="$dir/pid"
 running() { [ -f "$pid_file" ] && kill -0 "$(cat "$pid_file")" 2>/dev/null; }
 
 case "$cmd" in
   start)
     if running; then echo "llm_server.sh: a server from $dir already runs (PID $(cat "$pid_file"))" >&2; exit 2; fi
+    command -v "$py" >/dev/null || { echo "llm_server.sh: no python3 on PATH (source scripts/env.sh)" >&2; exit 2; }
+    if ! why="$(PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" "$py" -c 'import httpx, torch, transformers, llm_nar_ros.llm.local_model' 2>&1)"; then
+      echo "llm_server.sh: python3 on PATH ($(command -v "$py")) cannot load the model:" \
+           "$(printf '%s' "$why" | tail -n 1) (source scripts/env.sh, or install the package's requirements)" >&2
+      exit 2
+    fi
+    command -v "$serve" >/dev/null || { echo "llm_server.sh: no \`transformers\` command on PATH (its" \
+      "\`transformers serve\` runs the server: source scripts/env.sh, or pip install the transformers of" \
+      "requirements.txt)" >&2; exit 2; }
     mkdir -p "$dir"
     model_dir="$(PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" "$py" -m llm_nar_ros.llm.local_model ${model:+"$model"})"
     HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1 setsid "$serve" serve "$model_dir" --host "$host" --port "$port" \
