@@ -37,9 +37,10 @@
 # Refuses to start (exit 2) when nodes of the same names already run on the ROS domain (another graph).
 #
 # Exit status: 0 an episode finished with no executed collision and no failure; 1 the episode ended in a
-# failure (robot_timeout, collision, geofence, lost node, action timeout, the monitor's timeout after start);
-# 2 usage or configuration (bad params file or option, a node that stops at start-up, another graph on the
-# domain); 3 no episode started within --timeout; 130 interrupted (Ctrl-C, SIGTERM).
+# failure (robot_timeout, collision, geofence, lost node, action timeout, the monitor's timeout after start) or
+# the monitor itself failed; 2 usage or configuration (bad params file or option, a node that stops at start-up,
+# the monitor included, another graph on the domain); 3 no episode started within --timeout; 130 interrupted
+# (Ctrl-C, SIGTERM). The python3 on PATH (ROS 2 Jazzy's, or the venv's through scripts/env.sh) checks the file.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
@@ -262,7 +263,8 @@ for name in "${planner_nodes[@]}"; do
   node_pid[$name]="${pids[-1]}"
 done
 # Every planner node and the dispatcher ready (model and weights loaded, subscriptions made) before the step
-# clock starts; a node that exits meanwhile ends the bring-up at once.
+# clock starts; a node that exits meanwhile ends the bring-up at once. A monitor that has ended (--timeout
+# passed, or it stopped at start-up) leaves nothing to start: its exit status decides below.
 for name in "${planner_nodes[@]}" dispatcher; do
   for _ in $(seq $((${timeout_s%.*} * 10))); do
     grep -qF "[$(logger_of "$name")]: $name ready" "$log_dir/$name.log" 2>/dev/null && break
@@ -271,9 +273,11 @@ for name in "${planner_nodes[@]}" dispatcher; do
     sleep 0.1
   done
 done
-start grid_state watch_nodes "$watched" journal "$(yaml_str "$log_dir/journal.json")"
-node_pid[grid_state]="${pids[-1]}"
-echo "bring-up: $(basename "$params"), planner $planner (${planner_nodes[*]}), fleet $fleet_id, domain $ROS_DOMAIN_ID${ns:+, namespace $ns}${speedup:+, speedup $speedup}; logs in $log_dir" >&2
+if running "$monitor"; then
+  start grid_state watch_nodes "$watched" journal "$(yaml_str "$log_dir/journal.json")"
+  node_pid[grid_state]="${pids[-1]}"
+  echo "bring-up: $(basename "$params"), planner $planner (${planner_nodes[*]}), fleet $fleet_id, domain $ROS_DOMAIN_ID${ns:+, namespace $ns}${speedup:+, speedup $speedup}; logs in $log_dir" >&2
+fi
 
 # A node that stops before the episode started (a bad input at start-up) ends the bring-up now (exit 2);
 # once the episode runs, a lost node is the graph's business: grid_state pauses it and names the node, and
@@ -294,12 +298,15 @@ for name in kinematic_sim mocap grid_state dispatcher fleet_view "${planner_node
   grep -h "Traceback\|error:" "$log_dir/$name.log" >/dev/null 2>&1 && echo "warning: $name logged errors (see $log_dir/$name.log)" >&2
 done
 result="$(tail -n 1 "$log_dir/episode_monitor.log")"
-case $status in
-  0) ;;
-  1) echo "bring-up: the episode ended in a failure ($(printf '%s' "$result" | sed -n 's/.*"reason": "\([^"]*\)".*/\1/p')); see $log_dir" >&2 ;;
-  3) echo "bring-up: no episode started within ${timeout_s} s; see $log_dir" >&2 ;;
-  *) echo "bring-up: the episode monitor exited with $status; see $log_dir" >&2; status=1 ;;
+# The monitor's exit status is the bring-up's (README, "Exit status"): 0, 1 (a failure, its reason in the
+# metrics), 2 (it stopped at start-up: its parameters, as any node's), 3 (no episode within --timeout).
+case "$status:$result" in
+  0:*) ;;
+  1:{*) echo "bring-up: the episode ended in a failure ($(printf '%s' "$result" | sed -n 's/.*"reason": "\([^"]*\)".*/\1/p')); see $log_dir" >&2 ;;
+  2:*) stopped episode_monitor ;;
+  3:*) echo "bring-up: no episode started within ${timeout_s} s; see $log_dir" >&2 ;;
+  *) echo "bring-up: the episode monitor failed (exit $status); see $log_dir/episode_monitor.log" >&2; status=1 ;;
 esac
 grep -v '^{' "$log_dir/episode_monitor.log" | grep "event " | sed 's/^\[[^]]*\] \[[^]]*\] \[[^]]*\]: //' >&2 || true
-echo "$result"
+case "$result" in "{"*) echo "$result" ;; esac  # the metrics, unless the monitor died without them
 exit $status

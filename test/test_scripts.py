@@ -1,4 +1,4 @@
-"""The scripts as a ROS 2 Jazzy user runs them: no script needs the venv.
+"""The scripts as a ROS 2 Jazzy user runs them: no script needs the venv, and bring-up's exit codes are the README's.
 
 - No script of scripts/ but env.sh (which sets the venv up for this checkout) names ``.venv``: they use the
   ``python3`` on PATH and say what it lacks.
@@ -10,6 +10,9 @@
   base interpreter, which imports neither rclpy nor yaml; started by its own path, the interpreter is the venv's,
   and the ROS wheels' bootstrapper (a .pth that re-executes ``sys.executable`` with LD_LIBRARY_PATH from
   ``sys.prefix``) works as in the venv.
+- Exit 3 when no episode starts within ``--timeout`` (a grid_state that holds state 0 back longer), and exit 2
+  when the episode monitor stops at start-up (an unknown key in its own section), as every node that stops at
+  start-up: real bring-ups, on the tests-scripts domains (llm_nar_ros.domains), one after the other.
 """
 
 from __future__ import annotations
@@ -22,8 +25,9 @@ from pathlib import Path
 
 import pytest
 
+from llm_nar_ros.core.params_file import read_params, write_params
 from llm_nar_ros.domains import domain
-from test_graph import diagnosis
+from test_graph import bringup, diagnosis
 
 ROOT = Path(__file__).resolve().parents[1]
 ROOM = ROOT / "params" / "room-5x4_agents-4.yaml"
@@ -119,3 +123,35 @@ def test_bringup_from_a_copy_without_the_venv_finishes_an_expert_episode(tmp_pat
     assert result["finished"] is True and result["ok"] is True and result["reason"] == "all_at_goal", why
     assert result["success_rate"] == 1.0 and result["executed_collisions"] == 0 and result["steps"] >= 1
     assert "picture" not in result and not (logs / "pids").exists()
+
+
+@pytest.mark.slow
+def test_bringup_exits_3_when_no_episode_starts_within_its_timeout(tmp_path):
+    doc, _ = read_params(ROOM)
+    doc["/**/grid_state"]["ros__parameters"]["start_delay_s"] = 600.0   # state 0 held back past --timeout
+    params = write_params(tmp_path / "late-start.yaml", doc)
+    result, proc = bringup(str(params), scripts_domain(1), tmp_path, 4.0, "expert", "--timeout", "5", "--no-view",
+                           "--no-picture")
+    why = diagnosis(proc, tmp_path / "logs")
+    assert proc.returncode == 3, why
+    assert "bring-up: no episode started within 5 s" in proc.stderr, why
+    assert result["finished"] is False and result["ok"] is False and result["reason"] == "no_episode", result
+
+
+@pytest.mark.slow
+def test_bringup_exits_2_when_the_episode_monitor_stops_at_start_up(tmp_path):
+    doc, _ = read_params(ROOM)
+    doc["/**/episode_monitor"] = {"ros__parameters": {"timeout_sec": 60.0}}   # a typo of its timeout_s
+    params = write_params(tmp_path / "monitor-typo.yaml", doc)
+    env = dict(os.environ)
+    env.pop("ROS_DOMAIN_ID", None)
+    proc = subprocess.run([str(ROOT / "scripts" / "bringup.sh"), str(params), "--planner", "expert",
+                           "--domain", str(scripts_domain(1)), "--speedup", "4", "--no-view", "--no-picture",
+                           "--log-dir", str(tmp_path / "logs")],
+                          capture_output=True, text=True, timeout=300, env=env)
+    why = diagnosis(proc, tmp_path / "logs")
+    assert proc.returncode == 2, why
+    assert "bringup.sh: episode_monitor stopped before the episode finished" in proc.stderr, why
+    assert (f"error: {params}: parameter 'timeout_sec' in section '/**/episode_monitor' is not a parameter of node "
+            "'episode_monitor' (a typo?)") in proc.stderr, why
+    assert not any(line.startswith("{") for line in proc.stdout.splitlines()), proc.stdout  # no episode's metrics
