@@ -37,9 +37,10 @@
 # Refuses to start (exit 2) when nodes of the same names already run on the ROS domain (another graph).
 #
 # Exit status: 0 an episode finished with no executed collision and no failure; 1 the episode ended in a
-# failure (robot_timeout, collision, geofence, lost node, action timeout, the monitor's timeout after start);
-# 2 usage or configuration (bad params file or option, a node that stops at start-up, another graph on the
-# domain); 3 no episode started within --timeout; 130 interrupted (Ctrl-C, SIGTERM).
+# failure (robot_timeout, collision, geofence, lost node, action timeout, the monitor's timeout after start) or
+# the monitor itself failed; 2 usage or configuration (bad params file or option, a node that stops at start-up,
+# the monitor included, another graph on the domain); 3 no episode started within --timeout; 130 interrupted
+# (Ctrl-C, SIGTERM). The python3 on PATH (ROS 2 Jazzy's, or the venv's through scripts/env.sh) checks the file.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
@@ -90,9 +91,21 @@ ns_args=()
 # /clock and /tf are absolute in ROS (rclpy's time source reads /clock; TF is /tf): remapped, or two simulators'
 # clocks and two fleets' frames would mix (as multi-robot ROS setups remap /tf into the robot's namespace).
 [ -z "$ns" ] || ns_args=(-r "__ns:=$ns" -r "/clock:=$ns/clock" -r "/tf:=$ns/tf")
+# A sourced ROS 2 environment (a Jazzy install and this package's install/setup.bash), else scripts/env.sh's.
+if [ -z "${AMENT_PREFIX_PATH:-}" ] || ! command -v ros2 >/dev/null; then
+  # shellcheck disable=SC1091
+  source "$root/scripts/env.sh" || exit 2
+fi
+# The python3 on PATH does the checks below: ROS 2 Jazzy's (with the package's requirements), or the venv's
+# that scripts/env.sh puts there. It must import this checkout's llm_nar_ros (PYTHONPATH) and its YAML reader.
+command -v python3 >/dev/null || { echo "bringup.sh: no python3 on PATH (source scripts/env.sh, or install ROS 2 Jazzy's)" >&2; exit 2; }
+if ! why="$(PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" python3 -c 'import llm_nar_ros.core.params_check' 2>&1)"; then
+  echo "bringup.sh: python3 on PATH ($(command -v python3)) cannot import llm_nar_ros: $(printf '%s' "$why" | tail -n 1)" \
+       "(source scripts/env.sh, or install the package and its requirements)" >&2
+  exit 2
+fi
 # YAML syntax and parameter types checked before any node starts (prints one `error: FILE:LINE: ...` line).
-PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" "$root/.venv/bin/python" -m llm_nar_ros.core.params_check "$params" \
-  || exit 2
+PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" python3 -m llm_nar_ros.core.params_check "$params" || exit 2
 # planner_nodes: the executables (and node names) of the planner; the last one drives the fleet.
 case "$planner" in
   expert|lacam|lacam_nar) planner_nodes=(expert) ;;
@@ -131,14 +144,10 @@ node_args() {  # node_args NAME: the planner-specific overrides of one planner n
   esac
 }
 params="$(cd "$(dirname "$params")" && pwd)/$(basename "$params")"
-[ -n "$fleet_id" ] || fleet_id="$("$root/.venv/bin/python" -c 'import sys, yaml
+[ -n "$fleet_id" ] || fleet_id="$(python3 -c 'import sys, yaml
 print((((yaml.safe_load(open(sys.argv[1])) or {}).get("/**") or {}).get("ros__parameters") or {}).get("fleet_id") or "")' \
   "$params")"
 [ -n "$fleet_id" ] || fleet_id="$(printf '%s' "${namespace:+$namespace-}$(basename "$params" .yaml)" | tr -c 'A-Za-z0-9_.-' '_')-$$-$RANDOM"
-if [ -z "${AMENT_PREFIX_PATH:-}" ] || ! command -v ros2 >/dev/null; then
-  # shellcheck disable=SC1091
-  source "$root/scripts/env.sh"
-fi
 export ROS_DOMAIN_ID="$domain"
 log_dir="${log_dir:-$root/out/bringup/$(basename "$params" .yaml)-$(date +%Y%m%d-%H%M%S)}"
 mkdir -p "$log_dir/params"
@@ -254,7 +263,8 @@ for name in "${planner_nodes[@]}"; do
   node_pid[$name]="${pids[-1]}"
 done
 # Every planner node and the dispatcher ready (model and weights loaded, subscriptions made) before the step
-# clock starts; a node that exits meanwhile ends the bring-up at once.
+# clock starts; a node that exits meanwhile ends the bring-up at once. A monitor that has ended (--timeout
+# passed, or it stopped at start-up) leaves nothing to start: its exit status decides below.
 for name in "${planner_nodes[@]}" dispatcher; do
   for _ in $(seq $((${timeout_s%.*} * 10))); do
     grep -qF "[$(logger_of "$name")]: $name ready" "$log_dir/$name.log" 2>/dev/null && break
@@ -263,9 +273,11 @@ for name in "${planner_nodes[@]}" dispatcher; do
     sleep 0.1
   done
 done
-start grid_state watch_nodes "$watched" journal "$(yaml_str "$log_dir/journal.json")"
-node_pid[grid_state]="${pids[-1]}"
-echo "bring-up: $(basename "$params"), planner $planner (${planner_nodes[*]}), fleet $fleet_id, domain $ROS_DOMAIN_ID${ns:+, namespace $ns}${speedup:+, speedup $speedup}; logs in $log_dir" >&2
+if running "$monitor"; then
+  start grid_state watch_nodes "$watched" journal "$(yaml_str "$log_dir/journal.json")"
+  node_pid[grid_state]="${pids[-1]}"
+  echo "bring-up: $(basename "$params"), planner $planner (${planner_nodes[*]}), fleet $fleet_id, domain $ROS_DOMAIN_ID${ns:+, namespace $ns}${speedup:+, speedup $speedup}; logs in $log_dir" >&2
+fi
 
 # A node that stops before the episode started (a bad input at start-up) ends the bring-up now (exit 2);
 # once the episode runs, a lost node is the graph's business: grid_state pauses it and names the node, and
@@ -286,12 +298,15 @@ for name in kinematic_sim mocap grid_state dispatcher fleet_view "${planner_node
   grep -h "Traceback\|error:" "$log_dir/$name.log" >/dev/null 2>&1 && echo "warning: $name logged errors (see $log_dir/$name.log)" >&2
 done
 result="$(tail -n 1 "$log_dir/episode_monitor.log")"
-case $status in
-  0) ;;
-  1) echo "bring-up: the episode ended in a failure ($(printf '%s' "$result" | sed -n 's/.*"reason": "\([^"]*\)".*/\1/p')); see $log_dir" >&2 ;;
-  3) echo "bring-up: no episode started within ${timeout_s} s; see $log_dir" >&2 ;;
-  *) echo "bring-up: the episode monitor exited with $status; see $log_dir" >&2; status=1 ;;
+# The monitor's exit status is the bring-up's (README, "Exit status"): 0, 1 (a failure, its reason in the
+# metrics), 2 (it stopped at start-up: its parameters, as any node's), 3 (no episode within --timeout).
+case "$status:$result" in
+  0:*) ;;
+  1:{*) echo "bring-up: the episode ended in a failure ($(printf '%s' "$result" | sed -n 's/.*"reason": "\([^"]*\)".*/\1/p')); see $log_dir" >&2 ;;
+  2:*) stopped episode_monitor ;;
+  3:*) echo "bring-up: no episode started within ${timeout_s} s; see $log_dir" >&2 ;;
+  *) echo "bring-up: the episode monitor failed (exit $status); see $log_dir/episode_monitor.log" >&2; status=1 ;;
 esac
 grep -v '^{' "$log_dir/episode_monitor.log" | grep "event " | sed 's/^\[[^]]*\] \[[^]]*\] \[[^]]*\]: //' >&2 || true
-echo "$result"
+case "$result" in "{"*) echo "$result" ;; esac  # the metrics, unless the monitor died without them
 exit $status
