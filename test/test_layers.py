@@ -1,6 +1,8 @@
 """The package's layers, read from its imports (ast, no module is imported): commands/ and cli.py on top,
-core/ at the bottom, and no import cycle between subpackages, counting the imports inside functions too (a
-lazy import back into a layer that imports this one is a circle all the same, only deferred)."""
+core/ at the bottom, and no import circle, neither between subpackages nor between modules, counting the
+imports inside functions and under ``TYPE_CHECKING`` too (a lazy import back into a module that imports this
+one is a circle all the same, only deferred). ``from pkg import mod`` imports the module pkg.mod; the
+implicit import of a module's parent packages is not counted (a package may re-export its modules)."""
 
 from __future__ import annotations
 
@@ -146,6 +148,39 @@ def test_no_import_cycle_between_subpackages(top_level_only):
     detail = "\n".join(f"{' <-> '.join(c)}: " + "; ".join(e for (a, b), e in sorted(edges.items())
                                                          if a in c and b in c) for c in cycles)
     assert not cycles, "subpackages that import each other:\n" + detail
+
+
+def _module_edges() -> dict[tuple[str, str], str]:
+    """Every import of one module of the package by another, at module level or inside a function."""
+    edges = {}
+    for m, found in IMPORTS.items():
+        for t, top in found:
+            if t in MODULES and t != m:
+                edge = edges.get((m, t))
+                if edge is None or (top and edge.endswith(" (in a function)")):
+                    edges[(m, t)] = f"{m} -> {t}" + ("" if top else " (in a function)")
+    return edges
+
+
+def test_no_import_circle_between_modules():
+    # Within a subpackage too: a mixin that imports the class it is mixed into, a helper module that imports
+    # its caller back. Pass what the lower module needs in (an object, a callable) instead.
+    edges = _module_edges()
+    cycles = _cycles(edges)
+    detail = "\n".join(f"{' <-> '.join(c)}:\n  " + "\n  ".join(e for (a, b), e in sorted(edges.items())
+                                                              if a in c and b in c) for c in cycles)
+    assert not cycles, "modules that import each other (directly or round a circle):\n" + detail
+
+
+def test_the_walk_sees_deferred_and_type_checking_imports():
+    # What a circle can hide behind: an import inside a function (or a method), one under TYPE_CHECKING.
+    source = ("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .cbs import CBS\n"
+              "class Mixin:\n    def solve(self):\n        from . import grid\n")
+    walk = _Imports(f"{TOP}.core.cbs_heuristics", is_package=False)
+    walk.visit(ast.parse(source))
+    assert (f"{TOP}.core.cbs", True) in walk.found and (f"{TOP}.core.grid", False) in walk.found
+    edges = _module_edges()
+    assert edges[(f"{TOP}.llm.backends", f"{TOP}.llm.backends.embedded")].endswith("(in a function)")
 
 
 @pytest.mark.parametrize("edges,cycles", [

@@ -24,7 +24,9 @@ Tie-breaking is deterministic everywhere (no hashing of objects, counters break 
 
 Layout: this module has the options, the result and the high-level search; ``cbs_low_level.py`` the
 constraints, the space-time A* and the MDDs; ``cbs_conflicts.py`` conflict detection, classification and
-splitting (target and rectangle reasoning); ``cbs_heuristics.py`` the conflict choice and the CG / WDG bounds.
+splitting (target and rectangle reasoning); ``cbs_heuristics.py`` the conflict choice and the CG / WDG bounds
+(its pairwise searches through ``CBS._solve_pair``); ``cbs_node.py`` the search tree's node. None of them
+imports this module.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from typing import Optional
 from .cbs_conflicts import EDGE, TARGET, VERTEX, ConflictReasoning
 from .cbs_heuristics import Heuristics
 from .cbs_low_level import Constraints, LowLevel, mdd_untouched
+from .cbs_node import CBSNode
 from .grid import Cell, GridMap
 from .instance import MAPFInstance
 
@@ -88,26 +91,6 @@ class CBSResult:
         return asdict(self)
 
 
-class _Node:
-    """A node of the high-level search tree: the agents' paths, their conflicts, the constraints added here."""
-
-    __slots__ = ("paths", "soc", "conflicts", "parent", "constraints", "mdds", "h", "order", "choice", "deltas",
-                 "cat")
-
-    def __init__(self, paths, conflicts, parent, constraints, mdds):
-        self.paths: list[list[int]] = paths
-        self.soc = sum(len(p) - 1 for p in paths)
-        self.conflicts: list[tuple] = conflicts
-        self.parent: Optional[_Node] = parent
-        self.constraints: tuple = constraints  # ((agent, constraint), ...) added at this node
-        self.mdds: dict[int, list] = mdds
-        self.h: Optional[int] = None  # computed lazily on first expansion
-        self.order = 0
-        self.choice: Optional[tuple] = None  # (conflict to split on, its cardinality)
-        self.deltas: dict[tuple[int, int], int] = {}  # WDG pair weights, valid lower bounds here
-        self.cat = None  # conflict-avoidance table of these paths, built for the first child
-
-
 class CBS(LowLevel, ConflictReasoning, Heuristics):
     """Optimal CBS solver for one instance. ``solve()`` may be called once per object."""
 
@@ -130,7 +113,7 @@ class CBS(LowLevel, ConflictReasoning, Heuristics):
         self.low_level_expansions = 0
 
     # -- high level -------------------------------------------------------------------------------------
-    def _replan(self, node: _Node, extra: tuple[tuple, ...]) -> Optional[_Node]:
+    def _replan(self, node: CBSNode, extra: tuple[tuple, ...]) -> Optional[CBSNode]:
         """Child of ``node`` with ``extra`` constraints, agent(s) replanned; None if infeasible.
 
         The parent's paths satisfy the parent's constraints, so only the new items need checking; an
@@ -140,7 +123,7 @@ class CBS(LowLevel, ConflictReasoning, Heuristics):
         new_items: dict[int, list[tuple]] = {}
         for agent, item in extra:
             new_items.setdefault(agent, []).append(item)
-        probe = _Node.__new__(_Node)  # constraint chain of the child, before its paths exist
+        probe = CBSNode.__new__(CBSNode)  # constraint chain of the child, before its paths exist
         probe.constraints, probe.parent = extra, node
         mdds = dict(node.mdds)
         changed = []
@@ -175,7 +158,7 @@ class CBS(LowLevel, ConflictReasoning, Heuristics):
                         conflicts.append(c)
         else:
             conflicts = list(node.conflicts)
-        child = _Node(paths, conflicts, node, extra, mdds)
+        child = CBSNode(paths, conflicts, node, extra, mdds)
         # A pair whose MDDs both survived keeps its costs and gained constraints only: the parent's
         # joint extra cost is still a lower bound, so reuse it instead of solving the pair again.
         pm = node.mdds
@@ -185,7 +168,7 @@ class CBS(LowLevel, ConflictReasoning, Heuristics):
         return child
 
     @staticmethod
-    def _push(open_: list, f: int, node: _Node) -> None:
+    def _push(open_: list, f: int, node: CBSNode) -> None:
         # Ties on f go to the node with fewer conflicts, then to the older node.
         heapq.heappush(open_, (f, len(node.conflicts), node.order, node))
 
@@ -217,7 +200,7 @@ class CBS(LowLevel, ConflictReasoning, Heuristics):
             if p is None:
                 return self._result("infeasible", None, t0, 0, 1)
             paths[a] = p
-        root = _Node(paths, self._all_conflicts(paths), None, (), {})
+        root = CBSNode(paths, self._all_conflicts(paths), None, (), {})
         root_soc = root.soc
         order = itertools.count()
         root.order = next(order)
@@ -282,6 +265,21 @@ class CBS(LowLevel, ConflictReasoning, Heuristics):
                 child.order = next(order)
                 self._push(open_, max(bound, child.soc), child)
         return self._result("infeasible", None, t0, expanded, generated, root_soc, bypasses, rectangles)
+
+    def _solve_pair(self, i: int, j: int, items_i: list[tuple], items_j: list[tuple]) -> CBSResult:
+        """Agents i and j alone under the given constraints: a small CBS of two in the rest of this search's
+        budget, at most ``wdg_node_limit`` nodes (the WDG heuristic's pairwise search, ``cbs_heuristics.py``).
+        The two share this solver's grid tables and distance cache."""
+        sub = CBS.__new__(CBS)
+        sub.instance, sub.grid, sub.N, sub.succ, sub._dist = None, self.grid, self.N, self.succ, self._dist
+        sub.starts, sub.goals = [self.starts[i], self.starts[j]], [self.goals[i], self.goals[j]]
+        sub.root_items = [tuple(items_i), tuple(items_j)]
+        sub._wdg_memo, sub._dependency_memo = {}, {}
+        sub.low_level_calls = sub.low_level_expansions = 0
+        sub.options = CBSOptions(time_limit_s=max(0.0, self._deadline - time.perf_counter()),
+                                 node_limit=self.options.wdg_node_limit,
+                                 wdg_heuristic=False, conflict_avoidance=False)
+        return sub.solve()
 
     def _result(self, status, paths, t0, expanded, generated, root_soc=None, bypasses=0, rectangles=0) -> CBSResult:
         cells = None

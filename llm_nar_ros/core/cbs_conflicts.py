@@ -9,12 +9,10 @@ A conflict is a tuple (kind, a, b, t, x, y) of one of three kinds:
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Optional
+from typing import Optional
 
 from .cbs_low_level import Constraints
-
-if TYPE_CHECKING:
-    from .cbs import _Node
+from .cbs_node import CBSNode
 
 VERTEX, EDGE, TARGET = 0, 1, 2  # the conflict kinds, above
 
@@ -61,7 +59,7 @@ class ConflictReasoning:
         return out
 
     # -- constraint bookkeeping ---------------------------------------------------------------------------
-    def _items_for(self, node: _Node, agent: int) -> list[tuple]:
+    def _items_for(self, node: CBSNode, agent: int) -> list[tuple]:
         """Constraint items of one agent on the path from the root to ``node``."""
         items = list(self.root_items[agent])
         n = node
@@ -72,18 +70,18 @@ class ConflictReasoning:
             n = n.parent
         return items
 
-    def _constraints_for(self, node: _Node, agent: int) -> Constraints:
+    def _constraints_for(self, node: CBSNode, agent: int) -> Constraints:
         """The agent's reservation table at ``node``: its root constraints and every ancestor's."""
         return Constraints(self.N, self.goals[agent], self._items_for(node, agent))
 
-    def _node_mdd(self, node: _Node, agent: int) -> list[frozenset]:
+    def _node_mdd(self, node: CBSNode, agent: int) -> list[frozenset]:
         m = node.mdds.get(agent)
         if m is None:
             m = self._mdd(agent, len(node.paths[agent]) - 1, self._constraints_for(node, agent))
             node.mdds[agent] = m
         return m
 
-    def _cardinality(self, node: _Node, conflict: tuple) -> int:
+    def _cardinality(self, node: CBSNode, conflict: tuple) -> int:
         """2 cardinal, 1 semi-cardinal, 0 non-cardinal."""
         kind, a, b, t, x, y = conflict
         score = 0
@@ -124,7 +122,7 @@ class ConflictReasoning:
         return [((a, ("v", x, t)),), ((b, ("v", x, t)),)]
 
     # -- rectangle reasoning ----------------------------------------------------------------------------
-    def _rectangle_branches(self, node: _Node, conflict: tuple) -> Optional[list[tuple[tuple, ...]]]:
+    def _rectangle_branches(self, node: CBSNode, conflict: tuple) -> Optional[list[tuple[tuple, ...]]]:
         """Barrier-constraint branches for a vertex conflict that is a rectangle conflict, else None.
 
         Both agents must be at the conflict cell v at t = |v - start|_1 on Manhattan-optimal paths, head
@@ -191,7 +189,7 @@ class ConflictReasoning:
         right = barrier([(Rg[0], Y) for Y in range(Rs[1], Rg[1] + 1)], Sh)
         return [tuple((vert, c) for c in top), tuple((horiz, c) for c in right)]
 
-    def _try_rectangles(self, node: _Node) -> Optional[tuple[list[_Node], int]]:
+    def _try_rectangles(self, node: CBSNode) -> Optional[tuple[list[CBSNode], int]]:
         """Children of the best rectangle split among the first candidates: both costs up, else one."""
         tried = 0
         semi = None

@@ -5,18 +5,15 @@ pairwise extra costs, each a small CBS of two agents, combined by an edge-weight
 
 from __future__ import annotations
 
-import time
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from .cbs import _Node
+from .cbs_node import CBSNode
 
 
 class Heuristics:
     """Conflict choice and the ``h`` of a node, a mixin of ``CBS``: it uses the solver's options, its MDDs and
-    constraints (``_node_mdd``, ``_items_for``), ``_cardinality`` and its clock (``_check_time``)."""
+    constraints (``_node_mdd``, ``_items_for``), ``_cardinality``, its clock (``_check_time``) and, for the WDG
+    weights, its pairwise search (``_solve_pair``: the solver passes itself in, so this module needs no CBS)."""
 
-    def _classify(self, node: _Node) -> tuple[tuple, int]:
+    def _classify(self, node: CBSNode) -> tuple[tuple, int]:
         """Pick the conflict to split on; set ``node.h`` (CG heuristic) as a side effect."""
         opts = self.options
         if not opts.prioritize_conflicts:
@@ -68,7 +65,7 @@ class Heuristics:
             node.h = 0
         return best, -best_key[0]
 
-    def _dependent(self, node: _Node, i: int, j: int) -> bool:
+    def _dependent(self, node: CBSNode, i: int, j: int) -> bool:
         """True when no pair of paths from the two agents' MDDs is conflict-free (joint MDD is empty)."""
         mi, mj = self._node_mdd(node, i), self._node_mdd(node, j)
         # MDDs are shared by the nodes that inherit them: memoise on their identity (the memo keeps
@@ -101,32 +98,22 @@ class Heuristics:
             level = nxt
         return False
 
-    def _pair_delta(self, node: _Node, i: int, j: int, cardinal: bool) -> int:
+    def _pair_delta(self, node: CBSNode, i: int, j: int, cardinal: bool) -> int:
         """Extra cost of agents i and j solved jointly under the node's constraints (memoised)."""
         items_i, items_j = self._items_for(node, i), self._items_for(node, j)
         key = (i, j, frozenset(items_i), frozenset(items_j))
         cached = self._wdg_memo.get(key)
         if cached is not None:
             return cached
-        from .cbs import CBS, CBSOptions  # at call time: cbs.py builds CBS from this module's mixin
-        sub = CBS.__new__(CBS)
-        sub.instance, sub.grid, sub.N, sub.succ, sub._dist = None, self.grid, self.N, self.succ, self._dist
-        sub.starts, sub.goals = [self.starts[i], self.starts[j]], [self.goals[i], self.goals[j]]
-        sub.root_items = [tuple(items_i), tuple(items_j)]
-        sub._wdg_memo, sub._dependency_memo = {}, {}
-        sub.low_level_calls = sub.low_level_expansions = 0
-        sub.options = CBSOptions(time_limit_s=max(0.0, self._deadline - time.perf_counter()),
-                                 node_limit=self.options.wdg_node_limit,
-                                 wdg_heuristic=False, conflict_avoidance=False)
-        res = sub.solve()
+        res = self._solve_pair(i, j, items_i, items_j)
         base = len(node.paths[i]) + len(node.paths[j]) - 2
         if res.solved:
             delta = res.soc - base
         else:
             # Budget exhausted (or no joint plan found): fall back to the admissible CG weight.
             delta = 1 if cardinal else 0
-        self.low_level_calls += sub.low_level_calls
-        self.low_level_expansions += sub.low_level_expansions
+        self.low_level_calls += res.low_level_calls
+        self.low_level_expansions += res.low_level_expansions
         self._wdg_memo[key] = delta
         return delta
 

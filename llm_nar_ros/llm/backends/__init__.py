@@ -7,12 +7,8 @@ one pulls in transformers; the HTTP one only httpx).
 
 from __future__ import annotations
 
-BACKENDS = ("embedded", "http")
-DECODINGS = ("constrained", "free", "scored")   # embedded (EmbeddedBackend(decoding=...))
-DTYPES = ("auto", "bfloat16", "float32")   # embedded; auto: bfloat16 only where the CPU has bf16 instructions
-
-# After the constants, which options.py reads from this package.
-from .options import BackendOptionError, backend_options  # noqa: E402
+# The names of the backends, decodings and dtypes live with the checks of the settings (options.py).
+from .options import BACKENDS, DECODINGS, DTYPES, BackendOptionError, backend_options
 
 __all__ = ["BACKENDS", "DECODINGS", "DTYPES", "BackendOptionError", "backend_options", "make_backend"]
 

@@ -58,8 +58,8 @@ distributions. Each agent's move is chosen without seeing the others' (the joint
 i on agents 1..i-1), at the cost of one pass instead of one per agent.
 
 Layout: this module loads the model and serves the backend API; ``embedded_decode.py`` runs one reply (the
-decoding loop above, drafting and constrained moves included); ``transformers_speedups.py`` holds the grouped
-attention and the in-place growing cache.
+decoding loop above, drafting and constrained moves included); ``prefix_cache.py`` the prefix cache both feed
+the model through; ``transformers_speedups.py`` holds the grouped attention and the in-place growing cache.
 """
 
 from __future__ import annotations
@@ -74,14 +74,15 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Optional, Sequence
 
-from . import DECODINGS, DTYPES
 from .base import BackendError, Reply
 from .dtype import resolve_dtype
 from .embedded_decode import Decode, agent_line_end, answered_agents
+from .options import DECODINGS, DTYPES
+from .prefix_cache import PrefixCache
 from .scoring import MOVE_WORDS, MoveScores, score_moves
-from .transformers_speedups import ATTN_NAME, growing_cache, register_attention
+from .transformers_speedups import ATTN_NAME, register_attention
 
 # agent_line_end and answered_agents (the reply format's line helpers) live with the decoding loop; importable here.
 __all__ = ["EmbeddedBackend", "agent_line_end", "answered_agents", "default_model_file", "file_digest",
@@ -152,8 +153,7 @@ class EmbeddedBackend:
         self.draft, self.constrained_moves, self.dtype = bool(draft), bool(constrained_moves), dtype
         self.scored = decoding == "scored"
         self._lock = threading.Lock()
-        self._cache: Any = None            # the key/value cache of the previous call
-        self._cache_ids: list[int] = []    # the token ids it holds, in order
+        self.prefix: Optional[PrefixCache] = None   # the key/value cache of the previous call (from _setup)
         self._closed = False
         self.load_info: dict = {}
         t0 = time.perf_counter()
@@ -290,7 +290,8 @@ class EmbeddedBackend:
         self._base = model.base_model
         self._head = model.get_output_embeddings()
         params = inspect.signature(self._base.forward).parameters
-        self._cache_kw = "cache" if "cache" in params else "past_key_values"
+        self.prefix = PrefixCache(self._base, model.config, "cache" if "cache" in params else "past_key_values",
+                                  self._torch)
         self.load_info["attention"] = "sdpa"
         if getattr(model.config, "num_key_value_heads", None) not in (None, model.config.num_attention_heads):
             try:
@@ -324,23 +325,24 @@ class EmbeddedBackend:
     def close(self) -> None:
         with self._lock:
             self._closed = True
-            self._cache, self._cache_ids = None, []
+            self.prefix = None   # it holds the decoder stack
             self.model = self._base = self._head = None
 
     def reset_cache(self) -> None:
         """Forget the prefix cache (the next call prefills its whole prompt)."""
         with self._lock:
-            self._cache, self._cache_ids = None, []
+            if self.prefix is not None:
+                self.prefix.clear()
 
     def prefill_seconds(self, ids: Sequence[int]) -> float:
         """Wall time of one fresh prefill of ``ids`` (the machine's speed: ``backends.speed``); the prefix cache
         is dropped."""
         with self._lock, self._torch.inference_mode():
-            self._cache, self._cache_ids = None, []
+            self.prefix.clear()
             t0 = time.perf_counter()
             self._forward(list(ids))
             took = time.perf_counter() - t0
-            self._cache, self._cache_ids = None, []
+            self.prefix.clear()
         return took
 
     def chat(self, messages: Sequence[dict], *, max_tokens: int = 256,
@@ -368,7 +370,7 @@ class EmbeddedBackend:
             except BackendError:
                 raise
             except Exception as exc:
-                self._cache, self._cache_ids = None, []   # the cache may be half-updated
+                self.prefix.clear()   # the cache may be half-updated
                 raise BackendError(f"{self.model_name}: generation failed: {type(exc).__name__}: {exc}") from exc
 
     def score_moves(self, conversations: Sequence[Sequence[dict]], answer_prefixes: Sequence[str]) -> MoveScores:
@@ -394,7 +396,7 @@ class EmbeddedBackend:
             except BackendError:
                 raise
             except Exception as exc:
-                self._cache, self._cache_ids = None, []
+                self.prefix.clear()
                 raise BackendError(f"{self.model_name}: scoring failed: {type(exc).__name__}: {exc}") from exc
 
     @property
@@ -426,21 +428,14 @@ class EmbeddedBackend:
         return [int(i) for i in ids]
 
     def _forward(self, ids: list[int]):
-        """Feed ``ids`` after the cache; return their last-layer hidden states (len(ids), width)."""
-        torch = self._torch
-        if self._cache is None:
-            self._cache = growing_cache(self.model.config)
-            self._cache_ids = []
-        out = self._base(input_ids=torch.tensor([ids], dtype=torch.long), use_cache=True,
-                         **{self._cache_kw: self._cache})
-        cache = getattr(out, "cache", None)
-        self._cache = cache if cache is not None else out.past_key_values
-        self._cache_ids.extend(ids)
-        return out.last_hidden_state[0]
+        """Feed ``ids`` after the prefix cache; return their last-layer hidden states (len(ids), width)."""
+        return self.prefix.forward(ids)
 
-    def _crop(self, n: int) -> None:
-        remove = len(self._cache_ids) - n
-        if remove > 0:
-            self._cache.crop(-remove)
-            del self._cache_ids[n:]
+    # The prefix cache's state, as tools and tests read it.
+    @property
+    def _cache(self):
+        return None if self.prefix is None else self.prefix.kv
 
+    @property
+    def _cache_ids(self) -> list[int]:
+        return [] if self.prefix is None else self.prefix.ids

@@ -6,14 +6,11 @@ from __future__ import annotations
 
 import re
 import time
-from typing import TYPE_CHECKING, Any, Optional
+from typing import Any, Optional
 
 import numpy as np
 
 from .base import BackendError, BackendTimeout, Reply
-
-if TYPE_CHECKING:
-    from .embedded import EmbeddedBackend
 
 _MAX_DRAFT = 16      # tokens guessed per forward pass
 _LOOKUP_NGRAM = 3    # context lookup: match the last 3 tokens
@@ -39,10 +36,14 @@ def answered_agents(text: str) -> set[int]:
 
 
 class Decode:
-    """One reply: prefill, then passes of (pending token + guessed tokens) with greedy verification."""
+    """One reply: prefill, then passes of (pending token + guessed tokens) with greedy verification.
 
-    def __init__(self, be: EmbeddedBackend, msgs: list[dict], max_tokens: int, n: Optional[int]):
+    ``be`` is the ``EmbeddedBackend`` asking (lock held): its settings, tokenizer and LM head; the tokens go
+    through its prefix cache (``be.prefix``, ``prefix_cache.PrefixCache``)."""
+
+    def __init__(self, be, msgs: list[dict], max_tokens: int, n: Optional[int]):
         self.be, self.n, self.torch = be, n, be._torch
+        self.cache = be.prefix
         self.t0 = time.perf_counter()
         self.deadline = self.t0 + be.timeout_s if be.timeout_s is not None else None
         self.constrained = be.constrained_moves and n is not None
@@ -160,13 +161,12 @@ class Decode:
 
     # -- one pass: feed (pending +) draft, verify the draft, pick the next token
     def step(self, pending: Optional[int], feed_prefix: list[int]) -> tuple[Optional[int], bool]:
-        be = self.be
         start = len(self.gen)              # gen position of the first guessed token
         room = min(_MAX_DRAFT, self.limit - start)
-        context = be._cache_ids + feed_prefix
+        context = self.cache.ids + feed_prefix
         draft = self.guess(context, start, room)
         feed = feed_prefix + draft
-        h = be._forward(feed)
+        h = self.cache.forward(feed)
         self.passes += 1
         if pending is not None:
             self.hidden.append(h[len(feed_prefix) - 1])
@@ -183,12 +183,12 @@ class Decode:
             want = self.expected(start + j, logits.get(j))
             if want != d:
                 self.lookup_cap = max(2, self.lookup_cap // 2) if j == 0 else self.lookup_cap
-                be._crop(len(be._cache_ids) - (k - j))   # drop the rest of the draft from the cache
+                self.cache.crop(len(self.cache.ids) - (k - j))   # drop the rest of the draft from the cache
                 return want, self.add(want)
             self.accepted += 1
             self.hidden.append(rows[j + 1])
             if self.add(d):
-                be._crop(len(be._cache_ids) - (k - j - 1))
+                self.cache.crop(len(self.cache.ids) - (k - j - 1))
                 return None, True
         if k:
             self.lookup_cap = min(_MAX_DRAFT, 2 * self.lookup_cap)
@@ -202,15 +202,7 @@ class Decode:
         torch.set_num_threads(be.threads)
         torch.manual_seed(be.seed)
         ids = self.ids
-        common = 0
-        if be._cache is not None:
-            old, top = be._cache_ids, min(len(be._cache_ids), len(ids) - 1)
-            while common < top and old[common] == ids[common]:
-                common += 1
-            if common == 0:
-                be._cache, be._cache_ids = None, []
-            else:
-                be._crop(common)
+        common = self.cache.reuse(ids, len(ids) - 1)   # at least the last prompt token is fed
         with torch.inference_mode():
             t_pre = time.perf_counter()
             pending, done = self.step(None, ids[common:])
@@ -222,7 +214,7 @@ class Decode:
                 pending, done = self.step(pending, [pending])
             if (be.hidden_states and self.finish != "timeout" and len(self.hidden) < len(self.gen)
                     and self.gen[-1] not in be._eos):
-                h = be._forward([self.gen[-1]])     # the last reply token's own state
+                h = self.cache.forward([self.gen[-1]])     # the last reply token's own state
                 self.passes += 1
                 self.hidden.append(h[-1])
         return self.reply(common, prefill_s)

@@ -12,7 +12,10 @@ import math
 from typing import Optional
 
 from ...core.errors import ConfigError
-from . import BACKENDS, DECODINGS, DTYPES
+
+BACKENDS = ("embedded", "http")
+DECODINGS = ("constrained", "free", "scored")   # embedded (EmbeddedBackend(decoding=...))
+DTYPES = ("auto", "bfloat16", "float32")   # embedded; auto: bfloat16 only where the CPU has bf16 instructions
 
 
 class BackendOptionError(ConfigError):

@@ -105,8 +105,8 @@ def score_moves(be, prompts: Sequence[tuple[list[int], list[int]]],
     """Score the move words after each (prompt ids, answer prefix ids) pair: a templated conversation
     (generation prompt included) and the agent's answer prefix, e.g. the tokens of ``Agent 3:``.
 
-    ``be`` is an EmbeddedBackend (lock held by the caller); its prefix cache is reused and left holding
-    the shared prefix. Raises BackendTimeout when ``be.timeout_s`` passes before the last pass is done.
+    ``be`` is an EmbeddedBackend (lock held by the caller); its prefix cache (``be.prefix``) is reused and left
+    holding the shared prefix. Raises BackendTimeout when ``be.timeout_s`` passes before the last pass is done.
     """
     torch = be._torch
     t0 = time.perf_counter()
@@ -124,16 +124,8 @@ def score_moves(be, prompts: Sequence[tuple[list[int], list[int]]],
     # hidden states the agent's feature), even where the answers begin alike ("Agent").
     shared = min(common_prefix(id_lists), min(len(p) for p, _ in prompts))
     ids0 = id_lists[0]
-    cached = 0
-    if be._cache is not None:
-        old = be._cache_ids
-        top = min(len(old), shared)
-        while cached < top and old[cached] == ids0[cached]:
-            cached += 1
-        if cached == 0:
-            be._cache, be._cache_ids = None, []
-        else:
-            be._crop(cached)
+    cache = be.prefix
+    cached = cache.reuse(ids0, shared)
     leaves = list(be._move_ids) if be.hidden_states else []
     n, width = len(id_lists), be.width
     logprobs = np.zeros((n, 5), np.float32)
@@ -143,7 +135,7 @@ def score_moves(be, prompts: Sequence[tuple[list[int], list[int]]],
     torch.set_num_threads(be.threads)
     with torch.inference_mode():
         if cached < shared:
-            be._forward(ids0[cached:shared])
+            cache.forward(ids0[cached:shared])
             passes += 1
             fed += shared - cached
         prefill_s = time.perf_counter() - t0
@@ -162,16 +154,10 @@ def score_moves(be, prompts: Sequence[tuple[list[int], list[int]]],
                 feed += b + leaves
                 pos += list(range(prefix, prefix + len(b))) + [prefix + len(b)] * len(leaves)
             mask = tree_mask(prefix, [len(b) for b in chunk], len(leaves))
-            out = be._base(input_ids=torch.tensor([feed], dtype=torch.long),
-                           position_ids=torch.tensor([pos], dtype=torch.long), attention_mask=mask,
-                           use_cache=True, **{be._cache_kw: be._cache})
-            cache = getattr(out, "cache", None)
-            be._cache = cache if cache is not None else out.past_key_values
-            be._cache_ids.extend(feed)
-            be._crop(prefix)              # the branches are not a prefix of anything that follows
+            h = cache.forward(feed, position_ids=torch.tensor([pos], dtype=torch.long), attention_mask=mask)
+            cache.crop(prefix)              # the branches are not a prefix of anything that follows
             passes += 1
             fed += len(feed)
-            h = out.last_hidden_state[0]
             at = 0
             lasts = []
             for k, b in enumerate(chunk):
