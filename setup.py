@@ -10,8 +10,8 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(include=[package_name, f"{package_name}.*"]),
-    # Shipped weights and the benchmark maps the evaluation uses travel inside the Python package.
-    package_data={package_name: ["weights/*.pt", "weights/*.md", "eval/maps/*.map"]},
+    # Shipped weights, the benchmark maps the evaluation uses and the paper's figures travel inside the Python package.
+    package_data={package_name: ["weights/*.pt", "weights/*.md", "eval/maps/*.map", "eval/paper_figures.json"]},
     include_package_data=True,
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),

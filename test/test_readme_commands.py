@@ -18,8 +18,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture
 def clone(tmp_path):
-    if not (ROOT / ".git").exists():
-        pytest.skip("not a git checkout")
+    if not (ROOT / ".git").exists():   # a directory in a clone, a file in a worktree
+        pytest.fail(f"{ROOT} is not a git checkout: this test clones it (git clone, as the README starts); run the "
+                    "suite from a clone of the repository")
     path = tmp_path / "clone"
     subprocess.run(["git", "clone", "-q", "--no-hardlinks", str(ROOT), str(path)], check=True)
     return path

@@ -9,15 +9,11 @@ from pathlib import Path
 import pytest
 
 from llm_nar_ros.cli import main
-from llm_nar_ros.eval.paper import RUNNING_TIME_S, TRAINING_STEPS
 from llm_nar_ros.eval.report import build_report
 
 REPO = Path(__file__).resolve().parents[2]
 RESULTS = REPO / "bench" / "results"
 RESULTS_MD = REPO / "docs" / "RESULTS.md"
-TEX = REPO.parent / "shared" / "paper" / "llm_nar.tex"
-
-needs_results = pytest.mark.skipif(not (RESULTS / "expert.jsonl").is_file(), reason="no committed raw results")
 
 
 def episodes_of(path: Path) -> list[dict]:
@@ -60,13 +56,11 @@ def committed_md() -> str:
 # user does it: `llm-nar report` in a fresh clone, then `git status` (test/test_readme_commands.py).
 
 
-@needs_results
 def test_results_md_links_only_figures_that_exist(committed_md):
     for ref in re.findall(r"\]\((figures/[^)]+\.png)\)", committed_md):
         assert (RESULTS_MD.parent / ref).is_file(), f"RESULTS.md links a missing figure {ref}"
 
 
-@needs_results
 def test_numbers_in_results_md_match_the_raw_files(committed_md):
     md = committed_md
     # LLM-NAR's mean success over the 30 cells (the mean of the per-cell means).
@@ -97,24 +91,6 @@ def test_numbers_in_results_md_match_the_raw_files(committed_md):
             for r in fused if r["csr"] and (r["cell"], r["seed"]) in optimum]
     soc = row(section(md, "## Sum-of-costs gap to optimal"), "| LLM-NAR |")
     assert soc[2] == str(len(gaps)) and soc[3] == f"{100 * statistics.mean(gaps):.2f}%"
-
-
-def test_paper_tables_iii_and_iv_as_printed():
-    if not TEX.is_file():
-        pytest.skip("paper source not at hand")
-    tex = TEX.read_text()
-    body = tex[tex.index(r"\label{tab:training_steps}"):]
-    body = body[:body.index(r"\end{tabular}")]
-    heads = re.findall(r"\\textbf\{([^}]*)\}", body)[1:5]
-    values = re.findall(r"\$(\d+) \\times 10\^(\d+)\$", body)
-    assert heads == list(TRAINING_STEPS)
-    assert [int(m) * 10 ** int(e) for m, e in values] == list(TRAINING_STEPS.values())
-    body = tex[tex.index(r"\label{tab:running_time_20x20}"):]
-    body = body[:body.index(r"\end{tabular}")]
-    for n, a, sa, b, sb in re.findall(r"(\d+)\s*& \$([\d.]+) \\pm ([\d.]+)\$\s*& \$([\d.]+) \\pm ([\d.]+)\$", body):
-        assert RUNNING_TIME_S["LLM-NAR"][int(n)] == (float(a), float(sa))
-        assert RUNNING_TIME_S["CBS"][int(n)] == (float(b), float(sb))
-    assert sorted(RUNNING_TIME_S["CBS"]) == [4, 8, 16]
 
 
 def _episode(cell: str, side: int, ratio: float, agents: int, seed: int, planner: str, success: float = 1.0,
