@@ -2,8 +2,10 @@
 
 Fleet host A runs kinematic_sim, mocap and dispatcher; planning host B runs grid_state, expert and the
 episode monitor. DDS goes over the veth only: UDPv4 transport (no shared memory, which would bypass the
-network on one machine), discovery by static peers. Needs root and `ip netns`; skipped otherwise. The test
-removes the namespaces (and with them the veth pair) it created.
+network on one machine), discovery by static peers. Needs root and `ip netns` (marker ``netns``, part of the
+default run: without root the test fails saying so; ``-m "not netns and not paper_source"`` leaves it out).
+Nothing touches the network at collection: the ``two_hosts`` fixture makes the namespaces (and with them the
+veth pair) when the test runs and removes them after it.
 """
 
 from __future__ import annotations
@@ -37,21 +39,11 @@ def _sh(*cmd: str) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, capture_output=True, text=True, timeout=30)
 
 
-def _can_use_netns() -> bool:
-    if os.geteuid() != 0 or shutil.which("ip") is None:
-        return False
-    probe = f"llmnar-probe-{os.getpid()}"
-    ok = _sh("ip", "netns", "add", probe).returncode == 0
-    _sh("ip", "netns", "del", probe)
-    return ok
-
-
-pytestmark = [pytest.mark.slow,
-              pytest.mark.skipif(not _can_use_netns(), reason="needs root and ip netns (network namespaces)")]
-
-
 @pytest.fixture
 def two_hosts():
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.fail("test/test_multihost.py needs root and `ip` (iproute2) for its network namespaces: run it as "
+                    "root, or leave it out with -m \"not netns and not paper_source\"")
     tag = os.getpid() % 10000
     ns_a, ns_b = f"llmnar-a-{tag}", f"llmnar-b-{tag}"
     veth_a, veth_b = f"lnA{tag}", f"lnB{tag}"
@@ -77,6 +69,23 @@ def two_hosts():
         assert _sh("ip", "netns", "list").stdout.count(f"-{tag}") == 0
 
 
+def test_collecting_this_file_runs_no_ip_command(tmp_path):
+    # pytest collects this file on every run, selected or not: the namespaces belong in the fixture. An `ip` first
+    # on PATH that only writes down its arguments shows whether collecting ran one.
+    calls = tmp_path / "ip-calls"
+    stub = tmp_path / "bin" / "ip"
+    stub.parent.mkdir()
+    stub.write_text(f'#!/bin/sh\necho "$@" >> {calls}\nexit 1\n')
+    stub.chmod(0o755)
+    env = dict(os.environ, PATH=f"{stub.parent}{os.pathsep}{os.environ['PATH']}")
+    res = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider", "-n", "0",
+                          "-m", "netns", __file__], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0 and "test_episode_across_two_network_namespaces" in res.stdout, res.stdout + res.stderr
+    assert not calls.exists(), f"collecting {Path(__file__).name} ran ip {calls.read_text()}"
+
+
+@pytest.mark.slow
+@pytest.mark.netns
 def test_episode_across_two_network_namespaces(two_hosts, tmp_path):
     (ns_a, ip_a), (ns_b, ip_b) = two_hosts
     domain = project_domain("tests-multihost")
