@@ -106,6 +106,14 @@ def parse(kind: str, text: str, limit: int | None = None) -> dict:
         payload = json.loads(text)
     except (json.JSONDecodeError, TypeError) as exc:
         raise MessageError(f"{kind} message: not JSON ({exc})") from None
+    except RecursionError:
+        # The parser recurses once per level of nesting: a kilobyte of brackets, inside every size bound, goes
+        # deeper than Python's stack and raises this instead of a JSONDecodeError (it crashed the dispatcher).
+        raise MessageError(f"{kind} message: not JSON (nested deeper than the parser's recursion limit)") from None
     if not isinstance(payload, dict):
         raise MessageError(f"{kind} message: expected a JSON object, got {type(payload).__name__}")
-    return validate(kind, payload)
+    try:
+        return validate(kind, payload)
+    except RecursionError:
+        # Parsed just inside the limit, its value can still be too deep for the error's repr or the schema walk.
+        raise MessageError(f"{kind} message: nested too deeply to check against its schema") from None
