@@ -29,9 +29,10 @@ waited_ms, stamp, timing, llm = fresh | stale | none, llm_age in steps, llm_use_
 tests.
 
 Input checks. An input whose agent count is not the fleet's, whose layout is broken, or that names an
-episode/step other than the current state's is dropped with a throttled warning. One exception: an input of
-the NEXT step (or of step 0 of another episode) may overtake its state on DDS; it is held until that state
-arrives and dropped (with the warning) if another state comes first.
+episode/step other than the current state's is dropped with a throttled warning; an X_L or Theta with NaN or
+inf values (or a broken layout) is also counted (heartbeats, ``dropped_message``), and the step acts without
+it. One exception: an input of the NEXT step (or of step 0 of another episode) may overtake its state on DDS;
+it is held until that state arrives and dropped (with the warning) if another state comes first.
 
 Start-up: the fusion checkpoint (``checkpoint``) and the GNN-NAR (``nar_checkpoint``, for the acting shield
 and the NAR head) are loaded and checked against each other (X_L width), then run once on the start state;
@@ -67,6 +68,7 @@ from ..planners.llm_nar import FUSION_MODES, FusionDecider, fused_logits
 from ..planners.nar import NarPlanner
 from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, fleet_id, params_source,
                      parse_or_drop, run, to_json_msg)
+from .common import _count_drop as count_drop
 from .feature_array import FeatureLayoutError, decode
 
 FEATURES_TOPIC = "mapf/nar/features"
@@ -288,7 +290,9 @@ class FusionNode(Node):
         try:
             x = decode(msg)
         except FeatureLayoutError as exc:
-            self.throttled[kind].warn(f"dropped {topic}: {exc}")
+            # A broken layout, NaN or inf: counted like every dropped message (heartbeats, dropped_message). The
+            # step then acts without it, on the other input once its wait runs out.
+            count_drop(self.throttled[kind], topic, str(exc))
             return None
         if x.agents != self.n:
             self.throttled[kind].warn(f"dropped {topic} of episode {x.episode!r} step {x.step}: {x.agents} "

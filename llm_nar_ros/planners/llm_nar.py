@@ -167,7 +167,8 @@ class FusionDecider:
     ``mode`` ``llm_nar`` fuses Theta with X_L (falling back to the NAR alone without Theta, to the LLM alone
     without X_L); ``nar`` acts on the NAR's logits (its MLP head over X_L); ``llm`` on the LLM's parsed
     actions. Acting (shielded by default) and the environment's rules make the answer executable. ``decide``
-    returns ``(executed actions, source)`` with source one of ``llm_nar``, ``nar``, ``llm``.
+    returns ``(executed actions, source)`` with source one of ``llm_nar``, ``nar``, ``llm``; a Theta or X_L with
+    NaN or inf values counts as missing.
     """
 
     def __init__(self, fusion: FusionNet, nar: NarPlanner, mode: str = "llm_nar"):
@@ -203,6 +204,12 @@ class FusionDecider:
         for name, arr in (("theta", theta), ("x_l", x_l), ("llm_actions", llm_actions)):
             if arr is not None and len(arr) != n:
                 raise ValueError(f"{name} has {len(arr)} agents, the state {n}")
+        # NaN or inf in Theta or X_L would reach every agent's logits through the attention: all "stay" under
+        # greedy or shielded acting, a crash under sample. Such an input is set aside, as if it had not come.
+        unusable = [name for name, arr in (("Theta", theta), ("X_L", x_l))
+                    if arr is not None and not np.isfinite(np.asarray(arr, np.float32)).all()]
+        theta = None if "Theta" in unusable else theta
+        x_l = None if "X_L" in unusable else x_l
         use_nar = self.mode in ("llm_nar", "nar") and x_l is not None
         if self.mode == "llm_nar" and use_nar and theta is not None:
             return self.act_on(positions, self.fuse(positions, theta, x_l)), "llm_nar"
@@ -213,4 +220,5 @@ class FusionDecider:
         if llm_actions is not None:
             _, executed, _, _ = resolve_joint_action(self.instance.grid, positions, [int(a) for a in llm_actions])
             return list(executed), "llm"
-        raise ValueError("no input to decide on (neither Theta, X_L nor the LLM's actions)")
+        raise ValueError("no input to decide on (neither Theta, X_L nor the LLM's actions)"
+                         + "".join(f"; {name} has NaN or inf values" for name in unusable))
