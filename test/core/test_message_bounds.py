@@ -96,13 +96,16 @@ def _called_from_deeper(frames: int, fn):
 
 def test_a_value_nested_just_inside_the_parser_is_a_message_error_too():
     """Parsed, a field this deep can still exhaust the stack in the schema check (the error's repr of it). Where
-    that happens depends on how deep the caller's stack already is, so from ever deeper stacks: always a
-    MessageError, and both ends are reached (parsed then too deep for the check; too deep for the parser)."""
-    depth = 940
+    that happens depends on how deep the caller's stack already is (a window of a few frames), so from ever
+    deeper stacks until the parser itself gives up: always a MessageError, and the window was passed through."""
+    depth = 860
     text = '{"episode": "e", "step": 0, "planner": "p", "actions": ' + "[" * depth + "]" * depth + "}"
-    seen = set()
-    for frames in range(0, 120, 4):
+    seen = []
+    for frames in range(0, 400):
         with pytest.raises(MessageError, match="^joint_action message: ") as err:
             _called_from_deeper(frames, lambda: parse("joint_action", text))
-        seen.add(str(err.value).split(":")[1].strip()[:24])
-    assert {"nested too deeply to che", "not JSON (nested deeper "} <= seen, seen
+        seen.append(str(err.value).split(": ", 1)[1][:24])
+        if seen[-1].startswith("not JSON"):
+            break
+    assert seen[0].startswith("field 'actions/0'") and seen[-1] == "not JSON (nested deeper ", seen[::10]
+    assert "nested too deeply to che" in seen, sorted(set(seen))
