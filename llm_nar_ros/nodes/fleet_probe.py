@@ -8,7 +8,6 @@ names; 0 when the domain is free of them. It ends early as soon as it finds one.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 
@@ -16,6 +15,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from ..core.errors import ConfigError
+from ..core.messages import MessageError, max_bytes, parse
 from .common import HEARTBEAT_TOPIC, RELIABLE_QOS, declare, params_source, run, stop_requested
 
 
@@ -33,10 +33,12 @@ class FleetProbe(Node):
 
     def on_beat(self, msg: String) -> None:
         try:
-            beat = json.loads(msg.data)
-            name = str(beat["node"]).rsplit("/", 1)[-1]
-        except (ValueError, KeyError, TypeError):
+            # The heartbeat schema and size bound, as every watcher reads them: a malformed beat (deep nesting
+            # included) is not a node.
+            beat = parse("heartbeat", msg.data, max_bytes("heartbeat", 1))
+        except MessageError:
             return
+        name = str(beat["node"]).rsplit("/", 1)[-1]
         if name in self.names:
             self.found[str(beat["node"])] = f"fleet {beat.get('fleet')!r}, pid {beat.get('pid')}"
 
