@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+import jsonschema
 import pytest
 
 from llm_nar_ros.cli import main
@@ -85,9 +86,6 @@ def test_solve_movingai_json_uses_file_coordinates(capsys):
 
 
 def test_schema_validates_the_json(capsys):
-    if not SCHEMA.is_file():
-        pytest.skip("msg_schemas/solve_result.schema.json does not exist")
-    jsonschema = pytest.importorskip("jsonschema")
     schema = json.loads(SCHEMA.read_text())
     jsonschema.Draft202012Validator.check_schema(schema)
     for argv in (RANDOM_ARGS, FILE_ARGS):
@@ -115,9 +113,7 @@ def test_unsolved_result_exits_1(capsys, tmp_path):
     assert data["paths"] is None and data["soc"] is None and data["makespan"] is None
     assert data["lower_bound"] == 4
     assert "success_rate" not in data
-    if SCHEMA.is_file():
-        jsonschema = pytest.importorskip("jsonschema")
-        jsonschema.validate(data, json.loads(SCHEMA.read_text()), cls=jsonschema.Draft202012Validator)
+    jsonschema.validate(data, json.loads(SCHEMA.read_text()), cls=jsonschema.Draft202012Validator)
 
 
 def test_human_summary(capsys):
@@ -196,9 +192,7 @@ def test_solve_nar_prints_the_solve_json(capsys, random_checkpoint, tmp_path):
     assert data["t_max"] == 24 and (data["steps"] == 24 or data["solved"])
     assert data["inference_ms_p50"] > 0 and data["executed_collisions"] == 0
     assert "seed: 3" in err and (tmp_path / "nar.png").stat().st_size > 0
-    if SCHEMA.is_file():
-        jsonschema = pytest.importorskip("jsonschema")
-        jsonschema.validate(data, json.loads(SCHEMA.read_text()), cls=jsonschema.Draft202012Validator)
+    jsonschema.validate(data, json.loads(SCHEMA.read_text()), cls=jsonschema.Draft202012Validator)
 
 
 def test_solve_nar_human_summary(capsys, random_checkpoint):
@@ -382,7 +376,6 @@ def test_solve_lacam_json(capsys, planner):
     assert check_plan(inst, paths) == []
     assert data["soc"] == data["first_soc"] >= data["lower_bound"] and data["refinement_rounds"] == 0
     assert data["optimal"] is False and 0 <= data["first_solution_s"] <= data["runtime_s"]
-    jsonschema = pytest.importorskip("jsonschema")
     jsonschema.validate(data, json.loads(SCHEMA.read_text()), cls=jsonschema.Draft202012Validator)
 
 

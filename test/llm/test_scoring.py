@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from llm_nar_ros.llm.backends.scoring import MoveScores, common_prefix, tree_mask
-
-pytest.importorskip("torch")
 
 
 def test_common_prefix():
