@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from llm_nar_ros.domains import domain
+from support.ros_env import isolated_env
 
 
 def graph_domain(index: int) -> int:
@@ -26,8 +27,7 @@ INSTALLED = (ROOT / "install/llm_nar_ros/lib" / f"python{sys.version_info.major}
 def bringup(params: str, domain: int, tmp_path: Path, speedup: float = 4.0,
             planner: str = "expert", *extra: str) -> tuple[dict, subprocess.CompletedProcess]:
     """Run one episode; ``params`` is a file name under params/ or a path; ``extra``: more bringup.sh options."""
-    env = dict(os.environ)
-    env.pop("ROS_DOMAIN_ID", None)
+    env = isolated_env(None)   # bringup.sh is given --domain
     proc = subprocess.run([str(ROOT / "scripts/bringup.sh"), str(ROOT / "params" / params), "--planner", planner,
                            "--domain", str(domain), "--speedup", str(speedup), "--timeout", "240",
                            "--log-dir", str(tmp_path / "logs"), *extra],
@@ -99,8 +99,7 @@ def test_expert_graph_records_and_its_replay_gives_every_step_again(tmp_path):
     from llm_nar_ros.bags.offline import recorded_steps
 
     params = ROOT / "params" / "room-5x4_agents-4.yaml"
-    env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / "ros"))
-    env.pop("ROS_DOMAIN_ID", None)
+    env = dict(isolated_env(None), ROS_LOG_DIR=str(tmp_path / "ros"))   # the scripts are given --domain
     live = graph_domain(0)
     beside = _start([ROOT / "scripts/record.sh", "beside.bag", "--params", params, "--domain", live],
                     tmp_path / "record.log", env, tmp_path)
@@ -193,7 +192,7 @@ def _group(pgid: int) -> list[int]:
 
 
 def _no_sigterm_env(domain: int) -> dict:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    env = isolated_env(domain)
     env["PATH"] = f"{KEEPS_SIGTERM}:{env['PATH']}"
     return env
 
@@ -229,8 +228,8 @@ def test_teardown_stops_nodes_left_running_by_group(tmp_path):
     teardown.sh, by process group."""
     logs = tmp_path / "logs"
     logs.mkdir()
-    env = {k: v for k, v in os.environ.items() if k != "LLM_NAR_SUPERVISOR_PID"}
-    env["ROS_DOMAIN_ID"] = str(graph_domain(5))
+    env = isolated_env(graph_domain(5))
+    env.pop("LLM_NAR_SUPERVISOR_PID", None)
     # Started by a `ros2 run` that keeps SIGTERM to itself: only stopping the whole group reaches the node.
     procs = [subprocess.Popen([str(KEEPS_SIGTERM / "ros2"), "run", "llm_nar_ros", name, "--ros-args",
                                "--params-file", str(ROOT / "params" / "room-5x4_agents-4.yaml")], env=env,
@@ -272,8 +271,7 @@ def _params_with_checkpoint(tmp_path: Path, checkpoint: Path) -> Path:
 @pytest.mark.slow
 def test_nar_bringup_stops_at_once_when_the_checkpoint_is_missing(tmp_path):
     missing = tmp_path / "no-such.pt"
-    env = dict(os.environ)
-    env.pop("ROS_DOMAIN_ID", None)
+    env = isolated_env(None)   # bringup.sh is given --domain
     # An episode timeout of an hour and a run limit of 5 min: ending at all means bring-up did not wait for
     # the episode timeout (no wall-clock bound to meet on a busy machine).
     proc = subprocess.run([str(ROOT / "scripts/bringup.sh"), str(_params_with_checkpoint(tmp_path, missing)),
@@ -357,8 +355,7 @@ def test_two_fleets_in_two_namespaces_run_side_by_side_on_one_domain(tmp_path):
     frames = tmp_path / "empty-frames.yaml"
     frames.write_text(text.replace("pose_topics: per_robot", "pose_topics: fleet"))
     files = {"fleetA": ROOT / "params" / "room-5x4_agents-4.yaml", "fleetB": frames}
-    env = dict(os.environ)
-    env.pop("ROS_DOMAIN_ID", None)
+    env = isolated_env(None)   # bringup.sh is given --domain
     bag = tmp_path / "fleetA.bag"
     runs = {}
     for ns, params in files.items():

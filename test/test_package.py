@@ -11,24 +11,23 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-PREFIX = ROOT / "install" / "llm_nar_ros"
+from support.ros_env import PREFIX, ROOT, SITE, node_env
+from support.workers import next_domain
 
 
 def _env() -> dict:
+    """The install space only, on this test process's next domain of tests-nodes with localhost discovery (the
+    nodes started here join no other test's graph)."""
     if not (PREFIX / "share/ament_index/resource_index/packages/llm_nar_ros").is_file():
         pytest.fail(f"{PREFIX} has no ament index marker: run `make build` first")
-    env = dict(os.environ)
-    env["AMENT_PREFIX_PATH"] = str(PREFIX)
-    site = PREFIX / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
-    env["PYTHONPATH"] = str(site)
-    return env
+    return node_env(next_domain("tests-nodes"))
 
 
-def _ros2_run(*args: str, cwd: Path = Path("/"), wait: bool = True):
-    """``ros2 run ARGS`` with the install space only, finished (CompletedProcess) or started (Popen, wait=False).
-    Run from / so that nothing can import the source tree instead of the installed package."""
-    cmd, kw = [str(ROOT / "scripts/bin/ros2"), "run", *args], dict(env=_env(), cwd=cwd, text=True)
+def _ros2_run(*args: str, cwd: Path = Path("/"), wait: bool = True, **env):
+    """``ros2 run ARGS`` with the install space only, finished (CompletedProcess) or started (Popen, wait=False);
+    ``env``: more environment variables. Run from / so that nothing can import the source tree instead of the
+    installed package."""
+    cmd, kw = [str(ROOT / "scripts/bin/ros2"), "run", *args], dict(env={**_env(), **env}, cwd=cwd, text=True)
     if not wait:
         return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
     return subprocess.run(cmd, capture_output=True, timeout=120, **kw)
@@ -89,12 +88,17 @@ def test_install_space_has_the_ros2_run_layout():
 
 
 def test_ros2_run_resolves_the_installed_cli():
-    proc = _ros2_run("llm_nar_ros", "llm-nar", "solve", "--random", "8", "--agents", "3", "--seed", "1", "--json")
-    assert proc.returncode == 0, proc.stderr
+    # PYTHONVERBOSE: the interpreter names the file of every module it loads (on stderr), so the run shows
+    # which copy of the package it imported.
+    proc = _ros2_run("llm_nar_ros", "llm-nar", "solve", "--random", "8", "--agents", "3", "--seed", "1", "--json",
+                     PYTHONVERBOSE="1")
+    assert proc.returncode == 0, proc.stderr[-3000:]
     out = json.loads(proc.stdout)
     assert out["solved"] is True and out["agents"] == 3 and out["seed"] == 1
-    # It ran the installed copy, not the source tree.
-    assert "seed: 1" in proc.stderr
+    # It ran the installed copy under install/, not the source tree.
+    loaded = set(re.findall(r"(/\S+)/llm_nar_ros/(?:__pycache__/)?cli(?:\.cpython-\d+)?\.pyc?\b", proc.stderr))
+    assert loaded == {str(SITE)}, loaded
+    assert f"{ROOT}/llm_nar_ros/" not in proc.stderr
 
 
 def test_ros2_run_reports_unknown_package_and_executable():

@@ -8,61 +8,31 @@ Fixtures:
   every process is stopped (SIGINT, then SIGKILL) and its log attached on failure.
 - ``probe``: an rclpy node in the test process, with helpers that wait for matching and for messages
   (never a fixed sleep).
+
+Helpers the tests share (test/support): ``support.fleet_inputs`` builds the mapf/state message
+(``state_message`` / ``state_payload``) and feeds the mocap poses (``PoseFeeder``); ``support.ros_env`` is the
+environment of any other process a test starts (``node_env``, ``isolated_env``: per-run domain, localhost).
 """
 
 from __future__ import annotations
 
-import itertools
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from llm_nar_ros.domains import BLOCKS
-from llm_nar_ros.domains import domain as project_domain
-from support.workers import worker_slots
-
-ROOT = Path(__file__).resolve().parents[2]
-PREFIX = ROOT / "install" / "llm_nar_ros"
-# The tests-nodes block of llm_nar_ros.domains: one domain per test in turn (this worker's share of it).
-_domains = itertools.cycle(worker_slots(BLOCKS["tests-nodes"][1]))
-
-
-def node_domain(index: int) -> int:
-    return project_domain("tests-nodes", index)
-
-
-def node_env(domain: int) -> dict:
-    env = dict(os.environ)
-    site = PREFIX / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
-    env.update({
-        "ROS_DOMAIN_ID": str(domain),
-        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-        "AMENT_PREFIX_PATH": str(PREFIX),
-        "PYTHONPATH": str(site),
-        "ROS_LOG_DIR": str(ROOT / "log" / "ros"),
-        "PYTHONUNBUFFERED": "1",
-    })
-    env.setdefault("HOME", "/root")
-    # tf2_msgs built from vendor/tf2_msgs (no wheel on PyPI) lives in its own prefix of the install space.
-    tf2 = ROOT / "install" / "tf2_msgs"
-    if tf2.is_dir():
-        env["PYTHONPATH"] += f":{tf2 / site.relative_to(PREFIX)}"
-        env["AMENT_PREFIX_PATH"] += f":{tf2}"
-        env["LD_LIBRARY_PATH"] = f"{tf2 / 'lib'}:{env.get('LD_LIBRARY_PATH', '')}".rstrip(":")
-    return env
+from support.ros_env import PREFIX, ROOT, node_env
+from support.workers import next_domain
 
 
 @pytest.fixture
 def ros_env(monkeypatch):
     if not (PREFIX / "share/ament_index/resource_index/packages/llm_nar_ros").is_file():
         pytest.fail("install/ is missing: run `make build` first")
-    domain = node_domain(next(_domains))
-    env = node_env(domain)
+    env = node_env(next_domain("tests-nodes"))
     for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR"):
         monkeypatch.setenv(key, env[key])
     return env

@@ -8,9 +8,12 @@ keeps running Python code, so the handler runs inside the finalizer every time.
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import textwrap
+
+from llm_nar_ros.domains import BLOCKS, domain
 
 NODE = textwrap.dedent("""
     import os, signal, sys, time
@@ -27,6 +30,8 @@ NODE = textwrap.dedent("""
     class Victim(Node):
         def __init__(self):
             super().__init__("signals_in_finalizer")
+            print(f"on domain {self.context.get_domain_id()}, discovery "
+                  f"{os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}", flush=True)
             self.ticks = 0
             self.create_timer(0.05, self.tick)
 
@@ -42,11 +47,17 @@ NODE = textwrap.dedent("""
 """)
 
 
-def test_sigterm_inside_a_finalizer_still_stops_the_node(tmp_path):
+def test_sigterm_inside_a_finalizer_still_stops_the_node(tmp_path, ros_env):
     script = tmp_path / "victim.py"
     script.write_text(NODE)
-    # Generous: only a node that never exits (the bug) takes anywhere near this long.
-    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    # Generous: only a node that never exits (the bug) takes anywhere near this long. The node runs on this
+    # test's domain (ros_env: the per-run tests-nodes block, localhost discovery), like every node of a test.
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, env=ros_env,
+                          cwd=tmp_path)
     assert done.returncode == 0, done.stderr
+    # The per-run block of node tests (llm_nar_ros.domains), never the default domain 0 of a user's fleet.
+    block = {domain("tests-nodes", i) for i in range(BLOCKS["tests-nodes"][1])}
+    [(on, discovery)] = re.findall(r"^on domain (\d+), discovery (\S+)$", done.stdout, re.M)
+    assert int(on) == int(ros_env["ROS_DOMAIN_ID"]) and int(on) in block and discovery == "LOCALHOST", done.stdout
     assert "on_shutdown ran" in done.stdout
     assert "Exception ignored" not in done.stderr, done.stderr
