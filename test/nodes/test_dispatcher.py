@@ -5,10 +5,11 @@ from __future__ import annotations
 import json
 import time
 
-from geometry_msgs.msg import PoseStamped, Twist
+from geometry_msgs.msg import Twist
 from std_msgs.msg import String
 
-from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
+from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
+from support.fleet_inputs import PoseFeeder, state_payload
 
 CELL = 0.5
 WAIT = 60.0  # s: deadline of every wait, reached only when something is broken, not on a busy machine
@@ -37,28 +38,26 @@ def centre(cell):
 
 
 class World:
-    """State publisher (latched), joint-action publisher, pose feeder at ~50 Hz, twist and event logs."""
+    """The dispatcher's surroundings, played by the probe: the latched state of step 0 (``state``, a payload of
+    support.fleet_inputs to change before ``start``), the joint action re-sent every 0.5 s once started, the
+    mocap poses (``poses``, a PoseFeeder at 50 Hz on the params file's start cells), twist and event logs."""
 
-    def __init__(self, probe, positions):
+    def __init__(self, probe, params):
         self.probe = probe
-        self.state = {"episode": "ep-t", "step": 0, "stamp": 0.0, "robots": ["limo1", "limo2"],
-                      "positions": [list(p) for p in positions], "goals": [[4, 3], [0, 3]], "t_max": 15,
-                      "done": False}
+        self.state = state_payload(params, 0, episode="ep-t", t_max=15)
         node = probe.node
         self.pub_state = node.create_publisher(String, "mapf/state", LATCHED_QOS)
         self.pub_action = node.create_publisher(String, "mapf/joint_action", LATCHED_QOS)
-        self.pub_pose = [node.create_publisher(PoseStamped, f"mocap/{r}/pose", SENSOR_QOS) for r in ("limo1", "limo2")]
-        self.twists = {r: [] for r in ("limo1", "limo2")}
+        self.poses = PoseFeeder(probe, self.state["robots"])
+        self.poses.set(*(centre(p) for p in self.state["positions"]))
+        self.twists = {r: [] for r in self.state["robots"]}
         for r in self.twists:
             node.create_subscription(Twist, f"{r}/cmd_vel", self.twists[r].append, RELIABLE_QOS)
         self.events = []
         node.create_subscription(String, "mapf/events", lambda m: self.events.append(json.loads(m.data)),
                                  RELIABLE_QOS)
-        self.points = [centre(p) for p in positions]
-        self.feeding = True
-        self.stamp_age = None   # seconds: stamp poses this far in the past (wall clock); None: no stamp
         self.actions = None
-        self.last_pose = self.last_action = 0.0
+        self.last_action = 0.0
 
     def start(self, actions):
         self.probe.wait_for_subscriber(self.pub_action, timeout=WAIT)
@@ -69,18 +68,8 @@ class World:
 
     def spin_until(self, predicate, timeout=WAIT, what="condition"):
         def step():
-            now = time.monotonic()
-            if self.feeding and now - self.last_pose >= 0.02:
-                self.last_pose = now
-                for pub, (x, y) in zip(self.pub_pose, self.points):
-                    msg = PoseStamped()
-                    msg.pose.position.x, msg.pose.position.y = x, y
-                    msg.pose.orientation.w = 1.0
-                    if self.stamp_age is not None:
-                        t = time.time() - self.stamp_age
-                        msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
-                    pub.publish(msg)
             # Re-sent until answered: DDS does not order the state and the action across topics.
+            now = time.monotonic()
             if self.actions is not None and now - self.last_action >= 0.5:
                 self.last_action = now
                 self.pub_action.publish(String(data=json.dumps(
@@ -94,14 +83,15 @@ def is_zero(t: Twist) -> bool:
 
 
 def test_moves_limo1_right_and_stops_at_the_target(probe, launch, tmp_path):
-    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
-    w = World(probe, [(0, 0), (4, 3)])
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3])
+    launch("dispatcher", params=params)
+    w = World(probe, params)
     w.start([4, 0])
     w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right")
     t = w.twists["limo1"][-1]
     assert abs(t.linear.y) < 1e-9 and 0.0 < t.linear.x <= 0.3
     assert is_zero(w.twists["limo2"][-1])            # limo2 stays: it is on its cell centre
-    w.points[0] = centre((1, 0))
+    w.poses.points[0] = centre((1, 0))
     n = len(w.twists["limo1"])
     w.spin_until(lambda: len(w.twists["limo1"]) > n + 10 and all(map(is_zero, w.twists["limo1"][-5:])),
                  what="zero twist at the target")
@@ -111,8 +101,9 @@ def test_the_same_joint_action_again_keeps_the_robot_at_speed(probe, launch, tmp
     """The World re-sends its joint action every 0.5 s (as a latched copy or a re-publishing planner would):
     a copy must not reset the speed ramp, which dropped the command from 0.3 to 0.016 m/s at every copy.
     (stale_timeout_s 5: a stall of this test process must not slow the robot by the pose age instead.)"""
-    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3], stale_timeout="5.0"))
-    w = World(probe, [(0, 0), (4, 3)])
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3], stale_timeout="5.0")
+    launch("dispatcher", params=params)
+    w = World(probe, params)
     w.start([4, 0])
     w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.29, what="limo1 at 0.3 m/s")
     n, resent = len(w.twists["limo1"]), w.last_action
@@ -123,8 +114,9 @@ def test_the_same_joint_action_again_keeps_the_robot_at_speed(probe, launch, tmp
 
 
 def test_conflicting_joint_action_moves_neither(probe, launch, tmp_path):
-    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 2, 0]))
-    w = World(probe, [(0, 0), (2, 0)])
+    params = write_params(tmp_path / "p.yaml", [0, 0, 2, 0])
+    launch("dispatcher", params=params)
+    w = World(probe, params)
     w.start([4, 3])                                   # both into (1, 0): a vertex conflict
     w.spin_until(lambda: any(e["source"] == "dispatcher" and "conflict" in e.get("detail", "") for e in w.events),
                  what="the dispatcher's re-check event")
@@ -138,11 +130,12 @@ def test_conflicting_joint_action_moves_neither(probe, launch, tmp_path):
 
 
 def test_stale_mocap_gives_zero_twist(probe, launch, tmp_path):
-    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
-    w = World(probe, [(0, 0), (4, 3)])
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3])
+    launch("dispatcher", params=params)
+    w = World(probe, params)
     w.start([4, 0])
     w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right")
-    w.feeding = False                                 # mocap goes quiet, the plan stays
+    w.poses.paused = True                             # mocap goes quiet, the plan stays
     w.spin_until(lambda: is_zero(w.twists["limo1"][-1]) and any(e["event"] == "stale" for e in w.events),
                  what="zero twist and a stale event")
 
@@ -157,8 +150,9 @@ def test_bad_parameter_exits_2(launch, tmp_path):
 def test_a_joint_action_that_arrives_before_its_state_is_held_and_driven(probe, launch, tmp_path):
     """On a loaded machine the planner's answer to step k can overtake grid_state's state of step k (two
     publishers): the dispatcher keeps it and drives it once the state arrives (seen in a CI run)."""
-    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
-    w = World(probe, [(0, 0), (4, 3)])
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3])
+    launch("dispatcher", params=params)
+    w = World(probe, params)
     w.probe.wait_for_subscriber(w.pub_action, timeout=WAIT)
     w.probe.wait_for_subscriber(w.pub_state, timeout=WAIT)
     w.spin_until(lambda: all(w.twists.values()), WAIT, "cmd_vel of both robots")
@@ -181,8 +175,9 @@ def _events(w, name):
 
 def test_a_forged_far_state_is_refused_and_the_robot_holds(probe, launch, tmp_path):
     """The state says limo1 is on (3, 2); its own mocap has it on (0, 0): 'right' is refused, not driven."""
-    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
-    w = World(probe, [(0, 0), (4, 3)])
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3])
+    launch("dispatcher", params=params)
+    w = World(probe, params)
     w.state["positions"] = [[3, 2], [4, 3]]
     w.start([4, 0])
     w.spin_until(lambda: _events(w, "refused"), what="a refused event")
@@ -196,8 +191,9 @@ def test_a_forged_far_state_is_refused_and_the_robot_holds(probe, launch, tmp_pa
 
 
 def test_a_state_off_the_map_is_refused(probe, launch, tmp_path):
-    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
-    w = World(probe, [(0, 0), (4, 3)])
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3])
+    launch("dispatcher", params=params)
+    w = World(probe, params)
     w.state["positions"] = [[99, 99], [4, 3]]
     w.start([4, 0])
     w.spin_until(lambda: _events(w, "refused"), what="a refused event")
@@ -208,11 +204,12 @@ def test_a_state_off_the_map_is_refused(probe, launch, tmp_path):
 
 
 def test_the_geofence_stops_every_robot_whatever_the_plan(probe, launch, tmp_path):
-    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
-    w = World(probe, [(0, 0), (4, 3)])
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3])
+    launch("dispatcher", params=params)
+    w = World(probe, params)
     w.start([4, 0])
     w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right")
-    w.points[1] = (2.5 + 0.6, 1.75)                 # limo2 0.6 m east of the map: beyond the 0.25 m margin
+    w.poses.points[1] = (2.5 + 0.6, 1.75)           # limo2 0.6 m east of the map: beyond the 0.25 m margin
     w.spin_until(lambda: _events(w, "geofence"), what="a geofence event")
     assert _events(w, "geofence")[0]["robots"] == ["limo2"]
     n = len(w.twists["limo1"])
@@ -222,12 +219,13 @@ def test_the_geofence_stops_every_robot_whatever_the_plan(probe, launch, tmp_pat
 
 def test_poses_old_by_their_stamps_stop_the_robots(probe, launch, tmp_path):
     """Staleness is judged from the header stamp (capture time), not from when a pose arrived."""
-    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
-    w = World(probe, [(0, 0), (4, 3)])
-    w.stamp_age = 0.0
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3])
+    launch("dispatcher", params=params)
+    w = World(probe, params)
+    w.poses.stamp_age = 0.0
     w.start([4, 0])
     w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right")
-    w.stamp_age = 2.0                               # still arriving at 50 Hz, but captured 2 s ago
+    w.poses.stamp_age = 2.0                         # still arriving at 50 Hz, but captured 2 s ago
     w.spin_until(lambda: _events(w, "stale"), what="a stale event")
     assert "limo1" in _events(w, "stale")[0]["detail"] or "limo2" in _events(w, "stale")[0]["detail"]
     n = len(w.twists["limo1"])
@@ -236,8 +234,9 @@ def test_poses_old_by_their_stamps_stop_the_robots(probe, launch, tmp_path):
 
 
 def test_a_finish_stops_the_fleet_but_another_episodes_finish_does_not(probe, launch, tmp_path):
-    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
-    w = World(probe, [(0, 0), (4, 3)])
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3])
+    launch("dispatcher", params=params)
+    w = World(probe, params)
     pub = probe.node.create_publisher(String, "mapf/events", RELIABLE_QOS)
     w.start([4, 0])
     w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right")
@@ -258,24 +257,33 @@ def test_a_finish_stops_the_fleet_but_another_episodes_finish_does_not(probe, la
 
 
 def test_sigterm_sends_zero_twists_and_exits_0(probe, launch, tmp_path):
+    """SIGTERM to a dispatcher driving limo1: it exits 0 and limo1's last command is a stop. The stop is
+    acknowledged before the process exits, so it reaches the probe even after the exit. (stale_timeout_s 30: no
+    stale-pose stop on a busy machine, so a zero twist of limo1 after the signal is the exit's own.)"""
     import signal
 
-    node = launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
-    w = World(probe, [(0, 0), (4, 3)])
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3], stale_timeout="30.0")
+    node = launch("dispatcher", params=params)
+    w = World(probe, params)
     w.start([4, 0])
     w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right")
+    n = len(w.twists["limo1"])
     node.proc.send_signal(signal.SIGTERM)
     w.spin_until(lambda: node.proc.poll() is not None, WAIT, "the dispatcher to exit")
-    w.spin_until(lambda: True, 0.1)
     assert node.proc.returncode == 0, node.output()
-    assert is_zero(w.twists["limo1"][-1]) and "zero twists sent" in node.output()
+    w.spin_until(lambda: any(map(is_zero, w.twists["limo1"][n:])), WAIT, "limo1's zero twist sent on exit")
+    after = w.twists["limo1"][n:]
+    first_stop = next(i for i, t in enumerate(after) if is_zero(t))
+    assert all(t.linear.x > 0.0 for t in after[:first_stop]) and all(map(is_zero, after[first_stop:])), after
+    assert "zero twists sent" in node.output()
 
 
 def test_max_speed_and_stale_timeout_change_while_running(probe, launch, tmp_path):
     """Live parameters through the SetParameters service: a lower max_speed caps the very next commands of a
     robot being driven; a bad value or a read-only parameter is refused with a reason and changes nothing."""
-    node = launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3]))
-    w = World(probe, [(0, 0), (4, 3)])
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3])
+    node = launch("dispatcher", params=params)
+    w = World(probe, params)
     w.start([4, 0])
     # The pose stays put 0.5 m from the target: k_p 2 saturates, the command ramps up to max_speed 0.3.
     w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.29, what="limo1 at 0.3 m/s")
@@ -301,7 +309,7 @@ def test_max_speed_and_stale_timeout_change_while_running(probe, launch, tmp_pat
     [result] = probe.set_parameters("/dispatcher", stale_timeout_s=30.0)
     assert result.successful, result.reason
     stale = len(_events(w, "stale"))     # (a busy machine may have stopped it before: not counted)
-    w.stamp_age = 2.0
+    w.poses.stamp_age = 2.0
     n = len(w.twists["limo1"])
     w.spin_until(lambda: len(w.twists["limo1"]) > n + 30, what="more twists on 2 s old poses")
     assert w.twists["limo1"][-1].linear.x > 0.09 and len(_events(w, "stale")) == stale

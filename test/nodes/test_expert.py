@@ -7,18 +7,12 @@ from std_msgs.msg import String
 
 from llm_nar_ros.core.messages import validate
 from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
+from support.fleet_inputs import state_message
 
 ROOT = Path(__file__).resolve().parents[2]
 ROOM = ROOT / "params" / "room-5x4_agents-4.yaml"
 
 WAIT = 60.0  # s: deadline of every wait, reached only when something is broken, not on a busy machine
-
-
-def state(step, positions, episode="ep-1", done=False):
-    payload = {"episode": episode, "step": step, "stamp": 0.0, "robots": ["limo1", "limo2", "limo3", "limo4"],
-               "positions": [list(p) for p in positions], "goals": [[4, 3], [0, 3], [4, 0], [0, 0]],
-               "t_max": 15, "done": done}
-    return String(data=json.dumps(validate("state", payload)))
 
 
 def of_step(msgs, step):
@@ -55,7 +49,7 @@ def test_expert_answers_each_state_with_that_steps_joint_action(launch, probe):
     positions = [tuple(p) for p in cfg.instance.starts]
     assert positions == [(0, 0), (4, 0), (0, 3), (4, 3)]
     for step in range(cfg.t_max):
-        pub.publish(state(step, positions))
+        pub.publish(state_message(ROOM, step, positions))
         probe.spin_until(lambda step=step: of_step(actions, step), WAIT, f"the joint action of step {step}")
         got = validate("joint_action", of_step(actions, step))
         assert (got["episode"], got["step"], got["planner"]) == ("ep-1", step, "expert")
@@ -114,10 +108,7 @@ def test_where_cbs_gives_up_the_expert_plans_with_lacam_and_says_so(launch, prob
     positions = list(inst.starts)
 
     def send(step):
-        pub.publish(String(data=json.dumps(validate("state", {
-            "episode": "big", "step": step, "stamp": 0.0, "robots": robots,
-            "positions": [list(p) for p in positions], "goals": [list(g) for g in inst.goals],
-            "t_max": 200, "done": False}))))
+        pub.publish(state_message(params, step, positions, episode="big", t_max=200))
 
     for step in range(60):
         send(step)
@@ -146,7 +137,8 @@ def test_planner_lacam_nar_plans_with_the_guided_search_from_the_start(launch, p
     robots = [f"limo{i + 1}" for i in range(12)]
     doc = params_document(inst, robots, 0.5)
     doc[node_section("expert")] = {"ros__parameters": {"planner": "lacam_nar", "lacam_time_limit_s": 0.5}}
-    node = launch("expert", params=write_params(tmp_path / "guided.yaml", doc))
+    params = write_params(tmp_path / "guided.yaml", doc)
+    node = launch("expert", params=params)
     actions = probe.collect(String, "mapf/joint_action", RELIABLE_QOS)
     events = probe.collect(String, "mapf/events", RELIABLE_QOS)
     pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
@@ -154,10 +146,7 @@ def test_planner_lacam_nar_plans_with_the_guided_search_from_the_start(launch, p
     probe.wait_for_publisher("mapf/joint_action", WAIT)
     positions = list(inst.starts)
     for step in range(40):
-        pub.publish(String(data=json.dumps(validate("state", {
-            "episode": "guided", "step": step, "stamp": 0.0, "robots": robots,
-            "positions": [list(p) for p in positions], "goals": [list(g) for g in inst.goals],
-            "t_max": 100, "done": False}))))
+        pub.publish(state_message(params, step, positions, episode="guided", t_max=100))
         probe.spin_until(lambda step=step: any(json.loads(a.data)["step"] == step for a in actions), WAIT,
                          f"the joint action of step {step}")
         act = next(json.loads(a.data) for a in actions if json.loads(a.data)["step"] == step)

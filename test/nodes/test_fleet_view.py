@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from support.fleet_inputs import state_payload
+
 ROOT = Path(__file__).resolve().parents[2]
 PARAMS = ROOT / "params" / "random-8-8-10_agents-4.yaml"   # obstacles, 4 robots, mocap noise 0.002 m
 WAIT = 60.0  # s: deadline of every wait, reached only when something is broken, not on a busy machine
@@ -176,10 +178,8 @@ def test_without_tf2_msgs_it_says_so_once_and_still_draws(launch, probe, ros_env
     assert "tf2_msgs is not installed" in view.output(), view.output()
     arrays = probe.collect(MarkerArray, "mapf/markers", LATCHED_QOS)
     pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
-    starts = [fleet["starts"][i:i + 2] for i in range(0, 8, 2)]
-    goals = [fleet["goals"][i:i + 2] for i in range(0, 8, 2)]
-    state = {"episode": "e1", "step": 0, "stamp": 1.0, "robots": fleet["robots"], "positions": starts,
-             "goals": goals, "t_max": 24, "done": False}
+    state = state_payload(PARAMS, 0, episode="e1", stamp=1.0, t_max=24)
+    starts = state["positions"]
     pub.publish(String(data=json.dumps(state)))
     probe.spin_until(lambda: arrays, WAIT, "a marker array")
     keys = {(m.ns, m.id) for m in arrays[-1].markers}

@@ -19,6 +19,7 @@ from llm_nar_ros.core.messages import validate
 from llm_nar_ros.core.params_file import read_params
 from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
 from llm_nar_ros.nodes.feature_array import decode, encode
+from support.fleet_inputs import state_message
 
 ROOT = Path(__file__).resolve().parents[2]
 ROOM = ROOT / "params" / "room-5x4_agents-4.yaml"
@@ -69,14 +70,6 @@ class Offline:
                                         llm_actions=json.loads(llm.data)["actions"] if llm is not None else None)
         assert used == source
         return got
-
-
-def state(step, positions=ROOM_STARTS, episode="ep-1", done=False):
-    _, cfg = read_params(ROOM)
-    payload = {"episode": episode, "step": step, "stamp": 0.0, "robots": list(cfg.robots),
-               "positions": [list(p) for p in positions], "goals": [list(g) for g in cfg.instance.goals],
-               "t_max": 15, "done": done}
-    return String(data=json.dumps(validate("state", payload)))
 
 
 def features(step, agents=4, width=NAR_DIM, episode="ep-1"):
@@ -167,7 +160,7 @@ def test_inputs_are_paired_by_episode_and_step(launch, probe, weights):
     offline = Offline(weights)
     # Step 0: no decision until all three inputs of that step are in.
     x0, t0 = nar_features(0, ROOM_STARTS), theta(0)
-    g.send(state=state(0), features=x0, theta=t0)
+    g.send(state=state_message(ROOM, 0), features=x0, theta=t0)
     g.no_decision(0, 1.5)
     g.send(actions=llm_actions(0))
     d = g.decision(1, what="the decision of step 0")
@@ -181,7 +174,7 @@ def test_inputs_are_paired_by_episode_and_step(launch, probe, weights):
     g.send(theta=t1, actions=llm_actions(1, [0, 0, 0, 0]))
     g.send(features=features(0))
     g.send(features=features(5))
-    g.send(state=state(1, MOVED))
+    g.send(state=state_message(ROOM, 1, MOVED))
     g.no_decision(1, 1.5)
     assert "dropped mapf/nar/features of episode 'ep-1' step 5" in g.node.output(), g.node.output()
     x1 = nar_features(1, MOVED)
@@ -191,8 +184,8 @@ def test_inputs_are_paired_by_episode_and_step(launch, probe, weights):
     assert [(a["episode"], a["step"]) for a in g.joint_actions()] == [("ep-1", 0), ("ep-1", 1)]
     assert g.joint_actions()[1]["actions"] == d["actions"] == offline.act(MOVED, "llm_nar", theta=t1, x_l=x1)
     # A repeated state is not decided again; a done state is not decided at all.
-    g.send(state=state(1, MOVED))
-    g.send(state=state(2, MOVED, done=True), features=features(2), theta=theta(2), actions=llm_actions(2))
+    g.send(state=state_message(ROOM, 1, MOVED))
+    g.send(state=state_message(ROOM, 2, MOVED, done=True), features=features(2), theta=theta(2), actions=llm_actions(2))
     g.no_decision(2, 1.0)
     assert not g.degraded() and g.node.proc.poll() is None
     assert "fusion ready" in g.node.output()
@@ -202,7 +195,7 @@ def test_inputs_are_paired_by_episode_and_step(launch, probe, weights):
 
 def test_inputs_with_the_wrong_agent_count_or_step_are_dropped(launch, probe, weights):
     g = Graph(launch, probe, weights, "-p", "fusion:llm_timeout_s:=3600.0", "-p", "fusion:nar_timeout_s:=3600.0")
-    g.send(state=state(0), features=features(0, agents=3), theta=theta(0, [1, 3, 4]),
+    g.send(state=state_message(ROOM, 0), features=features(0, agents=3), theta=theta(0, [1, 3, 4]),
            actions=llm_actions(0, [1, 3, 4]))
     # The three inputs come on three topics, in any order: wait for all three warnings, not for one of them.
     warnings = ("dropped mapf/nar/features of", "dropped mapf/llm/theta of", "dropped mapf/llm/actions of")
@@ -220,7 +213,7 @@ def test_inputs_with_the_wrong_agent_count_or_step_are_dropped(launch, probe, we
     d = g.decision(1, what="the decision once the inputs fit")
     assert (d["step"], d["source"]) == (0, "llm_nar") and g.node.proc.poll() is None
     g.send(theta=theta(0), actions=llm_actions(0))   # inputs of the step already decided: ignored quietly
-    g.send(state=state(1, MOVED))
+    g.send(state=state_message(ROOM, 1, MOVED))
     g.no_decision(1, 1.0)
     assert g.node.proc.poll() is None and not g.degraded()
 
@@ -249,7 +242,7 @@ def test_a_missing_input_degrades_to_the_other_planner_with_an_event(launch, pro
 
     # No LLM answer in time: the NAR alone, after llm_timeout_s, never sooner.
     x0 = nar_features(0, ROOM_STARTS)
-    d, e = step(0, state=state(0), features=x0)
+    d, e = step(0, state=state_message(ROOM, 0), features=x0)
     assert d["waited_ms"] >= llm_timeout * 1e3, d
     assert (d["step"], d["source"], d["missing"]) == (0, "nar", ["llm"])
     assert d["actions"] == offline.act(ROOM_STARTS, "nar", x_l=x0)
@@ -257,13 +250,13 @@ def test_a_missing_input_degrades_to_the_other_planner_with_an_event(launch, pro
     assert "llm_timeout_s" in e["detail"] and isinstance(e["stamp"], float)
     # No X_L in time: the LLM's actions alone (under the conflict rules), after nar_timeout_s.
     answer = llm_actions(1)
-    d, e = step(1, state=state(1), theta=theta(1), actions=answer)
+    d, e = step(1, state=state_message(ROOM, 1), theta=theta(1), actions=answer)
     assert d["waited_ms"] >= nar_timeout * 1e3, d
     assert (d["source"], d["actions"], e["missing"], e["acted_on"]) == ("llm", GOOD_ACTIONS, "nar", "llm")
     assert d["actions"] == offline.act(ROOM_STARTS, "llm", llm=answer)
     assert "nar_timeout_s" in e["detail"]
     # Nothing at all: every robot stays once both waits are over.
-    d, e = step(2, state=state(2))
+    d, e = step(2, state=state_message(ROOM, 2))
     assert d["waited_ms"] >= llm_timeout * 1e3, d
     assert (d["source"], d["actions"], e["missing"], e["acted_on"]) == ("stay", [0] * 4, "llm+nar", "stay")
     assert [a["step"] for a in g.joint_actions()] == [0, 1, 2]
@@ -278,13 +271,13 @@ def test_a_failed_llm_input_degrades_at_once(launch, probe, weights):
     offline = Offline(weights)
     step = _stepper(g, probe)
     # The LLM fell back (its own timeout): the NAR alone at once.
-    d, e = step(0, state=state(0), features=features(0), theta=theta(0, [0] * 4),
+    d, e = step(0, state=state_message(ROOM, 0), features=features(0), theta=theta(0, [0] * 4),
                 actions=llm_actions(0, fallback=True))
     assert (d["step"], d["source"], e["missing"], e["acted_on"]) == (0, "nar", "llm", "nar")
     assert d["actions"] == offline.act(ROOM_STARTS, "nar", x_l=features(0))
     assert "fell back" in e["detail"]
     # A Theta that does not fit the checkpoint (7 wide for 6): a warning and the NAR alone, not a crash.
-    d, e = step(1, state=state(1), features=features(1), theta=theta(1, width=7), actions=llm_actions(1))
+    d, e = step(1, state=state_message(ROOM, 1), features=features(1), theta=theta(1, width=7), actions=llm_actions(1))
     assert (d["step"], d["source"], e["missing"], e["acted_on"]) == (1, "nar", "llm", "nar")
     assert d["actions"] == offline.act(ROOM_STARTS, "nar", x_l=features(1))
     assert "Theta is 7 wide" in e["detail"] and "does not fit" in g.node.output()
@@ -301,7 +294,7 @@ def test_realtime_fuses_the_newest_llm_answer_at_most_max_age_old(launch, probe,
     g = Graph(launch, probe, weights, "-p", "fusion:timing:=realtime", "-p", "fusion:step_budget_s:=3600.0",
               "-p", "fusion:llm_max_age_steps:=2", "-p", "fusion:nar_timeout_s:=3600.0")
     offline = Offline(weights)
-    g.send(state=state(0), features=features(0), theta=theta(0), actions=llm_actions(0))
+    g.send(state=state_message(ROOM, 0), features=features(0), theta=theta(0), actions=llm_actions(0))
     d = g.decision(1, what="the fresh decision of step 0")
     assert (d["timing"], d["source"], d["llm"], d["llm_age"], d["missing"]) == ("realtime", "llm_nar", "fresh", 0, [])
     assert d["actions"] == offline.act(ROOM_STARTS, "llm_nar", theta=theta(0), x_l=features(0))
@@ -310,7 +303,7 @@ def test_realtime_fuses_the_newest_llm_answer_at_most_max_age_old(launch, probe,
     assert result.successful, result.reason
     for k, (use, age) in enumerate([("stale", 1), ("stale", 2), ("none", None)], start=1):
         positions = MOVED if k % 2 else ROOM_STARTS
-        g.send(state=state(k, positions), features=features(k))
+        g.send(state=state_message(ROOM, k, positions), features=features(k))
         d = g.decision(k + 1, what=f"the decision of step {k}")
         assert d["waited_ms"] >= budget * 1e3, ("decided before the budget ran out", d)
         assert (d["step"], d["llm"], d["llm_age"]) == (k, use, age), d
@@ -326,16 +319,32 @@ def test_realtime_fuses_the_newest_llm_answer_at_most_max_age_old(launch, probe,
 
 
 def test_realtime_waits_for_this_steps_answer_within_the_budget(launch, probe, weights):
+    """Realtime with an hour's budget: a step waits for its own LLM answer; a fallback answer to it ends the
+    wait at once, and the step fuses the newest earlier answer (stale) or, where the episode has none, acts
+    on the NAR alone."""
     g = Graph(launch, probe, weights, "-p", "fusion:timing:=realtime", "-p", "fusion:step_budget_s:=3600.0")
-    g.send(state=state(0), features=features(0))
+    offline = Offline(weights)
+    g.send(state=state_message(ROOM, 0), features=features(0))
     g.no_decision(0, 1.5)
     g.send(theta=theta(0), actions=llm_actions(0))
     d = g.decision(1, what="the decision once the answer came")
     assert (d["source"], d["llm"], d["llm_age"]) == ("llm_nar", "fresh", 0)
-    # A fallback answer to this step ends the wait at once: no older answer yet, so the NAR alone.
-    g.send(state=state(1, MOVED), features=features(1), theta=theta(1, [0] * 4), actions=llm_actions(1, fallback=True))
+    assert d["actions"] == offline.act(ROOM_STARTS, "llm_nar", theta=theta(0), x_l=features(0))
+    # Step 1's answer is a fallback: step 0's answer (1 step old, within llm_max_age_steps 2) is fused with
+    # step 1's X_L. Step 0's answer was filed before step 1's state came, whatever order DDS delivers in.
+    g.send(state=state_message(ROOM, 1, MOVED), features=features(1), theta=theta(1, [0] * 4),
+           actions=llm_actions(1, fallback=True))
     d = g.decision(2, what="the decision after the fallback")
-    assert (d["step"], d["source"], d["llm"]) in {(1, "llm_nar", "stale"), (1, "nar", "none")}
+    assert (d["step"], d["source"], d["llm"], d["llm_age"], d["missing"]) == (1, "llm_nar", "stale", 1, []), d
+    assert d["actions"] == offline.act(MOVED, "llm_nar", theta=theta(0), x_l=features(1))
+    # The first step of another episode has no earlier answer: a fallback to it leaves the NAR alone.
+    g.send(state=state_message(ROOM, 0, episode="ep-2"), features=features(0, episode="ep-2"),
+           theta=theta(0, episode="ep-2"), actions=llm_actions(0, episode="ep-2", fallback=True))
+    d = g.decision(3, what="the decision of the new episode's fallback")
+    assert (d["episode"], d["step"], d["source"], d["llm"], d["missing"]) == ("ep-2", 0, "nar", "none", ["llm"]), d
+    probe.spin_until(lambda: g.degraded(), WAIT, "the event of the step without an LLM answer")
+    [e] = g.degraded()
+    assert (e["episode"], e["step"], e["acted_on"]) == ("ep-2", 0, "nar") and "the LLM fell back" in e["detail"]
     assert g.node.proc.poll() is None
 
 
@@ -368,7 +377,7 @@ def test_llm_timeout_s_changes_while_waiting(launch, probe, weights):
     never answers: started with an hour, the step is decided on the NAR alone soon after, naming the new value.
     A bad value and a read-only parameter are refused."""
     g = Graph(launch, probe, weights, "-p", "fusion:llm_timeout_s:=3600.0")
-    g.send(state=state(0), features=features(0))
+    g.send(state=state_message(ROOM, 0), features=features(0))
     g.no_decision(0, 1.0)
     for bad in ({"llm_timeout_s": -1.0}, {"nar_timeout_s": "never"}):
         [result] = probe.set_parameters("/fusion", **bad)

@@ -13,6 +13,7 @@ from llm_nar_ros.core.messages import validate
 from llm_nar_ros.core.params_file import read_params
 from llm_nar_ros.nodes.common import LATCHED_QOS
 from llm_nar_ros.nodes.feature_array import decode
+from support.fleet_inputs import state_message
 
 ROOT = Path(__file__).resolve().parents[2]
 ROOM = ROOT / "params" / "room-5x4_agents-4.yaml"
@@ -36,14 +37,6 @@ def offline(params=ROOM):
     return planner
 
 
-def state(params, step, positions, episode="ep-1", done=False):
-    _, cfg = read_params(params)
-    payload = {"episode": episode, "step": step, "stamp": 0.0, "robots": list(cfg.robots),
-               "positions": [list(p) for p in positions], "goals": [list(g) for g in cfg.instance.goals],
-               "t_max": cfg.t_max, "done": done}
-    return String(data=json.dumps(validate("state", payload)))
-
-
 def start(launch, probe, params=ROOM, drive=False):
     # Node-targeted override: the params file's gnn_nar section would win over a plain -p drive:=...
     # No checkpoint: the node's default, the shipped weights of the installed package.
@@ -63,7 +56,7 @@ def test_features_and_proposal_answer_each_new_step(launch, probe):
     from llm_nar_ros.nar.model import NarConfig
 
     node, pub, box = start(launch, probe)
-    pub.publish(state(ROOM, 0, ROOM_STARTS))
+    pub.publish(state_message(ROOM, 0, ROOM_STARTS))
     probe.spin_until(lambda: box["features"] and box["proposal"], WAIT, "features and proposal of step 0")
     feats = box["features"][0]
     dims = [(d.label, d.size, d.stride) for d in feats.layout.dim]
@@ -77,13 +70,13 @@ def test_features_and_proposal_answer_each_new_step(launch, probe):
     assert len(proposal["actions"]) == 4 and len(proposal["proposed"]) == 4
     assert proposal["acting"] == "shielded" and proposal["inference_ms"] > 0
     # A repeat of the same step and a done state are not answered; the next step is.
-    pub.publish(state(ROOM, 0, ROOM_STARTS))
+    pub.publish(state_message(ROOM, 0, ROOM_STARTS))
     with pytest.raises(AssertionError):
         probe.spin_until(lambda: len(box["proposal"]) > 1, 1.0, "no answer to a repeated step")
-    pub.publish(state(ROOM, 1, ROOM_STARTS, done=True))
+    pub.publish(state_message(ROOM, 1, ROOM_STARTS, done=True))
     with pytest.raises(AssertionError):
         probe.spin_until(lambda: len(box["proposal"]) > 1, 1.0, "no answer to a done state")
-    pub.publish(state(ROOM, 1, [(1, 0), (4, 0), (0, 3), (4, 3)]))
+    pub.publish(state_message(ROOM, 1, [(1, 0), (4, 0), (0, 3), (4, 3)]))
     probe.spin_until(lambda: len(box["proposal"]) > 1 and len(box["features"]) > 1, WAIT, "the answer to step 1")
     assert [json.loads(m.data)["step"] for m in box["proposal"]] == [0, 1]
     assert [decode(m).step for m in box["features"]] == [0, 1]
@@ -114,7 +107,7 @@ def test_drive_publishes_the_joint_action_of_the_same_step(launch, probe):
     positions = [tuple(p) for p in ROOM_STARTS]
     assert positions == list(cfg.instance.starts)
     for step in range(cfg.t_max):
-        pub.publish(state(ROOM, step, positions, episode="ep-drive"))
+        pub.publish(state_message(ROOM, step, positions, episode="ep-drive"))
         probe.spin_until(lambda step=step: len(box["action"]) > step and len(box["proposal"]) > step, WAIT,
                          f"the joint action of step {step}")
         action = validate("joint_action", json.loads(box["action"][step].data))
@@ -162,12 +155,12 @@ def test_a_robot_on_an_obstacle_is_dropped_and_the_next_state_answered(launch, p
     starts = list(cfg.instance.starts)
     node, pub, box = start(launch, probe, params=RANDOM8)
     bad = starts[:2] + [obstacle] + starts[3:]
-    pub.publish(state(RANDOM8, 0, bad))
+    pub.publish(state_message(RANDOM8, 0, bad))
     probe.spin_until(lambda: "dropped mapf/state" in node.output(), WAIT, "the warning about the bad state")
     out = node.output()
     assert "robot 'limo3'" in out and "on an obstacle" in out and str(obstacle) in out, out
     assert not box["proposal"] and node.proc.poll() is None
-    pub.publish(state(RANDOM8, 0, starts))
+    pub.publish(state_message(RANDOM8, 0, starts))
     probe.spin_until(lambda: box["proposal"] and box["features"], WAIT, "the answer to the good state")
     assert json.loads(box["proposal"][0].data)["step"] == 0 and decode(box["features"][0]).step == 0
     assert node.proc.poll() is None

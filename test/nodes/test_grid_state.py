@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-import time
 
-from geometry_msgs.msg import PoseStamped
 from std_msgs.msg import String
 
 from llm_nar_ros.core.messages import validate
-from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
+from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
+from support.fleet_inputs import PoseFeeder
 
 CELL = 0.5
 WAIT = 60.0  # s: deadline of every wait, reached only when something is broken, not on a busy machine
@@ -37,37 +36,6 @@ def centre(cell):
     return ((cell[0] + 0.5) * CELL, (cell[1] + 0.5) * CELL)
 
 
-class Feeder:
-    """Publishes every robot's pose at ~50 Hz while the probe spins, like a mocap bridge."""
-
-    def __init__(self, probe, robots=("limo1", "limo2")):
-        self.probe = probe
-        self.pubs = [probe.node.create_publisher(PoseStamped, f"mocap/{r}/pose", SENSOR_QOS) for r in robots]
-        self.points = [None] * len(robots)
-        self.last = 0.0
-
-    def set(self, *points):
-        self.points = list(points)
-
-    def publish(self):
-        for pub, pt in zip(self.pubs, self.points):
-            if pt is None:
-                continue
-            msg = PoseStamped()
-            msg.header.frame_id = "map"
-            msg.pose.position.x, msg.pose.position.y = float(pt[0]), float(pt[1])
-            msg.pose.orientation.w = 1.0
-            pub.publish(msg)
-
-    def spin_until(self, predicate, timeout=WAIT, what="condition"):
-        def step():
-            if time.monotonic() - self.last >= 0.02:
-                self.last = time.monotonic()
-                self.publish()
-            return predicate()
-        self.probe.spin_until(step, timeout, what)
-
-
 def listen(probe):
     states, events = [], []
     probe.node.create_subscription(String, "mapf/state", lambda m: states.append(json.loads(m.data)), LATCHED_QOS)
@@ -82,11 +50,11 @@ def with_event(events, name):
 def start_episode(probe, launch, params, starts):
     node = launch("grid_state", params=params)
     states, events = listen(probe)
-    feeder = Feeder(probe)
+    feeder = PoseFeeder(probe)
     action_pub = probe.node.create_publisher(String, "mapf/joint_action", LATCHED_QOS)
     probe.wait_for_subscriber(action_pub, timeout=WAIT)
     feeder.set(*(centre(c) for c in starts))
-    feeder.spin_until(lambda: states and with_event(events, "episode_start"), WAIT, "state 0 and episode_start")
+    probe.spin_until(lambda: states and with_event(events, "episode_start"), WAIT, "state 0 and episode_start")
     s0 = validate("state", states[-1])
     assert s0["step"] == 0 and s0["positions"] == [list(c) for c in starts] and not s0["done"]
     return node, states, events, feeder, action_pub
@@ -102,7 +70,7 @@ def test_state_0_state_1_and_episode_finish(probe, launch, tmp_path):
     node, states, events, feeder, action_pub = start_episode(probe, launch, params, [(0, 0), (4, 3)])
     action_pub.publish(action(states[-1], [4, 2]))
     feeder.set(centre((1, 0)), centre((4, 2)))
-    feeder.spin_until(lambda: with_event(events, "episode_finish"), WAIT, "episode_finish")
+    probe.spin_until(lambda: with_event(events, "episode_finish"), WAIT, "episode_finish")
     s1 = validate("state", states[-1])
     assert s1["step"] == 1 and s1["positions"] == [[1, 0], [4, 2]] and s1["done"]
     fin = validate("events", with_event(events, "episode_finish")[0])
@@ -117,7 +85,7 @@ def test_two_poses_in_one_cell_is_an_executed_collision(probe, launch, tmp_path)
     node, states, events, feeder, action_pub = start_episode(probe, launch, params, [(0, 0), (1, 0)])
     action_pub.publish(action(states[-1], [4, 0]))
     feeder.set(centre((1, 0)), centre((1, 0)))
-    feeder.spin_until(lambda: with_event(events, "collision"), WAIT, "a collision event")
+    probe.spin_until(lambda: with_event(events, "collision"), WAIT, "a collision event")
     ev = validate("events", with_event(events, "collision")[0])
     assert ev["source"] == "grid_state" and "one cell [1, 0]" in ev["detail"]
 
@@ -130,10 +98,11 @@ def test_malformed_messages_are_dropped_and_the_node_answers_the_next(probe, lau
     action_pub.publish(String(data=json.dumps({"episode": s0["episode"], "step": 0, "actions": [9, 0],
                                                "planner": "test"})))
     feeder.set((float("nan"), 0.25), centre((4, 3)))
-    feeder.spin_until(lambda: False or "not finite" in node.output(), WAIT, "the NaN pose to be logged")
+    probe.spin_until(lambda: "dropped a mocap pose of limo1: not finite (nan, 0.25)" in node.output(), WAIT,
+                     "the NaN pose to be logged")
     feeder.set(centre((0, 0)), centre((4, 3)))
     action_pub.publish(action(s0, [0, 0]))  # all stay: state 1 at once
-    feeder.spin_until(lambda: states and states[-1]["step"] == 1, WAIT, "state 1")
+    probe.spin_until(lambda: states and states[-1]["step"] == 1, WAIT, "state 1")
     assert states[-1]["positions"] == [[0, 0], [4, 3]]
     assert node.proc.poll() is None
     assert "dropped mapf/joint_action" in node.output()
@@ -162,7 +131,7 @@ def test_action_timeout_changes_while_running(probe, launch, tmp_path):
     assert not with_event(events, "episode_finish")
     [result] = probe.set_parameters("/grid_state", action_timeout_s=0.5)
     assert result.successful, result.reason
-    feeder.spin_until(lambda: with_event(events, "episode_finish"), WAIT, "the episode to fail")
+    probe.spin_until(lambda: with_event(events, "episode_finish"), WAIT, "the episode to fail")
     assert with_event(events, "episode_finish")[0]["metrics"]["reason"] == "action_timeout"
     assert any("action_timeout_s 0.5" in e.get("detail", "") for e in events), events
     assert "/grid_state: parameter action_timeout_s: 3600.0 -> 0.5" in node.output()

@@ -12,12 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rcl_interfaces.srv import GetParameters
+from rclpy.duration import Duration
 from std_msgs.msg import Float32MultiArray, String
 
 from llm_nar_ros.core.messages import validate
-from llm_nar_ros.core.params_file import read_params
 from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
 from llm_nar_ros.nodes.feature_array import decode
+from support.fleet_inputs import state_message
 from support.openai_server import ChatServer, closed_port
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -29,14 +30,6 @@ GOOD_ACTIONS = [1, 3, 4, 2]
 WAIT = 60.0        # s: deadline of every wait, reached only when something is broken
 BUDGET = 10.0      # s: the node's timeout_s where a test needs one to run out (against a server that never
                    # answers); far above what the loopback server takes to answer or refuse, on a busy machine too
-
-
-def state(step, positions=ROOM_STARTS, episode="ep-1", done=False):
-    _, cfg = read_params(ROOM)
-    payload = {"episode": episode, "step": step, "stamp": 0.0, "robots": list(cfg.robots),
-               "positions": [list(p) for p in positions], "goals": [list(g) for g in cfg.instance.goals],
-               "t_max": 15, "done": done}
-    return String(data=json.dumps(validate("state", payload)))
 
 
 def start(launch, probe, ros_env, url, timeout_s=WAIT, *extra):
@@ -73,7 +66,7 @@ def test_a_state_is_answered_with_the_scripted_actions_and_theta(launch, probe, 
     node, pub, box = start(launch, probe, ros_env, chat_server.url, WAIT,
                            "-p", f"llm_prompter:transcript_dir:={tmp_path / 'transcripts'}")
     chat_server.push_completion(GOOD + "\nI moved everyone towards the goals.")
-    pub.publish(state(0))
+    pub.publish(state_message(ROOM, 0))
     probe.spin_until(lambda: box["actions"] and box["theta"], WAIT, "actions and theta of step 0")
     [a] = answers(box)
     assert (a["episode"], a["step"], a["planner"], a["backend"]) == ("ep-1", 0, "llm", "http")
@@ -97,7 +90,7 @@ def test_a_state_is_answered_with_the_scripted_actions_and_theta(launch, probe, 
     # A garbage reply: every robot stays, all four answers counted invalid; no fallback (the backend answered).
     chat_server.push_completion("I am a teapot.")
     moved = [(0, 1), (3, 0), (1, 3), (4, 2)]
-    pub.publish(state(1, moved))
+    pub.publish(state_message(ROOM, 1, moved))
     probe.spin_until(lambda: len(box["actions"]) > 1 and len(box["theta"]) > 1, WAIT,
                      "the answer to step 1")
     b = answers(box)[1]
@@ -110,11 +103,11 @@ def test_a_state_is_answered_with_the_scripted_actions_and_theta(launch, probe, 
 
     # A repeated step and a done state are not asked. The node answering its parameter service after they
     # were sent shows it has read them; the next episode's first state is then the third request.
-    pub.publish(state(1, moved))
-    pub.publish(state(2, moved, done=True))
+    pub.publish(state_message(ROOM, 1, moved))
+    pub.publish(state_message(ROOM, 2, moved, done=True))
     assert probe.get_parameters("/llm_prompter", "backend") == ["http"]
     chat_server.push_completion(GOOD)
-    pub.publish(state(0, episode="ep-2"))
+    pub.publish(state_message(ROOM, 0, episode="ep-2"))
     probe.spin_until(lambda: len(box["actions"]) > 2, WAIT, "the answer to the next episode's first state")
     assert [(m["episode"], m["step"]) for m in answers(box)] == [("ep-1", 0), ("ep-1", 1), ("ep-2", 0)]
     assert len(chat_server.requests) == 3 and [m["role"] for m in chat_server.requests[2].body["messages"]] == \
@@ -139,7 +132,7 @@ def test_failures_fall_back_with_an_event_and_the_node_recovers(launch, probe, r
 
     def ask(step, what):
         before = len(box["actions"])
-        pub.publish(state(step))
+        pub.publish(state_message(ROOM, step))
         probe.spin_until(lambda: len(box["actions"]) > before and len(fallbacks(box)) > before, WAIT, what)
         return answers(box)[-1], fallbacks(box)[-1]
 
@@ -166,7 +159,7 @@ def test_failures_fall_back_with_an_event_and_the_node_recovers(launch, probe, r
 
         server.push_completion(GOOD)
         before = len(box["actions"])
-        pub.publish(state(4))
+        pub.publish(state_message(ROOM, 4))
         probe.spin_until(lambda: len(box["actions"]) > before, WAIT, "the answer once the server recovered")
         a = answers(box)[-1]
         assert a["step"] == 4 and not a["fallback"] and a["actions"] == GOOD_ACTIONS
@@ -187,7 +180,7 @@ def test_the_node_stays_responsive_while_a_slow_reply_is_pending(launch, probe, 
     release = threading.Event()
     chat_server.push_completion(GOOD, hold=release)
     chat_server.push_completion(GOOD)
-    pub.publish(state(0))
+    pub.publish(state_message(ROOM, 0))
     probe.spin_until(lambda: len(chat_server.requests) == 1, WAIT, "the request of step 0")
 
     def get_parameters():
@@ -211,11 +204,14 @@ def test_the_node_stays_responsive_while_a_slow_reply_is_pending(launch, probe, 
         assert [v.double_value for v in result.values][:1] == [WAIT]
         assert result.values[1].string_value == "http"
         assert not box["actions"]
-        # ...and newer states are taken: step 2 replaces the pending step 1, which is never asked. The node
-        # answering the service once more (after the states were sent) shows it has read them.
-        pub.publish(state(1))
-        pub.publish(state(2))
-        get_parameters()
+        # ...and newer states are taken: step 2 replaces the pending step 1, which is never asked. Each state
+        # is in the node's reader (acknowledged) before the service is asked once more, and its executor takes
+        # a ready subscription before a ready service: the answer shows the node has read that state. So step 1
+        # was pending when step 2 came (not overwritten unread in the reader's depth-1 queue).
+        for step in (1, 2):
+            pub.publish(state_message(ROOM, step))
+            assert pub.wait_for_all_acked(Duration(seconds=WAIT)), f"state {step} not acknowledged"
+            get_parameters()
         assert not box["actions"] and len(chat_server.requests) == 1
     finally:
         release.set()
@@ -225,7 +221,7 @@ def test_the_node_stays_responsive_while_a_slow_reply_is_pending(launch, probe, 
     steps = [a["step"] for a in answers(box)]
     assert steps == [0, 2] and len(chat_server.requests) == 2
     assert "Step 2" in chat_server.requests[1].body["messages"][-1]["content"]
-    assert answers(box)[1]["superseded"] in (0, 1)   # 0 when DDS (depth 1) already kept only the newest
+    assert answers(box)[1]["superseded"] == 1        # step 1, replaced while it was pending
     assert not any(a["fallback"] for a in answers(box)) and node.proc.poll() is None
 
 
@@ -245,7 +241,7 @@ def test_timeout_s_changes_while_running_and_fixed_parameters_are_refused(launch
     release = threading.Event()
     chat_server.push_completion(GOOD, hold=release)
     try:
-        pub.publish(state(0))
+        pub.publish(state_message(ROOM, 0))
         probe.spin_until(lambda: fallbacks(box), WAIT, "the fallback of step 0")
     finally:
         release.set()

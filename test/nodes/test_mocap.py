@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
+from support.fleet_inputs import PoseFeeder
+
 WAIT = 60.0  # s: generous deadline of every wait; reached only when something is broken
 
 FLEET = """/**:
@@ -32,25 +36,11 @@ def write_params(tmp_path, node: str = "    rate_hz: 100.0\n"):
 
 
 def start_feed(probe, topic: str, frame: str = "map"):
-    """Publish a pose moving along +x at 50 Hz on ``topic``, stamped with the wall clock; return sent."""
-    from geometry_msgs.msg import PoseStamped
-    from llm_nar_ros.nodes.common import SENSOR_QOS
-
-    pub = probe.node.create_publisher(PoseStamped, topic, SENSOR_QOS)
-    sent: list = []
-
-    def tick():
-        msg = PoseStamped()
-        msg.header.frame_id = frame
-        msg.header.stamp = probe.node.get_clock().now().to_msg()
-        msg.pose.position.x = 0.01 * len(sent)
-        msg.pose.position.y = 1.0
-        msg.pose.orientation.w = 1.0
-        pub.publish(msg)
-        sent.append(msg)
-
-    probe.node.create_timer(0.02, tick)
-    return pub, sent
+    """limo1's pose on ``topic``, moving along +x (0.01 m a sample) at 50 Hz and stamped with the probe's clock
+    (support.fleet_inputs.PoseFeeder); return its publisher and the list of what it sent."""
+    feed = PoseFeeder(probe, ["limo1"], topic=topic, frame=frame, stamp_age=0.0, drift=(0.01, 0.0))
+    feed.set((0.0, 1.0))
+    return feed.pubs[0], feed.sent
 
 
 def matched(probe, pub, out_topic: str) -> None:
@@ -84,13 +74,15 @@ def test_latency_and_noise(launch, probe, tmp_path):
     from geometry_msgs.msg import PoseStamped
     from llm_nar_ros.nodes.common import SENSOR_QOS
 
-    launch("mocap", params=write_params(tmp_path, "    latency_s: 0.3\n    noise_std: 0.05\n    seed: 3\n"))
+    noise_std, count = 0.05, 200
+    launch("mocap", params=write_params(tmp_path, f"    latency_s: 0.3\n    noise_std: {noise_std}\n    seed: 3\n"))
     got: list = []
     probe.node.create_subscription(PoseStamped, "mocap/limo1/pose", lambda m: got.append((time.time(), m)),
                                    SENSOR_QOS)
     pub, sent = start_feed(probe, "sim/limo1/pose")
     matched(probe, pub, "mocap/limo1/pose")
-    probe.spin_until(lambda: len(got) >= 10, WAIT, "10 mocap poses")
+    probe.spin_until(lambda: len(got) >= count, WAIT, f"{count} mocap poses")
+    got = got[:count]
     by_stamp = {key(m): m for m in sent}
     # Wall clock here (no sim time): mocap holds a sample until its clock reads stamp + 0.3 s, and this
     # process reads it later still, so the delay is never below 0.3 s whatever the load. How much more it is
@@ -98,8 +90,15 @@ def test_latency_and_noise(launch, probe, tmp_path):
     # checks the exact latency in the graph's clock.
     delays = [arrival - (m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec) for arrival, m in got]
     assert min(delays) >= 0.3 - 1e-3, delays
-    errors = [m.pose.position.y - by_stamp[key(m)].pose.position.y for _, m in got]
-    assert any(abs(e) > 1e-4 for e in errors) and all(abs(e) < 0.3 for e in errors), errors
+    # The noise, per axis: zero-mean Gaussian of std noise_std. Its estimate from n samples (about the known
+    # mean 0) has a relative standard error of 1 / sqrt(2 n); 5 of those (and 5 standard errors of the mean)
+    # leave a false alarm about once in a million runs, and still tell noise_std from half or twice it or none.
+    for axis in ("x", "y"):
+        errors = np.array([getattr(m.pose.position, axis) - getattr(by_stamp[key(m)].pose.position, axis)
+                           for _, m in got])
+        std = float(np.sqrt(np.mean(errors ** 2)))
+        assert abs(std / noise_std - 1.0) < 5.0 / np.sqrt(2 * count), (axis, std)
+        assert abs(float(errors.mean())) < 5.0 * noise_std / np.sqrt(count), (axis, errors.mean())
 
 
 def test_dropout_one_publishes_nothing(launch, probe, tmp_path):

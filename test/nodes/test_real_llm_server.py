@@ -20,8 +20,8 @@ import pytest
 from std_msgs.msg import String
 
 from llm_nar_ros.core.messages import validate
-from llm_nar_ros.core.params_file import read_params
 from llm_nar_ros.nodes.common import LATCHED_QOS
+from support.fleet_inputs import state_message
 
 ROOT = Path(__file__).resolve().parents[2]
 SERVER = ROOT / "scripts" / "llm_server.sh"
@@ -77,11 +77,7 @@ def test_llm_prompter_with_backend_http_is_answered_by_the_real_server(server, l
     actions = probe.collect(String, "mapf/llm/actions", LATCHED_QOS)
     pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
     probe.wait_for_subscriber(pub, 60.0)
-    _, cfg = read_params(ROOM)
-    pub.publish(String(data=json.dumps(validate("state", {
-        "episode": "ep-1", "step": 0, "stamp": 0.0, "robots": list(cfg.robots),
-        "positions": [list(p) for p in cfg.instance.starts], "goals": [list(g) for g in cfg.instance.goals],
-        "t_max": 15, "done": False}))))
+    pub.publish(state_message(ROOM, 0))
     probe.spin_until(lambda: actions, WAIT + 60.0, "the server's answer to step 0")
     a = validate("llm_actions", json.loads(actions[0].data))
     assert (a["episode"], a["step"], a["backend"]) == ("ep-1", 0, "http")

@@ -22,9 +22,8 @@ import pytest
 from rcl_interfaces.srv import ListParameters
 from std_msgs.msg import String
 
-from llm_nar_ros.core.messages import validate
-from llm_nar_ros.core.params_file import read_params
 from llm_nar_ros.nodes.common import LATCHED_QOS
+from support.fleet_inputs import state_message
 
 ROOT = Path(__file__).resolve().parents[2]
 ROOM = ROOT / "params" / "room-5x4_agents-4.yaml"
@@ -123,14 +122,6 @@ def test_node_exits_0_on_signal(launch, probe, tmp_path, exe, sig_name):
         assert "closed" in out          # the bag was finished, not cut off
 
 
-def room_state(step: int) -> String:
-    _, cfg = read_params(ROOM)
-    return String(data=json.dumps(validate("state", {
-        "episode": "shutdown", "step": step, "stamp": 0.0, "robots": list(cfg.robots),
-        "positions": [list(p) for p in cfg.instance.starts], "goals": [list(g) for g in cfg.instance.goals],
-        "t_max": 15, "done": False})))
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("sig_name", list(SIGNALS))
 def test_llm_prompter_exits_0_on_signal_while_answering(launch, probe, tmp_path, sig_name):
@@ -142,7 +133,7 @@ def test_llm_prompter_exits_0_on_signal_while_answering(launch, probe, tmp_path,
                      "llm_prompter ready")
     assert node.proc.poll() is None, node.output()[-3000:]
     probe.wait_for_subscriber(pub, 60)
-    pub.publish(room_state(0))
+    pub.publish(state_message(ROOM, 0, episode="shutdown"))
     # The worker opens the episode's transcript right before it asks the model: from then on it is answering,
     # and its first (cold) answer takes far longer than the signal takes to arrive.
     transcript = transcripts / "shutdown.jsonl"
