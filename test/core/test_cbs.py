@@ -318,23 +318,32 @@ def test_every_option_combination_gives_the_same_optimum():
 
 
 def test_other_option_switches_give_the_same_optimum():
-    """Every further boolean switch of CBSOptions (and each tie-break / conflict-order mode), one at a time."""
-    extra = [f.name for f in dataclasses.fields(CBSOptions)
-             if f.name not in SWITCHES and isinstance(f.default, bool)]
-    variants = [{name: not getattr(CBSOptions(), name)} for name in extra]
-    names = {f.name for f in dataclasses.fields(CBSOptions)}
-    if "tie_break" in names:
-        variants += [{"tie_break": mode} for mode in ("conflicts", "deep", "lifo")]
-    if "conflict_order" in names:
-        variants += [{"conflict_order": mode} for mode in ("earliest", "latest", "busiest")]
-    variants.append({"target_reasoning": False, **{name: not getattr(CBSOptions(), name) for name in extra}})
-    instances = [generate_instance(6, 0.1, 4, seed) for seed in range(20)]
-    reference = [solve_cbs(inst).soc for inst in instances]
-    for kw in variants:
-        for inst, ref in zip(instances, reference):
-            res = solve_cbs(inst, time_limit_s=5.0, **kw)
-            assert res.solved and res.soc == ref, kw
+    """Every further boolean switch of CBSOptions and each non-default conflict_order, one at a time, then all
+    at once: the same optimum, and each changes the search (nodes generated) on some instance, or it would test
+    nothing. The instances need a real search (up to ~150 high-level nodes): on smaller ones no switch changes
+    a thing."""
+    defaults = CBSOptions()
+    extra = [f.name for f in dataclasses.fields(CBSOptions) if f.name not in SWITCHES and isinstance(f.default, bool)]
+    # wdg_all_pairs only changes the WDG heuristic's weights: flipped with that on, against that alone.
+    needs = {"wdg_all_pairs": {"wdg_heuristic": True}}
+    variants = [({**needs.get(name, {}), name: not getattr(defaults, name)}, needs.get(name, {})) for name in extra]
+    modes = ("earliest", "latest", "busiest")
+    assert defaults.conflict_order in modes
+    variants += [({"conflict_order": mode}, {}) for mode in modes if mode != defaults.conflict_order]
+    variants.append(({"target_reasoning": False, **{name: not getattr(defaults, name) for name in extra}}, {}))
+    instances = [generate_instance(8, 0.2, 8, seed) for seed in range(6)]
+    baselines: dict[str, list] = {}
+    for kw, base in variants:
+        key = repr(sorted(base.items()))
+        if key not in baselines:
+            baselines[key] = [solve_cbs(inst, time_limit_s=60.0, **base) for inst in instances]
+        reference = baselines[key]
+        results = [solve_cbs(inst, time_limit_s=60.0, **kw) for inst in instances]   # the limit: a hang guard
+        for inst, ref, res in zip(instances, reference, results):
+            assert ref.solved and res.solved and res.soc == ref.soc, kw
             assert check_plan(inst, res.paths) == [], kw
+        assert any(res.nodes_generated != ref.nodes_generated for res, ref in zip(results, reference)), \
+            f"{kw} did not change the search on any instance (against {base or 'the defaults'})"
 
 
 def test_the_time_limit_holds_for_a_large_fleet():

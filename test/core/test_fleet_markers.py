@@ -102,4 +102,11 @@ def test_the_plan_example_of_the_schema_is_a_plan_the_markers_draw():
     example = json.loads((schema_directory() / "mapf_plan.schema.json").read_text())["examples"][0]
     validate("plan", example)
     state = {**STATE, "episode": example["episode"], "step": example["step"]}
-    assert planned_paths(state, example) is not None
+    cells = [[tuple(c) for c in path] for path in example["paths"]]
+    assert planned_paths(state, example) == cells
+    # Drawn cell by cell: origin + (x + 0.5, y + 0.5) * cell_size; a robot with no move left has no line.
+    drawn = by_ns(fleet_markers(GRID, ROBOTS, state, plan=example), "paths")
+    for marker, path in zip(drawn, cells):
+        expected = [(1.0 + (x + 0.5) * 0.5, -2.0 + (y + 0.5) * 0.5) for x, y in path] if len(path) > 1 else []
+        assert [p[:2] for p in marker.points] == expected
+    assert [m.action for m in drawn] == [ADD if len(path) > 1 else DELETE for path in cells]

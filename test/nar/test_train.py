@@ -58,7 +58,10 @@ def test_short_training_beats_random(tmp_path):
     cfg = NarConfig(features=SPEC, cnn_channels=(16, 16, 16), cnn_out=32, feature_dim=32, mlp_hidden=32)
     res = train(tmp_path / "data", tmp_path / "run", opts, cfg, progress=False, log=lambda m: None)
     hist = res["history"]
-    assert hist[-1]["val_loss"] < hist[0]["val_loss"] or hist[-1]["val_acc"] > 0.5
+    # Both fall and rise, with room to spare (seed 0 here: val_loss 1.15 -> 0.52, val_acc 0.41 -> 0.76 over 6
+    # epochs): the model learns what it is judged on, not only a lower loss.
+    assert len(hist) == 6 and hist[-1]["val_loss"] < 0.8 * hist[0]["val_loss"], hist
+    assert hist[-1]["val_acc"] > hist[0]["val_acc"] + 0.1 and hist[-1]["val_acc"] > 0.5, hist
     assert (tmp_path / "run" / "learning_curve.png").stat().st_size > 0
     seeds = range(50, 70)
     learned = _success(NarPlanner(res["best"], acting="greedy"), seeds)
