@@ -83,7 +83,7 @@ def test_a_robot_that_falls_behind_gets_the_newest_command_not_a_queue(probe, la
     # stale_timeout_s 30: however late this busy process feeds the poses, the speed is not scaled down.
     params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3], max_speed="1.0", stale_timeout="30.0")
     launch("dispatcher", "-p", "max_accel:=0.02", params=params)
-    w = World(probe, [(0, 0), (4, 3)])
+    w = World(probe, params)
     sent = w.twists["limo1"]                  # every command of limo1, in order (the probe keeps up with them)
     w.start([4, 0])
     w.spin_until(lambda: sent and sent[-1].linear.x > 0.0 and slow_robot.received, what="limo1 being driven")

@@ -321,8 +321,9 @@ def test_a_next_step_state_not_where_the_step_takes_the_robots_is_refused_and_th
     """A copy of the live state with the step bumped, sent while limo1 moves (issue 25): grid_state declares step
     k + 1 only where step k's moves take the robots, so the dispatcher refuses it, names both cells, and keeps
     driving step 0; the true state of step 1 (limo1 on its target) is taken and ends the step."""
-    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3], stale_timeout="5.0"))
-    w = World(probe, [(0, 0), (4, 3)])
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3], stale_timeout="5.0")
+    launch("dispatcher", params=params)
+    w = World(probe, params)
     w.start([4, 0])
     w.spin_until(lambda: w.twists["limo1"] and w.twists["limo1"][-1].linear.x > 0.0, what="limo1 moving right")
     w.pub_state.publish(String(data=json.dumps({**w.state, "step": 1})))   # still [0, 0]: forged
@@ -334,7 +335,7 @@ def test_a_next_step_state_not_where_the_step_takes_the_robots_is_refused_and_th
     w.spin_until(lambda: len(w.twists["limo1"]) > n + 10, what="more twists")
     assert all(t.linear.x > 0.0 for t in w.twists["limo1"][n:]), "step 0 stopped by the forged state"
     w.actions = None
-    w.points[0] = centre((1, 0))
+    w.poses.points[0] = centre((1, 0))
     w.pub_state.publish(String(data=json.dumps({**w.state, "step": 1, "positions": [[1, 0], [4, 3]]})))
     n = len(w.twists["limo1"])
     w.spin_until(lambda: len(w.twists["limo1"]) > n + 10 and all(map(is_zero, w.twists["limo1"][-5:])),

@@ -57,7 +57,7 @@ def test_a_second_graph_running_a_node_of_ours_holds_every_robot_until_it_is_gon
     params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3], stale_timeout="5.0")
     dispatcher = launch("dispatcher", "-p", "watch_nodes:=[/mocap]", "-p", "node_lease_s:=3.0", params=params)
     launch("mocap", params=params, name="mocap-ours")
-    w = World(probe, [(0, 0), (4, 3)])
+    w = World(probe, params)
     w.start([4, 0])
     # Driving at all means our /mocap was heard (the dispatcher holds while a watched node is missing).
     w.spin_until(lambda: _moving(w, "limo1"), what="limo1 moving right")
@@ -84,12 +84,13 @@ def test_a_robot_that_leaves_its_move_is_held_and_the_refusal_says_so(probe, lau
     on (3, 0), two cells from its target (pushed, or a restarted simulator put it there). The step is dropped:
     every robot holds, and the refusal names limo1, its cell and its target. The same joint action sent again
     is refused for limo1 by the guard (its move starts where its mocap does not have it); limo2 may go on."""
-    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3], stale_timeout="5.0"))
-    w = World(probe, [(0, 0), (4, 3)])
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3], stale_timeout="5.0")
+    launch("dispatcher", params=params)
+    w = World(probe, params)
     w.start([4, 3])
     w.spin_until(lambda: _moving(w, "limo1") and _moving(w, "limo2"), what="both robots moving")
     w.actions = None                     # no copies of the joint action: only the drive-time check may stop them
-    w.points[0] = centre((3, 0))
+    w.poses.points[0] = centre((3, 0))
     w.spin_until(lambda: _dispatcher_events(w, "refused"), what="a refused event")
     [refused] = _dispatcher_events(w, "refused")
     assert refused["robots"] == ["limo1"] and refused["step"] == 0, refused
@@ -112,9 +113,10 @@ def test_a_robot_that_leaves_its_move_is_held_and_the_refusal_says_so(probe, lau
 def test_an_oversized_message_that_is_not_json_is_dropped_for_its_size(probe, launch, tmp_path):
     """Parsed first, it would be dropped as "not JSON": the drop names the size and says it was not parsed, the
     dispatcher's heartbeats count it, and the step being driven goes on."""
-    launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3], stale_timeout="5.0"))
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3], stale_timeout="5.0")
+    launch("dispatcher", params=params)
     beats = probe.collect(String, "mapf/heartbeat", RELIABLE_QOS)
-    w = World(probe, [(0, 0), (4, 3)])
+    w = World(probe, params)
     w.start([4, 0])
     w.spin_until(lambda: _moving(w, "limo1"), what="limo1 moving right")
     limit = max_bytes("joint_action", 2)
@@ -133,8 +135,9 @@ def test_a_deeply_nested_message_within_the_size_bound_is_dropped_not_a_crash(pr
     """1,100 opening brackets are 1.1 kB, inside every bound, and Python's JSON parser answers them with a
     RecursionError (not a JSONDecodeError): dropped and counted like any message that is not JSON, and the
     dispatcher goes on driving."""
-    node = launch("dispatcher", params=write_params(tmp_path / "p.yaml", [0, 0, 4, 3], stale_timeout="5.0"))
-    w = World(probe, [(0, 0), (4, 3)])
+    params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3], stale_timeout="5.0")
+    node = launch("dispatcher", params=params)
+    w = World(probe, params)
     w.start([4, 0])
     w.spin_until(lambda: _moving(w, "limo1"), what="limo1 moving right")
     text = "[" * 1100

@@ -13,8 +13,10 @@ from std_msgs.msg import String
 
 from llm_nar_ros.nodes.common import RELIABLE_QOS
 from llm_nar_ros.nodes.feature_array import decode, encode
-from test_fusion import (GOOD_ACTIONS, ROOM_STARTS, WAIT, Graph, Offline, features, llm_actions, state, theta,
+from test_fusion import (GOOD_ACTIONS, ROOM, ROOM_STARTS, WAIT, Graph, Offline, features, llm_actions, theta,
                          weights)  # noqa: F401 (weights: the fixture)
+
+from support.fleet_inputs import state_message
 
 
 def _spoilt(msg, value, row=1, column=3):
@@ -48,7 +50,7 @@ def test_an_x_l_with_nan_is_dropped_counted_and_the_step_acts_on_the_llm(launch,
     beats = probe.collect(String, "mapf/heartbeat", RELIABLE_QOS)
     offline = Offline(weights)
     answer = llm_actions(0)
-    g.send(state=state(0), features=_spoilt(features(0), np.nan), theta=theta(0), actions=answer)
+    g.send(state=state_message(ROOM, 0), features=_spoilt(features(0), np.nan), theta=theta(0), actions=answer)
     d = g.decision(1, what="the decision of step 0")
     assert (d["step"], d["source"], d["missing"]) == (0, "llm", ["nar"]), d
     assert d["waited_ms"] >= nar_timeout * 1e3, d
@@ -71,7 +73,8 @@ def test_a_theta_with_inf_is_dropped_counted_and_the_step_acts_on_the_nar(launch
     beats = probe.collect(String, "mapf/heartbeat", RELIABLE_QOS)
     offline = Offline(weights)
     x0 = features(0)
-    g.send(state=state(0), features=x0, theta=_spoilt(theta(0), np.inf, row=2, column=0), actions=llm_actions(0))
+    g.send(state=state_message(ROOM, 0), features=x0, theta=_spoilt(theta(0), np.inf, row=2, column=0),
+           actions=llm_actions(0))
     d = g.decision(1, what="the decision of step 0")
     assert (d["step"], d["source"], d["missing"]) == (0, "nar", ["llm"]), d
     assert d["waited_ms"] >= llm_timeout * 1e3, d

@@ -145,17 +145,17 @@ def test_a_state_it_did_not_send_raises_forged_state_naming_the_publisher_and_th
     params = write_params(tmp_path / "p.yaml", [0, 0, 4, 3], [4, 3, 0, 0])
     node, states, events, feeder, action_pub = start_episode(probe, launch, params, [(0, 0), (4, 3)])
     true = dict(states[-1])
-    feeder.spin_until(lambda: len(with_event(events, "episode_start")) == 1 and len(states) >= 1, WAIT, "settled")
+    probe.spin_until(lambda: len(with_event(events, "episode_start")) == 1 and len(states) >= 1, WAIT, "settled")
     assert not with_event(events, "forged_state")
     forger = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
     probe.wait_for_subscriber(forger, timeout=WAIT)
     forger.publish(String(data=json.dumps({**true, "fleet": "another-fleet"})))   # not ours: not forged
-    feeder.spin_until(lambda: "ignoring mapf/state of fleet 'another-fleet'" in node.output(), WAIT,
+    probe.spin_until(lambda: "ignoring mapf/state of fleet 'another-fleet'" in node.output(), WAIT,
                       "grid_state to ignore another fleet's state")
     forged = {**true, "step": true["step"] + 1, "positions": [[99, 99], true["positions"][1]]}
     sent = len(states)
     forger.publish(String(data=json.dumps(forged)))
-    feeder.spin_until(lambda: with_event(events, "forged_state"), WAIT, "forged_state")
+    probe.spin_until(lambda: with_event(events, "forged_state"), WAIT, "forged_state")
     [ev] = with_event(events, "forged_state")
     ev = validate("events", ev)
     assert ev["source"] == "grid_state" and ev["step"] == true["step"] and ev["value"] == 1.0
@@ -164,6 +164,6 @@ def test_a_state_it_did_not_send_raises_forged_state_naming_the_publisher_and_th
     # What the probe hears after the forgery (latched depth 1: maybe not its own forged state) ends with
     # grid_state's true state, sent again.
     ours = lambda: [s for s in states[sent:] if s.get("fleet") != "another-fleet"]  # noqa: E731
-    feeder.spin_until(lambda: ours() and ours()[-1] == true, WAIT, "the true state again")
+    probe.spin_until(lambda: ours() and ours()[-1] == true, WAIT, "the true state again")
     assert all(s == true or s == forged for s in ours()), ours()
     assert len(with_event(events, "forged_state")) == 1 and node.proc.poll() is None
