@@ -267,7 +267,7 @@ _drop_events: dict = {}   # node -> [events publisher, wall time of the last dro
 DROP_EVENT_PERIOD_S = 2.0
 
 
-def _count_drop(throttled: Throttled, topic: str, why: str) -> None:
+def count_drop(throttled: Throttled, topic: str, why: str) -> None:
     """Count a dropped message and report it: a throttled log line and a throttled ``dropped_message`` event."""
     global _dropped
     _dropped += 1
@@ -298,7 +298,7 @@ def parse_or_drop(throttled: Throttled, kind: str, msg: String) -> Optional[dict
     try:
         payload = parse(kind, msg.data, max_bytes(kind, n) if _fleet is not None else None)
     except MessageError as exc:
-        _count_drop(throttled, topic, str(exc))
+        count_drop(throttled, topic, str(exc))
         return None
     if _fleet is None:
         return payload
@@ -322,7 +322,7 @@ def parse_or_drop(throttled: Throttled, kind: str, msg: String) -> Optional[dict
     elif kind == "plan" and len(payload["paths"]) != n:
         why = f"{len(payload['paths'])} paths for {n} robots"
     if why is not None:
-        _count_drop(throttled, topic, why)
+        count_drop(throttled, topic, why)
         return None
     return payload
 

@@ -68,7 +68,7 @@ from ..planners.llm_nar import FUSION_MODES, FusionDecider, fused_logits
 from ..planners.nar import NarPlanner
 from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, fleet_id, params_source,
                      parse_or_drop, run, to_json_msg)
-from .common import _count_drop as count_drop
+from .common import count_drop
 from .feature_array import FeatureLayoutError, decode
 
 FEATURES_TOPIC = "mapf/nar/features"
