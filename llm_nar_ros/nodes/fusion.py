@@ -151,7 +151,9 @@ class FusionNode(Node):
 
         self.n = len(self.config.robots)
         self.current: Optional[_Step] = None
-        self.gate = StepGate(self.config.robots, self.config.grid)
+        # The same step with other cells is decided again: a forged state of the next step must not leave the
+        # true one unanswered (its key is then a repeat of the step only).
+        self.gate = StepGate(self.config.robots, self.config.grid, by_cells=True)
         self.held: dict[Key, dict] = {}              # inputs that overtook their state
         self.answers: dict[int, dict] = {}           # realtime: this episode's LLM inputs by step (theta, llm)
         self.llm_use: dict[str, int] = {"fresh": 0, "stale": 0, "none": 0}   # steps by the LLM answer they used
@@ -175,8 +177,8 @@ class FusionNode(Node):
 
     @property
     def current_key(self) -> Optional[Key]:
-        """The last state seen (decided, pending or done): inputs are filed against it."""
-        return self.gate.last
+        """The (episode, step) of the last state seen (decided, pending or done): inputs are filed against it."""
+        return None if self.gate.last is None else self.gate.last[:2]
 
     @property
     def realtime(self) -> bool:
@@ -217,7 +219,7 @@ class FusionNode(Node):
             self.throttled["state"].warn(gate.reason)
         if gate.kind not in (GO, DONE):   # dropped or a repeat
             return
-        key = gate.key
+        key = gate.key[:2]   # (episode, step): the inputs carry no cells
         if self.current is not None and not self.current.decided:
             self.get_logger().warning(f"step {self.current.step} of episode {self.current.episode!r} was never "
                                       f"decided: state {key[1]} came first")

@@ -281,7 +281,7 @@ class LlmPrompterNode(Node):
         self.worker_throttled = Throttled(self)   # worker thread
         # A done state clears the mailbox even when it repeats the step just asked (grid_state ends a failed
         # episode with the last state again, done).
-        self.gate = StepGate(self.config.robots, self.config.grid, done_first=True)
+        self.gate = StepGate(self.config.robots, self.config.grid, by_cells=True, done_first=True)
         self._pub_lock = threading.Lock()
         self._closing = False
         self.pub_actions = self.create_publisher(String, ACTIONS_TOPIC, LATCHED_QOS)
