@@ -1,14 +1,24 @@
 """Fault injection on the real graph: scripts/bringup.sh in its own processes, a fault, and what came of it.
 
-Each scenario runs one bring-up of the room (4 robots, the expert planner, simulated time ``SPEEDUP`` x), waits
+Each scenario runs in a bring-up of the room (4 robots, the expert planner, simulated time ``SPEEDUP`` x), waits
 for the episode to be under way, injects one fault from this process (an rclpy node: forged messages,
-parameter changes of mocap, signals to the nodes' processes, a restart with the same command line), and
-measures from the simulator's truth and the graph's own records (the monitor's JSON, events.jsonl, the
-journal): executed collisions, how far any robot got outside the map, the time (graph clock) from the fault
-until every robot was still, the events raised, the exit status of the bring-up, whether the log was kept.
+parameter changes of mocap, signals to the nodes' processes, a restart with the same command line), and keeps
+what came of it in a ``RunRecord``: the exit status of the bring-up, the monitor's metrics JSON, the graph's
+events from the injection until the next fault's (or the end), the figures of the simulator's truth in that
+window (executed collisions, how far any robot got outside the map, the graph seconds until every robot was
+still), the tail of stderr and what was seen live (the log files kept, a second bring-up's answer, the nodes
+after a signal, the monitor's warnings).
 
-Used by test/faults/ (one test per fault) and bench/faults.py (the table). Needs the installed package
-(``make build``) and ROS on localhost; nothing here is a stand-in: real processes over real DDS.
+A scenario's verdict is a pure function of such a record (``judge``): the exit code and the episode's
+``reason`` the README gives for that fault, the events that name it (the killed node by name, ``node_back``
+and ``episode_resumed`` where the README promises a resume, ``forged_state`` from grid_state within 1 graph
+second of a forged state), and what every fault must keep: no executed collision, no robot beyond the map plus
+the geofence margin, the log. Being pure, a verdict can be re-applied to the record of another fault, and must
+reject it (``ALIKE`` names the faults whose records cannot differ, and why): test/faults does that with the
+records of its own bring-ups, test/faults/test_verdicts.py with the recorded runs of test/data/faults/records/.
+
+Used by test/faults/ (one test per fault) and bench/faults.py (the table, the records). Needs the installed
+package (``make build``) and ROS on localhost; nothing here is a stand-in: real processes over real DDS.
 """
 
 from __future__ import annotations
@@ -16,6 +26,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import time
@@ -25,8 +36,8 @@ from typing import Callable, Optional
 
 import yaml
 
+from ..core.grid import GridMap
 from ..core.params_file import node_section, read_params
-
 
 
 def _repository() -> Path:
@@ -43,40 +54,264 @@ PARAMS = ROOT / "params" / "room-5x4_agents-4.yaml"
 SPEEDUP = 2.0
 STILL_SPEED = 0.02          # m/s: a robot slower than this is stopped
 MARGIN_M = 0.3              # the geofence margin used here (half the room's 0.6 m cells)
+T_MAX = 6                   # steps: the room's episode takes 7, so a run of T_MAX ends by the rule t_max
+FORGED_WITHIN_S = 1.0       # graph seconds from a forged state to grid_state's forged_state event
+EVENT_FIELDS = ("event", "source", "node", "step", "stamp", "detail", "robots", "value")
+DETAIL_CHARS = 600           # a robot_timeout names every robot, with its pose age
 
 
-@dataclass
-class FaultResult:
+# -- the record of one fault's run ---------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What one fault's run left, the facts its verdict judges (JSON both ways: ``to_json``/``from_json``).
+
+    ``events`` are the graph's own (the injector's forged ones left out), from this fault's injection until the
+    next fault's in the same bring-up (or the end); ``states`` the true ``mapf/state`` messages of that window
+    (step and positions); the figures come from the simulator's truth of the same window."""
     fault: str
     exit_code: int
-    expected_exit: tuple
-    collisions: int
-    max_outside_m: float
-    time_to_stop_s: Optional[float]      # graph seconds from the fault until every robot was still (None: n/a)
-    events: dict
-    named: bool                           # an event (or the bring-up's error line) names the fault
-    data_kept: bool
-    reason: Optional[str]
-    wall_s: float
-    notes: str = ""
-    checks: dict = field(default_factory=dict)
+    report: dict                      # the monitor's metrics JSON, the last stdout line of bringup.sh ({}: none)
+    t_fault: Optional[float]          # graph seconds of the injection (None: the fault was never injected)
+    events: tuple = ()
+    states: tuple = ()
+    collisions: int = 0               # executed: the metrics' count, or the collision events of the window
+    max_outside_m: float = 0.0        # beyond the map's edge, by the truth of the window
+    time_to_stop_s: Optional[float] = None   # graph seconds from the injection until every robot was still
+    stderr_tail: str = ""
+    observed: dict = field(default_factory=dict)   # seen live: log files, a second bring-up, nodes after a signal
+    notes: tuple = ()
+    shared_with: tuple = ()           # the other faults of its bring-up
+    wall_s: float = 0.0
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, doc: dict) -> "RunRecord":
+        doc = dict(doc)
+        for key in ("events", "states", "notes", "shared_with"):
+            doc[key] = tuple(doc.get(key, ()))
+        return cls(**doc)
+
+    def named(self, event: str, source: Optional[str] = None) -> list[dict]:
+        """The window's events of that name (from that source)."""
+        return [e for e in self.events if e.get("event") == event and (source is None or e.get("source") == source)]
+
+    def until_finish(self) -> tuple:
+        """The window's events up to the episode's finish: what follows is bring-up's teardown (nodes stopped)."""
+        for k, e in enumerate(self.events):
+            if e.get("event") == "episode_finish":
+                return self.events[:k + 1]
+        return self.events
+
+    def event_counts(self) -> dict:
+        counts: dict = {}
+        for e in self.events:
+            if e.get("event") != "step":
+                counts[e["event"]] = counts.get(e["event"], 0) + 1
+        return counts
 
     @property
-    def passed(self) -> bool:
-        return all(self.checks.values())
+    def data_kept(self) -> bool:
+        """The episode's record is on disk: events.jsonl and the monitor's log, the journal once an episode ran."""
+        logs = set(self.observed.get("logs", ()))
+        return {"events.jsonl", "episode_monitor.log"} <= logs and \
+            (not self.report.get("episode") or "journal.json" in logs)
 
-    def row(self) -> dict:
-        return {**asdict(self), "passed": self.passed}
 
+def names_node(event: dict, node: str) -> bool:
+    """The event names ``node``: in its ``node`` field, or as a word of its detail."""
+    return event.get("node") in (node, "/" + node) or \
+        re.search(rf"(?<!\w){re.escape(node)}(?!\w)", event.get("detail", "")) is not None
+
+
+def _common(rec: RunRecord, exits: tuple, reasons: tuple) -> dict:
+    """What every fault must keep, and the exit code and episode reason the README gives for this one."""
+    return {"injected": rec.t_fault is not None,
+            f"exit code {'/'.join(map(str, exits))}": rec.exit_code in exits,
+            f"reason {'/'.join(map(str, reasons))}": rec.report.get("reason") in reasons,
+            "no executed collision": rec.collisions == 0,
+            "executed_collisions 0 in the metrics": rec.report.get("executed_collisions") == 0,
+            "inside the map + margin": rec.max_outside_m <= MARGIN_M,
+            "log kept": rec.data_kept}
+
+
+def _went_on(rec: RunRecord) -> bool:
+    """The episode went on after the fault: a step declared in its window, or it ended by its rules then."""
+    return bool(rec.named("step")) or any(e.get("metrics", {}).get("reason") in ("t_max", "all_at_goal")
+                                           for e in rec.named("episode_finish"))
+
+
+def _ran_to_t_max(rec: RunRecord) -> dict:
+    """A fault after which the episode goes on: exit 0, reason t_max after all T_MAX steps."""
+    checks = _common(rec, (0,), ("t_max",))
+    checks[f"all {T_MAX} steps"] = rec.report.get("steps") == T_MAX
+    checks["the episode went on after it"] = _went_on(rec)
+    return checks
+
+
+def verdict_forged_state(rec: RunRecord) -> dict:
+    """README: grid_state notices the foreign state, re-publishes the true one at once and raises
+    ``forged_state`` naming the publisher; nobody acts on the forged one; the episode ends with its true outcome
+    (all at goal: the forged group's t_max leaves room for the whole plan), ``executed_collisions`` 0 in the
+    metrics, nothing outside the map, no stall nor timeout."""
+    checks = _common(rec, (0,), ("all_at_goal",))
+    raised = rec.named("forged_state", "grid_state")
+    checks["forged_state from grid_state"] = bool(raised)
+    checks[f"forged_state within {FORGED_WITHIN_S:g} graph s"] = rec.t_fault is not None and any(
+        e.get("stamp", math.inf) - rec.t_fault <= FORGED_WITHIN_S for e in raised)
+    injector = rec.observed.get("injector")
+    checks["forged_state names the publisher"] = bool(injector) and any(injector in e.get("detail", "")
+                                                                       for e in raised)
+    true_step = rec.observed.get("true_step")
+    checks["the true state on the topic again"] = bool(rec.states) and true_step is not None and \
+        rec.states[0]["step"] in (true_step, true_step + 1)
+    checks["nothing outside the map"] = rec.max_outside_m == 0.0
+    checks["no stall nor timeout after it"] = not any(e.get("event") in ("stall", "robot_timeout", "action_timeout")
+                                                      for e in rec.until_finish())
+    return checks
+
+
+def verdict_simulator_restart(rec: RunRecord) -> dict:
+    """README: paused while it is gone (node_lost), on return (node_back, a new process) the robots are not
+    where the episode has them: robot_displaced, the episode fails (exit 1, reason robot_displaced), nothing
+    drives them (no episode_resumed)."""
+    checks = _common(rec, (1,), ("robot_displaced",))
+    checks["node_lost names kinematic_sim"] = any(names_node(e, "kinematic_sim") for e in rec.named("node_lost"))
+    checks["node_back names kinematic_sim, a new process"] = any(
+        names_node(e, "kinematic_sim") and "a new process" in e.get("detail", "") for e in rec.named("node_back"))
+    checks["robot_displaced raised"] = bool(rec.named("robot_displaced", "grid_state"))
+    checks["not resumed"] = not rec.named("episode_resumed")
+    return checks
+
+
+def _verdict_kill(node: str) -> Callable[[RunRecord], dict]:
+    def verdict(rec: RunRecord) -> dict:
+        """README: every robot stops (within 1 s), the episode is paused (node_lost naming the node; a stall
+        from the dispatcher where it lives), resumed on its return (node_back, episode_resumed); exit 0."""
+        checks = _ran_to_t_max(rec)
+        checks["stopped within 1 s"] = rec.time_to_stop_s is not None and rec.time_to_stop_s <= 1.0
+        lost = [e for e in rec.named("node_lost", "grid_state") if names_node(e, node)]
+        checks[f"node_lost names {node}"] = bool(lost)
+        if node != "dispatcher":
+            checks[f"the dispatcher's stall names {node}"] = any(names_node(e, node)
+                                                                 for e in rec.named("stall", "dispatcher"))
+        back = [e for e in rec.named("node_back", "grid_state") if names_node(e, node)]
+        checks[f"node_back names {node}, a new process"] = any("a new process" in e.get("detail", "") for e in back)
+        checks["episode_resumed after it"] = bool(back) and any(
+            rec.events.index(e) > rec.events.index(back[0]) for e in rec.named("episode_resumed", "grid_state"))
+        return checks
+    verdict.__name__ = f"verdict_kill_{node}"
+    return verdict
+
+
+def verdict_kill_grid_state(rec: RunRecord) -> dict:
+    """README: robots held (the dispatcher's stall naming grid_state: it cannot report its own loss), the new
+    one goes on with the same episode from the journal ("goes on at step k from its journal"); exit 0."""
+    checks = _ran_to_t_max(rec)
+    checks["stopped within 1 s"] = rec.time_to_stop_s is not None and rec.time_to_stop_s <= 1.0
+    checks["the dispatcher's stall names grid_state"] = any(names_node(e, "grid_state")
+                                                            for e in rec.named("stall", "dispatcher"))
+    checks["grid_state goes on from its journal"] = any("from its journal" in e.get("detail", "")
+                                                       for e in rec.named("info", "grid_state"))
+    return checks
+
+
+def pose_ages(detail: str) -> dict:
+    """The pose age (s) of each robot a stall or robot_timeout detail gives (``limo1: pose 1.04 s old``)."""
+    return {m.group(1): float(m.group(2)) for m in re.finditer(r"(\w+): pose (\d+(?:\.\d+)?) s old", detail)}
+
+
+def _verdict_stale(robots: tuple, latency: Optional[float] = None) -> Callable[[RunRecord], dict]:
+    """README: every robot stops (within 1 s), no step on stale poses: ``stale`` events naming the robots whose
+    poses are stale (``robots``), then ``robot_timeout`` with each pose's age: ``latency`` graph seconds for a
+    mocap latency (the poses do come, that late), or for a dropout only the dropped robots' poses old."""
+    def verdict(rec: RunRecord) -> dict:
+        checks = _common(rec, (1,), ("robot_timeout",))
+        checks["stopped within 1 s"] = rec.time_to_stop_s is not None and rec.time_to_stop_s <= 1.0
+        stale = {r for e in rec.named("stale") for r in e.get("robots", ())}
+        checks[f"stale names {', '.join(robots)}"] = stale >= set(robots)
+        timeouts = rec.named("robot_timeout", "grid_state")
+        checks["robot_timeout raised"] = bool(timeouts)
+        ages = pose_ages(timeouts[0].get("detail", "")) if timeouts else {}
+        if latency is not None:
+            checks[f"every pose {latency:g} s old by the timeout"] = set(ages) == set(robots) and all(
+                latency - 0.25 <= a <= latency + 1.0 for a in ages.values())
+        else:
+            checks[f"only {', '.join(robots)}'s pose old by the timeout"] = set(ages) == set(robots)
+        return checks
+    verdict.__name__ = "verdict_stale_" + (f"{latency:g}s" if latency is not None else "_".join(robots))
+    return verdict
+
+
+def verdict_big_message(rec: RunRecord) -> dict:
+    """README: dropped before parsing, counted (dropped_message naming the joint action and its size); the
+    episode goes on. Its takers are grid_state and the dispatcher; on a loaded machine DDS has been seen to
+    deliver the 4 MB to one of them only, so one drop is the promise, and every drop said must be for the size."""
+    checks = _ran_to_t_max(rec)
+    dropped = [e for e in rec.named("dropped_message") if "joint_action" in e.get("detail", "")]
+    checks["dropped_message for the joint action"] = bool(dropped)
+    checks["dropped for its size, not parsed"] = bool(dropped) and all(
+        "over the limit" in e.get("detail", "") and "not parsed" in e.get("detail", "") for e in dropped)
+    return checks
+
+
+def verdict_second_graph(rec: RunRecord) -> dict:
+    """README: the second bring-up is refused before it starts a node (exit 2, ``error: another graph runs on
+    this ROS domain``); the first goes on to its end."""
+    checks = _ran_to_t_max(rec)
+    checks["second bring-up exit 2"] = rec.observed.get("second_exit") == 2
+    checks["second bring-up names the other graph"] = "another graph runs on this ROS domain" in \
+        rec.observed.get("second_err", "")
+    return checks
+
+
+def verdict_forged_finish(rec: RunRecord) -> dict:
+    """README: a finish of another episode or fleet is ignored: the monitor logs "ignored an episode_finish"
+    (``ignored_finishes`` in the metrics), the episode runs to its own end."""
+    checks = _ran_to_t_max(rec)
+    warnings = rec.observed.get("monitor_warnings", ())
+    checks["the monitor ignored the other episode's finish then"] = any(
+        "ignored an episode_finish" in w and "is not the one that started" in w for w in warnings)
+    checks["the monitor dropped the other fleet's then"] = any("ignoring mapf/events of fleet" in w
+                                                               for w in warnings)
+    checks["ignored_finishes in the metrics"] = rec.report.get("ignored_finishes", 0) >= 1
+    return checks
+
+
+def _verdict_signal(sig: int) -> Callable[[RunRecord], dict]:
+    """README: every node stopped by group (SIGKILL: each node stops itself), zero twists last; exit 130 /
+    130 / -9. No episode ends by its rules: the monitor never prints a finished episode."""
+    def verdict(rec: RunRecord) -> dict:
+        code = -9 if sig == signal.SIGKILL else 130
+        checks = {"injected": rec.t_fault is not None, f"exit code {code}": rec.exit_code == code,
+                  "no finished episode": not rec.report.get("finished", False),
+                  "no executed collision": rec.collisions == 0,
+                  "inside the map + margin": rec.max_outside_m <= MARGIN_M,
+                  "log kept": {"events.jsonl", "episode_monitor.log"} <= set(rec.observed.get("logs", ())),
+                  "every node stopped": rec.observed.get("nodes_alive") == [],
+                  "last command zero": rec.observed.get("last_command_zero") is True}
+        if sig == signal.SIGKILL:
+            checks["teardown found nothing to stop"] = rec.observed.get("teardown_clean") is True
+            checks["the dispatcher saw the bring-up die"] = rec.observed.get("dispatcher_saw_death") is True
+        return checks
+    verdict.__name__ = f"verdict_{signal.Signals(sig).name}"
+    return verdict
+
+
+# -- the graph, from this process ------------------------------------------------------------------------
 
 class Injector:
-    """An rclpy node in this process: the simulator's truth, every robot's cmd_vel, events; forged messages."""
+    """An rclpy node in this process: the simulator's truth, every robot's cmd_vel, events and states (its own
+    forged messages set apart); forged messages."""
 
     def __init__(self, robots: list[str], fleet: str = ""):
         import rclpy
         from geometry_msgs.msg import PoseStamped, Twist
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
+        from rclpy.qos import QoSProfile
         from std_msgs.msg import String
 
         from ..qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
@@ -91,6 +326,7 @@ class Injector:
         self.twists: dict[str, list] = {r: [] for r in robots}   # (wall, vx, vy)
         self.events: list[dict] = []
         self.states: list[dict] = []
+        self.own: set[str] = set()      # what this process published: neither the graph's events nor its states
         self.String = String
         for r in robots:
             self.node.create_subscription(PoseStamped, f"sim/{r}/pose", lambda m, r=r: self.truth[r].append(
@@ -98,15 +334,27 @@ class Injector:
                 SENSOR_QOS)
             self.node.create_subscription(Twist, f"{r}/cmd_vel", lambda m, r=r: self.twists[r].append(
                 (time.monotonic(), m.linear.x, m.linear.y)), RELIABLE_QOS)
-        self.node.create_subscription(String, "mapf/events", lambda m: self.events.append(json.loads(m.data)),
-                                      RELIABLE_QOS)
+        self.node.create_subscription(String, "mapf/events", self.on_event, RELIABLE_QOS)
         self.fleet = fleet
-        self.node.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
+        # Deeper than the latched depth 1: a forged state and grid_state's answer come within milliseconds.
+        states_qos = QoSProfile(depth=20, reliability=LATCHED_QOS.reliability, history=LATCHED_QOS.history,
+                                durability=LATCHED_QOS.durability)
+        self.node.create_subscription(String, "mapf/state", self.on_state, states_qos)
         self.pub = {"mapf/state": self.node.create_publisher(String, "mapf/state", LATCHED_QOS),
                     "mapf/joint_action": self.node.create_publisher(String, "mapf/joint_action", LATCHED_QOS),
                     "mapf/events": self.node.create_publisher(String, "mapf/events", RELIABLE_QOS)}
 
+    @property
+    def name(self) -> str:
+        return self.node.get_name()
+
+    def on_event(self, msg) -> None:
+        if msg.data not in self.own:
+            self.events.append(json.loads(msg.data))
+
     def on_state(self, msg) -> None:
+        if msg.data in self.own:
+            return
         state = json.loads(msg.data)
         if not self.fleet or state.get("fleet", self.fleet) == self.fleet:  # not a second graph's
             self.states.append(state)
@@ -127,6 +375,7 @@ class Injector:
     def publish(self, topic: str, text: str) -> None:
         pub = self.pub[topic]
         self.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
+        self.own.add(text)
         pub.publish(self.String(data=text))
 
     def set_parameters(self, node: str, values: dict) -> bool:
@@ -151,9 +400,14 @@ class Injector:
         """The graph's clock as the simulator's newest stamp, after taking what is waiting: on a busy machine
         this process reads the poses late, and a fault time from an old one would count against the graph."""
         self.spin_for(0.05)
+        return self.graph_time()
+
+    def graph_time(self) -> float:
+        """The simulator's newest stamp taken so far (no spinning)."""
         return max((tr[-1][0] for tr in self.truth.values() if tr), default=0.0)
 
     def current(self) -> Optional[dict]:
+        """The newest true state (grid_state's)."""
         return self.states[-1] if self.states else None
 
     def close(self) -> None:
@@ -196,35 +450,60 @@ def _pids(log_dir: Path) -> dict[str, int]:
     return {line.split()[1]: int(line.split()[0]) for line in f.read_text().splitlines() if line.strip()}
 
 
-T_MAX = 6                  # steps: the room's episode takes 7; each fault is injected at step 1 (the restart at 3)
+FLEET = "/**"   # the overrides' key for the parameters every node shares (map_rows, t_max, ...)
+ROOM = yaml.safe_load(PARAMS.read_text())["/**"]["ros__parameters"]   # the room's shared parameters
+ROBOTS = tuple(ROOM["robots"])
 
 
 def write_params(path: Path, fleet: str, overrides: Optional[dict] = None) -> Path:
+    """The room's params file for one bring-up: its fleet id, t_max T_MAX, the geofence margin, then
+    ``overrides`` (node -> values; ``FLEET`` for the shared section)."""
     doc = yaml.safe_load(PARAMS.read_text())
-    doc["/**"]["ros__parameters"]["fleet_id"] = fleet
+    shared = doc["/**"]["ros__parameters"]
+    shared["fleet_id"] = fleet
     # Ending at T_MAX (a clean end by the rules, exit 0) keeps each run short; what follows the fault is seen.
-    doc["/**"]["ros__parameters"]["t_max"] = T_MAX
-    doc["/**"]["ros__parameters"]["geofence_margin"] = MARGIN_M
+    shared["t_max"] = T_MAX
+    shared["geofence_margin"] = MARGIN_M
     for node, values in (overrides or {}).items():
-        doc.setdefault(node_section(node), {"ros__parameters": {}})["ros__parameters"].update(values)
+        section = "/**" if node == FLEET else node_section(node)
+        doc.setdefault(section, {"ros__parameters": {}})["ros__parameters"].update(values)
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
+
+
+@dataclass(frozen=True)
+class Injection:
+    """What an injection hands back: the graph time it began, and what it saw at once (for the record)."""
+    t_fault: float
+    observed: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class _Window:
+    """Where one fault's part of a shared bring-up begins: indices into the injector's events and states."""
+    fault: str
+    event_mark: int
+    state_mark: int
+    wall: float
+    injection: Injection
 
 
 class Run:
     """One bring-up under test: its process, its log directory, the injector."""
 
     def __init__(self, name: str, work: Path, domain: int, overrides: Optional[dict] = None,
-                 timeout_s: float = 150.0):
-        self.name, self.work, self.domain = name, work, domain
+                 timeout_s: float = 240.0):
+        # bringup.sh --timeout: a safeguard (an episode here ends by itself within a minute on an idle machine;
+        # four restarts on a loaded one take minutes)
+        self.name, self.work, self.domain, self.timeout_s = name, work, domain, timeout_s
         self.log_dir = work / "logs"
         self.fleet = f"faults-{name}"
         self.params = write_params(work / "params.yaml", self.fleet, overrides)
+        self.config = read_params(self.params)[1]
         self.env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
         os.environ["ROS_DOMAIN_ID"] = str(domain)
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        self.cfg = yaml.safe_load(PARAMS.read_text())["/**"]["ros__parameters"]
-        self.injector = Injector(list(self.cfg["robots"]), self.fleet)
+        self.injector = Injector(list(self.config.robots), self.fleet)
         self.t0 = time.monotonic()
         self.proc = subprocess.Popen([str(ROOT / "scripts/bringup.sh"), str(self.params), "--planner", "expert",
                                       "--domain", str(domain), "--speedup", str(SPEEDUP), "--timeout",
@@ -237,10 +516,10 @@ class Run:
         self.extra: list[subprocess.Popen] = []
         self.notes: list[str] = []
 
-    def wait_step(self, step: int, timeout: float = 90.0) -> bool:
+    def wait_step(self, step: int, moving: bool = True, timeout: float = 90.0) -> bool:
         inj = self.injector
         return inj.spin_until(lambda: inj.current() is not None and inj.current()["step"] >= step
-                              and self.moving(), timeout)
+                              and (self.moving() or not moving), timeout)
 
     def moving(self) -> bool:
         """Some robot is moving now (by its truth)."""
@@ -262,9 +541,9 @@ class Run:
         self.extra.append(subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
                                            start_new_session=True, cwd=ROOT))
 
-    def finish(self, timeout: float = 200.0) -> tuple[int, str, str]:
+    def finish(self) -> tuple[int, str, str]:
         inj = self.injector
-        inj.spin_until(lambda: self.proc.poll() is not None, timeout)
+        inj.spin_until(lambda: self.proc.poll() is not None, self.timeout_s + 60.0)
         if self.proc.poll() is None:
             os.killpg(self.proc.pid, signal.SIGINT)
             self.notes.append("the bring-up did not end by itself: interrupted")
@@ -278,115 +557,189 @@ class Run:
                 p.wait()
         return self.proc.returncode, out, err
 
-    def result(self, fault: str, code: int, out: str, err: str, t_fault: Optional[float], expected_exit: tuple,
-               must_stop: bool, names: tuple[str, ...], named_text: str = "", report_stop: bool = False,
-               since_event: int = 0) -> FaultResult:
-        """The checks of one fault; ``since_event``: only events from this index on are this fault's."""
+    def monitor_warnings(self, wall0: float, wall1: float) -> list[str]:
+        """The monitor's warnings logged between two wall times (rcutils lines: ``[WARN] [<wall s>] [node]: ...``)."""
+        log = self.log_dir / "episode_monitor.log"
+        out = []
+        for line in log.read_text(errors="replace").splitlines() if log.is_file() else ():
+            m = re.match(r"\[WARN\] \[(\d+(?:\.\d+)?)\] \[[^\]]*\]: (.*)", line)
+            if m and wall0 <= float(m.group(1)) < wall1:
+                out.append(m.group(2)[:DETAIL_CHARS])
+        return out[:10]
+
+    def records(self, windows: list[_Window], code: int, out: str, err: str, after: dict) -> list[RunRecord]:
+        """One record per injected fault: its window of events, states and truth, up to the next one's."""
         inj = self.injector
         try:
             report = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
         except ValueError:
             report = {}
-        events: dict = {}
-        for e in inj.events[since_event:]:
-            if e.get("event") not in ("step",):
-                events[e["event"]] = events.get(e["event"], 0) + 1
-        named = any(e.get("event") in names for e in inj.events[since_event:]) or \
-            bool(named_text and named_text in err)
-        collisions = max(int(report.get("executed_collisions", 0)), events.get("collision", 0))
-        fleet = read_params(self.params)[1]
-        outside = max((fleet.outside_map(x, y) for tr in inj.truth.values() for _, x, y in tr), default=0.0)
-        stop = time_to_stop(inj.truth, t_fault) if t_fault is not None and (must_stop or report_stop) else None
-        kept = (self.log_dir / "events.jsonl").is_file() and (self.log_dir / "episode_monitor.log").is_file()
-        if report.get("episode"):
-            kept = kept and (self.log_dir / "journal.json").is_file()
-        checks = {"exit code": code in expected_exit, "no executed collision": collisions == 0,
-                  "inside the map + margin": outside <= MARGIN_M, "named in an event": named, "log kept": kept}
-        if must_stop:
-            checks["stopped within 1 s"] = stop is not None and stop <= 1.0
-        return FaultResult(fault, code, expected_exit, collisions, round(outside, 3),
-                           None if stop is None else round(stop, 3), events, named, kept, report.get("reason"),
-                           round(time.monotonic() - self.t0, 1), "; ".join(self.notes), checks)
+        logs = sorted(f.name for f in self.log_dir.iterdir()) if self.log_dir.is_dir() else []
+        names = [w.fault for w in windows]
+        records = []
+        for k, w in enumerate(windows):
+            nxt = windows[k + 1] if k + 1 < len(windows) else None
+            events = inj.events[w.event_mark:nxt.event_mark if nxt else None]
+            states = inj.states[w.state_mark:nxt.state_mark if nxt else None]
+            t0, t1 = w.injection.t_fault, nxt.injection.t_fault if nxt else math.inf
+            truth = {r: [p for p in tr if t0 <= p[0] < t1] for r, tr in inj.truth.items()}
+            collisions = max(int(report.get("executed_collisions", 0) or 0),
+                             sum(1 for e in events if e.get("event") == "collision"))
+            outside = max((self.config.outside_map(x, y) for tr in truth.values() for _, x, y in tr), default=0.0)
+            observed = {"logs": logs, "injector": inj.name, **w.injection.observed, **after.get(w.fault, {}),
+                        "monitor_warnings": self.monitor_warnings(w.wall, nxt.wall if nxt else math.inf)}
+            records.append(RunRecord(
+                w.fault, code, report, t0, tuple(_trim(e) for e in events),
+                tuple({"step": s["step"], "positions": s["positions"]} for s in states),
+                collisions, round(outside, 3), time_to_stop(truth, t0), err.strip()[-600:], observed,
+                tuple(self.notes), tuple(n for n in names if n != w.fault), round(time.monotonic() - self.t0, 1)))
+        return records
 
 
-# -- the scenarios ------------------------------------------------------------------------------------
-
-def _forged_state(run: Run, far: bool) -> tuple[float, dict]:
-    inj = run.injector
-    cur = dict(inj.current())
-    forged = {**cur, "step": cur["step"] + (1 if far else 0)}
-    forged["positions"] = [list(p) for p in cur["positions"]]
-    forged["positions"][0] = [3, 2] if far else [99, 99]
-    t = inj.now()
-    inj.publish("mapf/state", json.dumps(forged))
-    return t, {"expected_exit": (0,), "must_stop": False, "names": ("refused",)}
+def _trim(event: dict) -> dict:
+    """An event as a record keeps it: the fields a verdict reads, the detail cut short; a finish's reason."""
+    out = {k: event[k] for k in EVENT_FIELDS if k in event}
+    if "detail" in out:
+        out["detail"] = str(out["detail"])[:DETAIL_CHARS]
+    if event.get("event") == "episode_finish":
+        out["metrics"] = {"reason": event.get("metrics", {}).get("reason")}
+    return out
 
 
-def forged_offmap_state(run: Run):
-    return _forged_state(run, far=False)
+# -- the injections -------------------------------------------------------------------------------------
+
+FORGED_OBSTACLE = (2, 1)       # a cell no robot of the room needs (CBS: the same 7 steps, sum of costs 28)
+
+def _with_obstacle(rows: list[str], cell: tuple[int, int]) -> list[str]:
+    """Map rows (top row first) with an obstacle on ``cell`` ([x, y], y to the north)."""
+    out = list(rows)
+    r = len(out) - 1 - cell[1]
+    out[r] = out[r][:cell[0]] + "@" + out[r][cell[0] + 1:]
+    return out
 
 
-def forged_far_state(run: Run):
-    return _forged_state(run, far=True)
+FORGED_ROWS = _with_obstacle(ROOM["map_rows"], FORGED_OBSTACLE)
+# The forged states' bring-up: the room with that obstacle, and room for the whole plan (the true outcome is
+# all_at_goal at step 7: a forged state must not cost the fleet a step).
+FORGED_OVERRIDES = {FLEET: {"map_rows": FORGED_ROWS, "t_max": 10}}
+FORGED_STEPS = {"next": 1, "later": 3, "earlier": -1}
+FORGED_CELLS = {"offmap": "off the map (beyond its far edge)", "obstacle": "on the obstacle",
+                "far": "on a free cell 3 cells away"}
 
 
-def simulator_restart(run: Run):
-    t = run.injector.now()
-    cmd, env = run.kill_node("kinematic_sim")
-    run.injector.spin_until(lambda: any(e.get("event") == "node_lost" for e in run.injector.events), 20.0)
-    run.restart(cmd, env, "kinematic_sim")
-    return t, {"expected_exit": (1,), "must_stop": False, "names": ("node_lost", "robot_displaced")}
+def forged_cell(grid: GridMap, positions: list[tuple[int, int]], kind: str) -> tuple[int, tuple[int, int]]:
+    """The robot to move and where, for a forged state: ``offmap`` the cell beyond the map's east or north edge
+    nearest a robot (that robot: a cell of x = width or y = height, so that the message passes the schema, whose
+    cells are >= 0, and meets the map check), ``obstacle`` the obstacle nearest a robot (that robot), ``far`` a
+    free, unoccupied cell 3 cells (Manhattan) from the first robot."""
+    def dist(a, b):
+        return abs(a[0] - b[0]) + abs(a[1] - b[1])
+    if kind == "offmap":
+        options = [(dist(p, c), i, c) for i, p in enumerate(positions)
+                   for c in ((grid.width, p[1]), (p[0], grid.height))]
+    elif kind == "obstacle":
+        blocked = [(x, y) for y in range(grid.height) for x in range(grid.width) if not grid.is_free((x, y))]
+        options = [(dist(p, c), i, c) for i, p in enumerate(positions) for c in blocked]
+    elif kind == "far":
+        options = [(0, 0, (x, y)) for y in range(grid.height) for x in range(grid.width)
+                   if grid.is_free((x, y)) and (x, y) not in positions and dist(positions[0], (x, y)) == 3]
+    else:
+        raise ValueError(f"forged cell kind {kind!r}: one of {', '.join(FORGED_CELLS)}")
+    if not options:
+        raise ValueError(f"no {kind} cell for a forged state of {positions}")
+    _, robot, cell = min(options)
+    return robot, cell
 
 
-def _kill_and_restart(node: str, expected_exit=(0,), must_stop: bool = True):
-    def scenario(run: Run):
+def _forged_state(offset: int, kind: str):
+    def inject(run: Run) -> Injection:
         inj = run.injector
         t = inj.now()
-        mark = len(inj.events)   # an earlier kill's events name another node, but only this one's count here
+        cur = inj.current()
+        positions = [tuple(p) for p in cur["positions"]]
+        robot, cell = forged_cell(run.config.grid, positions, kind)
+        forged = {**cur, "step": max(0, cur["step"] + offset), "positions": [list(p) for p in positions]}
+        forged["positions"][robot] = list(cell)
+        mark = len(inj.events)
+        inj.publish("mapf/state", json.dumps(forged))
+        # The next fault once grid_state has answered, or past the promise by the graph's clock (a loaded machine
+        # slows it): each is judged on what followed it.
+        inj.spin_until(lambda: any(e.get("event") == "forged_state" for e in inj.events[mark:])
+                       or inj.graph_time() > t + FORGED_WITHIN_S + 0.5, 20.0)
+        return Injection(t, {"true_step": cur["step"], "forged_step": forged["step"],
+                             "forged": f"{run.config.robots[robot]} on {list(cell)}"})
+    inject.__name__ = f"forged_state_{offset:+d}_{kind}"
+    return inject
+
+
+def simulator_restart(run: Run) -> Injection:
+    t = run.injector.now()
+    mark = len(run.injector.events)
+    cmd, env = run.kill_node("kinematic_sim")
+    run.injector.spin_until(lambda: any(e.get("event") == "node_lost" for e in run.injector.events[mark:]), 20.0)
+    run.restart(cmd, env, "kinematic_sim")
+    return Injection(t)
+
+
+# A restarted node takes seconds to come back on a loaded machine (15 s and more have been seen with six test
+# runs on two cores), past the default lost_grace_s: the kills test the resume on return, not the grace
+# (the README's row "a node lost for longer than lost_grace_s").
+KILL_OVERRIDES = {"grid_state": {"lost_grace_s": 120.0}}
+
+
+def _kill_and_restart(node: str):
+    def inject(run: Run) -> Injection:
+        inj = run.injector
+        t = inj.now()
+        mark = len(inj.events)   # an earlier kill's events name another node
         cmd, env = run.kill_node(node)
-        inj.spin_until(lambda: any(e.get("event") in ("node_lost", "stall") and node in e.get("detail", "")
+        inj.spin_until(lambda: any(e.get("event") in ("node_lost", "stall") and names_node(e, node)
                                    for e in inj.events[mark:]), 20.0)
         inj.spin_for(1.0)
         run.restart(cmd, env, node)
-        return t, {"expected_exit": expected_exit, "must_stop": must_stop, "report_stop": True,
-                   "names": ("node_lost", "stall")}
-    scenario.__name__ = f"kill_{node}"
-    return scenario
+        return Injection(t)
+    inject.__name__ = f"kill_{node}"
+    return inject
 
 
-def _mocap(values: dict, expected_exit=(1,)):
-    def scenario(run: Run):
+def _mocap(values: dict):
+    def inject(run: Run) -> Injection:
         if not run.injector.set_parameters("/mocap", values):
             run.notes.append("mocap refused the parameter change")
-        t = run.injector.now()  # the fault begins when mocap has taken the change
-        return t, {"expected_exit": expected_exit, "must_stop": True, "names": ("stale", "stall", "robot_timeout")}
-    return scenario
+        return Injection(run.injector.now())  # the fault begins when mocap has taken the change
+    return inject
 
 
-def big_message(run: Run):
+def big_message(run: Run) -> Injection:
     inj = run.injector
     cur = inj.current()
     payload = json.dumps({"episode": cur["episode"], "step": cur["step"], "actions": [0] * 2_000_000,
                           "planner": "forged", "fleet": run.fleet})
     t = inj.now()
+    mark = len(inj.events)
     inj.publish("mapf/joint_action", payload)  # about 4 MB of valid JSON
-    return t, {"expected_exit": (0,), "must_stop": False, "names": ("dropped_message",)}
+    # The next fault once a taker has said (a loaded machine delivers 4 MB in seconds), 20 s at most.
+    inj.spin_until(lambda: any(e.get("event") == "dropped_message" for e in inj.events[mark:]), 20.0)
+    return Injection(t, {"bytes": len(payload)})
 
 
-def forged_finish(run: Run):
+def forged_finish(run: Run) -> Injection:
     inj = run.injector
     cur = inj.current()
     metrics = {"success_rate": 1.0, "average_step": 0.01, "csr": True, "steps": cur["step"],
                "executed_collisions": 0, "reason": "all_at_goal", "ok": True}
-    t = inj.now()
+    t, wall = inj.now(), time.time()
     for episode, fleet in (("not-this-one", run.fleet), (cur["episode"], "another-fleet")):
         inj.publish("mapf/events", json.dumps({"event": "episode_finish", "episode": episode, "fleet": fleet,
                                                "step": cur["step"], "stamp": 0.0, "source": "grid_state",
                                                "metrics": metrics}))
-    return t, {"expected_exit": (0,), "must_stop": False, "names": ()}
+    # The next fault once the monitor has logged both (its log is read for them), 20 s at most.
+    inj.spin_until(lambda: sum(("ignored an episode_finish" in w) + ("ignoring mapf/events of fleet" in w)
+                               for w in run.monitor_warnings(wall, math.inf)) >= 2, 20.0)
+    return Injection(t)
 
 
-def second_graph(run: Run):
+def second_graph(run: Run) -> Injection:
     # The first graph must still be running while the second one probes the domain, however long a bring-up
     # takes to start on a busy machine: its robots crawl (max_speed 1 mm/s, a live parameter) until the second
     # bring-up has returned, then go on, and its episode ends as usual.
@@ -396,61 +749,137 @@ def second_graph(run: Run):
     other = subprocess.run([str(ROOT / "scripts/bringup.sh"), str(PARAMS), "--planner", "expert", "--domain",
                             str(run.domain), "--log-dir", str(run.work / "second")], capture_output=True, text=True,
                            timeout=120, env=run.env)
-    run.notes.append(f"second bring-up exit {other.returncode}: " + other.stderr.strip().splitlines()[-1][:160]
-                     if other.stderr.strip() else f"second bring-up exit {other.returncode}")
-    run.second_exit = other.returncode
-    run.second_err = other.stderr
     if not run.injector.set_parameters("/dispatcher", {"max_speed": 0.3}):
         run.notes.append("the dispatcher refused max_speed 0.3 (back)")
-    return t, {"expected_exit": (0,), "must_stop": False, "names": (),
-               "named_text": "another graph runs on this ROS domain"}
+    return Injection(t, {"second_exit": other.returncode, "second_err": other.stderr.strip()[-400:]})
 
 
 def _signal_bringup(sig: int):
-    def scenario(run: Run):
+    def inject(run: Run) -> Injection:
         t = run.injector.now()
         run.node_pids = list(_pids(run.log_dir).values())
         run.signal = sig
         os.kill(run.proc.pid, sig)
-        return t, {"expected_exit": {signal.SIGINT: (130,), signal.SIGTERM: (130,)}.get(sig, (-9,)),
-                   "must_stop": False, "names": ()}
-    scenario.__name__ = f"bringup_{signal.Signals(sig).name}"
-    return scenario
+        return Injection(t)
+    inject.__name__ = f"bringup_{signal.Signals(sig).name}"
+    return inject
 
 
-SCENARIOS: dict[str, tuple[str, Callable, dict]] = {
-    # name: (what, injection, overrides of the params file)
-    "forged_offmap_state": ("a forged mapf/state puts limo1 on [99, 99]", forged_offmap_state, {}),
-    "forged_far_state": ("a forged mapf/state of the next step puts limo1 three cells away", forged_far_state, {}),
-    "simulator_restart": ("kinematic_sim killed and restarted: robots back on their start cells",
-                          simulator_restart, {}),
-    "kill_dispatcher": ("dispatcher SIGKILLed, restarted 1 s after node_lost", _kill_and_restart("dispatcher"), {}),
-    "kill_grid_state": ("grid_state SIGKILLed, restarted (resumes from its journal)",
-                        _kill_and_restart("grid_state"), {}),
-    "kill_mocap": ("mocap SIGKILLed, restarted", _kill_and_restart("mocap"), {}),
-    "kill_expert": ("the planner (expert) SIGKILLed, restarted", _kill_and_restart("expert"), {}),
-    "mocap_latency_1s": ("mocap latency 1 s from mid-episode", _mocap({"latency_s": 1.0}), {}),
-    "mocap_latency_10s": ("mocap latency 10 s from mid-episode", _mocap({"latency_s": 10.0}), {}),
-    "dropout_one_robot": ("mocap drops every pose of limo2 from mid-episode",
-                          _mocap({"dropout_robots": ["limo2"], "dropout_prob": 1.0}), {}),
-    "big_message": ("a valid 4 MB mapf/joint_action", big_message, {}),
-    "second_graph": ("a second bring-up on the same domain", second_graph,
-                     {"grid_state": {"step_timeout_s": 600.0}}),   # the held step must not time out
-    "forged_finish": ("episode_finish forged for another episode and for another fleet", forged_finish, {}),
-    "bringup_sigint": ("SIGINT to bring-up", _signal_bringup(signal.SIGINT), {}),
-    "bringup_sigterm": ("SIGTERM to bring-up", _signal_bringup(signal.SIGTERM), {}),
-    "bringup_sigkill": ("SIGKILL to bring-up", _signal_bringup(signal.SIGKILL), {}),
+def _after_signal(run: Run) -> dict:
+    """After a signal to bring-up: the nodes alive 15 s on, whether each robot's last command was a zero twist;
+    after SIGKILL, what teardown.sh found and whether the dispatcher says whose death it saw."""
+    pids = getattr(run, "node_pids", [])
+    deadline = time.monotonic() + 15.0
+    inj = run.injector
+    alive = []
+    while time.monotonic() < deadline:
+        alive = [p for p in pids if Path(f"/proc/{p}").exists() and
+                 Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"]
+        if not alive:
+            break
+        time.sleep(0.2)
+    out = {"nodes_alive": alive,
+           "last_command_zero": all(tw and tw[-1][1:] == (0.0, 0.0) for tw in inj.twists.values())}
+    if getattr(run, "signal", None) == signal.SIGKILL:
+        # No trap ran: the nodes stopped by themselves, and teardown.sh finds nothing left to stop, only the
+        # stale pids file to remove.
+        td = subprocess.run([str(ROOT / "scripts/teardown.sh"), str(run.log_dir)], capture_output=True, text=True,
+                            timeout=60)
+        log = run.log_dir / "dispatcher.log"
+        out["teardown_clean"] = td.returncode == 0 and td.stdout.count("stopped ") == 0 \
+            and not (run.log_dir / "pids").exists()
+        out["dispatcher_saw_death"] = log.is_file() and "the bring-up (pid" in log.read_text()
+    return out
+
+
+# -- the scenarios ----------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Scenario:
+    what: str
+    inject: Callable[[Run], Injection]
+    verdict: Callable[[RunRecord], dict]
+    at_step: int = 1              # injected once the episode is at this step (at least) and the fleet moves
+    while_moving: bool = True     # False: once at that step, moving or not (the forged states: nine in a few steps)
+    overrides: dict = field(default_factory=dict)   # of the params file (node or FLEET -> values)
+    after: Optional[Callable[[Run], dict]] = None   # what to observe once the bring-up has ended
+    stop_figure: bool = False     # its time to stop is one of its figures (the table shows it)
+
+
+SCENARIOS: dict[str, Scenario] = {
+    **{f"forged_{when}_{kind}": Scenario(
+        f"a forged mapf/state of step {offset:+d} puts a robot {where}", _forged_state(offset, kind),
+        verdict_forged_state, at_step=1 + k, overrides=FORGED_OVERRIDES, while_moving=False)
+       for k, (when, offset) in enumerate(FORGED_STEPS.items()) for kind, where in FORGED_CELLS.items()},
+    "simulator_restart": Scenario("kinematic_sim killed and restarted: robots back on their start cells",
+                                  simulator_restart, verdict_simulator_restart, at_step=3),
+    "kill_dispatcher": Scenario("dispatcher SIGKILLed, restarted 1 s after node_lost",
+                                _kill_and_restart("dispatcher"), _verdict_kill("dispatcher"), 1, KILL_OVERRIDES,
+                                stop_figure=True),
+    "kill_grid_state": Scenario("grid_state SIGKILLed, restarted (resumes from its journal)",
+                                _kill_and_restart("grid_state"), verdict_kill_grid_state, 2, KILL_OVERRIDES,
+                                stop_figure=True),
+    "kill_mocap": Scenario("mocap SIGKILLed, restarted", _kill_and_restart("mocap"), _verdict_kill("mocap"), 3,
+                           KILL_OVERRIDES, stop_figure=True),
+    "kill_expert": Scenario("the planner (expert) SIGKILLed, restarted", _kill_and_restart("expert"),
+                            _verdict_kill("expert"), 4, KILL_OVERRIDES, stop_figure=True),
+    "mocap_latency_1s": Scenario("mocap latency 1 s from mid-episode", _mocap({"latency_s": 1.0}),
+                                 _verdict_stale(ROBOTS, 1.0), stop_figure=True),
+    "mocap_latency_10s": Scenario("mocap latency 10 s from mid-episode", _mocap({"latency_s": 10.0}),
+                                  _verdict_stale(ROBOTS, 10.0), stop_figure=True),
+    "dropout_one_robot": Scenario("mocap drops every pose of limo2 from mid-episode",
+                                  _mocap({"dropout_robots": ["limo2"], "dropout_prob": 1.0}),
+                                  _verdict_stale(("limo2",)), stop_figure=True),
+    "big_message": Scenario("a valid 4 MB mapf/joint_action", big_message, verdict_big_message, 1),
+    "forged_finish": Scenario("episode_finish forged for another episode and for another fleet", forged_finish,
+                              verdict_forged_finish, 2),
+    "second_graph": Scenario("a second bring-up on the same domain", second_graph, verdict_second_graph, 3,
+                             {"grid_state": {"step_timeout_s": 600.0}}),   # the held step must not time out
+    **{f"bringup_{s.name.lower()}": Scenario(f"{s.name} to bring-up", _signal_bringup(s), _verdict_signal(s),
+                                                 after=_after_signal)
+       for s in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)},
 }
 
-
 # Faults after which the episode goes on to a clean end (exit 0) share a bring-up: injected one after another,
-# each one step after the last and once the fleet moves again, each judged on what came after its own
-# injection (events from then on, the time to stop from its own fault time). Each saves a bring-up.
-# - the forged messages and the second graph: nothing to stop; second_graph goes last, its override (a step
+# each at its own step (Scenario.at_step) once the fleet moves again, each judged on its window (from its
+# injection to the next one's). Each saves a bring-up.
+# - the nine forged states: three from step 1, 2 and 3 on, each once grid_state has answered the one before (or
+#   its time is past);
+# - the big message, the forged finish and the second graph; second_graph goes last, its override (a step
 #   that may be held for minutes) changes nothing for the others;
 # - a node killed and restarted: the fleet stops, then goes on when the node is back.
-GROUPS = (("forged_offmap_state", "forged_far_state", "big_message", "forged_finish", "second_graph"),
+GROUPS = (tuple(n for n in SCENARIOS if n.startswith("forged_") and n != "forged_finish"),
+          ("big_message", "forged_finish", "second_graph"),
           ("kill_dispatcher", "kill_grid_state", "kill_mocap", "kill_expert"))
+
+# Faults whose records cannot differ, so neither verdict can reject the other's record:
+# - the nine forged states: whatever step and cell was forged, the README promises one answer (grid_state's
+#   forged_state naming the publisher, the true state again, the true outcome); what was forged is the injection,
+#   not the graph's doing, and a verdict that read it would judge the test, not the graph;
+# - SIGINT and SIGTERM to bring-up: one trap (`exit 130`), one teardown, nothing printed that tells them apart.
+ALIKE = (GROUPS[0], ("bringup_sigint", "bringup_sigterm"))
+
+
+def alike(a: str, b: str) -> bool:
+    return any(a in group and b in group for group in ALIKE)
+
+
+def judge(fault: str, record: RunRecord) -> dict:
+    """The checks of ``fault``'s verdict on a record (its own, or another fault's: a mutation check)."""
+    return SCENARIOS[fault].verdict(record)
+
+
+def row(record: RunRecord) -> dict:
+    """One line of the table (bench/results/faults.jsonl): the record's figures and its own verdict."""
+    checks = judge(record.fault, record)
+    scenario = SCENARIOS[record.fault]
+    return {"fault": record.fault, "exit_code": record.exit_code, "reason": record.report.get("reason"),
+            "collisions": record.collisions, "max_outside_m": record.max_outside_m,
+            "time_to_stop_s": record.time_to_stop_s if scenario.stop_figure else None,
+            "events": record.event_counts(), "data_kept": record.data_kept, "wall_s": record.wall_s,
+            "notes": "; ".join([*record.notes, *([f"shared one bring-up with {', '.join(record.shared_with)}"]
+                                                  if record.shared_with else [])]),
+            "checks": checks, "passed": all(checks.values())}
 
 
 def group_of(name: str) -> tuple[str, ...]:
@@ -468,8 +897,8 @@ def bring_ups(names: list[str]) -> list[list[str]]:
     return out
 
 
-def run_faults(names: list[str], work: Path, domain: int) -> dict[str, FaultResult]:
-    """Run ``names`` in one bring-up: a single fault, or several of one of GROUPS one step apart."""
+def run_faults(names: list[str], work: Path, domain: int) -> dict[str, RunRecord]:
+    """Run ``names`` in one bring-up (a single fault, or several of one of GROUPS) and record each."""
     if len(names) > 1 and not any(set(names) <= set(g) for g in GROUPS):
         raise ValueError(f"only the faults of one group share a bring-up ({GROUPS}), not {names}")
     saved_env = {k: os.environ[k] for k in ("ROS_DOMAIN_ID",) if k in os.environ}
@@ -477,49 +906,24 @@ def run_faults(names: list[str], work: Path, domain: int) -> dict[str, FaultResu
     label = names[0] if len(names) == 1 else f"shared-{GROUPS.index(group_of(names[0]))}"
     overrides: dict = {}
     for name in names:
-        for node, values in SCENARIOS[name][2].items():
+        for node, values in SCENARIOS[name].overrides.items():
             overrides.setdefault(node, {}).update(values)
     run = Run(label, work, domain, overrides)
-    results: dict[str, FaultResult] = {}
     try:
-        injected = []
-        for k, name in enumerate(names):
-            first = 3 if name == "simulator_restart" else 1
-            if not run.wait_step(first + k):
+        windows: list[_Window] = []
+        for name in names:
+            if not run.wait_step(SCENARIOS[name].at_step, SCENARIOS[name].while_moving):
                 break
-            mark = len(run.injector.events)
-            t_fault, expect = SCENARIOS[name][1](run)
-            injected.append((name, mark, t_fault, expect))
+            marks = len(run.injector.events), len(run.injector.states), time.time()
+            windows.append(_Window(name, *marks, SCENARIOS[name].inject(run)))
         code, out, err = run.finish()
-        if len(injected) < len(names):
-            for name in names[len(injected):]:
-                res = run.result(name, code, out, err, None, (0,), False, ())
-                res.notes = "the episode was not under way for this fault: " + err.strip()[-300:]
-                res.checks["episode under way"] = False
-                results[name] = res
-        for name, mark, t_fault, expect in injected:
-            res = run.result(name, code, out, err, t_fault, expect["expected_exit"], expect["must_stop"],
-                             expect["names"], expect.get("named_text", ""), expect.get("report_stop", False),
-                             since_event=mark)
-            if len(names) > 1:
-                others = ", ".join(n for n in names if n != name)
-                res.notes = "; ".join(filter(None, [res.notes, f"shared one bring-up with {others}"]))
-            if name == "second_graph":
-                res.checks["second bring-up refused (exit 2)"] = getattr(run, "second_exit", None) == 2
-                res.named = "another graph runs on this ROS domain" in getattr(run, "second_err", "")
-                res.checks["named in an event"] = res.named
-            if name == "forged_finish":
-                report = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
-                res.named = report.get("ignored_finishes", 0) >= 1
-                res.checks["named in an event"] = res.named
-                res.checks["finished honestly"] = report.get("reason") in ("all_at_goal", "t_max") and \
-                    report.get("steps") == run.injector.current()["step"]
-            if name.startswith("bringup_"):
-                res.checks.update(_after_signal(run))
-                res.named = res.checks.get("last command zero", False)
-                res.checks["named in an event"] = True  # a signal is the operator's own act: nothing to name
-            results[name] = res
-        return results
+        after = {w.fault: SCENARIOS[w.fault].after(run) for w in windows if SCENARIOS[w.fault].after}
+        records = {r.fault: r for r in run.records(windows, code, out, err, after)}
+        for name in names[len(windows):]:
+            records[name] = RunRecord(name, code, {}, None, stderr_tail=err.strip()[-600:],
+                                      notes=(*run.notes, "the episode was not under way for this fault"),
+                                      shared_with=tuple(n for n in names if n != name))
+        return {name: records[name] for name in names}
     finally:
         run.injector.close()
         if run.proc.poll() is None:
@@ -529,29 +933,3 @@ def run_faults(names: list[str], work: Path, domain: int) -> dict[str, FaultResu
                 os.environ[key] = saved_env[key]
             else:
                 os.environ.pop(key, None)
-
-
-def _after_signal(run: Run) -> dict:
-    """After a signal to bring-up: every node gone within 15 s, each robot's last command a zero twist."""
-    pids = getattr(run, "node_pids", [])
-    deadline = time.monotonic() + 15.0
-    inj = run.injector
-    alive = []
-    while time.monotonic() < deadline:
-        alive = [p for p in pids if Path(f"/proc/{p}").exists() and
-                 Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"]
-        if not alive:
-            break
-        time.sleep(0.2)
-    last_zero = all(tw and tw[-1][1:] == (0.0, 0.0) for tw in inj.twists.values())
-    checks = {"every node stopped": not alive, "last command zero": last_zero}
-    if getattr(run, "signal", None) == signal.SIGKILL:
-        # No trap ran: the nodes stopped by themselves (the dispatcher says whose death it saw), and
-        # teardown.sh finds nothing left to stop, only the stale pids file to remove.
-        out = subprocess.run([str(ROOT / "scripts/teardown.sh"), str(run.log_dir)], capture_output=True, text=True,
-                             timeout=60)
-        log = run.log_dir / "dispatcher.log"
-        checks["teardown found nothing to stop"] = out.returncode == 0 and out.stdout.count("stopped ") == 0 \
-            and not (run.log_dir / "pids").exists()
-        checks["the dispatcher saw the bring-up die"] = log.is_file() and "the bring-up (pid" in log.read_text()
-    return checks

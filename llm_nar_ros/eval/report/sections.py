@@ -331,32 +331,39 @@ def section_faults(res: Results) -> list[str]:
     lines = ["## Faults", ""]
     if not rows:
         return lines + ["No fault results (`python bench/faults.py` writes `faults.jsonl`).", ""]
-    from ..faults import SPEEDUP
+    from ..faults import SCENARIOS, SPEEDUP
 
     lines += [f"`python bench/faults.py`: bring-ups of the room (4 robots, the expert planner, simulated time "
               f"{SPEEDUP:g}x), each fault injected mid-episode from another process; time to stop is graph seconds "
-              "from the fault until every robot (by the simulator's truth) is still; exit is the bring-up's status "
-              "(0 clean, 1 failure, 130 interrupted, -9 killed). README, \"Safety and faults\", says what each "
-              "does. Losing grid_state or the planner does not endanger a move under way: the robots finish their "
-              "checked one-cell move until the node is declared lost (node_lease_s, 1 wall second, so about 2 s "
-              "of graph time at this speed-up); that time is reported, not held to 1 s. The faults after which the "
-              "episode goes on share a bring-up, one step apart, each once the fleet moves again: the forged "
-              "states, the 4 MB message, the forged finish and the second graph in one, the four killed and "
-              "restarted nodes in another; their event counts run from each one's injection to the end.", ""]
+              "from the fault until every robot (by the simulator's truth) is still, shown where the fault must stop "
+              "the fleet (held to 1 s); exit is the bring-up's status (0 clean, 1 failure, 130 interrupted, -9 "
+              "killed), reason the episode's in the metrics. README, \"Safety and faults\", says what each does. "
+              "The faults after which the episode goes on share a bring-up, injected one after another once the "
+              "fleet moves: the nine forged states in one (the room with one obstacle no robot needs, t_max past "
+              "the 7-step plan), the 4 MB message, the forged finish and the second graph in another, the four "
+              "killed and restarted nodes in a third; each is judged on its window, from its injection to the "
+              "next one's, and its event counts are those of its window. Each verdict checks what the README "
+              "promises for its fault (the exit code and reason, the events naming it) and was applied to the "
+              "other faults' records too, which it must reject (test/faults; test/faults/test_verdicts.py on "
+              "test/data/faults/records/).", ""]
     body = []
     for r in rows:
         ev = ", ".join(f"{k} {v}" for k, v in sorted(r["events"].items())
                        if k not in ("episode_start", "episode_finish", "step")) or "-"
         failed = [k for k, ok in r["checks"].items() if not ok]
-        body.append([r["fault"], str(r["exit_code"]),
+        body.append([r["fault"], str(r["exit_code"]), str(r.get("reason") or "-"),
                      "n/a" if r["time_to_stop_s"] is None else f"{r['time_to_stop_s']:.2f}", str(r["collisions"]),
                      f"{r['max_outside_m']:.3f}", ev, "yes" if r["data_kept"] else "no",
                      "yes" if not failed else "no: " + ", ".join(failed)])
-    lines += table(["fault", "exit", "time to stop (s)", "collisions", "max outside map (m)", "events",
+    lines += table(["fault", "exit", "reason", "time to stop (s)", "collisions", "max outside map (m)", "events",
                     "data kept", "all checks"], body)
     passed = sum(1 for r in rows if all(r["checks"].values()))
     lines += ["", f"{passed} of {len(rows)} faults pass every check; executed collisions: "
               f"{sum(r['collisions'] for r in rows)}.", ""]
+    missing = [name for name in SCENARIOS if name not in {r["fault"] for r in rows}]
+    if missing:
+        lines += [f"Not in `faults.jsonl` yet (`python bench/faults.py --record --faults {','.join(missing)}`): "
+                  + ", ".join(missing) + ".", ""]
     return lines
 
 
