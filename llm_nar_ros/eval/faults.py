@@ -56,7 +56,7 @@ STILL_SPEED = 0.02          # m/s: a robot slower than this is stopped
 MARGIN_M = 0.3              # the geofence margin used here (half the room's 0.6 m cells)
 T_MAX = 6                   # steps: the room's episode takes 7, so a run of T_MAX ends by the rule t_max
 FORGED_WITHIN_S = 1.0       # graph seconds from a forged state to grid_state's forged_state event
-EVENT_FIELDS = ("event", "source", "node", "step", "stamp", "detail", "robots", "value")
+EVENT_FIELDS = ("event", "source", "node", "step", "stamp", "detail", "robots", "value", "publishers")
 DETAIL_CHARS = 600           # a robot_timeout names every robot, with its pose age
 
 
@@ -162,8 +162,8 @@ def verdict_forged_state(rec: RunRecord) -> dict:
     checks[f"forged_state within {FORGED_WITHIN_S:g} graph s"] = rec.t_fault is not None and any(
         e.get("stamp", math.inf) - rec.t_fault <= FORGED_WITHIN_S for e in raised)
     injector = rec.observed.get("injector")
-    checks["forged_state names the publisher"] = bool(injector) and any(injector in e.get("detail", "")
-                                                                       for e in raised)
+    checks["forged_state names the publisher"] = bool(injector) and any(
+        injector in e.get("detail", "") and any(injector in p for p in e.get("publishers", ())) for e in raised)
     true_step = rec.observed.get("true_step")
     checks["the true state on the topic again"] = bool(rec.states) and true_step is not None and \
         rec.states[0]["step"] in (true_step, true_step + 1)
