@@ -660,12 +660,13 @@ def _forged_state(offset: int, kind: str):
         robot, cell = forged_cell(run.config.grid, positions, kind)
         forged = {**cur, "step": max(0, cur["step"] + offset), "positions": [list(p) for p in positions]}
         forged["positions"][robot] = list(cell)
-        mark = len(inj.events)
+        mark, states = len(inj.events), len(inj.states)
         inj.publish("mapf/state", json.dumps(forged))
-        # The next fault once grid_state has answered, or past the promise by the graph's clock (a loaded machine
-        # slows it): each is judged on what followed it.
-        inj.spin_until(lambda: any(e.get("event") == "forged_state" for e in inj.events[mark:])
-                       or inj.graph_time() > t + FORGED_WITHIN_S + 0.5, 20.0)
+        # The next fault once grid_state has answered (its event and the true state, on two topics: either may
+        # come first), or past the promise by the graph's clock (a loaded machine slows it): each is judged on
+        # what followed it.
+        inj.spin_until(lambda: (any(e.get("event") == "forged_state" for e in inj.events[mark:])
+                                and len(inj.states) > states) or inj.graph_time() > t + FORGED_WITHIN_S + 0.5, 20.0)
         return Injection(t, {"true_step": cur["step"], "forged_step": forged["step"],
                              "forged": f"{run.config.robots[robot]} on {list(cell)}"})
     inject.__name__ = f"forged_state_{offset:+d}_{kind}"
