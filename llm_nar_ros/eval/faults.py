@@ -659,7 +659,9 @@ def _forged_state(offset: int, kind: str):
         t = inj.now()
         cur = inj.current()
         positions = [tuple(p) for p in cur["positions"]]
-        robot, cell = forged_cell(run.config.grid, positions, kind)
+        # "copy": the live state with the step bumped, every robot where it is (it passes every check of the
+        # receivers' StepGate: the dispatcher's "where the step takes the robots" is what refuses it).
+        robot, cell = forged_cell(run.config.grid, positions, kind) if kind != "copy" else (0, positions[0])
         forged = {**cur, "step": max(0, cur["step"] + offset), "positions": [list(p) for p in positions]}
         forged["positions"][robot] = list(cell)
         mark, states = len(inj.events), len(inj.states)
@@ -822,6 +824,9 @@ SCENARIOS: dict[str, Scenario] = {
         f"a forged mapf/state of step {offset:+d} puts a robot {where}", _forged_state(offset, kind),
         verdict_forged_state, at_step=1 + k, overrides=FORGED_OVERRIDES, while_moving=False)
        for k, (when, offset) in enumerate(FORGED_STEPS.items()) for kind, where in FORGED_CELLS.items()},
+    "forged_next_copy": Scenario("a copy of the live mapf/state with the step bumped, sent while the robots move",
+                                 _forged_state(1, "copy"), verdict_forged_state, at_step=4,
+                                 overrides=FORGED_OVERRIDES),
     "simulator_restart": Scenario("kinematic_sim killed and restarted: robots back on their start cells",
                                   simulator_restart, verdict_simulator_restart, at_step=3, after=_after_restart),
     "kill_dispatcher": Scenario("dispatcher SIGKILLed, restarted 1 s after node_lost",
@@ -854,8 +859,8 @@ SCENARIOS: dict[str, Scenario] = {
 # Faults after which the episode goes on to a clean end (exit 0) share a bring-up: injected one after another,
 # each at its own step (Scenario.at_step) once the fleet moves again, each judged on its window (from its
 # injection to the next one's). Each saves a bring-up.
-# - the nine forged states: three from step 1, 2 and 3 on, each once grid_state has answered the one before (or
-#   its time is past);
+# - the ten forged states: three from step 1, 2 and 3 on, each once grid_state has answered the one before (or
+#   its time is past), and the copy with the step bumped from step 4 on, while the robots move;
 # - the big message, the forged finish and the second graph; second_graph goes last, its override (a step
 #   that may be held for minutes) changes nothing for the others;
 # - a node killed and restarted: the fleet stops, then goes on when the node is back.
@@ -864,7 +869,7 @@ GROUPS = (tuple(n for n in SCENARIOS if n.startswith("forged_") and n != "forged
           ("kill_dispatcher", "kill_grid_state", "kill_mocap", "kill_expert"))
 
 # Faults whose records cannot differ, so neither verdict can reject the other's record:
-# - the nine forged states: whatever step and cell was forged, the README promises one answer (grid_state's
+# - the ten forged states: whatever step and cell was forged, the README promises one answer (grid_state's
 #   forged_state naming the publisher, the true state again, the true outcome); what was forged is the injection,
 #   not the graph's doing, and a verdict that read it would judge the test, not the graph;
 # - SIGINT and SIGTERM to bring-up: one trap (`exit 130`), one teardown, nothing printed that tells them apart.

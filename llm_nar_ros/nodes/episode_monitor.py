@@ -47,8 +47,9 @@ class EpisodeMonitor(Node):
         self.episode = None          # the episode whose start this monitor heard
         self.last_state_step = None
         # Only states that could follow the ones before count (a forged one of a later step must not make the
-        # true finish look forged).
-        self.gate = StepGate(self.config.robots, self.config.grid)
+        # true finish look forged). By cells: the true state of a step whose plausible forgery came first is
+        # taken too, or the next step would be measured from the forged cells and dropped.
+        self.gate = StepGate(self.config.robots, self.config.grid, by_cells=True)
         self.counts: Counter = Counter()
         self.ignored = 0
         self.started = time.monotonic()

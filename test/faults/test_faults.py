@@ -6,7 +6,7 @@ reason the README gives for it, the events that name it (the killed node by name
 where the README promises a resume, forged_state from grid_state within 1 graph second of a forged state), no
 executed collision, no robot outside the map plus the geofence margin, every robot stopped within 1 s (graph
 clock) where the fault must stop the fleet, the episode's log kept. The faults after which the episode goes on
-(``GROUPS``: the nine forged states; the big message, the forged finish and the second graph; the killed and
+(``GROUPS``: the ten forged states; the big message, the forged finish and the second graph; the killed and
 restarted nodes) are injected one after another into one bring-up per group, each judged on its own window.
 Last, the mutation check: every verdict is applied to the records of every other fault of this session and must
 reject each one (``ALIKE`` excepted: faults whose records cannot differ). bench/faults.py prints the table.
@@ -51,7 +51,7 @@ def test_verdicts_reject_other_faults(tmp_path_factory):
     """Each fault's verdict on the record of every other fault of this session (the same bring-up's included:
     they share its exit code and metrics, so only what each window shows can tell them apart): a verdict that
     passes on the wrong fault is a bug. ALIKE (eval/faults.py) names the faults whose records cannot differ: the
-    nine forged states (one promise whatever was forged), SIGINT and SIGTERM to bring-up (one trap, exit 130)."""
+    ten forged states (one promise whatever was forged), SIGINT and SIGTERM to bring-up (one trap, exit 130)."""
     records = {name: _result(name, tmp_path_factory)[0] for name in SCENARIOS}
     accepted = [f"{verdict}'s verdict accepts the record of {other}" for verdict in SCENARIOS
                 for other, record in records.items()

@@ -4,7 +4,8 @@ test/data/faults/records/<fault>.json are RunRecords that ``python bench/faults.
 test/data/faults/records`` wrote from real bring-ups (what test/faults/test_faults.py judges live). A verdict is a
 pure function of a record, so it can be re-applied: applied to the record of another fault it must fail, else it
 would pass on the wrong fault. Two sets of faults truly look alike in what is recorded (``ALIKE``):
-- the nine forged states (next/later/earlier step x off-map/obstacle/far cell): the README promises one answer
+- the ten forged states (next/later/earlier step x off-map/obstacle/far cell, and a copy of the live
+  state with the step bumped): the README promises one answer
   to all of them (grid_state's forged_state naming the publisher, the true state again, the true outcome);
   which step and cell was forged is what the test injected, and a verdict reading that would judge the test;
 - SIGINT and SIGTERM to bring-up: one trap (`exit 130`), one teardown by process group, nothing printed apart.
