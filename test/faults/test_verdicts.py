@@ -22,9 +22,9 @@ from llm_nar_ros.core.cbs import solve_cbs
 from llm_nar_ros.core.grid import GridMap
 from llm_nar_ros.core.instance import MAPFInstance
 from llm_nar_ros.core.params_file import read_params
+from llm_nar_ros.eval.fault_verdicts import RunRecord, names_node, pose_ages
 from llm_nar_ros.eval.faults import (ALIKE, FLEET, FORGED_CELLS, FORGED_OBSTACLE, FORGED_OVERRIDES, ROBOTS,
-                                     SCENARIOS, RunRecord, alike, forged_cell, judge, names_node, pose_ages,
-                                     write_params)
+                                     SCENARIOS, alike, forged_cell, judge, write_params)
 
 RECORDS = Path(__file__).resolve().parents[1] / "data" / "faults" / "records"
 MAKE = f"python bench/faults.py --faults <fault> --records {RECORDS.relative_to(RECORDS.parents[3])}"
