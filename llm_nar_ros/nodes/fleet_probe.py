@@ -26,7 +26,9 @@ class FleetProbe(Node):
         if not self.names:
             raise ConfigError(f"{params_source(self)}: parameter 'names': must name at least one node "
                               "(e.g. -p 'names:=[dispatcher,grid_state]')")
-        self.probe_s = declare(self, "probe_s", 2.0, "how long to listen, wall seconds", low=0.0, high=60.0)
+        # 5 s: DDS discovery took 1 to 3 s in a good share of joins here, and a graph heard too late is a second
+        # graph on the same topics (a 2 s probe missed a running one in a CI run). It ends at the first find.
+        self.probe_s = declare(self, "probe_s", 5.0, "how long to listen, wall seconds", low=0.0, high=60.0)
         self.fleet = declare(self, "fleet_id", "", "fleet id of the graph about to start")
         self.found: dict[str, str] = {}
         self.create_subscription(String, HEARTBEAT_TOPIC, self.on_beat, RELIABLE_QOS)
