@@ -156,9 +156,6 @@ def declare_fleet(node: Node) -> FleetConfig:
             raise ConfigError(f"{params_source(node)}: parameter '{name}': {exc}") from None
     if isinstance(values.get("map_origin"), (list, tuple)):
         values["map_origin"] = [float(v) if isinstance(v, int) else v for v in values["map_origin"]]
-    for name in ("cell_size", "geofence_margin"):
-        if isinstance(values.get(name), int):
-            values[name] = float(values[name])
     global _fleet
     _fleet = FleetConfig.from_parameters(values, params_source(node))
     return _fleet

@@ -66,9 +66,8 @@ from ..nar.checkpoint import DEFAULT_CHECKPOINT as NAR_CHECKPOINT
 from ..nar.checkpoint import CheckpointError
 from ..planners.llm_nar import FUSION_MODES, FusionDecider, fused_logits
 from ..planners.nar import NarPlanner
-from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, fleet_id, params_source,
-                     parse_or_drop, run, to_json_msg)
-from .common import count_drop
+from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, count_drop, declare, declare_fleet, fleet_id,
+                     params_source, parse_or_drop, run, to_json_msg)
 from .feature_array import FeatureLayoutError, decode
 
 FEATURES_TOPIC = "mapf/nar/features"
