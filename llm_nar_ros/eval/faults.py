@@ -486,8 +486,11 @@ def big_message(run: Run) -> Injection:
     t = inj.now()
     mark = len(inj.events)
     inj.publish("mapf/joint_action", payload)  # about 4 MB of valid JSON
-    # The next fault once a taker has said (a loaded machine delivers 4 MB in seconds), 20 s at most.
-    inj.spin_until(lambda: any(e.get("event") == "dropped_message" for e in inj.events[mark:]), 20.0)
+    # The next fault once both takers (grid_state, the dispatcher) have said (a loaded machine delivers 4 MB in
+    # seconds), 20 s at most: a drop said late would fall into the next fault's window (seen under two busy loops:
+    # then big_message's verdict passed on forged_finish's record). DDS has been seen to deliver it to one only.
+    inj.spin_until(lambda: {e.get("source") for e in inj.events[mark:] if e.get("event") == "dropped_message"}
+                   >= {"grid_state", "dispatcher"}, 20.0)
     return Injection(t, {"bytes": len(payload)})
 
 
