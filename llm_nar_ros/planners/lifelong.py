@@ -74,8 +74,10 @@ class _ShieldedSteps:
 class PibtLifelong(_ShieldedSteps):
     name = "pibt"
 
-    def __init__(self, seed: int = 0, escape: bool = True):
+    def __init__(self, seed: int = 0, escape: bool = True, occupied_penalty: float = 0.0, noise: float = 0.0):
         self.seed, self.escape = seed, escape
+        self.occupied_penalty, self.noise = occupied_penalty, noise
+        self.tie_rng = np.random.default_rng(seed + 1)
 
     def act(self, positions: Sequence[Cell], goals: Sequence[Optional[Cell]], step: int) -> list[int]:
         positions = [tuple(map(int, p)) for p in positions]
@@ -89,6 +91,14 @@ class PibtLifelong(_ShieldedSteps):
                 cx, cy = x + dx, y + dy
                 if 0 <= cx < width and 0 <= cy < h and free[cy, cx]:
                     prefs[i, a] = -flat[cy * width + cx] - (0.5 if a == 0 else 0.0)  # a tie: moving beats waiting
+        if self.occupied_penalty:
+            occ = set(positions)
+            for i, (x, y) in enumerate(positions):
+                for a, (dx, dy) in enumerate(ACTION_DELTAS[1:], 1):
+                    if (x + dx, y + dy) in occ:
+                        prefs[i, a] -= self.occupied_penalty
+        if self.noise:
+            prefs += self.noise * self.tie_rng.random(prefs.shape)
         _, executed, _, _ = resolve_joint_action(self.grid, positions, self.shield(positions, prefs))
         return executed
 
@@ -273,7 +283,7 @@ def make_lifelong_planner(name: str, seed: int = 0, **options):
     ``checkpoint``, ``acting`` (nar); ``backend`` plus the LLM-NAR options (llm_nar); ``commit``,
     ``time_limit_s`` (lacam, lacam_nar, cbs)."""
     if name == "pibt":
-        return PibtLifelong(seed=seed, escape=bool(options.get("escape", True)))
+        return PibtLifelong(seed=seed, **options)
     if name == "nar":
         return NarLifelong(seed=seed, **options)
     if name == "llm_nar":
