@@ -110,3 +110,24 @@ def planner_from_args(args, name: str | None = None):
         given["close_gates"] = bool(args.close_gates)
     return make_planner("llm_nar", **llm, fusion_checkpoint=fusion_checkpoint(args),
                         nar_checkpoint=nar_checkpoint(args), acting=args.acting, **given)
+
+
+def lifelong_planner_from_args(args, t_max: int = 256):
+    """A lifelong planner (``planners.lifelong``) from ``llm-nar lifelong`` / ``policy-server`` options."""
+    from ..planners.lifelong import make_lifelong_planner
+
+    name = args.planner
+    if name in ("lacam", "lacam_nar", "cbs"):
+        opts = {"commit": args.commit, "time_limit_s": args.time_limit}
+        if name == "lacam_nar":
+            opts["checkpoint"] = args.checkpoint
+        return make_lifelong_planner(name, seed=args.seed, **opts)
+    if name == "nar":
+        return make_lifelong_planner("nar", seed=args.seed, checkpoint=nar_checkpoint(args), acting=args.acting)
+    if name == "llm_nar":
+        backend, opts = llm_backend_options(args)
+        return make_lifelong_planner("llm_nar", seed=args.seed, t_max=t_max, backend=backend,
+                                     backend_options=opts, prompt=args.llm_prompt,
+                                     fusion_checkpoint=fusion_checkpoint(args), nar_checkpoint=nar_checkpoint(args),
+                                     acting=args.acting)
+    return make_lifelong_planner(name, seed=args.seed)

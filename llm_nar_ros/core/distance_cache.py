@@ -25,6 +25,11 @@ class DistanceCache:
         self.maps: OrderedDict[int, np.ndarray] = OrderedDict()
         self.computed = 0   # maps computed (cache misses), for reports
 
+    def __getstate__(self) -> dict:
+        # A snapshot keeps the map and the settings, not the maps (hundreds of MB at fleet size): they come back
+        # on demand.
+        return {**self.__dict__, "maps": OrderedDict()}
+
     def distances(self, goal: Cell) -> np.ndarray:
         key = self.grid.index(goal)
         found = self.maps.get(key)
@@ -70,6 +75,14 @@ class GoalDistanceView:
         if changed:
             self._stack, self._padded = None, {}
         return changed
+
+    def __getstate__(self) -> dict:
+        return {"cache": self.cache, "grid": self.grid, "goals": self.goals}
+
+    def __setstate__(self, state: dict) -> None:
+        self.cache, self.grid, self.goals = state["cache"], state["grid"], []
+        self._stack, self._padded, self._flat = None, {}, []
+        self.set_goals(state["goals"])
 
     def at(self, agent: int, cell: Cell) -> int:
         return int(self._flat[agent][cell[1] * self.grid.width + cell[0]])

@@ -72,6 +72,7 @@ class LifelongEnv:
         self.task: list[Optional[Task]] = [None] * len(self.starts)
         self.errand: list[int] = [0] * len(self.starts)   # index of each robot's current errand in its task
         self.counters = LifelongCounters()
+        self.invalid_log: list[tuple[int, int]] = []   # (step, robot) of each move that became a wait
         self.source.start(0)
         self._assign()
 
@@ -97,6 +98,7 @@ class LifelongEnv:
         c = self.counters
         c.steps += 1
         c.invalid += len(invalid)
+        self.invalid_log += [(self.step_count, i) for i in invalid]
         c.reverted += len(reverted)
         c.executed_collisions += collisions
         errands, finished = [], []

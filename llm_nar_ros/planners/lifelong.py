@@ -143,6 +143,7 @@ class LlmNarLifelong(NarLifelong):
         self.inner.seed = seed
         self.nar = self.inner.nar
         self.sessions = 0
+        self.llm_totals: dict[str, int] = {}
 
     def reset(self, grid: GridMap, starts: Sequence[Cell]) -> None:
         super().reset(grid, starts)
@@ -155,6 +156,9 @@ class LlmNarLifelong(NarLifelong):
 
         p = self.inner
         if p.session is not None:
+            for k, v in p.session.stats.as_dict().items():   # the run's LLM counts, over all its chats
+                if isinstance(v, int):
+                    self.llm_totals[k] = self.llm_totals.get(k, 0) + v
             p.session.close()
         self.sessions += 1
         p.session = open_session(p.backend, self.grid, positions, goals, self.t_max, prompt=p.prompt,
@@ -170,7 +174,12 @@ class LlmNarLifelong(NarLifelong):
         return self.inner.act(positions, step)
 
     def stats(self) -> dict:
-        return {**super().stats(), "llm_sessions": self.sessions, **self.inner.stats()}
+        inner = self.inner.stats()
+        current = inner.get("llm", {})
+        llm = {k: self.llm_totals.get(k, 0) + v for k, v in current.items() if isinstance(v, int)}
+        answers = llm.get("answers", 0)
+        llm["invalid_rate"] = round(llm.get("invalid_answers", 0) / answers, 4) if answers else 0.0
+        return {**super().stats(), "llm_sessions": self.sessions, "llm": llm, "fusion": inner.get("fusion", {})}
 
     def close(self) -> None:
         self.inner.close()

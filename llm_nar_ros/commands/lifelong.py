@@ -1,0 +1,114 @@
+"""``llm-nar lifelong``: a planner on a stream of tasks (a LoRR problem, or a map with POGEMA-style restart
+goals) for ``--steps`` steps; metrics, a LoRR-like output JSON and a throughput plot.
+
+    llm-nar lifelong --problem LORR.json --planner pibt --steps 500 --seed 0 [--agents N] [--json]
+    llm-nar lifelong --map FILE --agents N --planner nar --steps 256 --seed 0 [--out DIR] [--json]
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..core.assignment import ASSIGNERS
+from ..core.distance_cache import DistanceCache
+from ..core.errors import MapError
+from ..core.grid import GridMap
+from ..core.instance import random_instance
+from ..core.lifelong_env import LifelongEnv
+from ..core.task_source import RestartGoals, TaskPool
+from ..nar.acting import ACTING_MODES
+from ..planners.lifelong import LIFELONG_PLANNERS
+from .argtypes import UsageError, nonnegative_int, positive_float, positive_int
+from .options import add_llm_arguments, lifelong_planner_from_args
+
+
+def add_lifelong(sub) -> None:
+    p = sub.add_parser("lifelong", help="run a planner on a stream of tasks (lifelong MAPF)",
+                       description="Run a planner on tasks that keep coming: a LoRR problem file (its tasks, "
+                       "revealed numTasksReveal x teamSize at a time, assigned to the nearest idle robot), or a map "
+                       "where every robot gets a new random goal when it reaches one (POGEMA's on_target: restart). "
+                       "No end on all-at-goal: the run lasts --steps steps.")
+    src = p.add_argument_group("tasks (give --problem or --map)")
+    src.add_argument("--problem", help="LoRR problem JSON (mapFile, agentFile, taskFile, teamSize, numTasksReveal)")
+    src.add_argument("--map", help="a map: MovingAI .map or an ASCII file ('.' free, '@' blocked)")
+    p.add_argument("--agents", type=positive_int, help="robots (with --map: required, starts drawn with --seed; "
+                   "with --problem: the first N of its agent file instead of teamSize)")
+    p.add_argument("--planner", choices=LIFELONG_PLANNERS, required=True,
+                   help="pibt, nar, llm_nar (step by step) or lacam, lacam_nar, cbs (windowed)")
+    p.add_argument("--steps", type=positive_int, required=True, help="steps to run")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of starts, goals, ties (default 0)")
+    p.add_argument("--assign", choices=ASSIGNERS, default="nearest",
+                   help="LoRR tasks: nearest idle robot per task (default) or a batch assignment")
+    p.add_argument("--commit", type=positive_int, default=5, help="windowed planners: steps committed per plan")
+    p.add_argument("--time-limit", type=positive_float, default=1.0, metavar="S",
+                   help="windowed planners: search time per plan (default 1 s)")
+    p.add_argument("--checkpoint", help="GNN-NAR checkpoint (nar, lacam_nar, llm_nar)")
+    p.add_argument("--fusion-checkpoint", help="fusion weights (llm_nar)")
+    p.add_argument("--acting", choices=ACTING_MODES, default="shielded", help="nar, llm_nar acting mode")
+    p.add_argument("--step-s", type=positive_float, default=1.0, metavar="S",
+                   help="robot seconds per step, for tasks per hour (default 1, LoRR's)")
+    p.add_argument("--out", help="output folder (default out/lifelong/<tasks>-<planner>-s<seed>); a second run "
+                   "with the same --out resumes from its last snapshot")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_llm_arguments(p)
+    p.add_argument("--json", action="store_true", help="end with one JSON object of the metrics")
+    p.set_defaults(func=_cmd_lifelong)
+
+
+def load_map(path: str) -> GridMap:
+    from ..core.movingai import read_map
+
+    if path.endswith(".map"):
+        return read_map(path)
+    try:
+        text = Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MapError(f"{path}: cannot read map file ({exc})") from exc
+    return GridMap.from_ascii(text, name=Path(path).stem)
+
+
+def build_env(args) -> tuple[LifelongEnv, str]:
+    if bool(args.problem) == bool(args.map):
+        raise UsageError("give --problem LORR.json or --map FILE (one of them)")
+    if args.problem:
+        from ..core.lorr import read_lorr_problem
+
+        prob = read_lorr_problem(args.problem, team_size=args.agents)
+        cache = DistanceCache(prob.grid)
+        pool = TaskPool(prob.grid, prob.tasks, prob.reveal_count, cache, assignment=args.assign, seed=args.seed)
+        return LifelongEnv(prob.grid, prob.starts, pool, cache), Path(args.problem).stem
+    if args.agents is None:
+        raise UsageError("--map needs --agents N")
+    grid = load_map(args.map)
+    starts = random_instance(grid, args.agents, np.random.default_rng(args.seed), source=args.map).starts
+    return LifelongEnv(grid, starts, RestartGoals(grid, args.agents, seed=args.seed)), \
+        f"{grid.name or Path(args.map).stem}-{args.agents}a"
+
+
+def _cmd_lifelong(args) -> int:
+    from ..eval.lifelong import run_lifelong
+
+    env, name = build_env(args)
+    planner = lifelong_planner_from_args(args, t_max=args.steps)
+    out = Path(args.out) if args.out else Path("out/lifelong") / f"{name}-{args.planner}-s{args.seed}"
+    print(f"lifelong: {name}, {env.num_robots} robots, planner {args.planner}, {args.steps} steps, "
+          f"seed {args.seed}, out {out}", file=sys.stderr)
+    try:
+        metrics = run_lifelong(env, planner, args.steps, out, label=f"{name}-{args.planner}-s{args.seed}",
+                               seed=args.seed, progress=not args.no_progress, step_s=args.step_s)
+    finally:
+        if hasattr(planner, "close"):
+            planner.close()
+    metrics.update({"planner": args.planner, "tasks_from": args.problem or args.map, "out": str(out)})
+    if args.json:
+        print(json.dumps(metrics))
+    else:
+        for k in ("tasks_finished", "errands_finished", "throughput_per_step", "throughput_per_hour",
+                  "plan_time_p50_s", "plan_time_p95_s", "plan_time_max_s", "idle_share", "task_latency_p50_steps",
+                  "task_latency_p95_steps", "executed_collisions", "seed"):
+            print(f"{k:24s} {metrics[k]}")
+    return 0
