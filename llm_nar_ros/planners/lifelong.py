@@ -47,7 +47,17 @@ def _priorities(n: int) -> list[float]:
 
 
 class _ShieldedSteps:
-    """What pibt, nar and llm_nar share: one PibtShield for the whole run, retargeted on every goal change."""
+    """What pibt, nar and llm_nar share: one PibtShield for the whole run, retargeted on every goal change, and a
+    rescue for jams. PIBT is complete only where every edge lies on a cycle; in a map of dead ends (POGEMA's
+    random maps have many) robots that must pass each other in a corridor can jam, and the jam grows as robots
+    join it (measured: 32 robots on validation-random-seed-001 all stood still from step 176 on). When a robot
+    with a task has not come closer to its goal for ``rescue_after`` steps, windowed LaCAM (complete) plans the
+    fleet for the next ``rescue_steps`` steps, then the step policy takes over again."""
+
+    rescue_after = 32
+    rescue_steps = 16
+    rescue_share = 0.0
+    rescue_time_limit_s = 0.5
 
     def reset(self, grid: GridMap, starts: Sequence[Cell]) -> None:
         self.grid = grid
@@ -56,32 +66,67 @@ class _ShieldedSteps:
         self.view = GoalDistanceView(self.cache, starts)
         self.shield = PibtShield(grid, starts, _priorities(len(starts)), rng=np.random.default_rng(self.seed),
                                  distances=self.view, escape=self.escape)
-        self.plan_times: list[float] = []
+        self.best = [0] * len(starts)     # each robot's least distance to its current goal so far
+        self.stalled = [0] * len(starts)  # steps since that distance last fell
+        self.rescue = None
+        self.rescue_left = self.rescues = self.rescue_steps_taken = 0
 
     def _retarget(self, positions: Sequence[Cell], goals: Sequence[Optional[Cell]]) -> list[Cell]:
         g = held_goals(positions, goals)
-        for i in self.view.set_goals(g):
+        changed = set(self.view.set_goals(g))
+        for i in changed:
             p = self.shield.priority[i]
             self.shield.priority[i] = p - int(p)   # a new goal: back to the tie-break, as on reaching one
         self.shield.goals = g
-        self.shield.escaping.clear() if self.shield.escaping else None
+        if self.shield.escaping:
+            self.shield.escaping.clear()
+        for i, pos in enumerate(positions):
+            d = self.view.at(i, pos)
+            if i in changed or d < self.best[i] or d <= 0:
+                self.best[i], self.stalled[i] = d, 0
+            else:
+                self.stalled[i] += 1
         return g
 
+    def act(self, positions: Sequence[Cell], goals: Sequence[Optional[Cell]], step: int) -> list[int]:
+        positions = [tuple(map(int, p)) for p in positions]
+        g = self._retarget(positions, goals)
+        if not self.rescue_left and self.rescue_after and self._jammed():
+            if self.rescue is None:
+                self.rescue = WindowedLifelong("lacam", commit=5, time_limit_s=self.rescue_time_limit_s,
+                                               seed=self.seed)
+                self.rescue.reset(self.grid, positions)
+            self.rescue.plan = None
+            self.rescue_left, self.rescues = self.rescue_steps, self.rescues + 1
+            self.stalled = [0] * len(positions)
+        if self.rescue_left:
+            self.rescue_left -= 1
+            self.rescue_steps_taken += 1
+            return self.rescue.act(positions, goals, step)
+        return self._decide(positions, g, step)
+
+    def _jammed(self) -> bool:
+        """A rescue is due: at least ``rescue_share`` of the robots (one robot at least) stalled that long."""
+        stalled = sum(1 for k in self.stalled if k >= self.rescue_after)
+        return stalled > 0 and stalled >= self.rescue_share * len(self.stalled)
+
     def stats(self) -> dict:
-        return {"distance_maps": self.cache.computed, "escapes": self.shield.escapes}
+        return {"distance_maps": self.cache.computed, "escapes": self.shield.escapes, "rescues": self.rescues,
+                "rescue_steps": self.rescue_steps_taken}
 
 
 class PibtLifelong(_ShieldedSteps):
     name = "pibt"
 
-    def __init__(self, seed: int = 0, escape: bool = True, occupied_penalty: float = 0.0, noise: float = 0.0):
-        self.seed, self.escape = seed, escape
+    def __init__(self, seed: int = 0, escape: bool = True, occupied_penalty: float = 0.0, noise: float = 0.0,
+                 rescue_after: int = _ShieldedSteps.rescue_after, rescue_steps: int = _ShieldedSteps.rescue_steps,
+                 rescue_share: float = _ShieldedSteps.rescue_share):
+        self.seed, self.escape, self.rescue_after, self.rescue_steps = seed, escape, rescue_after, rescue_steps
+        self.rescue_share = rescue_share
         self.occupied_penalty, self.noise = occupied_penalty, noise
         self.tie_rng = np.random.default_rng(seed + 1)
 
-    def act(self, positions: Sequence[Cell], goals: Sequence[Optional[Cell]], step: int) -> list[int]:
-        positions = [tuple(map(int, p)) for p in positions]
-        self._retarget(positions, goals)
+    def _decide(self, positions: list[Cell], goals: list[Cell], step: int) -> list[int]:
         prefs = np.full((len(positions), 5), -1e9)
         width, free = self.grid.width, ~self.grid.blocked
         h = self.grid.height
@@ -108,10 +153,11 @@ class NarLifelong(_ShieldedSteps):
 
     name = "nar"
 
-    def __init__(self, seed: int = 0, escape: bool = True, **nar_options):
+    def __init__(self, seed: int = 0, escape: bool = True, rescue_after: int = _ShieldedSteps.rescue_after,
+                 **nar_options):
         from .nar import NarPlanner
 
-        self.seed, self.escape = seed, escape
+        self.seed, self.escape, self.rescue_after = seed, escape, rescue_after
         self.nar = NarPlanner(seed=seed, escape=escape, **nar_options)
 
     def reset(self, grid: GridMap, starts: Sequence[Cell]) -> None:
@@ -124,9 +170,8 @@ class NarLifelong(_ShieldedSteps):
             self.shield.distances = None
         nar.shield = self.shield
 
-    def act(self, positions: Sequence[Cell], goals: Sequence[Optional[Cell]], step: int) -> list[int]:
-        positions = [tuple(map(int, p)) for p in positions]
-        self.nar.instance.goals = self._retarget(positions, goals)
+    def _decide(self, positions: list[Cell], goals: list[Cell], step: int) -> list[int]:
+        self.nar.instance.goals = goals
         return self.nar.act(positions, step)
 
 
@@ -135,10 +180,11 @@ class LlmNarLifelong(NarLifelong):
 
     name = "llm_nar"
 
-    def __init__(self, backend, seed: int = 0, escape: bool = True, t_max: int = 256, **options):
+    def __init__(self, backend, seed: int = 0, escape: bool = True, t_max: int = 256,
+                 rescue_after: int = _ShieldedSteps.rescue_after, **options):
         from .llm_nar import LlmNarPlanner
 
-        self.seed, self.escape, self.t_max = seed, escape, t_max
+        self.seed, self.escape, self.t_max, self.rescue_after = seed, escape, t_max, rescue_after
         self.inner = LlmNarPlanner(backend, **options)
         self.inner.seed = seed
         self.nar = self.inner.nar
@@ -164,9 +210,7 @@ class LlmNarLifelong(NarLifelong):
         p.session = open_session(p.backend, self.grid, positions, goals, self.t_max, prompt=p.prompt,
                                  rounds_per_session=p.m, invalid_rounds=p.k, episode=f"lifelong-{self.sessions}")
 
-    def act(self, positions: Sequence[Cell], goals: Sequence[Optional[Cell]], step: int) -> list[int]:
-        positions = [tuple(map(int, p)) for p in positions]
-        g = self._retarget(positions, goals)
+    def _decide(self, positions: list[Cell], g: list[Cell], step: int) -> list[int]:
         self.nar.instance.goals = g
         if g != self._goals:
             self._open(positions, g)
@@ -239,7 +283,7 @@ class WindowedLifelong:
             raise ConfigError(f"cbs serves at most {CBS_MAX_ROBOTS} robots in lifelong operation (each window "
                               f"is an optimal search); {len(starts)} asked: use lacam, pibt or nar")
         self.grid = grid
-        self.fallback = PibtLifelong(seed=self.seed)
+        self.fallback = PibtLifelong(seed=self.seed, rescue_after=0)
         self.fallback.reset(grid, starts)
         self.plan: Optional[list[list[Cell]]] = None
         self.plan_goals: Optional[list] = None
