@@ -4,6 +4,7 @@
     llm-nar solve --random SIDE --obstacles RATIO --agents N --seed S [--plot paths.png]
     llm-nar solve --random 20 --agents 10 --planner nar [--checkpoint PT] [--acting shielded] --json
     llm-nar evaluate --planner nar|expert [--episodes 50] [--cells paper|large|all] [--out DIR | --record]
+    llm-nar policy-server --planner pibt --seed 0    # a lifelong planner over JSON lines (bench/pogema/judge.py)
 
 Each subcommand lives in ``commands/``; here the parser is assembled and errors are reported. Bad input (a
 malformed map or scenario, an ill-posed instance) prints ``error: ...`` and exits with 2.
@@ -19,6 +20,7 @@ from .commands.collect_llm import add_collect
 from .commands.evaluate import add_evaluate
 from .commands.make_params import add_make_params
 from .commands.nar import add_aggregate, add_gen_data, add_train_nar
+from .commands.policy_server import add_policy_server
 from .commands.replay import add_replay
 from .commands.report import add_report
 from .commands.solve import add_solve
@@ -31,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     # The order of `llm-nar --help`.
     for add in (add_solve, add_make_params, add_replay, add_gen_data, add_train_nar, add_aggregate, add_evaluate,
-                add_report, add_collect, add_train_fusion):
+                add_report, add_collect, add_train_fusion, add_policy_server):
         add(sub)
     return ap
 
