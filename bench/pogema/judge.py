@@ -19,9 +19,10 @@ top, to the server's (x, y) with y to the north; the action indices (stay, up, d
 Beside POGEMA's figure it counts executed collisions itself (two agents in one cell, or two swapping cells)
 and the moves POGEMA did not execute as asked (a planner whose rules differ from POGEMA's would show there).
 Each finished episode is one line of DIR/episodes.jsonl (default out/pogema/<set>-<planner>, or
-bench/results/pogema/<set>-<planner> with --record); a rerun skips those. It prints a table by agent count,
-the published RHCR / Follower / MATS-LP means beside ours (published.json), and ends with one JSON line keyed
-by agent count. Exit 2: a bad experiment or maps file, an agent count not in it, a server that dies.
+bench/results/pogema/<set>-<planner> with --record); a rerun skips those. It prints a table by agent count with
+the published RHCR / Follower / MATS-LP figures beside ours (published.json: their means over the same
+episodes as ours, and the best mean over all they ran), and ends with one JSON line keyed by agent count.
+Exit 2: a bad experiment or maps file, an agent count not in it, a server that dies.
 """
 
 from __future__ import annotations
@@ -344,23 +345,45 @@ def summarise(records: list[dict]) -> dict:
             "moves_not_executed": int(sum(r["moves_not_executed"] for r in records))}
 
 
-def print_table(set_name: str, planner: str, summary: dict[int, dict]) -> None:
+def published_beside(set_name: str, n: int, pairs: list[tuple[str, int]]) -> dict:
+    """The published figures of one agent count: each method's mean over the same (map, seed) episodes as ours
+    (``same``, with how many of them it ran: MATS-LP has 50 of the 128 warehouse seeds) and over all it ran
+    (``all``). Empty for a set published.json does not hold."""
     published = json.loads(PUBLISHED.read_text())
-    cells = published["sets"].get(set_name, {})
-    methods = published["methods"]
-    print(f"POGEMA {set_name}: avg_throughput, mean over the episodes run ({planner}; published: "
-          f"{published['source']})")
+    cell = published["sets"].get(set_name)
+    if cell is None or str(n) not in cell["mean"]:
+        return {}
+    index = {tuple(p): i for i, p in enumerate(cell["episodes"])}
+    same, ran = {}, {}
+    for method in published["methods"]:
+        figures = cell["avg_throughput"][method][str(n)]
+        have = [figures[index[tuple(p)]] for p in pairs if tuple(p) in index]
+        have = [f for f in have if f is not None]
+        if have:
+            same[method], ran[method] = sum(have) / len(have), len(have)
+    return {"same": same, "same_episodes": ran, "all": cell["mean"][str(n)]}
+
+
+def print_table(set_name: str, planner: str, summary: dict[int, dict], published: dict[int, dict]) -> None:
+    methods = json.loads(PUBLISHED.read_text())["methods"]
+    print(f"POGEMA {set_name}: avg_throughput, mean over the episodes run; the published methods on the same "
+          f"episodes, and the best of them over all they ran (bench/pogema/published.json)")
     head = (f"| agents | episodes | {planner} | " + " | ".join(methods)
-            + " | best published | plan p95 (s) | collisions |")
+            + " | best, same episodes | best, all episodes | plan p95 (s) | collisions |")
     print(head)
     print("|" + "---|" * (head.count("|") - 1))
+
+    def best(figures: dict) -> str:
+        return "-" if not figures else "{1:.3f} ({0})".format(*max(figures.items(), key=lambda kv: kv[1]))
+
     for n, s in summary.items():
-        pub = cells.get(str(n), {})
-        best = max(pub.items(), key=lambda kv: kv[1]) if pub else None
-        print(f"| {n} | {s['episodes']} | {s['avg_throughput']:.3f} | "
-              + " | ".join(f"{pub[m]:.3f}" if m in pub else "-" for m in methods)
-              + (f" | {best[1]:.3f} ({best[0]}) | " if best else " | - | ")
-              + f"{s['plan_time_p95_s']:.4f} | {s['executed_collisions']} |")
+        pub = published.get(n, {})
+        same, ran = pub.get("same", {}), pub.get("same_episodes", {})
+        cells = [("-" if m not in same else f"{same[m]:.3f}" + ("" if ran[m] == s["episodes"] else
+                                                               f" ({ran[m]} of {s['episodes']})")) for m in methods]
+        print(f"| {n} | {s['episodes']} | {s['avg_throughput']:.3f} | " + " | ".join(cells)
+              + f" | {best(same)} | {best(pub.get('all', {}))} | {s['plan_time_p95_s']:.4f} | "
+              f"{s['executed_collisions']} |")
 
 
 # -- the command ----------------------------------------------------------------------------------------------
@@ -445,8 +468,10 @@ def judge(args) -> int:
         finally:
             server.close()
     summary = {n: summarise([done[n, m, s] for m, s in pairs]) for n, pairs in selected.items()}
-    print_table(set_name, args.planner, summary)
-    print(json.dumps({str(n): s for n, s in summary.items()}))
+    published = {n: published_beside(set_name, n, pairs) for n, pairs in selected.items()}
+    print_table(set_name, args.planner, summary, published)
+    print(json.dumps({str(n): {**s, "published_same_episodes": published[n].get("same", {})}
+                      for n, s in summary.items()}))
     return 0
 
 

@@ -47,7 +47,10 @@ def test_two_random_maps_of_8_agents_scored_by_pogema_then_resumed(tmp_path):
     assert cell["avg_throughput"] == pytest.approx(sum(e["avg_throughput"] for e in episodes) / 2, abs=1e-12)
     assert cell["executed_collisions"] == 0 and cell["moves_not_executed"] == 0
     assert 0 <= cell["plan_time_p95_s"] <= cell["plan_time_max_s"]
-    assert "| 8 | 2 |" in first.stdout and "0.625 (RHCR)" in first.stdout   # the published figures beside ours
+    # The published figures beside ours: RHCR on the same two maps (0.539 and 1.844 in its raw results), and the
+    # best mean over all 128 maps.
+    assert cell["published_same_episodes"]["RHCR"] == pytest.approx((0.5390625 + 1.84375) / 2)
+    assert "| 8 | 2 |" in first.stdout and "1.191 (RHCR) | 0.625 (RHCR) |" in first.stdout
 
     again = run_judge("--planner", "pibt", "--agents", "8", "--first", "2", "--out", out)
     assert again.returncode == 0, again.stderr[-3000:]
@@ -99,6 +102,17 @@ def test_the_grid_is_expanded_in_file_order_and_cut_per_agent_count():
     assert judge.select_episodes(warehouse, None, 2)[32] == [("wfi_warehouse", 0), ("wfi_warehouse", 1)]
     with pytest.raises(judge.JudgeError, match=r"--agents 7: not in the experiment's num_agents"):
         judge.select_episodes(grid, [8, 7], 1)
+
+
+def test_the_published_figures_are_taken_on_the_same_episodes():
+    pub = judge.published_beside("01-random", 8, [("validation-random-seed-000", 0), ("validation-random-seed-001", 0)])
+    assert pub["same"]["RHCR"] == pytest.approx((0.5390625 + 1.84375) / 2) and pub["same_episodes"]["RHCR"] == 2
+    assert round(pub["all"]["RHCR"], 3) == 0.625 and round(pub["all"]["MATS-LP"], 3) == 0.596   # the paper's means
+    # MATS-LP ran warehouse seeds 0..49 only: of seeds 48..55 it has two.
+    pub = judge.published_beside("03-warehouse", 192, [("wfi_warehouse", s) for s in range(48, 56)])
+    assert pub["same_episodes"] == {"RHCR": 8, "Follower": 8, "MATS-LP": 2}
+    assert round(pub["all"]["Follower"], 3) == 3.937
+    assert judge.published_beside("my-set", 8, [("m", 0)]) == {}
 
 
 def test_collisions_are_counted_from_the_positions_alone():
