@@ -145,14 +145,15 @@ def select_episodes(grid: dict, agents: list[int] | None, first: int | None) -> 
 
 def grid_config(fixed: dict, maps: dict, map_name: str, num_agents: int, seed: int, where: str):
     from pogema import GridConfig
-    from pydantic import ValidationError
 
     if map_name not in maps:
         raise JudgeError(f"{where}: environment.map_name: {map_name!r} is not in the maps file "
                          f"({len(maps)} maps, e.g. {next(iter(maps), '-')!r})")
     try:
         return GridConfig(map=maps[map_name], num_agents=num_agents, seed=seed, **fixed)
-    except ValidationError as exc:
+    except ValueError as exc:   # pydantic 1's ValidationError, whose errors() name the field
+        if not hasattr(exc, "errors"):
+            raise JudgeError(f"{where}: {exc} (map {map_name}, {num_agents} agents, seed {seed})") from None
         err = exc.errors()[0]
         key = ".".join(str(p) for p in err["loc"])
         raise JudgeError(f"{where}: environment.{key}: {err['msg']} (map {map_name}, {num_agents} agents, "
