@@ -37,8 +37,8 @@ def run_json(capsys, argv):
 def test_every_planner_runs_on_a_small_map(capsys, small_map, tmp_path, planner, robots, steps):
     out = tmp_path / "run"
     m, err = run_json(capsys, ["lifelong", "--map", str(small_map), "--agents", str(robots), "--planner", planner,
-                               "--steps", str(steps), "--seed", "1", "--out", str(out), "--json", "--no-progress",
-                               "--time-limit", "2"])
+                               "--steps", str(steps), "--seed", "1", "--out", str(out), "--json", "--no-progress"]
+                        + (["--time-limit", "2"] if planner in ("lacam", "lacam_nar", "cbs") else []))
     assert "seed 1" in err and m["seed"] == 1 and m["steps"] == steps
     assert m["executed_collisions"] == 0
     if planner != "llm_nar":   # 2 robots, 4 steps (the embedded LLM takes about a second a step): too short
@@ -76,6 +76,7 @@ def test_the_first_n_robots_of_a_problem(capsys, tmp_path):
     (["--map", "MAP", "--agents", "500"], "500 agents but the largest connected component has"),
     (["--problem", "BAD"], "BAD.json:1: not JSON"),
     (["--map", "MAP", "--agents", "20", "--planner-override", "cbs"], "cbs serves at most 16 robots"),
+    (["--map", "MAP", "--agents", "2", "--commit", "3"], "--commit and --time-limit apply to the windowed planners"),
 ])
 def test_bad_input_exits_2_naming_it(capsys, small_map, tmp_path, argv, message):
     bad = tmp_path / "BAD.json"

@@ -21,9 +21,9 @@ from ..core.instance import random_instance
 from ..core.lifelong_env import LifelongEnv
 from ..core.task_source import RestartGoals, TaskPool
 from ..nar.acting import ACTING_MODES
-from ..planners.lifelong import LIFELONG_PLANNERS
+from ..planners.lifelong import LIFELONG_PLANNERS, make_lifelong_planner
 from .argtypes import UsageError, nonnegative_int, positive_float, positive_int
-from .options import add_llm_arguments, lifelong_planner_from_args
+from .options import add_llm_arguments, lifelong_planner_options
 
 
 def add_lifelong(sub) -> None:
@@ -43,9 +43,10 @@ def add_lifelong(sub) -> None:
     p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of starts, goals, ties (default 0)")
     p.add_argument("--assign", choices=ASSIGNERS, default="nearest",
                    help="LoRR tasks: nearest idle robot per task (default) or a batch assignment")
-    p.add_argument("--commit", type=positive_int, default=5, help="windowed planners: steps committed per plan")
-    p.add_argument("--time-limit", type=positive_float, default=1.0, metavar="S",
-                   help="windowed planners: search time per plan (default 1 s)")
+    p.add_argument("--commit", type=positive_int, metavar="H",
+                   help="windowed planners: steps of each plan executed before replanning (default 5)")
+    p.add_argument("--time-limit", type=positive_float, metavar="S",
+                   help="windowed planners: time limit of each window's search (default 1 s)")
     p.add_argument("--checkpoint", help="GNN-NAR checkpoint (nar, lacam_nar, llm_nar)")
     p.add_argument("--fusion-checkpoint", help="fusion weights (llm_nar)")
     p.add_argument("--acting", choices=ACTING_MODES, default="shielded", help="nar, llm_nar acting mode")
@@ -93,7 +94,10 @@ def _cmd_lifelong(args) -> int:
     from ..eval.lifelong import run_lifelong
 
     env, name = build_env(args)
-    planner = lifelong_planner_from_args(args, t_max=args.steps)
+    options = lifelong_planner_options(args)
+    if args.planner == "llm_nar":
+        options["t_max"] = args.steps     # the horizon the LLM's prompt names
+    planner = make_lifelong_planner(args.planner, seed=args.seed, **options)
     out = Path(args.out) if args.out else Path("out/lifelong") / f"{name}-{args.planner}-s{args.seed}"
     print(f"lifelong: {name}, {env.num_robots} robots, planner {args.planner}, {args.steps} steps, "
           f"seed {args.seed}, out {out}", file=sys.stderr)

@@ -112,22 +112,24 @@ def planner_from_args(args, name: str | None = None):
                         nar_checkpoint=nar_checkpoint(args), acting=args.acting, **given)
 
 
-def lifelong_planner_from_args(args, t_max: int = 256):
-    """A lifelong planner (``planners.lifelong``) from ``llm-nar lifelong`` / ``policy-server`` options."""
-    from ..planners.lifelong import make_lifelong_planner
 
-    name = args.planner
-    if name in ("lacam", "lacam_nar", "cbs"):
-        opts = {"commit": args.commit, "time_limit_s": args.time_limit}
-        if name == "lacam_nar":
-            opts["checkpoint"] = args.checkpoint
-        return make_lifelong_planner(name, seed=args.seed, **opts)
-    if name == "nar":
-        return make_lifelong_planner("nar", seed=args.seed, checkpoint=nar_checkpoint(args), acting=args.acting)
-    if name == "llm_nar":
+WINDOWED = ("lacam", "lacam_nar", "cbs")
+
+
+def lifelong_planner_options(args) -> dict:
+    """``planners.lifelong.make_lifelong_planner``'s options from a command line (``llm-nar lifelong``,
+    ``policy-server``); an option the planner has no use for is refused."""
+    windowed = {k: v for k, v in (("commit", args.commit), ("time_limit_s", args.time_limit)) if v is not None}
+    if windowed and args.planner not in WINDOWED:
+        raise UsageError(f"--commit and --time-limit apply to the windowed planners ({', '.join(WINDOWED)}), "
+                         f"not to {args.planner}")
+    if args.planner == "nar":
+        return {"checkpoint": nar_checkpoint(args), "acting": args.acting}
+    if args.planner == "llm_nar":
         backend, opts = llm_backend_options(args)
-        return make_lifelong_planner("llm_nar", seed=args.seed, t_max=t_max, backend=backend,
-                                     backend_options=opts, prompt=args.llm_prompt,
-                                     fusion_checkpoint=fusion_checkpoint(args), nar_checkpoint=nar_checkpoint(args),
-                                     acting=args.acting)
-    return make_lifelong_planner(name, seed=args.seed)
+        return {"backend": backend, "backend_options": opts, "transcript_dir": args.transcript_dir,
+                "prompt": args.llm_prompt, "acting": args.acting, "nar_checkpoint": nar_checkpoint(args),
+                "fusion_checkpoint": fusion_checkpoint(args)}
+    if args.planner == "lacam_nar":
+        windowed["checkpoint"] = nar_checkpoint(args)
+    return windowed

@@ -29,11 +29,8 @@ from ..core.errors import LlmNarError, MapError
 from ..core.grid import Cell, GridMap
 from ..nar.acting import ACTING_MODES
 from ..planners.lifelong import LIFELONG_PLANNERS, make_lifelong_planner, timed_act
-from .argtypes import UsageError, nonnegative_int, positive_float, positive_int
-from .options import add_llm_arguments, fusion_checkpoint, llm_backend_options, nar_checkpoint
-
-WINDOWED = ("lacam", "lacam_nar", "cbs")
-
+from .argtypes import nonnegative_int, positive_float, positive_int
+from .options import add_llm_arguments, lifelong_planner_options
 
 class RequestError(LlmNarError):
     """A request the server cannot serve; its message names the field."""
@@ -56,24 +53,6 @@ def add_policy_server(sub) -> None:
                    help="windowed planners: time limit of each window's search (default 1 s)")
     add_llm_arguments(p)
     p.set_defaults(func=_cmd_policy_server)
-
-
-def planner_options(args) -> dict:
-    """make_lifelong_planner's options from the command line; an option the planner has no use for is refused."""
-    windowed = {k: v for k, v in (("commit", args.commit), ("time_limit_s", args.time_limit)) if v is not None}
-    if windowed and args.planner not in WINDOWED:
-        raise UsageError(f"--commit and --time-limit apply to the windowed planners ({', '.join(WINDOWED)}), "
-                         f"not to {args.planner}")
-    if args.planner == "nar":
-        return {"checkpoint": nar_checkpoint(args), "acting": args.acting}
-    if args.planner == "llm_nar":
-        backend, opts = llm_backend_options(args)
-        return {"backend": backend, "backend_options": opts, "transcript_dir": args.transcript_dir,
-                "prompt": args.llm_prompt, "acting": args.acting, "nar_checkpoint": nar_checkpoint(args),
-                "fusion_checkpoint": fusion_checkpoint(args)}
-    if args.planner == "lacam_nar":
-        windowed["checkpoint"] = nar_checkpoint(args)
-    return windowed
 
 
 def parse_cell(value: Any, field: str, grid: GridMap) -> Cell:
@@ -209,7 +188,7 @@ def _cmd_policy_server(args) -> int:
     sys.stdout = sys.stderr
     try:
         print(f"policy-server: planner {args.planner}, seed {args.seed}", file=sys.stderr, flush=True)
-        planner = make_lifelong_planner(args.planner, seed=args.seed, **planner_options(args))
+        planner = make_lifelong_planner(args.planner, seed=args.seed, **lifelong_planner_options(args))
         try:
             serve(PolicySession(planner), sys.stdin, replies)
         finally:
