@@ -54,6 +54,12 @@ def test_readme_command_families_run_from_a_clone_and_leave_it_clean(clone, chat
     run("llm-nar evaluate --planner expert --cells 8x8-0pct-2a --episodes 2 --no-progress")
     assert len(list((clone / "out" / "evaluate").glob("*/expert.jsonl"))) == 1
 
+    # Lifelong (README "Lifelong MAPF"): a LoRR example, short; the output folder under out/lifelong/.
+    m = json.loads(run("llm-nar lifelong --problem data/lorr/example_problems/maze.domain/maze-example_40.json "
+                       "--planner pibt --steps 30 --seed 0 --json --no-progress").stdout.splitlines()[-1])
+    assert m["robots"] == 40 and m["executed_collisions"] == 0
+    assert (clone / "out" / "lifelong" / "maze-example_40-pibt-s0" / "lorr_output.json").exists()
+
     # Fusion data and training (README "The LLM for MAPF", "LLM-NAR: the fusion"), short.
     for _ in range(60):
         chat_server.push_completion("Agent 1: stay\nAgent 2: stay")

@@ -10,6 +10,7 @@ from typing import Optional
 from .ablations import section_ablations
 from .disagreements import section_disagreements
 from .figures import make_figures
+from .lifelong import section_lifelong
 from .llm_leg import section_llm_leg
 from .results import GATE_CLOSED, HIDDEN, NAR_GREEDY, OURS, ReportError, Results, load_results_dir
 from .scale import section_scale
@@ -43,6 +44,7 @@ def render_markdown(res: Results, label: str, link: str) -> str:
     lines += section_ablations(res, link)
     lines += section_collisions(res)
     lines += section_faults(res)
+    lines += section_lifelong(res)
     lines += section_trajectories()
     lines += section_disagreements(res)
     return "\n".join(lines).rstrip("\n") + "\n"

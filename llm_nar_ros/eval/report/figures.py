@@ -201,6 +201,9 @@ def make_figures(res: Results, figures_dir: Path) -> list[Path]:
             plot_curves(res, figures_dir / "average-step-vs-agents.png", "avg_step", AVERAGE_STEP, "average step"),
             plot_trajectories(res, figures_dir / f"trajectories-{TRAJECTORY_CELL.name}.png"),
             plot_learning_curves(res, figures_dir / "learning-curves.png")]
-    scale = plot_scale(res, figures_dir / "scale-success.png")
-    return made + ([scale] if scale else [])
+    from .lifelong import plot_lifelong
+
+    extra = [plot_scale(res, figures_dir / "scale-success.png"),
+             plot_lifelong(res, figures_dir / "lifelong-throughput.png")]
+    return made + [p for p in extra if p]
 

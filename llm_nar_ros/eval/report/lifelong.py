@@ -1,0 +1,147 @@
+"""The report's "Lifelong" section: POGEMA's lifelong benchmark judged by POGEMA (bench/pogema/judge.py --record:
+``pogema/<set>-<planner>/episodes.jsonl``), ours beside the published RHCR / Follower / MATS-LP on the same
+episodes (bench/pogema/published.json, per episode), throughput against fleet size as a figure, and the LoRR
+examples run with ``llm-nar lifelong`` (bench/lifelong_lorr.py: ``lifelong-lorr.jsonl``)."""
+
+from __future__ import annotations
+
+import json
+import statistics
+from pathlib import Path
+from typing import Optional
+
+from .results import Results
+from ..formats import table
+
+SETS = ("01-random", "02-mazes", "03-warehouse")
+SET_LABEL = {"01-random": "random", "02-mazes": "mazes", "03-warehouse": "warehouse"}
+
+
+def pogema_runs(res: Results) -> dict[str, dict[str, dict[int, list[dict]]]]:
+    """{set: {planner: {agents: episodes}}} from the recorded judge runs."""
+    out: dict = {}
+    for rel, rows in res.other_rows.items():
+        parts = rel.split("/")
+        if len(parts) != 3 or parts[0] != "pogema" or parts[2] != "episodes.jsonl":
+            continue
+        for r in rows:
+            if "avg_throughput" in r and r.get("set") in SETS:
+                out.setdefault(r["set"], {}).setdefault(r["planner"], {}).setdefault(int(r["num_agents"]), []).append(r)
+    return out
+
+
+def load_published(res: Results) -> Optional[dict]:
+    path = Path(res.root).parent / "pogema" / "published.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def published_same(published: dict, set_name: str, n: int, episodes: list[dict]) -> dict[str, float]:
+    """Each method's mean over the (map, seed) episodes we ran (those it has a figure for)."""
+    cell = published["sets"].get(set_name)
+    if cell is None:
+        return {}
+    index = {tuple(p): i for i, p in enumerate(cell["episodes"])}
+    out = {}
+    for m in published["methods"]:
+        figures = cell["avg_throughput"][m].get(str(n), [])
+        have = [figures[index[(e["map_name"], e["seed"])]] for e in episodes
+                if (e["map_name"], e["seed"]) in index and index[(e["map_name"], e["seed"])] < len(figures)]
+        have = [f for f in have if f is not None]
+        if have:
+            out[m] = statistics.fmean(have)
+    return out
+
+
+def _p95(rows: list[dict]) -> float:
+    return max(r["plan_time_p95_s"] for r in rows)
+
+
+def section_lifelong(res: Results) -> list[str]:
+    lines = ["## Lifelong", ""]
+    runs, published = pogema_runs(res), load_published(res)
+    if not runs or published is None:
+        lines += ["No POGEMA results (`.venv-pogema/bin/python bench/pogema/judge.py ... --record` writes "
+                  "`pogema/<set>-<planner>/episodes.jsonl`).", ""]
+    else:
+        lines += ["POGEMA 1.4.0's own lifelong environment (`on_target: restart`, soft collisions), scored by its "
+                  "own `avg_throughput` (goals reached per step), each step's actions from `llm-nar policy-server`: "
+                  "`make pogema && .venv-pogema/bin/python bench/pogema/judge.py bench/pogema/lifelong/<set>.yaml "
+                  "bench/pogema/lifelong/<set>-maps.yaml --planner P --first K --record`. The published figures are "
+                  "pogema-benchmark's raw per-episode results (bench/pogema/published.json), averaged over the same "
+                  "(map, seed) episodes as ours; \"all\" is their mean over the 128 they ran. Episodes run in file "
+                  "order: maps 000, 001, ... (random, mazes; env seed 0) and seeds 0, 1, ... (warehouse).", ""]
+        for set_name in SETS:
+            by_planner = runs.get(set_name)
+            if not by_planner:
+                continue
+            planners = sorted(by_planner)
+            counts = sorted({n for p in planners for n in by_planner[p]})
+            methods = published["methods"]
+            head = ["agents"] + [f"{p} (episodes)" for p in planners] + \
+                [f"{m}, same" for m in methods] + ["best published, all", "ours - best same", "plan p95 (s)",
+                                                   "collisions"]
+            body = []
+            for n in counts:
+                ours = {p: by_planner[p][n] for p in planners if n in by_planner[p]}
+                means = {p: statistics.fmean(r["avg_throughput"] for r in rows) for p, rows in ours.items()}
+                widest = max(ours.values(), key=len)
+                same = published_same(published, set_name, n, widest)
+                allm = published["sets"][set_name]["mean"].get(str(n), {})
+                best_ours = max(means.values())
+                best_same = max(same.values()) if same else None
+                body.append([str(n)] + [f"{means[p]:.3f} ({len(ours[p])})" if p in ours else "-" for p in planners]
+                            + [f"{same[m]:.3f}" if m in same else "-" for m in methods]
+                            + ["{1:.3f} ({0})".format(*max(allm.items(), key=lambda kv: kv[1])) if allm else "-",
+                               "-" if best_same is None else f"{best_ours - best_same:+.3f}",
+                               f"{max(_p95(rows) for rows in ours.values()):.3f}",
+                               str(sum(r["executed_collisions"] for rows in ours.values() for r in rows))])
+            lines += [f"**{SET_LABEL[set_name]}** (`avg_throughput`, mean over the episodes run):", ""]
+            lines += table(head, body) + [""]
+        lines += ["![lifelong throughput](figures/lifelong-throughput.png)", ""]
+    lorr = res.other_rows.get("lifelong-lorr.jsonl")
+    if lorr:
+        lines += ["The LoRR example problems (data/lorr, as published) with `llm-nar lifelong --problem ...` "
+                  "(`python bench/lifelong_lorr.py --record`): tasks revealed `numTasksReveal` x `teamSize` at a "
+                  "time, each to the nearest idle robot by true distance; holonomic moves, not LoRR's turn-aware "
+                  "model, so not comparable move for move with LoRR's figures; the warehouse row is its first "
+                  "1,000 robots (LoRR's budget: 1 s a step).", ""]
+        cols = ["problem", "robots", "planner", "steps", "tasks_finished", "errands_finished", "throughput_per_step",
+                "plan_time_p50_s", "plan_time_p95_s", "plan_time_max_s", "idle_share", "task_latency_p50_steps",
+                "executed_collisions"]
+        lines += table(cols, [[str(r.get(c)) for c in cols] for r in lorr]) + [""]
+    return lines
+
+
+def plot_lifelong(res: Results, out: Path) -> Optional[Path]:
+    runs, published = pogema_runs(res), load_published(res)
+    if not runs or published is None:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sets = [s for s in SETS if s in runs]
+    fig, axes = plt.subplots(1, len(sets), figsize=(4 * len(sets), 3.2), squeeze=False)
+    for ax, set_name in zip(axes[0], sets):
+        for planner, by_n in sorted(runs[set_name].items()):
+            ns = sorted(by_n)
+            ax.plot(ns, [statistics.fmean(r["avg_throughput"] for r in by_n[n]) for n in ns], "o-", lw=2,
+                    label=f"{planner} (ours)")
+        widest = {n: max((by_n.get(n, []) for by_n in runs[set_name].values()), key=len)
+                  for n in sorted({n for by_n in runs[set_name].values() for n in by_n})}
+        for m, style in zip(published["methods"], ("s--", "^--", "v:")):
+            pts = [(n, published_same(published, set_name, n, eps).get(m)) for n, eps in widest.items()]
+            pts = [(n, v) for n, v in pts if v is not None]
+            if pts:
+                ax.plot([p[0] for p in pts], [p[1] for p in pts], style, lw=1.2, label=f"{m} (same episodes)")
+        ax.set_title(f"POGEMA lifelong: {SET_LABEL[set_name]}", fontsize=9)
+        ax.set_xlabel("agents")
+        ax.set_ylabel("avg_throughput")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
