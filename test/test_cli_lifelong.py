@@ -32,7 +32,8 @@ def run_json(capsys, argv):
     return last, err
 
 
-@pytest.mark.parametrize("planner, robots, steps", [("pibt", 6, 60), ("nar", 6, 60), ("lacam", 6, 60),
+@pytest.mark.parametrize("planner, robots, steps", [("pibt", 6, 60), ("pibt_lns", 6, 40), ("nar", 6, 60),
+                                                    ("lacam", 6, 60),
                                                     ("lacam_nar", 6, 40), ("cbs", 4, 40), ("llm_nar", 2, 4)])
 def test_every_planner_runs_on_a_small_map(capsys, small_map, tmp_path, planner, robots, steps):
     out = tmp_path / "run"

@@ -38,7 +38,8 @@ def add_lifelong(sub) -> None:
     p.add_argument("--agents", type=positive_int, help="robots (with --map: required, starts drawn with --seed; "
                    "with --problem: the first N of its agent file instead of teamSize)")
     p.add_argument("--planner", choices=LIFELONG_PLANNERS, required=True,
-                   help="pibt, nar, llm_nar (step by step) or lacam, lacam_nar, cbs (windowed)")
+                   help="pibt, nar, llm_nar (step by step), pibt_lns (a windowed PIBT plan repaired by LNS every "
+                   "step) or lacam, lacam_nar, cbs (windowed)")
     p.add_argument("--steps", type=positive_int, required=True, help="steps to run")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of starts, goals, ties (default 0)")
     p.add_argument("--assign", choices=ASSIGNERS, default="nearest",
@@ -46,7 +47,8 @@ def add_lifelong(sub) -> None:
     p.add_argument("--commit", type=positive_int, metavar="H",
                    help="windowed planners: steps of each plan executed before replanning (default 5)")
     p.add_argument("--time-limit", type=positive_float, metavar="S",
-                   help="windowed planners: time limit of each window's search (default 1 s)")
+                   help="windowed planners: time limit of each window's search (default 1 s); pibt_lns: its search "
+                   "budget per step (default 0.2 s, and at most 100 LNS rounds)")
     p.add_argument("--checkpoint", help="GNN-NAR checkpoint (nar, lacam_nar, llm_nar)")
     p.add_argument("--fusion-checkpoint", help="fusion weights (llm_nar)")
     p.add_argument("--acting", choices=ACTING_MODES, default="shielded", help="nar, llm_nar acting mode")

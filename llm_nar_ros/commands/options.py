@@ -120,6 +120,10 @@ def lifelong_planner_options(args) -> dict:
     """``planners.lifelong.make_lifelong_planner``'s options from a command line (``llm-nar lifelong``,
     ``policy-server``); an option the planner has no use for is refused."""
     windowed = {k: v for k, v in (("commit", args.commit), ("time_limit_s", args.time_limit)) if v is not None}
+    if args.planner == "pibt_lns":
+        if getattr(args, "commit", None) is not None:
+            raise UsageError("--commit applies to lacam, lacam_nar and cbs, not to pibt_lns (it replans every step)")
+        return {} if args.time_limit is None else {"budget_s": args.time_limit}
     if windowed and args.planner not in WINDOWED:
         raise UsageError(f"--commit and --time-limit apply to the windowed planners ({', '.join(WINDOWED)}), "
                          f"not to {args.planner}")

@@ -41,7 +41,8 @@ def add_policy_server(sub) -> None:
                        description="Serve a lifelong planner to another process: JSON requests on stdin "
                                    "(reset, act, stats, close), one JSON reply line each on stdout.")
     p.add_argument("--planner", choices=LIFELONG_PLANNERS, required=True,
-                   help="pibt, nar, llm_nar (step by step) or lacam, lacam_nar, cbs (windowed)")
+                   help="pibt, nar, llm_nar (step by step), pibt_lns (a windowed PIBT plan repaired by LNS every "
+                   "step) or lacam, lacam_nar, cbs (windowed)")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="the planner's seed (default 0)")
     p.add_argument("--checkpoint", help="GNN-NAR checkpoint (nar, llm_nar, lacam_nar; default: the shipped one)")
     p.add_argument("--acting", choices=ACTING_MODES, default="shielded",
@@ -50,7 +51,8 @@ def add_policy_server(sub) -> None:
     p.add_argument("--commit", type=positive_int, metavar="H",
                    help="windowed planners: steps of each plan executed before replanning (default 5)")
     p.add_argument("--time-limit", type=positive_float, metavar="S",
-                   help="windowed planners: time limit of each window's search (default 1 s)")
+                   help="windowed planners: time limit of each window's search (default 1 s); pibt_lns: its search "
+                   "budget per step (default 0.2 s, and at most 100 LNS rounds)")
     add_llm_arguments(p)
     p.set_defaults(func=_cmd_policy_server)
 

@@ -4,6 +4,7 @@
 robot without a task: it holds its cell, and others may push it, PIBT's priority inheritance). Answers obey
 the environment's rules (``core.env.resolve_joint_action``), as the one-shot planners' do.
 
+- ``pibt_lns`` (``planners/windowed_lns.py``): WPPL-style, a windowed PIBT plan repaired by LNS every step.
 - ``pibt``, ``nar``, ``llm_nar`` decide step by step, keeping PIBT's priorities across goal changes (a robot's
   priority drops back when its goal changes, as PIBT's does on reaching one); ``llm_nar`` restarts the LLM's
   chat with the new goals when one changes (the paper's reset).
@@ -30,7 +31,11 @@ from ..core.grid import ACTION_DELTAS, Cell, GridMap, action_between
 from ..core.instance import MAPFInstance
 from ..nar.acting import PibtShield
 
-LIFELONG_PLANNERS = ("pibt", "nar", "llm_nar", "lacam", "lacam_nar", "cbs")
+LIFELONG_PLANNERS = ("pibt", "pibt_lns", "nar", "llm_nar", "lacam", "lacam_nar", "cbs")
+# pibt_lns's search per step: at most this many LNS rounds, and at most this many seconds (the p95 budget at
+# 192 robots is 0.25 s). Under the round cap alone it is deterministic for a seed.
+LNS_ITERATIONS = 100
+LNS_BUDGET_S = 0.2
 # CBS solves each window optimally; past this many robots a window rarely finishes within its budget
 # (bench/results: CBS at 16 robots on 20 x 20 maps already needs seconds on dense cells).
 CBS_MAX_ROBOTS = 16
@@ -337,6 +342,12 @@ def make_lifelong_planner(name: str, seed: int = 0, **options):
     ``time_limit_s`` (lacam, lacam_nar, cbs)."""
     if name == "pibt":
         return PibtLifelong(seed=seed, **options)
+    if name == "pibt_lns":
+        from .windowed_lns import PibtLnsLifelong
+
+        options.setdefault("max_iterations", LNS_ITERATIONS)
+        options.setdefault("budget_s", LNS_BUDGET_S)
+        return PibtLnsLifelong(seed=seed, **options)
     if name == "nar":
         return NarLifelong(seed=seed, **options)
     if name == "llm_nar":

@@ -26,7 +26,8 @@ def _run(name, robots=8, steps=60, seed=0, **options):
     return env, planner
 
 
-@pytest.mark.parametrize("name, options", [("pibt", {}), ("nar", {}), ("lacam", {"time_limit_s": 2.0}),
+@pytest.mark.parametrize("name, options", [("pibt", {}), ("pibt_lns", {"budget_s": None}), ("nar", {}),
+                                           ("lacam", {"time_limit_s": 2.0}),
                                            ("lacam_nar", {"time_limit_s": 2.0}), ("cbs", {"time_limit_s": 2.0})])
 def test_planners_finish_tasks_without_collisions(name, options):
     env, _ = _run(name, **options)
