@@ -124,3 +124,12 @@ def test_goal_view_tracks_changes_and_survives_a_pickle():
     assert view.maps[1, 3, 0] == 0 and view.padded(1).shape == (2, 6, 6)
     back = pickle.loads(pickle.dumps(view))
     assert back.at(1, (3, 3)) == 3 and back.cache.maps      # the cache refills on demand
+
+
+def test_the_pool_refuses_a_task_it_cannot_serve_and_reveals_the_next():
+    cache = DistanceCache(SPLIT)
+    tasks = [Task(0, ((0, 0), (4, 0))), Task(1, ((2, 2),))]     # task 0's second errand is in the other room
+    pool = TaskPool(SPLIT, tasks, reveal=1, cache=cache, seed=0)
+    env = LifelongEnv(SPLIT, [(0, 1)], pool, cache)
+    assert env.goals() == [(2, 2)]
+    assert pool.refused == [(0, "(4, 0) is unreachable from (0, 0)")]
