@@ -131,7 +131,7 @@ class LaCAM:
     """LaCAM* for one instance; ``solve()`` may be called once per object."""
 
     def __init__(self, instance: MAPFInstance, options: LaCAMOptions | None = None,
-                 guide: Optional[Guide] = None):
+                 guide: Optional[Guide] = None, distances: Optional[Callable[[Cell], list[int]]] = None):
         self.instance = instance
         self.options = options or LaCAMOptions()
         self.guide = guide
@@ -149,7 +149,10 @@ class LaCAM:
         self.dist: list[list[int]] = []
         for g in self.goals:
             if g not in by_goal:
-                by_goal[g] = [d if d >= 0 else _UNREACHABLE for d in grid.distance_list(grid.cell(g))]
+                # ``distances`` (a caller's cache, as lists with _UNREACHABLE) saves one search per goal: a
+                # lifelong fleet replans from goals it has seen before.
+                by_goal[g] = distances(grid.cell(g)) if distances is not None else \
+                    [d if d >= 0 else _UNREACHABLE for d in grid.distance_list(grid.cell(g))]
             self.dist.append(by_goal[g])
         self.rng = random.Random(self.options.seed)
         self.nodes_generated = 0
@@ -455,9 +458,9 @@ class LaCAM:
 
 
 def solve_lacam(instance: MAPFInstance, options: LaCAMOptions | None = None, guide: Optional[Guide] = None,
-                **overrides) -> LaCAMResult:
+                distances: Optional[Callable[[Cell], list[int]]] = None, **overrides) -> LaCAMResult:
     """Plan with LaCAM*; ``overrides`` replace fields of ``options`` (``time_limit_s=2``, ``anytime=False``)."""
     from dataclasses import replace
 
     options = replace(options or LaCAMOptions(), **overrides)
-    return LaCAM(instance, options, guide).solve()
+    return LaCAM(instance, options, guide, distances).solve()

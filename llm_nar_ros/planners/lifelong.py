@@ -62,7 +62,7 @@ class _ShieldedSteps:
     rescue_after = 32
     rescue_steps = 16
     rescue_share = 0.0
-    rescue_time_limit_s = 0.5
+    rescue_time_limit_s = 0.2
 
     def reset(self, grid: GridMap, starts: Sequence[Cell]) -> None:
         self.grid = grid
@@ -99,7 +99,7 @@ class _ShieldedSteps:
         if not self.rescue_left and self.rescue_after and self._jammed():
             if self.rescue is None:
                 self.rescue = WindowedLifelong("lacam", commit=5, time_limit_s=self.rescue_time_limit_s,
-                                               seed=self.seed)
+                                               seed=self.seed, replan_on_goal_change=False)
                 self.rescue.reset(self.grid, positions)
             self.rescue.plan = None
             self.rescue_left, self.rescues = self.rescue_steps, self.rescues + 1
@@ -270,13 +270,16 @@ class WindowedLifelong:
     """Windowed replanning (``lacam``, ``lacam_nar``, ``cbs``): plan, commit ``commit`` steps, replan."""
 
     def __init__(self, name: str, commit: int = 5, time_limit_s: float = 1.0, seed: int = 0,
-                 checkpoint=None, threads: int = 1):
+                 checkpoint=None, threads: int = 1, replan_on_goal_change: bool = True):
         if name not in ("lacam", "lacam_nar", "cbs"):
             raise ConfigError(f"windowed planner {name!r} unknown (lacam, lacam_nar, cbs)")
         if commit < 1:
             raise ConfigError(f"commit must be >= 1, got {commit}")
         self.name, self.commit, self.time_limit_s, self.seed = name, commit, time_limit_s, seed
         self.checkpoint, self.threads = checkpoint, threads
+        # False (the jam rescue): a goal that changes mid-window waits for the window's end, so a big fleet,
+        # where some goal changes nearly every step, is not searched again every step.
+        self.replan_on_goal_change = replan_on_goal_change
         self.model = None
         if name == "lacam_nar":
             from ..nar.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
@@ -288,12 +291,24 @@ class WindowedLifelong:
             raise ConfigError(f"cbs serves at most {CBS_MAX_ROBOTS} robots in lifelong operation (each window "
                               f"is an optimal search); {len(starts)} asked: use lacam, pibt or nar")
         self.grid = grid
+        self.cache = DistanceCache(grid)
+        self._lists: dict[int, list[int]] = {}
         self.fallback = PibtLifelong(seed=self.seed, rescue_after=0)
         self.fallback.reset(grid, starts)
         self.plan: Optional[list[list[Cell]]] = None
         self.plan_goals: Optional[list] = None
         self.k = 0
         self.replans = self.failed = self.fallback_steps = 0
+
+    def _distances(self, goal: Cell) -> list[int]:
+        """The search's distance list of a goal, from the run's cache (one search per goal, not per plan)."""
+        key = self.grid.index(goal)
+        found = self._lists.get(key)
+        if found is None:
+            if len(self._lists) >= 4096:
+                self._lists.clear()
+            found = self._lists[key] = [d if d >= 0 else 1 << 30 for d in self.cache.distances(goal).tolist()]
+        return found
 
     def _search(self, positions: list[Cell], goals: list[Cell]) -> Optional[list[list[Cell]]]:
         inst = MAPFInstance(self.grid, tuple(positions), tuple(goals), source="lifelong window")
@@ -304,19 +319,22 @@ class WindowedLifelong:
         elif self.name == "lacam":
             from ..core.lacam import LaCAMOptions, solve_lacam
 
-            res = solve_lacam(inst, LaCAMOptions(time_limit_s=self.time_limit_s, anytime=False, seed=self.seed))
+            res = solve_lacam(inst, LaCAMOptions(time_limit_s=self.time_limit_s, anytime=False, seed=self.seed),
+                              distances=self._distances)
         else:
             from ..core.lacam import LaCAMOptions
             from .lacam import solve_lacam_nar
 
             res = solve_lacam_nar(inst, LaCAMOptions(time_limit_s=self.time_limit_s, anytime=False,
-                                                     seed=self.seed), threads=self.threads, model=self.model)
+                                                     seed=self.seed), threads=self.threads, model=self.model,
+                                  distances=self._distances)
         return res.paths if res.solved else None
 
     def act(self, positions: Sequence[Cell], goals: Sequence[Optional[Cell]], step: int) -> list[int]:
         positions = [tuple(map(int, p)) for p in positions]
         goals = [None if g is None else tuple(g) for g in goals]
-        stale = (self.plan is None or self.k >= self.commit or goals != self.plan_goals
+        stale = (self.plan is None or self.k >= self.commit
+                 or (self.replan_on_goal_change and goals != self.plan_goals)
                  or [p[min(self.k, len(p) - 1)] for p in self.plan] != positions)
         if stale:
             self.replans += 1
