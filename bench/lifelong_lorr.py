@@ -69,7 +69,8 @@ def main() -> int:
                    k[1] == key_robots) for k in have):
                 continue
             print(f"{name} {robots or 'teamSize'} robots, {planner}, {args.steps} steps ...", file=sys.stderr)
-            row = run(problem, robots, planner, args.steps, args.seed, path.parent / "lifelong-lorr-runs")
+            # Each run's own folder (LoRR output, plot, snapshots) under out/, not in the record: the record is the row.
+            row = run(problem, robots, planner, args.steps, args.seed, ROOT / "out" / "bench" / "lifelong-lorr-runs")
             rows.append(row)
             with open(path, "a") as f:
                 f.write(json.dumps(row) + "\n")
