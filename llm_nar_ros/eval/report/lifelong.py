@@ -69,7 +69,8 @@ def section_lifelong(res: Results) -> list[str]:
                   "bench/pogema/lifelong/<set>-maps.yaml --planner P --first K --record`. The published figures are "
                   "pogema-benchmark's raw per-episode results (bench/pogema/published.json), averaged over the same "
                   "(map, seed) episodes as ours; \"all\" is their mean over the 128 they ran. Episodes run in file "
-                  "order: maps 000, 001, ... (random, mazes; env seed 0) and seeds 0, 1, ... (warehouse).", ""]
+                  "order: maps 000, 001, ... (random, mazes; env seed 0) and seeds 0, 1, ... (warehouse). Plan p95: "
+                  "the worst episode's 95th percentile of per-step planning time (this busy 2-core machine).", ""]
         for set_name in SETS:
             by_planner = runs.get(set_name)
             if not by_planner:
@@ -77,9 +78,8 @@ def section_lifelong(res: Results) -> list[str]:
             planners = sorted(by_planner)
             counts = sorted({n for p in planners for n in by_planner[p]})
             methods = published["methods"]
-            head = ["agents"] + [f"{p} (episodes)" for p in planners] + \
-                [f"{m}, same" for m in methods] + ["best published, all", "ours - best same", "plan p95 (s)",
-                                                   "collisions"]
+            head = ["agents"] + [f"{p} (episodes; plan p95 s)" for p in planners] + \
+                [f"{m}, same" for m in methods] + ["best published, all", "our best - best same", "collisions"]
             body = []
             for n in counts:
                 ours = {p: by_planner[p][n] for p in planners if n in by_planner[p]}
@@ -89,11 +89,11 @@ def section_lifelong(res: Results) -> list[str]:
                 allm = published["sets"][set_name]["mean"].get(str(n), {})
                 best_ours = max(means.values())
                 best_same = max(same.values()) if same else None
-                body.append([str(n)] + [f"{means[p]:.3f} ({len(ours[p])})" if p in ours else "-" for p in planners]
+                body.append([str(n)] + [f"{means[p]:.3f} ({len(ours[p])}; {_p95(ours[p]):.3f})" if p in ours else "-"
+                                        for p in planners]
                             + [f"{same[m]:.3f}" if m in same else "-" for m in methods]
                             + ["{1:.3f} ({0})".format(*max(allm.items(), key=lambda kv: kv[1])) if allm else "-",
                                "-" if best_same is None else f"{best_ours - best_same:+.3f}",
-                               f"{max(_p95(rows) for rows in ours.values()):.3f}",
                                str(sum(r["executed_collisions"] for rows in ours.values() for r in rows))])
             lines += [f"**{SET_LABEL[set_name]}** (`avg_throughput`, mean over the episodes run):", ""]
             lines += table(head, body) + [""]
