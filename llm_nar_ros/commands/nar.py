@@ -11,6 +11,7 @@ import sys
 
 from ..nar.acting import ACTING_MODES
 from ..nar.aggregate import DAGGER_SEED_BASE, aggregate
+from ..nar.lifelong_data import LIFELONG_SEED_BASE, MAP_KINDS, aggregate_lifelong
 from ..nar.data import TRAIN_SEED_BASE, generate
 from ..nar.features import FeatureSpec
 from ..nar.settings import DEFAULT_CHECKPOINT_NAME as NAR_CHECKPOINT_NAME
@@ -123,26 +124,74 @@ def add_aggregate(sub) -> None:
     p.add_argument("--acting", default=default_of(aggregate, "acting"), choices=ACTING_MODES)
     p.add_argument("--out", default="data/nar-dagger")
     p.add_argument("--instances", type=positive_int, default=60, help="instances per cell (default %(default)s)")
-    p.add_argument("--every", type=positive_int, default=default_of(aggregate, "every"),
-                   help="label every k-th step (default %(default)s)")
-    p.add_argument("--per-episode", type=positive_int, default=default_of(aggregate, "per_episode"),
-                   help="at most this many states per episode (default %(default)s)")
+    p.add_argument("--every", type=positive_int, default=None,
+                   help=f"label every k-th step (default {default_of(aggregate, 'every')}; "
+                        f"--lifelong {default_of(aggregate_lifelong, 'every')})")
+    p.add_argument("--per-episode", type=positive_int, default=None,
+                   help=f"at most this many states per episode (default {default_of(aggregate, 'per_episode')}; "
+                        f"--lifelong {default_of(aggregate_lifelong, 'per_episode')})")
     p.add_argument("--seed", type=nonnegative_int, default=None,
                    help=f"first instance seed (default {DAGGER_SEED_BASE})")
     p.add_argument("--workers", type=positive_int, default=None)
-    p.add_argument("--time-limit", type=positive_float, default=default_of(aggregate, "time_limit"))
+    p.add_argument("--time-limit", type=positive_float, default=None,
+                   help=f"CBS budget per state, s (default {default_of(aggregate, 'time_limit')}; "
+                        f"--lifelong {default_of(aggregate_lifelong, 'time_limit')})")
     p.add_argument("--no-extra", action="store_true", help="only the paper's 30 cells")
+    p.add_argument("--lifelong", action="store_true",
+                   help="roll the lifelong planner out on generated random and maze maps with goals that restart "
+                        "(POGEMA's on_target: restart) instead of one-shot instances (nar.lifelong_data)")
+    p.add_argument("--agents", default="8,16,24,32", help="--lifelong: fleet sizes (default %(default)s)")
+    p.add_argument("--kinds", default=",".join(MAP_KINDS), help="--lifelong: map kinds (default %(default)s)")
+    p.add_argument("--steps", type=positive_int, default=default_of(aggregate_lifelong, "steps"),
+                   help="--lifelong: steps per episode (default %(default)s)")
+    p.add_argument("--warmup", type=nonnegative_int, default=default_of(aggregate_lifelong, "warmup"),
+                   help="--lifelong: first labelled step (default %(default)s)")
+    p.add_argument("--plan-steps", type=positive_int, default=default_of(aggregate_lifelong, "plan_steps"),
+                   help="--lifelong: samples per CBS plan, its first states (default %(default)s)")
     p.set_defaults(func=_cmd_aggregate)
 
 
 def _cmd_aggregate(args) -> int:
     from ..nar.data import paper_cells
 
+    if args.lifelong:
+        return _cmd_aggregate_lifelong(args)
     seed = DAGGER_SEED_BASE if args.seed is None else args.seed
     print(f"seed {seed}", file=sys.stderr)
+    every, per_episode, time_limit = _labelling(args, aggregate)
     m = aggregate(args.out, paper_cells(extra=not args.no_extra), args.instances, args.checkpoint, args.acting,
-                  every=args.every, per_episode=args.per_episode, seed=seed, time_limit=args.time_limit,
+                  every=every, per_episode=per_episode, seed=seed, time_limit=time_limit,
                   workers=args.workers)
+    print(json.dumps({"out": args.out, "states": m["states"], "shards": len(m["shards"]),
+                      "visited_this_run": m["visited_this_run"], "labelled_this_run": m["labelled_this_run"]}))
+    return 0
+
+
+def _labelling(args, owner) -> tuple:
+    """--every, --per-episode and --time-limit, each defaulting to the mode's own (``owner``'s keyword)."""
+    return tuple(default_of(owner, k) if getattr(args, k) is None else getattr(args, k)
+                 for k in ("every", "per_episode", "time_limit"))
+
+
+def _cmd_aggregate_lifelong(args) -> int:
+    from ..nar.lifelong_data import LifelongCell
+
+    seed = LIFELONG_SEED_BASE if args.seed is None else args.seed
+    kinds = args.kinds.split(",")
+    unknown = sorted(set(kinds) - set(MAP_KINDS))
+    try:
+        agents = [int(a) for a in args.agents.split(",")]
+        if unknown or min(agents) < 1:
+            raise ValueError
+    except ValueError:
+        print(f"error: --kinds must name {', '.join(MAP_KINDS)} and --agents be positive integers "
+              f"(got --kinds {args.kinds!r}, --agents {args.agents!r})", file=sys.stderr)
+        return 2
+    print(f"seed {seed}", file=sys.stderr)
+    every, per_episode, time_limit = _labelling(args, aggregate_lifelong)
+    m = aggregate_lifelong(args.out, [LifelongCell(k, n) for k in kinds for n in agents], args.instances,
+                           args.checkpoint, steps=args.steps, every=every, warmup=args.warmup,
+                           per_episode=per_episode, plan_steps=args.plan_steps, time_limit=time_limit, seed=seed)
     print(json.dumps({"out": args.out, "states": m["states"], "shards": len(m["shards"]),
                       "visited_this_run": m["visited_this_run"], "labelled_this_run": m["labelled_this_run"]}))
     return 0
