@@ -181,11 +181,11 @@ def _cmd_aggregate_lifelong(args) -> int:
     unknown = sorted(set(kinds) - set(MAP_KINDS))
     try:
         agents = [int(a) for a in args.agents.split(",")]
-        if unknown or min(agents) < 1:
+        if unknown or min(agents) < 1 or max(agents) > 99:
             raise ValueError
     except ValueError:
-        print(f"error: --kinds must name {', '.join(MAP_KINDS)} and --agents be positive integers "
-              f"(got --kinds {args.kinds!r}, --agents {args.agents!r})", file=sys.stderr)
+        print(f"error: --kinds must name {', '.join(MAP_KINDS)} and --agents be integers "
+              f"from 1 to 99 (got --kinds {args.kinds!r}, --agents {args.agents!r})", file=sys.stderr)
         return 2
     print(f"seed {seed}", file=sys.stderr)
     every, per_episode, time_limit = _labelling(args, aggregate_lifelong)
