@@ -63,6 +63,10 @@ class _ShieldedSteps:
     rescue_steps = 16
     rescue_share = 0.0
     rescue_time_limit_s = 0.2
+    # Past this many robots the rescue is off: one windowed LaCAM* call for the whole fleet costs more than a
+    # step's budget there (LoRR's warehouse, 1,000 robots: steps of 14 s at the 95th percentile with it, under
+    # load), and a jam is local to a few of them.
+    rescue_max_robots = 256
 
     def reset(self, grid: GridMap, starts: Sequence[Cell]) -> None:
         self.grid = grid
@@ -96,7 +100,8 @@ class _ShieldedSteps:
     def act(self, positions: Sequence[Cell], goals: Sequence[Optional[Cell]], step: int) -> list[int]:
         positions = [tuple(map(int, p)) for p in positions]
         g = self._retarget(positions, goals)
-        if not self.rescue_left and self.rescue_after and self._jammed():
+        if (not self.rescue_left and self.rescue_after and len(positions) <= self.rescue_max_robots
+                and self._jammed()):
             if self.rescue is None:
                 self.rescue = WindowedLifelong("lacam", commit=5, time_limit_s=self.rescue_time_limit_s,
                                                seed=self.seed, replan_on_goal_change=False)
@@ -299,6 +304,10 @@ class WindowedLifelong:
         self.plan_goals: Optional[list] = None
         self.k = 0
         self.replans = self.failed = self.fallback_steps = 0
+
+    def __getstate__(self) -> dict:
+        # A snapshot keeps the plan, not the search's distance lists (tens of MB at fleet size; rebuilt on demand).
+        return {**self.__dict__, "_lists": {}}
 
     def _distances(self, goal: Cell) -> list[int]:
         """The search's distance list of a goal, from the run's cache (one search per goal, not per plan)."""
