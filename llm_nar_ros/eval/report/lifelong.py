@@ -14,6 +14,7 @@ from .results import Results
 from ..formats import table
 
 SETS = ("01-random", "02-mazes", "03-warehouse")
+MIN_EPISODES = 3
 SET_LABEL = {"01-random": "random", "02-mazes": "mazes", "03-warehouse": "warehouse"}
 
 
@@ -52,6 +53,25 @@ def published_same(published: dict, set_name: str, n: int, episodes: list[dict])
     return out
 
 
+def _best_against_published(published: dict, set_name: str, n: int, ours: dict, means: dict) -> str:
+    """Each planner against the best published figure on ITS OWN episodes (planners ran different numbers of
+    episodes); the one furthest ahead, among those run on at least ``MIN_EPISODES`` (one lucky map does not
+    make a verdict: map 001 of the random set has a robot in a 2-cell pocket that scores every step)."""
+    best = None
+    for p, rows in ours.items():
+        same = published_same(published, set_name, n, rows)
+        if not same or len(rows) < min(MIN_EPISODES, max(len(r) for r in ours.values())):
+            continue
+        method, figure = max(same.items(), key=lambda kv: kv[1])
+        delta = means[p] - figure
+        if best is None or delta > best[0]:
+            best = (delta, p, len(rows), method, figure)
+    if best is None:
+        return "-"
+    delta, p, k, method, figure = best
+    return f"{p}: {delta:+.3f} ({method} {figure:.3f}, {k} episodes)"
+
+
 def _p95(rows: list[dict]) -> float:
     return max(r["plan_time_p95_s"] for r in rows)
 
@@ -79,7 +99,8 @@ def section_lifelong(res: Results) -> list[str]:
             counts = sorted({n for p in planners for n in by_planner[p]})
             methods = published["methods"]
             head = ["agents"] + [f"{p} (episodes; plan p95 s)" for p in planners] + \
-                [f"{m}, same" for m in methods] + ["best published, all", "our best - best same", "collisions"]
+                [f"{m}, same" for m in methods] + ["best published, all", "our best against the best published on "
+                                                   "its episodes", "collisions"]
             body = []
             for n in counts:
                 ours = {p: by_planner[p][n] for p in planners if n in by_planner[p]}
@@ -87,16 +108,23 @@ def section_lifelong(res: Results) -> list[str]:
                 widest = max(ours.values(), key=len)
                 same = published_same(published, set_name, n, widest)
                 allm = published["sets"][set_name]["mean"].get(str(n), {})
-                best_ours = max(means.values())
-                best_same = max(same.values()) if same else None
                 body.append([str(n)] + [f"{means[p]:.3f} ({len(ours[p])}; {_p95(ours[p]):.3f})" if p in ours else "-"
                                         for p in planners]
                             + [f"{same[m]:.3f}" if m in same else "-" for m in methods]
                             + ["{1:.3f} ({0})".format(*max(allm.items(), key=lambda kv: kv[1])) if allm else "-",
-                               "-" if best_same is None else f"{best_ours - best_same:+.3f}",
+                               _best_against_published(published, set_name, n, ours, means),
                                str(sum(r["executed_collisions"] for rows in ours.values() for r in rows))])
             lines += [f"**{SET_LABEL[set_name]}** (`avg_throughput`, mean over the episodes run):", ""]
             lines += table(head, body) + [""]
+            if "nar" in by_planner:   # learned against learned: the GNN-NAR (shielded) against Follower
+                vs = []
+                for n in sorted(by_planner["nar"]):
+                    rows = by_planner["nar"][n]
+                    f = published_same(published, set_name, n, rows).get("Follower")
+                    if f is not None:
+                        vs.append(f"{n}: {statistics.fmean(r['avg_throughput'] for r in rows) - f:+.3f}")
+                lines += [f"GNN-NAR (`nar`, shielded) minus Follower on the same episodes, by agents: {', '.join(vs)}.",
+                          ""]
         lines += ["![lifelong throughput](figures/lifelong-throughput.png)", ""]
     lorr = res.other_rows.get("lifelong-lorr.jsonl")
     if lorr:
