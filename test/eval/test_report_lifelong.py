@@ -47,7 +47,8 @@ def test_the_section_shows_our_mean_the_same_episode_figures_and_the_gap(tmp_pat
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[1] == "0.750 (2; 0.010)"
     assert cells[2] == f"{same['RHCR']:.3f}"
-    assert cells[-2] == f"{0.75 - max(same.values()):+.3f}"
+    method, figure = max(same.items(), key=lambda kv: kv[1])
+    assert cells[-2] == f"pibt: {0.75 - figure:+.3f} ({method} {figure:.3f}, 2 episodes)"
     assert cells[-1] == "2"                       # the collisions are summed, not hidden
     assert plot_lifelong(res, tmp_path / "f.png").stat().st_size > 1000
 
