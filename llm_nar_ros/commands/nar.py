@@ -11,7 +11,7 @@ import sys
 
 from ..nar.acting import ACTING_MODES
 from ..nar.aggregate import DAGGER_SEED_BASE, aggregate
-from ..nar.lifelong_data import LIFELONG_SEED_BASE, MAP_KINDS, aggregate_lifelong
+from ..eval.lifelong_dagger import LIFELONG_SEED_BASE, MAP_KINDS, aggregate_lifelong
 from ..nar.data import TRAIN_SEED_BASE, generate
 from ..nar.features import FeatureSpec
 from ..nar.settings import DEFAULT_CHECKPOINT_NAME as NAR_CHECKPOINT_NAME
@@ -139,7 +139,7 @@ def add_aggregate(sub) -> None:
     p.add_argument("--no-extra", action="store_true", help="only the paper's 30 cells")
     p.add_argument("--lifelong", action="store_true",
                    help="roll the lifelong planner out on generated random and maze maps with goals that restart "
-                        "(POGEMA's on_target: restart) instead of one-shot instances (nar.lifelong_data)")
+                        "(POGEMA's on_target: restart) instead of one-shot instances (eval.lifelong_dagger)")
     p.add_argument("--agents", default="8,16,24,32", help="--lifelong: fleet sizes (default %(default)s)")
     p.add_argument("--kinds", default=",".join(MAP_KINDS), help="--lifelong: map kinds (default %(default)s)")
     p.add_argument("--steps", type=positive_int, default=default_of(aggregate_lifelong, "steps"),
@@ -174,7 +174,7 @@ def _labelling(args, owner) -> tuple:
 
 
 def _cmd_aggregate_lifelong(args) -> int:
-    from ..nar.lifelong_data import LifelongCell
+    from ..eval.lifelong_dagger import LifelongCell
 
     seed = LIFELONG_SEED_BASE if args.seed is None else args.seed
     kinds = args.kinds.split(",")

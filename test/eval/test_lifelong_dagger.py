@@ -14,7 +14,7 @@ from llm_nar_ros.nar.aggregate import DAGGER_SEED_BASE
 from llm_nar_ros.nar.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
 from llm_nar_ros.nar.data import TRAIN_SEED_BASE, DataCell, encode_fov, generate, load_shards
 from llm_nar_ros.nar.features import FeatureSpec, state_features
-from llm_nar_ros.nar.lifelong_data import (LIFELONG_SEED_BASE, LifelongCell, aggregate_lifelong, cell_seed,
+from llm_nar_ros.eval.lifelong_dagger import (LIFELONG_SEED_BASE, LifelongCell, aggregate_lifelong, cell_seed,
                                            label_episode, maze_grid, training_map)
 from llm_nar_ros.nar.model import NarConfig
 from llm_nar_ros.nar.train import TrainOptions, train

@@ -32,8 +32,8 @@ from ..core.instance import MAPFInstance, random_grid
 from ..core.lifelong_env import LifelongEnv
 from ..core.plan import plan_actions
 from ..core.task_source import RestartGoals
-from .data import NarDataError, encode_fov, shard_info, write_shard
-from .features import state_features
+from ..nar.data import NarDataError, encode_fov, shard_info, write_shard
+from ..nar.features import state_features
 
 LIFELONG_SEED_BASE = 4_000_000  # apart from the expert data (1e6), DAgger (2e6), the LLM data (3e6), evaluation (0..)
 MAP_KINDS = ("random", "maze")
@@ -163,7 +163,7 @@ def aggregate_lifelong(root: str | Path, cells: Sequence[LifelongCell], episodes
     from tqdm import tqdm
 
     from ..planners.lifelong import make_lifelong_planner
-    from .checkpoint import load_checkpoint
+    from ..nar.checkpoint import load_checkpoint
 
     model, _ = load_checkpoint(checkpoint)
     spec = model.cfg.features
