@@ -128,13 +128,10 @@ class _ShieldedSteps:
 class PibtLifelong(_ShieldedSteps):
     name = "pibt"
 
-    def __init__(self, seed: int = 0, escape: bool = True, occupied_penalty: float = 0.0, noise: float = 0.0,
-                 rescue_after: int = _ShieldedSteps.rescue_after, rescue_steps: int = _ShieldedSteps.rescue_steps,
-                 rescue_share: float = _ShieldedSteps.rescue_share):
+    def __init__(self, seed: int = 0, escape: bool = True, rescue_after: int = _ShieldedSteps.rescue_after,
+                 rescue_steps: int = _ShieldedSteps.rescue_steps, rescue_share: float = _ShieldedSteps.rescue_share):
         self.seed, self.escape, self.rescue_after, self.rescue_steps = seed, escape, rescue_after, rescue_steps
         self.rescue_share = rescue_share
-        self.occupied_penalty, self.noise = occupied_penalty, noise
-        self.tie_rng = np.random.default_rng(seed + 1)
 
     def _decide(self, positions: list[Cell], goals: list[Cell], step: int) -> list[int]:
         prefs = np.full((len(positions), 5), -1e9)
@@ -145,15 +142,10 @@ class PibtLifelong(_ShieldedSteps):
             for a, (dx, dy) in enumerate(ACTION_DELTAS):
                 cx, cy = x + dx, y + dy
                 if 0 <= cx < width and 0 <= cy < h and free[cy, cx]:
-                    prefs[i, a] = -flat[cy * width + cx] - (0.5 if a == 0 else 0.0)  # a tie: moving beats waiting
-        if self.occupied_penalty:
-            occ = set(positions)
-            for i, (x, y) in enumerate(positions):
-                for a, (dx, dy) in enumerate(ACTION_DELTAS[1:], 1):
-                    if (x + dx, y + dy) in occ:
-                        prefs[i, a] -= self.occupied_penalty
-        if self.noise:
-            prefs += self.noise * self.tie_rng.random(prefs.shape)
+                    # A tie: moving beats waiting, then action order (up, down, left, right). Random ties, or a
+                    # penalty on occupied cells, measured worse on POGEMA (random-64, 6 maps: 2.96 and 3.00
+                    # against 3.54): a fixed order acts like a traffic rule.
+                    prefs[i, a] = -flat[cy * width + cx] - (0.5 if a == 0 else 0.0)
         _, executed, _, _ = resolve_joint_action(self.grid, positions, self.shield(positions, prefs))
         return executed
 
