@@ -29,16 +29,20 @@ FLEET_PARAMETERS: dict[str, tuple[type, str]] = {
     "pose_topics": (str, "how poses travel: 'per_robot' (sim/<robot>/pose, mocap/<robot>/pose, one PoseStamped "
                          "each) or 'fleet' (sim/poses, mocap/poses: one PoseArray per frame in `robots` order, an "
                          "untracked robot's entry NaN), for fleets of many robots"),
+    "mode": (str, "'episode' (one episode: the goals above, ends when every robot is on its goal) or 'lifelong' "
+                  "(tasks from task_manager while the fleet runs; ends on SIGINT, a step count or a duration)"),
 }
 # Keys a params file may leave out (older files), with the value they take then. Each default is safe on any
 # fleet: the fleet id only tells graphs apart, the geofence then grows with the cell (half a cell), and a fleet
 # whose poses come as PoseArrays sees no per-robot pose, so its episode never starts (it is never misdriven).
-OPTIONAL_DEFAULTS: dict[str, Any] = {"fleet_id": "", "geofence_margin": 0.0, "pose_topics": "per_robot"}
+OPTIONAL_DEFAULTS: dict[str, Any] = {"fleet_id": "", "geofence_margin": 0.0, "pose_topics": "per_robot",
+                                     "mode": "episode"}
 # Every other key has no default: the map, the cell size and the origin place every robot in metres, the robots,
 # starts and goals are the fleet, and t_max ends the episode (0, written out, is the paper's 3 x map side).
 # A params file without one stops every node at start-up naming the key and the file.
 REQUIRED_PARAMETERS = tuple(name for name in FLEET_PARAMETERS if name not in OPTIONAL_DEFAULTS)
 POSE_TOPICS = ("per_robot", "fleet")
+MODES = ("episode", "lifelong")
 DEFAULT_FLEET_ID = "default"
 
 
@@ -53,6 +57,11 @@ class FleetConfig:
     fleet_id: str = DEFAULT_FLEET_ID
     geofence_margin: float = 0.5  # metres outside the map's edge
     pose_topics: str = "per_robot"  # one of POSE_TOPICS
+    mode: str = "episode"           # one of MODES
+
+    @property
+    def lifelong(self) -> bool:
+        return self.mode == "lifelong"
 
     def outside_map(self, x: float, y: float, margin: float = 0.0) -> float:
         """How far (metres) the point is beyond the map grown by ``margin``; 0.0 inside."""
@@ -126,8 +135,11 @@ class FleetConfig:
         pose_topics = values["pose_topics"]
         if pose_topics not in POSE_TOPICS:
             raise fail("pose_topics", f"must be one of {', '.join(POSE_TOPICS)}, got {pose_topics!r}")
+        mode = values["mode"]
+        if mode not in MODES:
+            raise fail("mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
         return cls(grid, robots, inst.starts, inst.goals, t_max or inst.t_max, source,
-                   fleet_id or DEFAULT_FLEET_ID, float(margin) or 0.5 * float(cell_size), pose_topics)
+                   fleet_id or DEFAULT_FLEET_ID, float(margin) or 0.5 * float(cell_size), pose_topics, mode)
 
 
 def flatten(cells: Sequence[Cell]) -> list[int]:

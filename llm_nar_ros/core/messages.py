@@ -17,7 +17,9 @@ from .errors import LlmNarError
 SCHEMAS = {"state": "mapf_state.schema.json", "joint_action": "mapf_joint_action.schema.json",
            "events": "mapf_events.schema.json", "solve_result": "solve_result.schema.json",
            "nar_proposal": "mapf_nar_proposal.schema.json", "llm_actions": "mapf_llm_actions.schema.json",
-           "heartbeat": "mapf_heartbeat.schema.json", "plan": "mapf_plan.schema.json"}
+           "heartbeat": "mapf_heartbeat.schema.json", "plan": "mapf_plan.schema.json",
+           "task": "mapf_task.schema.json", "goals": "mapf_goals.schema.json",
+           "fleet_command": "mapf_fleet_command.schema.json"}
 
 # Size bounds, checked before any parsing: (fixed bytes, bytes per robot). A state holds a name and two cells
 # per robot, a joint action one digit, an event names robots in its detail; far above any honest message of
@@ -26,7 +28,9 @@ _SIZE_BOUNDS = {"state": (4096, 256), "joint_action": (1024, 64), "events": (655
                 "nar_proposal": (4096, 512), "llm_actions": (262144, 8192), "heartbeat": (4096, 0),
                 "solve_result": (1 << 30, 0),
                 # a plan holds up to a horizon of cells per robot (about 8 bytes each): 2000 cells a robot
-                "plan": (4096, 16384)}
+                "plan": (4096, 16384),
+                # a task of up to 64 errands; goals: a name, a cell and a task id per robot; a fleet command
+                "task": (16384, 0), "goals": (4096, 256), "fleet_command": (1024, 0)}
 
 
 def state_digest(positions) -> str:
