@@ -16,6 +16,15 @@ node lost for longer than its grace (``node_lost``, raised by the node through `
 clock (a lost node): no state is declared and the step's deadline stops running until ``resume``. Every
 wait longer than its figure raises one ``stall`` event naming the robots and the figure. ``snapshot`` /
 ``restore`` carry an episode across a restart of grid_state (its journal).
+
+Lifelong mode (``lifelong=True``): the goals and tasks come from task_manager (``set_goals``, applied to the next
+state declared), nobody ends the run by reaching a goal: it ends after ``max_steps`` steps (reason ``steps``),
+``duration_s`` graph seconds (``duration``) or ``stop`` (SIGINT: ``stopped``), all clean. A single robot goes
+*offline* instead of failing the fleet: its pose stale for ``offline_after_s`` (cause ``stale``), its move not
+done within ``step_timeout_s`` (``stuck``), or a ``command`` (``mapf/fleet``, taken out once its current step is
+done). An offline robot is not waited for; the state lists it (``offline``) and every cell it may be in
+(``blocked``: core/offline.py). It rejoins (``robot_online``) at a declaration where it is settled, fresh, on a
+free cell nobody else holds, and, when a command took it out, a command let it back.
 """
 
 from __future__ import annotations
@@ -25,6 +34,7 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 from .env import episode_metrics, resolve_joint_action
+from .offline import blocked_cells
 from .fleet_config import FleetConfig
 from .messages import state_digest
 from .stamps import describe_age, fresh, replaces
@@ -32,7 +42,10 @@ from .grid import Cell
 
 WAITING_START, WAITING_ACTION, MOVING, DONE = "waiting_start", "waiting_action", "moving", "done"
 # Reasons an episode ends by its rules; every other reason is a failure (metrics "ok": false).
-CLEAN_REASONS = ("all_at_goal", "t_max")
+CLEAN_REASONS = ("all_at_goal", "t_max", "steps", "duration", "stopped")
+OFFLINE_CAUSES = ("stale", "stuck", "command")
+# The t_max a lifelong state carries when no step limit is set (the schema wants one; no run gets near it).
+LIFELONG_T_MAX = 1_000_000
 # A robot at rest is moving again only above this multiple of settle_speed (or off its settle radius).
 REST_BREAK = 2.0
 
@@ -74,6 +87,10 @@ class StepClock:
     action_timeout_s: float = math.inf    # no joint action this long after a state: the episode fails
     start_timeout_s: float = math.inf     # robots missing or off their start cells this long: a stall event
     fleet_id: str = ""
+    lifelong: bool = False
+    max_steps: int = 0                    # lifelong: end after this many steps (0: no limit)
+    duration_s: float = 0.0               # lifelong: end this many graph seconds after the start (0: no limit)
+    offline_after_s: float = 2.0          # lifelong: a pose stale this long (past max_pose_age_s) takes it offline
 
     phase: str = field(default=WAITING_START, init=False)
     step: int = field(default=0, init=False)
@@ -96,6 +113,14 @@ class StepClock:
         self.waiting_since: Optional[float] = None   # graph time the current wait (start, action) began
         self._stalled: set = set()       # stall keys already reported in this step
         self._stale: set = set()         # robots reported stale (until fresh again)
+        # lifelong
+        self.feed_goals: list[Optional[Cell]] = [None] * n   # task_manager's newest goals (None: no task)
+        self.feed_tasks: list[Optional[str]] = [None] * n
+        self.offline: dict[int, dict] = {}   # robot -> {"cause", "step", "cells"}
+        self.held_out: set = set()           # robots a command took out (until a command lets them back)
+        self.offline_events = 0
+        self.started_at: Optional[float] = None   # graph time of state 0 (duration_s counts from it)
+        self.last_now = 0.0
 
     # -- input --------------------------------------------------------------------------------------
     def update_pose(self, index: int, x: float, y: float, t: float,
@@ -187,6 +212,8 @@ class StepClock:
         actions = payload["actions"]
         if len(actions) != len(self.tracks):
             return [], [], f"joint action has {len(actions)} actions for {len(self.tracks)} robots"
+        if self.offline:
+            actions = [0 if i in self.offline else a for i, a in enumerate(actions)]  # never moved: see the dispatcher
         nxt, _, _, _ = resolve_joint_action(self.config.grid, self.positions, actions)
         self.expected = tuple(nxt)
         if all(a == 0 for a in actions):
@@ -230,6 +257,106 @@ class StepClock:
         self._finish(reason, now, events)
         return events
 
+    # -- lifelong -----------------------------------------------------------------------------------
+    def set_goals(self, goals: list[Optional[Cell]], tasks: list[Optional[str]]) -> None:
+        """task_manager's goals (None: no task) and task ids, one per robot: carried by the next state declared."""
+        n = len(self.tracks)
+        if len(goals) != n or len(tasks) != n:
+            raise ValueError(f"goals for {len(goals)} robots and tasks for {len(tasks)}, the fleet has {n}")
+        self.feed_goals = [None if g is None else tuple(int(v) for v in g) for g in goals]
+        self.feed_tasks = [None if t is None else str(t) for t in tasks]
+
+    def command(self, index: int, command: str, now: float) -> list[dict]:
+        """``mapf/fleet``: take a robot out (once its current step is done) or let it back in."""
+        name = self.config.robots[index]
+        if command == "offline":
+            if index in self.held_out:
+                return [self.event("info", now, f"{name} is already taken out by a command", robots=[name])]
+            self.held_out.add(index)
+            if index in self.offline or self.phase in (WAITING_START, DONE) or not self.positions:
+                if index in self.offline:
+                    self.offline[index]["cause"] = "command"
+                return [self.event("info", now, f"{name} taken out by a command: it stays out until an 'online' "
+                                   "command", robots=[name])]
+            return [self.event("info", now, f"{name} is taken out by a command once its current step is done",
+                               robots=[name])]
+        if index not in self.held_out:
+            return [self.event("info", now, f"{name} was not taken out by a command: nothing to do", robots=[name])]
+        self.held_out.discard(index)
+        return [self.event("info", now, f"{name} may rejoin: it does once settled on a free cell", robots=[name])]
+
+    def stop(self, now: float) -> list[dict]:
+        """The operator ends a lifelong run (SIGINT): a clean finish, reason ``stopped``."""
+        events: list[dict] = []
+        if self.phase != DONE:
+            self.last_now = now
+            self._finish("stopped", now, events)
+        return events
+
+    def blocked(self, now: float) -> list[Cell]:
+        """Every cell an offline robot may be in: its cells when it went out, and where its fresh pose has it."""
+        cells = []
+        for i, rec in self.offline.items():
+            cells.extend(tuple(c) for c in rec["cells"])
+            tr = self.tracks[i]
+            if tr.seen and self.fresh(i, now) and self.config.grid.in_bounds(tr.cell):
+                cells.append(tr.cell)
+        return blocked_cells(cells)
+
+    def _go_offline(self, i: int, cause: str, now: float, why: str, cells: Optional[list] = None) -> list[dict]:
+        if i in self.offline:
+            return []
+        name = self.config.robots[i]
+        if cells is None:
+            cells = [self.positions[i]] + ([self.expected[i]] if self.phase == MOVING and self.expected else [])
+        cells = blocked_cells(cells)
+        self.offline[i] = {"cause": cause, "step": self.step, "cells": [list(c) for c in cells]}
+        self.offline_events += 1
+        self._stale.discard(i)
+        return [{**self.event("robot_offline", now, f"{name} offline ({why}): stopped; cells "
+                              f"{', '.join(str(list(c)) for c in cells)} blocked, its task back to the pool",
+                              robots=[name]),
+                 "robot": name, "cause": cause, "cells": [list(c) for c in cells]}]
+
+    def _stale_offline(self, now: float) -> list[dict]:
+        events = []
+        for i, tr in enumerate(self.tracks):
+            if i not in self.offline and tr.seen and now - tr.t > self.offline_after_s:
+                events.extend(self._go_offline(i, "stale", now, f"its mocap pose is {describe_age(now, tr.t)}, "
+                                               f"offline_after_s {self.offline_after_s}"))
+        return events
+
+    def _out_of_time(self, now: float) -> Optional[str]:
+        if self.max_steps and self.step >= self.max_steps:
+            return "steps"
+        if self.duration_s and self.started_at is not None and now - self.started_at >= self.duration_s:
+            return "duration"
+        return None
+
+    def _offline_changes(self, cells: tuple, now: float) -> tuple[tuple, list[dict]]:
+        """At a declaration: robots a command took out leave (on the cell they settled on), offline robots that
+        may come back and stand settled on a free cell nobody holds rejoin there."""
+        events: list[dict] = []
+        cells = list(cells)
+        for i in sorted(self.held_out):
+            if i not in self.offline:
+                events.extend(self._go_offline(i, "command", now, "a mapf/fleet command", cells=[cells[i]]))
+        for i in sorted(self.offline):
+            rec, tr, name = self.offline[i], self.tracks[i], self.config.robots[i]
+            if i in self.held_out or not self.settled_robot(i, now):
+                continue
+            here = tr.cell
+            others = {tuple(c) for j, c in enumerate(cells) if j != i}
+            others |= {tuple(c) for j, r in self.offline.items() if j != i for c in r["cells"]}
+            if not self.config.grid.is_free(here) or here in others:
+                continue
+            del self.offline[i]
+            cells[i] = here
+            events.append({**self.event("robot_online", now, f"{name} is back on {list(here)} (offline since step "
+                                        f"{rec['step']}, {rec['cause']}): it rejoins the fleet", robots=[name]),
+                           "robot": name, "cells": [list(here)]})
+        return tuple(cells), events
+
     # -- clock --------------------------------------------------------------------------------------
     def tick(self, now: float) -> tuple[list[dict], list[dict]]:
         """Check the fleet at time ``now``; returns (state payloads, event payloads) to publish."""
@@ -238,6 +365,7 @@ class StepClock:
         n = len(self.tracks)
         if self.phase == DONE:
             return states, events
+        self.last_now = now
         if self.waiting_since is None:
             self.waiting_since = now
         events.extend(self._staleness(now))
@@ -273,7 +401,8 @@ class StepClock:
                 return states, events
             self.positions = cells
             self.expected = cells
-            self.arrival = [0 if p == g else None for p, g in zip(cells, self.config.goals)]
+            self.started_at = now
+            self.arrival = [0 if p == g else None for p, g in zip(cells, self.goals())]
             self.waiting_since, self._stalled = now, set()
             events.append(self.event("episode_start", now, f"{n} robots on their start cells"))
             states.append(self.state(now))
@@ -287,14 +416,27 @@ class StepClock:
             return states, events
         if self.paused:
             return states, events
+        if self.lifelong:
+            events.extend(self._stale_offline(now))
+            if self.phase == WAITING_ACTION and self._out_of_time(now):
+                self._finish(self._out_of_time(now), now, events)
+                return states, events
         if self.phase == WAITING_ACTION and now - self.waiting_since > self.action_timeout_s:
             events.extend(self.fail("action_timeout", f"no joint action for step {self.step} "
                                     f"{now - self.waiting_since:.1f} s after its state (action_timeout_s "
                                     f"{self.action_timeout_s})", now, event="stall"))
             return states, events
         if self.phase == MOVING:
-            ready = [self.settled_robot(i, now) and (self.tracks[i].cell == self.expected[i] or self.moved[i])
+            ready = [i in self.offline or (self.settled_robot(i, now)
+                                           and (self.tracks[i].cell == self.expected[i] or self.moved[i]))
                      for i in range(n)]
+            if not all(ready) and self.lifelong and now > self.deadline:
+                # One robot that does not arrive holds nobody: it goes offline, the others' step is declared.
+                for i in [i for i in range(n) if not ready[i]]:
+                    events.extend(self._go_offline(i, "stuck", now, f"not settled on a cell {self.step_timeout_s} s "
+                                                   f"after the joint action of step {self.step}: "
+                                                   + self._why_unsettled(i, now)))
+                ready = [True] * n
             if all(ready):
                 s, e, _ = self._declare(self.snapped(), now)
                 states.extend(s)
@@ -363,7 +505,8 @@ class StepClock:
                                           f"{beyond:.3f} m beyond the geofence (map + {self.config.geofence_margin} m)")
             elif not grid.in_bounds(tr.cell):
                 found[("offmap", i)] = ("info", f"{names[i]} is off the map at ({tr.x:.3f}, {tr.y:.3f}) m")
-            if self.positions and self.phase in (WAITING_ACTION, MOVING) and self.fresh(i, now):
+            if self.positions and self.phase in (WAITING_ACTION, MOVING) and self.fresh(i, now) \
+                    and i not in self.offline:
                 home = self.positions[i]
                 far = abs(tr.cell[0] - home[0]) + abs(tr.cell[1] - home[1])
                 if far > 1:
@@ -403,8 +546,16 @@ class StepClock:
         """Declare state k+1 at ``cells``: arrivals as in MAPFEnv.step, swaps, end of the episode."""
         events = []
         prev, names = self.positions, self.config.robots
+        if self.lifelong and self.offline:
+            # An offline robot stays where the state had it (its true place is in ``blocked``); its cells take no
+            # part in the cell checks below (the distance check still sees its pose).
+            cells = tuple(prev[i] if i in self.offline else c for i, c in enumerate(cells))
         for i in range(len(cells)):
+            if i in self.offline:
+                continue
             for j in range(i + 1, len(cells)):
+                if j in self.offline:
+                    continue
                 if cells[i] == cells[j] and ("pair", i, j) not in self._active:  # not already counted by distance
                     self.executed_collisions += 1
                     events.append(self.event("collision", now, f"{names[i]} and {names[j]} settled in one cell "
@@ -413,12 +564,15 @@ class StepClock:
                     self.executed_collisions += 1
                     events.append(self.event("collision", now, f"{names[i]} and {names[j]} swapped cells"))
         deviated = [f"{names[i]} on {list(cells[i])} instead of {list(self.expected[i])}"
-                    for i in range(len(cells)) if cells[i] != self.expected[i]]
+                    for i in range(len(cells)) if cells[i] != self.expected[i] and i not in self.offline]
         if deviated:
             events.append(self.event("info", now, "robots settled off their expected cells: " + "; ".join(deviated)))
         self.step += 1
+        if self.lifelong:
+            cells, more = self._offline_changes(cells, now)
+            events.extend(more)
         self.positions = cells
-        for i, (p, g) in enumerate(zip(cells, self.config.goals)):
+        for i, (p, g) in enumerate(zip(cells, self.goals())):
             if p != g:
                 self.arrival[i] = None
             elif self.arrival[i] is None:
@@ -429,6 +583,8 @@ class StepClock:
         events.append(self.event("step", now, f"state {self.step} declared"))
         if self.stop_on_collision and self.executed_collisions:
             self._finish("collision", now, events)
+        elif self.lifelong and self._out_of_time(now):
+            self._finish(self._out_of_time(now), now, events)
         elif self._done():
             self._finish("all_at_goal" if self._all_at_goal() else "t_max", now, events)
         else:
@@ -441,29 +597,57 @@ class StepClock:
         return all(a is not None for a in self.arrival)
 
     def _done(self) -> bool:
+        if self.lifelong:
+            return bool(self.max_steps) and self.step >= self.max_steps
         return self._all_at_goal() or self.step >= self.config.t_max
 
     def _finish(self, reason: str, now: float, events: list[dict]) -> None:
         self.phase, self.reason = DONE, reason
+        self.last_now = now
         events.append(self.event("episode_finish", now, f"finished: {reason}", metrics=self.metrics()))
 
     def metrics(self) -> dict:
-        m = episode_metrics(self.arrival, self.step, self.config.t_max)
+        t_max = self._t_max()
+        m = episode_metrics(self.arrival, self.step, max(t_max, self.step, 1))
         ok = self.reason in CLEAN_REASONS and self.executed_collisions == 0
-        return {"success_rate": m.success_rate, "average_step": m.average_step, "csr": m.csr, "soc": m.soc,
-                "makespan": m.makespan, "steps": m.steps, "t_max": m.t_max,
-                "executed_collisions": self.executed_collisions, "reason": self.reason, "ok": ok}
+        out = {"success_rate": m.success_rate, "average_step": m.average_step, "csr": m.csr, "soc": m.soc,
+               "makespan": m.makespan, "steps": m.steps, "t_max": t_max,
+               "executed_collisions": self.executed_collisions, "reason": self.reason, "ok": ok}
+        if self.lifelong:
+            # success_rate, csr: robots on their current goal at the end (a lifelong run has no final goals).
+            out.update(mode="lifelong", offline_events=self.offline_events,
+                       offline=[self.config.robots[i] for i in sorted(self.offline)],
+                       graph_seconds=(self.last_now - self.started_at) if self.started_at is not None else 0.0)
+        return out
 
     @property
     def done(self) -> bool:
         return self.phase == DONE
 
+    def _t_max(self) -> int:
+        if self.lifelong:
+            return self.max_steps or LIFELONG_T_MAX
+        return self.config.t_max
+
+    def goals(self) -> list[Cell]:
+        """Each robot's goal in the states: the params' in an episode; lifelong, its task's errand or its cell."""
+        if not self.lifelong:
+            return list(self.config.goals)
+        pos = self.positions or self.config.starts
+        return [tuple(pos[i]) if (g is None or i in self.offline) else tuple(g)
+                for i, g in enumerate(self.feed_goals)]
+
     def state(self, now: float) -> dict:
-        return {"episode": self.episode, **({"fleet": self.fleet_id} if self.fleet_id else {}),
-                "step": self.step, "stamp": float(now),
-                "robots": list(self.config.robots), "positions": [list(c) for c in self.positions],
-                "goals": [list(g) for g in self.config.goals], "t_max": self.config.t_max,
-                "done": self.phase == DONE or self._done()}
+        out = {"episode": self.episode, **({"fleet": self.fleet_id} if self.fleet_id else {}),
+               "step": self.step, "stamp": float(now),
+               "robots": list(self.config.robots), "positions": [list(c) for c in self.positions],
+               "goals": [list(g) for g in self.goals()], "t_max": self._t_max(),
+               "done": self.phase == DONE or self._done()}
+        if self.lifelong:
+            out.update(mode="lifelong", tasks=[None if i in self.offline else t for i, t in enumerate(self.feed_tasks)],
+                       offline=[self.config.robots[i] for i in sorted(self.offline)],
+                       blocked=[list(c) for c in self.blocked(now)])
+        return out
 
     def event(self, name: str, now: float, detail: str = "", metrics: Optional[dict] = None,
               robots: Optional[list[str]] = None, value: Optional[float] = None) -> dict:
@@ -486,7 +670,12 @@ class StepClock:
         return {"fleet": self.fleet_id, "episode": self.episode, "phase": self.phase, "step": self.step,
                 "positions": [list(c) for c in self.positions], "expected": [list(c) for c in self.expected],
                 "arrival": list(self.arrival), "executed_collisions": self.executed_collisions,
-                "reason": self.reason, "metrics": self.metrics() if self.positions else None}
+                "reason": self.reason, "metrics": self.metrics() if self.positions else None,
+                **({"lifelong": {"offline": {str(i): r for i, r in self.offline.items()},
+                                 "held_out": sorted(self.held_out), "offline_events": self.offline_events,
+                                 "goals": [None if g is None else list(g) for g in self.feed_goals],
+                                 "tasks": list(self.feed_tasks), "started_at": self.started_at}}
+                   if self.lifelong else {})}
 
     def restore(self, snap: dict, now: float) -> None:
         """Go on with a journalled episode: its step, cells and counts; deadlines start again from ``now``."""
@@ -499,4 +688,11 @@ class StepClock:
         self.waiting_since, self._stalled = now, set()
         self.moved = [False] * len(self.tracks)
         self.deadline = now + self.step_timeout_s if self.phase == MOVING else math.inf
+        life = snap.get("lifelong")
+        if self.lifelong and life:
+            self.offline = {int(i): r for i, r in life["offline"].items()}
+            self.held_out = set(life["held_out"])
+            self.offline_events = int(life["offline_events"])
+            self.set_goals(life["goals"], life["tasks"])
+            self.started_at = life["started_at"]
 

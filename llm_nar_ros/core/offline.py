@@ -1,0 +1,76 @@
+"""Robots out of a lifelong fleet (no ROS here): what a state says of them, and the rule that keeps every other
+robot off their cells.
+
+A robot goes *offline* (grid_state decides: its pose stale, its move not done within the step timeout, or a
+``mapf/fleet`` command) and stays on the fleet's books: the state lists it in ``offline`` and lists every cell it
+may be in (where the state had it, the cell it was moving to, where its mocap has it now) in ``blocked``. Nobody
+plans or drives into a blocked cell, and an offline robot never moves. ``shield_actions`` enforces both on a
+joint action, then the environment's conflict rules (``core.env.resolve_joint_action``) revert whoever would
+have followed into a cell that now stays occupied.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+from .env import resolve_joint_action
+from .grid import ACTION_DELTAS, Cell, GridMap, action_between
+
+
+@dataclass(frozen=True)
+class LifelongView:
+    """A lifelong state as a planner needs it: ``goals[i]`` None for a robot without a task or offline."""
+
+    positions: tuple[Cell, ...]
+    goals: tuple[Optional[Cell], ...]
+    tasks: tuple[Optional[str], ...]
+    offline: frozenset[int]
+    blocked: frozenset[Cell]
+
+
+def lifelong_view(state: dict) -> LifelongView:
+    """The planner's view of a (validated) mapf/state; an episode-mode state has every goal and no offline robot."""
+    robots = list(state["robots"])
+    positions = tuple(tuple(int(v) for v in c) for c in state["positions"])
+    n = len(positions)
+    offline = frozenset(robots.index(r) for r in state.get("offline", ()) if r in robots)
+    blocked = frozenset(tuple(int(v) for v in c) for c in state.get("blocked", ()))
+    if state.get("mode") != "lifelong":
+        return LifelongView(positions, tuple(tuple(g) for g in state["goals"]), (None,) * n, offline, blocked)
+    tasks = tuple(state.get("tasks") or ())
+    if len(tasks) != n:
+        tasks = (None,) * n   # no (or a malformed) task list: every robot holds rather than guessing whose is whose
+    goals = tuple(None if (t is None or i in offline) else tuple(int(v) for v in g)
+                  for i, (g, t) in enumerate(zip(state["goals"], tasks)))
+    return LifelongView(positions, goals, tasks, offline, blocked)
+
+
+def shield_actions(grid: GridMap, positions: Sequence[Cell], actions: Sequence[int], hold: frozenset[int] | set[int],
+                   blocked: frozenset[Cell] | set[Cell]) -> tuple[list[int], dict[int, str]]:
+    """``actions`` with every robot of ``hold`` staying and every move into a ``blocked`` cell reverted, then the
+    conflict rules applied. Returns the actions and, per robot whose action changed, why."""
+    positions = [tuple(p) for p in positions]
+    why: dict[int, str] = {}
+    moves = []
+    for i, (p, a) in enumerate(zip(positions, actions)):
+        a = int(a)
+        if i in hold and a != 0:
+            why[i] = "offline: it stays"
+            a = 0
+        elif a != 0 and 0 < a < len(ACTION_DELTAS):
+            dx, dy = ACTION_DELTAS[a]
+            target = (p[0] + dx, p[1] + dy)
+            if target in blocked:
+                why[i] = f"{list(target)} is blocked (an offline robot may be there)"
+                a = 0
+        moves.append(a)
+    nxt, _, invalid, reverted = resolve_joint_action(grid, positions, moves)
+    for i in list(invalid) + list(reverted):
+        why.setdefault(i, "reverted by the conflict rules")
+    return [action_between(p, q) for p, q in zip(positions, nxt)], why
+
+
+def blocked_cells(*groups: Sequence[Optional[Cell]]) -> list[Cell]:
+    """The distinct cells of ``groups`` (None skipped), sorted: the ``blocked`` list of a state."""
+    return sorted({tuple(c) for g in groups for c in g if c is not None})
