@@ -6,12 +6,15 @@ its action gives only when that target is one cell (or zero) from its mocap cell
 its mocap cell, and the environment's rules (core/env.resolve_joint_action: off the map or onto an obstacle
 -> stay; vertex and swap conflicts -> stay, repeated) run on the mocap cells, so a held robot's cell is never
 entered by another.
+
+Lifelong mode adds two rules (core/offline.py): a robot of ``hold`` (offline, or without a fresh pose) never
+moves, and no robot is driven into a ``blocked`` cell (every cell an offline robot may be in).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Optional, Sequence
 
 from .env import resolve_joint_action
 from .grid import ACTION_DELTAS, Cell, GridMap
@@ -27,13 +30,20 @@ class GuardedStep:
 
 
 def guard_step(grid: GridMap, mocap_cells: Sequence[Cell], state_cells: Sequence[Cell],
-               actions: Sequence[int]) -> GuardedStep:
-    """Targets for one joint action. ``mocap_cells``: each robot's cell by its fresh pose (in bounds)."""
+               actions: Sequence[int], hold: Optional[dict[int, str]] = None,
+               blocked: frozenset = frozenset()) -> GuardedStep:
+    """Targets for one joint action. ``mocap_cells``: each robot's cell by its fresh pose (in bounds; a robot of
+    ``hold``, robot -> why, may be given its state cell instead). ``blocked``: cells no robot is driven into."""
     n = len(mocap_cells)
     refused: dict[int, str] = {}
     moves = [0] * n
+    hold = hold or {}
     for i in range(n):
         here, said, act = tuple(mocap_cells[i]), tuple(state_cells[i]), actions[i]
+        if i in hold:
+            if act != 0:
+                refused[i] = f"{hold[i]}: it holds"
+            continue
         if not 0 <= act < len(ACTION_DELTAS):
             refused[i] = f"action {act!r} is not one of 0..4"
             continue
@@ -44,6 +54,9 @@ def guard_step(grid: GridMap, mocap_cells: Sequence[Cell], state_cells: Sequence
             continue
         if not grid.is_free(target):
             refused[i] = f"target {list(target)} is an obstacle"
+            continue
+        if target in blocked and target != here:
+            refused[i] = f"target {list(target)} is blocked (an offline robot may be there)"
             continue
         delta = (target[0] - here[0], target[1] - here[1])
         if delta not in ACTION_DELTAS:

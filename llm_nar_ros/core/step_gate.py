@@ -13,7 +13,8 @@ an episode a state is taken only when it could follow the states recorded so far
   state (a slow LLM, depth-1 latched topics) sees a step further ahead; that state is dropped, and the next
   one, one step after it and one move from it, is taken: one latched message cannot make such a pair;
 - move check: each robot at most one cell per step from where the last recorded state of an earlier step had it
-  (grid_state fails the episode, ``robot_displaced``, before a robot moves further).
+  (grid_state fails the episode, ``robot_displaced``, before a robot moves further). A robot offline (a
+  lifelong state's ``offline``) in either state is not checked: it may come back anywhere, rejoining.
 
 The nodes differ in two points, set when the gate is made: what a repeat is (the same episode and step, or
 also the same cells), and whether a done state is reported before the repeat and map checks.
@@ -40,6 +41,7 @@ class Admission:
     new_episode: bool = False
     key: tuple = ()
     cells: tuple = ()
+    offline: frozenset = frozenset()
 
     @property
     def go(self) -> bool:
@@ -65,6 +67,7 @@ class StepGate:
         self.last: Optional[tuple] = None    # the key of the last state recorded
         self.steps: dict[int, tuple] = {}    # step -> cells of the states recorded in ``last``'s episode
         self.ahead: Optional[tuple] = None   # (episode, step, cells) of the last state dropped as too far ahead
+        self.offline_at: dict[int, frozenset] = {}   # step -> the robots offline in the state recorded there
 
     def key(self, state: dict) -> tuple:
         if self.by_cells:
@@ -81,11 +84,12 @@ class StepGate:
                              f"{n} robots")
         key = self.key(state)
         cells = tuple(tuple(c) for c in positions)
+        offline = frozenset(state.get("offline", ()))
         if self.done_first and state["done"]:
             return Admission(DONE, key=key, cells=cells)
         if key == self.last:
             return Admission(REPEAT, key=key, cells=cells)
-        why = self.off_map(cells) or self.out_of_turn(episode, step, cells)
+        why = self.off_map(cells) or self.out_of_turn(episode, step, cells, offline)
         if why:
             return Admission(DROP, f"dropped mapf/state of episode {episode!r} step {step}: {why}", key=key,
                              cells=cells)
@@ -93,7 +97,7 @@ class StepGate:
             return Admission(DONE, key=key, cells=cells)
         new_episode = episode != self.episode
         self.episode = episode
-        return Admission(GO, new_episode=new_episode, key=key, cells=cells)
+        return Admission(GO, new_episode=new_episode, key=key, cells=cells, offline=offline)
 
     def off_map(self, positions: Sequence) -> str:
         """Why the first robot off the map or on an obstacle cannot be there ('' when all are on free cells or
@@ -108,7 +112,7 @@ class StepGate:
                 return f"robot '{name}' at {cell} is {why}"
         return ""
 
-    def out_of_turn(self, episode: str, step: int, cells: tuple) -> str:
+    def out_of_turn(self, episode: str, step: int, cells: tuple, offline: frozenset = frozenset()) -> str:
         """Why ``cells`` at ``step`` cannot follow the states recorded in ``episode`` ('' when they can, or when
         nothing of that episode was recorded: a new episode, or a node that just started)."""
         if self.last is None or self.last[0] != episode or not self.steps:
@@ -118,7 +122,7 @@ class StepGate:
             return f"older than the current step {newest}"
         if step > newest + 1:
             resync = self.ahead is not None and self.ahead[:2] == (episode, step - 1) and \
-                not self.far_moves(self.ahead[2], cells, 1)
+                not self.far_moves(self.ahead[2], cells, 1, offline)
             if not resync:
                 self.ahead = (episode, step, cells)
                 return f"{step - newest} steps ahead of the current step {newest}"
@@ -127,12 +131,15 @@ class StepGate:
         if not earlier:
             return ""
         base = max(earlier)
-        far = self.far_moves(self.steps[base], cells, step - base)
+        far = self.far_moves(self.steps[base], cells, step - base, offline | self.offline_at.get(base, frozenset()))
         return f"{far} since step {base}" if far else ""
 
-    def far_moves(self, before: tuple, after: tuple, steps: int) -> str:
-        """The first robot that moved more than ``steps`` cells from ``before`` to ``after`` ('' when none)."""
+    def far_moves(self, before: tuple, after: tuple, steps: int, skip: frozenset = frozenset()) -> str:
+        """The first robot that moved more than ``steps`` cells from ``before`` to ``after`` ('' when none);
+        robots named in ``skip`` (offline) are not checked."""
         for name, a, b in zip(self.robots, before, after):
+            if name in skip:
+                continue
             apart = abs(a[0] - b[0]) + abs(a[1] - b[1])
             if apart > steps:
                 return f"robot '{name}' at {list(b)} is {apart} cells from {list(a)}"
@@ -144,7 +151,10 @@ class StepGate:
         episode, step = admission.key[0], admission.key[1]
         if self.last is None or self.last[0] != episode:
             self.steps = {}
+            self.offline_at = {}
         self.last = admission.key
         self.steps[step] = admission.cells
+        self.offline_at[step] = admission.offline
         for old in sorted(self.steps)[:-KEPT_STEPS]:
             del self.steps[old]
+            self.offline_at.pop(old, None)

@@ -454,6 +454,14 @@ def wait_acked(publishers: list, timeout_s: float = 0.5) -> None:
 
 
 _stop_requested = threading.Event()
+_stop_signal: list[int] = []   # the signal that asked this process to stop (SIGINT, SIGTERM), once one did
+
+
+def stop_signal() -> Optional[int]:
+    """SIGINT or SIGTERM, whichever asked this process to stop first (None: none did). grid_state tells an
+    operator's SIGINT (end the lifelong run, with its metrics) from a process manager's SIGTERM (exit, the
+    journal goes on)."""
+    return _stop_signal[0] if _stop_signal else None
 
 
 def stop_requested() -> bool:
@@ -488,6 +496,8 @@ def _request_stop(signum, frame) -> None:
     # that moment and Python only printed "Exception ignored"), and the node never exited.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if not _stop_signal:
+        _stop_signal.append(signum)
     _stop_requested.set()
 
 

@@ -15,6 +15,10 @@ robot holds. Every robot is stopped (zero twists, published every control period
 - another fleet's heartbeat comes from a node of ours by name (a second graph on the domain) - ``stall``;
 - on SIGINT/SIGTERM, before it exits (``on_shutdown``: zero twists sent several times, acknowledged).
 
+Lifelong mode (the fleet's ``mode: lifelong``): a robot whose pose is stale is held alone (the others keep
+driving: grid_state takes it offline), an offline robot of the state gets zero twists, and nobody is driven into
+a blocked cell; geofence, lost nodes, failures and shutdown still stop every robot.
+
 Driving is core/cell_drive.py (bounded speed and acceleration). A robot slows down as its pose ages past half
 ``stale_timeout_s`` (core/stamps.speed_scale), so it is already braking when the bound stops it.
 """
@@ -123,15 +127,32 @@ class DispatcherNode(Node):
         self.pub_events.publish(to_json_msg(payload))
 
     # -- holds: every robot stops while any is set --------------------------------------------------
+    def _robot_hold(self, key: str) -> str | None:
+        """The robot a hold stops alone (lifelong mode: its own stale or silent pose), None for every robot."""
+        kind, _, robot = key.partition(":")
+        return robot if self.config.lifelong and kind in ("stale", "silent") and robot in self.names else None
+
     def hold(self, key: str, detail: str, event: str, robots: list[str] | None = None,
              value: float | None = None) -> None:
         if key in self.holds:
             return
         self.holds[key] = detail
-        self.get_logger().warning(f"every robot stopped: {detail}")
-        self.event(event, f"{detail}: every robot stopped", robots, value)
-        for d in self.drives:
-            d.reset()
+        alone = self._robot_hold(key)
+        who = f"{alone} stopped" if alone else "every robot stopped"
+        self.get_logger().warning(f"{who}: {detail}")
+        self.event(event, f"{detail}: {who}", robots, value)
+        for i, d in enumerate(self.drives):
+            if alone is None or self.names[i] == alone:
+                d.reset()
+
+    def held_robots(self) -> tuple[bool, set[int]]:
+        """(every robot held, the robots held alone: their own holds, offline in the state)."""
+        alone = {self._robot_hold(k) for k in self.holds}
+        fleet = any(a is None for a in alone)
+        robots = {self.names.index(a) for a in alone if a is not None}
+        if self.state is not None and self.config.lifelong:
+            robots |= {self.names.index(r) for r in self.state.get("offline", ()) if r in self.names}
+        return fleet, robots
 
     def release(self, key: str) -> None:
         if self.holds.pop(key, None) is not None:
@@ -173,9 +194,11 @@ class DispatcherNode(Node):
             self._refuse_message(admission.reason.replace("dropped ", "", 1))
             return
         now = self.now()
+        offline = set(state.get("offline", ()))
         far = [f"{self.names[i]}: the state says {c}, its mocap {list(grid.cell_at(pose[:2]))}"
                for i, (c, pose) in enumerate(zip(state["positions"], self.poses))
-               if pose is not None and fresh(now, pose[3], self.stale_timeout) and grid.cell_at(pose[:2]) != tuple(c)]
+               if pose is not None and fresh(now, pose[3], self.stale_timeout) and grid.cell_at(pose[:2]) != tuple(c)
+               and self.names[i] not in offline]
         if far and not state["done"]:
             # grid_state declares a state only with every robot settled on its cell: a state elsewhere is not
             # where the robots are (forged, or replayed from another run). The step being driven goes on.
@@ -204,9 +227,11 @@ class DispatcherNode(Node):
         if plan is None or plan[:2] != (st["episode"], st["step"]):
             self.early_state = state
             return True
-        if cells != [tuple(c) for c in plan[2]]:
+        # A robot offline in either state is where it is, not where the plan had it (it rejoins anywhere).
+        loose = set(state.get("offline", ())) | set(st.get("offline", ()))
+        if any(c != tuple(t) and self.names[i] not in loose for i, (c, t) in enumerate(zip(cells, plan[2]))):
             apart = [f"{self.names[i]}: {list(c)}, not {list(t)}" for i, (c, t) in enumerate(zip(cells, plan[2]))
-                     if c != tuple(t)]
+                     if c != tuple(t) and self.names[i] not in loose]
             self.throttled.warn(f"dropped mapf/state of episode {state['episode']!r} step {state['step']}: not where "
                                 f"step {st['step']} takes the robots ({'; '.join(apart)})")
             self._refuse_message(f"mapf/state of step {state['step']} is not where step {st['step']} takes the "
@@ -289,6 +314,9 @@ class DispatcherNode(Node):
             self.throttled.warn(f"dropped mapf/joint_action of step {action['step']}: the episode is done")
             return
         now, grid = self.now(), self.config.grid
+        if self.config.lifelong:
+            self._apply_lifelong(action, now)
+            return
         cells = []
         for pose in self.poses:
             if pose is None or not fresh(now, pose[3], self.stale_timeout):
@@ -303,6 +331,35 @@ class DispatcherNode(Node):
             self._refuse_message(f"joint action of step {st['step']}: {', '.join(off)} not on the map by mocap")
             return
         guarded = guard_step(grid, cells, [tuple(c) for c in st["positions"]], action["actions"])
+        self._drive_guarded(action, guarded, cells, now)
+
+    def _apply_lifelong(self, action: dict, now: float) -> None:
+        """Lifelong: a robot offline or without a fresh pose holds on its state cell; the others are guarded as
+        in an episode, and kept out of the blocked cells."""
+        st, grid = self.state, self.config.grid
+        offline = set(st.get("offline", ()))
+        if any(p is None for i, p in enumerate(self.poses) if self.names[i] not in offline):
+            self.unguarded = action   # a (re)started dispatcher before its first poses: as in an episode
+            return
+        self.unguarded = None
+        hold: dict[int, str] = {}
+        cells = []
+        for i, pose in enumerate(self.poses):
+            if self.names[i] in offline:
+                hold[i] = "offline"
+            elif pose is None or not fresh(now, pose[3], self.stale_timeout):
+                hold[i] = "no fresh mocap pose"
+            cells.append(tuple(st["positions"][i]) if i in hold else grid.cell_at((pose[0], pose[1])))
+        off = [self.names[i] for i, c in enumerate(cells) if not grid.in_bounds(c)]
+        if off:
+            self._refuse_message(f"joint action of step {st['step']}: {', '.join(off)} not on the map by mocap")
+            return
+        blocked = frozenset(tuple(c) for c in st.get("blocked", ()))
+        guarded = guard_step(grid, cells, [tuple(c) for c in st["positions"]], action["actions"], hold, blocked)
+        self._drive_guarded(action, guarded, cells, now)
+
+    def _drive_guarded(self, action: dict, guarded, cells: list, now: float) -> None:
+        st = self.state
         if guarded.refused:
             self.refusals += len(guarded.refused)
             detail = f"step {st['step']}: " + guarded.detail(self.names) + " (they hold)"
@@ -372,15 +429,19 @@ class DispatcherNode(Node):
         if waiting is not None and self.state is not None and self.plan is None:
             if (waiting["episode"], waiting["step"]) != (self.state["episode"], self.state["step"]):
                 self.unguarded = None
+            elif self.config.lifelong and all(p is not None for i, p in enumerate(self.poses)
+                                              if self.names[i] not in self.state.get("offline", ())):
+                self._apply(waiting)
             elif all(p is not None and fresh(now, p[3], self.stale_timeout) for p in self.poses):
                 self._apply(waiting)
         self._check_poses(now)
         plan = self.plan
         commanded = []
+        fleet_held, robots_held = self.held_robots()
         for i, pub in enumerate(self.pub_cmd):
             twist = Twist()
             pose = self.poses[i]
-            if plan is None or self.holds or pose is None:
+            if plan is None or fleet_held or i in robots_held or pose is None:
                 self.drives[i].reset()
             else:
                 tx, ty = self.config.grid.cell_centre(plan[2][i])
@@ -424,7 +485,8 @@ class DispatcherNode(Node):
                           f"beyond the geofence (map + {self.config.geofence_margin} m)", "geofence", [robot],
                           beyond)
             plan = self.plan
-            if plan is not None:
+            if plan is not None and not (self.config.lifelong and self.state is not None
+                                         and robot in self.state.get("offline", ())):
                 cell = grid.cell_at((pose[0], pose[1]))
                 apart = cells_apart(cell, plan[2][i])
                 if apart > 1:

@@ -13,6 +13,10 @@ watches the graph's heartbeats (core/liveness.py) and keeps the episode's journa
 - It listens on its own ``mapf/state`` topic: a state of this fleet that it did not send (forged, or replayed
   from another run) raises ``forged_state``, naming the topic's other publishers as DDS tells them, and the true
   state goes out again at once. The receivers' StepGate (core/step_gate.py) drops what fails its checks.
+- Lifelong mode (the fleet's ``mode: lifelong``): each state carries the goals and tasks of task_manager's newest
+  ``mapf/goals``; ``mapf/fleet`` commands take a robot out and let it back; the run ends after ``steps`` steps,
+  ``duration_s`` graph seconds, or on SIGINT (the final metrics go out before the node exits; SIGTERM only
+  exits, and the journal goes on with the run).
 """
 
 from __future__ import annotations
@@ -31,8 +35,10 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from ..core.step_clock import DONE, WAITING_START, StepClock
+import signal
+
 from .common import (LATCHED_QOS, RELIABLE_QOS, HeartbeatWatch, Throttled, declare, declare_fleet,
-                     parse_or_drop, run, to_json_msg, spin_events)
+                     parse_or_drop, run, stop_signal, to_json_msg, spin_events, wait_acked)
 from .pose_topics import subscribe_poses
 
 WATCH_HZ = 10.0  # wall-clock rate of the liveness check
@@ -86,8 +92,20 @@ class GridStateNode(Node):
                                "grid_state goes on from it ('' for none)")
         self.ready_at = time.monotonic() + delay
         episode = declare(self, "episode", "", "episode id; empty: grid_state-<wall-clock seconds>")
+        life = {}
+        if self.config.lifelong:
+            life = dict(
+                lifelong=True,
+                max_steps=declare(self, "steps", 0, "lifelong: the run ends after this many steps (0: no limit)",
+                                  low=0, high=10**9),
+                duration_s=declare(self, "duration_s", 0.0, "lifelong: the run ends this many graph seconds after "
+                                   "state 0 (0: no limit)", low=0.0, high=1e9),
+                offline_after_s=declare(self, "offline_after_s", 2.0, "lifelong: a robot whose mocap pose is this "
+                                        "old (graph clock) goes offline, seconds", low=0.05, high=3600.0,
+                                        live=knob("offline_after_s")),
+            )
         self.clock_core = StepClock(self.config, episode or f"grid_state-{int(time.time())}",
-                                    fleet_id=self.config.fleet_id, **p)
+                                    fleet_id=self.config.fleet_id, **p, **life)
         self.throttled = Throttled(self)
         self.pub_state = self.create_publisher(String, "mapf/state", LATCHED_QOS)
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
@@ -96,6 +114,9 @@ class GridStateNode(Node):
         self.create_subscription(String, "mapf/state", self.on_state_topic, LATCHED_QOS)
         subscribe_poses(self, self.config, "mocap", self.on_pose)
         self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
+        if self.config.lifelong:
+            self.create_subscription(String, "mapf/goals", self.on_goals, LATCHED_QOS)
+            self.create_subscription(String, "mapf/fleet", self.on_fleet_command, RELIABLE_QOS)
         self.watch = HeartbeatWatch(self, [n for n in watch if n], lease)
         self.missing_reported = False
         self.create_timer(1.0 / rate, self.on_timer)
@@ -156,6 +177,39 @@ class GridStateNode(Node):
             return
         # A bridge that does not stamp (0) is taken at arrival; anything else is judged by its capture time.
         self.clock_core.update_pose(index, x, y, stamp if stamp > 0 else self.now())
+
+    def on_goals(self, msg: String) -> None:
+        goals = parse_or_drop(self.throttled, "goals", msg)
+        if goals is None:
+            return
+        if list(goals["robots"]) != list(self.config.robots) or len(goals["goals"]) != len(goals["robots"]) \
+                or len(goals["tasks"]) != len(goals["robots"]):
+            self.throttled.warn("dropped mapf/goals: its robots are not this fleet's, in this order")
+            return
+        self.clock_core.set_goals(goals["goals"], goals["tasks"])
+
+    def on_fleet_command(self, msg: String) -> None:
+        command = parse_or_drop(self.throttled, "fleet_command", msg)
+        if command is None:
+            return
+        now = self.now()
+        if command["robot"] not in self.config.robots:
+            detail = (f"mapf/fleet: field 'robot': {command['robot']!r} is not a robot of this fleet "
+                      f"({', '.join(self.config.robots)}): nothing changes")
+            self.get_logger().warning(detail)
+            self.pub_events.publish(to_json_msg(self.clock_core.event("refused", now, detail)))
+            return
+        events = self.clock_core.command(self.config.robots.index(command["robot"]), command["command"], now)
+        self.publish([], events)
+        self._write_journal()
+
+    def on_shutdown(self) -> None:
+        """SIGINT ends a lifelong run: its final metrics and a done state go out (SIGTERM only exits)."""
+        if not (self.config.lifelong and stop_signal() == signal.SIGINT and not self.clock_core.done):
+            return
+        events = self.clock_core.stop(self.now())
+        self.publish([], events)
+        wait_acked([self.pub_events, self.pub_state], timeout_s=2.0)
 
     def on_joint_action(self, msg: String) -> None:
         payload = parse_or_drop(self.throttled, "joint_action", msg)
