@@ -30,7 +30,8 @@ BLOCKS: dict[str, tuple[int, int, str]] = {
                             "index 10)"),
     "tests-multihost": (79, 1, "the two-network-namespace test (test/test_multihost.py)"),
     "demo": (80, 1, "make demo (scripts/demo.sh)"),
-    "bench-graph": (81, 2, "python bench/graph.py: hop latency, then episodes"),
+    "bench-graph": (81, 2, "python bench/graph.py: hop latency, then episodes; bench/lifelong_graph.py (the first) "
+                           "and bench/lifelong_soak.py (the second)"),
     "bench-realtime": (83, 1, "python bench/realtime.py"),
     "bench-faults": (84, 16, "python bench/faults.py: one bring-up per fault group"),
     "tests-scripts": (100, 2, "script tests (test/test_scripts.py): the bring-up without the venv, then the "

@@ -5,6 +5,15 @@
 #                             [--fusion-checkpoint FILE] [--fusion-timing realtime|sync] [--domain N]
 #                             [--speedup X] [--timeout S] [--log-dir DIR]
 #                             [--record BAG] [--namespace NS] [--fleet-id ID] [--no-view] [--no-picture]
+#   scripts/bringup.sh PARAMS --lifelong [--planner pibt|pibt_lns|nar|llm_nar|lacam|lacam_nar|cbs]
+#                             [--tasks PROBLEM.json] [--no-generator] [--steps N | --duration S] [--seed N] [...]
+#
+# --lifelong runs the fleet as a service (README "Lifelong fleet"): every node gets `mode: lifelong`, task_manager
+# hands out tasks (from --tasks, a LoRR problem file; else from the seeded generator, unless --no-generator; and
+# always from the mapf/tasks topic and RViz2's goal_pose), lifelong_planner plans with --planner (default pibt), and
+# the run ends after --steps steps, --duration graph seconds, or on Ctrl-C (SIGINT): grid_state then sends the
+# final metrics and the bring-up exits 0 (a clean run). Robots go offline and come back without stopping the rest
+# (mapf/fleet, a stale pose, a stuck move). --timeout bounds only the wait for the run's start.
 #
 # --planner expert (default) plans with CBS (LaCAM* where CBS finds no plan in its budget); --planner lacam and
 # lacam_nar run the same expert node planning with LaCAM* (lacam_nar: the GNN-NAR orders its moves) from the
@@ -61,6 +70,12 @@ namespace=""
 fleet_id=""
 view=true
 picture=true
+lifelong=false
+tasks_file=""
+generator=true
+steps=0
+duration=0
+seed=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --planner) planner="$2"; shift 2 ;;
@@ -76,6 +91,12 @@ while [ $# -gt 0 ]; do
     --fleet-id) fleet_id="$2"; shift 2 ;;
     --no-view) view=false; shift ;;
     --no-picture) picture=false; shift ;;
+    --lifelong) lifelong=true; shift ;;
+    --tasks) tasks_file="$2"; shift 2 ;;
+    --no-generator) generator=false; shift ;;
+    --steps) steps="$2"; shift 2 ;;
+    --duration) duration="$2"; shift 2 ;;
+    --seed) seed="$2"; shift 2 ;;
     -h|--help) usage ;;
     *) echo "bringup.sh: unknown option $1" >&2; usage ;;
   esac
@@ -106,13 +127,36 @@ if ! why="$(PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" python3 -c 'import llm
 fi
 # YAML syntax and parameter types checked before any node starts (prints one `error: FILE:LINE: ...` line).
 PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" python3 -m llm_nar_ros.core.params_check "$params" || exit 2
+if [ "$lifelong" = false ] && [ -n "$tasks_file" ] || [ "$lifelong" = false ] && [ "$steps$duration" != 00 ]; then
+  echo "bringup.sh: --tasks, --steps and --duration go with --lifelong" >&2; exit 2
+fi
+for v in "$steps" "$seed"; do
+  printf '%s' "$v" | grep -Eq '^[0-9]+$' || { echo "bringup.sh: --steps and --seed take a whole number, got '$v'" >&2; exit 2; }
+done
+printf '%s' "$duration" | grep -Eq '^[0-9]+([.][0-9]+)?$' || { echo "bringup.sh: --duration takes seconds, got '$duration'" >&2; exit 2; }
+if [ "$steps" != 0 ] && [ "$duration" != 0 ]; then
+  echo "bringup.sh: give --steps or --duration, not both" >&2; exit 2
+fi
+if [ -n "$tasks_file" ]; then
+  [ -f "$tasks_file" ] || { echo "bringup.sh: tasks file '$tasks_file' not found" >&2; exit 2; }
+  tasks_file="$(cd "$(dirname "$tasks_file")" && pwd)/$(basename "$tasks_file")"
+  generator=false
+fi
+[ "$lifelong" = false ] || [ "$planner" != expert ] || planner=pibt
 # planner_nodes: the executables (and node names) of the planner; the last one drives the fleet.
+if [ "$lifelong" = true ]; then
+  case "$planner" in
+    pibt|pibt_lns|nar|llm_nar|lacam|lacam_nar|cbs) planner_nodes=(lifelong_planner) ;;
+    *) echo "bringup.sh: unknown lifelong planner '$planner' (known: pibt, pibt_lns, nar, llm_nar, lacam, lacam_nar, cbs)" >&2; exit 2 ;;
+  esac
+else
 case "$planner" in
   expert|lacam|lacam_nar) planner_nodes=(expert) ;;
   nar) planner_nodes=(gnn_nar) ;;
   llm_nar) planner_nodes=(llm_prompter gnn_nar fusion) ;;
   *) echo "bringup.sh: unknown planner '$planner' (known: expert, lacam, lacam_nar, nar, llm_nar)" >&2; exit 2 ;;
 esac
+fi
 if [ "$planner" != llm_nar ] && [ -n "$fusion_mode$fusion_checkpoint$fusion_timing" ]; then
   echo "bringup.sh: --fusion-mode, --fusion-checkpoint and --fusion-timing go with --planner llm_nar" >&2; exit 2
 fi
@@ -134,6 +178,7 @@ fi
 yaml_str() { local q="'"; printf "'%s'" "${1//$q/$q$q}"; }  # a YAML single-quoted string
 node_args() {  # node_args NAME: the planner-specific overrides of one planner node, KEY VALUE (YAML) a line each
   case "$planner:$1" in
+    *:lifelong_planner) printf '%s\n' planner "$planner" seed "$seed" ;;
     lacam:expert|lacam_nar:expert) printf '%s\n' planner "$planner" ;;
     nar:gnn_nar) printf '%s\n' drive true ;;
     llm_nar:gnn_nar) printf '%s\n' drive false ;;
@@ -173,8 +218,16 @@ stop_groups() {  # stop_groups SIGNAL TENTHS: signal every group, wait up to TEN
   done
   return 1
 }
+pid_of() {  # pid_of NAME: the newest process of that node (scripts/restart_node.sh adds restarted ones to DIR/pids)
+  awk -v n="$1" '$2 == n { p = $1 } END { if (p) print p }' "$log_dir/pids" 2>/dev/null
+}
 cleanup() {
   trap - INT TERM EXIT
+  # Nodes restarted by scripts/restart_node.sh during the run are in DIR/pids too: stopped like the others.
+  local p
+  for p in $(awk '{ print $1 }' "$log_dir/pids" 2>/dev/null); do
+    case " ${pids[*]-} " in *" $p "*) ;; *) pids+=("$p") ;; esac
+  done
   # By process group: SIGINT first (every node stops cleanly on it: the dispatcher sends zero twists, the
   # recorder closes its bag), SIGTERM for what still runs, SIGKILL last.
   stop_groups INT 100 || stop_groups TERM 50 || stop_groups KILL 20 || true
@@ -182,8 +235,17 @@ cleanup() {
   rm -f "$log_dir/pids"
 }
 trap cleanup EXIT
-trap 'exit 130' INT TERM
+if [ "$lifelong" = true ]; then
+  # Ctrl-C ends a lifelong run cleanly: grid_state (SIGINT) sends the final metrics, the monitor prints them.
+  stop_asked=false
+  trap 'stop_asked=true' INT
+  trap 'exit 130' TERM
+else
+  trap 'exit 130' INT TERM
+fi
 export LLM_NAR_SUPERVISOR_PID=$$  # every node stops by itself when this script is gone (nodes/common.py)
+mkdir -p "$log_dir/cmd"
+printf 'export ROS_DOMAIN_ID=%q LLM_NAR_SUPERVISOR_PID=%q\n' "$ROS_DOMAIN_ID" "$$" > "$log_dir/cmd/env"
 
 sim_time=false
 if [ -n "$speedup" ]; then
@@ -204,6 +266,7 @@ overrides() {  # overrides NAME [KEY VALUE]...: write DIR/params/NAME.yaml, the 
     else
       printf '    use_sim_time: %s\n' "$sim_time"
     fi
+    [ "$lifelong" = false ] || printf '    mode: lifelong\n'
     while [ $# -ge 2 ]; do printf '    %s: %s\n' "$1" "$2"; shift 2; done
   } > "$log_dir/params/$name.yaml"
 }
@@ -211,6 +274,10 @@ start() {  # start NAME [KEY VALUE]...: one process, its own log file, its own o
   local name="$1"; shift
   overrides "$name" "$@"
   # setsid: its own session and process group (the pid is the group id), stopped by group in cleanup.
+  # How it was started, for scripts/restart_node.sh (an operator restarting one node of a live run).
+  mkdir -p "$log_dir/cmd"
+  printf '%q ' ros2 run llm_nar_ros "$name" --ros-args --params-file "$params" --params-file "$log_dir/params/$name.yaml" \
+    -p "fleet_id:=$(yaml_str "$fleet_id")" ${ns_args[@]+"${ns_args[@]}"} > "$log_dir/cmd/$name"
   setsid ros2 run llm_nar_ros "$name" --ros-args --params-file "$params" --params-file "$log_dir/params/$name.yaml" \
     -p "fleet_id:=$(yaml_str "$fleet_id")" ${ns_args[@]+"${ns_args[@]}"} > "$log_dir/$name.log" 2>&1 < /dev/null &
   pids+=("$!")
@@ -223,7 +290,7 @@ logger_of() {  # logger_of NAME: the node's logger name as its log lines show it
 
 # Another graph of the same node names on this domain would mix its poses, states and commands with ours.
 if ! ros2 run llm_nar_ros fleet_probe --ros-args ${ns_args[@]+"${ns_args[@]}"} -p "fleet_id:=$(yaml_str "$fleet_id")" \
-    -p "names:=[kinematic_sim,mocap,grid_state,dispatcher,episode_monitor,${planner_nodes[*]// /,}]" \
+    -p "names:=[kinematic_sim,mocap,grid_state,dispatcher,episode_monitor,${planner_nodes[*]// /,}$([ "$lifelong" = false ] || printf ,task_manager)]" \
     > "$log_dir/fleet_probe.log" 2>&1; then
   grep -h "^error:" "$log_dir/fleet_probe.log" >&2 || tail -n 5 "$log_dir/fleet_probe.log" >&2
   exit 2
@@ -265,7 +332,14 @@ done
 # Every planner node and the dispatcher ready (model and weights loaded, subscriptions made) before the step
 # clock starts; a node that exits meanwhile ends the bring-up at once. A monitor that has ended (--timeout
 # passed, or it stopped at start-up) leaves nothing to start: its exit status decides below.
-for name in "${planner_nodes[@]}" dispatcher; do
+if [ "$lifelong" = true ]; then
+  start task_manager journal "$(yaml_str "$log_dir/task_journal.json")" tasks_file "$(yaml_str "$tasks_file")" \
+    generator "$generator" seed "$seed"
+  node_pid[task_manager]="${pids[-1]}"
+fi
+ready_nodes=("${planner_nodes[@]}" dispatcher)
+[ "$lifelong" = false ] || ready_nodes+=(task_manager)
+for name in "${ready_nodes[@]}"; do
   for _ in $(seq $((${timeout_s%.*} * 10))); do
     grep -qF "[$(logger_of "$name")]: $name ready" "$log_dir/$name.log" 2>/dev/null && break
     running "${node_pid[$name]}" || stopped "$name"
@@ -274,7 +348,12 @@ for name in "${planner_nodes[@]}" dispatcher; do
   done
 done
 if running "$monitor"; then
-  start grid_state watch_nodes "$watched" journal "$(yaml_str "$log_dir/journal.json")"
+  if [ "$lifelong" = true ]; then
+    start grid_state watch_nodes "$watched" journal "$(yaml_str "$log_dir/journal.json")" steps "$steps" \
+      duration_s "$(printf '%s' "$duration" | sed 's/^\([0-9]*\)$/\1.0/')"
+  else
+    start grid_state watch_nodes "$watched" journal "$(yaml_str "$log_dir/journal.json")"
+  fi
   node_pid[grid_state]="${pids[-1]}"
   echo "bring-up: $(basename "$params"), planner $planner (${planner_nodes[*]}), fleet $fleet_id, domain $ROS_DOMAIN_ID${ns:+, namespace $ns}${speedup:+, speedup $speedup}; logs in $log_dir" >&2
 fi
@@ -282,13 +361,23 @@ fi
 # A node that stops before the episode started (a bad input at start-up) ends the bring-up now (exit 2);
 # once the episode runs, a lost node is the graph's business: grid_state pauses it and names the node, and
 # past its grace the episode fails (exit 1).
+stop_sent=""
 while running "$monitor"; do
   if [ ! -f "$log_dir/journal.json" ]; then  # grid_state writes it from state 0 on
     for name in "${planner_nodes[@]}" dispatcher grid_state; do
       running "${node_pid[$name]}" || stopped "$name"
     done
   fi
-  sleep 0.2
+  if [ "$lifelong" = true ] && [ "$stop_asked" = true ]; then
+    if [ -z "$stop_sent" ]; then
+      echo "bring-up: stopping the lifelong run (SIGINT to grid_state: it sends the final metrics)" >&2
+      kill -INT -- "-$(pid_of grid_state)" 2>/dev/null || true
+      stop_sent=$SECONDS
+    elif [ $((SECONDS - stop_sent)) -gt 30 ]; then
+      echo "bring-up: no final metrics 30 s after SIGINT; stopping every node" >&2; break
+    fi
+  fi
+  sleep 0.2 || true
 done
 set +e
 wait "$monitor"

@@ -20,7 +20,12 @@ def add_make_params(sub) -> None:
     p.add_argument("--cell-size", type=positive_float, default=0.5, help="cell edge in metres for the paper maps")
     p.add_argument("--map", help="a MovingAI .map: write one params file for it (needs --agents)")
     p.add_argument("--scen", help="with --map: the MovingAI .scen whose first --agents agents are used")
-    p.add_argument("--agents", type=positive_int, help="with --map: the fleet size (robots limo1..limoN)")
+    p.add_argument("--agents", type=positive_int, help="with --map: the fleet size (robots limo1..limoN); with "
+                   "--lorr: the first N robots of its agent file instead of its teamSize")
+    p.add_argument("--lorr", metavar="PROBLEM", help="a LoRR problem JSON: one lifelong params file for its map and "
+                   "start cells (scripts/bringup.sh ... --lifelong --tasks PROBLEM runs its tasks)")
+    p.add_argument("--lifelong", action="store_true", help="with --map: a lifelong params file, the starts drawn "
+                   "exactly as `llm-nar lifelong --map MAP --agents N --seed S` draws them")
     p.set_defaults(func=_cmd_make_params)
 
 
@@ -34,6 +39,20 @@ def _cmd_make_params(args) -> int:
     out = Path(args.out)
     if args.scen and not args.map:
         raise UsageError("make-params: --scen needs --map")
+    if args.lorr:
+        from ..core.lorr import read_lorr_problem
+
+        if args.map:
+            raise UsageError("make-params: give --lorr or --map, not both")
+        prob = read_lorr_problem(args.lorr, team_size=args.agents)
+        inst = MAPFInstance(prob.grid, prob.starts, prob.starts, source=Path(args.lorr).stem)
+        robots = [f"limo{i + 1}" for i in range(len(prob.starts))]
+        doc = params_document(inst, robots, args.cell_size, mode="lifelong")
+        path = write_params(out / f"{Path(args.lorr).stem}_lifelong.yaml", doc,
+                            f"{Path(args.lorr).name}: its map and {len(robots)} start cells, lifelong (tasks from "
+                            f"the problem's task file through task_manager); written by `llm-nar make-params --lorr`")
+        print(f"wrote {path}")
+        return 0
     if args.map:
         import numpy as np
 
@@ -42,6 +61,21 @@ def _cmd_make_params(args) -> int:
 
         if args.agents is None:
             raise UsageError("make-params: --map needs --agents")
+        if args.lifelong:
+            from .lifelong import load_map
+
+            if args.scen:
+                raise UsageError("make-params: --lifelong draws its starts (--seed); --scen does not apply")
+            grid = load_map(args.map)
+            starts = random_instance(grid, args.agents, np.random.default_rng(args.seed), source=args.map).starts
+            inst = MAPFInstance(grid, starts, starts, source=f"{Path(args.map).stem}-{args.agents}a-seed{args.seed}")
+            doc = params_document(inst, [f"limo{i + 1}" for i in range(args.agents)], args.cell_size, mode="lifelong")
+            path = write_params(out / f"{Path(args.map).stem}_agents-{args.agents}_lifelong.yaml", doc,
+                                f"{Path(args.map).name}, {args.agents} robots, lifelong; starts drawn with seed "
+                                f"{args.seed} as `llm-nar lifelong --map` draws them; written by `llm-nar "
+                                "make-params --map --lifelong`")
+            print(f"wrote {path}")
+            return 0
         if args.scen:
             inst = load_instance(args.map, args.scen, args.agents)
             how = f"the first {args.agents} agents of {Path(args.scen).name}"

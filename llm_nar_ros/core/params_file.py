@@ -49,7 +49,10 @@ FLEET_FRAMES_FROM = 32  # robots
 
 
 def params_document(instance: MAPFInstance, robots: list[str], cell_size: float, *, t_max: int = 0,
-                    use_sim_time: bool = False, nodes: dict[str, dict[str, Any]] | None = None) -> dict:
+                    use_sim_time: bool = False, nodes: dict[str, dict[str, Any]] | None = None,
+                    mode: str = "episode") -> dict:
+    """The params document of one fleet; ``mode`` "lifelong": tasks while it runs (the goals are then its starts:
+    task_manager gives the real ones)."""
     shared = {
         "map_rows": instance.grid.to_rows(),
         "cell_size": float(cell_size),
@@ -65,6 +68,8 @@ def params_document(instance: MAPFInstance, robots: list[str], cell_size: float,
         "pose_topics": "fleet" if len(robots) >= FLEET_FRAMES_FROM else "per_robot",
         "use_sim_time": bool(use_sim_time),
     }
+    if mode != "episode":
+        shared["mode"] = mode
     doc = {"/**": {"ros__parameters": shared}}
     for node, values in (nodes or DEFAULT_NODE_PARAMETERS).items():
         doc[node_section(node)] = {"ros__parameters": dict(values)}
