@@ -246,7 +246,8 @@ def main(argv=None) -> int:
     online = [(e["robot"], round(float(e["stamp"]) - events.start, 1)) for e in events.rows
               if e["event"] == "robot_online"]
     restarts = [e.get("detail", "") for e in events.rows if e["event"] == "info" and "restarted" in e.get("detail", "")]
-    bags = sorted(str(p.relative_to(work)) for p in (work / "bag").rglob("metadata.yaml")) if (work / "bag").exists() else []
+    bag_root = work / "bag"
+    bags = sorted(str(p.relative_to(work)) for p in bag_root.rglob("metadata.yaml")) if bag_root.exists() else []
     row = {"robots": args.robots, "planner": args.planner, "seed": args.seed, "duration_s": args.duration,
            "speedup": args.speedup, "wall_s": round(wall, 1), "exit": bringup.returncode,
            "graph_seconds": final.get("graph_seconds"), "steps": final.get("steps"), "ok": final.get("ok"),
