@@ -30,11 +30,13 @@ class Task:
 
 
 class GoalRefused(MapError):
-    """A goal no robot may be sent to; ``reason`` says why (off the map, obstacle, unreachable)."""
+    """A goal no robot may be sent to; ``reason`` says why (off the map, obstacle, unreachable); ``errand`` is
+    the index of the errand at fault in its task, where there is one."""
 
-    def __init__(self, message: str, reason: str):
+    def __init__(self, message: str, reason: str, errand: int | None = None):
         super().__init__(message)
         self.reason = reason
+        self.errand = errand
 
 
 def goal_refusal(grid: GridMap, cell: Cell, start: Cell | None = None,
@@ -61,5 +63,5 @@ def check_task(grid: GridMap, task: Task, components: np.ndarray | None = None, 
         reason = goal_refusal(grid, cell, previous, label)
         if reason is not None:
             prefix = f"{where}: " if where else ""
-            raise GoalRefused(f"{prefix}task {task.id}: errand {k}: {reason}", reason)
+            raise GoalRefused(f"{prefix}task {task.id}: errand {k}: {reason}", reason, k)
         previous = cell
