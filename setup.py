@@ -43,6 +43,7 @@ setup(
             "fusion = llm_nar_ros.nodes.fusion:main",
             "fleet_probe = llm_nar_ros.nodes.fleet_probe:main",
             "fleet_view = llm_nar_ros.nodes.fleet_view:main",
+            "task_manager = llm_nar_ros.nodes.task_manager:main",
         ],
     },
 )

@@ -136,7 +136,7 @@ def test_requirements_are_pinned_and_ros_comes_from_jazzy_wheels():
 
 
 NODES = ("kinematic_sim", "mocap", "grid_state", "dispatcher", "expert", "episode_monitor", "gnn_nar",
-         "llm_prompter", "fusion", "bag_record", "bag_play", "fleet_probe", "fleet_view")
+         "llm_prompter", "fusion", "bag_record", "bag_play", "fleet_probe", "fleet_view", "task_manager")
 
 
 def test_every_entry_point_is_installed_where_ros2_run_looks():
