@@ -44,6 +44,7 @@ setup(
             "fleet_probe = llm_nar_ros.nodes.fleet_probe:main",
             "fleet_view = llm_nar_ros.nodes.fleet_view:main",
             "lifelong_planner = llm_nar_ros.nodes.lifelong_planner:main",
+            "task_manager = llm_nar_ros.nodes.task_manager:main",
         ],
     },
 )
