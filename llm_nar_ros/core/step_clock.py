@@ -91,6 +91,7 @@ class StepClock:
     max_steps: int = 0                    # lifelong: end after this many steps (0: no limit)
     duration_s: float = 0.0               # lifelong: end this many graph seconds after the start (0: no limit)
     offline_after_s: float = 2.0          # lifelong: a pose stale this long (past max_pose_age_s) takes it offline
+    idle_step_s: float = 1.0              # lifelong: an all-stay step lasts this long unless the goals change
 
     phase: str = field(default=WAITING_START, init=False)
     step: int = field(default=0, init=False)
@@ -121,6 +122,8 @@ class StepClock:
         self.offline_events = 0
         self.started_at: Optional[float] = None   # graph time of state 0 (duration_s counts from it)
         self.last_now = 0.0
+        self.idle_until: Optional[float] = None     # lifelong, an all-stay step: declared no later than this
+        self.state_feed: tuple = ()                 # the goals and tasks the last state carried
 
     # -- input --------------------------------------------------------------------------------------
     def update_pose(self, index: int, x: float, y: float, t: float,
@@ -216,8 +219,12 @@ class StepClock:
             actions = [0 if i in self.offline else a for i, a in enumerate(actions)]  # never moved: see the dispatcher
         nxt, _, _, _ = resolve_joint_action(self.config.grid, self.positions, actions)
         self.expected = tuple(nxt)
-        if all(a == 0 for a in actions):
+        if all(a == 0 for a in actions) and not self.lifelong:
             return self._declare(self.positions, now)  # nothing moves: the next state at once
+        # Lifelong, nothing moving: the next state waits for news (task_manager's goals) or ``idle_step_s``.
+        # Declared at once, an idle fleet would spin through empty steps, and two states published back to back
+        # reach a depth-1 latched reader as one (the dispatcher then sees a step two ahead and holds).
+        self.idle_until = now + self.idle_step_s if all(a == 0 for a in actions) else None
         self.phase = MOVING
         self.deadline = now + self.step_timeout_s
         self.waiting_since = now
@@ -258,6 +265,9 @@ class StepClock:
         return events
 
     # -- lifelong -----------------------------------------------------------------------------------
+    def _feed(self) -> tuple:
+        return tuple(self.feed_goals), tuple(self.feed_tasks)
+
     def set_goals(self, goals: list[Optional[Cell]], tasks: list[Optional[str]]) -> None:
         """task_manager's goals (None: no task) and task ids, one per robot: carried by the next state declared."""
         n = len(self.tracks)
@@ -437,7 +447,10 @@ class StepClock:
                                                    f"after the joint action of step {self.step}: "
                                                    + self._why_unsettled(i, now)))
                 ready = [True] * n
-            if all(ready):
+            if all(ready) and self.idle_until is not None and now < self.idle_until \
+                    and self._feed() == self.state_feed and not (self.held_out - set(self.offline)):
+                pass   # an idle step: nothing new to plan for yet
+            elif all(ready):
                 s, e, _ = self._declare(self.snapped(), now)
                 states.extend(s)
                 events.extend(e)
@@ -644,6 +657,7 @@ class StepClock:
                "goals": [list(g) for g in self.goals()], "t_max": self._t_max(),
                "done": self.phase == DONE or self._done()}
         if self.lifelong:
+            self.state_feed = self._feed()
             out.update(mode="lifelong", tasks=[None if i in self.offline else t for i, t in enumerate(self.feed_tasks)],
                        offline=[self.config.robots[i] for i in sorted(self.offline)],
                        blocked=[list(c) for c in self.blocked(now)])

@@ -224,11 +224,16 @@ class DispatcherNode(Node):
             return False
         cells = [tuple(c) for c in state["positions"]]
         plan = self.plan
-        if plan is None or plan[:2] != (st["episode"], st["step"]):
-            self.early_state = state
-            return True
         # A robot offline in either state is where it is, not where the plan had it (it rejoins anywhere).
         loose = set(state.get("offline", ())) | set(st.get("offline", ()))
+        if plan is None or plan[:2] != (st["episode"], st["step"]):
+            if all(c == tuple(p) or self.names[i] in loose for i, (c, p) in enumerate(zip(cells, st["positions"]))):
+                # Step k moved nobody (grid_state declares k + 1 on the cells of k only then): its action had
+                # nothing to drive, and on the depth-1 latched topic the next step's action may have replaced it
+                # before it was read (an idle lifelong step ends as soon as new goals come).
+                return False
+            self.early_state = state
+            return True
         if any(c != tuple(t) and self.names[i] not in loose for i, (c, t) in enumerate(zip(cells, plan[2]))):
             apart = [f"{self.names[i]}: {list(c)}, not {list(t)}" for i, (c, t) in enumerate(zip(cells, plan[2]))
                      if c != tuple(t) and self.names[i] not in loose]

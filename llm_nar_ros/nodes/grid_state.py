@@ -103,6 +103,9 @@ class GridStateNode(Node):
                 offline_after_s=declare(self, "offline_after_s", 2.0, "lifelong: a robot whose mocap pose is this "
                                         "old (graph clock) goes offline, seconds", low=0.05, high=3600.0,
                                         live=knob("offline_after_s")),
+                idle_step_s=declare(self, "idle_step_s", 1.0, "lifelong: a step where nothing moves lasts this long "
+                                    "unless task_manager's goals change first, seconds", low=0.0, high=3600.0,
+                                    live=knob("idle_step_s")),
             )
         self.clock_core = StepClock(self.config, episode or f"grid_state-{int(time.time())}",
                                     fleet_id=self.config.fleet_id, **p, **life)

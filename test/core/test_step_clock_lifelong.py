@@ -80,10 +80,25 @@ def test_the_goals_of_task_manager_ride_in_the_next_state_and_reaching_them_ends
     assert clock.phase == WAITING_ACTION and not s1["done"]      # every robot on its goal: the run goes on
     for _ in range(4):
         fleet.act([0, 0, 0])
-        fleet.run(0.3)
+        fleet.run(1.2)            # an idle step lasts idle_step_s (nothing new to plan for)
     assert clock.phase == DONE and clock.reason == "steps"
     finish = fleet.named("episode_finish")[-1]["metrics"]
     assert finish["ok"] and finish["steps"] == 5 and finish["mode"] == "lifelong"
+
+
+def test_an_idle_step_waits_for_new_goals_or_idle_step_s():
+    clock, fleet = started(idle_step_s=1.0)
+    fleet.act([0, 0, 0])
+    fleet.run(0.5)
+    assert fleet.states[-1]["step"] == 0 and clock.phase == MOVING     # nothing new: no state yet
+    clock.set_goals([(1, 0), None, None], ["t-1", None, None])
+    fleet.run(0.1)
+    assert fleet.states[-1]["step"] == 1 and fleet.states[-1]["tasks"][0] == "t-1"   # news: declared at once
+    fleet.act([0, 0, 0])
+    fleet.run(0.5)
+    assert fleet.states[-1]["step"] == 1
+    fleet.run(0.6)
+    assert fleet.states[-1]["step"] == 2                                 # idle_step_s passed
 
 
 def test_duration_and_stop_are_clean_ends():
@@ -111,7 +126,7 @@ def test_a_stale_robot_goes_offline_and_the_others_go_on():
     # an action moving an offline robot does not move it in the clock's books
     fleet.act([0, 3, 0])
     assert clock.expected[1] == (4, 3)
-    fleet.run(0.5)
+    fleet.run(1.2)                # nothing moved: an idle step
     assert fleet.states[-1]["step"] == 2
     # its mocap comes back on the cell it reached: it rejoins there at the next declaration
     fleet.cells[1] = (3, 3)
@@ -147,11 +162,11 @@ def test_a_command_takes_a_robot_out_after_its_step_and_only_a_command_lets_it_b
     assert fleet.states[-1]["offline"] == ["limo3"]
     for _ in range(2):            # settled and fresh, but held out: it stays out
         fleet.act([0, 0, 0])
-        fleet.run(0.3)
+        fleet.run(1.2)
     assert fleet.states[-1]["offline"] == ["limo3"]
     clock.command(2, "online", fleet.t)
     fleet.act([0, 0, 0])
-    fleet.run(0.3)
+    fleet.run(1.2)
     assert fleet.states[-1]["offline"] == [] and [e["robot"] for e in fleet.named("robot_online")] == ["limo3"]
 
 
