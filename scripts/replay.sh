@@ -3,6 +3,8 @@
 #
 #   scripts/replay.sh BAG [--domain N] [--rate R] [--topics "a b c"] [--clock] [--loop] [--wait-for N]
 #
+# BAG is a bag directory (a split one plays as one bag) or one storage file of a split bag (BAG/BAG_1.mcap),
+# which plays on its own.
 # --clock publishes /clock from the recorded timestamps (run the other nodes with use_sim_time:=true).
 # --wait-for N: start playing once every played topic has N subscriptions (nothing is lost to discovery).
 # Ends after the last message (unless --loop); Ctrl-C stops the player.
@@ -10,7 +12,7 @@ set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
 
-usage() { sed -n '2,8p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { sed -n '2,10p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 [ $# -ge 1 ] || usage
 case "$1" in -h|--help) usage ;; esac
 bag="$1"; shift
@@ -32,14 +34,14 @@ while [ $# -gt 0 ]; do
     *) echo "replay.sh: unknown option $1" >&2; usage ;;
   esac
 done
-[ -d "$bag" ] || { echo "replay.sh: bag '$bag' not found" >&2; exit 2; }
+[ -e "$bag" ] || { echo "replay.sh: bag '$bag' not found" >&2; exit 2; }
 case "$rate" in *.*) ;; *) rate="$rate.0" ;; esac  # a ROS double parameter needs a decimal point
 if [ -z "${AMENT_PREFIX_PATH:-}" ] || ! command -v ros2 >/dev/null; then
   # shellcheck disable=SC1091
   source "$root/scripts/env.sh"
 fi
 export ROS_DOMAIN_ID="$domain"
-bag="$(cd "$bag" && pwd)"
+bag="$(cd "$(dirname "$bag")" && pwd)/$(basename "$bag")"
 
 args=(-p "bag:=$bag" -p "rate:=$rate" -p "publish_clock:=$clock" -p "loop:=$loop" -p "wait_for_subscribers:=$wait_for")
 if [ -n "$topics" ]; then

@@ -3,6 +3,11 @@
     with BagReader("run.bag") as bag:
         for topic, msgtype, stamp_ns, raw in bag.messages(["mapf/state"]):
             msg = bag.deserialize(raw, msgtype)
+
+A split bag (one directory, several storage files listed in its metadata.yaml: bags/writer.py) reads as one. One
+storage file of it (``run.bag/run.bag_1.mcap``, or any ``.mcap`` / ``.db3`` file) reads on its own, as
+``ros2 bag play FILE`` does: its topics and QoS from the file, its custom data from the rosbag2 metadata record
+the file carries.
 """
 
 from __future__ import annotations
@@ -18,6 +23,33 @@ from ..core.errors import BagError
 
 # Our messages are Jazzy's: a bag recorded with other definitions of a type is refused.
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+STORAGE_SUFFIXES = (".mcap", ".db3")
+
+
+def embedded_metadata(path: Path) -> dict:
+    """The rosbag2 metadata a storage file carries (rosbag2 and rosbags write it into every file they close: the
+    MCAP metadata record "rosbag2", the sqlite3 table ``metadata``); {} when it has none."""
+    import yaml
+
+    text = None
+    try:
+        if path.suffix == ".mcap":
+            from mcap.reader import make_reader
+
+            with path.open("rb") as fh:
+                for record in make_reader(fh).iter_metadata():
+                    if record.name == "rosbag2":
+                        text = record.metadata.get("serialized_metadata")
+        else:
+            import sqlite3
+
+            with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
+                row = db.execute("SELECT metadata FROM metadata ORDER BY rowid DESC LIMIT 1").fetchone()
+            text = row[0] if row else None
+        meta = yaml.safe_load(text) if text else {}
+    except Exception as exc:  # noqa: BLE001 - mcap, sqlite3 and yaml raise their own types for damaged files
+        raise BagError(f"{path}: cannot read the rosbag2 metadata it carries ({type(exc).__name__}: {exc})") from None
+    return (meta.get("rosbag2_bagfile_information", meta) if isinstance(meta, dict) else {}) or {}
 
 
 @dataclass(frozen=True)
@@ -35,7 +67,10 @@ class BagReader:
         self.path = Path(path)
         if not self.path.exists():
             raise BagError(f"{self.path}: no such bag")
-        if not (self.path / "metadata.yaml").is_file():
+        self.single_file = self.path.is_file()
+        if self.single_file and self.path.suffix not in STORAGE_SUFFIXES:
+            raise BagError(f"{self.path}: not a rosbag2 storage file (known: {', '.join(STORAGE_SUFFIXES)})")
+        if not self.single_file and not (self.path / "metadata.yaml").is_file():
             raise BagError(f"{self.path}: not a rosbag2 directory (no metadata.yaml)")
         try:
             self._reader = Reader(self.path)
@@ -64,6 +99,8 @@ class BagReader:
 
     @property
     def custom_data(self) -> dict:
+        if self.single_file:
+            return embedded_metadata(self.path).get("custom_data") or {}
         meta = getattr(getattr(self._reader, "storage", None), "metadata", None)
         return dict(getattr(meta, "custom", None) or {})
 

@@ -7,9 +7,16 @@ together with the QoS its publishers offered (what bag_play and `ros2 bag play` 
 
 Default topics: mapf/state, mapf/joint_action, mapf/plan, mapf/events, mapf/markers, /clock, /tf (where
 tf2_msgs can be loaded: nodes/tf_message.py) and per robot of the fleet config <robot>/cmd_vel,
-sim/<robot>/pose, mocap/<robot>/pose. With ``embed_fleet`` the validated fleet config is stored as JSON
-under the bag's custom data key "llm_nar_ros/fleet". SIGINT/SIGTERM stop it: what DDS already delivered is
-still written, then the bag is closed and the count per topic logged.
+sim/<robot>/pose, mocap/<robot>/pose; in lifelong mode (fleet parameter ``mode: lifelong``) also mapf/goals,
+mapf/tasks, mapf/fleet and goal_pose (RViz2's goals). With ``embed_fleet`` the validated fleet config is stored
+as JSON under the bag's custom data key "llm_nar_ros/fleet". SIGINT/SIGTERM stop it: what DDS already delivered
+is still written, then the bag is closed and the count per topic logged.
+
+Long runs: ``max_bag_size_mb`` and ``max_bag_duration_s`` (0: no limit) split the bag as ``ros2 bag record
+--max-bag-size / --max-bag-duration`` do, in rosbag2's layout (one directory, ``<bag>_0.mcap``,
+``<bag>_1.mcap``, ..., one metadata.yaml listing them: bags/writer.py). Duration is message time (the node
+clock: sim time under use_sim_time). Each split is logged ("split: closed ..."); every part plays on its own
+(``bag_play bag:=<bag>/<bag>_1.mcap``) and the directory plays as one bag.
 """
 
 from __future__ import annotations
@@ -38,7 +45,10 @@ FLEET_KEY = "llm_nar_ros/fleet"
 MAX_EARLY = 100_000  # messages held while sim time has not started
 TYPES = {"mapf/state": "std_msgs/msg/String", "mapf/joint_action": "std_msgs/msg/String",
          "mapf/plan": "std_msgs/msg/String", "mapf/events": "std_msgs/msg/String", "clock": "rosgraph_msgs/msg/Clock",
-         "mapf/markers": "visualization_msgs/msg/MarkerArray", "tf": "tf2_msgs/msg/TFMessage"}
+         "mapf/markers": "visualization_msgs/msg/MarkerArray", "tf": "tf2_msgs/msg/TFMessage",
+         "mapf/goals": "std_msgs/msg/String", "mapf/tasks": "std_msgs/msg/String", "mapf/fleet": "std_msgs/msg/String",
+         "goal_pose": "geometry_msgs/msg/PoseStamped"}
+LIFELONG_TOPICS = ("mapf/goals", "mapf/tasks", "mapf/fleet", "goal_pose")
 # Volatile for most topics: a volatile reader matches volatile and transient-local writers alike.
 RELIABLE_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
@@ -47,7 +57,7 @@ RELIABLE_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=Reliabilit
 # matched it with the recorder - the step-0 state of an episode started right beside the recorder.
 LATCHED_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-LATCHED_TOPICS = ("mapf/state", "mapf/joint_action", "mapf/plan", "mapf/markers")
+LATCHED_TOPICS = ("mapf/state", "mapf/joint_action", "mapf/plan", "mapf/markers", "mapf/goals")
 # Best effort for poses: it receives from best-effort (sensor) and reliable publishers; reliable would not
 # match the sensor-QoS publishers at all.
 BEST_EFFORT_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -76,7 +86,7 @@ def fleet_json(fleet: FleetConfig, values: dict) -> str:
         "map_origin": [float(v) for v in values["map_origin"]], "robots": list(fleet.robots),
         "starts": [int(c) for cell in fleet.starts for c in cell],
         "goals": [int(c) for cell in fleet.goals for c in cell], "t_max": int(fleet.t_max),
-        "pose_topics": fleet.pose_topics,
+        "pose_topics": fleet.pose_topics, **({"mode": fleet.mode} if fleet.lifelong else {}),
     }, separators=(",", ":"))
 
 
@@ -89,6 +99,10 @@ class BagRecord(Node):
                          "topics to record (default: every project topic of the fleet config)")
         embed = declare(self, "embed_fleet", True, "store the fleet config as JSON in the bag's custom data "
                         f"under '{FLEET_KEY}'")
+        max_mb = declare(self, "max_bag_size_mb", 0.0, "split the bag once a part holds this many MB (1e6 bytes) "
+                         "of messages (0: no split by size; ros2 bag record --max-bag-size)", low=0.0, high=1e7)
+        max_s = declare(self, "max_bag_duration_s", 0.0, "split the bag once a part spans this many seconds of "
+                        "message time (0: no split by time; ros2 bag record --max-bag-duration)", low=0.0, high=1e9)
         if not output:
             raise ConfigError(f"{params_source(self)}: parameter 'output': the bag directory is required")
         try:
@@ -108,14 +122,17 @@ class BagRecord(Node):
                 self.get_logger().warning(f"not recording /tf: {why_not}")
             topics += [f"{r}/cmd_vel" for r in robots]
             topics += pose_topic_names(fleet, "sim") + pose_topic_names(fleet, "mocap")
+            if fleet.lifelong:
+                topics += list(LIFELONG_TOPICS)
         unknown = [t for t in topics if topic_type(t) is None]
         if unknown:
             raise ConfigError(f"{params_source(self)}: parameter 'topics': {', '.join(map(repr, unknown))} "
                               "is not a project topic (known: mapf/state, mapf/joint_action, mapf/plan, "
-                              "mapf/events, mapf/markers, /clock, /tf, <robot>/cmd_vel, <prefix>/<robot>/pose, "
-                              "sim/poses, mocap/poses)")
+                              "mapf/events, mapf/markers, mapf/goals, mapf/tasks, mapf/fleet, goal_pose, /clock, "
+                              "/tf, <robot>/cmd_vel, <prefix>/<robot>/pose, sim/poses, mocap/poses)")
         try:
-            self.bag = BagWriter(output, storage)
+            self.bag = BagWriter(output, storage, max_bytes=round(max_mb * 1e6),
+                                 max_duration_ns=round(max_s * 1e9), on_split=self.on_split)
         except BagError as exc:
             raise ConfigError(f"parameter 'output': {exc}") from None
         if embed and fleet is not None:
@@ -143,7 +160,13 @@ class BagRecord(Node):
             self.subs.append(self.create_subscription(
                 msg_class, topic, lambda raw, n=name, m=msgtype: self.on_message(n, m, raw), qos,
                 raw=True))
-        self.get_logger().info(f"recording {len(self.subs)} topics to {output} ({storage})")
+        split = " and ".join(([f"{max_mb:g} MB"] if max_mb else []) + ([f"{max_s:g} s"] if max_s else []))
+        self.get_logger().info(f"recording {len(self.subs)} topics to {output} ({storage}"
+                               + (f", split at {split}" if split else "") + ")")
+
+    def on_split(self, closed: str, opened: str) -> None:
+        self.get_logger().info(f"split: closed {closed}, writing {opened} ({sum(self.bag.counts.values())} "
+                               "messages so far)")
 
     def on_message(self, topic: str, msgtype: str, raw: bytes) -> None:
         if self.failed:
@@ -198,7 +221,9 @@ class BagRecord(Node):
             except BagError as exc:
                 self.get_logger().error(str(exc))
             counts = ", ".join(f"{t}: {n}" for t, n in self.bag.counts.items()) or "no messages"
-            self.get_logger().info(f"closed {self.bag.path}: {sum(self.bag.counts.values())} messages ({counts})")
+            parts = f" in {len(self.bag.parts)} parts" if self.bag.split else ""
+            self.get_logger().info(f"closed {self.bag.path}: {sum(self.bag.counts.values())} messages{parts} "
+                                   f"({counts})")
         super().destroy_node()
 
 

@@ -129,3 +129,86 @@ def test_truncated_mcap_names_the_file(tmp_path):
     with pytest.raises(BagError, match=str(tmp_path / "b")):
         with BagReader(tmp_path / "b") as bag:
             list(bag.messages())
+
+
+EVENT_BYTES = len(string_raw("event 0000"))
+
+
+def write_split(path: Path, storage: str = "mcap", n: int = 30, **limits) -> tuple[list, list]:
+    """``n`` events, 1 ms apart, into a bag split by ``limits``; (what was written, the splits reported)."""
+    sent, splits = [], []
+    with BagWriter(path, storage, on_split=lambda closed, opened: splits.append((closed, opened)), **limits) as bag:
+        bag.add_topic("/mapf/events", STRING, [{"history": 1, "depth": 10, "reliability": 1, "durability": 1}])
+        bag.set_custom_data("llm_nar_ros/fleet", json.dumps({"robots": ["limo1"]}))
+        for i in range(n):
+            raw = string_raw(f"event {i:04d}")   # EVENT_BYTES each
+            bag.write("/mapf/events", 1_000_000_000 + i * 1_000_000, raw)
+            sent.append(("/mapf/events", 1_000_000_000 + i * 1_000_000, raw))
+    return sent, splits
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_a_split_bag_has_rosbag2s_layout_reads_as_one_and_each_part_reads_alone(tmp_path, storage):
+    """max_bytes of 10 messages: rosbag2's layout - one directory, b_0, b_1, b_2 storage files,
+    one metadata.yaml listing them with the summed counts - that BagReader reads as one bag; each storage file
+    also reads alone, with its share of the messages, the topic's QoS and the custom data it carries."""
+    import yaml
+
+    suffix = "mcap" if storage == "mcap" else "db3"
+    sent, splits = write_split(tmp_path / "b", storage, max_bytes=10 * EVENT_BYTES)
+    names = [f"b_{k}.{suffix}" for k in range(3)]
+    assert sorted(p.name for p in (tmp_path / "b").iterdir()) == sorted(names + ["metadata.yaml"])
+    assert splits == [(names[0], names[1]), (names[1], names[2])]
+    meta = yaml.safe_load((tmp_path / "b" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["relative_file_paths"] == names and [f["path"] for f in meta["files"]] == names
+    assert [f["message_count"] for f in meta["files"]] == [10, 10, 10] and meta["message_count"] == 30
+    assert meta["topics_with_message_count"][0]["message_count"] == 30
+    with BagReader(tmp_path / "b") as bag:
+        assert [(t, s, r) for t, _, s, r in bag.messages()] == sent
+        assert bag.topics["/mapf/events"].count == 30
+        assert json.loads(bag.custom_data["llm_nar_ros/fleet"]) == {"robots": ["limo1"]}
+    for k, name in enumerate(names):
+        with BagReader(tmp_path / "b" / name) as part:
+            assert [(t, s, r) for t, _, s, r in part.messages()] == sent[10 * k:10 * k + 10]
+            assert part.start_ns == sent[10 * k][1]
+            (qos,) = part.topics["/mapf/events"].qos_profiles
+            assert qos.durability.name == "TRANSIENT_LOCAL"
+            assert part.custom_data["llm_nar_ros/ros_distro"] == "jazzy"
+            assert json.loads(part.custom_data["llm_nar_ros/fleet"]) == {"robots": ["limo1"]}
+
+
+def test_a_bag_splits_by_message_time_as_rosbag2_does(tmp_path):
+    """max_duration 4.5 ms on messages 1 ms apart: a new part when a message is more than 4.5 ms after the part's
+    first one, so parts of 5 messages; no split when neither limit is set (today's single file)."""
+    sent, splits = write_split(tmp_path / "b", max_duration_ns=4_500_000, n=12)
+    assert [c for c, _ in splits] == ["b_0.mcap", "b_1.mcap"]
+    with BagReader(tmp_path / "b") as bag:
+        assert [(t, s, r) for t, _, s, r in bag.messages()] == sent
+    counts = []
+    for k in range(3):
+        with BagReader(tmp_path / "b" / f"b_{k}.mcap") as part:
+            counts.append(part.topics["/mapf/events"].count)
+    assert counts == [5, 5, 2]
+    write_split(tmp_path / "whole")
+    assert sorted(p.name for p in (tmp_path / "whole").iterdir()) == ["metadata.yaml", "whole.mcap"]
+
+
+def test_a_bag_killed_mid_run_keeps_its_closed_parts(tmp_path):
+    """metadata.yaml is rewritten at each split: a recorder that never closes (SIGKILL) leaves a bag of the
+    parts it closed, readable as it is."""
+    bag = BagWriter(tmp_path / "b", max_bytes=10 * EVENT_BYTES)
+    bag.add_topic("/mapf/events", STRING)
+    for i in range(25):
+        bag.write("/mapf/events", 1000 + i, string_raw(f"event {i:04d}"))
+    with BagReader(tmp_path / "b") as reader:   # the open part b_2 is not listed yet
+        assert [reader.deserialize(r, STRING).data for *_, r in reader.messages()] == [f"event {i:04d}" for i in range(20)]
+    bag.close()
+
+
+def test_a_storage_file_that_is_not_one_is_refused_by_name(tmp_path):
+    (tmp_path / "notes.txt").write_text("not a bag")
+    with pytest.raises(BagError, match=r"notes.txt: not a rosbag2 storage file"):
+        BagReader(tmp_path / "notes.txt")
+    (tmp_path / "broken.mcap").write_bytes(b"\x89MCAP0\r\n garbage")
+    with pytest.raises(BagError, match="broken.mcap"):
+        BagReader(tmp_path / "broken.mcap")
