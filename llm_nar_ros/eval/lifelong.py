@@ -52,23 +52,34 @@ def lifelong_metrics(env: LifelongEnv, plan_times: list[float], step_s: float = 
     }
 
 
+ACTION_MODEL = "MAPF (holonomic: up, down, left, right, wait)"
+
+
+def lorr_task(grid, task_id, released: int, errands) -> list:
+    """One row of LoRR's ``tasks``: [id, step released, [row, col, row, col, ...]] (row 0 on top)."""
+    seq = []
+    for x, y in errands:
+        seq += [grid.height - 1 - y, x]
+    return [task_id, released, seq]
+
+
+def lorr_start(grid, starts) -> dict:
+    """LoRR's ``start`` ([row, col] per robot, row 0 on top) and our ``startLocations`` (row * width + col)."""
+    return {"start": [[grid.height - 1 - y, x] for x, y in starts],
+            "startLocations": [cell_location(grid, s) for s in starts]}
+
+
 def lorr_output(env: LifelongEnv, plan_times: list[float]) -> dict:
     """The run in LoRR's output shape, where it applies. Locations are LoRR's ``row * width + col`` (row 0 on
     top); the action model is holonomic (up/down/left/right/wait), not LoRR's turn-aware MAPF_T."""
     grid = env.grid
     c = env.counters
-    tasks = []
-    for t in env.source.revealed:
-        seq = []
-        for x, y in t.errands:
-            seq += [grid.height - 1 - y, x]
-        tasks.append([t.id, t.released, seq])
+    tasks = [lorr_task(grid, t.id, t.released, t.errands) for t in env.source.revealed]
     errors = [[-1, robot, -1, step, "invalid move (became wait)"] for step, robot in env.invalid_log]
     return {
-        "actionModel": "MAPF (holonomic: up, down, left, right, wait)",
+        "actionModel": ACTION_MODEL,
         "teamSize": env.num_robots,
-        "start": [[grid.height - 1 - y, x] for x, y in env.starts],
-        "startLocations": [cell_location(grid, s) for s in env.starts],
+        **lorr_start(grid, env.starts),
         "numTaskFinished": c.tasks_finished,
         "sumOfCost": c.steps * env.num_robots - c.idle_robot_steps,
         "makespan": c.steps,
@@ -80,7 +91,10 @@ def lorr_output(env: LifelongEnv, plan_times: list[float]) -> dict:
     }
 
 
-def plot_throughput(finished_per_step: list[int], out: Path, title: str, window: int = 50) -> Path:
+def plot_throughput(finished_per_step: list[int], out: Path, title: str, window: int = 50,
+                    finished_at_s: Optional[list[float]] = None) -> Path:
+    """Tasks per step (moving mean) and tasks finished, over steps; with ``finished_at_s`` (the graph: the graph
+    time, seconds from the start, of each finished task) a third panel, tasks finished over graph minutes."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -88,7 +102,14 @@ def plot_throughput(finished_per_step: list[int], out: Path, title: str, window:
 
     f = np.asarray(finished_per_step, float)
     t = np.arange(1, len(f) + 1)
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.2))
+    if finished_at_s is None:
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.2))
+    else:
+        fig, (a1, a2, a3) = plt.subplots(1, 3, figsize=(13, 3.2))
+        minutes = np.sort(np.asarray(finished_at_s, float)) / 60.0
+        a3.step(np.concatenate([[0.0], minutes]), np.arange(len(minutes) + 1), where="post", lw=1.5)
+        a3.set_xlabel("graph time (min)")
+        a3.set_ylabel("tasks finished")
     w = max(1, min(window, len(f)))
     moving = np.convolve(f, np.ones(w) / w, mode="valid") if len(f) else f
     a1.plot(t[w - 1:], moving, lw=1.5)
@@ -99,7 +120,7 @@ def plot_throughput(finished_per_step: list[int], out: Path, title: str, window:
     a2.set_ylabel("tasks finished")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=110, metadata={"Title": title})  # the title readable without OCR
     plt.close(fig)
     return out
 

@@ -67,8 +67,9 @@ def plot_paths(instance: MAPFInstance, paths: Sequence[Sequence[Cell]], out: str
     return out
 
 
-def plot_tracks(config, tracks: dict, out: str | Path, title: str = "") -> Path:
-    """Draw the robots' measured (mocap) tracks in metres over the grid, with start and goal cells."""
+def plot_tracks(config, tracks: dict, out: str | Path, title: str = "", goals: bool = True) -> Path:
+    """Draw the robots' measured (mocap) tracks in metres over the grid, with start and (``goals``: the episode's,
+    not a lifelong run's) goal cells."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -89,9 +90,10 @@ def plot_tracks(config, tracks: dict, out: str | Path, title: str = "") -> Path:
         if pts:
             ax.plot([p[0] for p in pts], [p[1] for p in pts], "-", color=colour, lw=1.5, label=robot)
         sx, sy = grid.cell_centre(config.starts[i])
-        gx, gy = grid.cell_centre(config.goals[i])
         ax.plot(sx, sy, "o", color=colour, ms=9, mec="black")
-        ax.plot(gx, gy, "*", color=colour, ms=15, mec="black")
+        if goals:
+            gx, gy = grid.cell_centre(config.goals[i])
+            ax.plot(gx, gy, "*", color=colour, ms=15, mec="black")
     # A grid line per cell; tick labels only every few cells on a big map (they would overlap).
     every = max(1, (max(grid.width, grid.height) + 15) // 16)
     ax.set_xticks([ox + k * cs for k in range(grid.width + 1)])
@@ -106,7 +108,7 @@ def plot_tracks(config, tracks: dict, out: str | Path, title: str = "") -> Path:
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     ax.set_aspect("equal")
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=110, metadata={"Title": ax.get_title()})  # the title readable without OCR
     plt.close(fig)
     return out
 

@@ -9,6 +9,22 @@ only when its step is the last state's: a forged finish of another episode is ig
 Exit status: 0 the episode finished by its rules (all at goal or T_max) with no executed collision and no
 failure; 1 it ended in a failure (collision, robot_timeout, geofence, node_lost, ...) or passed ``timeout_s``
 after it started; 3 no episode started within ``timeout_s`` (wall clock).
+
+Lifelong mode (fleet parameter ``mode: lifelong``; the bookkeeping is eval/lifelong_graph.py's TaskLedger): it
+also hears task_manager's task events and ``mapf/goals``, grid_state's robot_offline / robot_online and the
+states' ``tasks`` and ``offline``. Once a graph minute (its clock: sim time under use_sim_time, counted from the
+episode's start) it logs a ``throughput minute ...`` line and publishes a ``throughput`` event: ``value`` is the
+tasks done in that minute, ``throughput`` holds the minute's figures (tasks done in the last minute and overall,
+tasks per minute, in flight, queued, refused, idle robots, offline robots). Task events are counted, not logged
+one by one (refusals, cancellations and reassignments are). The run ends with grid_state's episode_finish;
+``ok`` is the monitor's own verdict: a clean end (reason steps, duration or stopped) with no executed collision.
+The final JSON line adds tasks_done, throughput (tasks per step), tasks_per_minute, in_flight, queued, refused,
+cancelled, reassigned, offline_events, tasks_done_twice (must be 0) and graph_seconds; ``log_dir`` gets
+lorr_output.json (LoRR-like) and, unless ``picture`` is '', throughput.png (tasks done over steps and over
+graph time) beside the tracks picture.
+
+Pictures are titled with the map (the first params file's name), the ``planner`` parameter (bringup.sh passes
+it) and the fleet (its id and robot count).
 """
 
 from __future__ import annotations
@@ -25,12 +41,16 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from ..core.step_gate import DONE, GO, StepGate
-from .common import LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, parse_or_drop, run
+from ..eval.lifelong_graph import ROBOT_EVENTS, TASK_EVENTS, TaskLedger, lifelong_ok, map_name, picture_title
+from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, count_drop, declare, declare_fleet, params_files,
+                     parse_or_drop, run, to_json_msg)
 from .pose_topics import subscribe_poses
 
 INCIDENTS = ("collision", "robot_timeout", "stale", "refused", "geofence", "node_lost", "node_back", "stall",
              "episode_paused", "episode_resumed", "replan", "llm_fallback", "fusion_degraded", "dropped_message",
              "robot_displaced", "forged_state")
+# Lifelong task events too frequent to log one by one (counted, and summed up once a graph minute).
+QUIET_TASK_EVENTS = ("task_added", "task_assigned", "errand_done", "task_done")
 
 
 class EpisodeMonitor(Node):
@@ -42,6 +62,9 @@ class EpisodeMonitor(Node):
         self.picture = declare(self, "picture", "", "PNG file for the robots' mocap tracks ('' for none)")
         self.log_dir = declare(self, "log_dir", "", "directory for events.jsonl and tracks.json, the "
                                "episode's record ('' for none)")
+        self.planner = declare(self, "planner", "", "the planner the graph runs, for the pictures' titles "
+                               "('' unknown)")
+        self.map_label = map_name(params_files())
         self.tracks: dict[str, list[tuple[float, float, float]]] = {r: [] for r in self.config.robots}
         self.finish = None
         self.episode = None          # the episode whose start this monitor heard
@@ -61,6 +84,11 @@ class EpisodeMonitor(Node):
         self.create_subscription(String, "mapf/events", self.on_event, RELIABLE_QOS)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         subscribe_poses(self, self.config, "mocap", self.on_pose)
+        self.ledger = None
+        if self.config.lifelong:
+            self.ledger = TaskLedger(self.config.robots)
+            self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
+            self.create_subscription(String, "mapf/goals", self.on_goals, LATCHED_QOS)
         # A wall-clock timer: under use_sim_time a ROS timer would stop with a dead simulator.
         self.create_timer(0.1, self.check_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -82,6 +110,21 @@ class EpisodeMonitor(Node):
             self.episode = state["episode"]  # the start event was missed (a late match): the state says it
         if state["episode"] == self.episode:
             self.last_state_step = state["step"]
+            if self.ledger is not None:
+                self.ledger.start(state["stamp"])
+                self.ledger.state(state)
+
+    def on_goals(self, msg: String) -> None:
+        goals = parse_or_drop(self.throttled, "goals", msg)
+        if goals is None:
+            return
+        if goals["robots"] != list(self.config.robots) or len(goals["tasks"]) != len(self.config.robots):
+            count_drop(self.throttled, "mapf/goals", f"robots {goals['robots'][:8]} are not the fleet's "
+                       f"{list(self.config.robots)[:8]}")
+            return
+        if self.episode is not None and goals.get("episode", self.episode) != self.episode:
+            return
+        self.ledger.goals(goals)
 
     def on_event(self, msg: String) -> None:
         event = parse_or_drop(self.throttled, "events", msg)
@@ -93,6 +136,8 @@ class EpisodeMonitor(Node):
         name = event["event"]
         if name == "episode_start" and event.get("source") == "grid_state" and self.episode is None:
             self.episode = event["episode"]
+        if name == "episode_start" and self.ledger is not None and event["episode"] == self.episode:
+            self.ledger.start(event["stamp"])
         if name == "episode_finish":
             why = None
             if event["episode"] != self.episode:
@@ -109,16 +154,53 @@ class EpisodeMonitor(Node):
             self.finish = event
             self.get_logger().info(f"event episode_finish (episode {event['episode']}, step {event['step']}): "
                                    f"{event.get('detail', '')}")
-            raise SystemExit(0 if event["metrics"].get("ok", False) else 1)
+            raise SystemExit(0 if self.finish_ok() else 1)
         if self.episode is not None and event["episode"] not in (self.episode, ""):
             return
         if name in INCIDENTS:
             self.counts[name] += 1
+        if self.ledger is not None:
+            if name == "throughput" and event.get("source") == self.get_name():
+                return  # our own, logged when it was sent
+            if name in TASK_EVENTS or name in ROBOT_EVENTS:
+                self.counts[name] += 1
+                if name in TASK_EVENTS:
+                    self.ledger.task_event(event, self.graph_now())
+                else:
+                    self.ledger.robot_event(event)
+                if name in QUIET_TASK_EVENTS:
+                    return
         if name != "step":
             self.get_logger().info(f"event {name} (episode {event['episode']}, step {event['step']})"
                                    + (f": {event['detail']}" if event.get("detail") else ""))
 
+    def finish_ok(self) -> bool:
+        """The verdict of the finish heard: grid_state's ``ok`` in episode mode; in lifelong mode a clean end
+        (steps, duration, stopped) with no executed collision, decided here."""
+        metrics = self.finish["metrics"]
+        if self.ledger is None:
+            return bool(metrics.get("ok", False))
+        return lifelong_ok(metrics.get("reason"), metrics["executed_collisions"])
+
+    def graph_now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def report_minutes(self) -> None:
+        """Log and publish one throughput event per graph minute passed (lifelong mode)."""
+        now = self.graph_now()
+        if now <= 0.0:
+            return  # sim time before the first /clock
+        for minute in self.ledger.minutes_due(now):
+            line = minute.line()
+            self.get_logger().info(line)
+            self.pub_events.publish(to_json_msg({
+                "event": "throughput", "episode": self.episode or "", "step": max(self.last_state_step or 0, 0),
+                "stamp": now, "source": self.get_name(), "value": minute.tasks_done_last_minute, "detail": line,
+                "robots": list(minute.offline_robots), "throughput": minute.as_dict()}))
+
     def check_timeout(self) -> None:
+        if self.ledger is not None:
+            self.report_minutes()
         if time.monotonic() - self.started > self.timeout_s:
             self.get_logger().warning(f"no finished episode within timeout_s {self.timeout_s} s"
                                       + ("" if self.episode else " (no episode started)"))
@@ -129,6 +211,8 @@ class EpisodeMonitor(Node):
         if self.finish is not None:
             out.update(self.finish["metrics"])
             out.setdefault("ok", False)
+            if self.ledger is not None:
+                out["ok"] = self.finish_ok()
             out["episode"] = self.finish["episode"]
         else:
             # No finish came: the collisions grid_state raised are all the graph knows of (the metrics always
@@ -140,6 +224,8 @@ class EpisodeMonitor(Node):
         out["ignored_finishes"] = self.ignored
         out["max_outside_map_m"] = round(max((self.config.outside_map(x, y) for tr in self.tracks.values()
                                               for _, x, y in tr), default=0.0), 4)
+        if self.ledger is not None:
+            out.update(self.lifelong_report(out))
         if self.log_dir:
             (Path(self.log_dir) / "tracks.json").write_text(json.dumps(self.tracks))
             out["log_dir"] = self.log_dir
@@ -147,10 +233,35 @@ class EpisodeMonitor(Node):
             from ..eval.plots import plot_tracks
 
             plot_tracks(self.config, {r: [(x, y) for _, x, y in tr] for r, tr in self.tracks.items()},
-                        self.picture,
-                        title=f"mocap tracks, {len(self.config.robots)} robots ({Path(self.config.source).name})")
+                        self.picture, title=self.title("mocap tracks"), goals=self.ledger is None)
             out["picture"] = self.picture
         return out
+
+    def title(self, what: str) -> str:
+        return picture_title(what, self.map_label, self.planner, self.config.fleet_id, len(self.config.robots))
+
+    def lifelong_report(self, out: dict) -> dict:
+        """The lifelong figures of the final line; lorr_output.json and throughput.png in log_dir."""
+        steps = int(out.get("steps") or self.last_state_step or 0)
+        end = self.finish["stamp"] if self.finish is not None else self.graph_now()
+        graph_seconds = self.ledger.since_start(end)
+        figures = self.ledger.figures(steps, graph_seconds)
+        if self.log_dir:
+            lorr = Path(self.log_dir) / "lorr_output.json"
+            lorr.write_text(json.dumps(self.ledger.lorr_output(
+                self.config.grid, self.config.starts, steps, graph_seconds, map_label=self.map_label,
+                planner=self.planner, fleet_id=self.config.fleet_id)))
+            figures["lorr_output"] = str(lorr)
+            if self.picture:
+                from ..eval.lifelong import plot_throughput
+
+                png = Path(self.log_dir) / "throughput.png"
+                plot_throughput(self.ledger.finished_per_step(steps), png,
+                                self.title(f"{figures['tasks_done']} tasks in {steps} steps, "
+                                           f"{graph_seconds / 60:.1f} graph min"),
+                                finished_at_s=self.ledger.done_times())
+                figures["throughput_picture"] = str(png)
+        return figures
 
 
 def main(args=None) -> int:

@@ -201,7 +201,8 @@ def test_a_bag_killed_mid_run_keeps_its_closed_parts(tmp_path):
     for i in range(25):
         bag.write("/mapf/events", 1000 + i, string_raw(f"event {i:04d}"))
     with BagReader(tmp_path / "b") as reader:   # the open part b_2 is not listed yet
-        assert [reader.deserialize(r, STRING).data for *_, r in reader.messages()] == [f"event {i:04d}" for i in range(20)]
+        texts = [reader.deserialize(r, STRING).data for *_, r in reader.messages()]
+    assert texts == [f"event {i:04d}" for i in range(20)]
     bag.close()
 
 
