@@ -18,6 +18,12 @@ Namespaces (ids: the robot's index, 0 for the map's):
   left: only the CBS expert publishes plans; the GNN-NAR, the LLM and the fusion decide step by step);
 - ``bodies`` (only with ``body_frames``) an arrow in each robot's own TF frame ``<robot>/base_link``,
   frame-locked, so the viewer moves it with the live mocap pose.
+
+A lifelong state (``mode: lifelong``, with ``tasks``, ``offline``, ``blocked``) changes three things: a robot's
+goal is drawn only while it has a task (deleted otherwise: its goal is then its own cell), labelled with the
+task id (``goal_labels``); an offline robot is grey everywhere (body, arrow) and its label says
+"<robot> (offline)"; ``blocked`` is a cube list of the cells blocked for the others (deleted when none). An
+episode's markers are as they were: no ``goal_labels`` or ``blocked`` namespace at all.
 """
 
 from __future__ import annotations
@@ -46,6 +52,8 @@ FLOOR_COLOUR: Colour = (0.93, 0.93, 0.93, 1.0)
 GRID_COLOUR: Colour = (0.55, 0.55, 0.55, 1.0)
 OBSTACLE_COLOUR: Colour = (0.2, 0.2, 0.2, 1.0)
 LABEL_COLOUR: Colour = (0.1, 0.1, 0.1, 1.0)
+OFFLINE_COLOUR: Colour = (0.6, 0.6, 0.6, 1.0)
+BLOCKED_COLOUR: Colour = (0.85, 0.15, 0.15, 0.35)
 
 
 @dataclass(frozen=True)
@@ -121,24 +129,27 @@ def planned_paths(state: dict, plan: Optional[dict]) -> Optional[list[list[tuple
 
 def fleet_markers(grid: GridMap, robots: Sequence[str], state: dict, joint_action: Optional[dict] = None,
                   frame_id: str = "map", body_frames: bool = False, plan: Optional[dict] = None) -> list[MarkerSpec]:
-    """Every marker of the scene: the map, then per robot its body, label, goal, next cell and path."""
+    """Every marker of the scene: the map, then per robot its body, label, goal, next cell and path (and in a
+    lifelong state the goals' task ids, offline robots in grey and the blocked cells)."""
     s = grid.cell_size
     height = 0.3 * s
     targets = next_cells(state, joint_action)
     paths = planned_paths(state, plan)
     specs = map_markers(grid, frame_id)
+    lifelong = state.get("mode") == "lifelong"
+    tasks = state.get("tasks") or [None] * len(robots)
+    offline = set(state.get("offline") or ())
     for i, name in enumerate(robots):
-        colour = robot_colour(i)
+        away = lifelong and name in offline
+        colour = OFFLINE_COLOUR if away else robot_colour(i)
         x, y = grid.cell_centre(tuple(state["positions"][i]))
-        gx, gy = grid.cell_centre(tuple(state["goals"][i]))
         specs += [
             MarkerSpec("robots", i, CYLINDER, frame_id, position=(x, y, height / 2),
                        scale=(0.6 * s, 0.6 * s, height), colour=colour),
             MarkerSpec("labels", i, TEXT_VIEW_FACING, frame_id, position=(x, y, height + 0.15 * s),
-                       scale=(0.0, 0.0, 0.25 * s), colour=LABEL_COLOUR, text=name),
-            MarkerSpec("goals", i, CUBE, frame_id, position=(gx, gy, 0.005),
-                       scale=(0.8 * s, 0.8 * s, 0.01), colour=robot_colour(i, 0.45)),
+                       scale=(0.0, 0.0, 0.25 * s), colour=LABEL_COLOUR, text=f"{name} (offline)" if away else name),
         ]
+        specs += goal_markers(grid, i, state["goals"][i], tasks[i] if lifelong else "", frame_id)
         if targets is None:
             specs.append(MarkerSpec("next_cells", i, CUBE, frame_id, action=DELETE))
         else:
@@ -157,4 +168,24 @@ def fleet_markers(grid: GridMap, robots: Sequence[str], state: dict, joint_actio
             # Length along the body's x axis (its heading); the viewer places it by the robot's live TF.
             specs.append(MarkerSpec("bodies", i, ARROW, f"{name}/base_link", position=(0.0, 0.0, height + 0.02),
                                     scale=(0.5 * s, 0.08 * s, 0.08 * s), colour=colour, frame_locked=True))
+    if lifelong:
+        cells = tuple((*grid.cell_centre(tuple(c)), 0.004) for c in state.get("blocked") or ())
+        specs.append(MarkerSpec("blocked", 0, CUBE_LIST, frame_id, action=ADD if cells else DELETE,
+                                scale=(0.95 * s, 0.95 * s, 0.008), colour=BLOCKED_COLOUR, points=cells))
+    return specs
+
+
+def goal_markers(grid: GridMap, i: int, goal, task: Optional[str], frame_id: str) -> list[MarkerSpec]:
+    """Robot ``i``'s goal square; ``task``: "" in an episode (no label), a lifelong robot's task id (a label on
+    its goal) or None (a lifelong robot without a task: no goal, no label)."""
+    s = grid.cell_size
+    if task is None:
+        return [MarkerSpec("goals", i, CUBE, frame_id, action=DELETE),
+                MarkerSpec("goal_labels", i, TEXT_VIEW_FACING, frame_id, action=DELETE)]
+    gx, gy = grid.cell_centre(tuple(goal))
+    specs = [MarkerSpec("goals", i, CUBE, frame_id, position=(gx, gy, 0.005), scale=(0.8 * s, 0.8 * s, 0.01),
+                        colour=robot_colour(i, 0.45))]
+    if task:
+        specs.append(MarkerSpec("goal_labels", i, TEXT_VIEW_FACING, frame_id, position=(gx, gy, 0.12 * s),
+                                scale=(0.0, 0.0, 0.2 * s), colour=LABEL_COLOUR, text=task))
     return specs

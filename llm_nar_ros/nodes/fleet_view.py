@@ -5,7 +5,9 @@ markers and TF out.
   whenever the state, its joint action or its plan changes, at most ``max_marker_rate_hz`` arrays a second
   (a burst - state, action and plan of one step - becomes one array) - map, obstacles, robots on their
   state cells, goals, next cells, planned paths where the planner publishes a plan (the CBS expert), one
-  colour per robot (core/fleet_markers.py). Stamps are zero ("the latest transform"), so a latched array
+  colour per robot (core/fleet_markers.py); a lifelong state (``mode: lifelong``) also labels each goal with its
+  task id (no goal for a robot without a task), greys the offline robots ("<robot> (offline)") and draws the
+  blocked cells. Stamps are zero ("the latest transform"), so a latched array
   or one replayed from a bag is drawn whatever the clock says.
 - ``/tf`` (tf2_msgs/TFMessage): ``map`` -> ``<robot>/base_link`` from ``mocap/<robot>/pose`` and ``map`` ->
   ``<robot>/truth`` from the simulator's ``sim/<robot>/pose``, ``tf_rate_hz`` times a second with each

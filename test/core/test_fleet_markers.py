@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from llm_nar_ros.core.fleet_markers import (ADD, CUBE_LIST, DELETE, LINE_STRIP, PALETTE, fleet_markers,
+from llm_nar_ros.core.fleet_markers import (ADD, CUBE_LIST, DELETE, LINE_STRIP, OFFLINE_COLOUR, PALETTE, fleet_markers,
                                             next_cells, planned_paths, robot_colour)
 from llm_nar_ros.core.grid import GridMap
 
@@ -110,3 +110,55 @@ def test_the_plan_example_of_the_schema_is_a_plan_the_markers_draw():
         expected = [(1.0 + (x + 0.5) * 0.5, -2.0 + (y + 0.5) * 0.5) for x, y in path] if len(path) > 1 else []
         assert [p[:2] for p in marker.points] == expected
     assert [m.action for m in drawn] == [ADD if len(path) > 1 else DELETE for path in cells]
+
+
+LIFELONG = {**STATE, "mode": "lifelong", "goals": [[3, 1], [3, 2]], "tasks": ["pick-7", None], "offline": ["limo2"],
+            "blocked": [[3, 2], [3, 1]]}
+
+
+def test_a_lifelong_goal_is_labelled_with_its_task_and_a_robot_without_a_task_has_none():
+    specs = fleet_markers(GRID, ROBOTS, LIFELONG)
+    goals, labels = by_ns(specs, "goals"), by_ns(specs, "goal_labels")
+    assert goals[0].action == ADD and goals[0].position[:2] == (2.75, -1.25)      # limo1's errand (3, 1)
+    assert labels[0].action == ADD and labels[0].text == "pick-7" and labels[0].position[:2] == (2.75, -1.25)
+    # limo2 has no task: its goal (its own cell) is not drawn, and neither is a label
+    assert goals[1].action == DELETE and labels[1].action == DELETE
+
+
+def test_an_offline_robot_is_grey_and_says_so_and_the_blocked_cells_are_drawn():
+    specs = fleet_markers(GRID, ROBOTS, LIFELONG, body_frames=True)
+    robots, labels, bodies = by_ns(specs, "robots"), by_ns(specs, "labels"), by_ns(specs, "bodies")
+    assert [s.text for s in labels] == ["limo1", "limo2 (offline)"]
+    assert robots[1].colour == OFFLINE_COLOUR and bodies[1].colour == OFFLINE_COLOUR
+    assert robots[0].colour == robot_colour(0) and robots[0].colour != OFFLINE_COLOUR
+    (blocked,) = by_ns(specs, "blocked")
+    assert blocked.type == CUBE_LIST and blocked.action == ADD
+    assert sorted(p[:2] for p in blocked.points) == [(2.75, -1.25), (2.75, -0.75)]
+    (none,) = by_ns(fleet_markers(GRID, ROBOTS, {**LIFELONG, "blocked": [], "offline": []}), "blocked")
+    assert none.action == DELETE and none.points == ()
+    keys = [(s.ns, s.id) for s in specs]
+    assert len(keys) == len(set(keys))
+
+
+def test_an_episode_draws_what_it_drew_before_lifelong_mode():
+    """No lifelong namespace in an episode, even one whose state carries the optional lifelong fields."""
+    for state in (STATE, {**STATE, "tasks": [None, None], "offline": ["limo2"], "blocked": [[3, 2]]}):
+        specs = fleet_markers(GRID, ROBOTS, state)
+        assert {s.ns for s in specs} == {"floor", "grid", "obstacles", "robots", "labels", "goals", "next_cells",
+                                         "paths"}
+        assert all(s.action == ADD for s in by_ns(specs, "goals"))
+        assert [s.text for s in by_ns(specs, "labels")] == list(ROBOTS)
+
+
+def test_the_lifelong_example_of_the_state_schema_draws():
+    import json
+
+    from llm_nar_ros.core.messages import schema_directory
+
+    example = json.loads((schema_directory() / "mapf_state.schema.json").read_text())["examples"][-1]
+    assert example["mode"] == "lifelong"
+    grid = GridMap.empty(5, 4)
+    specs = fleet_markers(grid, example["robots"], example)
+    assert [(s.action, s.text) for s in by_ns(specs, "goal_labels")] == [(ADD, "pick-17"), (DELETE, "")]
+    assert [s.text for s in by_ns(specs, "labels")] == ["limo1", "limo2 (offline)"]
+    assert len(by_ns(specs, "blocked")[0].points) == len(example["blocked"])

@@ -235,3 +235,46 @@ def test_a_bag_with_tf_plays_the_rest_where_tf2_msgs_is_missing(launch, probe, r
     named = launch("bag_play", "-p", f"bag:={bag}", "-p", "topics:=[/tf]", name="named")
     assert named.proc.wait(timeout=WAIT) == 2, named.output()
     assert "parameter 'topics': '/tf': tf2_msgs is not installed" in named.output()
+
+
+def test_a_lifelong_state_draws_task_ids_offline_robots_and_blocked_cells(launch, probe):
+    """fleet_view of a lifelong graph: each robot with a task has its goal labelled with the task id, a robot
+    without one has no goal, the offline robot is grey and labelled so, and the blocked cells are drawn; a
+    later state where it is back and has a task redraws all of it."""
+    from std_msgs.msg import String
+    from visualization_msgs.msg import MarkerArray
+
+    from llm_nar_ros.nodes.common import LATCHED_QOS
+
+    fleet, _ = fleet_params()
+    size, origin, robots = fleet["cell_size"], fleet["map_origin"], fleet["robots"]
+    view = launch("fleet_view", "-p", "mode:=lifelong", "-p", "publish_tf:=false", params=PARAMS)
+    wait_log(view, "fleet_view ready")
+    arrays = probe.collect(MarkerArray, "mapf/markers", LATCHED_QOS)
+    pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
+    state = state_payload(PARAMS, 0, episode="life", stamp=1.0)
+    starts = state["positions"]
+    errand = [starts[1][0], starts[1][1]]   # limo1's errand: limo2's start cell (any free cell does)
+    lifelong = {**state, "mode": "lifelong", "goals": [errand] + starts[1:], "tasks": ["gen-3", None, None, None],
+                "offline": [robots[3]], "blocked": [starts[3]]}
+    pub.publish(String(data=json.dumps(lifelong)))
+    probe.spin_until(lambda: arrays, WAIT, "a marker array")
+    drawn = {(m.ns, m.id): m for m in arrays[-1].markers}
+    goal, label = drawn[("goals", 0)], drawn[("goal_labels", 0)]
+    assert goal.action == ADD and label.action == ADD and label.text == "gen-3"
+    assert (label.pose.position.x, label.pose.position.y) == pytest.approx(centre(errand, size, origin))
+    assert all(drawn[("goals", i)].action == DELETE and drawn[("goal_labels", i)].action == DELETE
+               for i in (1, 2, 3))
+    assert drawn[("labels", 3)].text == f"{robots[3]} (offline)" and drawn[("labels", 0)].text == robots[0]
+    grey, own = drawn[("robots", 3)].color, drawn[("robots", 0)].color
+    assert grey.r == grey.g == grey.b and not own.r == own.g == own.b   # the offline one grey, the others not
+    blocked = drawn[("blocked", 0)]
+    assert blocked.action == ADD
+    assert [(p.x, p.y) for p in blocked.points] == [pytest.approx(centre(starts[3], size, origin))]
+    back = {**lifelong, "step": 1, "tasks": ["gen-3", None, None, "gen-4"], "goals": [errand] + starts[1:],
+            "offline": [], "blocked": []}
+    pub.publish(String(data=json.dumps(back)))
+    probe.spin_until(lambda: len(arrays) >= 2, WAIT, "the array of the next state")
+    drawn = {(m.ns, m.id): m for m in arrays[-1].markers}
+    assert drawn[("labels", 3)].text == robots[3] and drawn[("goal_labels", 3)].text == "gen-4"
+    assert drawn[("blocked", 0)].action == DELETE
