@@ -162,3 +162,62 @@ def test_sim_time_messages_before_the_first_clock_get_its_time(launch, probe, tm
         got = [(t, s) for t, _, s, _ in bag.messages()]
     assert ("/mapf/events", 1000 * 10**9) in got
     assert all(s >= 1000 * 10**9 for _, s in got), got  # no stamp of 0 before the sim times
+
+
+def test_a_long_run_splits_by_size_and_each_part_reads_and_replays_on_its_own(launch, probe, tmp_path):
+    """A short run (the simulator's and mocap's pose streams, events from the probe) recorded with a 3 kB split
+    size: rosbag2's layout (one directory, run_0.mcap, run_1.mcap, ..., one metadata.yaml listing them), read
+    as one bag and part by part with the project's reader, and one part played alone by bag_play: what it
+    plays is what that part holds, in order."""
+    import yaml
+    from std_msgs.msg import String
+
+    from llm_nar_ros.bags.reader import TYPESTORE
+    from llm_nar_ros.nodes.common import RELIABLE_QOS
+
+    out = tmp_path / "run"
+    for exe in ("kinematic_sim", "mocap"):
+        launch(exe, params=ROOM)
+    rec = launch("bag_record", "-p", f"output:={out}", "-p", "max_bag_size_mb:=0.003", params=ROOM)
+    events = probe.node.create_publisher(String, "mapf/events", RELIABLE_QOS)
+    wait_recorder(probe, rec, events, lambda: String(data="warm-up"))
+    assert "split at 0.003 MB" in rec.output()
+    sent = 0
+    deadline = time.monotonic() + WAIT
+    while rec.output().count("split: closed") < 4:   # the poses alone fill a part in well under a second
+        assert time.monotonic() < deadline, rec.output()
+        events.publish(String(data=json.dumps({"event": "info", "episode": "e", "step": sent, "stamp": 0.0,
+                                               "detail": "x" * 200})))
+        sent += 1
+        probe.executor.spin_once(timeout_sec=0.02)
+    assert events.wait_for_all_acked()
+    assert stop(rec) == 0, rec.output()
+    meta = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    names = meta["relative_file_paths"]
+    assert len(names) >= 5 and names == [f"run_{k}.mcap" for k in range(len(names))]
+    assert sorted(p.name for p in out.iterdir()) == sorted(names + ["metadata.yaml"])
+    with BagReader(out) as bag:
+        whole = [(t, s, r) for t, _, s, r in bag.messages()]
+        assert {"/mapf/events", "/sim/limo1/pose", "/mocap/limo4/pose"} <= set(bag.topics)
+    assert len(whole) == meta["message_count"] and [s for _, s, _ in whole] == sorted(s for _, s, _ in whole)
+    parts, registered = [], []
+    for name in names:
+        with BagReader(out / name) as part:
+            assert json.loads(part.custom_data["llm_nar_ros/fleet"])["robots"][0] == "limo1"
+            registered.append("/mapf/events" in part.topics)
+            if registered[-1]:   # the offered QoS travels with each part
+                assert part.topics["/mapf/events"].qos_profiles, name
+            parts.append([(t, s, r) for t, _, s, r in part.messages()])
+    # A topic enters the bag with its first message, and every part after that registers it again.
+    assert registered[-1] and registered == sorted(registered)
+    assert [m for p in parts for m in p] == whole
+    texts = [[TYPESTORE.deserialize_cdr(r, "std_msgs/msg/String").data for t, _, r in p if t == "/mapf/events"]
+             for p in parts]
+    k = next(i for i in range(1, len(parts)) if len(texts[i]) >= 2)   # a later part with events in it
+    heard = probe.collect(String, "mapf/events", RELIABLE_QOS)
+    play = launch("bag_play", "-p", f"bag:={out / names[k]}", "-p", "topics:=[mapf/events]",
+                  "-p", "wait_for_subscribers:=1", "-p", "rate:=10.0")
+    probe.spin_until(lambda: play.proc.poll() is not None and len(heard) >= len(texts[k]), WAIT, "the part played")
+    assert play.proc.returncode == 0, play.output()
+    assert [m.data for m in heard] == texts[k]
+    assert f"played {len(texts[k])} messages" in play.output()
