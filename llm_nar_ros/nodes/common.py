@@ -282,12 +282,14 @@ def count_drop(throttled: Throttled, topic: str, why: str) -> None:
                                       "detail": f"{topic}: {why[:300]} ({_dropped} dropped so far)"}))
 
 
-def parse_or_drop(throttled: Throttled, kind: str, msg: String) -> Optional[dict]:
+def parse_or_drop(throttled: Throttled, kind: str, msg: String, absent_is_ours: bool = False) -> Optional[dict]:
     """The validated payload of a JSON message of this process's fleet, or None after a throttled warning.
 
     Checked in this order, cheapest first: size (before parsing, against the fleet's robot count), JSON and
     schema (the warning names the field), fleet id (another fleet's message is dropped, and the first one of
     each foreign fleet is logged by name), array lengths of states and joint actions against the fleet.
+    ``absent_is_ours``: a message without a fleet id is this graph's (an operator's command, typed by hand with
+    ``ros2 topic pub``); one naming another fleet is still dropped.
     """
     global _dropped
     n = len(_fleet.robots) if _fleet is not None else 1
@@ -299,7 +301,7 @@ def parse_or_drop(throttled: Throttled, kind: str, msg: String) -> Optional[dict
         return None
     if _fleet is None:
         return payload
-    fleet = payload.get("fleet", DEFAULT_FLEET_ID)
+    fleet = payload.get("fleet", _fleet.fleet_id if absent_is_ours else DEFAULT_FLEET_ID)
     if fleet != _fleet.fleet_id:
         _dropped += 1
         if fleet not in _foreign_fleets:

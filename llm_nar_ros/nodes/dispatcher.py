@@ -91,6 +91,9 @@ class DispatcherNode(Node):
         self.pending_action = None              # a joint action that arrived before its state
         self.early_state = None                 # a next step's state that arrived before this step's action
         self.unguarded = None                   # the current step's action, waiting for fresh poses of all
+        self.deferred_step: tuple = ()          # the (episode, step) of ``deferred``
+        self.deferred: dict[int, tuple] = {}    # lifelong: robot -> (its cell, its target): moves waiting for a
+                                                # fresh pose of it, or of the robot whose cell it enters
         self.finished: set = set()              # episodes that ended (finish or failure event)
         self.holds: dict[str, str] = {}         # why every robot is held now -> detail (empty: may drive)
         self.refusals = 0                       # moves refused so far (reported in the events)
@@ -348,20 +351,57 @@ class DispatcherNode(Node):
             return
         self.unguarded = None
         hold: dict[int, str] = {}
+        stale = set()
         cells = []
         for i, pose in enumerate(self.poses):
             if self.names[i] in offline:
                 hold[i] = "offline"
-            elif pose is None or not fresh(now, pose[3], self.stale_timeout):
-                hold[i] = "no fresh mocap pose"
-            cells.append(tuple(st["positions"][i]) if i in hold else grid.cell_at((pose[0], pose[1])))
+            elif not fresh(now, pose[3], self.stale_timeout):
+                stale.add(i)   # taken to be on its state cell (checked once its pose is fresh again)
+            cells.append(tuple(st["positions"][i]) if (i in hold or i in stale) else grid.cell_at((pose[0], pose[1])))
         off = [self.names[i] for i, c in enumerate(cells) if not grid.in_bounds(c)]
         if off:
             self._refuse_message(f"joint action of step {st['step']}: {', '.join(off)} not on the map by mocap")
             return
         blocked = frozenset(tuple(c) for c in st.get("blocked", ()))
         guarded = guard_step(grid, cells, [tuple(c) for c in st["positions"]], action["actions"], hold, blocked)
+        # A robot without a fresh pose waits with its move, and so does every robot that would enter the cell it
+        # leaves (in turn): the moves were checked as one joint step, and a follower must not arrive first.
+        self.deferred = {}
+        waiting = set(stale)
+        while waiting:
+            i = waiting.pop()
+            if guarded.targets[i] != cells[i]:
+                self.deferred[i] = (cells[i], guarded.targets[i])
+                guarded.targets[i] = cells[i]
+                waiting |= {j for j in range(len(cells)) if j not in self.deferred and guarded.targets[j] == cells[i]
+                            and cells[j] != cells[i]}
+        self.deferred_step = (st["episode"], st["step"])
+        if self.deferred:
+            self.get_logger().info(f"step {st['step']}: moves of {', '.join(self.names[i] for i in self.deferred)} "
+                                   "wait for a fresh mocap pose")
         self._drive_guarded(action, guarded, cells, now)
+
+    def _release_deferred(self, now: float) -> None:
+        """Lifelong: start the deferred moves whose robot has a fresh pose on its cell again and whose cell's
+        robot (the one it follows) has started."""
+        plan, grid = self.plan, self.config.grid
+        if plan is None or plan[:2] != self.deferred_step:
+            self.deferred = {}   # another step is driven now (or none): its own moves, checked afresh
+            return
+        released = True
+        while released:
+            released = False
+            for i, (cell, target) in list(self.deferred.items()):
+                pose = self.poses[i]
+                if pose is None or not fresh(now, pose[3], self.stale_timeout) or grid.cell_at(pose[:2]) != cell:
+                    continue
+                if any(c == target for j, (c, _) in self.deferred.items() if j != i):
+                    continue   # it follows a robot still waiting: not before that one leaves
+                del self.deferred[i]
+                plan[2][i] = target
+                self.drives[i].reset()
+                released = True
 
     def _drive_guarded(self, action: dict, guarded, cells: list, now: float) -> None:
         st = self.state
@@ -430,6 +470,8 @@ class DispatcherNode(Node):
 
     def _control(self) -> None:
         now = self.now()
+        if self.deferred:
+            self._release_deferred(now)
         waiting = self.unguarded
         if waiting is not None and self.state is not None and self.plan is None:
             if (waiting["episode"], waiting["step"]) != (self.state["episode"], self.state["step"]):

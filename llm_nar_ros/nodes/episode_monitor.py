@@ -8,7 +8,7 @@ only when its step is the last state's: a forged finish of another episode is ig
 
 Exit status: 0 the episode finished by its rules (all at goal or T_max) with no executed collision and no
 failure; 1 it ended in a failure (collision, robot_timeout, geofence, node_lost, ...) or passed ``timeout_s``
-after it started; 3 no episode started within ``timeout_s`` (wall clock).
+after it started (lifelong: only the start is bounded); 3 no episode started within ``timeout_s`` (wall clock).
 
 Lifelong mode (fleet parameter ``mode: lifelong``; the bookkeeping is eval/lifelong_graph.py's TaskLedger): it
 also hears task_manager's task events and ``mapf/goals``, grid_state's robot_offline / robot_online and the
@@ -201,6 +201,8 @@ class EpisodeMonitor(Node):
     def check_timeout(self) -> None:
         if self.ledger is not None:
             self.report_minutes()
+        if self.config.lifelong and self.episode is not None:
+            return   # a lifelong run ends by its steps, its duration or SIGINT: timeout_s bounds only its start
         if time.monotonic() - self.started > self.timeout_s:
             self.get_logger().warning(f"no finished episode within timeout_s {self.timeout_s} s"
                                       + ("" if self.episode else " (no episode started)"))

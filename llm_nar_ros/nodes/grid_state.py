@@ -192,7 +192,7 @@ class GridStateNode(Node):
         self.clock_core.set_goals(goals["goals"], goals["tasks"])
 
     def on_fleet_command(self, msg: String) -> None:
-        command = parse_or_drop(self.throttled, "fleet_command", msg)
+        command = parse_or_drop(self.throttled, "fleet_command", msg, absent_is_ours=True)
         if command is None:
             return
         now = self.now()
