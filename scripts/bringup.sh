@@ -299,7 +299,7 @@ fi
 picture_file=""
 [ "$picture" = true ] && picture_file="$log_dir/tracks.png"
 start episode_monitor timeout_s "${timeout_s%.*}.0" picture "$(yaml_str "$picture_file")" \
-  log_dir "$(yaml_str "$log_dir")"
+  log_dir "$(yaml_str "$log_dir")" planner "$(yaml_str "$planner")"
 monitor="${pids[-1]}"
 if [ -n "$record" ]; then
   [ -e "$record" ] && { echo "bringup.sh: '$record' exists already (a bag is never overwritten)" >&2; exit 2; }

@@ -21,7 +21,8 @@ Lifelong mode (``lifelong=True``): the goals and tasks come from task_manager (`
 state declared), nobody ends the run by reaching a goal: it ends after ``max_steps`` steps (reason ``steps``),
 ``duration_s`` graph seconds (``duration``) or ``stop`` (SIGINT: ``stopped``), all clean. A single robot goes
 *offline* instead of failing the fleet: its pose stale for ``offline_after_s`` (cause ``stale``), its move not
-done within ``step_timeout_s`` (``stuck``), or a ``command`` (``mapf/fleet``, taken out once its current step is
+done within ``step_timeout_s`` (``stuck``), more than a cell from where the state has it (``displaced``: the
+episode's ``robot_displaced`` failure), or a ``command`` (``mapf/fleet``, taken out once its current step is
 done). An offline robot is not waited for; the state lists it (``offline``) and every cell it may be in
 (``blocked``: core/offline.py). It rejoins (``robot_online``) at a declaration where it is settled, fresh, on a
 free cell nobody else holds, and, when a command took it out, a command let it back.
@@ -43,7 +44,7 @@ from .grid import Cell
 WAITING_START, WAITING_ACTION, MOVING, DONE = "waiting_start", "waiting_action", "moving", "done"
 # Reasons an episode ends by its rules; every other reason is a failure (metrics "ok": false).
 CLEAN_REASONS = ("all_at_goal", "t_max", "steps", "duration", "stopped")
-OFFLINE_CAUSES = ("stale", "stuck", "command")
+OFFLINE_CAUSES = ("stale", "stuck", "command", "displaced")
 # The t_max a lifelong state carries when no step limit is set (the schema wants one; no run gets near it).
 LIFELONG_T_MAX = 1_000_000
 # A robot at rest is moving again only above this multiple of settle_speed (or off its settle radius).
@@ -319,7 +320,7 @@ class StepClock:
         name = self.config.robots[i]
         if cells is None:
             cells = [self.positions[i]] + ([self.expected[i]] if self.phase == MOVING and self.expected else [])
-        cells = blocked_cells(cells)
+        cells = [c for c in blocked_cells(cells) if self.config.grid.in_bounds(c)]
         self.offline[i] = {"cause": cause, "step": self.step, "cells": [list(c) for c in cells]}
         self.offline_events += 1
         self._stale.discard(i)
@@ -547,9 +548,14 @@ class StepClock:
                     self.executed_collisions += 1
                     if self.stop_on_collision and self.phase != WAITING_START:
                         failure = failure or "collision"
-                if name in ("geofence", "robot_displaced"):
+                if name == "geofence" or (name == "robot_displaced" and not self.lifelong):
                     failure = failure or name
                 events.append(self.event(name, now, detail))
+                if name == "robot_displaced" and self.lifelong:
+                    # One robot off its cells (pushed, overshot, carried) is that robot's fault, not the fleet's.
+                    i = key[1]
+                    events.extend(self._go_offline(i, "displaced", now, detail, cells=[
+                        self.positions[i], self.tracks[i].cell] + ([self.expected[i]] if self.phase == MOVING else [])))
         self._active = set(found)
         if failure is not None and self.phase != DONE:
             self._finish(failure, now, events)

@@ -133,7 +133,8 @@ class DispatcherNode(Node):
     def _robot_hold(self, key: str) -> str | None:
         """The robot a hold stops alone (lifelong mode: its own stale or silent pose), None for every robot."""
         kind, _, robot = key.partition(":")
-        return robot if self.config.lifelong and kind in ("stale", "silent") and robot in self.names else None
+        alone = ("stale", "silent", "displaced")
+        return robot if self.config.lifelong and kind in alone and robot in self.names else None
 
     def hold(self, key: str, detail: str, event: str, robots: list[str] | None = None,
              value: float | None = None) -> None:
@@ -257,6 +258,8 @@ class DispatcherNode(Node):
     def _take_state(self, state: dict, admission) -> None:
         self.early_state = None
         self.state = state
+        for key in [k for k in self.holds if k.startswith("displaced:")]:
+            self.release(key)   # the new state has that robot offline, or back on a cell
         self.gate.record(admission)
         if state["done"]:
             self.finished.add(state["episode"])
@@ -485,6 +488,13 @@ class DispatcherNode(Node):
         plan = self.plan
         commanded = []
         fleet_held, robots_held = self.held_robots()
+        if plan is not None and robots_held:
+            # Lifelong: a robot held alone (offline, stale, displaced) may stand anywhere near its cells: nobody is
+            # driven into the cell its newest pose puts it in, whatever the step's plan says.
+            occupied = {self.config.grid.cell_at(self.poses[j][:2]) for j in robots_held if self.poses[j] is not None}
+            robots_held = robots_held | {
+                i for i, t in enumerate(plan[2]) if tuple(t) in occupied and i not in robots_held
+                and self.poses[i] is not None and self.config.grid.cell_at(self.poses[i][:2]) != tuple(t)}
         for i, pub in enumerate(self.pub_cmd):
             twist = Twist()
             pose = self.poses[i]
@@ -536,7 +546,12 @@ class DispatcherNode(Node):
                                          and robot in self.state.get("offline", ())):
                 cell = grid.cell_at((pose[0], pose[1]))
                 apart = cells_apart(cell, plan[2][i])
-                if apart > 1:
+                if apart > 1 and self.config.lifelong:
+                    # Lifelong: that robot stops (grid_state takes it offline, displaced); the others go on, kept
+                    # out of the cell it is in by the control loop.
+                    self.hold(f"displaced:{robot}", f"{robot} is on {list(cell)}, {apart} cells from its target "
+                              f"{list(plan[2][i])} (moved by something else?)", "refused", [robot])
+                elif apart > 1:
                     self.refusals += 1
                     self.plan = None
                     self.get_logger().warning(f"{robot} is on {list(cell)}, {apart} cells from its target "

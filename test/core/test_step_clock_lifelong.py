@@ -189,3 +189,16 @@ def test_goals_of_another_fleet_size_are_refused():
     with pytest.raises(ValueError, match="goals for 2 robots"):
         clock.set_goals([None, None], [None, None, None])
     assert clock.phase in (WAITING_ACTION, MOVING)
+
+
+def test_a_displaced_robot_goes_offline_instead_of_ending_the_run():
+    clock, fleet = started()
+    fleet.cells[2] = (4, 1)       # limo3 carried two cells off (2, 1) by hand
+    fleet.run(0.3)
+    off = fleet.named("robot_offline")
+    assert [(e["robot"], e["cause"]) for e in off] == [("limo3", "displaced")]
+    assert off[0]["cells"] == [[2, 1], [4, 1]] and fleet.named("robot_displaced")
+    assert clock.phase == WAITING_ACTION and clock.reason is None      # the run goes on
+    fleet.act([4, 0, 0])
+    fleet.run(0.6)
+    assert fleet.states[-1]["positions"][2] == [4, 1] and fleet.states[-1]["offline"] == []   # back where it stands
