@@ -2,14 +2,17 @@
 # Record the fleet's topics into a rosbag2 directory (mcap by default) that `ros2 bag` and bag_play read.
 #
 #   scripts/record.sh OUTPUT [--domain N] [--params PARAMS] [--topics "a b c"] [--storage mcap|sqlite3]
+#                            [--max-bag-size MB] [--max-bag-duration S]
 #
 # PARAMS (a fleet params file) gives the default topics and the fleet config stored in the bag; without
-# it, --topics is required. Runs until Ctrl-C (or SIGTERM), then stops the recorder, which closes the bag.
+# it, --topics is required. --max-bag-size / --max-bag-duration split a long run's bag as `ros2 bag record`
+# does (OUTPUT/OUTPUT_0.mcap, OUTPUT_1.mcap, ...; each part plays alone). Runs until Ctrl-C (or SIGTERM), then
+# stops the recorder, which closes the bag.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
 
-usage() { sed -n '2,7p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { sed -n '2,10p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 [ $# -ge 1 ] || usage
 case "$1" in -h|--help) usage ;; esac
 output="$1"; shift
@@ -17,12 +20,16 @@ domain="${ROS_DOMAIN_ID:-0}"
 params=""
 topics=""
 storage=mcap
+max_size=""
+max_duration=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --domain) domain="$2"; shift 2 ;;
     --params) params="$2"; shift 2 ;;
     --topics) topics="$2"; shift 2 ;;
     --storage) storage="$2"; shift 2 ;;
+    --max-bag-size) max_size="$2"; shift 2 ;;
+    --max-bag-duration) max_duration="$2"; shift 2 ;;
     -h|--help) usage ;;
     *) echo "record.sh: unknown option $1" >&2; usage ;;
   esac
@@ -39,6 +46,9 @@ output="$(mkdir -p "$(dirname "$output")" && cd "$(dirname "$output")" && pwd)/$
 
 args=(-p "output:=$output" -p "storage:=$storage")
 [ -n "$params" ] && args=(--params-file "$params" "${args[@]}")
+decimal() { case "$1" in *.*) printf '%s' "$1" ;; *) printf '%s.0' "$1" ;; esac; }  # a ROS double needs a point
+[ -z "$max_size" ] || args+=(-p "max_bag_size_mb:=$(decimal "$max_size")")
+[ -z "$max_duration" ] || args+=(-p "max_bag_duration_s:=$(decimal "$max_duration")")
 if [ -n "$topics" ]; then
   list="$(echo "$topics" | xargs | sed 's/ /, /g')"
   args+=(-p "topics:=[$list]")

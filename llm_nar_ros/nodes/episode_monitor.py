@@ -66,6 +66,9 @@ class EpisodeMonitor(Node):
                                "('' unknown)")
         self.map_label = map_name(params_files())
         self.tracks: dict[str, list[tuple[float, float, float]]] = {r: [] for r in self.config.robots}
+        self.max_outside = 0.0   # metres beyond the map, over every mocap sample heard
+        self.track_step_sq = (0.5 * self.config.grid.cell_size) ** 2
+        self.ledger = None   # lifelong mode: the task ledger (set below, before any subscription)
         self.finish = None
         self.episode = None          # the episode whose start this monitor heard
         self.last_state_step = None
@@ -83,18 +86,27 @@ class EpisodeMonitor(Node):
             self.events_file = open(Path(self.log_dir) / "events.jsonl", "a")
         self.create_subscription(String, "mapf/events", self.on_event, RELIABLE_QOS)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
-        subscribe_poses(self, self.config, "mocap", self.on_pose)
-        self.ledger = None
         if self.config.lifelong:
             self.ledger = TaskLedger(self.config.robots)
             self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
             self.create_subscription(String, "mapf/goals", self.on_goals, LATCHED_QOS)
+        subscribe_poses(self, self.config, "mocap", self.on_pose)
         # A wall-clock timer: under use_sim_time a ROS timer would stop with a dead simulator.
         self.create_timer(0.1, self.check_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def on_pose(self, index: int, pose: Pose, stamp: Time) -> None:
         t = stamp.sec + 1e-9 * stamp.nanosec
-        self.tracks[self.config.robots[index]].append((t, pose.position.x, pose.position.y))
+        x, y = pose.position.x, pose.position.y
+        self.max_outside = max(self.max_outside, self.config.outside_map(x, y))
+        track = self.tracks[self.config.robots[index]]
+        # A lifelong run lasts hours: every mocap sample (64 robots at 100 Hz, 23 million an hour) would take
+        # gigabytes. It keeps a sample once the robot is half a cell from the last one kept: enough to draw
+        # its moves from cell to cell. An episode keeps every sample, as before.
+        if self.ledger is not None and track:
+            _, px, py = track[-1]
+            if (x - px) ** 2 + (y - py) ** 2 < self.track_step_sq:
+                return
+        track.append((t, x, y))
 
     def on_state(self, msg: String) -> None:
         state = parse_or_drop(self.throttled, "state", msg)
@@ -222,8 +234,7 @@ class EpisodeMonitor(Node):
         out["events"] = dict(sorted(self.counts.items()))
         out["replans"] = self.counts.get("replan", 0)
         out["ignored_finishes"] = self.ignored
-        out["max_outside_map_m"] = round(max((self.config.outside_map(x, y) for tr in self.tracks.values()
-                                              for _, x, y in tr), default=0.0), 4)
+        out["max_outside_map_m"] = round(self.max_outside, 4)
         if self.ledger is not None:
             out.update(self.lifelong_report(out))
         if self.log_dir:

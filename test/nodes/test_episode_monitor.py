@@ -253,3 +253,7 @@ def test_lifelong_throughput_once_a_graph_minute_and_the_final_figures(launch, p
     assert png_title(tmp_path / "logs" / "throughput.png").endswith(title.replace("map ", ""))
     assert png_title(tmp_path / "logs" / "tracks.png") == "mocap tracks: " + title.replace("map ", "")
     assert report["throughput_picture"] == str(tmp_path / "logs" / "throughput.png")
+    # Hours of mocap are kept thinned: a robot standing still is one sample, however many came.
+    tracks = json.loads((tmp_path / "logs" / "tracks.json").read_text())
+    assert [len(tracks[r]) for r in robots] == [1, 1, 1, 1] and len(feeder.sent) > 4 * 4
+    assert report["max_outside_map_m"] == 0.0
