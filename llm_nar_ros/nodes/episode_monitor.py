@@ -68,7 +68,7 @@ class EpisodeMonitor(Node):
         self.tracks: dict[str, list[tuple[float, float, float]]] = {r: [] for r in self.config.robots}
         self.max_outside = 0.0   # metres beyond the map, over every mocap sample heard
         self.track_step_sq = (0.5 * self.config.grid.cell_size) ** 2
-        self.ledger = None   # lifelong mode: the task ledger (set below, before any subscription)
+        self.ledger = None   # lifelong mode: the task ledger (made below)
         self.finish = None
         self.episode = None          # the episode whose start this monitor heard
         self.last_state_step = None
