@@ -118,7 +118,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default="room,warehouse")
     ap.add_argument("--planner", default="pibt")
     ap.add_argument("--duration", type=float, default=600.0, help="graph seconds per run (default 600)")
-    ap.add_argument("--speedup", type=float, default=4.0, help="sim time speedup (default 4)")
+    # x2: at x4 on this 2-core machine, busy, the dispatcher's poses lagged enough for robots to overshoot a cell
+    ap.add_argument("--speedup", type=float, default=2.0, help="sim time speedup (default 2)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--domain", type=int, default=None)
     ap.add_argument("--force", action="store_true")
@@ -129,16 +130,16 @@ def main(argv=None) -> int:
     out = out_path(args, "lifelong-graph.jsonl")
     print(f"seed {args.seed}, planner {args.planner}, {args.duration:g} graph s at x{args.speedup:g}, out {out}",
           file=sys.stderr)
-    done = {r["case"]: r for r in read_json_lines(out)} if out.is_file() else {}
+    done = {r["case"]: r for r in read_json_lines(out)[0]} if out.is_file() else {}
     for name in args.cases.split(","):
         if name in done and not args.force:
             print(f"{name}: already in {out} (--force re-runs it)", file=sys.stderr)
             continue
         row = case(name, args, ROOT / "out" / "lifelong-graph" / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}")
-        rows = [r for r in (read_json_lines(out) if out.is_file() else []) if r["case"] != name] + [row]
+        rows = [r for r in (read_json_lines(out)[0] if out.is_file() else []) if r["case"] != name] + [row]
         out.write_text("".join(json.dumps(r) + "\n" for r in rows))
         print(json.dumps(row), flush=True)
-    for r in read_json_lines(out):
+    for r in read_json_lines(out)[0]:
         print(f"{r['case']:10s} {r['robots']:4d} robots  steps {r['steps']:5d}  graph {r['graph_tasks_done']:5d}  "
               f"offline {r['offline_tasks_finished']:5d}  ratio {r['ratio']}  "
               f"({'meets' if r['meets_target'] else 'BELOW'} {TARGET:.0%})  collisions {r['executed_collisions']}")

@@ -171,7 +171,7 @@ def main(argv=None) -> int:
     ap.add_argument("--robots", type=int, default=64)
     ap.add_argument("--planner", default="pibt")
     ap.add_argument("--duration", type=float, default=3600.0, help="graph seconds (default 3600)")
-    ap.add_argument("--speedup", type=float, default=4.0)
+    ap.add_argument("--speedup", type=float, default=2.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--domain", type=int, default=None)
     add_out_arguments(ap, "lifelong-soak.json")
