@@ -269,7 +269,8 @@ def test_killed_and_restarted_from_its_journal_it_loses_no_task_and_finishes_non
     probe.spin_until(lambda: m.goals(newer_than=goals["seq"]), WAIT, "the restarted node's goals")
     restarted = m.goals(newer_than=goals["seq"])
     assert (restarted["step"], restarted["goals"], restarted["tasks"]) == (8, goals["goals"], goals["tasks"])
-    assert "restored: episode life-1, step 8" in again.output()
+    probe.spin_until(lambda: "task_manager ready" in again.output(), WAIT, "the restarted node's ready line")
+    assert "(restored: episode life-1, step 8, " in again.output()
     after = json.loads(journal.read_text())
     assert after.pop("goals_seq") == before.pop("goals_seq") + 1 and after == before
     # The latched state of step 8 reaches the new node too: not processed again, nothing published for it.
@@ -279,6 +280,9 @@ def test_killed_and_restarted_from_its_journal_it_loses_no_task_and_finishes_non
         goals = m.state(step, positions)
     probe.spin_until(lambda: task_event_counts(m.task_events()) == journal_events(journal), WAIT,
                      "the events of the journal, each once")
+    # one goals message per state since the restart: the latched state 8 (delivered to the new reader when it
+    # matched) changed nothing
+    assert goals["seq"] == restarted["seq"] + 16
     events = m.task_events()
     # nothing of step 8 again: the new node's first events are of step 9 (its link check's refusals aside)
     assert {e["task"]["id"] for e in events[seen:] if e["step"] <= 8} <= {"link-check", "link-check-2"}
