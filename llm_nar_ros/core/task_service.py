@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import hashlib
 import re
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Iterable, Optional, Sequence
 
 import numpy as np
@@ -81,9 +81,16 @@ class TaskRecord:
         return self.errands[self.progress]
 
     def to_json(self) -> dict:
-        out = asdict(self)
-        out["errands"] = [list(c) for c in self.errands]
-        return out
+        # By hand: dataclasses.asdict deep-copies every field (35 us a record here, 5,000 tasks of a long run
+        # 180 ms a journal).
+        return {"id": self.id, "source": self.source, "errands": [list(c) for c in self.errands],
+                "priority": self.priority, "robot": self.robot, "status": self.status, "serving": self.serving,
+                "progress": self.progress, "added": self.added, "assigned": self.assigned, "done": self.done,
+                "order": self.order, "left": self.left}
+
+    @property
+    def finished(self) -> bool:
+        return self.status in (DONE, CANCELLED)
 
     @classmethod
     def from_json(cls, data: dict) -> "TaskRecord":
@@ -163,6 +170,7 @@ class TaskService:
         self.next_goal = 0
         self.foreign = 0                     # mapf/tasks messages of another fleet, ignored
         self._pool_refused = 0
+        self._finished_text: dict[str, str] = {}   # journal text of finished tasks (they never change again)
 
     # -- events -------------------------------------------------------------------------------------
     def _step(self) -> int:
@@ -429,6 +437,9 @@ class TaskService:
     def snapshot(self) -> dict:
         """Everything ``restore`` needs, JSON-ready: every task with its status, the last step processed, the
         pool's and the generator's positions (numpy generator states included)."""
+        return {**self.snapshot_without_tasks(), "tasks": [r.to_json() for r in self.tasks.values()]}
+
+    def snapshot_without_tasks(self) -> dict:
         pool = None
         if self.pool is not None:
             p = self.pool
@@ -444,9 +455,25 @@ class TaskService:
                 "map": _map_digest(self.grid), "settings": dict(self.settings), "episode": self.episode,
                 "step": self.step, "goals_seq": self.goals_seq, "positions": [list(c) for c in self.positions],
                 "offline": sorted(self.offline), "order": self.order, "next_goal": self.next_goal,
-                "rng": self.rng.bit_generator.state, "queue": list(self.queue),
-                "tasks": [r.to_json() for r in self.tasks.values()], "refused": list(self.refused),
+                "rng": self.rng.bit_generator.state, "queue": list(self.queue), "refused": list(self.refused),
                 "pool": pool, "generator": gen}
+
+    def journal_text(self) -> str:
+        """``json.dumps(self.snapshot())`` (compact), with each finished task serialised once: a long run's journal
+        is mostly finished tasks, rewritten at every state."""
+        import json
+
+        snap = self.snapshot_without_tasks()
+        parts = []
+        for rec in self.tasks.values():
+            text = self._finished_text.get(rec.id)
+            if text is None:
+                text = json.dumps(rec.to_json(), separators=(",", ":"))
+                if rec.finished:
+                    self._finished_text[rec.id] = text
+            parts.append(text)
+        head = json.dumps(snap, separators=(",", ":"))
+        return f'{head[:-1]},"tasks":[{",".join(parts)}]}}'
 
     @classmethod
     def restore(cls, snap: dict, grid: GridMap, robots: Sequence[str], **settings) -> "TaskService":

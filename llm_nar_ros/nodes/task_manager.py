@@ -128,7 +128,7 @@ class TaskManagerNode(Node):
             return
         path = Path(self.journal)
         tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.service.snapshot(), separators=(",", ":")))
+        tmp.write_text(self.service.journal_text())
         os.replace(tmp, path)  # atomic: a kill never leaves half a journal
 
     # -- output -------------------------------------------------------------------------------------

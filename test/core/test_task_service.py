@@ -220,6 +220,8 @@ def scripted_run(svc: TaskService, states, messages, start: int = 0):
         events += svc.on_state(step, positions, offline)
         for text in messages.get(step, []):
             events += svc.submit(text)
+        # the node's journal: the snapshot, with finished tasks serialised once
+        assert json.loads(svc.journal_text()) == svc.snapshot()
     return events
 
 
@@ -244,7 +246,7 @@ def test_the_journal_round_trip_loses_no_task_and_finishes_none_twice():
     cut = 14                                              # b offline, p4 waiting for it
     first = TaskService(ROOM, ROBOTS, **settings)
     before = scripted_run(first, states[:cut], messages)
-    snap = json.loads(json.dumps(first.snapshot()))
+    snap = json.loads(first.journal_text())
     restored = TaskService.restore(snap, ROOM, ROBOTS, **settings)
     assert restored.snapshot() == first.snapshot()
     after = scripted_run(restored, states, {k: v for k, v in messages.items() if k >= cut}, start=cut - 3)
