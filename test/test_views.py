@@ -33,6 +33,20 @@ def test_rviz_shows_the_latched_markers_and_tf_in_the_map_frame():
     assert displays["rviz_default_plugins/TF"]["Enabled"]
 
 
+def test_rviz_goal_tool_sends_goal_poses_to_the_task_manager():
+    """The "2D Goal Pose" tool (SetGoal) publishes on the task_manager's goal_pose topic, in the fixed frame (map),
+    with RViz2's QoS for it (rclcpp::QoS(5): reliable, volatile), which the node's subscription matches."""
+    from llm_nar_ros.nodes.task_manager import GOAL_POSE_QOS
+
+    config = yaml.safe_load((ROOT / "rviz/fleet.rviz").read_text())
+    tools = {t["Class"]: t for t in config["Visualization Manager"]["Tools"]}
+    topic = tools["rviz_default_plugins/SetGoal"]["Topic"]
+    assert topic["Value"] == "/goal_pose"
+    assert (topic["Reliability Policy"], topic["Durability Policy"], topic["Depth"]) == ("Reliable", "Volatile", 5)
+    assert (GOAL_POSE_QOS.reliability.name, GOAL_POSE_QOS.durability.name, GOAL_POSE_QOS.depth) == \
+        ("RELIABLE", "VOLATILE", 5)
+
+
 def test_foxglove_layout_has_a_3d_panel_of_the_fleet_and_the_events():
     layout = json.loads((ROOT / "foxglove/fleet_layout.json").read_text())
     panels = layout["configById"]
