@@ -56,6 +56,9 @@ CASES = {
     "gnn_nar": (lambda tmp: [], log_says("gnn_nar ready"), "its ready log"),
     "fusion": (lambda tmp: [], log_says("fusion ready"), "its ready log"),
     "fleet_view": (lambda tmp: [], log_says("fleet_view ready"), "its ready log"),
+    # the room's fleet in lifelong mode, with a journal (written at start-up)
+    "task_manager": (lambda tmp: ["-p", "mode:=lifelong", "-p", f"journal:={tmp / 'tasks.json'}"],
+                     log_says("task_manager ready"), "its ready log"),
     "episode_monitor": (lambda tmp: [], subscribed("mapf/events"), "its mapf/events subscription"),
     "bag_record": (lambda tmp: ["-p", f"output:={tmp / 'rec'}"], log_says("recording"), "its recording log"),
     "bag_play": (lambda tmp: ["-p", f"bag:={BAG}", "-p", "loop:=true"], log_says("playing"), "its playing log"),
