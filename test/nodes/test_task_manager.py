@@ -72,18 +72,19 @@ class Manager:
         self.probe.spin_until(lambda: self.event(name, task_id), WAIT, f"{name} of {task_id}")
         return self.event(name, task_id)
 
-    def goals(self, step: int | None = None, newer_than: int = 0):
-        """The newest mapf/goals (of ``step``, with a seq above ``newer_than``), or None."""
+    def goals(self, step: int | None = None, newer_than: int = 0, episode: str | None = None):
+        """The newest mapf/goals (of ``step`` and ``episode``, with a seq above ``newer_than``), or None."""
         found = [validate("goals", json.loads(m.data)) for m in self.goal_msgs]
-        found = [g for g in found if (step is None or g["step"] == step) and g["seq"] > newer_than]
+        found = [g for g in found if (step is None or g["step"] == step) and g["seq"] > newer_than
+                 and (episode is None or g.get("episode") == episode)]
         return max(found, key=lambda g: g["seq"]) if found else None
 
-    def state(self, step: int, positions, offline=()) -> dict:
-        payload = state_payload(self.params, step, positions, episode="life-1", t_max=100000)
+    def state(self, step: int, positions, offline=(), episode: str = "life-1") -> dict:
+        payload = state_payload(self.params, step, positions, episode=episode, t_max=100000)
         payload.update(mode="lifelong", offline=list(offline))
         self.pub_state.publish(String(data=json.dumps(payload)))
-        self.probe.spin_until(lambda: self.goals(step), WAIT, f"the goals answering step {step}")
-        return self.goals(step)
+        self.probe.spin_until(lambda: self.goals(step, episode=episode), WAIT, f"the goals answering step {step}")
+        return self.goals(step, episode=episode)
 
     def task(self, text: str) -> None:
         self.pub_tasks.publish(String(data=text))
@@ -293,3 +294,24 @@ def test_killed_and_restarted_from_its_journal_it_loses_no_task_and_finishes_non
     assert set(done) == {i for i, s in statuses.items() if s == "done"}
     assert all(s in ("done", "assigned", "queued") for s in statuses.values())
     assert again.proc.poll() is None and math.isfinite(restarted["stamp"])
+
+
+def test_a_journal_of_another_episode_is_set_aside_with_a_warning(launch, probe, tmp_path):
+    journal = tmp_path / "tasks.json"
+    params = lifelong_params(tmp_path, journal=str(journal))
+    first = launch("task_manager", params=params, name="first")
+    m = Manager(probe, params)
+    m.state(0, STARTS)
+    m.link_tasks()
+    m.task(json.dumps({"id": "old", "errands": [[1, 1]]}))
+    m.wait_event("task_assigned", "old")
+    first.proc.send_signal(signal.SIGINT)
+    assert first.proc.wait(timeout=WAIT) == 0
+    assert [t["id"] for t in json.loads(journal.read_text())["tasks"]] == ["old"]
+    second = launch("task_manager", params=params, name="second")
+    probe.spin_until(lambda: "(restored: episode life-1, step 0, " in second.output(), WAIT, "the restored journal")
+    goals = m.state(0, STARTS, episode="life-2")
+    assert goals["episode"] == "life-2" and goals["tasks"] == [None] * 4
+    assert "state of episode 'life-2', the tasks are of episode 'life-1': the tasks start afresh" in second.output()
+    snap = json.loads(journal.read_text())
+    assert (snap["episode"], snap["step"], snap["tasks"]) == ("life-2", 0, [])
