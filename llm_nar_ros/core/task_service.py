@@ -33,10 +33,12 @@ naming the field at fault, and changes nothing else. Events are dicts (``event``
 from __future__ import annotations
 
 import hashlib
+import json
 import re
 from dataclasses import dataclass
 from typing import Iterable, Optional, Sequence
 
+import jsonschema
 import numpy as np
 
 from .assignment import ASSIGNERS, assign
@@ -109,10 +111,6 @@ def _message_field(exc: MessageError, text: str) -> tuple[str, str]:
     """(field, reason) of a refused mapf/tasks message. The schema is a oneOf (a task or a cancel), for which
     jsonschema names only the top level: the payload is checked again against the branch it meant (a cancel
     when it has "cancel"), so a missing or unknown key is named by itself."""
-    import json
-
-    import jsonschema
-
     message = str(exc)
     found = re.match(r"task message: field '([^']*)': (.*)$", message, re.S)
     if found is None:
@@ -211,8 +209,6 @@ class TaskService:
     @staticmethod
     def _id_in(text: str) -> str:
         """The id of a refused message, when it has one to name (a string under "id" or "cancel")."""
-        import json
-
         try:
             payload = json.loads(text)
         except (ValueError, TypeError, RecursionError):
@@ -223,18 +219,14 @@ class TaskService:
                     return payload[key][:128]
         return ""
 
-    def _known_positions(self, robot: Optional[str]) -> list[Cell]:
-        if robot is not None:
-            return self.positions[self.index[robot]:self.index[robot] + 1] if self.positions else []
-        return list(self.positions)
-
     def _reach_refusal(self, cell: Cell, robot: Optional[str]) -> Optional[str]:
-        """Why no robot that may serve a task could reach its first errand ``cell`` (None: one can)."""
-        starts = self._known_positions(robot)
-        if not starts:
+        """Why no robot that may serve a task could reach its first errand ``cell`` from where it was last seen
+        (None: one can, or nothing is known of the robots yet)."""
+        if not self.positions:
             return None
         if robot is not None:
-            return goal_refusal(self.grid, cell, starts[0], self.components)
+            return goal_refusal(self.grid, cell, self.positions[self.index[robot]], self.components)
+        starts = self.positions
         label = self.components[cell[1], cell[0]]
         if any(self.components[s[1], s[0]] == label for s in starts):
             return None
@@ -461,8 +453,6 @@ class TaskService:
     def journal_text(self) -> str:
         """``json.dumps(self.snapshot())`` (compact), with each finished task serialised once: a long run's journal
         is mostly finished tasks, rewritten at every state."""
-        import json
-
         snap = self.snapshot_without_tasks()
         parts = []
         for rec in self.tasks.values():
