@@ -33,10 +33,12 @@ naming the field at fault, and changes nothing else. Events are dicts (``event``
 from __future__ import annotations
 
 import hashlib
+import json
 import re
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Iterable, Optional, Sequence
 
+import jsonschema
 import numpy as np
 
 from .assignment import ASSIGNERS, assign
@@ -81,9 +83,16 @@ class TaskRecord:
         return self.errands[self.progress]
 
     def to_json(self) -> dict:
-        out = asdict(self)
-        out["errands"] = [list(c) for c in self.errands]
-        return out
+        # By hand: dataclasses.asdict deep-copies every field (35 us a record here, 5,000 tasks of a long run
+        # 180 ms a journal).
+        return {"id": self.id, "source": self.source, "errands": [list(c) for c in self.errands],
+                "priority": self.priority, "robot": self.robot, "status": self.status, "serving": self.serving,
+                "progress": self.progress, "added": self.added, "assigned": self.assigned, "done": self.done,
+                "order": self.order, "left": self.left}
+
+    @property
+    def finished(self) -> bool:
+        return self.status in (DONE, CANCELLED)
 
     @classmethod
     def from_json(cls, data: dict) -> "TaskRecord":
@@ -102,10 +111,6 @@ def _message_field(exc: MessageError, text: str) -> tuple[str, str]:
     """(field, reason) of a refused mapf/tasks message. The schema is a oneOf (a task or a cancel), for which
     jsonschema names only the top level: the payload is checked again against the branch it meant (a cancel
     when it has "cancel"), so a missing or unknown key is named by itself."""
-    import json
-
-    import jsonschema
-
     message = str(exc)
     found = re.match(r"task message: field '([^']*)': (.*)$", message, re.S)
     if found is None:
@@ -163,6 +168,7 @@ class TaskService:
         self.next_goal = 0
         self.foreign = 0                     # mapf/tasks messages of another fleet, ignored
         self._pool_refused = 0
+        self._finished_text: dict[str, str] = {}   # journal text of finished tasks (they never change again)
 
     # -- events -------------------------------------------------------------------------------------
     def _step(self) -> int:
@@ -203,8 +209,6 @@ class TaskService:
     @staticmethod
     def _id_in(text: str) -> str:
         """The id of a refused message, when it has one to name (a string under "id" or "cancel")."""
-        import json
-
         try:
             payload = json.loads(text)
         except (ValueError, TypeError, RecursionError):
@@ -215,18 +219,14 @@ class TaskService:
                     return payload[key][:128]
         return ""
 
-    def _known_positions(self, robot: Optional[str]) -> list[Cell]:
-        if robot is not None:
-            return self.positions[self.index[robot]:self.index[robot] + 1] if self.positions else []
-        return list(self.positions)
-
     def _reach_refusal(self, cell: Cell, robot: Optional[str]) -> Optional[str]:
-        """Why no robot that may serve a task could reach its first errand ``cell`` (None: one can)."""
-        starts = self._known_positions(robot)
-        if not starts:
+        """Why no robot that may serve a task could reach its first errand ``cell`` from where it was last seen
+        (None: one can, or nothing is known of the robots yet)."""
+        if not self.positions:
             return None
         if robot is not None:
-            return goal_refusal(self.grid, cell, starts[0], self.components)
+            return goal_refusal(self.grid, cell, self.positions[self.index[robot]], self.components)
+        starts = self.positions
         label = self.components[cell[1], cell[0]]
         if any(self.components[s[1], s[0]] == label for s in starts):
             return None
@@ -429,6 +429,9 @@ class TaskService:
     def snapshot(self) -> dict:
         """Everything ``restore`` needs, JSON-ready: every task with its status, the last step processed, the
         pool's and the generator's positions (numpy generator states included)."""
+        return {**self.snapshot_without_tasks(), "tasks": [r.to_json() for r in self.tasks.values()]}
+
+    def snapshot_without_tasks(self) -> dict:
         pool = None
         if self.pool is not None:
             p = self.pool
@@ -444,9 +447,23 @@ class TaskService:
                 "map": _map_digest(self.grid), "settings": dict(self.settings), "episode": self.episode,
                 "step": self.step, "goals_seq": self.goals_seq, "positions": [list(c) for c in self.positions],
                 "offline": sorted(self.offline), "order": self.order, "next_goal": self.next_goal,
-                "rng": self.rng.bit_generator.state, "queue": list(self.queue),
-                "tasks": [r.to_json() for r in self.tasks.values()], "refused": list(self.refused),
+                "rng": self.rng.bit_generator.state, "queue": list(self.queue), "refused": list(self.refused),
                 "pool": pool, "generator": gen}
+
+    def journal_text(self) -> str:
+        """``json.dumps(self.snapshot())`` (compact), with each finished task serialised once: a long run's journal
+        is mostly finished tasks, rewritten at every state."""
+        snap = self.snapshot_without_tasks()
+        parts = []
+        for rec in self.tasks.values():
+            text = self._finished_text.get(rec.id)
+            if text is None:
+                text = json.dumps(rec.to_json(), separators=(",", ":"))
+                if rec.finished:
+                    self._finished_text[rec.id] = text
+            parts.append(text)
+        head = json.dumps(snap, separators=(",", ":"))
+        return f'{head[:-1]},"tasks":[{",".join(parts)}]}}'
 
     @classmethod
     def restore(cls, snap: dict, grid: GridMap, robots: Sequence[str], **settings) -> "TaskService":
