@@ -69,8 +69,10 @@ ROS_OWN_WRITABLE = {"use_sim_time"}          # rclpy declares it writable; every
 ROS_OWN_TOPICS = {"/rosout", "/parameter_events"}
 HEARTBEAT = "mapf/heartbeat"
 # Where each configuration key of the README's conditions lives in a params file.
-KNOBS = {"pose_topics": "/**", "speedup": "/**/kinematic_sim", "drive": "/**/gnn_nar", "source": "/**/mocap"}
-VARIANTS = {"fleet": {"pose_topics": "fleet", "speedup": 2.0, "drive": True}, "external": {"source": "external"}}
+KNOBS = {"pose_topics": "/**", "speedup": "/**/kinematic_sim", "drive": "/**/gnn_nar", "source": "/**/mocap",
+         "mode": "/**"}
+VARIANTS = {"fleet": {"pose_topics": "fleet", "speedup": 2.0, "drive": True}, "external": {"source": "external"},
+            "lifelong": {"mode": "lifelong"}}
 # No episode while the module runs: no state 0 for 10 minutes, and a monitor that does not give up meanwhile.
 QUIET = {"/**/grid_state": {"start_delay_s": 600.0}, "/**/episode_monitor": {"timeout_s": 86400.0}}
 # llm_prompter talks to the scripted loopback server (test/support/openai_server.py): every parameter and topic
@@ -138,7 +140,8 @@ def items(cell: str) -> list[str]:
 
 
 def is_topic(token: str) -> bool:
-    return "/" in token and re.fullmatch(r"/?[a-z_<>]+(/[a-z_<>]+)*", token) is not None
+    # goal_pose: RViz2's topic name, the one topic of the graph without a prefix
+    return ("/" in token or token == "goal_pose") and re.fullmatch(r"/?[a-z_<>]+(/[a-z_<>]+)*", token) is not None
 
 
 def readme_live_parameters() -> dict[str, set[str]]:
@@ -220,7 +223,11 @@ def params_doc() -> dict:
 
 
 def config_of(doc: dict) -> dict:
-    return {key: doc[section]["ros__parameters"][key] for key, section in KNOBS.items()}
+    """The knobs of a params document; a fleet key the file leaves out takes its default (``mode``)."""
+    from llm_nar_ros.core.fleet_config import OPTIONAL_DEFAULTS
+
+    return {key: doc[section]["ros__parameters"].get(key, OPTIONAL_DEFAULTS.get(key))
+            for key, section in KNOBS.items()}
 
 
 def node_executables() -> list[str]:
@@ -330,6 +337,8 @@ def graph(tmp_path_factory):
                 if exe == "fleet_probe":     # it listens for probe_s only: test_fleet_probe_declares_nothing_live
                     continue
                 extra = ["-p", f"output:={tmp / 'bag'}"] if exe == "bag_record" else []
+                if exe == "task_manager":   # it serves lifelong fleets only (an episode's fleet stops it at start-up)
+                    extra = ["-p", "mode:=lifelong"]
                 launch(exe, "/", "--params-file", str(quiet), *extra)
             for name, changes in VARIANTS.items():
                 config = {**plain, **changes}

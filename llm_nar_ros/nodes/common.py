@@ -130,8 +130,11 @@ def live_parameters(node: Node) -> list[str]:
     return sorted(node.__dict__.get("_live_parameters", {}))
 
 
-def declare_fleet(node: Node) -> FleetConfig:
+def declare_fleet(node: Node, own: tuple[str, ...] = ()) -> FleetConfig:
     """Declare the shared ``/**`` parameters and return the validated fleet configuration.
+
+    ``own``: optional fleet keys that mean something else to this node (fusion's ``mode`` is its fusion mode):
+    not declared as fleet keys, they take their defaults in the configuration.
 
     Only the keys of OPTIONAL_DEFAULTS have a default. Every other one is declared without a value, so a params
     file that lacks it stops the node (FleetConfig: "parameter 'cell_size': is missing") instead of running it
@@ -141,6 +144,8 @@ def declare_fleet(node: Node) -> FleetConfig:
 
     values = {}
     for name, (kind, description) in FLEET_PARAMETERS.items():
+        if name in own and name in OPTIONAL_DEFAULTS:
+            continue
         if kind is list:
             # No default, and the element type comes from the file: declared with dynamic typing.
             initial: Any = None

@@ -102,7 +102,7 @@ class _Step:
 class FusionNode(Node):
     def __init__(self):
         super().__init__("fusion")
-        self.config = declare_fleet(self)
+        self.config = declare_fleet(self, own=("mode",))   # its `mode` is the fusion mode; it serves episodes
         checkpoint = declare(self, "checkpoint", str(DEFAULT_CHECKPOINT),
                              "fusion checkpoint (llm-nar train-fusion writes one); default: the shipped weights")
         nar_checkpoint = declare(self, "nar_checkpoint", str(NAR_CHECKPOINT),

@@ -92,21 +92,20 @@ class GridStateNode(Node):
                                "grid_state goes on from it ('' for none)")
         self.ready_at = time.monotonic() + delay
         episode = declare(self, "episode", "", "episode id; empty: grid_state-<wall-clock seconds>")
-        life = {}
-        if self.config.lifelong:
-            life = dict(
-                lifelong=True,
-                max_steps=declare(self, "steps", 0, "lifelong: the run ends after this many steps (0: no limit)",
-                                  low=0, high=10**9),
-                duration_s=declare(self, "duration_s", 0.0, "lifelong: the run ends this many graph seconds after "
-                                   "state 0 (0: no limit)", low=0.0, high=1e9),
-                offline_after_s=declare(self, "offline_after_s", 2.0, "lifelong: a robot whose mocap pose is this "
-                                        "old (graph clock) goes offline, seconds", low=0.05, high=3600.0,
-                                        live=knob("offline_after_s")),
-                idle_step_s=declare(self, "idle_step_s", 1.0, "lifelong: a step where nothing moves lasts this long "
-                                    "unless task_manager's goals change first, seconds", low=0.0, high=3600.0,
-                                    live=knob("idle_step_s")),
-            )
+        # Declared in both modes (one parameter list per node, README); read in lifelong mode only.
+        life = dict(
+            max_steps=declare(self, "steps", 0, "lifelong: the run ends after this many steps (0: no limit)",
+                              low=0, high=10**9),
+            duration_s=declare(self, "duration_s", 0.0, "lifelong: the run ends this many graph seconds after "
+                               "state 0 (0: no limit)", low=0.0, high=1e9),
+            offline_after_s=declare(self, "offline_after_s", 2.0, "lifelong: a robot whose mocap pose is this "
+                                    "old (graph clock) goes offline, seconds", low=0.05, high=3600.0,
+                                    live=knob("offline_after_s")),
+            idle_step_s=declare(self, "idle_step_s", 1.0, "lifelong: a step where nothing moves lasts this long "
+                                "unless task_manager's goals change first, seconds", low=0.0, high=3600.0,
+                                live=knob("idle_step_s")),
+        )
+        life = {**life, "lifelong": True} if self.config.lifelong else {}
         self.clock_core = StepClock(self.config, episode or f"grid_state-{int(time.time())}",
                                     fleet_id=self.config.fleet_id, **p, **life)
         self.throttled = Throttled(self)
