@@ -111,7 +111,7 @@ class Operator:
 
         from llm_nar_ros.qos import RELIABLE_QOS
 
-        self.rclpy, self.String, self.fleet = rclpy, String, fleet_id
+        self.rclpy, self.String, self.fleet_id = rclpy, String, fleet_id
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
         self.node = Node("soak_operator", context=self.context)
@@ -131,7 +131,7 @@ class Operator:
 
     def fleet(self, robot: str, command: str) -> None:
         self._spin_until(lambda: self.pub.get_subscription_count() > 0)
-        self.pub.publish(self.String(data=json.dumps({"robot": robot, "command": command, "fleet": self.fleet})))
+        self.pub.publish(self.String(data=json.dumps({"robot": robot, "command": command, "fleet": self.fleet_id})))
         self.pub.wait_for_all_acked(self.rclpy.duration.Duration(seconds=5))
 
     def mocap_dropout(self, robots: list[str], prob: float) -> None:
