@@ -25,6 +25,8 @@ while [ -e "$log_dir/$name.log.$n" ]; do n=$((n + 1)); done
 export ROS_LOG_DIR="$log_dir/ros"
 # shellcheck disable=SC1091
 source "$log_dir/cmd/env"   # the bring-up's domain and supervisor: the node stops with the bring-up
-eval "setsid $(cat "$cmd")" > "$log_dir/$name.log" 2>&1 < /dev/null &
+# exec: the background process itself becomes the node, in a session of its own (its pid is its process group,
+# stopped by group like every node bring-up started).
+(eval "exec setsid $(cat "$cmd")") > "$log_dir/$name.log" 2>&1 < /dev/null &
 echo "$! $name" >> "$log_dir/pids"
 echo "$!"

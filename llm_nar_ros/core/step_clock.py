@@ -314,6 +314,18 @@ class StepClock:
                 cells.append(tr.cell)
         return blocked_cells(cells)
 
+    def _recovering(self, now: float) -> list[str]:
+        """Offline robots the dispatcher may bring to a cell centre: not taken out by a command, a fresh pose, in
+        one of their own blocked cells, not settled (a robot stopped between two cells can never rejoin)."""
+        out = []
+        for i, rec in sorted(self.offline.items()):
+            tr = self.tracks[i]
+            if i in self.held_out or rec["cause"] == "command" or not self.fresh(i, now):
+                continue
+            if list(tr.cell) in rec["cells"] and not self.settled_robot(i, now):
+                out.append(self.config.robots[i])
+        return out
+
     def _go_offline(self, i: int, cause: str, now: float, why: str, cells: Optional[list] = None) -> list[dict]:
         if i in self.offline:
             return []
@@ -666,7 +678,7 @@ class StepClock:
             self.state_feed = self._feed()
             out.update(mode="lifelong", tasks=[None if i in self.offline else t for i, t in enumerate(self.feed_tasks)],
                        offline=[self.config.robots[i] for i in sorted(self.offline)],
-                       blocked=[list(c) for c in self.blocked(now)])
+                       blocked=[list(c) for c in self.blocked(now)], recover=self._recovering(now))
         return out
 
     def event(self, name: str, now: float, detail: str = "", metrics: Optional[dict] = None,

@@ -495,10 +495,20 @@ class DispatcherNode(Node):
             robots_held = robots_held | {
                 i for i, t in enumerate(plan[2]) if tuple(t) in occupied and i not in robots_held
                 and self.poses[i] is not None and self.config.grid.cell_at(self.poses[i][:2]) != tuple(t)}
+        recover = set(self.state.get("recover", ())) if self.config.lifelong and self.state is not None else set()
+        blocked = {tuple(c) for c in self.state.get("blocked", ())} if recover else set()
         for i, pub in enumerate(self.pub_cmd):
             twist = Twist()
             pose = self.poses[i]
-            if plan is None or fleet_held or i in robots_held or pose is None:
+            if (not fleet_held and self.names[i] in recover and pose is not None
+                    and fresh(now, pose[3], self.stale_timeout) and f"stale:{self.names[i]}" not in self.holds
+                    and self.config.grid.cell_at(pose[:2]) in blocked):
+                # An offline robot stopped between cells: to the centre of the (blocked, its own) cell it is in.
+                tx, ty = self.config.grid.cell_centre(self.config.grid.cell_at(pose[:2]))
+                limit = self.drives[i].max_speed * speed_scale(now, pose[3], self.stale_timeout)
+                twist.linear.x, twist.linear.y, twist.angular.z = self.drives[i].command(
+                    pose[0], pose[1], pose[2], tx, ty, self.dt, limit)
+            elif plan is None or fleet_held or i in robots_held or pose is None:
                 self.drives[i].reset()
             else:
                 tx, ty = self.config.grid.cell_centre(plan[2][i])

@@ -27,6 +27,7 @@ class Fleet:
     def __init__(self, clock, cells):
         self.clock, self.cells, self.t = clock, [tuple(c) for c in cells], 0.0
         self.silent: set = set()
+        self.offsets: dict = {}   # robot -> (dx, dy) metres off its cell's centre
         self.states, self.events = [], []
 
     def run(self, seconds):
@@ -35,7 +36,8 @@ class Fleet:
             for i, c in enumerate(self.cells):
                 if i not in self.silent:
                     cx, cy = self.clock.config.grid.cell_centre(c)
-                    self.clock.update_pose(i, cx, cy, self.t)
+                    dx, dy = self.offsets.get(i, (0.0, 0.0))
+                    self.clock.update_pose(i, cx + dx, cy + dy, self.t)
             states, events = self.clock.tick(self.t)
             for s in states:
                 validate("state", s)
@@ -202,3 +204,35 @@ def test_a_displaced_robot_goes_offline_instead_of_ending_the_run():
     fleet.act([4, 0, 0])
     fleet.run(0.6)
     assert fleet.states[-1]["positions"][2] == [4, 1] and fleet.states[-1]["offline"] == []   # back where it stands
+
+
+def test_a_robot_stopped_between_cells_is_brought_to_a_centre_before_it_rejoins():
+    clock, fleet = started(step_timeout_s=30.0)
+    fleet.act([0, 3, 0])
+    fleet.silent.add(1)           # limo2's mocap drops while it moves from (4, 3) to (3, 3)
+    fleet.run(1.5)
+    assert [e["robot"] for e in fleet.named("robot_offline")] == ["limo2"]
+    fleet.silent.clear()
+    fleet.cells[1], fleet.offsets[1] = (4, 3), (-0.2, 0.0)   # back, 0.2 m off the centre of (4, 3)
+    fleet.run(0.5)
+    fleet.act([0, 0, 0])
+    fleet.run(1.2)
+    state = fleet.states[-1]
+    assert state["offline"] == ["limo2"] and state["recover"] == ["limo2"]    # the dispatcher may centre it
+    fleet.offsets.clear()         # centred
+    fleet.run(0.5)
+    fleet.act([0, 0, 0])
+    fleet.run(1.2)
+    assert fleet.states[-1]["offline"] == [] and fleet.states[-1]["recover"] == []
+    assert [e["robot"] for e in fleet.named("robot_online")] == ["limo2"]
+
+
+def test_a_robot_taken_out_by_command_is_never_driven_to_a_centre():
+    clock, fleet = started()
+    clock.command(0, "offline", fleet.t)
+    fleet.act([0, 0, 0])
+    fleet.run(1.2)
+    fleet.offsets[0] = (0.15, 0.0)   # pushed by hand while it is serviced
+    fleet.act([0, 0, 0])
+    fleet.run(1.2)
+    assert fleet.states[-1]["offline"] == ["limo1"] and fleet.states[-1]["recover"] == []
