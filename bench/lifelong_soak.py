@@ -39,6 +39,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 from lifelong_graph import warehouse_map  # noqa: E402
 from llm_nar_ros.domains import domain as project_domain  # noqa: E402
+from llm_nar_ros.eval.lifelong_graph import heard_once  # noqa: E402
 
 TASK_EVENTS = ("task_added", "task_assigned", "errand_done", "task_done", "task_refused", "task_cancelled",
                "task_reassigned")
@@ -152,7 +153,7 @@ class Operator:
 
 def check_tasks(journal: dict, rows: list[dict]) -> dict:
     """Every task of the events, against task_manager's final journal."""
-    events = [e for e in rows if e["event"] in TASK_EVENTS and "task" in e]
+    events = [e for e in heard_once(rows) if e["event"] in TASK_EVENTS and "task" in e]
     added = {e["task"]["id"] for e in events if e["event"] == "task_added"}
     done = Counter(e["task"]["id"] for e in events if e["event"] == "task_done")
     refused_ok = all(e.get("detail") for e in events if e["event"] == "task_refused")

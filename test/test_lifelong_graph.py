@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from llm_nar_ros.domains import domain
+from llm_nar_ros.eval.lifelong_graph import heard_once
 from support.probe import Probe
 from support.ros_env import isolated_env
 
@@ -34,7 +35,7 @@ class EventLog:
         return [json.loads(line) for line in self.path.read_text().splitlines() if line.strip()]
 
     def named(self, *names: str) -> list[dict]:
-        return [e for e in self.rows() if e["event"] in names]
+        return [e for e in heard_once(self.rows()) if e["event"] in names]
 
 
 def wait_for(predicate, timeout: float, what: str, proc: subprocess.Popen, logs: Path):

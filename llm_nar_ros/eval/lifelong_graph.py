@@ -92,6 +92,21 @@ class MinuteReport:
                 + offline)
 
 
+def heard_once(events: Sequence[dict]) -> list[dict]:
+    """``events`` without the replays of task events already there (a restarted task_manager sends its journal's
+    last events again, marked ``replayed``): what a reader of mapf/events counts."""
+    seen: set = set()
+    out = []
+    for e in events:
+        task = e.get("task") or {}
+        key = (e["event"], task.get("id"), task.get("robot"), task.get("errand"), e.get("step"))
+        if e.get("replayed") and key in seen:
+            continue
+        seen.add(key)
+        out.append(e)
+    return out
+
+
 class TaskLedger:
     """The tasks and robots of one lifelong run as the monitor heard them (module docstring)."""
 
@@ -115,6 +130,7 @@ class TaskLedger:
         self.goals_tasks: Optional[list] = None
         self.goals_step = -1
         self.offline: set[str] = set()
+        self.heard: set[tuple] = set()            # (event, id, robot, errand, step) of every task event heard
 
     def start(self, stamp: float) -> None:
         """The run started at graph time ``stamp`` (the first call wins)."""
@@ -129,6 +145,10 @@ class TaskLedger:
         """One task event of task_manager, heard at graph time ``now``."""
         name, task, step = event["event"], event.get("task") or {}, int(event.get("step", 0))
         tid = task.get("id") or None   # a message refused before its id was read names the task ""
+        key = (name, tid, task.get("robot"), task.get("errand"), step)
+        if event.get("replayed") and key in self.heard:
+            return   # a restarted task_manager's replay of an event heard before it was killed
+        self.heard.add(key)
         if name == "task_refused":
             reason = task.get("reason") or event.get("detail", "")
             self.refusals.append([step, tid, event.get("field"), reason])

@@ -13,8 +13,10 @@ reads the node clock and keeps the journal.
   next state.
 - ``journal``: a JSON file rewritten atomically before anything is published of a change; a restarted
   task_manager with the same file goes on where it was: a state already processed is not processed again, so no
-  task is lost and none finishes twice (a kill between the write and the publishing loses those events, never
-  repeats them). A journal of another fleet, map, task setting or episode is set aside with a warning.
+  task is lost and none finishes twice. The journal also keeps the events of its last change (``outbox``): a
+  restarted task_manager sends them again, marked ``replayed``, since a kill between the write and the publishing
+  would lose them; a reader that heard one already ignores it (at least once, never counted twice). A journal of
+  another fleet, map, task setting or episode is set aside with a warning.
 """
 
 from __future__ import annotations
@@ -22,10 +24,12 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
 from pathlib import Path
 from typing import Optional
 
 from geometry_msgs.msg import PoseStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
@@ -70,6 +74,7 @@ class TaskManagerNode(Node):
         self.settings = dict(fleet_id=self.config.fleet_id, starts=self.config.starts, file_tasks=file_tasks,
                              reveal=reveal, generator=generator, seed=seed, assignment=assignment)
         self.throttled = Throttled(self)
+        self.outbox: list[dict] = []   # the journal's last events, sent again (replayed) once a reader is there
         self.service, opened = self._open_journal()
         self.gate = StepGate(self.config.robots, self.config.grid)
         self.pub_goals = self.create_publisher(String, GOALS_TOPIC, LATCHED_QOS)
@@ -79,6 +84,9 @@ class TaskManagerNode(Node):
         if self.goal_topic:
             self.create_subscription(PoseStamped, self.goal_topic, self.on_goal_pose, GOAL_POSE_QOS)
         self.commit([], goals=True)
+        if self.outbox:
+            self.replay_timer = self.create_timer(0.2, self._replay, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.replay_deadline = time.monotonic() + 10.0
         sources = [f"file {tasks_file} ({len(file_tasks)} tasks, {reveal} revealed)"] if file_tasks else []
         sources += ["the generator"] if generator else []
         sources += [TASKS_TOPIC] + ([self.goal_topic] if self.goal_topic else [])
@@ -115,6 +123,7 @@ class TaskManagerNode(Node):
             return self.fresh(), "new"
         try:
             snap = json.loads(Path(self.journal).read_text())
+            self.outbox = list(snap.pop("outbox", None) or []) if isinstance(snap, dict) else []
             service = TaskService.restore(snap, self.config.grid, self.config.robots, **self.settings)
         except (OSError, ValueError, JournalMismatch) as exc:
             self.get_logger().warning(f"journal {self.journal} set aside ({exc}): the tasks start afresh")
@@ -123,12 +132,14 @@ class TaskManagerNode(Node):
         return service, (f"restored: episode {service.episode}, step {service.step}, {c['done']} done, "
                          f"{c['in_flight']} in flight, {c['queued']} queued")
 
-    def _write_journal(self) -> None:
+    def _write_journal(self, outbox: list[dict] = ()) -> None:
         if not self.journal:
             return
         path = Path(self.journal)
         tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(self.service.journal_text())
+        text = self.service.journal_text()
+        # The journal is one JSON object: the outbox goes in as one more key, written in the same atomic step.
+        tmp.write_text(text[:-1] + ',"outbox":' + json.dumps(list(outbox), separators=(",", ":")) + "}")
         os.replace(tmp, path)  # atomic: a kill never leaves half a journal
 
     # -- output -------------------------------------------------------------------------------------
@@ -140,13 +151,13 @@ class TaskManagerNode(Node):
         messages, never repeats a change."""
         if goals:
             self.service.goals_seq += 1
-        self._write_journal()
         stamp, episode = self.now(), self.service.episode or ""
-        for event in events:
+        out = [{**event, "episode": episode, "stamp": stamp, "source": "task_manager"} for event in events]
+        self._write_journal(self.outbox + out)   # replays not yet sent stay in the outbox
+        for event in out:
             if event["event"] == "task_refused":
                 self.throttled.warn(f"task refused: {event['detail']}")
-            self.pub_events.publish(to_json_msg({**event, "episode": episode, "stamp": stamp,
-                                                 "source": "task_manager"}))
+            self.pub_events.publish(to_json_msg(event))
         if goals:
             cells, tasks = zip(*self.service.goals())
             payload = {"fleet": self.config.fleet_id, "seq": self.service.goals_seq,
@@ -155,6 +166,17 @@ class TaskManagerNode(Node):
             if self.service.episode is not None:
                 payload["episode"] = self.service.episode
             self.pub_goals.publish(to_json_msg(payload))
+
+    def _replay(self) -> None:
+        """The events of the journal's last change again, marked ``replayed``, once mapf/events has a reader (or
+        after 10 s): the process before this one may have been killed between its journal and its publishing."""
+        if self.pub_events.get_subscription_count() == 0 and time.monotonic() < self.replay_deadline:
+            return
+        self.replay_timer.cancel()
+        for event in self.outbox:
+            self.pub_events.publish(to_json_msg({**event, "replayed": True}))
+        self.get_logger().info(f"replayed the {len(self.outbox)} events of the journal's last change")
+        self.outbox = []
 
     # -- input --------------------------------------------------------------------------------------
     def on_state(self, msg: String) -> None:

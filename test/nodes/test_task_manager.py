@@ -13,6 +13,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
+from llm_nar_ros.eval.lifelong_graph import heard_once
 from llm_nar_ros.core.grid import GridMap
 from llm_nar_ros.core.messages import validate
 from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
@@ -63,7 +64,8 @@ class Manager:
         self.probe.spin_until(done, WAIT, what)
 
     def task_events(self) -> list[dict]:
-        return [validate("events", json.loads(m.data)) for m in self.events]
+        """Every event heard, a restarted node's replays of events heard before left out (as the monitor does)."""
+        return heard_once([validate("events", json.loads(m.data)) for m in self.events])
 
     def event(self, name: str, task_id: str):
         return next((e for e in self.task_events() if e["event"] == name and e["task"]["id"] == task_id), None)
@@ -294,6 +296,11 @@ def test_killed_and_restarted_from_its_journal_it_loses_no_task_and_finishes_non
     assert set(done) == {i for i, s in statuses.items() if s == "done"}
     assert all(s in ("done", "assigned", "queued") for s in statuses.values())
     assert again.proc.poll() is None and math.isfinite(restarted["stamp"])
+    # The last change's events were sent again, marked replayed (a kill between the journal and the publishing
+    # would have lost them), and counted once above.
+    replayed = [json.loads(x.data) for x in m.events[seen:] if json.loads(x.data).get("replayed")]
+    key = lambda e: (e["event"], e["task"]["id"], e["step"])  # noqa: E731
+    assert before["outbox"] and sorted(map(key, replayed)) == sorted(map(key, before["outbox"]))
 
 
 def test_a_journal_of_another_episode_is_set_aside_with_a_warning(launch, probe, tmp_path):
