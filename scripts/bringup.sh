@@ -4,7 +4,8 @@
 #   scripts/bringup.sh PARAMS [--planner expert|lacam|lacam_nar|nar|llm_nar] [--fusion-mode llm_nar|nar|llm]
 #                             [--fusion-checkpoint FILE] [--fusion-timing realtime|sync] [--domain N]
 #                             [--speedup X] [--timeout S] [--log-dir DIR]
-#                             [--record BAG] [--namespace NS] [--fleet-id ID] [--no-view] [--no-picture]
+#                             [--record BAG [--max-bag-size MB] [--max-bag-duration S]] [--namespace NS]
+#                             [--fleet-id ID] [--no-view] [--no-picture]
 #   scripts/bringup.sh PARAMS --lifelong [--planner pibt|pibt_lns|nar|llm_nar|lacam|lacam_nar|cbs]
 #                             [--tasks PROBLEM.json] [--no-generator] [--steps N | --duration S] [--seed N] [...]
 #
@@ -23,7 +24,8 @@
 # fusion's mode, default the params file's; --fusion-checkpoint: its weights, default the params file's or the
 # shipped fusion.pt; --fusion-timing: realtime, the params file's default, acts once X_L is there with the newest
 # LLM answer, sync waits for this step's answer as the paper's tables do). --record BAG also runs bag_record
-# for the whole episode.
+# for the whole episode; --max-bag-size MB and --max-bag-duration S (graph seconds) split it as
+# `ros2 bag record` does (BAG/BAG_0.mcap, BAG_1.mcap, ..., one metadata.yaml; each part replays alone).
 # --namespace NS runs every node as /NS/<node> (`-r __ns:=/NS`): all topics are relative, /clock and /tf are
 # remapped to /NS/clock and /NS/tf, so two fleets in two namespaces run side by side on one ROS domain. The
 # params file's node sections must then be written `/**/<node>:` (a plain `<node>:` applies only to /<node>:
@@ -76,6 +78,8 @@ generator=true
 steps=0
 duration=0
 seed=0
+max_bag_size=0
+max_bag_duration=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --planner) planner="$2"; shift 2 ;;
@@ -97,6 +101,8 @@ while [ $# -gt 0 ]; do
     --steps) steps="$2"; shift 2 ;;
     --duration) duration="$2"; shift 2 ;;
     --seed) seed="$2"; shift 2 ;;
+    --max-bag-size) max_bag_size="$2"; shift 2 ;;
+    --max-bag-duration) max_bag_duration="$2"; shift 2 ;;
     -h|--help) usage ;;
     *) echo "bringup.sh: unknown option $1" >&2; usage ;;
   esac
@@ -133,6 +139,12 @@ fi
 for v in "$steps" "$seed"; do
   printf '%s' "$v" | grep -Eq '^[0-9]+$' || { echo "bringup.sh: --steps and --seed take a whole number, got '$v'" >&2; exit 2; }
 done
+for v in "$max_bag_size" "$max_bag_duration"; do
+  printf '%s' "$v" | grep -Eq '^[0-9]+([.][0-9]+)?$' || { echo "bringup.sh: --max-bag-size and --max-bag-duration take a number, got '$v'" >&2; exit 2; }
+done
+if [ -z "$record" ] && [ "$max_bag_size$max_bag_duration" != 00 ]; then
+  echo "bringup.sh: --max-bag-size and --max-bag-duration go with --record" >&2; exit 2
+fi
 printf '%s' "$duration" | grep -Eq '^[0-9]+([.][0-9]+)?$' || { echo "bringup.sh: --duration takes seconds, got '$duration'" >&2; exit 2; }
 if [ "$steps" != 0 ] && [ "$duration" != 0 ]; then
   echo "bringup.sh: give --steps or --duration, not both" >&2; exit 2
@@ -303,7 +315,9 @@ start episode_monitor timeout_s "${timeout_s%.*}.0" picture "$(yaml_str "$pictur
 monitor="${pids[-1]}"
 if [ -n "$record" ]; then
   [ -e "$record" ] && { echo "bringup.sh: '$record' exists already (a bag is never overwritten)" >&2; exit 2; }
-  start bag_record output "$(yaml_str "$(cd "$(dirname "$record")" && pwd)/$(basename "$record")")"
+  start bag_record output "$(yaml_str "$(cd "$(dirname "$record")" && pwd)/$(basename "$record")")" \
+    max_bag_size_mb "$(printf '%s' "$max_bag_size" | sed 's/^\([0-9]*\)$/\1.0/')" \
+    max_bag_duration_s "$(printf '%s' "$max_bag_duration" | sed 's/^\([0-9]*\)$/\1.0/')"
   # The recorder subscribes before the graph starts (a slow import on a loaded machine must not cost steps).
   for _ in $(seq 300); do
     grep -q "recording [0-9]* topics" "$log_dir/bag_record.log" 2>/dev/null && break
