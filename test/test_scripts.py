@@ -155,3 +155,19 @@ def test_bringup_exits_2_when_the_episode_monitor_stops_at_start_up(tmp_path):
     assert (f"error: {params}: parameter 'timeout_sec' in section '/**/episode_monitor' is not a parameter of node "
             "'episode_monitor' (a typo?)") in proc.stderr, why
     assert not any(line.startswith("{") for line in proc.stdout.splitlines()), proc.stdout  # no episode's metrics
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--steps", "5"], "--tasks, --steps and --duration go with --lifelong"),
+    (["--lifelong", "--steps", "5", "--duration", "9"], "give --steps or --duration, not both"),
+    (["--lifelong", "--steps", "five"], "--steps and --seed take a whole number, got 'five'"),
+    (["--lifelong", "--planner", "astar"], "unknown lifelong planner 'astar'"),
+    (["--lifelong", "--tasks", "/nonexistent.json"], "tasks file '/nonexistent.json' not found"),
+    (["--max-bag-size", "5"], "--max-bag-size and --max-bag-duration go with --record"),
+])
+def test_bringup_refuses_bad_lifelong_options_before_starting_anything(tmp_path, args, message):
+    proc = subprocess.run([str(ROOT / "scripts" / "bringup.sh"), str(ROOM), *args, "--log-dir", str(tmp_path / "logs")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert message in proc.stderr, proc.stderr
+    assert not (tmp_path / "logs").exists()      # nothing was started
