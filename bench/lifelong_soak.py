@@ -14,7 +14,7 @@ script watches the graph's clock in the monitor's events.jsonl and, at fixed sha
 
 At the end it checks what the issue asks: every task is finished, in flight, queued or refused with a reason
 (task_manager's journal against every task event), none lost, none finished twice, zero executed collisions;
-both robots went offline and came back. The figures go to --out (bench/results/lifelong-soak.json with
+both robots went offline and came back. The figures go to --out (bench/results/lifelong-soak.jsonl with
 --record).
 
     source scripts/env.sh && python bench/lifelong_soak.py --record [--duration 3600] [--speedup 4]
@@ -175,10 +175,10 @@ def main(argv=None) -> int:
     ap.add_argument("--speedup", type=float, default=2.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--domain", type=int, default=None)
-    add_out_arguments(ap, "lifelong-soak.json")
+    add_out_arguments(ap, "lifelong-soak.jsonl")
     args = ap.parse_args(argv)
     domain = project_domain("bench-graph", 1) if args.domain is None else args.domain
-    out = out_path(args, "lifelong-soak.json")
+    out = out_path(args, "lifelong-soak.jsonl")
     work = ROOT / "out" / "lifelong-soak" / time.strftime("%Y%m%d-%H%M%S")
     work.mkdir(parents=True, exist_ok=True)
     print(f"seed {args.seed}, {args.robots} robots, planner {args.planner}, {args.duration:g} graph s at "
@@ -264,7 +264,7 @@ def main(argv=None) -> int:
                             {off_robot, dark_robot} <= {r for r, _ in online},
         "clean_end": bringup.returncode == 0 and final.get("ok") is True}
     row["verdict"] = verdict
-    out.write_text(json.dumps(row, indent=1) + "\n")
+    out.write_text(json.dumps(row) + "\n")   # one row: docs/RESULTS.md is rendered from JSON lines
     print(json.dumps(row))
     for k, v in verdict.items():
         print(f"{k:24s} {'yes' if v else 'NO'}")

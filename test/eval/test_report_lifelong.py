@@ -57,3 +57,29 @@ def test_without_runs_the_section_says_how_to_make_them(tmp_path):
     (tmp_path / "r").mkdir()
     text = "\n".join(section_lifelong(load_results_dir(tmp_path / "r")))
     assert "No POGEMA results" in text
+
+
+def test_the_graph_rows_and_the_soak_are_rendered_with_their_verdicts(tmp_path):
+    from llm_nar_ros.eval.report.lifelong import section_lifelong_graph
+
+    results = tmp_path / "results"
+    results.mkdir()
+    graph = {"case": "warehouse", "robots": 32, "planner": "pibt", "graph_seconds": 600.2, "speedup": 2.0,
+             "wall_s": 342.1, "steps": 137, "graph_tasks_done": 121, "offline_tasks_finished": 125, "ratio": 0.968,
+             "meets_target": True, "executed_collisions": 0, "offline_events": 0}
+    soak = {"robots": 64, "planner": "pibt", "duration_s": 3600.0, "speedup": 2.0, "wall_s": 2100.0, "steps": 700,
+            "exit": 0, "reason": "duration", "ok": True, "executed_collisions": 0, "tasks_done": 900,
+            "tasks": {"tasks_added": 964, "by_status": {"assigned": 64, "done": 900}, "lost": [], "finished_twice": [],
+                      "done_without_event": []},
+            "timeline": [{"action": "kill_grid_state", "graph_s": 2340.0}],
+            "robot_offline": [["limo5", "command", 1080.0]], "robot_online": [["limo5", 1440.0]],
+            "verdict": {"none_lost": True, "zero_collisions": False},
+            "memory_mb": {"start": {"grid_state": 80.0}, "end": {"grid_state": 81.5}}}
+    (results / "lifelong-graph.jsonl").write_text(json.dumps(graph) + "\n")
+    (results / "lifelong-soak.jsonl").write_text(json.dumps(soak) + "\n")
+    text = "\n".join(section_lifelong_graph(load_results_dir(results)))
+    assert "| warehouse | 32 | pibt | 600.2 | 2.0 | 342.1 | 137 | 121 | 125 | 0.968 | True | 0 | 0 |" in text
+    assert "### The soak: 60 graph minutes at 64 robots" in text
+    assert "kill_grid_state 2340" in text and "limo5 (command) at 1080 s" in text
+    assert "none_lost yes, zero_collisions NO" in text        # a failed check is shown as failed
+    assert "| grid_state | 80.0 | 81.5 |" in text

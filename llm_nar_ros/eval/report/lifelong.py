@@ -1,7 +1,9 @@
 """The report's "Lifelong" section: POGEMA's lifelong benchmark judged by POGEMA (bench/pogema/judge.py --record:
 ``pogema/<set>-<planner>/episodes.jsonl``), ours beside the published RHCR / Follower / MATS-LP on the same
 episodes (bench/pogema/published.json, per episode), throughput against fleet size as a figure, and the LoRR
-examples run with ``llm-nar lifelong`` (bench/lifelong_lorr.py: ``lifelong-lorr.jsonl``)."""
+examples run with ``llm-nar lifelong`` (bench/lifelong_lorr.py: ``lifelong-lorr.jsonl``); the node graph in
+lifelong mode against it (bench/lifelong_graph.py: ``lifelong-graph.jsonl``) and the soak
+(bench/lifelong_soak.py: ``lifelong-soak.jsonl``)."""
 
 from __future__ import annotations
 
@@ -137,6 +139,47 @@ def section_lifelong(res: Results) -> list[str]:
                 "plan_time_p50_s", "plan_time_p95_s", "plan_time_max_s", "idle_share", "task_latency_p50_steps",
                 "executed_collisions"]
         lines += table(cols, [[str(r.get(c)) for c in cols] for r in lorr]) + [""]
+    lines += section_lifelong_graph(res)
+    return lines
+
+
+def section_lifelong_graph(res: Results) -> list[str]:
+    """The node graph in lifelong mode: against ``llm-nar lifelong`` on the same tasks (lifelong-graph.jsonl) and
+    the hour-long soak (lifelong-soak.jsonl)."""
+    lines: list[str] = []
+    graph = res.other_rows.get("lifelong-graph.jsonl")
+    if graph:
+        lines += ["### The lifelong graph against `llm-nar lifelong`", "",
+                  "The whole node graph (`scripts/bringup.sh --lifelong`: simulator, mocap, grid_state, dispatcher, "
+                  "task_manager, lifelong_planner, monitor; sim time at the speedup shown) for the graph seconds "
+                  "shown, "
+                  "then `llm-nar lifelong` with the same planner on the same tasks (the same LoRR file; the same map, "
+                  "seed and per-robot goal generators) for as many steps as the graph made (`python "
+                  "bench/lifelong_graph.py --record`). Target: the graph keeps at least 90% of the offline "
+                  "throughput.", ""]
+        cols = ["case", "robots", "planner", "graph_seconds", "speedup", "wall_s", "steps", "graph_tasks_done",
+                "offline_tasks_finished", "ratio", "meets_target", "executed_collisions", "offline_events"]
+        lines += table(cols, [[str(r.get(c)) for c in cols] for r in graph]) + [""]
+    soak = res.other_rows.get("lifelong-soak.jsonl")
+    for r in soak or []:
+        t, v, mem = r["tasks"], r["verdict"], r.get("memory_mb", {})
+        lines += [f"### The soak: {r['duration_s'] / 60:g} graph minutes at {r['robots']} robots", "",
+                  f"`python bench/lifelong_soak.py --record`: {r['robots']} robots, planner `{r['planner']}`, the "
+                  f"seeded generator on POGEMA's warehouse map, {r['duration_s']:g} graph seconds at x{r['speedup']:g} "
+                  f"({r['wall_s']:.0f} s of wall clock, {r['steps']} steps); bag recorded. Faults on a schedule "
+                  "(graph seconds): " + ", ".join(f"{a['action']} {a['graph_s']:g}" for a in r["timeline"]) + ".", "",
+                  f"- end: exit {r['exit']}, reason `{r['reason']}`, ok {r['ok']}, executed collisions "
+                  f"{r['executed_collisions']}; {r['tasks_done']} tasks done of {t['tasks_added']} added; journal at "
+                  f"the end: " + ", ".join(f"{k} {n}" for k, n in t["by_status"].items()) + "; lost "
+                  f"{len(t['lost'])}, finished twice {len(t['finished_twice'])}, done without an event "
+                  f"{len(t['done_without_event'])};",
+                  "- offline: " + "; ".join(f"{rb} ({cause}) at {g:g} s" for rb, cause, g in r["robot_offline"]) +
+                  "; back: " + "; ".join(f"{rb} at {g:g} s" for rb, g in r["robot_online"]) + ";",
+                  "- verdict: " + ", ".join(f"{k} {'yes' if ok else 'NO'}" for k, ok in v.items()) + ".", ""]
+        if mem.get("start") and mem.get("end"):
+            names = sorted(set(mem["start"]) | set(mem["end"]))
+            lines += table(["node", "RSS at 10% (MiB)", "RSS at 97% (MiB)"],
+                           [[n, str(mem["start"].get(n)), str(mem["end"].get(n))] for n in names]) + [""]
     return lines
 
 
