@@ -46,6 +46,7 @@ from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, count_drop, declare, 
                      parse_or_drop, run, to_json_msg)
 from .pose_topics import subscribe_poses
 
+LINGER_S = 2.0   # lifelong: wall seconds the monitor still listens after the finish (task_manager's last events)
 INCIDENTS = ("collision", "robot_timeout", "stale", "refused", "geofence", "node_lost", "node_back", "stall",
              "episode_paused", "episode_resumed", "replan", "llm_fallback", "fusion_degraded", "dropped_message",
              "robot_displaced", "forged_state")
@@ -70,6 +71,7 @@ class EpisodeMonitor(Node):
         self.track_step_sq = (0.5 * self.config.grid.cell_size) ** 2
         self.ledger = None   # lifelong mode: the task ledger (made below)
         self.finish = None
+        self.finish_at = None        # lifelong: when the monitor ends after the finish (LINGER_S later)
         self.episode = None          # the episode whose start this monitor heard
         self.last_state_step = None
         # Only states that could follow the ones before count (a forged one of a later step must not make the
@@ -166,7 +168,12 @@ class EpisodeMonitor(Node):
             self.finish = event
             self.get_logger().info(f"event episode_finish (episode {event['episode']}, step {event['step']}): "
                                    f"{event.get('detail', '')}")
-            raise SystemExit(0 if self.finish_ok() else 1)
+            if self.ledger is None:
+                raise SystemExit(0 if self.finish_ok() else 1)
+            # Lifelong: task_manager answers the final (done) state with its last task events on the same topic:
+            # heard for LINGER_S wall seconds more, so the figures and lorr_output.json count them.
+            self.finish_at = time.monotonic() + LINGER_S
+            return
         if self.episode is not None and event["episode"] not in (self.episode, ""):
             return
         if name in INCIDENTS:
@@ -211,6 +218,10 @@ class EpisodeMonitor(Node):
                 "robots": list(minute.offline_robots), "throughput": minute.as_dict()}))
 
     def check_timeout(self) -> None:
+        if self.finish is not None and self.finish_at is not None:
+            if time.monotonic() >= self.finish_at:
+                raise SystemExit(0 if self.finish_ok() else 1)
+            return
         if self.ledger is not None:
             self.report_minutes()
         if self.config.lifelong and self.episode is not None:
