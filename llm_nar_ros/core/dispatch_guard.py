@@ -75,3 +75,14 @@ def guard_step(grid: GridMap, mocap_cells: Sequence[Cell], state_cells: Sequence
 def cells_apart(a: Cell, b: Cell) -> int:
     return abs(a[0] - b[0]) + abs(a[1] - b[1])
 
+
+def approaching(cells: Sequence[Cell], targets: Sequence[Cell]) -> set[int]:
+    """The robots whose move ends next to another robot ahead: the cell beyond their target (in their direction of
+    travel) is another robot's cell or target."""
+    taken = {tuple(c) for c in cells} | {tuple(t) for t in targets}
+    out = set()
+    for i, (a, t) in enumerate(zip(cells, targets)):
+        d = (t[0] - a[0], t[1] - a[1])
+        if d != (0, 0) and (t[0] + d[0], t[1] + d[1]) in taken:
+            out.add(i)
+    return out

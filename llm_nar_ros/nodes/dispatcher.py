@@ -35,7 +35,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from ..core.cell_drive import CellDrive, yaw_from_quaternion
-from ..core.dispatch_guard import cells_apart, guard_step
+from ..core.dispatch_guard import approaching, cells_apart, guard_step
 from ..core.messages import state_digest
 from ..core.stamps import describe_age, fresh, replaces, speed_scale
 from ..core.step_gate import DROP, REPEAT, StepGate
@@ -45,6 +45,12 @@ from .pose_topics import subscribe_poses
 
 STOP_REPEATS = 5          # zero twists sent on shutdown (reliable, and acknowledged)
 WATCH_HZ = 10.0           # wall-clock rate of the liveness and topic checks
+# Lifelong: a robot whose move ends next to another robot ahead of it (head-on into adjacent cells, or behind one)
+# drives at this share of max_speed, and one closer than GUARD_CELLS cells to a robot in its direction of travel
+# stops: on a busy 2-core host (64 robots, sim time x2) late control periods let two robots meeting head-on in
+# adjacent cells overshoot into each other (0.168 m apart, an executed collision in the soak).
+APPROACH_SCALE = 0.5
+GUARD_CELLS = 0.7
 ZERO_EVERY = 5            # a robot held still gets a zero twist every this many control periods (50 Hz: 10 Hz)
 FAILURES = ("collision", "geofence", "robot_timeout")  # events that stop the fleet at once
 
@@ -92,6 +98,8 @@ class DispatcherNode(Node):
         self.early_state = None                 # a next step's state that arrived before this step's action
         self.unguarded = None                   # the current step's action, waiting for fresh poses of all
         self.deferred_step: tuple = ()          # the (episode, step) of ``deferred``
+        self.approach: set[int] = set()         # lifelong: robots whose move ends next to a robot ahead
+        self.buckets: dict = {}                 # lifelong: cell -> robots whose newest pose is in it
         self.deferred: dict[int, tuple] = {}    # lifelong: robot -> (its cell, its target): moves waiting for a
                                                 # fresh pose of it, or of the robot whose cell it enters
         self.finished: set = set()              # episodes that ended (finish or failure event)
@@ -408,6 +416,8 @@ class DispatcherNode(Node):
 
     def _drive_guarded(self, action: dict, guarded, cells: list, now: float) -> None:
         st = self.state
+        if self.config.lifelong:
+            self.approach = approaching(cells, guarded.targets)
         if guarded.refused:
             self.refusals += len(guarded.refused)
             detail = f"step {st['step']}: " + guarded.detail(self.names) + " (they hold)"
@@ -496,6 +506,11 @@ class DispatcherNode(Node):
                 i for i, t in enumerate(plan[2]) if tuple(t) in occupied and i not in robots_held
                 and self.poses[i] is not None and self.config.grid.cell_at(self.poses[i][:2]) != tuple(t)}
         recover = set(self.state.get("recover", ())) if self.config.lifelong and self.state is not None else set()
+        if self.config.lifelong:
+            self.buckets: dict = {}
+            for j, p in enumerate(self.poses):
+                if p is not None:
+                    self.buckets.setdefault(self.config.grid.cell_at((p[0], p[1])), []).append(j)
         blocked = {tuple(c) for c in self.state.get("blocked", ())} if recover else set()
         for i, pub in enumerate(self.pub_cmd):
             twist = Twist()
@@ -514,7 +529,12 @@ class DispatcherNode(Node):
                 tx, ty = self.config.grid.cell_centre(plan[2][i])
                 # Slower as the pose ages: at the stale bound the robot is already braking, not at full speed.
                 limit = self.drives[i].max_speed * speed_scale(now, pose[3], self.stale_timeout)
+                if i in self.approach:
+                    limit *= APPROACH_SCALE
                 vx, vy, wz = self.drives[i].command(pose[0], pose[1], pose[2], tx, ty, self.dt, limit)
+                if self.config.lifelong and (vx or vy) and self._too_close(i, vx, vy):
+                    self.drives[i].reset()
+                    vx = vy = wz = 0.0
                 twist.linear.x, twist.linear.y, twist.angular.z = vx, vy, wz
             moving = twist.linear.x != 0.0 or twist.linear.y != 0.0 or twist.angular.z != 0.0
             commanded.append(moving)
@@ -532,6 +552,22 @@ class DispatcherNode(Node):
                 f"{1000 * (timing['action'] - timing['state']):.1f} ms and every robot commanded "
                 f"{1000 * (now - timing['state']):.1f} ms after the state (the planner had it after "
                 f"{1000 * (timing['planner'] - timing['state']):.1f} ms)")
+
+    def _too_close(self, i: int, vx: float, vy: float) -> bool:
+        """Another robot's pose within GUARD_CELLS cells of robot i, in the half-plane it is driving into (the
+        robots of the 3 x 3 cells around it: GUARD_CELLS < 1)."""
+        x, y = self.poses[i][0], self.poses[i][1]
+        reach = GUARD_CELLS * self.config.grid.cell_size
+        cx, cy = self.config.grid.cell_at((x, y))
+        near = [j for ox in (-1, 0, 1) for oy in (-1, 0, 1) for j in self.buckets.get((cx + ox, cy + oy), ())]
+        for j in near:
+            other = self.poses[j]
+            if j == i:
+                continue
+            dx, dy = other[0] - x, other[1] - y
+            if abs(dx) < reach and abs(dy) < reach and dx * dx + dy * dy < reach * reach and dx * vx + dy * vy > 0:
+                return True
+        return False
 
     def _check_poses(self, now: float) -> None:
         """Stamp staleness, the geofence and the one-cell rule, every control period."""

@@ -37,3 +37,12 @@ def test_swaps_and_vertex_conflicts_are_reverted():
 def test_an_action_out_of_range_is_refused():
     g = guard_step(GRID, [(0, 0)], [(0, 0)], [7])
     assert g.targets == [(0, 0)] and "not one of 0..4" in g.refused[0]
+
+
+def test_approaching_names_moves_that_end_next_to_a_robot_ahead():
+    from llm_nar_ros.core.dispatch_guard import approaching
+
+    # a and b head-on into adjacent cells; c follows d (which stays); e moves away from everyone
+    cells = [(0, 0), (3, 0), (0, 2), (2, 2), (4, 4)]
+    targets = [(1, 0), (2, 0), (1, 2), (2, 2), (4, 3)]
+    assert approaching(cells, targets) == {0, 1, 2}
