@@ -45,6 +45,7 @@ from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_flee
 from .pose_topics import FRAME_ID
 
 GOALS_TOPIC = "mapf/goals"
+DISCOVERY_S = 5.0   # wall seconds a starting node waits at most for a reader of its events
 # RViz2's goal tool publishes with rclcpp::QoS(5) (rviz_default_plugins goal_tool.cpp): reliable, volatile,
 # keep last 5. The same here: a reliable reader matches it, and a transient-local one would not match.
 GOAL_POSE_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
@@ -75,6 +76,8 @@ class TaskManagerNode(Node):
                              reveal=reveal, generator=generator, seed=seed, assignment=assignment)
         self.throttled = Throttled(self)
         self.outbox: list[dict] = []   # the journal's last events, sent again (replayed) once a reader is there
+        self.started, self.discovered, self.held = time.monotonic(), False, None
+        self.create_timer(0.1, self._held_state, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.service, opened = self._open_journal()
         self.gate = StepGate(self.config.robots, self.config.grid)
         self.pub_goals = self.create_publisher(String, GOALS_TOPIC, LATCHED_QOS)
@@ -179,7 +182,25 @@ class TaskManagerNode(Node):
         self.outbox = []
 
     # -- input --------------------------------------------------------------------------------------
+    def _readers_found(self) -> bool:
+        """mapf/events has a reader, or DISCOVERY_S passed: until then a (re)started node holds its first states
+        back, since a reliable volatile writer drops what it sends before its readers are matched (measured: a
+        restarted task_manager's errand_done / task_done for the latched state never reached the monitor)."""
+        if self.discovered:
+            return True
+        self.discovered = (self.pub_events.get_subscription_count() > 0
+                           or time.monotonic() - self.started > DISCOVERY_S)
+        return self.discovered
+
+    def _held_state(self) -> None:
+        if self.held is not None and self._readers_found():
+            msg, self.held = self.held, None
+            self.on_state(msg)
+
     def on_state(self, msg: String) -> None:
+        if not self._readers_found():
+            self.held = msg   # the newest (latched) state, taken once readers are there
+            return
         state = parse_or_drop(self.throttled, "state", msg)
         if state is None:
             return
