@@ -59,6 +59,7 @@ CASES = {
     # the room's fleet in lifelong mode, with a journal (written at start-up)
     "task_manager": (lambda tmp: ["-p", "mode:=lifelong", "-p", f"journal:={tmp / 'tasks.json'}"],
                      log_says("task_manager ready"), "its ready log"),
+    "lifelong_planner": (lambda tmp: ["-p", "mode:=lifelong"], log_says("lifelong_planner ready"), "its ready log"),
     "episode_monitor": (lambda tmp: [], subscribed("mapf/events"), "its mapf/events subscription"),
     "bag_record": (lambda tmp: ["-p", f"output:={tmp / 'rec'}"], log_says("recording"), "its recording log"),
     "bag_play": (lambda tmp: ["-p", f"bag:={BAG}", "-p", "loop:=true"], log_says("playing"), "its playing log"),
