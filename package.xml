@@ -31,10 +31,11 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-transformers-pip</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>
 
-  <test_depend>mcap-ros2-support</test_depend>
   <test_depend>python3-catkin-pkg</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-pil</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

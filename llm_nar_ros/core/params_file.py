@@ -66,10 +66,9 @@ def params_document(instance: MAPFInstance, robots: list[str], cell_size: float,
         # One PoseArray per frame instead of a PoseStamped per robot from FLEET_FRAMES_FROM robots on
         # (nodes/pose_topics.py): per-robot topics at 64 robots were more messages than the graph kept up with.
         "pose_topics": "fleet" if len(robots) >= FLEET_FRAMES_FROM else "per_robot",
+        "mode": mode,
         "use_sim_time": bool(use_sim_time),
     }
-    if mode != "episode":
-        shared["mode"] = mode
     doc = {"/**": {"ros__parameters": shared}}
     for node, values in (nodes or DEFAULT_NODE_PARAMETERS).items():
         doc[node_section(node)] = {"ros__parameters": dict(values)}
