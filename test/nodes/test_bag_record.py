@@ -186,9 +186,12 @@ def test_a_long_run_splits_by_size_and_each_part_reads_and_replays_on_its_own(la
     deadline = time.monotonic() + WAIT
     while rec.output().count("split: closed") < 4:   # the poses alone fill a part in well under a second
         assert time.monotonic() < deadline, rec.output()
-        events.publish(String(data=json.dumps({"event": "info", "episode": "e", "step": sent, "stamp": 0.0,
-                                               "detail": "x" * 200})))
-        sent += 1
+        # three at a time: on a busy host the poses of one part can crowd out single events (a CI run had no
+        # later part with two of them)
+        for _ in range(3):
+            events.publish(String(data=json.dumps({"event": "info", "episode": "e", "step": sent, "stamp": 0.0,
+                                                   "detail": "x" * 200})))
+            sent += 1
         probe.executor.spin_once(timeout_sec=0.02)
     assert events.wait_for_all_acked()
     assert stop(rec) == 0, rec.output()
