@@ -129,6 +129,7 @@ class TaskLedger:
         self.state_step = -1
         self.goals_tasks: Optional[list] = None
         self.goals_step = -1
+        self.goals_done = 0                       # task_manager's count of tasks done, with its newest goals
         self.offline: set[str] = set()
         self.heard: set[tuple] = set()            # (event, id, robot, errand, step) of every task event heard
 
@@ -192,6 +193,12 @@ class TaskLedger:
     def goals(self, goals: dict) -> None:
         """task_manager's mapf/goals: each robot's task, newer than the state it answers."""
         self.goals_tasks, self.goals_step = list(goals["tasks"]), int(goals["step"])
+        self.goals_done = int(goals.get("done", 0))
+
+    def all_heard(self, step: int) -> bool:
+        """task_manager answered the state of ``step`` and every task_done it counts has been heard: what the
+        monitor waits for after the final metrics (its last events may still be on their way)."""
+        return self.goals_step >= step and len(self.done) >= self.goals_done
 
     # --- figures -------------------------------------------------------------------------------------------
     def current_tasks(self) -> list:

@@ -16,8 +16,10 @@ states' ``tasks`` and ``offline``. Once a graph minute (its clock: sim time unde
 episode's start) it logs a ``throughput minute ...`` line and publishes a ``throughput`` event: ``value`` is the
 tasks done in that minute, ``throughput`` holds the minute's figures (tasks done in the last minute and overall,
 tasks per minute, in flight, queued, refused, idle robots, offline robots). Task events are counted, not logged
-one by one (refusals, cancellations and reassignments are). The run ends with grid_state's episode_finish;
-``ok`` is the monitor's own verdict: a clean end (reason steps, duration or stopped) with no executed collision.
+one by one (refusals, cancellations and reassignments are). The run ends with grid_state's episode_finish and
+task_manager's answer to the final state (its goals of that step, and every task_done they count: at most
+FINAL_WAIT_S wall seconds later, then a warning); ``ok`` is the monitor's own verdict: a clean end (reason
+steps, duration or stopped) with no executed collision.
 The final JSON line adds tasks_done, throughput (tasks per step), tasks_per_minute, in_flight, queued, refused,
 cancelled, reassigned, offline_events, tasks_done_twice (must be 0) and graph_seconds; ``log_dir`` gets
 lorr_output.json (LoRR-like) and, unless ``picture`` is '', throughput.png (tasks done over steps and over
@@ -46,7 +48,9 @@ from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, count_drop, declare, 
                      parse_or_drop, run, to_json_msg)
 from .pose_topics import subscribe_poses
 
-LINGER_S = 2.0   # lifelong: wall seconds the monitor still listens after the finish (task_manager's last events)
+# Lifelong: after the final metrics the monitor listens until task_manager's goals of the final step and every
+# task_done they count have come (TaskLedger.all_heard), at most FINAL_WAIT_S wall seconds.
+FINAL_WAIT_S = 20.0
 INCIDENTS = ("collision", "robot_timeout", "stale", "refused", "geofence", "node_lost", "node_back", "stall",
              "episode_paused", "episode_resumed", "replan", "llm_fallback", "fusion_degraded", "dropped_message",
              "robot_displaced", "forged_state")
@@ -71,7 +75,7 @@ class EpisodeMonitor(Node):
         self.track_step_sq = (0.5 * self.config.grid.cell_size) ** 2
         self.ledger = None   # lifelong mode: the task ledger (made below)
         self.finish = None
-        self.finish_at = None        # lifelong: when the monitor ends after the finish (LINGER_S later)
+        self.finish_by = None        # lifelong: the wall time the monitor ends at after the finish, at the latest
         self.episode = None          # the episode whose start this monitor heard
         self.last_state_step = None
         # Only states that could follow the ones before count (a forged one of a later step must not make the
@@ -170,9 +174,10 @@ class EpisodeMonitor(Node):
                                    f"{event.get('detail', '')}")
             if self.ledger is None:
                 raise SystemExit(0 if self.finish_ok() else 1)
-            # Lifelong: task_manager answers the final (done) state with its last task events on the same topic:
-            # heard for LINGER_S wall seconds more, so the figures and lorr_output.json count them.
-            self.finish_at = time.monotonic() + LINGER_S
+            # Lifelong: task_manager answers the final state with its last task events, which may come after this
+            # finish (another writer): the monitor ends once it heard them (check_timeout), so the figures and
+            # lorr_output.json count them.
+            self.finish_by = time.monotonic() + FINAL_WAIT_S
             return
         if self.episode is not None and event["episode"] not in (self.episode, ""):
             return
@@ -218,8 +223,15 @@ class EpisodeMonitor(Node):
                 "robots": list(minute.offline_robots), "throughput": minute.as_dict()}))
 
     def check_timeout(self) -> None:
-        if self.finish is not None and self.finish_at is not None:
-            if time.monotonic() >= self.finish_at:
+        if self.finish is not None and self.finish_by is not None:
+            step = self.finish["metrics"]["steps"]
+            if self.ledger.all_heard(step):
+                raise SystemExit(0 if self.finish_ok() else 1)
+            if time.monotonic() >= self.finish_by:
+                self.get_logger().warning(
+                    f"task_manager's last task events not all heard {FINAL_WAIT_S:.0f} s after the finish (its goals "
+                    f"answer step {self.ledger.goals_step} of {step}, {self.ledger.goals_done} tasks done by them, "
+                    f"{len(self.ledger.done)} task_done heard): the figures count what was heard")
                 raise SystemExit(0 if self.finish_ok() else 1)
             return
         if self.ledger is not None:

@@ -164,7 +164,8 @@ class TaskManagerNode(Node):
         if goals:
             cells, tasks = zip(*self.service.goals())
             payload = {"fleet": self.config.fleet_id, "seq": self.service.goals_seq,
-                       "step": self.service.step or 0, "stamp": stamp, "robots": list(self.config.robots),
+                       "step": self.service.step or 0, "stamp": stamp, "done": self.service.counts()["done"],
+                       "robots": list(self.config.robots),
                        "goals": [None if c is None else list(c) for c in cells], "tasks": list(tasks)}
             if self.service.episode is not None:
                 payload["episode"] = self.service.episode

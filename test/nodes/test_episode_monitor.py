@@ -1,5 +1,6 @@
 """episode_monitor as an installed process over real DDS: its live timeout."""
 
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -229,25 +230,41 @@ def test_lifelong_throughput_once_a_graph_minute_and_the_final_figures(launch, p
     sent = []
 
     def finished() -> bool:
-        if node.proc.poll() is not None:
+        if "event episode_finish (episode ep-l" in node.output():
             return True
         if len(sent) == node.output().count("ignored an episode_finish"):
             sent.append(send(events, {"event": "episode_finish", "episode": "ep-l", "step": 2, "stamp": 130.0,
                                       "source": "grid_state", "metrics": metrics}))
         return False
 
-    probe.spin_until(finished, WAIT, "the monitor's exit")
+    probe.spin_until(finished, WAIT, "the finish")
+    # task_manager's answer to the final state comes after the finish: its goals of step 2 count 2 tasks done,
+    # one of them (t2) not heard yet. The monitor waits for that task_done; it would count 1 had it ended on
+    # the finish or on the goals.
+    send(goals, {"seq": 2, "step": 2, "stamp": 130.0, "robots": robots, "goals": [None] * 4, "tasks": [None] * 4,
+                 "episode": "ep-l", "done": 2})
+    task("task_cancelled", "t9", 2)   # logged: the goals sent before it are most likely in
+    probe.spin_until(lambda: "event task_cancelled" in node.output(), WAIT, "the cancellation")
+    # A negative check needs some time: still listening 3 s on (a fixed linger of 2 s would have ended it).
+    waited = time.monotonic() + 3.0
+    probe.spin_until(lambda: node.proc.poll() is not None or time.monotonic() > waited, WAIT, "3 s")
+    assert node.proc.poll() is None, node.output()
+    task("errand_done", "t2", 2, "limo2", errand=0)
+    task("task_done", "t2", 2, "limo2")
+    probe.spin_until(lambda: node.proc.poll() is not None, WAIT, "the monitor's exit")
     assert node.proc.returncode == 0, node.output()
+    assert "not all heard" not in node.output()
     report = json.loads(node.output().strip().splitlines()[-1])
     assert report["ok"] is True and report["reason"] == "steps"
     figures = {k: report[k] for k in ("tasks_done", "throughput", "tasks_per_minute", "in_flight", "queued",
                                       "refused", "cancelled", "reassigned", "offline_events", "tasks_done_twice",
                                       "graph_seconds")}
-    assert figures == {"tasks_done": 1, "throughput": 0.5, "tasks_per_minute": 0.5, "in_flight": 1,
-                       "queued": 0, "refused": 1, "cancelled": 0, "reassigned": 1, "offline_events": 1,
+    assert figures == {"tasks_done": 2, "throughput": 1.0, "tasks_per_minute": 1.0, "in_flight": 0,
+                       "queued": 0, "refused": 1, "cancelled": 1, "reassigned": 1, "offline_events": 1,
                        "tasks_done_twice": 0, "graph_seconds": 120.0}, report
     lorr = json.loads((tmp_path / "logs" / "lorr_output.json").read_text())
-    assert lorr["numTaskFinished"] == 1 and lorr["events"] == [[3, 0, "t1", 1]] and lorr["makespan"] == 2
+    assert lorr["numTaskFinished"] == 2 and lorr["makespan"] == 2
+    assert lorr["events"] == [[3, 0, "t1", 1], [2, 1, "t2", 1]], lorr["events"]
     assert lorr["tasks"] == [["t1", 0, [0, 4]], ["t2", 0, [2, 1]]] and lorr["planner"] == "pibt"
     title = "map room-5x4_agents-4, planner pibt, fleet life (4 robots)"
     assert png_title(tmp_path / "logs" / "throughput.png").endswith(title.replace("map ", ""))
