@@ -27,7 +27,7 @@ BLOCKS: dict[str, tuple[int, int, str]] = {
     "tests-nodes": (1, 50, "node tests (test/nodes): one domain per test, in turn"),
     "tests-faults": (51, 16, "fault tests (test/faults): one bring-up per fault, the shared faults in one"),
     "tests-graph": (67, 12, "whole-graph tests (test/test_graph.py: one per bring-up; test/test_readme_tables.py: "
-                            "index 10)"),
+                            "index 10; test_lifelong_bringup.py 1, test_tpg_bringup.py 3)"),
     "tests-multihost": (79, 1, "the two-network-namespace test (test/test_multihost.py)"),
     "demo": (80, 1, "make demo (scripts/demo.sh)"),
     "bench-graph": (81, 2, "python bench/graph.py: hop latency, then episodes; bench/lifelong_graph.py (the first) "

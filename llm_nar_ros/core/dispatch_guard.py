@@ -86,3 +86,23 @@ def approaching(cells: Sequence[Cell], targets: Sequence[Cell]) -> set[int]:
         if d != (0, 0) and (t[0] + d[0], t[1] + d[1]) in taken:
             out.add(i)
     return out
+
+
+def guard_target(grid: GridMap, robot: int, pose_cell: Cell, committed: Cell, target: Cell,
+                 occupants: dict, blocked: frozenset | set = frozenset()) -> Optional[str]:
+    """execution tpg: why robot ``robot`` may not be driven to ``target`` now (None: it may). It stands (by its
+    fresh mocap pose) on ``pose_cell``; grid_state has it committed to ``committed``; ``occupants`` maps a cell to
+    the robots whose newest pose is in it. The target must be a free map cell next to (or on) its cell, outside
+    ``blocked``, and no other robot may be in it: the temporal plan graph never asks for an occupied cell, so a
+    refusal here is the graph's fault, and counted as such."""
+    if not grid.is_free(target):
+        return f"{list(target)} is not a free cell of the map"
+    if target in blocked:
+        return f"{list(target)} is blocked (an offline robot may be there)"
+    if pose_cell != committed or cells_apart(committed, target) > 1:
+        return (f"it is on {list(pose_cell)} by mocap, {list(committed)} by the plan: {list(target)} is not its "
+                "next cell")
+    others = [j for j in occupants.get(target, ()) if j != robot]
+    if others:
+        return f"{list(target)} is occupied (robot {others[0]}'s pose is in it)"
+    return None

@@ -19,7 +19,7 @@ SCHEMAS = {"state": "mapf_state.schema.json", "joint_action": "mapf_joint_action
            "nar_proposal": "mapf_nar_proposal.schema.json", "llm_actions": "mapf_llm_actions.schema.json",
            "heartbeat": "mapf_heartbeat.schema.json", "plan": "mapf_plan.schema.json",
            "task": "mapf_task.schema.json", "goals": "mapf_goals.schema.json",
-           "fleet_command": "mapf_fleet_command.schema.json"}
+           "fleet_command": "mapf_fleet_command.schema.json", "progress": "mapf_progress.schema.json"}
 
 # Size bounds, checked before any parsing: (fixed bytes, bytes per robot). A state holds a name and two cells
 # per robot, a joint action one digit, an event names robots in its detail; far above any honest message of
@@ -30,7 +30,9 @@ _SIZE_BOUNDS = {"state": (4096, 256), "joint_action": (1024, 64), "events": (655
                 # a plan holds up to a horizon of cells per robot (about 8 bytes each): 2000 cells a robot
                 "plan": (4096, 16384),
                 # a task of up to 64 errands; goals: a name, a cell and a task id per robot; a fleet command
-                "task": (16384, 0), "goals": (4096, 256), "fleet_command": (1024, 0)}
+                "task": (16384, 0), "goals": (4096, 256), "fleet_command": (1024, 0),
+                # progress: a name, two cells, a stamp and a few waited-for names per robot
+                "progress": (4096, 512)}
 
 
 def state_digest(positions) -> str:

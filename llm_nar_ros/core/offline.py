@@ -74,3 +74,25 @@ def shield_actions(grid: GridMap, positions: Sequence[Cell], actions: Sequence[i
 def blocked_cells(*groups: Sequence[Optional[Cell]]) -> list[Cell]:
     """The distinct cells of ``groups`` (None skipped), sorted: the ``blocked`` list of a state."""
     return sorted({tuple(c) for g in groups for c in g if c is not None})
+
+
+def shield_window(grid: GridMap, paths: Sequence[Sequence[Cell]], hold: frozenset[int] | set[int],
+                  blocked: frozenset[Cell] | set[Cell]) -> list[list[Cell]]:
+    """A window (one path per robot, plan step by plan step) replayed through ``shield_actions``: every robot of
+    ``hold`` stays, nobody enters a ``blocked`` cell, and whoever that leaves in conflict is reverted by the
+    environment's rules. A robot sent back keeps heading for its path's next cell when that is one move away,
+    and stays otherwise. The result is a conflict-free window from the same cells."""
+    pos = [tuple(p[0]) for p in paths]
+    out = [[c] for c in pos]
+    horizon = max((len(p) for p in paths), default=1)
+    for t in range(1, horizon):
+        actions = []
+        for i, p in enumerate(paths):
+            want = tuple(p[min(t, len(p) - 1)])
+            actions.append(action_between(pos[i], want) if abs(want[0] - pos[i][0]) + abs(want[1] - pos[i][1]) <= 1
+                           else 0)
+        actions, _ = shield_actions(grid, pos, actions, hold, blocked)
+        pos = [(c[0] + ACTION_DELTAS[a][0], c[1] + ACTION_DELTAS[a][1]) for c, a in zip(pos, actions)]
+        for path, c in zip(out, pos):
+            path.append(c)
+    return out

@@ -13,8 +13,10 @@ an episode a state is taken only when it could follow the states recorded so far
   state (a slow LLM, depth-1 latched topics) sees a step further ahead; that state is dropped, and the next
   one, one step after it and one move from it, is taken: one latched message cannot make such a pair;
 - move check: each robot at most one cell per step from where the last recorded state of an earlier step had it
-  (grid_state fails the episode, ``robot_displaced``, before a robot moves further). A robot offline (a
-  lifelong state's ``offline``) in either state is not checked: it may come back anywhere, rejoining.
+  (grid_state fails the episode, ``robot_displaced``, before a robot moves further); with ``execution: tpg`` a
+  state asks for a window of ``window`` plan steps, and a robot may be up to that many cells further per step.
+  A robot offline (a lifelong state's ``offline``) in either state is not checked: it may come back anywhere,
+  rejoining.
 
 The nodes differ in two points, set when the gate is made: what a repeat is (the same episode and step, or
 also the same cells), and whether a done state is reported before the repeat and map checks.
@@ -89,7 +91,9 @@ class StepGate:
             return Admission(DONE, key=key, cells=cells)
         if key == self.last:
             return Admission(REPEAT, key=key, cells=cells)
-        why = self.off_map(cells) or self.out_of_turn(episode, step, cells, offline)
+        # execution tpg: a state asks for a window, and each robot may have gone up to a whole window since the last.
+        reach = int(state.get("window", 1)) if state.get("execution") == "tpg" else 1
+        why = self.off_map(cells) or self.out_of_turn(episode, step, cells, offline, reach)
         if why:
             return Admission(DROP, f"dropped mapf/state of episode {episode!r} step {step}: {why}", key=key,
                              cells=cells)
@@ -112,7 +116,8 @@ class StepGate:
                 return f"robot '{name}' at {cell} is {why}"
         return ""
 
-    def out_of_turn(self, episode: str, step: int, cells: tuple, offline: frozenset = frozenset()) -> str:
+    def out_of_turn(self, episode: str, step: int, cells: tuple, offline: frozenset = frozenset(),
+                    reach: int = 1) -> str:
         """Why ``cells`` at ``step`` cannot follow the states recorded in ``episode`` ('' when they can, or when
         nothing of that episode was recorded: a new episode, or a node that just started)."""
         if self.last is None or self.last[0] != episode or not self.steps:
@@ -122,7 +127,7 @@ class StepGate:
             return f"older than the current step {newest}"
         if step > newest + 1:
             resync = self.ahead is not None and self.ahead[:2] == (episode, step - 1) and \
-                not self.far_moves(self.ahead[2], cells, 1, offline)
+                not self.far_moves(self.ahead[2], cells, reach, offline)
             if not resync:
                 self.ahead = (episode, step, cells)
                 return f"{step - newest} steps ahead of the current step {newest}"
@@ -131,7 +136,8 @@ class StepGate:
         if not earlier:
             return ""
         base = max(earlier)
-        far = self.far_moves(self.steps[base], cells, step - base, offline | self.offline_at.get(base, frozenset()))
+        far = self.far_moves(self.steps[base], cells, (step - base) * reach,
+                             offline | self.offline_at.get(base, frozenset()))
         return f"{far} since step {base}" if far else ""
 
     def far_moves(self, before: tuple, after: tuple, steps: int, skip: frozenset = frozenset()) -> str:

@@ -35,13 +35,14 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from ..core.cell_drive import CellDrive, yaw_from_quaternion
-from ..core.dispatch_guard import approaching, cells_apart, guard_step
+from ..core.dispatch_guard import approaching, cells_apart, guard_step, guard_target
 from ..core.messages import state_digest
 from ..core.stamps import describe_age, fresh, replaces, speed_scale
 from ..core.step_gate import DROP, REPEAT, StepGate
 from .common import (COMMAND_QOS, LATCHED_QOS, RELIABLE_QOS, HeartbeatWatch, Throttled, declare,
                      declare_fleet, parse_or_drop, run, to_json_msg, wait_acked, spin_events)
 from .pose_topics import subscribe_poses
+from ..core.tpg_clock import PROGRESS_TOPIC
 
 STOP_REPEATS = 5          # zero twists sent on shutdown (reliable, and acknowledged)
 WATCH_HZ = 10.0           # wall-clock rate of the liveness and topic checks
@@ -111,7 +112,17 @@ class DispatcherNode(Node):
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
         subscribe_poses(self, self.config, "mocap", self.on_pose)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
-        self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
+        self.tpg = self.config.execution == "tpg"
+        self.wanted: list = [None] * n          # tpg: each robot's target by mapf/progress (None: hold)
+        self.committed: list = [None] * n       # tpg: each robot's cell by mapf/progress
+        self.progress_key: tuple = ()           # tpg: (episode, seq) of the progress taken last
+        self.early_progress = None              # tpg: a progress of an episode whose state has not come yet
+        self.tpg_refused: set = set()           # tpg: (robot, target) refusals already counted
+        self.tpg_refusals = 0                   # tpg: targets refused (the goal is 0: the graph never asks wrong)
+        if self.tpg:
+            self.create_subscription(String, PROGRESS_TOPIC, self.on_progress, LATCHED_QOS)
+        else:
+            self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
         self.create_subscription(String, "mapf/events", self.on_event, RELIABLE_QOS)
         self.watch = HeartbeatWatch(self, [w for w in watch if w], lease)
         self.control_timer = self.create_timer(self.dt, self.on_timer)
@@ -206,6 +217,9 @@ class DispatcherNode(Node):
             self._refuse_message(admission.reason.replace("dropped ", "", 1))
             return
         now = self.now()
+        if self.tpg:
+            self._take_tpg_state(state, admission, now)
+            return
         offline = set(state.get("offline", ()))
         far = [f"{self.names[i]}: the state says {c}, its mocap {list(grid.cell_at(pose[:2]))}"
                for i, (c, pose) in enumerate(zip(state["positions"], self.poses))
@@ -282,6 +296,108 @@ class DispatcherNode(Node):
             self._apply(pending)
         elif pending is not None and pending["episode"] == state["episode"] and pending["step"] > state["step"]:
             self.pending_action = pending  # still ahead of us
+
+    # -- execution tpg ------------------------------------------------------------------------------
+    def _take_tpg_state(self, state: dict, admission, now: float) -> None:
+        """execution tpg: a state is a window request; the robots drive by mapf/progress meanwhile. Its cells are
+        where the robots are committed to be: a robot moving is within a cell of its state cell."""
+        grid, offline = self.config.grid, set(state.get("offline", ()))
+        far = [f"{self.names[i]}: the state says {c}, its mocap {list(grid.cell_at(pose[:2]))}"
+               for i, (c, pose) in enumerate(zip(state["positions"], self.poses))
+               if pose is not None and fresh(now, pose[3], self.stale_timeout) and self.names[i] not in offline
+               and cells_apart(grid.cell_at(pose[:2]), tuple(c)) > 1]
+        if far and not state["done"]:
+            self.throttled.warn(f"dropped mapf/state of episode {state['episode']!r} step {state['step']}: "
+                                + "; ".join(far))
+            self._refuse_message(f"mapf/state of step {state['step']} is not where the robots are ("
+                                 + "; ".join(far) + ")")
+            return
+        new_episode = self.state is None or self.state["episode"] != state["episode"]
+        self.state = state
+        self.gate.record(admission)
+        if new_episode:
+            self.wanted, self.committed = [None] * len(self.names), [None] * len(self.names)
+            self.progress_key, self.plan = (), None
+        if state["done"]:
+            self.finished.add(state["episode"])
+            self.plan = None
+        early, self.early_progress = self.early_progress, None
+        if early is not None and early["episode"] == state["episode"]:
+            self._take_progress(early)
+
+    def on_progress(self, msg: String) -> None:
+        progress = parse_or_drop(self.throttled, "progress", msg)
+        if progress is None:
+            return
+        if list(progress["robots"]) != list(self.names) or len(progress["targets"]) != len(self.names) \
+                or len(progress["cells"]) != len(self.names):
+            self.throttled.warn("dropped mapf/progress: its robots are not this fleet's, in this order")
+            return
+        st = self.state
+        if st is None or progress["episode"] != st["episode"]:
+            self.early_progress = progress   # its state is on the way (two topics)
+            return
+        self._take_progress(progress)
+
+    def _take_progress(self, progress: dict) -> None:
+        key = (progress["episode"], progress["seq"])
+        if self.progress_key and key[0] == self.progress_key[0] and key[1] <= self.progress_key[1]:
+            return   # older than the one taken (or the same, latched)
+        self.progress_key = key
+        if progress["done"] or self.state["done"] or progress["episode"] in self.finished:
+            self.plan = None
+            return
+        grid = self.config.grid
+        for i, (c, t) in enumerate(zip(progress["cells"], progress["targets"])):
+            cell = tuple(c)
+            if not grid.is_free(cell) or (t is not None and not grid.is_free(tuple(t))):
+                self._refuse_message(f"mapf/progress puts {self.names[i]} on or toward a cell off the map or on an "
+                                     "obstacle")
+                self.plan = None
+                return
+            self.committed[i] = cell
+            self.wanted[i] = None if t is None else tuple(t)
+        if self.plan is None or self.plan[0] != progress["episode"]:
+            self.plan = (progress["episode"], progress["step"], list(self.committed))
+        self._accept_targets(self.now())
+
+    def _accept_targets(self, now: float) -> None:
+        """Every wanted target the guard lets through now becomes the robot's drive target; the others hold on
+        their cell and are tried again every control period (a stale pose: until it is fresh)."""
+        plan = self.plan
+        if plan is None:
+            return
+        grid = self.config.grid
+        occupants: dict = {}
+        for j, p in enumerate(self.poses):
+            if p is not None:
+                occupants.setdefault(grid.cell_at((p[0], p[1])), []).append(j)
+        blocked = frozenset(tuple(c) for c in self.state.get("blocked", ())) if self.state else frozenset()
+        targets = plan[2]
+        changed = False
+        for i, want in enumerate(self.wanted):
+            goal = self.committed[i] if want is None else want
+            if goal is None or tuple(targets[i]) == goal:
+                continue
+            if want is None:
+                targets[i], changed = goal, True     # arrived, or told to hold: its cell
+                continue
+            pose = self.poses[i]
+            if pose is None or not fresh(now, pose[3], self.stale_timeout):
+                continue   # waits for a fresh pose (the stale hold stops it meanwhile)
+            why = guard_target(grid, i, grid.cell_at(pose[:2]), self.committed[i], want, occupants, blocked)
+            if why is None:
+                targets[i], changed = want, True
+                self.drives[i].reset()
+            elif (i, want) not in self.tpg_refused:
+                self.tpg_refused.add((i, want))
+                self.tpg_refusals += 1
+                self.refusals += 1
+                detail = f"{self.names[i]} to {list(want)}: {why} (tpg refusal {self.tpg_refusals}): it holds"
+                self.get_logger().warning(f"refused: {detail}")
+                self.event("refused", detail, [self.names[i]], self.refusals)
+        if changed:
+            self.approach = approaching([c or targets[i] for i, c in enumerate(self.committed)], targets)
 
     def on_joint_action(self, msg: String) -> None:
         action = parse_or_drop(self.throttled, "joint_action", msg)
@@ -483,6 +599,8 @@ class DispatcherNode(Node):
 
     def _control(self) -> None:
         now = self.now()
+        if self.tpg:
+            self._accept_targets(now)
         if self.deferred:
             self._release_deferred(now)
         waiting = self.unguarded
@@ -506,7 +624,7 @@ class DispatcherNode(Node):
                 i for i, t in enumerate(plan[2]) if tuple(t) in occupied and i not in robots_held
                 and self.poses[i] is not None and self.config.grid.cell_at(self.poses[i][:2]) != tuple(t)}
         recover = set(self.state.get("recover", ())) if self.config.lifelong and self.state is not None else set()
-        if self.config.lifelong:
+        if self.config.lifelong or self.tpg:
             self.buckets: dict = {}
             for j, p in enumerate(self.poses):
                 if p is not None:
@@ -532,7 +650,7 @@ class DispatcherNode(Node):
                 if i in self.approach:
                     limit *= APPROACH_SCALE
                 vx, vy, wz = self.drives[i].command(pose[0], pose[1], pose[2], tx, ty, self.dt, limit)
-                if self.config.lifelong and (vx or vy) and self._too_close(i, vx, vy):
+                if (self.config.lifelong or self.tpg) and (vx or vy) and self._too_close(i, vx, vy):
                     self.drives[i].reset()
                     vx = vy = wz = 0.0
                 twist.linear.x, twist.linear.y, twist.angular.z = vx, vy, wz

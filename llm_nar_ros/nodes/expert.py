@@ -9,7 +9,9 @@ robots' cells when they are not where the plan has them. An ``info`` event says 
 plan, every ``replan`` event says which made the new one.
 
 Beside each joint action it publishes the rest of its whole plan on ``mapf/plan`` (latched), for
-viewers: fleet_view draws each robot's planned path. Nothing acts on it.
+viewers: fleet_view draws each robot's planned path. Nothing acts on it. With the fleet's ``execution: tpg`` it
+answers every state with a window on ``mapf/window`` instead (nodes/window_reply.py): the rest of its plan, or
+a new search from the state's cells when the robots are off it.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from ..planners.expert import ExpertPlanner
 from ..planners.lacam import CbsThenLacamPlanner, LacamPlanner
 from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, parse_or_drop, run,
                      to_json_msg)
+from .window_reply import WindowReply, mismatch, wants_window
 
 
 class ExpertNode(Node):
@@ -61,6 +64,7 @@ class ExpertNode(Node):
         self.pub_action = self.create_publisher(String, "mapf/joint_action", LATCHED_QOS)
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
         self.pub_plan = self.create_publisher(String, "mapf/plan", LATCHED_QOS)
+        self.windows = WindowReply(self) if self.config.execution == "tpg" else None
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         if self.search == "cbs":
             self.get_logger().info(f"expert ready: {len(self.config.robots)} robots, CBS budget {time_limit} s, "
@@ -110,6 +114,14 @@ class ExpertNode(Node):
                                                  "step": state["step"], "stamp": stamp, "source": "expert",
                                                  "detail": f"planned with {self._which()}"}))
         replans = self.planner.replans
+        if wants_window(state) or self.windows is not None:
+            if not self.windows or not wants_window(state):
+                self.throttled.warn(mismatch(state, self.config.execution))
+                return
+            self.windows.answer(self.planner, state, self.config.grid, "expert")
+            self.gate.record(gate)
+            self._report_replan(state, stamp, replans)
+            return
         actions = self.planner.act([tuple(p) for p in state["positions"]], state["step"])
         self.gate.record(gate)
         self.pub_action.publish(to_json_msg({"episode": state["episode"], "step": state["step"],
@@ -120,6 +132,9 @@ class ExpertNode(Node):
             self.pub_plan.publish(to_json_msg({"episode": state["episode"], "step": state["step"],
                                                "planner": "expert", "paths": [[list(c) for c in p] for p in paths],
                                                "stamp": stamp, "state": state_digest(state["positions"])}))
+        self._report_replan(state, stamp, replans)
+
+    def _report_replan(self, state: dict, stamp: float, replans: int) -> None:
         if self.planner.replans > replans:
             detail = (f"replanned from the current cells with {self._which()}" if self.planner.paths is not None
                       else "no plan within the budget: all robots stay")

@@ -27,6 +27,7 @@ from ..nar.checkpoint import DEFAULT_CHECKPOINT, CheckpointError
 from ..planners.nar import NarPlanner
 from .common import LATCHED_QOS, Throttled, declare, declare_fleet, params_source, parse_or_drop, run, to_json_msg
 from .feature_array import encode
+from .window_reply import WindowReply, mismatch, wants_window
 
 FEATURES_TOPIC = "mapf/nar/features"
 PROPOSAL_TOPIC = "mapf/nar/proposal"
@@ -69,6 +70,7 @@ class GnnNarNode(Node):
         self.pub_proposal = self.create_publisher(String, PROPOSAL_TOPIC, LATCHED_QOS)
         self.pub_action = (self.create_publisher(String, "mapf/joint_action", LATCHED_QOS) if self.drive
                            else None)
+        self.windows = WindowReply(self) if self.config.execution == "tpg" and self.drive else None
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         self.get_logger().info(f"gnn_nar ready: {len(self.config.robots)} robots, checkpoint {checkpoint}, "
                                f"acting {acting}, X_L {x_l.shape[1]} wide, "
@@ -87,6 +89,19 @@ class GnnNarNode(Node):
         stamp = self.get_clock().now().nanoseconds * 1e-9
         if gate.new_episode:
             self.planner.reset(self.config.instance)
+        if wants_window(state) or self.windows is not None:
+            # execution tpg: the NAR rolled out for a window (nodes/window_reply.py), when it drives the fleet.
+            if not self.windows or not wants_window(state):
+                self.throttled.warn(mismatch(state, self.config.execution) if self.drive or not wants_window(state)
+                                    else "a state asks for a window: only a driving gnn_nar (drive: true) answers")
+                return
+            try:
+                self.windows.answer(self.planner, state, self.config.grid, "nar")
+            except MapError as exc:
+                self.throttled.warn(f"dropped mapf/state of episode {episode!r} step {step}: {exc}")
+                return
+            self.gate.record(gate)
+            return
         try:
             actions = self.planner.act([tuple(p) for p in state["positions"]], step)
         except MapError as exc:

@@ -34,8 +34,10 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from ..core.step_clock import DONE, WAITING_START, StepClock
 import signal
+
+from ..core.step_clock import DONE, WAITING_START, StepClock
+from ..core.tpg_clock import PROGRESS_TOPIC, WINDOW_TOPIC, TpgClock
 
 from .common import (LATCHED_QOS, RELIABLE_QOS, HeartbeatWatch, Throttled, declare, declare_fleet,
                      parse_or_drop, run, stop_signal, to_json_msg, spin_events, wait_acked)
@@ -106,8 +108,21 @@ class GridStateNode(Node):
                                 live=knob("idle_step_s")),
         )
         life = {**life, "lifelong": True} if self.config.lifelong else {}
-        self.clock_core = StepClock(self.config, episode or f"grid_state-{int(time.time())}",
-                                    fleet_id=self.config.fleet_id, **p, **life)
+        # Declared in both executions as well; read with execution: tpg only.
+        tpg = dict(
+            window=declare(self, "window", 16, "execution tpg: the plan steps of every window asked for",
+                           low=1, high=10000, live=knob("window")),
+            remake_share=declare(self, "remake_share", 0.5, "execution tpg: the next window is asked for once "
+                                 "this share of the window's moves is done", low=0.01, high=1.0,
+                                 live=knob("remake_share")),
+            step_time_s=declare(self, "step_time_s", 4.0, "execution tpg, one episode: graph seconds one step of "
+                                "t_max stands for (the episode ends t_max * step_time_s after state 0)", low=0.01,
+                                high=3600.0, live=knob("step_time_s")),
+        )
+        self.tpg = self.config.execution == "tpg"
+        clock = TpgClock if self.tpg else StepClock
+        self.clock_core = clock(self.config, episode or f"grid_state-{int(time.time())}",
+                                fleet_id=self.config.fleet_id, **p, **life, **(tpg if self.tpg else {}))
         self.throttled = Throttled(self)
         self.pub_state = self.create_publisher(String, "mapf/state", LATCHED_QOS)
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
@@ -115,7 +130,11 @@ class GridStateNode(Node):
         self.forged = 0
         self.create_subscription(String, "mapf/state", self.on_state_topic, LATCHED_QOS)
         subscribe_poses(self, self.config, "mocap", self.on_pose)
-        self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
+        if self.tpg:
+            self.pub_progress = self.create_publisher(String, PROGRESS_TOPIC, LATCHED_QOS)
+            self.create_subscription(String, WINDOW_TOPIC, self.on_window, LATCHED_QOS)
+        else:
+            self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
         if self.config.lifelong:
             self.create_subscription(String, "mapf/goals", self.on_goals, LATCHED_QOS)
             self.create_subscription(String, "mapf/fleet", self.on_fleet_command, RELIABLE_QOS)
@@ -277,6 +296,28 @@ class GridStateNode(Node):
             if early is not None:
                 self._offer_action(early)
         self.publish(*self.clock_core.tick(self.now()))
+        if self.tpg:
+            self.publish_progress(self.clock_core.take_progress(self.now()))
+
+    def on_window(self, msg: String) -> None:
+        """execution tpg: a planner's window for the open request (core/tpg_clock.py checks it)."""
+        window = parse_or_drop(self.throttled, "plan", msg)
+        if window is None:
+            return
+        if self.resume_pending:
+            return   # a latched window of before the restart: the resumed episode asks for a new one
+        progress, events, why = self.clock_core.on_window(window, self.now())
+        if why:
+            self.throttled.warn(f"dropped mapf/window: {why}")
+        self.publish([], events)
+        for p in progress:
+            self.publish_progress(p)
+        if progress:
+            self._write_journal()
+
+    def publish_progress(self, progress) -> None:
+        if progress is not None:
+            self.pub_progress.publish(to_json_msg(progress))
 
     def on_watch(self) -> None:
         lost, back = self.watch.poll()

@@ -9,6 +9,9 @@ the planner proposes; a ``replan``-free answer is checked by the environment's r
 
 llm_nar here runs the LLM, the GNN-NAR and the fusion in this one process (the embedded SmolLM2 by default); the
 three-node pipeline (llm_prompter, gnn_nar, fusion) remains the episode mode's.
+
+With the fleet's ``execution: tpg`` every state asks for a window, answered on ``mapf/window``
+(nodes/window_reply.py): the windowed planners' search, the step policies rolled out in the pure rules.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from ..core.offline import lifelong_view, shield_actions
 from ..core.step_gate import StepGate
 from ..planners.lifelong import CBS_MAX_ROBOTS, LIFELONG_PLANNERS, make_lifelong_planner
 from .common import LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, parse_or_drop, run, to_json_msg
+from .window_reply import WindowReply, mismatch, wants_window
 
 WINDOWED = ("lacam", "lacam_nar", "cbs")
 
@@ -65,6 +69,7 @@ class LifelongPlannerNode(Node):
         self.throttled = Throttled(self)
         self.pub_action = self.create_publisher(String, "mapf/joint_action", LATCHED_QOS)
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
+        self.windows = WindowReply(self) if self.config.execution == "tpg" else None
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         self.plan_seconds: list[float] = []
         self.get_logger().info(f"lifelong_planner ready: {len(self.config.robots)} robots, planner {self.name}, "
@@ -87,15 +92,25 @@ class LifelongPlannerNode(Node):
                 "event": "info", "episode": state["episode"], "step": state["step"], "source": "lifelong_planner",
                 "stamp": self.get_clock().now().nanoseconds * 1e-9,
                 "detail": f"lifelong planner {self.name} takes the run at step {state['step']}"}))
+        why: dict = {}
         t0 = time.perf_counter()
-        proposed = self.planner.act(list(view.positions), list(view.goals), state["step"])
-        took = time.perf_counter() - t0
-        actions, why = shield_actions(self.config.grid, view.positions, proposed, view.offline, view.blocked)
-        self.gate.record(gate)
-        stamp = self.get_clock().now().nanoseconds * 1e-9
-        self.pub_action.publish(to_json_msg({"episode": state["episode"], "step": state["step"], "actions": actions,
-                                             "planner": self.name, "stamp": stamp,
-                                             "state": state_digest(state["positions"])}))
+        if wants_window(state) or self.windows is not None:
+            if not self.windows or not wants_window(state):
+                self.throttled.warn(mismatch(state, self.config.execution))
+                return
+            # execution tpg: a window (the windowed planners' search, the step policies rolled out), shielded.
+            self.windows.answer(self.planner, state, self.config.grid, self.name)
+            took = time.perf_counter() - t0
+            self.gate.record(gate)
+        else:
+            proposed = self.planner.act(list(view.positions), list(view.goals), state["step"])
+            took = time.perf_counter() - t0
+            actions, why = shield_actions(self.config.grid, view.positions, proposed, view.offline, view.blocked)
+            self.gate.record(gate)
+            stamp = self.get_clock().now().nanoseconds * 1e-9
+            self.pub_action.publish(to_json_msg({"episode": state["episode"], "step": state["step"],
+                                                 "actions": actions, "planner": self.name, "stamp": stamp,
+                                                 "state": state_digest(state["positions"])}))
         self.plan_seconds.append(took)
         if len(self.plan_seconds) % 100 == 0:
             recent = sorted(self.plan_seconds[-100:])

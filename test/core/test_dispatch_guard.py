@@ -46,3 +46,17 @@ def test_approaching_names_moves_that_end_next_to_a_robot_ahead():
     cells = [(0, 0), (3, 0), (0, 2), (2, 2), (4, 4)]
     targets = [(1, 0), (2, 0), (1, 2), (2, 2), (4, 3)]
     assert approaching(cells, targets) == {0, 1, 2}
+
+
+def test_a_tpg_target_is_refused_when_occupied_blocked_off_the_map_or_not_next():
+    from llm_nar_ros.core.dispatch_guard import guard_target
+
+    grid = GridMap.from_ascii(".@.\n...\n")   # the obstacle at (1, 1): rows run top down
+    ok = dict(pose_cell=(0, 0), committed=(0, 0), occupants={(0, 0): [0]})
+    assert guard_target(grid, 0, target=(1, 0), **ok) is None
+    assert guard_target(grid, 0, target=(0, 0), **ok) is None   # its own cell
+    assert "occupied" in guard_target(grid, 0, (0, 0), (0, 0), (1, 0), {(1, 0): [1]})
+    assert "blocked" in guard_target(grid, 0, target=(1, 0), blocked={(1, 0)}, **ok)
+    assert "not a free cell" in guard_target(grid, 0, target=(1, 1), **ok)
+    assert "not its next cell" in guard_target(grid, 0, target=(2, 0), **ok)
+    assert "not its next cell" in guard_target(grid, 0, (0, 1), (0, 0), (1, 0), {})   # mocap elsewhere

@@ -1,0 +1,55 @@
+"""The planner side of ``execution: tpg``: a state that asks for a window (``"execution": "tpg"``) is answered on
+``mapf/window`` with the planner's window (planners/window.py: a search planner's own paths, a step policy
+rolled out in the pure rules), shielded for the robots a lifelong state lists offline (they stay) and the cells
+it blocks (nobody enters them: core/offline.shield_window). The message is mapf/plan's (msg_schemas/
+mapf_plan.schema.json); grid_state executes it as a temporal plan graph (core/tpg_clock.py)."""
+
+from __future__ import annotations
+
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from ..core.messages import state_digest
+from ..core.offline import lifelong_view, shield_window
+from ..core.tpg_clock import WINDOW_TOPIC
+from ..planners.window import plan_window
+from .common import LATCHED_QOS, to_json_msg
+
+DEFAULT_WINDOW = 16   # plan steps, when a tpg state does not say
+
+
+def wants_window(state: dict) -> bool:
+    """The state asks for a window rather than a joint action."""
+    return state.get("execution") == "tpg"
+
+
+def mismatch(state: dict, execution: str) -> str:
+    """The warning for a state of the other execution (another graph's, or a params file that differs)."""
+    return (f"dropped mapf/state of episode {state['episode']!r} step {state['step']}: its execution is "
+            f"{state.get('execution', 'lockstep')!r}, this node's (the fleet's `execution`) is {execution!r}")
+
+
+def window_payload(planner, state: dict, grid, name: str, stamp: float) -> dict:
+    """The mapf/window payload of ``planner`` for ``state`` (a validated mapf/state asking for a window)."""
+    view = lifelong_view(state)
+    goals = view.goals if state.get("mode") == "lifelong" else None
+    paths = plan_window(planner, view.positions, goals, state["step"], int(state.get("window", DEFAULT_WINDOW)),
+                        grid)
+    if view.offline or view.blocked:
+        paths = shield_window(grid, paths, view.offline, view.blocked)
+    return {"episode": state["episode"], "step": state["step"], "planner": name,
+            "paths": [[list(c) for c in p] for p in paths], "stamp": stamp, "state": state_digest(state["positions"])}
+
+
+class WindowReply:
+    """A planner node's mapf/window publisher (made only when the fleet's execution is tpg)."""
+
+    def __init__(self, node: Node):
+        self.node = node
+        self.pub = node.create_publisher(String, WINDOW_TOPIC, LATCHED_QOS)
+
+    def answer(self, planner, state: dict, grid, name: str) -> dict:
+        stamp = self.node.get_clock().now().nanoseconds * 1e-9
+        payload = window_payload(planner, state, grid, name, stamp)
+        self.pub.publish(to_json_msg(payload))
+        return payload
