@@ -165,7 +165,7 @@ def execute(grid: GridMap, paths, seed: int, rate: float) -> tuple[int, int]:
 
 def test_no_deadlock_under_random_holds():
     rotations = 0
-    for name, grid, paths in plans():
+    for _, grid, paths in plans():
         for seed in range(6):
             _, turned = execute(grid, paths, seed, rate=0.15 if seed else 0.0)
             rotations += turned

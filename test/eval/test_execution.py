@@ -1,0 +1,166 @@
+"""The offline executors: lockstep without delays is today's run_episode / run_lifelong, TPG execution never
+collides and gets every robot home under random holds, and TPG loses less than lockstep to delays."""
+
+import functools
+
+import numpy as np
+import pytest
+
+from llm_nar_ros.core.delays import DelayModel, DelaySpec
+from llm_nar_ros.core.env import resolve_joint_action
+from llm_nar_ros.core.errors import ConfigError
+from llm_nar_ros.core.instance import generate_instance, random_instance
+from llm_nar_ros.core.lifelong_env import LifelongEnv
+from llm_nar_ros.core.movingai import read_map
+from llm_nar_ros.core.task_source import RestartGoals
+from llm_nar_ros.eval.episodes import run_episode
+from llm_nar_ros.eval.evaluate import MAPS_DIR
+from llm_nar_ros.eval.execution import make_delays, run_execution_episode, run_execution_lifelong
+from llm_nar_ros.eval.lifelong import run_lifelong
+from llm_nar_ros.planners import make_planner
+from llm_nar_ros.planners.lifelong import make_lifelong_planner
+from llm_nar_ros.planners.window import plan_window
+
+SAME = ("success_rate", "average_step", "csr", "soc", "makespan", "steps", "t_max", "planner_invalid",
+        "planner_reverted", "executed_collisions", "positions")
+
+
+def one_shot(name: str):
+    return make_planner(name, time_limit_s=2.0, anytime=False)
+
+
+@functools.lru_cache(maxsize=None)
+def random32():
+    return read_map(MAPS_DIR / "random-32-32-10.map")
+
+
+def lifelong_env(robots: int = 12, seed: int = 0) -> LifelongEnv:
+    grid = random32()
+    starts = random_instance(grid, robots, np.random.default_rng(seed)).starts
+    return LifelongEnv(grid, starts, RestartGoals(grid, robots, seed=seed))
+
+
+@pytest.mark.parametrize("planner", ["pibt", "expert", "lacam"])
+def test_lockstep_without_delays_is_run_episode(planner):
+    for seed in range(3):
+        inst = generate_instance(10, 0.1, 8, seed)
+        today = run_episode(one_shot(planner), inst)
+        ticks = run_execution_episode(one_shot(planner), inst, "lockstep")
+        assert {k: ticks[k] for k in SAME} == {k: today[k] for k in SAME}, (planner, seed)
+        assert ticks["holds"] == ticks["dependency_wait_ticks"] == 0
+
+
+@pytest.mark.parametrize("planner", ["pibt", "lacam"])
+def test_lockstep_lifelong_without_delays_is_run_lifelong(planner):
+    today = run_lifelong(lifelong_env(), make_lifelong_planner(planner, seed=0), 60, None, progress=False)
+    env = lifelong_env()
+    ticks = run_execution_lifelong(env, make_lifelong_planner(planner, seed=0), 60, "lockstep")
+    for k in ("steps", "tasks_finished", "errands_finished", "throughput_per_step", "idle_share",
+              "task_latency_p50_steps", "executed_collisions", "invalid_moves", "reverted_moves"):
+        assert ticks[k] == today[k], k
+    assert ticks["throughput_per_tick"] == today["throughput_per_step"]
+    assert today["tasks_finished"] > 0
+
+
+def test_a_held_mover_holds_the_lockstep_fleet():
+    inst = generate_instance(10, 0.0, 6, 1)
+    delays = make_delays(6, "0", 0)
+    delays.hold(0, 5)     # robot 0 held for the first 5 ticks: the first step lands at tick 6
+    res = run_execution_episode(one_shot("expert"), inst, "lockstep", delays)
+    free = run_execution_episode(one_shot("expert"), inst, "lockstep")
+    assert res["makespan"] == free["makespan"] + 5
+    assert res["positions"][1:6] == [res["positions"][0]] * 5
+    assert res["dependency_wait_ticks"] == 5
+
+
+def test_tpg_keeps_the_others_moving_while_one_is_held():
+    inst = generate_instance(10, 0.0, 6, 1)
+    delays = make_delays(6, "0", 0)
+    delays.hold(0, 5)
+    res = run_execution_episode(one_shot("expert"), inst, "tpg", delays)
+    assert res["executed_collisions"] == 0 and res["csr"]
+    moved = [i for i in range(1, 6) if res["positions"][5][i] != res["positions"][0][i]]
+    assert len(moved) >= 3, "the robots that do not need robot 0's cells go on"
+    assert res["positions"][5][0] == res["positions"][0][0]
+
+
+@pytest.mark.parametrize("planner", ["pibt", "lacam", "expert"])
+def test_tpg_under_random_holds_never_collides_and_gets_everyone_home(planner):
+    ran = 0
+    for seed in range(4):
+        inst = generate_instance(12, 0.15, 10, seed)
+        if not run_episode(one_shot(planner), inst, 400)["csr"]:
+            continue      # one-shot PIBT is incomplete: an instance it cannot solve in lockstep says nothing here
+        for spec in ("0", "0.05,1,6", "0.2,1,4"):
+            res = run_execution_episode(one_shot(planner), inst, "tpg", make_delays(10, spec, seed), t_max=400)
+            assert res["executed_collisions"] == 0, res["collision_details"]
+            assert res["csr"], (planner, seed, spec)
+            assert res["window_remakes"] >= 1
+        ran += 1
+    assert ran >= 2
+
+
+def test_uneven_speeds_in_ticks():
+    inst = generate_instance(10, 0.0, 4, 2)
+    slow = DelayModel(4, DelaySpec(), 0, speed=[0.5, 1, 1, 1], integer=True)   # robot 0: 2 ticks per move
+    lock = run_execution_episode(one_shot("expert"), inst, "lockstep", slow)
+    tpg = run_execution_episode(one_shot("expert"), inst, "tpg",
+                                DelayModel(4, DelaySpec(), 0, speed=[0.5, 1, 1, 1], integer=True))
+    free = run_execution_episode(one_shot("expert"), inst, "lockstep")
+    track = [p[0] for p in free["positions"]]
+    slow_moves = sum(a != b for a, b in zip(track, track[1:]))
+    assert slow_moves > 3
+    assert lock["makespan"] == free["makespan"] + slow_moves      # each of robot 0's steps takes 2 ticks
+    assert tpg["csr"] and tpg["executed_collisions"] == 0 and tpg["makespan"] < lock["makespan"]
+
+
+def test_tpg_loses_less_than_lockstep_to_delays():
+    """32 robots on random-32-32-10, p = 0.02 per robot per tick, holds of 2-10 ticks: the makespan's loss
+    against no delays, lockstep against TPG (t_max is the instance's: a run past it counts as t_max)."""
+    loss = {"lockstep": [], "tpg": []}
+    for seed in range(2):
+        inst = random_instance(random32(), 32, np.random.default_rng(seed))
+        for execution in loss:
+            free = run_execution_episode(one_shot("lacam"), inst, execution)["makespan"]
+            delayed = run_execution_episode(one_shot("lacam"), inst, execution,
+                                            make_delays(32, "0.02,2,10", seed))
+            assert delayed["executed_collisions"] == 0
+            loss[execution].append(delayed["makespan"] / free - 1)
+    lock, tpg = np.mean(loss["lockstep"]), np.mean(loss["tpg"])
+    assert tpg + 0.3 < lock, loss       # measured: lockstep +1.53 (into t_max), TPG +0.36
+
+
+def test_tpg_lifelong_under_delays_never_collides():
+    for planner in ("pibt", "lacam"):
+        env = lifelong_env(16, 1)
+        res = run_execution_lifelong(env, make_lifelong_planner(planner, seed=1), 80, "tpg",
+                                     make_delays(16, "0.05,2,6", 1))
+        assert res["executed_collisions"] == 0 and res["env_collisions"] == 0, res["collision_details"]
+        assert res["steps"] == 80 and res["tasks_finished"] > 0 and res["holds"] > 0
+        assert res["window_remakes"] > 0
+
+
+def test_plan_window_hands_over_a_search_plan_and_rolls_out_a_policy():
+    inst = generate_instance(10, 0.1, 8, 3)
+    lacam = one_shot("lacam")
+    lacam.reset(inst)
+    window = plan_window(lacam, list(inst.starts), inst.goals, 0, 5, inst.grid)
+    assert window == [list(p[:6]) for p in lacam.paths]
+    pibt = one_shot("pibt")
+    pibt.reset(inst)
+    start = list(inst.starts)
+    window = plan_window(pibt, start, inst.goals, 0, 6, inst.grid)
+    assert start == list(inst.starts), "the caller's positions are not touched"
+    again = one_shot("pibt")
+    again.reset(inst)
+    pos = list(inst.starts)
+    for t in range(6):          # the same steps as the policy makes in the environment's rules
+        pos = resolve_joint_action(inst.grid, pos, again.act(pos, t))[0]
+        assert [p[t + 1] for p in window] == [tuple(c) for c in pos]
+    with pytest.raises(ConfigError, match="window length"):
+        plan_window(pibt, start, inst.goals, 0, 0, inst.grid)
+
+
+def test_unknown_execution_is_refused():
+    with pytest.raises(ConfigError, match="execution must be one of lockstep, tpg"):
+        run_execution_episode(one_shot("pibt"), generate_instance(8, 0.0, 2, 0), "async")
