@@ -72,3 +72,35 @@ def fraction(text: str) -> float:
     if not 0 <= value < 1:
         raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text}")
     return value
+
+
+def delays(text: str):
+    """``--delays P,LO,HI`` (offline: the probability per robot per tick that a hold starts, and its length in
+    ticks; ``0``: none), as a ``core.delays.DelaySpec``; a bad part is named (rate, lo, hi)."""
+    from ..core.delays import DelaySpec
+    from ..core.errors import ConfigError
+
+    try:
+        spec = DelaySpec.parse(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    if spec.rate > 1:
+        raise argparse.ArgumentTypeError(f"delays: rate is a probability per tick offline, must be <= 1, "
+                                         f"got {spec.rate:g}")
+    return spec
+
+
+def add_execution_arguments(parser) -> None:
+    """``--execution``, ``--delays``, ``--window`` of ``llm-nar evaluate`` and ``llm-nar lifelong``."""
+    from ..eval.execution import DEFAULT_WINDOW, EXECUTIONS
+
+    parser.add_argument("--execution", choices=EXECUTIONS, default="lockstep",
+                        help="lockstep (the paper's: every step waits for every moving robot; the default) or tpg "
+                        "(a temporal plan graph of the planner's window: a robot waits only for the robots whose "
+                        "cells it needs); measured in ticks, one move's time")
+    parser.add_argument("--delays", type=delays, default=None, metavar="P,LO,HI",
+                        help="random holds: probability per robot per tick that a hold starts, and its length "
+                        "LO..HI ticks (e.g. 0.02,2,10; default 0: none); seeded by the episode's seed")
+    parser.add_argument("--window", type=positive_int, default=DEFAULT_WINDOW, metavar="STEPS",
+                        help=f"--execution tpg: steps of each plan window (default {DEFAULT_WINDOW}; re-made when "
+                        "half of its moves are done)")

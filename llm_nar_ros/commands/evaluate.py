@@ -8,7 +8,7 @@ import sys
 
 from ..fusion.settings import DEFAULT_CHECKPOINT_NAME as FUSION_CHECKPOINT_NAME
 from ..nar.settings import DEFAULT_CHECKPOINT_NAME as NAR_CHECKPOINT_NAME
-from .argtypes import nonnegative_float, positive_float, positive_int
+from .argtypes import add_execution_arguments, nonnegative_float, positive_float, positive_int
 from .options import add_llm_arguments, fusion_checkpoint, nar_checkpoint, planner_from_args
 
 RECORD = "bench/results"      # the committed record docs/RESULTS.md is rendered from: written only with --record
@@ -89,6 +89,7 @@ def add_evaluate(sub) -> None:
     p.add_argument("--livelock-noise", type=nonnegative_float, default=0.0, metavar="X", help="shielded acting: Gumbel "
                    "noise scale when the fleet returns to a joint state (default 0: off)")
     p.add_argument("--note", default="", help="free text for the machine line of the report")
+    add_execution_arguments(p)
     add_llm_arguments(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="write no pictures")
@@ -156,7 +157,18 @@ def command_line(args) -> str:
         argv += ["--horizon", args.horizon]
     if args.workers != 1:
         argv += ["--workers", str(args.workers)]
+    if getattr(args, "execution", "lockstep") != "lockstep":
+        argv += ["--execution", args.execution, "--window", str(args.window)]
+    if _delays_text(args) != "0":
+        argv += ["--delays", _delays_text(args)]
     return shlex.join(argv)
+
+
+def _delays_text(args) -> str:
+    from ..eval.execution import delay_text
+
+    spec = getattr(args, "delays", None)
+    return "0" if spec is None else delay_text(spec)
 
 
 def resolve_out(args) -> str:
@@ -239,8 +251,11 @@ def _evaluate_one(args) -> dict:
                        livelock_noise=args.livelock_noise, escape=not args.no_escape,
                        progress=not args.no_progress, plots=not args.no_plots,
                        note=args.note, command=command_line(args), tag=args.tag, horizon=args.horizon,
-                       workers=args.workers, guide_share=args.guide_share)
-    print(f"seed 0..{args.episodes - 1}", file=sys.stderr)
+                       workers=args.workers, guide_share=args.guide_share, execution=args.execution,
+                       delays=_delays_text(args), window=args.window)
+    ticked = "" if opts.execution == "lockstep" and opts.delays == "0" else \
+        f", execution {opts.execution}, delays {opts.delays} (in ticks)"
+    print(f"seed 0..{args.episodes - 1}{ticked}", file=sys.stderr)
     res = run_evaluation(opts)
     rows = [r for r in res["summary"] if r["episodes"]]
     with_paper = [r for r in rows if r["paper_success"] is not None]

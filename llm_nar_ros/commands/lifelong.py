@@ -22,7 +22,7 @@ from ..core.lifelong_env import LifelongEnv
 from ..core.task_source import RestartGoals, TaskPool
 from ..nar.acting import ACTING_MODES
 from ..planners.lifelong import LIFELONG_PLANNERS, make_lifelong_planner
-from .argtypes import UsageError, nonnegative_int, positive_float, positive_int
+from .argtypes import UsageError, add_execution_arguments, nonnegative_int, positive_float, positive_int
 from .options import add_llm_arguments, lifelong_planner_options
 
 
@@ -57,6 +57,7 @@ def add_lifelong(sub) -> None:
     p.add_argument("--out", help="output folder (default out/lifelong/<tasks>-<planner>-s<seed>); a second run "
                    "with the same --out resumes from its last snapshot")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_execution_arguments(p)   # with tpg or delays: --steps are ticks; metrics.json only, no snapshots
     add_llm_arguments(p)
     p.add_argument("--json", action="store_true", help="end with one JSON object of the metrics")
     p.set_defaults(func=_cmd_lifelong)
@@ -101,11 +102,16 @@ def _cmd_lifelong(args) -> int:
         options["t_max"] = args.steps     # the horizon the LLM's prompt names
     planner = make_lifelong_planner(args.planner, seed=args.seed, **options)
     out = Path(args.out) if args.out else Path("out/lifelong") / f"{name}-{args.planner}-s{args.seed}"
+    ticked = args.execution != "lockstep" or args.delays is not None and not args.delays.none
     print(f"lifelong: {name}, {env.num_robots} robots, planner {args.planner}, {args.steps} steps, "
-          f"seed {args.seed}, out {out}", file=sys.stderr)
+          f"seed {args.seed}, out {out}" + (f", execution {args.execution}, delays "
+                                           f"{_delays(args)} (steps are ticks)" if ticked else ""), file=sys.stderr)
     try:
-        metrics = run_lifelong(env, planner, args.steps, out, label=f"{name}-{args.planner}-s{args.seed}",
-                               seed=args.seed, progress=not args.no_progress, step_s=args.step_s)
+        if ticked:
+            metrics = _run_ticked(env, planner, args, out)
+        else:
+            metrics = run_lifelong(env, planner, args.steps, out, label=f"{name}-{args.planner}-s{args.seed}",
+                                   seed=args.seed, progress=not args.no_progress, step_s=args.step_s)
     finally:
         if hasattr(planner, "close"):
             planner.close()
@@ -117,4 +123,28 @@ def _cmd_lifelong(args) -> int:
                   "plan_time_p50_s", "plan_time_p95_s", "plan_time_max_s", "idle_share", "task_latency_p50_steps",
                   "task_latency_p95_steps", "executed_collisions", "seed"):
             print(f"{k:24s} {metrics[k]}")
+        for k in ("execution", "delays", "window_remakes", "rotation_groups_moved", "dependency_wait_ticks",
+                  "holds"):
+            if k in metrics:
+                print(f"{k:24s} {metrics[k]}")
     return 0
+
+
+def _delays(args) -> str:
+    from ..eval.execution import delay_text
+
+    return "0" if args.delays is None else delay_text(args.delays)
+
+
+def _run_ticked(env, planner, args, out: Path) -> dict:
+    """The run in ticks (``eval.execution``): ``--execution`` on ``--delays`` seeded by ``--seed``; writes
+    ``out/metrics.json`` (no snapshots: such a run starts from the beginning)."""
+    from ..eval.execution import make_delays, run_execution_lifelong
+
+    metrics = run_execution_lifelong(env, planner, args.steps, args.execution,
+                                     make_delays(env.num_robots, _delays(args), args.seed), args.window,
+                                     step_s=args.step_s)
+    metrics.update({"seed": args.seed, "window": args.window})
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    return metrics

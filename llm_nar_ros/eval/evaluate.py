@@ -34,6 +34,7 @@ from ..core.instance import (PAPER_AGENTS, PAPER_MAPS, MAPFInstance, cell_name, 
                              random_instance)
 from ..core.movingai import read_map
 from .episodes import paths_of, run_episode
+from .execution import DEFAULT_WINDOW, make_delays, run_execution_episode
 from .formats import mark, num, pct
 from .jsonl import read_json_lines
 from .paper import paper_average_step, paper_success_rate
@@ -216,15 +217,28 @@ class EvalOptions:
     llm_config: dict = None               # planner llm: what identifies the backend (stored per episode)
     tag: str = ""                         # appended to the result name (ablations: e.g. llm_nar-gate-closed)
     guide_share: Optional[float] = None   # lacam_nar: the guide's share of the budget (None: GUIDE_SHARE)
+    execution: str = "lockstep"           # eval.execution.EXECUTIONS; lockstep without delays: run_episode
+    delays: str = "0"                     # "P,LO,HI" per robot per tick (eval.execution.delay_text), "0": none
+    window: int = DEFAULT_WINDOW          # --execution tpg: steps per plan window
     progress: bool = True
     plots: bool = True
     note: str = ""
     command: str = ""                     # the command line, for the report header
 
 
-def result_name(planner: str, acting: str, tag: str = "") -> str:
+def result_name(planner: str, acting: str, tag: str = "", execution: str = "lockstep", delays: str = "0") -> str:
     base = f"{planner}-{acting}" if planner == "nar" else planner
-    return f"{base}-{tag}" if tag else base
+    base = f"{base}-{tag}" if tag else base
+    if execution != "lockstep":
+        base += f"-{execution}"
+    if delays != "0":
+        base += "-delays-" + delays.replace(",", "-")
+    return base
+
+
+def ticked(opts: EvalOptions) -> bool:
+    """Episodes run by the tick executors (``eval.execution``), not by today's ``run_episode``."""
+    return opts.execution != "lockstep" or opts.delays != "0"
 
 
 def sha256_of(path: Path) -> str:
@@ -325,6 +339,11 @@ def _episode_record(cell: EvalCell, seed: int, config: dict, res: dict, extra: d
               "planner_reverted", "executed_collisions", "collision_details", "planner_ms", "time_source",
               "reset_ms", "wall_s", "step_ms"):
         rec[k] = res[k]
+    rec["execution"], rec["delays"] = res.get("execution", "lockstep"), res.get("delays", "0")
+    for k in ("ticks", "plan_calls", "window_remakes", "rotation_groups_moved", "dependency_wait_ticks",
+              "robot_wait_ticks", "holds", "held_robot_ticks"):
+        if k in res:    # the tick executors' counters (steps, makespan and soc are in ticks there)
+            rec[k] = res[k]
     rec.update(extra)
     if seed == 0:  # one executed trajectory per cell, for pictures
         rec["positions"] = res["positions"]
@@ -344,7 +363,7 @@ def run_evaluation(opts: EvalOptions) -> dict:
     cells = select_cells(opts.cells)
     out = Path(opts.out)
     out.mkdir(parents=True, exist_ok=True)
-    name = result_name(opts.planner, opts.acting, opts.tag)
+    name = result_name(opts.planner, opts.acting, opts.tag, opts.execution, opts.delays)
     jsonl = out / f"{name}.jsonl"
     if opts.workers < 1:
         raise EvalError(f"--workers must be >= 1, got {opts.workers}")
@@ -355,6 +374,10 @@ def run_evaluation(opts: EvalOptions) -> dict:
     planner, config = make_eval_planner(opts)
     if rules != {"paper"}:  # the paper's horizon is what every results file before --horizon was run with
         config["horizon"] = opts.horizon
+    if ticked(opts):        # lockstep without delays is what every results file before --execution was run with
+        config.update(execution=opts.execution, delays=opts.delays)
+        if opts.execution == "tpg":
+            config["window"] = opts.window
     records = load_results(jsonl)
     for r in records:
         if not _same_config(r.get("config", {}), config):
@@ -453,13 +476,19 @@ def provenance(md: Path) -> dict[str, list[str]]:
     return out
 
 
-def run_cell_episode(planner, config: dict, cell: EvalCell, seed: int, horizon: str) -> dict:
-    """One episode of ``cell`` with ``seed`` under the horizon option, as its results line."""
+def run_cell_episode(planner, config: dict, cell: EvalCell, seed: int, horizon: str,
+                     opts: Optional[EvalOptions] = None) -> dict:
+    """One episode of ``cell`` with ``seed`` under the horizon option, as its results line; with ``opts``
+    asking for TPG execution or delays, run in ticks (the delays seeded by the episode's seed)."""
     inst = cell.instance(seed)
     rule = horizon_rule(cell, horizon)
     if hasattr(planner, "seed"):
         planner.seed = seed  # the sampled acting mode draws from a per-episode seeded generator
-    res = run_episode(planner, inst, episode_t_max(inst, rule))
+    if opts is not None and ticked(opts):
+        res = run_execution_episode(planner, inst, opts.execution, make_delays(inst.num_agents, opts.delays, seed),
+                                    episode_t_max(inst, rule), opts.window)
+    else:
+        res = run_episode(planner, inst, episode_t_max(inst, rule))
     extra = planner.stats() if hasattr(planner, "stats") else {}
     lower = sum(inst.shortest_path_lengths()) if cell.map_file else None
     return _episode_record(cell, seed, config, res, extra, rule, lower)
@@ -471,6 +500,7 @@ _worker: dict = {}
 def _worker_start(opts: EvalOptions) -> None:
     _worker["planner"], _worker["config"] = make_eval_planner(opts)
     _worker["horizon"] = opts.horizon
+    _worker["opts"] = opts
     # Only a planner with a network brings torch in; the others (expert, pibt, lacam) spare its import.
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(opts.threads)
@@ -478,7 +508,7 @@ def _worker_start(opts: EvalOptions) -> None:
 
 def _worker_episode(job: tuple[EvalCell, int]) -> dict:
     cell, seed = job
-    return run_cell_episode(_worker["planner"], _worker["config"], cell, seed, _worker["horizon"])
+    return run_cell_episode(_worker["planner"], _worker["config"], cell, seed, _worker["horizon"], _worker["opts"])
 
 
 def _episodes(opts: EvalOptions, planner, config: dict, todo: list[tuple[EvalCell, int]]):
@@ -486,7 +516,7 @@ def _episodes(opts: EvalOptions, planner, config: dict, todo: list[tuple[EvalCel
     builds its own planner once; the parent writes every line, so resuming works as with one)."""
     if opts.workers == 1 or len(todo) <= 1:
         for cell, seed in todo:
-            yield run_cell_episode(planner, config, cell, seed, opts.horizon)
+            yield run_cell_episode(planner, config, cell, seed, opts.horizon, opts)
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
