@@ -313,6 +313,9 @@ def test_solve_rejects_meaningless_numbers(capsys, option, value, why):
     (["evaluate", "--threads", "-1"], "--threads"),
     (["evaluate", "--livelock-noise", "-0.5"], "--livelock-noise"),
     (["evaluate", "--llm-timeout", "inf"], "--llm-timeout"),
+    (["evaluate", "--delays", "0.02,2"], "--delays"),
+    (["evaluate", "--window", "0"], "--window"),
+    (["lifelong", "--delays", "2,2,10"], "--delays"),
     (["gen-data", "--instances", "-1"], "--instances"),
     (["gen-data", "--workers", "0"], "--workers"),
     (["gen-data", "--time-limit", "-1"], "--time-limit"),
@@ -337,6 +340,14 @@ def test_solve_rejects_meaningless_numbers(capsys, option, value, why):
 def test_every_subcommand_rejects_meaningless_numbers(capsys, argv, option):
     line = usage_error(capsys, argv)
     assert line.startswith(f"llm-nar {argv[0]}: error: argument {option}: "), line
+
+
+@pytest.mark.parametrize("value, part", [("x,2,10", "rate"), ("0.02,0,10", "lo"), ("0.02,2,y", "hi"),
+                                         ("0.02,5,3", "hi")])
+def test_bad_delays_name_the_part(capsys, value, part):
+    for argv in (["evaluate", "--delays", value], ["lifelong", "--delays", value]):
+        line = usage_error(capsys, argv)
+        assert line.startswith(f"llm-nar {argv[0]}: error: argument --delays: delays: {part} "), line
 
 
 def test_zero_keeps_its_documented_meaning():

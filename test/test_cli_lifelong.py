@@ -91,3 +91,14 @@ def test_bad_input_exits_2_naming_it(capsys, small_map, tmp_path, argv, message)
                "--no-progress"])
     err = capsys.readouterr().err
     assert rc == 2 and message in err, err
+
+
+def test_tpg_with_delays_in_ticks(capsys, small_map, tmp_path):
+    out = tmp_path / "tpg"
+    m, err = run_json(capsys, ["lifelong", "--map", str(small_map), "--agents", "6", "--planner", "pibt",
+                               "--steps", "60", "--seed", "2", "--out", str(out), "--json", "--no-progress",
+                               "--execution", "tpg", "--delays", "0.05,2,6"])
+    assert "seed 2" in err and "execution tpg, delays 0.05,2,6 (steps are ticks)" in err
+    assert (m["execution"], m["delays"], m["steps"], m["seed"]) == ("tpg", "0.05,2,6", 60, 2)
+    assert m["executed_collisions"] == 0 and m["tasks_finished"] > 0 and m["holds"] > 0
+    assert json.loads((out / "metrics.json").read_text())["window_remakes"] == m["window_remakes"] > 0

@@ -320,3 +320,25 @@ def test_the_report_shows_every_command_that_made_a_file(capsys, tmp_path):
     capsys.readouterr()
     commands = load_results_dir(out).notes["expert.jsonl"]["command"]
     assert len(commands) == 2 and f"--cells {one}" in commands[0] and f"--cells {two}" in commands[1]
+
+
+def test_evaluate_with_tpg_and_delays_keeps_its_own_results_and_resumes(capsys, tmp_path):
+    cells = "16x16-10pct-8a"
+    base = ["evaluate", "--planner", "expert", "--episodes", "2", "--cells", cells, "--out", str(tmp_path),
+            "--no-progress", "--no-plots"]
+    assert main(base) == 0
+    today = lines(tmp_path / "expert.jsonl")
+    assert all(r["execution"] == "lockstep" and r["delays"] == "0" and "ticks" not in r for r in today)
+    assert main(base + ["--execution", "lockstep"]) == 0   # the defaults spelt out: the same file, nothing to run
+    assert "nothing to measure" in capsys.readouterr().err
+    assert main(base + ["--execution", "tpg", "--delays", "0.05,2,6"]) == 0
+    err = capsys.readouterr().err
+    assert "seed 0..1, execution tpg, delays 0.05,2,6" in err
+    rows = lines(tmp_path / "expert-tpg-delays-0.05-2-6.jsonl")
+    assert [r["seed"] for r in rows] == [0, 1]
+    for r in rows:
+        assert (r["execution"], r["delays"], r["config"]["execution"], r["config"]["window"]) == \
+            ("tpg", "0.05,2,6", "tpg", 16)
+        assert r["executed_collisions"] == 0 and r["csr"] and r["ticks"] == r["steps"] and r["holds"] >= 0
+    assert main(base + ["--execution", "tpg", "--delays", "0.05,2,6"]) == 0
+    assert "nothing to measure" in capsys.readouterr().err
