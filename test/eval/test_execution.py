@@ -100,6 +100,17 @@ def test_tpg_under_random_holds_never_collides_and_gets_everyone_home(planner):
     assert ran >= 2
 
 
+def test_tpg_with_uneven_speeds_and_holds_re_makes_windows_with_moves_in_flight():
+    """Slow robots are still moving when a window is re-made: the new window holds their cells until they land."""
+    for seed in range(4):
+        inst = generate_instance(12, 0.1, 10, seed)
+        speed = np.random.default_rng(seed).choice([1.0, 0.5, 0.34], size=10).tolist()
+        delays = DelayModel(10, DelaySpec(0.05, 1, 6), seed, speed=speed, integer=True)
+        res = run_execution_episode(one_shot("lacam"), inst, "tpg", delays, t_max=600)
+        assert res["executed_collisions"] == 0, res["collision_details"]
+        assert res["csr"] and res["window_remakes"] >= 2, seed
+
+
 def test_uneven_speeds_in_ticks():
     inst = generate_instance(10, 0.0, 4, 2)
     slow = DelayModel(4, DelaySpec(), 0, speed=[0.5, 1, 1, 1], integer=True)   # robot 0: 2 ticks per move
