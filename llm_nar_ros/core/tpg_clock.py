@@ -9,8 +9,10 @@ geofence, pauses, offline robots and journal it keeps):
   its episode, step and cells, one cell at most per plan step, free cells, no vertex or swap conflict).
 - The window becomes a temporal plan graph. A robot moves on to its next cell (it gets a *target*) as soon as it
   has reached its current one and every earlier visit of that next cell by another robot has ended; it
-  reaches the target when it settles there (settle_dist, settle_speed, settle_time, a fresh pose). Nobody
-  waits for the fleet.
+  reaches the target when it settles there (settle_dist, settle_speed, settle_time, a fresh pose). A visit
+  ends when the robot's body has left the cell: its fresh pose in the next cell, ``cell_size / 2 +
+  footprint_m`` or more from the centre it left (the next robot may drive in while it finishes its move; at
+  worst, held there, it stands that far from the cell's centre). Nobody waits for the fleet.
 - ``progress`` is the per-robot state the dispatcher drives by (``mapf/progress``): each robot's cell, its
   target (None: it holds), its progress in the window, the stamp of its last arrival and whom it waits for.
 - The next window is asked for when half the window's moves are done, when every robot is at the end of its
@@ -80,6 +82,7 @@ class TpgClock(StepClock):
     window: int = 16                 # plan steps a window request asks for
     remake_share: float = 0.5        # the next window is asked for once this share of the moves is done
     step_time_s: float = 4.0         # one-shot: the episode ends t_max * step_time_s graph seconds after state 0
+    footprint_m: float = 0.2         # the robot's radius: its cell is free once its centre is this far beyond it
 
     tpg: Optional[TemporalPlanGraph] = field(default=None, init=False)
 
@@ -89,6 +92,7 @@ class TpgClock(StepClock):
         self.cells: list[Cell] = []                       # where each robot is committed to be (its last arrival)
         self.targets: list[Optional[Cell]] = [None] * n   # the cell each robot is driving to now
         self.move_started = [0.0] * n                     # graph time each robot's move began
+        self.released = [True] * n                        # its move's source cell is free (its body left it)
         self.arrived_at = [0.0] * n                       # graph time of each robot's last arrival
         self.goal_time: list[Optional[float]] = [None] * n   # graph time it last reached its goal (None: off it)
         self.requested = True                             # a window request is open (no move starts)
@@ -130,7 +134,7 @@ class TpgClock(StepClock):
         # everybody else's is one plan step later (its first cell twice) so that the plan's order holds.
         graph_paths = []
         for i, p in enumerate(paths):
-            if self.targets[i] is not None:
+            if self.targets[i] is not None and not self.released[i]:
                 graph_paths.append([self.cells[i]] + p)
             else:
                 graph_paths.append([p[0]] + p)
@@ -218,6 +222,7 @@ class TpgClock(StepClock):
                 continue
             for i in group:
                 self.targets[i] = self.tpg.next_cell(i)
+                self.released[i] = False
                 self.move_started[i] = now
                 self.waited.discard(i)
             if len(group) > 1:
@@ -235,17 +240,24 @@ class TpgClock(StepClock):
     def _arrivals(self, now: float) -> list[dict]:
         events: list[dict] = []
         goals = self.goals()
+        grid = self.config.grid
+        release = 0.5 * grid.cell_size + self.footprint_m
         for i, target in enumerate(self.targets):
             if target is None or i in self.offline:
                 continue
             tr = self.tracks[i]
+            if not self.released[i] and self.fresh(i, now):
+                # Its body has left the cell it comes from: that cell is free for the others (the graph's edge is
+                # met), though the robot itself moves on only once it has arrived.
+                sx, sy = grid.cell_centre(self.cells[i])
+                if tr.cell == target and (tr.x - sx) ** 2 + (tr.y - sy) ** 2 >= release * release:
+                    self._release(i)
             if tr.cell == target and self.settled_robot(i, now):
+                self._release(i)
                 self.cells[i] = target
                 self.targets[i] = None
                 self.arrived_at[i] = now
                 self.moves += 1
-                if self.tpg is not None:
-                    self.tpg.advance(i)
                 self.progress_dirty = True
         for i, c in enumerate(self.cells):
             if i in self.offline or self.targets[i] is not None:
@@ -257,6 +269,13 @@ class TpgClock(StepClock):
             else:
                 self.goal_time[i] = None
         return events
+
+    def _release(self, i: int) -> None:
+        if not self.released[i]:
+            self.released[i] = True
+            if self.tpg is not None:
+                self.tpg.advance(i)
+            self.progress_dirty = True
 
     def _needs_window(self) -> Optional[str]:
         tpg, n = self.tpg, len(self.targets)

@@ -8,7 +8,8 @@ together with the QoS its publishers offered (what bag_play and `ros2 bag play` 
 Default topics: mapf/state, mapf/joint_action, mapf/plan, mapf/events, mapf/markers, /clock, /tf (where
 tf2_msgs can be loaded: nodes/tf_message.py) and per robot of the fleet config <robot>/cmd_vel,
 sim/<robot>/pose, mocap/<robot>/pose; in lifelong mode (fleet parameter ``mode: lifelong``) also mapf/goals,
-mapf/tasks, mapf/fleet and goal_pose (RViz2's goals). With ``embed_fleet`` the validated fleet config is stored
+mapf/tasks, mapf/fleet and goal_pose (RViz2's goals); with ``execution: tpg`` also mapf/window and mapf/progress.
+With ``embed_fleet`` the validated fleet config is stored
 as JSON under the bag's custom data key "llm_nar_ros/fleet". SIGINT/SIGTERM stop it: what DDS already delivered
 is still written, then the bag is closed and the count per topic logged.
 
@@ -47,8 +48,10 @@ TYPES = {"mapf/state": "std_msgs/msg/String", "mapf/joint_action": "std_msgs/msg
          "mapf/plan": "std_msgs/msg/String", "mapf/events": "std_msgs/msg/String", "clock": "rosgraph_msgs/msg/Clock",
          "mapf/markers": "visualization_msgs/msg/MarkerArray", "tf": "tf2_msgs/msg/TFMessage",
          "mapf/goals": "std_msgs/msg/String", "mapf/tasks": "std_msgs/msg/String", "mapf/fleet": "std_msgs/msg/String",
-         "goal_pose": "geometry_msgs/msg/PoseStamped"}
+         "goal_pose": "geometry_msgs/msg/PoseStamped", "mapf/window": "std_msgs/msg/String",
+         "mapf/progress": "std_msgs/msg/String"}
 LIFELONG_TOPICS = ("mapf/goals", "mapf/tasks", "mapf/fleet", "goal_pose")
+TPG_TOPICS = ("mapf/window", "mapf/progress")
 # Volatile for most topics: a volatile reader matches volatile and transient-local writers alike.
 RELIABLE_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
@@ -57,7 +60,8 @@ RELIABLE_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=Reliabilit
 # matched it with the recorder - the step-0 state of an episode started right beside the recorder.
 LATCHED_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-LATCHED_TOPICS = ("mapf/state", "mapf/joint_action", "mapf/plan", "mapf/markers", "mapf/goals")
+LATCHED_TOPICS = ("mapf/state", "mapf/joint_action", "mapf/plan", "mapf/markers", "mapf/goals", "mapf/window",
+                  "mapf/progress")
 # Best effort for poses: it receives from best-effort (sensor) and reliable publishers; reliable would not
 # match the sensor-QoS publishers at all.
 BEST_EFFORT_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -124,11 +128,14 @@ class BagRecord(Node):
             topics += pose_topic_names(fleet, "sim") + pose_topic_names(fleet, "mocap")
             if fleet.lifelong:
                 topics += list(LIFELONG_TOPICS)
+            if fleet.execution == "tpg":
+                topics += list(TPG_TOPICS)
         unknown = [t for t in topics if topic_type(t) is None]
         if unknown:
             raise ConfigError(f"{params_source(self)}: parameter 'topics': {', '.join(map(repr, unknown))} "
                               "is not a project topic (known: mapf/state, mapf/joint_action, mapf/plan, "
-                              "mapf/events, mapf/markers, mapf/goals, mapf/tasks, mapf/fleet, goal_pose, /clock, "
+                              "mapf/events, mapf/markers, mapf/goals, mapf/tasks, mapf/fleet, goal_pose, mapf/window, "
+                              "mapf/progress, /clock, "
                               "/tf, <robot>/cmd_vel, <prefix>/<robot>/pose, sim/poses, mocap/poses)")
         try:
             self.bag = BagWriter(output, storage, max_bytes=round(max_mb * 1e6),

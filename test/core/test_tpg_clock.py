@@ -14,6 +14,7 @@ from llm_nar_ros.core.tpg_clock import TpgClock, check_window
 
 DT = 0.05      # pose and tick period, s
 SPEED = 1.0    # m/s: a 0.5 m cell in 0.5 s
+RELEASE = 0.25 + 0.2   # a cell is free once its robot's centre is half a cell + footprint_m (0.2 m) from it
 
 
 def config(robots, starts, goals, rows, t_max=0, mode="episode"):
@@ -120,7 +121,7 @@ def test_a_room_finishes_and_nobody_waits_for_a_held_robot_it_does_not_need():
     assert m["ok"] and m["executed_collisions"] == 0 and m["csr"] is True
     assert m["execution"] == "tpg" and m["moves"] >= 4 * 4 and m["windows"] >= 1
     assert m["makespan_s"] > 6.0 and m["soc_s"] >= m["makespan_s"]
-    assert fleet.min_gap >= 0.5 - 1e-6   # strict release: never closer than a cell
+    assert fleet.min_gap >= RELEASE - 1e-6   # never closer than the release distance
 
 
 def test_a_follower_enters_a_cell_only_once_its_robot_has_reached_the_next():
@@ -142,8 +143,13 @@ def test_a_follower_enters_a_cell_only_once_its_robot_has_reached_the_next():
     fleet.run(2.0, answer)
     assert clock.targets[1] is None and clock.cells[1] == (0, 0)
     fleet.held.clear()
+    # limo2 may drive into (1, 0) once limo1's body has left it: before limo1 has settled on (2, 0).
+    while clock.targets[1] is None:
+        fleet.run(DT, answer)
+    assert clock.targets[0] == (2, 0) and clock.cells[0] == (1, 0)           # limo1 not arrived yet
+    assert math.dist(fleet.xy[0], (0.75, 0.25)) >= RELEASE - 1e-9          # but out of (1, 0)
     fleet.run(30.0, answer)
-    assert clock.reason == "all_at_goal" and fleet.min_gap >= 0.5 - 1e-6
+    assert clock.reason == "all_at_goal" and fleet.min_gap >= RELEASE - 1e-6
     assert clock.metrics()["tpg_waits"] >= 1
 
 
@@ -204,7 +210,7 @@ def test_a_move_under_way_at_a_new_window_keeps_its_cell_until_it_arrives():
     fleet.held.clear()
     fleet.run(20.0, answer)
     assert clock.reason == "all_at_goal" and clock.metrics()["executed_collisions"] == 0
-    assert fleet.min_gap >= 0.5 - 1e-6
+    assert fleet.min_gap >= RELEASE - 1e-6
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -227,7 +233,7 @@ def test_random_rooms_with_random_holds_finish_without_a_contact(seed):
         fleet.held = {int(i) for i in np.flatnonzero(rng.random(6) < 0.3)}
         fleet.run(1.0, answer)
     assert clock.reason == "all_at_goal", (clock.reason, fleet.events[-3:])
-    assert clock.metrics()["executed_collisions"] == 0 and fleet.min_gap >= 0.5 - 1e-6
+    assert clock.metrics()["executed_collisions"] == 0 and fleet.min_gap >= RELEASE - 1e-6
 
 
 def test_lifelong_new_goals_and_a_robot_taken_out_ask_for_the_next_window():
