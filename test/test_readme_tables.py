@@ -418,6 +418,11 @@ def test_bag_play_declares_nothing_live():
     assert writable_here == set(found["live"]) == readme_live_parameters()["bag_play"]
 
 
+# Minimums that another live parameter bounds: they go down, not up (kinematic_sim refuses delay_min_s above
+# delay_max_s).
+BOUNDED_ABOVE = {"delay_min_s"}
+
+
 def another_value(descriptor, current, robots: list[str]):
     """A valid value of the parameter other than ``current``: halfway to the top of its range (to the bottom from
     the top). Longer timeouts, looser limits: nothing of the quiet graph trips on them."""
@@ -430,11 +435,17 @@ def another_value(descriptor, current, robots: list[str]):
         ranges = descriptor.floating_point_range or descriptor.integer_range
         assert ranges, f"{descriptor.name}: a live number without a range"
         low, high = ranges[0].from_value, ranges[0].to_value
+        if descriptor.name in BOUNDED_ABOVE:
+            return round((low + current) / 2, 3)
         if kind == ParameterType.PARAMETER_INTEGER:
             return current + max(1, (high - current) // 2) if current < high else low
         return round(current + (high - current) / 2, 3) if current < high else round((low + current) / 2, 3)
     if kind == ParameterType.PARAMETER_STRING_ARRAY:
         return [robots[1]] if list(current) != [robots[1]] else [robots[0]]
+    if kind == ParameterType.PARAMETER_DOUBLE_ARRAY:   # kinematic_sim's speed_factors: one factor for every robot
+        return [0.5] if list(current) != [0.5] else [1.0]
+    if kind == ParameterType.PARAMETER_STRING and descriptor.name == "hold_robot":   # kinematic_sim: a short hold
+        return f"{robots[0]}:0.5" if current == "" else ""
     raise AssertionError(f"no other value known for a parameter of type {kind} ({descriptor.name})")
 
 

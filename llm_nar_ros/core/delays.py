@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import NamedTuple, Optional, Sequence
 
 import numpy as np
 
@@ -201,3 +201,29 @@ class DelayModel:
         if running is None or running.end < hold.end:
             self._holds[i] = hold
         return hold
+
+
+class HandHold(NamedTuple):
+    robot: int        # index in the fleet's robots
+    duration: float
+
+
+def parse_hand_hold(text: str, robots: Sequence[str]) -> Optional[HandHold]:
+    """``"limo3:5.0"``: hold robot limo3 for 5 time units; ``""``: none. ConfigError says what is wrong."""
+    text = (text or "").strip()
+    if not text:
+        return None
+    name, sep, seconds = text.rpartition(":")
+    if not sep or not name:
+        raise ConfigError(f"expected '<robot>:<seconds>' (e.g. '{robots[0] if robots else 'limo1'}:5.0'), "
+                          f"got {text!r}")
+    if name not in robots:
+        shown = ", ".join(list(robots)[:8]) + (", ..." if len(robots) > 8 else "")
+        raise ConfigError(f"unknown robot {name!r} (the fleet: {shown})")
+    try:
+        duration = float(seconds)
+    except ValueError:
+        duration = float("nan")
+    if not (math.isfinite(duration) and duration > 0):
+        raise ConfigError(f"the hold of {name} must be a number of seconds > 0, got {seconds!r}")
+    return HandHold(list(robots).index(name), duration)

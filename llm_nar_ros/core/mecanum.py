@@ -83,6 +83,9 @@ class MecanumRobot:
     _cmd_time: Optional[float] = field(default=None, init=False)
     # the velocity actually used in the last step (with noise), body frame
     realised: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), init=False)
+    # held back (core/delays.py): commands are kept but not acted on, the robot brakes to rest within its
+    # limits as if something stood in front of it; once released it follows its newest fresh command again
+    held: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
         if self.rng is None:
@@ -97,8 +100,11 @@ class MecanumRobot:
         self._cmd_time = float(now)
 
     def active_command(self, now: float) -> tuple[float, float, float]:
-        """The command in force at ``now``: zero when none was given or it is older than ``cmd_timeout``."""
-        if self._cmd_time is None or now - self._cmd_time > self.params.cmd_timeout + 1e-9:  # float sums of dt
+        """The command in force at ``now``: zero when held, when none was given or it is older than
+        ``cmd_timeout``."""
+        if self.held or self._cmd_time is None:
+            return (0.0, 0.0, 0.0)
+        if now - self._cmd_time > self.params.cmd_timeout + 1e-9:  # float sums of dt
             return (0.0, 0.0, 0.0)
         return self._cmd
 

@@ -5,6 +5,7 @@ Nothing here plans or simulates; it only moves data between ROS and the pure cor
 
 from __future__ import annotations
 
+import array
 import json
 import signal
 import sys
@@ -121,8 +122,14 @@ def _on_set_live(node: Node, params: list) -> SetParametersResult:
             return SetParametersResult(successful=False, reason=f"parameter '{name}': {exc}")
         applied.append((old, apply))
     for (name, value, _), (old, _) in zip(changes, applied):
-        node.get_logger().info(f"{node.get_fully_qualified_name()}: parameter {name}: {old!r} -> {value!r}")
+        node.get_logger().info(f"{node.get_fully_qualified_name()}: parameter {name}: {_shown(old)!r} -> "
+                               f"{_shown(value)!r}")
     return SetParametersResult(successful=True)
+
+
+def _shown(value: Any) -> Any:
+    """A parameter value as a log line shows it: rclpy hands a set double array over as array('d', ...)."""
+    return list(value) if isinstance(value, array.array) else value
 
 
 def live_parameters(node: Node) -> list[str]:

@@ -53,9 +53,11 @@ from .pose_topics import subscribe_poses
 FINAL_WAIT_S = 20.0
 INCIDENTS = ("collision", "robot_timeout", "stale", "refused", "geofence", "node_lost", "node_back", "stall",
              "episode_paused", "episode_resumed", "replan", "llm_fallback", "fusion_degraded", "dropped_message",
-             "robot_displaced", "forged_state")
+             "robot_displaced", "forged_state", "robot_delayed", "robot_released")
 # Lifelong task events too frequent to log one by one (counted, and summed up once a graph minute).
 QUIET_TASK_EVENTS = ("task_added", "task_assigned", "errand_done", "task_done")
+# kinematic_sim's holds (core/delays.py): counted, not logged one by one (a delayed fleet of 150 has several a second)
+QUIET_INCIDENTS = ("robot_delayed", "robot_released")
 
 
 class EpisodeMonitor(Node):
@@ -183,6 +185,8 @@ class EpisodeMonitor(Node):
             return
         if name in INCIDENTS:
             self.counts[name] += 1
+            if name in QUIET_INCIDENTS:
+                return
         if self.ledger is not None:
             if name == "throughput" and event.get("source") == self.get_name():
                 return  # our own, logged when it was sent

@@ -1,11 +1,12 @@
 """The delay model: parse errors, measured rates and durations, seeded timelines, integer ticks, speed factors."""
 
 import math
+import re
 
 import numpy as np
 import pytest
 
-from llm_nar_ros.core.delays import DelayModel, DelaySpec, Hold
+from llm_nar_ros.core.delays import DelayModel, DelaySpec, Hold, parse_hand_hold
 from llm_nar_ros.core.errors import ConfigError
 
 
@@ -218,3 +219,20 @@ def test_speed_factors():
 def test_speed_factor_errors(speed, why):
     with pytest.raises(ConfigError, match=why):
         DelayModel(3, DelaySpec(), seed=0, speed=speed)
+
+
+# --- kinematic_sim's hold_robot --------------------------------------------------------------------------------
+
+def test_parse_hand_hold():
+    robots = ("limo1", "limo2", "limo_3")
+    assert parse_hand_hold("", robots) is None and parse_hand_hold("  ", robots) is None
+    assert parse_hand_hold("limo_3:5.0", robots) == (2, 5.0)
+    assert parse_hand_hold(" limo1:0.5 ", robots) == (0, 0.5)
+
+
+@pytest.mark.parametrize("text, why", [("limo1", "expected '<robot>:<seconds>'"), (":5", "expected"),
+                                       ("limo9:5", "unknown robot 'limo9'"), ("limo1:x", "seconds > 0"),
+                                       ("limo1:0", "seconds > 0"), ("limo1:nan", "seconds > 0")])
+def test_parse_hand_hold_errors(text, why):
+    with pytest.raises(ConfigError, match=re.escape(why)):
+        parse_hand_hold(text, ("limo1", "limo2"))

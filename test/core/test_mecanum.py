@@ -94,6 +94,27 @@ def test_timeout_stops_the_robot():
     assert robot.state.x == pytest.approx(x, abs=1e-6)
 
 
+def test_held_robot_brakes_within_its_limits_ignores_commands_then_follows_them_again():
+    robot = MecanumRobot(free(tau=0.0, max_accel=1.0))
+    t = run(robot, 1.0, 0.01, cmd=(0.5, 0.0, 0.0))
+    assert robot.state.vx == pytest.approx(0.5)
+    robot.held = True
+    speeds = []
+    for _ in range(100):
+        t += 0.01
+        robot.command(0.5, 0.0, 0.0, now=t)   # still commanded: ignored while held
+        robot.step(0.01, t)
+        speeds.append(robot.state.vx)
+    # braking at the acceleration limit (1 m/s^2): 0.5 s to rest, not at once
+    assert speeds[9] == pytest.approx(0.4, abs=1e-9) and speeds[48] > 0.0 and speeds[60] == 0.0
+    x = robot.state.x
+    t = run(robot, 1.0, 0.01, t0=t, cmd=(0.5, 0.0, 0.0))
+    assert robot.state.x == x
+    robot.held = False
+    run(robot, 1.0, 0.01, t0=t, cmd=(0.5, 0.0, 0.0))
+    assert robot.state.vx == pytest.approx(0.5) and robot.state.x > x + 0.2
+
+
 def test_never_commanded_robot_stays():
     robot = MecanumRobot(free())
     run(robot, 1.0, 0.02)

@@ -1,4 +1,5 @@
-"""kinematic_sim as an installed process over real DDS: motion under cmd_vel, timeout, /clock, bad params.
+"""kinematic_sim as an installed process over real DDS: motion under cmd_vel, timeout, /clock, bad params; holds
+(by hand and from the seeded delay model) and speed factors.
 
 Motion is judged on the simulator's own stamps (its clock), never on when this process read a pose: on a
 busy machine the readings lag and bunch, the stamps do not.
@@ -131,6 +132,12 @@ def test_speedup_publishes_fast_clock(launch, probe, tmp_path):
     ("    rate_hz: -5.0\n", True, "rate_hz"),
     ("    rate_hz: 50.0\n", False, "map_rows"),
     ("    max_speed: 5\n", True, "max_speed"),  # an integer for a double
+    ("    delay_rate: -0.5\n", True, "delay_rate"),
+    ("    delay_min_s: 5.0\n    delay_max_s: 2.0\n", True, "delay_max_s"),
+    ("    speed_factors: [1.0, 0.5, 0.5]\n", True, "speed_factors"),   # 3 factors for 2 robots
+    ("    speed_factors: [0.0]\n", True, "speed_factors"),
+    ("    hold_robot: 'nobody:2.0'\n", True, "hold_robot"),
+    ("    hold_robot: 'limo1:soon'\n", True, "hold_robot"),
 ])
 def test_bad_parameter_exits_2(launch, tmp_path, node_block, map_rows, name):
     params = write_params(tmp_path, node_block, map_rows)
@@ -215,3 +222,200 @@ def test_params_sections_apply_in_a_namespace_and_a_plain_section_there_exits_2(
     out = sim.output()
     assert (f"{plain}: section 'kinematic_sim' applies only to /kinematic_sim, not to /fleetA/kinematic_sim"
             in out and "'/**/kinematic_sim'" in out and "Traceback" not in out), out
+
+
+# --- delays and speed factors (core/delays.py) ---------------------------------------------------------------
+
+def collect_events(probe) -> list:
+    """kinematic_sim's robot_delayed / robot_released events, each validated against the events schema."""
+    from std_msgs.msg import String
+    from llm_nar_ros.core.messages import parse
+    from llm_nar_ros.nodes.common import RELIABLE_QOS
+
+    events: list = []
+    probe.node.create_subscription(String, "mapf/events", lambda m: events.append(parse("events", m.data)),
+                                   RELIABLE_QOS)
+    return events
+
+
+def named(events: list, name: str, **match) -> list:
+    return [e for e in events if e["event"] == name and all(e.get(k) == v for k, v in match.items())]
+
+
+def param_stamps(probe) -> list:
+    """(stamp, names) of each /kinematic_sim change on /parameter_events: the node's clock, the simulated time
+    at speedup 1, taken after the change was applied."""
+    from rcl_interfaces.msg import ParameterEvent
+
+    seen: list = []
+    probe.node.create_subscription(
+        ParameterEvent, "/parameter_events",
+        lambda m: seen.append((m.stamp.sec + 1e-9 * m.stamp.nanosec, [p.name for p in m.changed_parameters]))
+        if m.node == "/kinematic_sim" else None, 100)
+    return seen
+
+
+def changed_at(probe, seen: list, name: str) -> float:
+    probe.spin_until(lambda: any(name in names for _, names in seen), WAIT, f"the parameter event of {name}")
+    return max(t for t, names in seen if name in names)
+
+
+def drive_both(probe, vx: float):
+    """Every robot commanded forward at ``vx`` every 20 ms; poses of both collected."""
+    from geometry_msgs.msg import PoseStamped, Twist
+    from llm_nar_ros.nodes.common import SENSOR_QOS
+
+    poses = {r: probe.collect(PoseStamped, f"sim/{r}/pose", SENSOR_QOS) for r in ("limo1", "limo2")}
+    pubs = [probe.node.create_publisher(Twist, f"{r}/cmd_vel", 10) for r in ("limo1", "limo2")]
+    probe.wait_for_publisher("sim/limo1/pose", WAIT)
+    for pub in pubs:
+        probe.wait_for_subscriber(pub, WAIT)
+    go = Twist()
+    go.linear.x = vx
+    probe.node.create_timer(0.02, lambda: [pub.publish(go) for pub in pubs])
+    return poses
+
+
+def x_at(poses: list, t: float) -> float:
+    """x of the last pose stamped at or before t."""
+    return [p for p in poses if stamp_s(p) <= t + 1e-9][-1].pose.position.x
+
+
+def speed_between(poses: list, t0: float, t1: float) -> float:
+    window = [p for p in poses if t0 <= stamp_s(p) <= t1]
+    a, b = window[0], window[-1]
+    return (b.pose.position.x - a.pose.position.x) / (stamp_s(b) - stamp_s(a))
+
+
+def test_a_hold_by_hand_stops_that_robot_while_the_other_moves_on_then_it_follows_cmd_vel_again(
+        launch, probe, tmp_path):
+    """`ros2 param set /kinematic_sim hold_robot limo1:3.0`: robot_delayed (cause hand) at once; limo1 brakes to
+    rest and its pose stops changing until the hold's end while limo2 keeps going; then robot_released and
+    limo1 moves again on the same cmd_vel. Bad requests are refused naming the parameter."""
+    sim = launch("kinematic_sim", params=write_params(tmp_path))
+    events = collect_events(probe)
+    poses = drive_both(probe, 0.2)
+    probe.spin_until(lambda: poses["limo1"] and poses["limo1"][-1].pose.position.x > 0.35, WAIT, "limo1 to move")
+    [result] = probe.set_parameters("/kinematic_sim", hold_robot="limo1:3.0")
+    assert result.successful, result.reason
+    probe.spin_until(lambda: named(events, "robot_delayed"), WAIT, "robot_delayed")
+    held = named(events, "robot_delayed")[0]
+    assert (held["robot"], held["cause"], held["source"], held["duration_s"]) == ("limo1", "hand", "kinematic_sim",
+                                                                                   3.0)
+    start, until = held["stamp"], held["until"]
+    assert until == pytest.approx(start + 3.0)
+    probe.spin_until(lambda: named(events, "robot_released", robot="limo1"), WAIT, "robot_released")
+    released = named(events, "robot_released", robot="limo1")[-1]
+    last_until = max(e["until"] for e in named(events, "robot_delayed"))  # a repeated request holds again
+    assert last_until - 1e-6 <= released["stamp"] <= last_until + 0.1   # within a tick of the hold's end
+    probe.spin_until(lambda: stamp_s(poses["limo1"][-1]) > released["stamp"] + 1.5, WAIT, "1.5 s after release")
+    # braked to rest (tau 0.15 s, 1 m/s^2): still from 1 s into the hold to its end, limo2 moving meanwhile
+    assert abs(x_at(poses["limo1"], until) - x_at(poses["limo1"], start + 1.0)) < 1e-4
+    assert x_at(poses["limo2"], until) - x_at(poses["limo2"], start + 1.0) == pytest.approx(0.4, abs=0.03)
+    assert x_at(poses["limo1"], start + 1.0) - x_at(poses["limo1"], start) < 0.2 * 0.3  # braked, not stopped dead
+    assert speed_between(poses["limo1"], released["stamp"] + 0.7, released["stamp"] + 1.5) == pytest.approx(
+        0.2, abs=0.02)
+
+    for bad, why in (("nobody:2", "unknown robot 'nobody'"), ("limo1:-1", "seconds > 0"), ("limo1", "expected")):
+        [result] = probe.set_parameters("/kinematic_sim", hold_robot=bad)
+        assert not result.successful and "parameter 'hold_robot'" in result.reason and why in result.reason, (
+            bad, result.reason)
+    assert sim.proc.poll() is None
+
+
+def test_a_random_rate_gives_the_seeds_timeline(launch, probe, tmp_path):
+    """At speedup 5 every tick is 0.1 simulated s: the holds heard (robot, duration, stamps apart) are a run of the
+    timeline DelayModel draws offline with the same seed and ticks, and each ends ceil(duration / tick) ticks on."""
+    from llm_nar_ros.core.delays import DelayModel, DelaySpec
+
+    node = ("    rate_hz: 50.0\n    speedup: 5.0\n    delay_rate: 0.5\n    delay_min_s: 0.5\n"
+            "    delay_max_s: 1.5\n    delay_seed: 42\n")
+    launch("kinematic_sim", params=write_params(tmp_path, node))
+    events = collect_events(probe)
+    probe.wait_for_publisher("mapf/events", WAIT)
+    probe.spin_until(lambda: len(named(events, "robot_delayed")) >= 10, WAIT, "10 holds")
+    heard = named(events, "robot_delayed")[:10]
+    assert {e["cause"] for e in heard} == {"random"}
+
+    model, expected = DelayModel(2, DelaySpec(0.5, 0.5, 1.5), seed=42), []
+    while len(expected) < 400:
+        expected += model.advance(0.1)
+    names = ("limo1", "limo2")
+    runs = [k for k in range(len(expected) - 10)
+            if all(names[h.robot] == e["robot"] and h.duration == pytest.approx(e["duration_s"], abs=1e-12)
+                   for h, e in zip(expected[k:k + 10], heard))]
+    assert len(runs) == 1, "the holds heard are no run of the seed's timeline"
+    run = expected[runs[0]:runs[0] + 10]
+    for h, e in zip(run, heard):
+        assert e["stamp"] - heard[0]["stamp"] == pytest.approx(h.start - run[0].start, abs=1e-6)
+        assert e["until"] - e["stamp"] == pytest.approx(h.duration, abs=1e-6)
+    probe.spin_until(lambda: len(named(events, "robot_released")) >= 12, WAIT, "the releases")
+    for e in heard:
+        [r] = [r for r in named(events, "robot_released", robot=e["robot"])
+               if r["duration_s"] == e["duration_s"]]
+        ticks = round((r["stamp"] - e["stamp"]) / 0.1, 3)  # stamps near 1.8e9 s: float64 keeps ~1e-7 s
+        assert ticks == int(ticks) and ticks * 0.1 >= e["duration_s"] - 1e-9 and (ticks - 1) * 0.1 < e["duration_s"]
+
+
+def test_live_delay_parameters_take_effect(launch, probe, tmp_path):
+    """Set while running (speedup 1: /parameter_events stamps are simulated time): every hold that starts after
+    the change of delay_min_s / delay_max_s lasts the new range, none starts after delay_rate 0, and a minimum above
+    the maximum is refused naming the parameter."""
+    node = "    rate_hz: 50.0\n    delay_rate: 2.0\n    delay_min_s: 0.3\n    delay_max_s: 0.3\n"
+    sim = launch("kinematic_sim", params=write_params(tmp_path, node))
+    from geometry_msgs.msg import PoseStamped
+    from llm_nar_ros.nodes.common import SENSOR_QOS
+
+    events, seen = collect_events(probe), param_stamps(probe)
+    poses = probe.collect(PoseStamped, "sim/limo1/pose", SENSOR_QOS)
+    probe.wait_for_publisher("mapf/events", WAIT)
+    probe.spin_until(lambda: len(named(events, "robot_delayed", duration_s=0.3)) >= 3, WAIT, "holds of 0.3 s")
+
+    [result] = probe.set_parameters("/kinematic_sim", delay_min_s=0.8)
+    assert not result.successful and "parameter 'delay_min_s'" in result.reason, result.reason
+    for name in ("delay_max_s", "delay_min_s"):
+        [result] = probe.set_parameters("/kinematic_sim", **{name: 0.8})
+        assert result.successful, result.reason
+    t_range = changed_at(probe, seen, "delay_min_s")
+    probe.spin_until(lambda: len([e for e in named(events, "robot_delayed") if e["stamp"] > t_range]) >= 3, WAIT,
+                     "3 holds after the change")
+    assert {e["duration_s"] for e in named(events, "robot_delayed") if e["stamp"] > t_range} == {0.8}
+
+    [result] = probe.set_parameters("/kinematic_sim", delay_rate=0.0)
+    assert result.successful, result.reason
+    t_off = changed_at(probe, seen, "delay_rate")
+    # 3 simulated seconds on (at 2 holds per robot-second before), a hold by hand: the events come in order from
+    # one publisher, so every random hold drawn before it has been heard by the time it is
+    probe.spin_until(lambda: poses and stamp_s(poses[-1]) > t_off + 3.0, WAIT, "3 s after delay_rate 0")
+    [result] = probe.set_parameters("/kinematic_sim", hold_robot="limo2:0.1")
+    assert result.successful, result.reason
+    probe.spin_until(lambda: named(events, "robot_delayed", cause="hand"), WAIT, "the hold by hand")
+    assert named(events, "robot_delayed", cause="hand")[0]["stamp"] > t_off + 3.0
+    assert not [e for e in named(events, "robot_delayed", cause="random") if e["stamp"] > t_off]
+    assert sim.proc.poll() is None
+
+
+def test_speed_factors_slow_one_robot_and_change_live(launch, probe, tmp_path):
+    """speed_factors [1.0, 0.5] with max_speed 0.4: limo2 tops out at 0.2 m/s while limo1 goes 0.4 (by the
+    stamps); set to [0.25] live, both go 0.1; a list of the wrong length or a factor 0 is refused."""
+    node = "    rate_hz: 50.0\n    max_speed: 0.4\n    speed_factors: [1.0, 0.5]\n"
+    sim = launch("kinematic_sim", params=write_params(tmp_path, node))
+    seen = param_stamps(probe)
+    poses = drive_both(probe, 0.4)
+    probe.spin_until(lambda: poses["limo1"] and poses["limo1"][-1].pose.position.x > 0.3, WAIT, "limo1 to move")
+    t0 = stamp_s(poses["limo1"][-1])
+    probe.spin_until(lambda: stamp_s(poses["limo2"][-1]) > t0 + 2.0, WAIT, "2 s of motion")
+    assert speed_between(poses["limo1"], t0 + 0.7, t0 + 2.0) == pytest.approx(0.4, abs=0.02)
+    assert speed_between(poses["limo2"], t0 + 0.7, t0 + 2.0) == pytest.approx(0.2, abs=0.02)
+
+    [result] = probe.set_parameters("/kinematic_sim", speed_factors=[0.25])
+    assert result.successful, result.reason
+    t_set = changed_at(probe, seen, "speed_factors")
+    probe.spin_until(lambda: min(stamp_s(p[-1]) for p in poses.values()) > t_set + 2.0, WAIT, "2 s after the set")
+    for robot in ("limo1", "limo2"):
+        assert speed_between(poses[robot], t_set + 0.7, t_set + 2.0) == pytest.approx(0.1, abs=0.02), robot
+    for bad, why in (([1.0, 1.0, 1.0], "one factor per robot"), ([0.0], "(0, 10]")):
+        [result] = probe.set_parameters("/kinematic_sim", speed_factors=bad)
+        assert not result.successful and "parameter 'speed_factors'" in result.reason and why in result.reason, (
+            bad, result.reason)
+    assert sim.proc.poll() is None
