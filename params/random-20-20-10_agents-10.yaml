@@ -15,6 +15,7 @@
     geofence_margin: 0.0
     pose_topics: per_robot
     mode: episode
+    execution: lockstep
     use_sim_time: false
 /**/kinematic_sim:
   ros__parameters: {rate_hz: 50.0, time_constant: 0.15, max_speed: 0.5, max_accel: 1.0, max_yaw_rate: 1.0, noise_std: 0.0,

@@ -5,7 +5,7 @@
 #                             [--fusion-checkpoint FILE] [--fusion-timing realtime|sync] [--domain N]
 #                             [--speedup X] [--timeout S] [--log-dir DIR]
 #                             [--record BAG [--max-bag-size MB] [--max-bag-duration S]] [--namespace NS]
-#                             [--fleet-id ID] [--no-view] [--no-picture]
+#                             [--fleet-id ID] [--no-view] [--no-picture] [--execution lockstep|tpg] [--delays P,LO,HI]
 #   scripts/bringup.sh PARAMS --lifelong [--planner pibt|pibt_lns|nar|llm_nar|lacam|lacam_nar|cbs]
 #                             [--tasks PROBLEM.json] [--no-generator] [--steps N | --duration S] [--seed N] [...]
 #
@@ -35,6 +35,10 @@
 # (matplotlib, seconds of CPU at the end; DIR/tracks.json is written all the same).
 # The step clock (grid_state) starts only once every planner node and the dispatcher say they are ready (the
 # LLM's model load takes seconds), so no step is planned by a half-started graph.
+# --execution lockstep|tpg gives every node the fleet key `execution` (README "Lifelong fleet" and params/README.md;
+# lockstep, the paper's protocol, is the default). --delays P,LO,HI holds robots back in the simulator
+# (kinematic_sim's delay_rate, delay_min_s, delay_max_s: each robot starts a hold with probability P per simulated
+# second, lasting LO..HI s; '0' none), each hold announced on mapf/events (robot_delayed / robot_released).
 # Waits for the episode's finish event, prints the metrics (the last line of output is one JSON object with
 # finished, ok, reason, success_rate, average_step, csr, steps, executed_collisions, events, ...), and stops
 # exactly the processes it started, also on Ctrl-C: each node runs in its own process group, stopped by group
@@ -80,6 +84,8 @@ duration=0
 seed=0
 max_bag_size=0
 max_bag_duration=0
+execution=""
+delays=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --planner) planner="$2"; shift 2 ;;
@@ -103,6 +109,8 @@ while [ $# -gt 0 ]; do
     --seed) seed="$2"; shift 2 ;;
     --max-bag-size) max_bag_size="$2"; shift 2 ;;
     --max-bag-duration) max_bag_duration="$2"; shift 2 ;;
+    --execution) execution="$2"; shift 2 ;;
+    --delays) delays="$2"; shift 2 ;;
     -h|--help) usage ;;
     *) echo "bringup.sh: unknown option $1" >&2; usage ;;
   esac
@@ -174,6 +182,28 @@ if [ "$planner" != llm_nar ] && [ -n "$fusion_mode$fusion_checkpoint$fusion_timi
 fi
 if [ -n "$fleet_id" ] && ! printf '%s' "$fleet_id" | grep -Eq '^[A-Za-z0-9_.-]{1,64}$'; then
   echo "bringup.sh: --fleet-id '$fleet_id': 1 to 64 letters, digits, '_', '.' or '-'" >&2; exit 2
+fi
+case "${execution:-lockstep}" in
+  lockstep|tpg) ;;
+  *) echo "bringup.sh: unknown execution '$execution' (known: lockstep, tpg)" >&2; exit 2 ;;
+esac
+delay_args=()   # kinematic_sim's delay parameters, KEY VALUE (YAML doubles), from --delays
+if [ -n "$delays" ]; then
+  # core/delays.py parses it (the one parser of P,LO,HI), naming the part at fault
+  if ! spec="$(PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" python3 -c 'import sys
+from llm_nar_ros.core.delays import DelaySpec
+from llm_nar_ros.core.errors import ConfigError
+try:
+    spec = DelaySpec.parse(sys.argv[1])
+except ConfigError as exc:
+    sys.exit(str(exc))
+double = lambda v: f"{v:.12f}".rstrip("0") + "0"  # a decimal point, no exponent: a ROS double from YAML
+print(*(double(v) for v in ((spec.rate,) if spec.none else (spec.rate, spec.lo, spec.hi))))' "$delays" 2>&1)"; then
+    echo "bringup.sh: --delays '$delays': $spec" >&2; exit 2
+  fi
+  read -r d_rate d_lo d_hi <<< "$spec"
+  delay_args=(delay_rate "$d_rate")
+  [ -z "${d_lo:-}" ] || delay_args+=(delay_min_s "$d_lo" delay_max_s "$d_hi")
 fi
 case "${fusion_timing:-realtime}" in
   realtime|sync) ;;
@@ -279,6 +309,7 @@ overrides() {  # overrides NAME [KEY VALUE]...: write DIR/params/NAME.yaml, the 
       printf '    use_sim_time: %s\n' "$sim_time"
     fi
     [ "$lifelong" = false ] || printf '    mode: lifelong\n'
+    [ -z "$execution" ] || printf '    execution: %s\n' "$execution"
     while [ $# -ge 2 ]; do printf '    %s: %s\n' "$1" "$2"; shift 2; done
   } > "$log_dir/params/$name.yaml"
 }
@@ -333,7 +364,7 @@ stopped() {  # stopped NAME: it exited (a bad parameter or checkpoint at start-u
   exit 2
 }
 watched="[$ns/kinematic_sim,$ns/mocap,$ns/dispatcher,$ns/grid_state$(printf ",$ns/%s" "${planner_nodes[@]}")]"
-start kinematic_sim
+start kinematic_sim ${delay_args[@]+"${delay_args[@]}"}
 start mocap
 [ "$view" = false ] || start fleet_view
 start dispatcher watch_nodes "$watched"
@@ -369,7 +400,7 @@ if running "$monitor"; then
     start grid_state watch_nodes "$watched" journal "$(yaml_str "$log_dir/journal.json")"
   fi
   node_pid[grid_state]="${pids[-1]}"
-  echo "bring-up: $(basename "$params"), planner $planner (${planner_nodes[*]}), fleet $fleet_id, domain $ROS_DOMAIN_ID${ns:+, namespace $ns}${speedup:+, speedup $speedup}; logs in $log_dir" >&2
+  echo "bring-up: $(basename "$params"), planner $planner (${planner_nodes[*]}), fleet $fleet_id, domain $ROS_DOMAIN_ID${ns:+, namespace $ns}${speedup:+, speedup $speedup}${execution:+, execution $execution}${delays:+, delays $delays}; logs in $log_dir" >&2
 fi
 
 # A node that stops before the episode started (a bad input at start-up) ends the bring-up now (exit 2);

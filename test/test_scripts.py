@@ -130,12 +130,19 @@ def test_bringup_exits_3_when_no_episode_starts_within_its_timeout(tmp_path):
     doc, _ = read_params(ROOM)
     doc["/**/grid_state"]["ros__parameters"]["start_delay_s"] = 600.0   # state 0 held back past --timeout
     params = write_params(tmp_path / "late-start.yaml", doc)
+    # --execution and --delays ride along: written into every node's overrides, which every node accepts
     result, proc = bringup(str(params), scripts_domain(1), tmp_path, 4.0, "expert", "--timeout", "5", "--no-view",
-                           "--no-picture")
+                           "--no-picture", "--execution", "tpg", "--delays", "0.05,1,3")
     why = diagnosis(proc, tmp_path / "logs")
     assert proc.returncode == 3, why
     assert "bring-up: no episode started within 5 s" in proc.stderr, why
     assert result["finished"] is False and result["ok"] is False and result["reason"] == "no_episode", result
+    overrides = {f.stem: f.read_text() for f in (tmp_path / "logs" / "params").glob("*.yaml")}
+    assert set(overrides) >= {"kinematic_sim", "mocap", "grid_state", "dispatcher", "expert", "episode_monitor"}
+    assert all("    execution: tpg\n" in text for text in overrides.values()), overrides
+    assert all(f"    {key}: {value}\n" in overrides["kinematic_sim"]
+               for key, value in (("delay_rate", "0.050"), ("delay_min_s", "1.0"), ("delay_max_s", "3.0")))
+    assert not [f.name for f in (tmp_path / "logs").glob("*.log") if "error:" in f.read_text()], why
 
 
 @pytest.mark.slow
@@ -164,6 +171,11 @@ def test_bringup_exits_2_when_the_episode_monitor_stops_at_start_up(tmp_path):
     (["--lifelong", "--planner", "astar"], "unknown lifelong planner 'astar'"),
     (["--lifelong", "--tasks", "/nonexistent.json"], "tasks file '/nonexistent.json' not found"),
     (["--max-bag-size", "5"], "--max-bag-size and --max-bag-duration go with --record"),
+    (["--execution", "async"], "unknown execution 'async' (known: lockstep, tpg)"),
+    (["--delays", "0.02,2"], "--delays '0.02,2': delays: expected 'P,LO,HI'"),
+    (["--delays", "often,2,10"], "--delays 'often,2,10': delays: rate must be a number, got 'often'"),
+    (["--delays", "0.02,0,10"], "delays: lo must be > 0 when rate > 0"),
+    (["--delays", "0.02,5,2"], "delays: hi must be >= lo"),
 ])
 def test_bringup_refuses_bad_lifelong_options_before_starting_anything(tmp_path, args, message):
     proc = subprocess.run([str(ROOT / "scripts" / "bringup.sh"), str(ROOM), *args, "--log-dir", str(tmp_path / "logs")],

@@ -31,18 +31,23 @@ FLEET_PARAMETERS: dict[str, tuple[type, str]] = {
                          "untracked robot's entry NaN), for fleets of many robots"),
     "mode": (str, "'episode' (one episode: the goals above, ends when every robot is on its goal) or 'lifelong' "
                   "(tasks from task_manager while the fleet runs; ends on SIGINT, a step count or a duration)"),
+    "execution": (str, "'lockstep' (the paper's protocol: a joint action once every robot has settled on its cell) "
+                       "or 'tpg' (a temporal plan graph of the plan's window: a robot waits only for the robots "
+                       "whose cells it needs)"),
 }
 # Keys a params file may leave out (older files), with the value they take then. Each default is safe on any
 # fleet: the fleet id only tells graphs apart, the geofence then grows with the cell (half a cell), and a fleet
-# whose poses come as PoseArrays sees no per-robot pose, so its episode never starts (it is never misdriven).
+# whose poses come as PoseArrays sees no per-robot pose, so its episode never starts (it is never misdriven), and
+# lockstep is the paper's execution.
 OPTIONAL_DEFAULTS: dict[str, Any] = {"fleet_id": "", "geofence_margin": 0.0, "pose_topics": "per_robot",
-                                     "mode": "episode"}
+                                     "mode": "episode", "execution": "lockstep"}
 # Every other key has no default: the map, the cell size and the origin place every robot in metres, the robots,
 # starts and goals are the fleet, and t_max ends the episode (0, written out, is the paper's 3 x map side).
 # A params file without one stops every node at start-up naming the key and the file.
 REQUIRED_PARAMETERS = tuple(name for name in FLEET_PARAMETERS if name not in OPTIONAL_DEFAULTS)
 POSE_TOPICS = ("per_robot", "fleet")
 MODES = ("episode", "lifelong")
+EXECUTIONS = ("lockstep", "tpg")
 DEFAULT_FLEET_ID = "default"
 
 
@@ -58,6 +63,7 @@ class FleetConfig:
     geofence_margin: float = 0.5  # metres outside the map's edge
     pose_topics: str = "per_robot"  # one of POSE_TOPICS
     mode: str = "episode"           # one of MODES
+    execution: str = "lockstep"     # one of EXECUTIONS
 
     @property
     def lifelong(self) -> bool:
@@ -138,8 +144,12 @@ class FleetConfig:
         mode = values["mode"]
         if mode not in MODES:
             raise fail("mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
+        execution = values["execution"]
+        if execution not in EXECUTIONS:
+            raise fail("execution", f"must be one of {', '.join(EXECUTIONS)}, got {execution!r}")
         return cls(grid, robots, inst.starts, inst.goals, t_max or inst.t_max, source,
-                   fleet_id or DEFAULT_FLEET_ID, float(margin) or 0.5 * float(cell_size), pose_topics, mode)
+                   fleet_id or DEFAULT_FLEET_ID, float(margin) or 0.5 * float(cell_size), pose_topics, mode,
+                   execution)
 
 
 def flatten(cells: Sequence[Cell]) -> list[int]:

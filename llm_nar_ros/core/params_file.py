@@ -67,6 +67,7 @@ def params_document(instance: MAPFInstance, robots: list[str], cell_size: float,
         # (nodes/pose_topics.py): per-robot topics at 64 robots were more messages than the graph kept up with.
         "pose_topics": "fleet" if len(robots) >= FLEET_FRAMES_FROM else "per_robot",
         "mode": mode,
+        "execution": "lockstep",
         "use_sim_time": bool(use_sim_time),
     }
     doc = {"/**": {"ros__parameters": shared}}

@@ -18,13 +18,15 @@ def test_good_block():
     assert cfg.grid.cell_centre((0, 0)) == (1.25, 2.25)
     assert cfg.pose_topics == "per_robot"                       # an older file without the key
     assert FleetConfig.from_parameters({**GOOD, "pose_topics": "fleet"}).pose_topics == "fleet"
+    assert cfg.execution == "lockstep"                          # an older file without the key: the paper's
+    assert FleetConfig.from_parameters({**GOOD, "execution": "tpg"}).execution == "tpg"
 
 
 @pytest.mark.parametrize("name,value,text", [
     ("cell_size", -1.0, "cell_size"), ("map_rows", [".x."], "map_rows"), ("robots", ["a", "a"], "robots"),
     ("starts", [0, 0, 4], "starts"), ("goals", [0, 0, 2, 1], "starts or goals"), ("t_max", -3, "t_max"),
     ("map_origin", [0.0], "map_origin"), ("robots", ["bad name", "b"], "robots"),
-    ("pose_topics", "per-robot", "pose_topics"),
+    ("pose_topics", "per-robot", "pose_topics"), ("execution", "async", "execution"), ("execution", "", "execution"),
 ])
 def test_bad_values_name_the_parameter_and_file(name, value, text):
     with pytest.raises(ConfigError, match=rf"f\.yaml: parameter '{text}'"):
