@@ -80,6 +80,35 @@ def test_a_forged_state_of_the_next_step_does_not_make_the_true_finish_look_forg
     assert report["executed_collisions"] == 0 and report["reason"] == "t_max"
 
 
+def test_the_simulators_holds_are_counted_in_the_report_not_logged_one_by_one(launch, probe):
+    """kinematic_sim's robot_delayed / robot_released (episode '', step 0) are incidents: the report's events
+    count them; a fleet of 150 robots holds several a second, so none is logged by itself."""
+    import json
+
+    from std_msgs.msg import String
+
+    from llm_nar_ros.nodes.common import RELIABLE_QOS
+
+    node = launch("episode_monitor", "-p", "episode_monitor:timeout_s:=3600.0", params=ROOM)
+    events = probe.node.create_publisher(String, "mapf/events", RELIABLE_QOS)
+    probe.wait_for_subscriber(events, timeout=WAIT)
+    hold = {"episode": "", "step": 0, "source": "kinematic_sim", "robot": "limo2", "robots": ["limo2"],
+            "cause": "random", "duration_s": 2.5}
+    sent = [{"event": "episode_start", "episode": "ep-d", "step": 0, "stamp": 0.0, "source": "grid_state"},
+            {**hold, "event": "robot_delayed", "stamp": 1.0, "until": 3.5},
+            {**hold, "event": "robot_delayed", "stamp": 1.5, "until": 4.0, "robot": "limo3", "cause": "hand"},
+            {**hold, "event": "robot_released", "stamp": 3.5},
+            {"event": "episode_finish", "episode": "ep-d", "step": 3, "stamp": 9.0, "source": "grid_state",
+             "metrics": {"success_rate": 1.0, "average_step": 0.2, "csr": True, "steps": 3, "t_max": 15,
+                         "executed_collisions": 0, "reason": "all_at_goal", "ok": True}}]
+    for event in sent:   # one publisher, reliable: they arrive in this order
+        events.publish(String(data=json.dumps(event)))
+    assert node.proc.wait(timeout=WAIT) == 0, node.output()
+    report = json.loads(node.output().strip().splitlines()[-1])
+    assert report["events"].get("robot_delayed") == 2 and report["events"].get("robot_released") == 1, report
+    assert "event robot_delayed" not in node.output() and "event robot_released" not in node.output()
+
+
 def test_the_report_carries_executed_collisions_without_a_finish(launch, probe):
     """No finish within timeout_s: the report still says how many collisions were raised (0 here, no episode)."""
     import json
