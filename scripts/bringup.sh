@@ -187,6 +187,10 @@ case "${execution:-lockstep}" in
   lockstep|tpg) ;;
   *) echo "bringup.sh: unknown execution '$execution' (known: lockstep, tpg)" >&2; exit 2 ;;
 esac
+if [ "$execution" = tpg ] && [ "$planner" = llm_nar ]; then
+  # An LLM round takes seconds: it cannot roll a window out (README, "Execution without lockstep").
+  echo "bringup.sh: --execution tpg does not go with --planner llm_nar (it runs lockstep); pick expert, lacam, lacam_nar, nar or (lifelong) pibt" >&2; exit 2
+fi
 delay_args=()   # kinematic_sim's delay parameters, KEY VALUE (YAML doubles), from --delays
 if [ -n "$delays" ]; then
   # core/delays.py parses it (the one parser of P,LO,HI), naming the part at fault

@@ -24,7 +24,10 @@ geofence, pauses, offline robots and journal it keeps):
   seconds after the start (``t_max``); lifelong as in lockstep (``steps`` counts states, i.e. windows).
   Metrics add ``makespan_s`` / ``soc_s`` (graph seconds from the start to each robot's last arrival on its
   goal), ``moves`` (cells entered), ``windows``, ``tpg_waits`` (moves that had to wait for another robot) and
-  ``rotations`` (rotation groups moved together).
+  ``rotations`` (rotation groups moved together); ``soc`` / ``makespan`` count each robot's own moves until it
+  last reached its goal, and success and ``average_step`` are judged on graph time.
+- A window that takes every robot to its goal is followed by another only if it stalls (or, lifelong, the goals
+  change or a robot goes offline); otherwise the next one is asked for once ``remake_share`` of its moves are done.
 - A move not done within ``step_timeout_s`` is a ``robot_timeout`` (lifelong: that robot goes offline, stuck).
 """
 
@@ -102,6 +105,9 @@ class TpgClock(StepClock):
         self.progress_dirty = False
         self.waited: set = set()                          # robots whose next move had to wait (counted once)
         self.request_offline: frozenset = frozenset()     # the robots offline when the open window was asked for
+        self.window_complete = False                      # the window takes every robot to its goal
+        self.goal_moves: list[Optional[int]] = [None] * n  # moves a robot had made when it last reached its goal
+        self.robot_moves = [0] * n                        # moves each robot has made
 
     # -- windows ------------------------------------------------------------------------------------
     def on_joint_action(self, payload: dict, now: float):
@@ -139,6 +145,10 @@ class TpgClock(StepClock):
             else:
                 graph_paths.append([p[0]] + p)
         self.tpg = TemporalPlanGraph.from_paths(graph_paths)
+        goals = self.goals()
+        # A window that takes every robot to its goal needs no successor at half-time (only if it stalls).
+        self.window_complete = all(tuple(p[-1]) == tuple(goals[i]) for i, p in enumerate(paths)
+                                   if i not in self.offline)
         self.requested = False
         self.windows += 1
         self.phase = MOVING
@@ -258,6 +268,7 @@ class TpgClock(StepClock):
                 self.targets[i] = None
                 self.arrived_at[i] = now
                 self.moves += 1
+                self.robot_moves[i] += 1
                 self.progress_dirty = True
         for i, c in enumerate(self.cells):
             if i in self.offline or self.targets[i] is not None:
@@ -266,8 +277,10 @@ class TpgClock(StepClock):
                 if self.goal_time[i] is None:
                     self.goal_time[i] = self.arrived_at[i] if self.started_at is None else \
                         max(self.arrived_at[i], self.started_at)
+                    self.goal_moves[i] = self.robot_moves[i]
             else:
                 self.goal_time[i] = None
+                self.goal_moves[i] = None
         return events
 
     def _release(self, i: int) -> None:
@@ -290,14 +303,17 @@ class TpgClock(StepClock):
                 return "a robot taken out"
             if any(self.settled_robot(i, self.last_now) for i in self.offline if i not in self.held_out):
                 return "an offline robot may rejoin"
-        if tpg.total_moves and tpg.executed_moves >= self.remake_share * tpg.total_moves:
+        if not self.window_complete and tpg.total_moves and tpg.executed_moves >= self.remake_share * tpg.total_moves:
             return f"{tpg.executed_moves} of {tpg.total_moves} moves done"
         goals = self.goals()
-        if all(tuple(self.cells[i]) == tuple(goals[i]) for i in range(n) if i not in self.offline):
+        committed = [t if t is not None else c for t, c in zip(self.targets, self.cells)]
+        if all(tuple(committed[i]) == tuple(goals[i]) for i in range(n) if i not in self.offline):
             return None   # nothing left to plan for (lifelong: until new goals come)
+        if any(t is not None for t in self.targets):
+            return None   # a move is under way: its end may let the others go on
         if all(tpg.next_cell(i) is None for i in range(n) if i not in self.offline):
             return "every robot at the end of its window"
-        if all(t is None for t in self.targets) and not tpg.ready_groups():
+        if not tpg.ready_groups():
             return "no robot can move on in this window"
         return None
 
@@ -396,6 +412,9 @@ class TpgClock(StepClock):
             out.update(success_rate=m.success_rate, average_step=m.average_step, csr=m.csr)
             out["makespan_s"] = round(max(budget if a is None else a for a in arrival_s), 3)
             out["soc_s"] = round(sum(budget if a is None else a for a in arrival_s), 3)
+            # In moves: each robot's own moves until it last reached its goal (t_max for one off it at the end).
+            cost = [self.config.t_max if m is None else m for m in self.goal_moves]
+            out["soc"], out["makespan"] = int(sum(cost)), int(max(cost))
         out.update(execution="tpg", windows=self.windows, moves=self.moves, tpg_waits=self.waits,
                    rotations=self.rotations, step_time_s=self.step_time_s)
         return out

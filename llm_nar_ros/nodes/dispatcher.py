@@ -19,6 +19,16 @@ Lifelong mode (the fleet's ``mode: lifelong``): a robot whose pose is stale is h
 driving: grid_state takes it offline), an offline robot of the state gets zero twists, and nobody is driven into
 a blocked cell; geofence, lost nodes, failures and shutdown still stop every robot.
 
+A robot whose move would take it closer than GUARD_CELLS cells to another robot ahead of it stops until that one has
+gone on (a robot held by something else - a person in front of it, kinematic_sim's delays - does not leave its
+cell on time, and the robot following it must not drive into it).
+
+Execution tpg (the fleet's ``execution: tpg``): the robots drive by ``mapf/progress`` (grid_state's temporal plan
+graph, core/tpg_clock.py) instead of joint actions: each robot to its own target when it has one, each checked
+alone (core/dispatch_guard.guard_target: a free cell next to its own, outside the blocked cells, with no other
+robot's pose in it). The graph never asks for an occupied cell: a refusal is counted and named (``refused``,
+``cause: tpg``) and the robot holds until the guard lets it go.
+
 Driving is core/cell_drive.py (bounded speed and acceleration). A robot slows down as its pose ages past half
 ``stale_timeout_s`` (core/stamps.speed_scale), so it is already braking when the bound stops it.
 """
@@ -138,10 +148,11 @@ class DispatcherNode(Node):
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def event(self, name: str, detail: str, robots: list[str] | None = None, value: float | None = None) -> None:
+    def event(self, name: str, detail: str, robots: list[str] | None = None, value: float | None = None,
+              **extra) -> None:
         st = self.state
         payload = {"event": name, "episode": st["episode"] if st else "", "step": st["step"] if st else 0,
-                   "stamp": self.now(), "source": "dispatcher", "detail": detail}
+                   "stamp": self.now(), "source": "dispatcher", "detail": detail, **extra}
         if robots:
             payload["robots"] = robots
         if value is not None:
@@ -395,7 +406,7 @@ class DispatcherNode(Node):
                 self.refusals += 1
                 detail = f"{self.names[i]} to {list(want)}: {why} (tpg refusal {self.tpg_refusals}): it holds"
                 self.get_logger().warning(f"refused: {detail}")
-                self.event("refused", detail, [self.names[i]], self.refusals)
+                self.event("refused", detail, [self.names[i]], self.refusals, cause="tpg")
         if changed:
             self.approach = approaching([c or targets[i] for i, c in enumerate(self.committed)], targets)
 
@@ -624,11 +635,13 @@ class DispatcherNode(Node):
                 i for i, t in enumerate(plan[2]) if tuple(t) in occupied and i not in robots_held
                 and self.poses[i] is not None and self.config.grid.cell_at(self.poses[i][:2]) != tuple(t)}
         recover = set(self.state.get("recover", ())) if self.config.lifelong and self.state is not None else set()
-        if self.config.lifelong or self.tpg:
-            self.buckets: dict = {}
-            for j, p in enumerate(self.poses):
-                if p is not None:
-                    self.buckets.setdefault(self.config.grid.cell_at((p[0], p[1])), []).append(j)
+        # Every mode: the guard against driving into a robot ahead (_too_close) reads them. A robot the simulator
+        # (or a person in front of it) holds does not leave its cell on time, and in lockstep the robot following
+        # it drove on into it (an executed collision, kinematic_sim's delays).
+        self.buckets: dict = {}
+        for j, p in enumerate(self.poses):
+            if p is not None:
+                self.buckets.setdefault(self.config.grid.cell_at((p[0], p[1])), []).append(j)
         blocked = {tuple(c) for c in self.state.get("blocked", ())} if recover else set()
         for i, pub in enumerate(self.pub_cmd):
             twist = Twist()
@@ -650,7 +663,7 @@ class DispatcherNode(Node):
                 if i in self.approach:
                     limit *= APPROACH_SCALE
                 vx, vy, wz = self.drives[i].command(pose[0], pose[1], pose[2], tx, ty, self.dt, limit)
-                if (self.config.lifelong or self.tpg) and (vx or vy) and self._too_close(i, vx, vy):
+                if (vx or vy) and self._too_close(i, vx, vy):
                     self.drives[i].reset()
                     vx = vy = wz = 0.0
                 twist.linear.x, twist.linear.y, twist.angular.z = vx, vy, wz

@@ -86,6 +86,7 @@ class EpisodeMonitor(Node):
         self.gate = StepGate(self.config.robots, self.config.grid, by_cells=True)
         self.counts: Counter = Counter()
         self.ignored = 0
+        self.tpg_refusals = 0        # execution tpg: targets of the temporal plan graph the dispatcher refused
         self.started = time.monotonic()
         self.throttled = Throttled(self)
         self.events_file = None
@@ -185,6 +186,8 @@ class EpisodeMonitor(Node):
             return
         if name in INCIDENTS:
             self.counts[name] += 1
+        if name == "refused" and event.get("cause") == "tpg":
+            self.tpg_refusals += 1
             if name in QUIET_INCIDENTS:
                 return
         if self.ledger is not None:
@@ -263,6 +266,8 @@ class EpisodeMonitor(Node):
         out["events"] = dict(sorted(self.counts.items()))
         out["replans"] = self.counts.get("replan", 0)
         out["ignored_finishes"] = self.ignored
+        if self.config.execution == "tpg":
+            out["tpg_refusals"] = self.tpg_refusals
         out["max_outside_map_m"] = round(self.max_outside, 4)
         if self.ledger is not None:
             out.update(self.lifelong_report(out))
