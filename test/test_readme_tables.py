@@ -70,9 +70,9 @@ ROS_OWN_TOPICS = {"/rosout", "/parameter_events"}
 HEARTBEAT = "mapf/heartbeat"
 # Where each configuration key of the README's conditions lives in a params file.
 KNOBS = {"pose_topics": "/**", "speedup": "/**/kinematic_sim", "drive": "/**/gnn_nar", "source": "/**/mocap",
-         "mode": "/**"}
+         "mode": "/**", "execution": "/**"}
 VARIANTS = {"fleet": {"pose_topics": "fleet", "speedup": 2.0, "drive": True}, "external": {"source": "external"},
-            "lifelong": {"mode": "lifelong"}}
+            "lifelong": {"mode": "lifelong"}, "tpg": {"execution": "tpg", "drive": True}}
 # No episode while the module runs: no state 0 for 10 minutes, and a monitor that does not give up meanwhile.
 QUIET = {"/**/grid_state": {"start_delay_s": 600.0}, "/**/episode_monitor": {"timeout_s": 86400.0}}
 # llm_prompter talks to the scripted loopback server (test/support/openai_server.py): every parameter and topic

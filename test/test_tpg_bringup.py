@@ -92,5 +92,6 @@ def test_a_held_robot_holds_only_the_robots_that_need_its_cell(tmp_path, monkeyp
     assert proc.returncode == 0, err[-3000:]
     result = json.loads(out.strip().splitlines()[-1])
     assert result["ok"] is True and result["reason"] == "all_at_goal" and result["executed_collisions"] == 0
-    assert result["execution"] == "tpg" and result["tpg_refusals"] == 0 and result["events"].get("refused", 0) == 0, result
+    assert result["execution"] == "tpg" and result["tpg_refusals"] == 0, result
+    assert result["events"].get("refused", 0) == 0, result
     assert result["moves"] >= 4
