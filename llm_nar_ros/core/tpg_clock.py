@@ -297,6 +297,11 @@ class TpgClock(StepClock):
         if self.lifelong:
             if self._feed() != self.state_feed:
                 return "new goals"
+            goals = self.goals()
+            # task_manager decides errands from the states: one goes out when a robot has reached its errand.
+            if any(self.targets[i] is None and self.feed_tasks[i] is not None and tuple(self.cells[i]) == goals[i]
+                   and tuple(self.positions[i]) != goals[i] for i in range(n) if i not in self.offline):
+                return "a robot reached its errand"
             if frozenset(self.offline) != self.request_offline:
                 return "a robot went offline"
             if self.held_out - set(self.offline):

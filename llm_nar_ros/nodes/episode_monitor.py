@@ -184,10 +184,10 @@ class EpisodeMonitor(Node):
             return
         if self.episode is not None and event["episode"] not in (self.episode, ""):
             return
-        if name in INCIDENTS:
-            self.counts[name] += 1
         if name == "refused" and event.get("cause") == "tpg":
             self.tpg_refusals += 1
+        if name in INCIDENTS:
+            self.counts[name] += 1
             if name in QUIET_INCIDENTS:
                 return
         if self.ledger is not None:
