@@ -9,22 +9,36 @@ executions with one seed), a held robot makes no progress on its move, and the e
   every robot that moves in it has completed its move (the moves land together; a held mover holds the whole
   fleet); a step without movers takes one tick. Without delays a step is a tick, and the figures are exactly
   ``run_episode``'s / ``run_lifelong``'s.
-- ``tpg``: the planner's window (``planners.window.plan_window``) becomes a ``TemporalPlanGraph``; every tick
-  every robot or rotation group that the graph lets move and that is not held starts its move, and a move
-  lands when its robots have made their ticks. The window is re-made when half its moves are executed (or it
-  is spent), and in lifelong runs when a goal changes. A re-made window is planned from where every robot will
-  stand once its move in flight lands (offline robots do not exist offline: LifelongEnv has none); those moves
-  become the new window's first step, so the new graph holds their cells until they land.
+- ``tpg``: the planner's window (``planners.window.plan_window``) becomes a ``TemporalPlanGraph``, executed in
+  sub-ticks (``TpgOptions.substeps`` per move time; the delay model still advances once per tick). Every
+  sub-tick every robot or rotation group that the graph lets move, that is not held and not still moving
+  starts its move. *Release on leaving*: once a robot is ``release_share`` through its move (default 5/6: its
+  body has left the source cell, ``physical_release_share``) it is advanced in the graph, so the robots
+  waiting for that cell may start; it stays busy until it arrives. *Pins*: a robot whose move is overdue
+  (``pin_after`` of its move times since it could make it, held) while another waits on it is pinned: the
+  window is re-made with it staying put and its cells blocked for the others (``planners.window.plan_around``),
+  so they go round it; once it is free again the next window has it rejoin. The window is also re-made when
+  half its moves are executed (or it is spent), and in lifelong runs when a goal changes (at most every
+  ``goal_gap`` ticks). A re-made window is planned from where every robot is committed to be: a robot short of
+  its release point keeps its move as the new window's first step (its source stays held until it releases);
+  one past it needs no prefix (offline robots do not exist offline: LifelongEnv has none). The env is
+  stepped once per tick with each robot's graph cell (a robot counts on its new cell from its release point);
+  one-shot makespan and soc count from when each robot came to rest on its goal, in move times (fractions
+  with sub-ticks; the env's own as ``makespan_env`` / ``soc_env``). ``STRICT`` is the first executor: one
+  sub-tick, release on arrival, no pins.
 
 Every tick is re-checked with ``eval.episodes.transition_violations`` and against what the executor meant to
-do; anything found counts in ``executed_collisions`` (must be 0). Counters: ``window_remakes``,
-``rotation_groups_moved``, ``dependency_wait_ticks`` (ticks in which some robot, not held and with a move to
-make, waited on another robot: in lockstep a mover done with its move waiting for the step to end) and
-``robot_wait_ticks`` (the same summed over robots), ``holds`` and ``held_robot_ticks``.
+do, and (tpg) every sub-tick no cell may be held by two robots (a mover holds its source until its release
+point and its target from its start); anything found counts in ``executed_collisions`` (must be 0).
+Counters: ``window_remakes``, ``pin_remakes`` / ``pins_refused``, ``rotation_groups_moved``,
+``dependency_wait_ticks`` (ticks in which some robot, not held and with a move to make, waited on another
+robot: in lockstep a mover done with its move waiting for the step to end) and ``robot_wait_ticks`` (the same
+summed over robots), ``holds`` and ``held_robot_ticks``.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Optional, Sequence
@@ -35,7 +49,7 @@ from ..core.errors import ConfigError
 from ..core.grid import Cell, action_between
 from ..core.instance import MAPFInstance
 from ..core.tpg import TemporalPlanGraph
-from ..planners.window import plan_window
+from ..planners.window import plan_around, plan_window
 from .episodes import percentiles_ms, transition_violations
 
 EXECUTIONS = ("lockstep", "tpg")
@@ -54,6 +68,8 @@ class ExecutionCounters:
     held_robot_ticks: int = 0
     planner_invalid: int = 0
     planner_reverted: int = 0
+    pin_remakes: int = 0             # tpg: windows re-made with an overdue robot pinned
+    pins_refused: int = 0            # tpg: pins asked for but not plannable (then a plain re-make)
     collisions: list = field(default_factory=list)
     plan_s: list = field(default_factory=list)
 
@@ -171,62 +187,213 @@ def _lockstep(planner, side, delays: DelayModel, c: ExecutionCounters) -> None:
         step += 1
 
 
+def physical_release_share(cell_size: float = 0.6, footprint: float = 0.2) -> float:
+    """The share of a move after which a robot's body has left its source cell: its centre is half a cell
+    from the source's centre when it crosses the border, and its body (``footprint``: the distance from its
+    centre to its farthest point, metres) clears it ``footprint`` later. (0.3 + 0.2) / 0.6 = 5/6 for 0.6 m
+    cells and a 0.2 m robot radius (the LIMO in our cells); 1.0 (release on arrival) at most."""
+    if not (cell_size > 0 and footprint >= 0):
+        raise ConfigError(f"release share: cell_size must be > 0 and footprint >= 0, got {cell_size!r}, "
+                          f"{footprint!r}")
+    return min(1.0, (0.5 * cell_size + footprint) / cell_size)
+
+
+RELEASE_SHARE = physical_release_share()
+
+
+@dataclass(frozen=True)
+class TpgOptions:
+    """How the offline TPG executor runs (every figure stays in move times).
+
+    ``substeps``: sub-ticks per move time (a move at speed 1 takes ``substeps`` sub-ticks). ``release_share``:
+    a moving robot releases its source cell for the others (``TemporalPlanGraph.advance``) once it is that
+    share through its move, and stays busy (no next move) until it has arrived; 1.0 releases on arrival, the
+    strict rule. ``pin_after``: a robot whose move is overdue (it could make it, or is making it, for longer
+    than this many of its move times: held) while another robot waits on it is pinned: the window is re-made
+    with it staying where it is and its cells blocked for the others (``planners.window.plan_around``); 0 turns
+    it off. ``goal_gap``: lifelong, a changed goal re-makes the window only once this many ticks have passed
+    since the last re-make (1: at once, every changed goal)."""
+
+    substeps: int = 6
+    release_share: float = RELEASE_SHARE
+    pin_after: float = 1.0
+    goal_gap: int = 1
+
+    def __post_init__(self) -> None:
+        if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or self.substeps < 1:
+            raise ConfigError(f"tpg substeps must be a whole number >= 1, got {self.substeps!r}")
+        if not 0 < self.release_share <= 1:
+            raise ConfigError(f"tpg release_share must be in (0, 1], got {self.release_share!r}")
+        if not self.pin_after >= 0:
+            raise ConfigError(f"tpg pin_after must be >= 0 move times, got {self.pin_after!r}")
+        if isinstance(self.goal_gap, bool) or not isinstance(self.goal_gap, int) or self.goal_gap < 1:
+            raise ConfigError(f"tpg goal_gap must be a whole number >= 1, got {self.goal_gap!r}")
+
+
+STRICT = TpgOptions(substeps=1, release_share=1.0, pin_after=0.0)   # the first executor: release on arrival
+
+
 @dataclass
-class _Flight:
-    """Robots moving together (one robot, or a rotation group) and the ticks each still needs."""
+class _Move:
+    """One robot's move in flight: sub-ticks done, when it releases its source, when it arrives."""
 
-    left: dict
+    source: Cell
+    target: Cell
+    group: tuple            # the robots it moves with (itself, or a rotation group)
+    duration: int
+    release: int
+    done: int = 0
+    released: bool = False
 
 
-def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int) -> None:
+def _release_point(duration: int, share: float) -> int:
+    return max(1, min(duration, math.ceil(share * duration - 1e-9)))
+
+
+def _occupancy_problems(where: list[Cell], moves: dict) -> list[str]:
+    """A robot holds its cell, and while moving before its release point also the cell it moves into; no cell
+    may be held by two robots (robots of one rotation group move into each other's cells together)."""
+    holder: dict[Cell, int] = {}
+    problems = []
+    for i, c in enumerate(where):
+        cells = [c]
+        m = moves.get(i)
+        if m is not None and not m.released:
+            cells.append(m.target)
+        for cell in cells:
+            j = holder.get(cell)
+            if j is not None and j != i:
+                mj = moves.get(j)
+                together = m is not None and mj is not None and j in m.group and len(m.group) > 1
+                if not together:
+                    problems.append(f"robots {j} and {i} both hold {cell}")
+            holder[cell] = i
+    return problems
+
+
+def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, opts: TpgOptions) -> list:
+    """Returns, per robot, the sub-tick from which it has stood on its goal (one-shot metrics; None: elsewhere)."""
     n = len(side.positions)
+    S = opts.substeps
     graph: Optional[TemporalPlanGraph] = None
     goals_of_window = None
-    flights: list[_Flight] = []
-    in_flight: dict[int, Cell] = {}          # robot -> the cell its move in flight lands on
-    while not side.done:
+    last_remake = -10**9
+    where = side.positions                   # each robot's cell in the graph (its target once it has released)
+    moves: dict[int, _Move] = {}             # robot -> its move in flight
+    owed_since: dict[int, int] = {}          # robot -> sub-tick from which it could make its next move
+    pinned: set[int] = set()                 # robots pinned in the current window
+    refused: set[int] = set()                # overdue robots no pinned window was found for (until they move)
+    goals0 = side.goals()
+    one_shot_goal = [None if side.lifelong else tuple(g) for g in goals0]
+    on_goal = [0 if one_shot_goal[i] == where[i] else None for i in range(n)]
+    sub = 0
+
+    def remake(pin: set[int]) -> None:
+        nonlocal graph, goals_of_window, last_remake, pinned
         goals = side.goals()
-        if (graph is None or graph.done or 2 * graph.executed_moves >= graph.total_moves
-                or (side.lifelong and goals != goals_of_window)):
-            here = side.positions
-            committed = [in_flight.get(i, p) for i, p in enumerate(here)]
-            t0 = time.perf_counter()
+        committed = [m.target if (m := moves.get(i)) is not None and not m.released else where[i]
+                     for i in range(n)]
+        t0 = time.perf_counter()
+        paths = None
+        if pin:
+            cells = {i: {where[i], committed[i]} for i in pin}
+            paths = plan_around(planner, committed, goals, c.ticks, window, side.grid, cells)
+            if paths is None:
+                c.pins_refused += 1
+                refused.update(pin - pinned)
+                pin = set()
+            else:
+                c.pin_remakes += 1
+        if paths is None:
             paths = plan_window(planner, committed, goals, c.ticks, window, side.grid)
-            c.plan_s.append(time.perf_counter() - t0)
-            if in_flight:   # the moves in flight are the new window's first step
-                paths = [[here[i]] + list(p) for i, p in enumerate(paths)]
-            c.plan_calls += 1
-            c.window_remakes += graph is not None
-            graph, goals_of_window = TemporalPlanGraph.from_paths(paths), goals
-        _advance_delays(delays, c)
+        c.plan_s.append(time.perf_counter() - t0)
+        if committed != where:   # moves short of their release point are the new window's first step
+            paths = [[where[i]] + list(p) for i, p in enumerate(paths)]
+        c.plan_calls += 1
+        c.window_remakes += graph is not None
+        graph, goals_of_window, last_remake, pinned = TemporalPlanGraph.from_paths(paths), goals, sub, set(pin)
+        for i in list(owed_since):
+            if i not in moves:
+                del owed_since[i]      # owed in the old window; the new one says when it can move
+
+    while not side.done:
+        if sub % S == 0:
+            _advance_delays(delays, c)
+        tick = sub // S
+        goals = side.goals()
+        free_again = {i for i in pinned if i not in moves and not delays.held(i)}   # rejoins the fleet
+        overdue: set[int] = set()
+        if opts.pin_after > 0 and graph is not None:
+            overdue = {i for i, t in owed_since.items()
+                       if i not in pinned and i not in refused and delays.held(i)
+                       and sub - t > opts.pin_after * S * delays.move_ticks(i)}
+            if overdue:
+                overdue &= {j for i in range(n) if i not in moves for j in graph.blockers(i)}
+        if (graph is None or graph.done or 2 * graph.executed_moves >= graph.total_moves
+                or (side.lifelong and goals != goals_of_window and tick - last_remake // S >= opts.goal_gap)
+                or free_again or overdue):
+            remake((pinned - free_again) | overdue)
+        # start the moves the graph allows
         for group in graph.ready_groups():
-            if any(i in in_flight or delays.held(i) for i in group):
+            if any(i in moves for i in group):
                 continue
-            flights.append(_Flight({i: delays.move_ticks(i) for i in group}))
             for i in group:
-                in_flight[i] = graph.next_cell(i)
+                owed_since.setdefault(i, sub)
+            if any(delays.held(i) for i in group):
+                continue
+            for i in group:
+                d = delays.move_ticks(i) * S
+                moves[i] = _Move(where[i], graph.next_cell(i), tuple(group), d, _release_point(d, opts.release_share))
             c.rotation_groups_moved += len(group) > 1
-        for f in flights:
-            for i in f.left:
-                if f.left[i] and not delays.held(i):
-                    f.left[i] -= 1
-        meant = side.positions
-        actions = [0] * n
-        for f in [f for f in flights if not any(f.left.values())]:
-            flights.remove(f)
-            for i in f.left:
-                dest = in_flight.pop(i)
-                graph.advance(i)
-                actions[i] = action_between(meant[i], dest)
-                meant[i] = dest
-        waiting = sum(1 for i in range(n) if i not in in_flight and not delays.held(i)
-                      and graph.next_cell(i) is not None)
-        c.robot_wait_ticks += waiting
-        c.dependency_wait_ticks += waiting > 0
-        _tick(side, c, actions, meant)
+        # one sub-tick of motion
+        for i, m in moves.items():
+            if m.done < m.duration and not delays.held(i):
+                m.done += 1
+        for i, m in list(moves.items()):
+            if not m.released and all(moves[j].done >= moves[j].release for j in m.group):
+                for j in m.group:
+                    moves[j].released = True
+                    graph.advance(j)
+                    where[j] = moves[j].target
+                    if on_goal[j] is not None:
+                        on_goal[j] = None
+            if m.released and m.done >= m.duration:
+                del moves[i]
+                owed_since.pop(i, None)
+                refused.discard(i)
+                if where[i] == one_shot_goal[i]:
+                    on_goal[i] = sub + 1
+        for i in list(owed_since):
+            if i not in moves and graph.next_cell(i) is None:
+                owed_since.pop(i)          # nothing left to do in this window
+        problems = _occupancy_problems(where, moves)
+        c.collisions.extend(f"sub-tick {sub}: {p}" for p in problems)
+        sub += 1
+        if sub % S == 0:
+            waiting = sum(1 for i in range(n) if i not in moves and not delays.held(i)
+                          and graph.next_cell(i) is not None)
+            c.robot_wait_ticks += waiting
+            c.dependency_wait_ticks += waiting > 0
+            before = side.positions
+            actions = [action_between(before[i], where[i]) for i in range(n)]
+            _tick(side, c, actions, list(where))
+    # one-shot: the env saw every robot on its goal once it had released its last source; the last ones are
+    # still driving onto their goals
+    while moves and not side.lifelong:
+        if sub % S == 0:
+            _advance_delays(delays, c)
+        for i, m in list(moves.items()):
+            m.done += not delays.held(i)
+            if m.done >= m.duration:
+                del moves[i]
+                if where[i] == one_shot_goal[i]:
+                    on_goal[i] = sub + 1
+        sub += 1
+    return on_goal
 
 
-def _execute(planner, side, execution: str, delays: DelayModel, window: int) -> ExecutionCounters:
+def _execute(planner, side, execution: str, delays: DelayModel, window: int, tpg: Optional[TpgOptions]
+             ) -> tuple[ExecutionCounters, Optional[list]]:
     check_execution(execution)
     n = len(side.positions)
     if delays.robots != n:
@@ -234,25 +401,40 @@ def _execute(planner, side, execution: str, delays: DelayModel, window: int) -> 
     c = ExecutionCounters()
     if execution == "lockstep":
         _lockstep(planner, side, delays, c)
-    else:
-        _tpg(planner, side, delays, c, window)
-    return c
+        return c, None
+    return c, _tpg(planner, side, delays, c, window, tpg or TpgOptions())
+
+
+def _arrival_metrics(out: dict, on_goal: list, substeps: int) -> None:
+    """TPG one-shot: makespan / soc / average_step from when each robot came to rest on its goal (sub-ticks, in
+    move times), not from when the env saw it there (its release point); the env's figures stay as ``*_env``."""
+    t_max = out["t_max"]
+    costs = [t_max if a is None else a / substeps for a in on_goal]
+    for k in ("makespan", "soc", "average_step"):
+        out[f"{k}_env"] = out[k]
+    out["makespan"], out["soc"] = max(costs), sum(costs)
+    out["average_step"] = sum(costs) / (len(costs) * t_max)
 
 
 def run_execution_episode(planner, instance: MAPFInstance, execution: str = "lockstep",
                           delays: Optional[DelayModel] = None, t_max: Optional[int] = None,
-                          window: int = DEFAULT_WINDOW) -> dict:
+                          window: int = DEFAULT_WINDOW, tpg: Optional[TpgOptions] = None) -> dict:
     """One one-shot episode in ticks (``t_max`` in ticks; default the instance's). Returns the environment's
     metrics (``makespan``, ``soc``, ``success_rate``, ... in ticks; ``steps`` = ticks run), the counters, and
-    ``run_episode``'s keys (``planner_ms`` over the plan calls, ``positions`` per tick)."""
+    ``run_episode``'s keys (``planner_ms`` over the plan calls, ``positions`` per tick). ``tpg``: the TPG
+    executor's options (default ``TpgOptions()``); its makespan and soc are in move times from when each robot
+    came to rest on its goal (fractions of a tick with sub-ticks)."""
     t_wall = time.perf_counter()
     side = _OneShot(instance, t_max)
     delays = delays or no_delays(instance.num_agents)
     t0 = time.perf_counter()
     planner.reset(instance)
     reset_s = time.perf_counter() - t0
-    c = _execute(planner, side, execution, delays, window)
+    opts = tpg or TpgOptions()
+    c, on_goal = _execute(planner, side, execution, delays, window, opts)
     out = side.env.metrics().as_dict()
+    if on_goal is not None:
+        _arrival_metrics(out, on_goal, opts.substeps)
     out["invalid_moves"], out["reverted_moves"] = c.planner_invalid, c.planner_reverted
     out.update(c.as_dict())
     out.update({
@@ -268,15 +450,17 @@ def run_execution_episode(planner, instance: MAPFInstance, execution: str = "loc
 
 def run_execution_lifelong(env, planner, ticks: int, execution: str = "lockstep",
                            delays: Optional[DelayModel] = None, window: int = DEFAULT_WINDOW,
-                           step_s: float = 1.0) -> dict:
+                           step_s: float = 1.0, tpg: Optional[TpgOptions] = None) -> dict:
     """A lifelong run of ``ticks`` ticks on ``env`` (a fresh ``LifelongEnv``); ``lifelong_metrics`` in ticks
-    (``throughput_per_step`` is per tick, also as ``throughput_per_tick``) plus the counters."""
+    (``throughput_per_step`` is per tick, also as ``throughput_per_tick``) plus the counters. With TPG a task
+    counts when the env sees its robot on the goal: once it has released its last cell, at most
+    ``1 - release_share`` of a move time before it comes to rest there."""
     from .lifelong import lifelong_metrics
 
     t_wall = time.perf_counter()
     delays = delays or no_delays(env.num_robots)
     planner.reset(env.grid, env.starts)
-    c = _execute(planner, _Lifelong(env, ticks), execution, delays, window)
+    c, _ = _execute(planner, _Lifelong(env, ticks), execution, delays, window, tpg)
     out = lifelong_metrics(env, c.plan_s, step_s)
     env_collisions = out["executed_collisions"]   # the env's own count; the re-check's replaces it (both 0)
     out.update(c.as_dict())
@@ -301,5 +485,6 @@ def make_delays(robots: int, spec: DelaySpec | str, seed: int, speed: Optional[S
     return DelayModel(robots, spec, seed, speed=speed, integer=True)
 
 
-__all__ = ["DEFAULT_WINDOW", "EXECUTIONS", "ExecutionCounters", "check_execution", "delay_text", "make_delays",
-           "no_delays", "run_execution_episode", "run_execution_lifelong"]
+__all__ = ["DEFAULT_WINDOW", "EXECUTIONS", "RELEASE_SHARE", "STRICT", "ExecutionCounters", "TpgOptions",
+           "check_execution", "delay_text", "make_delays", "no_delays", "physical_release_share",
+           "run_execution_episode", "run_execution_lifelong"]

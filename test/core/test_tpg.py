@@ -185,3 +185,57 @@ def test_without_holds_no_robot_is_late_unless_it_follows():
         assert ticks >= max(len(v) - 1 for v in g.visits), name
         if not follows:
             assert ticks <= max(g.enter[i][-1] for i in range(len(paths))), name
+
+
+def execute_released(paths, seed: int, rate: float, substeps: int = 6, release: int = 5) -> int:
+    """The release-on-leaving rule on the graph: a move takes ``substeps`` sub-ticks, the robot is advanced in
+    the graph (its source released for the others) after ``release`` of them and stays busy until it arrives.
+    Asserts that no cell is ever held by two robots (a mover holds its source until its release point, and its
+    target from its start), and that the end is reached. Returns the sub-ticks run."""
+    g = TemporalPlanGraph.from_paths(paths)
+    holds = DelayModel(len(paths), DelaySpec(rate, 1, 6), seed, integer=True)
+    moves: dict[int, list] = {}          # robot -> [sub-ticks done, source, target, group]
+    sub = 0
+    while not g.done or moves:
+        assert sub < 20000, f"no progress: blockers {[g.blockers(i) for i in range(len(paths))]}"
+        if sub % substeps == 0:
+            holds.advance(1)
+        for group in g.ready_groups():
+            if any(i in moves or holds.held(i) for i in group):
+                continue
+            for i in group:
+                moves[i] = [0, g.cell(i), g.next_cell(i), group]
+        for i, m in moves.items():
+            m[0] += not holds.held(i)
+        for i, m in list(moves.items()):
+            if m[1] is not None and all(moves[j][0] >= release for j in m[3]):
+                for j in m[3]:
+                    g.advance(j)
+                    moves[j][1] = None          # released: it holds only its target now
+            if m[1] is None and m[0] >= substeps:
+                del moves[i]
+        held: dict = {}
+        for i in range(len(paths)):
+            cells = {g.cell(i)} | ({moves[i][1]} if i in moves and moves[i][1] is not None else set())
+            for c in cells:
+                j = held.get(c)
+                assert j is None or (i in moves and j in moves[i][3]), (sub, i, j, c)
+                held[c] = i
+        sub += 1
+    assert [g.cell(i) for i in range(len(paths))] == [tuple(p[-1]) for p in paths]
+    return sub
+
+
+def test_release_on_leaving_never_deadlocks_nor_shares_a_cell():
+    """Every plan of the corpus, released 5/6 through each move (the robot busy until it arrives), under random
+    holds: nobody holds a cell another robot holds, and the end is reached."""
+    for _, _, paths in plans():
+        for seed in range(4):
+            execute_released(paths, seed, rate=0.15 if seed else 0.0)
+
+
+def test_a_follower_starts_once_the_leader_is_past_its_release_point():
+    # 1 follows 0 along a row for two steps: it starts its first move 5 sub-ticks after 0 (not 6, on arrival)
+    paths = [[(1, 0), (2, 0), (3, 0)], [(0, 0), (1, 0), (2, 0)]]
+    assert execute_released(paths, 0, 0.0) == 6 + 5 + 6      # 0's two moves end at 12, 1's at 5 + 12
+    assert execute_released(paths, 0, 0.0, release=6) == 6 + 6 + 6   # release on arrival: a move time later

@@ -15,7 +15,10 @@ from llm_nar_ros.core.movingai import read_map
 from llm_nar_ros.core.task_source import RestartGoals
 from llm_nar_ros.eval.episodes import run_episode
 from llm_nar_ros.eval.evaluate import MAPS_DIR
-from llm_nar_ros.eval.execution import make_delays, run_execution_episode, run_execution_lifelong
+from llm_nar_ros.core.grid import GridMap
+from llm_nar_ros.core.instance import MAPFInstance
+from llm_nar_ros.eval.execution import (STRICT, TpgOptions, make_delays, physical_release_share,
+                                        run_execution_episode, run_execution_lifelong)
 from llm_nar_ros.eval.lifelong import run_lifelong
 from llm_nar_ros.planners import make_planner
 from llm_nar_ros.planners.lifelong import make_lifelong_planner
@@ -148,7 +151,7 @@ def test_tpg_lifelong_under_delays_never_collides():
                                      make_delays(16, "0.05,2,6", 1))
         assert res["executed_collisions"] == 0 and res["env_collisions"] == 0, res["collision_details"]
         assert res["steps"] == 80 and res["tasks_finished"] > 0 and res["holds"] > 0
-        assert res["window_remakes"] > 0
+        assert res["window_remakes"] > 0 and res["pin_remakes"] > 0, planner
 
 
 def test_plan_window_hands_over_a_search_plan_and_rolls_out_a_policy():
@@ -175,3 +178,46 @@ def test_plan_window_hands_over_a_search_plan_and_rolls_out_a_policy():
 def test_unknown_execution_is_refused():
     with pytest.raises(ConfigError, match="execution must be one of lockstep, tpg"):
         run_execution_episode(one_shot("pibt"), generate_instance(8, 0.0, 2, 0), "async")
+
+
+def test_a_follower_moves_once_the_leader_has_left_its_cell():
+    """Robot 1 follows robot 0 along a row for two moves. Lockstep: 2 move times. Released on leaving (5/6
+    through a move, 6 sub-ticks a move): 1 starts each move 5 sub-ticks after 0, home at 17/6. Released on
+    arrival (the first executor): 3."""
+    inst = MAPFInstance(GridMap.from_rows(["....."]), ((1, 0), (0, 0)), ((3, 0), (2, 0)))
+    assert run_execution_episode(one_shot("expert"), inst, "lockstep")["makespan"] == 2
+    released = run_execution_episode(one_shot("expert"), inst, "tpg", tpg=TpgOptions())
+    assert released["makespan"] == pytest.approx(17 / 6) and released["executed_collisions"] == 0
+    assert released["soc"] == pytest.approx(2 + 17 / 6)
+    assert released["makespan_env"] == 3     # the env sees 1 on its goal at its release point, in tick 3
+    strict = run_execution_episode(one_shot("expert"), inst, "tpg", tpg=STRICT)
+    assert strict["makespan"] == 3 and strict["executed_collisions"] == 0
+    assert physical_release_share(0.6, 0.2) == pytest.approx(5 / 6) == TpgOptions().release_share
+    with pytest.raises(ConfigError, match="release_share"):
+        TpgOptions(release_share=0.0)
+    with pytest.raises(ConfigError, match="substeps"):
+        TpgOptions(substeps=0)
+
+
+# Robot 0 steps up out of robot 1's row; robot 1 runs the row, through robot 0's start cell.
+AROUND = MAPFInstance(GridMap.empty(7, 3), ((2, 1), (0, 1)), ((2, 2), (6, 1)))
+
+
+@pytest.mark.parametrize("planner", ["expert", "pibt"])
+def test_a_held_robot_is_pinned_and_the_robot_behind_it_goes_round(planner):
+    """Robot 0 is held 30 move times at the start. Without pins robot 1 waits behind it; with them, once 0's
+    move is 2 move times overdue, the window is re-made with 0 pinned on its cell and 1 goes round it."""
+    def run(opts):
+        delays = make_delays(2, "0", 0)
+        delays.hold(0, 30)
+        return run_execution_episode(one_shot(planner), AROUND, "tpg", delays, t_max=100, tpg=opts)
+
+    def home(res):
+        return next(t for t, joint in enumerate(res["positions"]) if tuple(joint[1]) == (6, 1))
+
+    waited, pinned = run(TpgOptions(pin_after=0)), run(TpgOptions(pin_after=2.0))
+    for res in (waited, pinned):
+        assert res["executed_collisions"] == 0 and res["csr"], res["collision_details"]
+    assert waited["pin_remakes"] == 0 and home(waited) > 30
+    assert pinned["pin_remakes"] >= 1 and home(pinned) <= 14, home(pinned)
+    assert all(tuple(joint[1]) != (2, 1) for joint in pinned["positions"][:30]), "1 kept off 0's cell"
