@@ -9,6 +9,7 @@ from typing import Optional
 
 from .ablations import section_ablations
 from .disagreements import section_disagreements
+from .execution import section_execution
 from .figures import make_figures
 from .lifelong import section_lifelong
 from .llm_leg import section_llm_leg
@@ -45,6 +46,7 @@ def render_markdown(res: Results, label: str, link: str) -> str:
     lines += section_collisions(res)
     lines += section_faults(res)
     lines += section_lifelong(res)
+    lines += section_execution(res)
     lines += section_trajectories()
     lines += section_disagreements(res)
     return "\n".join(lines).rstrip("\n") + "\n"

@@ -201,9 +201,11 @@ def make_figures(res: Results, figures_dir: Path) -> list[Path]:
             plot_curves(res, figures_dir / "average-step-vs-agents.png", "avg_step", AVERAGE_STEP, "average step"),
             plot_trajectories(res, figures_dir / f"trajectories-{TRAJECTORY_CELL.name}.png"),
             plot_learning_curves(res, figures_dir / "learning-curves.png")]
+    from .execution import plot_execution
     from .lifelong import plot_lifelong
 
     extra = [plot_scale(res, figures_dir / "scale-success.png"),
-             plot_lifelong(res, figures_dir / "lifelong-throughput.png")]
+             plot_lifelong(res, figures_dir / "lifelong-throughput.png"),
+             plot_execution(res, figures_dir / "execution.png")]
     return made + [p for p in extra if p]
 

@@ -1,0 +1,175 @@
+"""The report's "Execution" section: lockstep against a temporal plan graph (TPG) under robot delays, offline
+(bench/execution.py --record: ``execution.jsonl``), and the node graph's runs where the graph's bench has
+recorded them (``execution-graph.jsonl``, rows with the same keys: kind, map, robots, planner, execution,
+delays, seed; makespan or throughput_per_tick); a figure of makespan / throughput against the delay rate."""
+
+from __future__ import annotations
+
+import statistics
+from pathlib import Path
+from typing import Optional
+
+from ..formats import table
+from .results import Results
+
+OFFLINE = "execution.jsonl"
+GRAPH = "execution-graph.jsonl"
+TARGET_LOSS = 0.15        # TPG at p = 0.02 loses at most this against no delays
+TARGET_RATIO = 1.5        # TPG at least this x lockstep at p = 0.02 with 128+ robots
+STYLE = {"lockstep": ("tab:red", "o-"), "tpg": ("tab:blue", "s-"), "tpg-strict": ("tab:gray", "^--")}
+
+
+def _metric(kind: str) -> str:
+    return "makespan" if kind == "one-shot" else "throughput_per_tick"
+
+
+def loss(value: float, base: float, metric: str) -> float:
+    """How much worse ``value`` is than ``base``: makespan up, throughput down (a loss is positive)."""
+    return value / base - 1 if metric == "makespan" else 1 - value / base
+
+
+def _rate(delays: str) -> float:
+    return 0.0 if delays in ("", "0") else float(delays.split(",")[0])
+
+
+def group_rows(rows: list[dict]) -> dict[tuple, list[dict]]:
+    """Rows by (kind, map, robots, planner, ticks_run, execution, delays), in the order first seen."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["kind"], r["map"], r["robots"], r["planner"], r.get("ticks_run"), r["execution"],
+                           r["delays"]), []).append(r)
+    return groups
+
+
+def summary(rows: list[dict]) -> tuple[list[str], list[list[str]]]:
+    """(head, body) of the table: per run, execution and delays the mean over seeds, the loss against the same
+    execution without delays, lockstep's loss on the same runs, and TPG against lockstep (throughput ratio;
+    one-shot: lockstep's makespan over TPG's)."""
+    groups = group_rows(rows)
+    mean = lambda rs, m: statistics.fmean(float(r[m]) for r in rs)   # noqa: E731
+    head = ["run", "planner", "execution", "delays", "seeds", "makespan (move times)", "tasks per move time",
+            "loss vs 0", "lockstep loss", "x lockstep", "collisions", "re-makes", "pinned", "rotations",
+            "wait ticks"]
+    body = []
+    for k, rs in groups.items():
+        metric = _metric(k[0])
+        value = mean(rs, metric)
+        base = groups.get(k[:-1] + ("0",))
+        lock, lock_base = groups.get(k[:-2] + ("lockstep", k[-1])), groups.get(k[:-2] + ("lockstep", "0"))
+        own = f"{100 * loss(value, mean(base, metric), metric):+.0f}%" if base and k[-1] != "0" else "–"
+        theirs = "–"
+        if lock and lock_base and k[-1] != "0" and k[-2] != "lockstep":
+            theirs = f"{100 * loss(mean(lock, metric), mean(lock_base, metric), metric):+.0f}%"
+        ratio = "–"
+        if lock and k[-2] != "lockstep":
+            lv = mean(lock, metric)
+            if lv and value:
+                ratio = f"{(lv / value if metric == 'makespan' else value / lv):.2f}"
+        run = f"{k[1]} {k[2]} robots" + (f" {k[4]} ticks" if k[4] else "")
+        body.append([run, k[3], k[5], k[6], str(len(rs)),
+                     f"{value:.1f}" if metric == "makespan" else "–",
+                     f"{value:.3f}" if metric != "makespan" else "–", own, theirs, ratio,
+                     str(sum(int(r.get("executed_collisions", 0)) for r in rs)),
+                     *(f"{statistics.fmean(float(r.get(c, 0)) for r in rs):.0f}"
+                       for c in ("window_remakes", "pin_remakes", "rotation_groups_moved", "dependency_wait_ticks"))])
+    return head, body
+
+
+def markdown_table(rows: list[dict]) -> str:
+    head, body = summary(rows)
+    return "\n".join(table(head, body, left=4)) + "\n"
+
+
+def targets(rows: list[dict]) -> list[str]:
+    """One line per run at p = 0.02: TPG's loss against no delays (target at most 15%), lockstep's, and (128+
+    robots) TPG / lockstep (target at least 1.5)."""
+    groups = group_rows(rows)
+    mean = lambda rs, m: statistics.fmean(float(r[m]) for r in rs)   # noqa: E731
+    out = []
+    for k, rs in groups.items():
+        if k[-2] != "tpg" or _rate(k[-1]) != 0.02:
+            continue
+        metric = _metric(k[0])
+        base, lock = groups.get(k[:-1] + ("0",)), groups.get(k[:-2] + ("lockstep", k[-1]))
+        if not base or not lock:
+            continue
+        value, lv = mean(rs, metric), mean(lock, metric)
+        tpg_loss = loss(value, mean(base, metric), metric)
+        ratio = (lv / value if metric == "makespan" else value / lv) if value and lv else float("nan")
+        verdict = [f"loss {100 * tpg_loss:+.0f}% ({'meets' if tpg_loss <= TARGET_LOSS else 'misses'} <= 15%)"]
+        if k[2] >= 128:
+            verdict.append(f"x{ratio:.2f} lockstep ({'meets' if ratio >= TARGET_RATIO else 'misses'} >= 1.5)")
+        out.append(f"- {k[1]} {k[2]} robots, {k[3]}: " + ", ".join(verdict))
+    return out
+
+
+def section_execution(res: Results) -> list[str]:
+    rows = res.other_rows.get(OFFLINE)
+    graph = res.other_rows.get(GRAPH)
+    if not rows and not graph:
+        return []
+    lines = ["## Execution: lockstep against a temporal plan graph, under robot delays", ""]
+    if rows:
+        lines += [
+            "Offline (`nice -n 10 python bench/execution.py --record`; `llm-nar evaluate` / `llm-nar lifelong` "
+            "take the same `--execution` and `--delays`). Time in move times: a robot crosses a cell in one when "
+            "not held. Each robot may be held with probability p per move time for 2-10 move times (LoRR's "
+            "delayConfig); the same seeds (instance, planner, delay timeline) for every execution of a run. "
+            "`lockstep`: the paper's protocol, one joint action at a time, a held mover holds the fleet. `tpg`: "
+            "the planner's window as a temporal plan graph, each robot waiting only on the robots whose cells it "
+            "needs; a robot releases its cell once its body has left it (5/6 through the move: (0.3 + 0.2) / 0.6 "
+            "for 0.6 m cells and a 0.2 m robot radius), a robot held past a move time while others wait on it is "
+            "pinned and the others re-planned round it. `tpg-strict`: the first executor (release on arrival, no "
+            "pins), the before. One-shot: makespan, a robot not home by the instance's limit counts as the "
+            "limit. Lifelong: tasks per move time. \"loss vs 0\": against the same execution without delays; "
+            "\"x lockstep\": TPG's throughput over lockstep's (one-shot: lockstep's makespan over TPG's). "
+            "Collisions: every tick re-checked, and every sub-tick no cell held by two robots.", ""]
+        lines += table(*summary(rows), left=4) + [""]
+        lines += ["Targets at p = 0.02:", ""] + targets(rows) + [""]
+        lines += ["![execution](figures/execution.png)", ""]
+    lines += ["### The node graph", ""]
+    if graph:
+        lines += ["`execution: tpg` in the node graph (rows of `execution-graph.jsonl`):", ""]
+        cols = list(dict.fromkeys(c for r in graph for c in r if not isinstance(r[c], (list, dict))))
+        lines += table(cols, [[str(r.get(c, "")) for c in cols] for r in graph]) + [""]
+    else:
+        lines += ["No graph runs recorded yet (`bench/results/execution-graph.jsonl`).", ""]
+    return lines
+
+
+def plot_execution(res: Results, out: Path) -> Optional[Path]:
+    """Makespan (one-shot) or throughput (lifelong) against the delay rate, one panel per map, fleet and planner,
+    a line per execution; the graph's runs as crosses where recorded."""
+    rows = res.other_rows.get(OFFLINE)
+    if not rows:
+        return None
+    from .figures import _pyplot, _save
+
+    plt = _pyplot()
+    graph = group_rows(res.other_rows.get(GRAPH) or [])
+    groups = group_rows(rows)
+    panels = list(dict.fromkeys(k[:5] for k in groups))
+    cols = min(4, len(panels))
+    nrows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(3.6 * cols, 2.9 * nrows), squeeze=False)
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    for ax, panel in zip(axes.flat, panels):
+        metric = _metric(panel[0])
+        for source, marker_of in ((groups, None), (graph, "x")):
+            for execution in dict.fromkeys(k[5] for k in source if k[:5] == panel):
+                pts = sorted((_rate(k[6]), statistics.fmean(float(r[metric]) for r in rs))
+                             for k, rs in source.items() if k[:5] == panel and k[5] == execution)
+                colour, style = STYLE.get(execution, ("tab:green", "d-"))
+                ax.plot([p[0] for p in pts], [p[1] for p in pts], marker_of or style[0], ls=style[1:] if not
+                        marker_of else ":", color=colour, lw=1.5, ms=5,
+                        label=execution + (" (graph)" if marker_of else ""))
+        ax.set_xticks(sorted({_rate(k[6]) for k in groups if k[:5] == panel}))
+        ax.set_title(f"{panel[1]} {panel[2]} robots, {panel[3]}", fontsize=8)
+        ax.set_xlabel("delay rate p (per robot per move time)", fontsize=7)
+        ax.set_ylabel("makespan (move times)" if metric == "makespan" else "tasks per move time", fontsize=7)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, color="#dddddd", lw=0.5)
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    return _save(fig, out)
