@@ -28,6 +28,10 @@ geofence, pauses, offline robots and journal it keeps):
   last reached its goal, and success and ``average_step`` are judged on graph time.
 - A window that takes every robot to its goal is followed by another only if it stalls (or, lifelong, the goals
   change or a robot goes offline); otherwise the next one is asked for once ``remake_share`` of its moves are done.
+- A robot held on its way (its move older than ``pin_after_s``, its cell not left) that others wait for is
+  *pinned*: the next window is asked for with it and its cells in ``pinned``, and the planners route the others
+  round it (planners/window.plan_around) in every window until it has left its cell; then it rejoins. Counted in
+  ``pins``.
 - A move not done within ``step_timeout_s`` is a ``robot_timeout`` (lifelong: that robot goes offline, stuck).
 """
 
@@ -86,6 +90,7 @@ class TpgClock(StepClock):
     remake_share: float = 0.5        # the next window is asked for once this share of the moves is done
     step_time_s: float = 4.0         # one-shot: the episode ends t_max * step_time_s graph seconds after state 0
     footprint_m: float = 0.2         # the robot's radius: its cell is free once its centre is this far beyond it
+    pin_after_s: float = 5.0         # a robot this long on one move that others wait for is routed round (0: never)
 
     tpg: Optional[TemporalPlanGraph] = field(default=None, init=False)
 
@@ -106,6 +111,8 @@ class TpgClock(StepClock):
         self.waited: set = set()                          # robots whose next move had to wait (counted once)
         self.request_offline: frozenset = frozenset()     # the robots offline when the open window was asked for
         self.window_complete = False                      # the window takes every robot to its goal
+        self.pinned: dict[int, list] = {}                 # robots held on their way and their cells, until they go on
+        self.pins = 0
         self.goal_moves: list[Optional[int]] = [None] * n  # moves a robot had made when it last reached its goal
         self.robot_moves = [0] * n                        # moves each robot has made
 
@@ -191,6 +198,7 @@ class TpgClock(StepClock):
         if cells is None and self.cells:
             cells = [self.cells[i]] + ([self.targets[i]] if self.targets[i] is not None else [])
         events = super()._go_offline(i, cause, now, why, cells)
+        self.pinned.pop(i, None)   # offline: its cells are blocked instead
         if self.cells:
             self.targets[i] = None
             self.progress_dirty = True
@@ -200,6 +208,9 @@ class TpgClock(StepClock):
     def state(self, now: float) -> dict:
         out = super().state(now)
         out.update(execution="tpg", window=self.window)
+        if self.pinned:
+            out["pinned"] = [{"robot": self.config.robots[i], "cells": [list(c) for c in cells]}
+                             for i, cells in sorted(self.pinned.items())]
         return out
 
     def progress(self, now: float) -> dict:
@@ -284,16 +295,36 @@ class TpgClock(StepClock):
         return events
 
     def _release(self, i: int) -> None:
+        self.pinned.pop(i, None)   # on its way again: it rejoins at the next window
         if not self.released[i]:
             self.released[i] = True
             if self.tpg is not None:
                 self.tpg.advance(i)
             self.progress_dirty = True
 
+    def _overdue(self, now: float) -> Optional[int]:
+        """A robot held on its way (its move older than ``pin_after_s``, its cell not left) that another robot
+        waits for, not pinned for this move yet: the next window routes the others round it."""
+        tpg = self.tpg
+        for i, t in enumerate(self.targets):
+            if t is None or self.released[i] or i in self.offline or now - self.move_started[i] <= self.pin_after_s:
+                continue
+            if i in self.pinned:
+                continue
+            if any(i in tpg.blockers(j) for j in range(len(self.targets)) if j != i and self.targets[j] is None):
+                return i
+        return None
+
     def _needs_window(self) -> Optional[str]:
         tpg, n = self.tpg, len(self.targets)
         if tpg is None:
             return "no window"
+        if self.pin_after_s > 0:
+            i = self._overdue(self.last_now)
+            if i is not None:
+                self.pinned[i] = [tuple(self.cells[i]), tuple(self.targets[i])]
+                self.pins += 1
+                return f"{self.config.robots[i]} held on its way: the others go round it"
         if self.lifelong:
             if self._feed() != self.state_feed:
                 return "new goals"
@@ -421,7 +452,7 @@ class TpgClock(StepClock):
             cost = [self.config.t_max if m is None else m for m in self.goal_moves]
             out["soc"], out["makespan"] = int(sum(cost)), int(max(cost))
         out.update(execution="tpg", windows=self.windows, moves=self.moves, tpg_waits=self.waits,
-                   rotations=self.rotations, step_time_s=self.step_time_s)
+                   rotations=self.rotations, pins=self.pins, step_time_s=self.step_time_s)
         return out
 
     def _all_at_goal(self) -> bool:

@@ -1,8 +1,9 @@
 """The planner side of ``execution: tpg``: a state that asks for a window (``"execution": "tpg"``) is answered on
 ``mapf/window`` with the planner's window (planners/window.py: a search planner's own paths, a step policy
-rolled out in the pure rules), shielded for the robots a lifelong state lists offline (they stay) and the cells
-it blocks (nobody enters them: core/offline.shield_window). The message is mapf/plan's (msg_schemas/
-mapf_plan.schema.json); grid_state executes it as a temporal plan graph (core/tpg_clock.py)."""
+rolled out in the pure rules; with ``pinned`` robots the others routed round them: planners/window.plan_around),
+shielded for the robots a lifelong state lists offline (they stay) and the cells it blocks (nobody enters them:
+core/offline.shield_window). The message is mapf/plan's (msg_schemas/mapf_plan.schema.json); grid_state executes
+it as a temporal plan graph (core/tpg_clock.py)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from std_msgs.msg import String
 from ..core.messages import state_digest
 from ..core.offline import lifelong_view, shield_window
 from ..core.tpg_clock import WINDOW_TOPIC
-from ..planners.window import plan_window
+from ..planners.window import plan_around, plan_window
 from .common import LATCHED_QOS, to_json_msg
 
 DEFAULT_WINDOW = 16   # plan steps, when a tpg state does not say
@@ -33,8 +34,17 @@ def window_payload(planner, state: dict, grid, name: str, stamp: float) -> dict:
     """The mapf/window payload of ``planner`` for ``state`` (a validated mapf/state asking for a window)."""
     view = lifelong_view(state)
     goals = view.goals if state.get("mode") == "lifelong" else None
-    paths = plan_window(planner, view.positions, goals, state["step"], int(state.get("window", DEFAULT_WINDOW)),
-                        grid)
+    length = int(state.get("window", DEFAULT_WINDOW))
+    paths = None
+    if state.get("pinned"):
+        # Robots held on their way: the others routed round them (None: no such window, the plain one then).
+        robots = list(state["robots"])
+        pinned = {robots.index(p["robot"]): [tuple(c) for c in p["cells"]] for p in state["pinned"]
+                  if p["robot"] in robots}
+        paths = plan_around(planner, view.positions, goals if goals is not None else view.goals, state["step"],
+                            length, grid, pinned)
+    if paths is None:
+        paths = plan_window(planner, view.positions, goals, state["step"], length, grid)
     if view.offline or view.blocked:
         paths = shield_window(grid, paths, view.offline, view.blocked)
     return {"episode": state["episode"], "step": state["step"], "planner": name,

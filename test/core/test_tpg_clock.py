@@ -276,3 +276,38 @@ def test_lifelong_new_goals_and_a_robot_taken_out_ask_for_the_next_window():
     assert fleet.states[-1]["offline"] == ["limo2"]
     assert all(s["execution"] == "tpg" for s in fleet.states)
     assert clock.metrics()["executed_collisions"] == 0
+
+
+def test_a_robot_held_on_its_way_is_pinned_and_the_robot_behind_it_goes_round():
+    from llm_nar_ros.core.cbs import CBSOptions
+    from llm_nar_ros.planners.expert import ExpertPlanner
+    from llm_nar_ros.planners.window import plan_around, plan_window
+
+    # limo2 follows limo1 along the middle row; limo1 is held on its first move for 30 s.
+    robots = ["limo1", "limo2"]
+    cfg = config(robots, [(1, 1), (0, 1)], [(4, 1), (3, 1)], ROOM, t_max=40)
+    clock = TpgClock(cfg, "ep-p", step_timeout_s=60.0, pin_after_s=2.0)
+    planner = ExpertPlanner(CBSOptions(time_limit_s=5.0))
+    planner.reset(cfg.instance)
+    fleet = Fleet(clock)
+    pinned_states = []
+
+    def answer(state):
+        cells = [tuple(c) for c in state["positions"]]
+        if state.get("pinned"):
+            pinned_states.append(state)
+            pins = {robots.index(p["robot"]): [tuple(c) for c in p["cells"]] for p in state["pinned"]}
+            return plan_around(planner, cells, [tuple(g) for g in state["goals"]], state["step"], 16, cfg.grid, pins)
+        return plan_window(planner, cells, None, state["step"], 16, cfg.grid)
+
+    fleet.run(0.35, answer)
+    assert clock.targets[0] == (2, 1)
+    fleet.held.add(0)
+    fleet.run(12.0, answer)
+    assert pinned_states and pinned_states[0]["pinned"] == [{"robot": "limo1", "cells": [[1, 1], [2, 1]]}]
+    assert clock.cells[1] == (3, 1) and clock.targets[1] is None        # limo2 went round and is home
+    assert clock.metrics()["pins"] == 1
+    fleet.held.clear()
+    fleet.run(30.0, answer)
+    assert clock.reason == "all_at_goal" and clock.metrics()["executed_collisions"] == 0
+    assert fleet.min_gap >= RELEASE - 1e-6
