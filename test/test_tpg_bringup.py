@@ -4,7 +4,8 @@ by hand in kinematic_sim (its `hold_robot` parameter, the way an operator would 
 The room's goals here make the dependencies plain: limo1 and limo2 drive along the bottom and the top row, limo4
 along the middle row with limo3 one cell behind it (CBS's plan is the only optimal one). limo4 is held for 6 graph
 seconds on its way: limo1 and limo2 keep moving (their progress on mapf/progress grows), limo3 waits for limo4
-(mapf/progress names it), nobody's pose enters the cell limo4 stands in, and the episode ends with every robot on
+(mapf/progress names it; if limo4 stays held past grid_state's pin_after_s, limo3 is routed round it), nobody's
+pose enters the cell limo4 stands in, and the episode ends with every robot on
 its goal, no executed collision and no refusal, exit 0. Every wait is for a condition on the graph's own
 messages."""
 
@@ -117,4 +118,6 @@ def test_a_held_robot_holds_only_the_robots_that_need_its_cell(tmp_path, monkeyp
     assert result["ok"] is True and result["reason"] == "all_at_goal" and result["executed_collisions"] == 0
     assert result["execution"] == "tpg" and result["tpg_refusals"] == 0, result
     assert result["events"].get("refused", 0) == 0 and result["events"].get("robot_delayed") == 1, result
-    assert result["moves"] == 4 + 4 + 3 + 3 and result["makespan_s"] > HOLD_S
+    # 14 moves by CBS's plan; more when limo3 was routed round limo4 (pinned after pin_after_s on its move).
+    assert result["moves"] >= 4 + 4 + 3 + 3 and result["makespan_s"] > HOLD_S
+    assert result["moves"] == 14 or result["pins"] >= 1, result
