@@ -14,7 +14,8 @@ an episode a state is taken only when it could follow the states recorded so far
   one, one step after it and one move from it, is taken: one latched message cannot make such a pair;
 - move check: each robot at most one cell per step from where the last recorded state of an earlier step had it
   (grid_state fails the episode, ``robot_displaced``, before a robot moves further); with ``execution: tpg`` a
-  state asks for a window of ``window`` plan steps, and a robot may be up to that many cells further per step.
+  state asks for a window and a robot may have gone a whole window since the last (not checked: the dispatcher
+  still takes a tpg state only where the mocap has the robots).
   A robot offline (a lifelong state's ``offline``) in either state is not checked: it may come back anywhere,
   rejoining.
 
@@ -31,6 +32,7 @@ from .grid import GridMap
 
 GO, DROP, REPEAT, DONE = "go", "drop", "repeat", "done"
 KEPT_STEPS = 4   # recorded steps of the current episode the move check may compare with
+TPG_REACH = 10**9   # cells a robot may have moved per state with execution tpg: any
 
 
 @dataclass(frozen=True)
@@ -91,8 +93,9 @@ class StepGate:
             return Admission(DONE, key=key, cells=cells)
         if key == self.last:
             return Admission(REPEAT, key=key, cells=cells)
-        # execution tpg: a state asks for a window, and each robot may have gone up to a whole window since the last.
-        reach = int(state.get("window", 1)) if state.get("execution") == "tpg" else 1
+        # execution tpg: a state asks for a window, and each robot may have gone a whole window (a one-shot search
+        # hands over its whole plan) since the last: no bound on the moves; the map and step checks still hold.
+        reach = TPG_REACH if state.get("execution") == "tpg" else 1
         why = self.off_map(cells) or self.out_of_turn(episode, step, cells, offline, reach)
         if why:
             return Admission(DROP, f"dropped mapf/state of episode {episode!r} step {step}: {why}", key=key,

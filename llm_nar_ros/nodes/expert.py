@@ -10,8 +10,8 @@ plan, every ``replan`` event says which made the new one.
 
 Beside each joint action it publishes the rest of its whole plan on ``mapf/plan`` (latched), for
 viewers: fleet_view draws each robot's planned path. Nothing acts on it. With the fleet's ``execution: tpg`` it
-answers every state with a window on ``mapf/window`` instead (nodes/window_reply.py): the rest of its plan, or
-a new search from the state's cells when the robots are off it.
+answers every state with a window on ``mapf/window`` instead (nodes/window_reply.py): the whole rest of its plan,
+or a new search from the state's cells when the robots are off it (LaCAM*: its first plan, no refinement).
 """
 
 from __future__ import annotations
@@ -50,11 +50,14 @@ class ExpertNode(Node):
         checkpoint = declare(self, "checkpoint", "", "planner lacam_nar: GNN-NAR weights ('' = the shipped ones)")
         threads = declare(self, "threads", 1, "planner lacam_nar: torch threads", low=1, high=64)
         cbs = CBSOptions(time_limit_s=time_limit)
+        # execution tpg: no robot starts a move while a window is asked for, so a new search (a robot held on its
+        # way, a stalled plan) answers with LaCAM*'s first plan, not after refining for its whole budget.
+        lacam = LaCAMOptions(time_limit_s=lacam_limit, anytime=self.config.execution != "tpg")
         if self.search != "cbs":
-            self.planner = LacamPlanner(LaCAMOptions(time_limit_s=lacam_limit), guided=self.search == "lacam_nar",
-                                        checkpoint=checkpoint or None, threads=threads)
+            self.planner = LacamPlanner(lacam, guided=self.search == "lacam_nar", checkpoint=checkpoint or None,
+                                        threads=threads)
         elif self.fallback == "lacam":
-            self.planner = CbsThenLacamPlanner(cbs, LaCAMOptions(time_limit_s=lacam_limit))
+            self.planner = CbsThenLacamPlanner(cbs, lacam)
         else:
             self.planner = ExpertPlanner(cbs)
         # The same step with other cells is answered again (a forged state of this step must not leave the
@@ -118,7 +121,7 @@ class ExpertNode(Node):
             if not self.windows or not wants_window(state):
                 self.throttled.warn(mismatch(state, self.config.execution))
                 return
-            self.windows.answer(self.planner, state, self.config.grid, "expert")
+            self.windows.answer(self.planner, state, self.config.grid, "expert", whole_plan=True)
             self.gate.record(gate)
             self._report_replan(state, stamp, replans)
             return

@@ -17,6 +17,7 @@ from ..planners.window import plan_around, plan_window
 from .common import LATCHED_QOS, to_json_msg
 
 DEFAULT_WINDOW = 16   # plan steps, when a tpg state does not say
+WHOLE_PLAN = 100_000  # plan steps: longer than any one-shot plan (t_max is 3 x the map side)
 
 
 def wants_window(state: dict) -> bool:
@@ -30,11 +31,13 @@ def mismatch(state: dict, execution: str) -> str:
             f"{state.get('execution', 'lockstep')!r}, this node's (the fleet's `execution`) is {execution!r}")
 
 
-def window_payload(planner, state: dict, grid, name: str, stamp: float) -> dict:
-    """The mapf/window payload of ``planner`` for ``state`` (a validated mapf/state asking for a window)."""
+def window_payload(planner, state: dict, grid, name: str, stamp: float, whole_plan: bool = False) -> dict:
+    """The mapf/window payload of ``planner`` for ``state`` (a validated mapf/state asking for a window).
+    ``whole_plan``: a one-shot search hands over its whole plan, however long the window asked for (the graph
+    then needs no next window unless a robot is held or the plan stalls)."""
     view = lifelong_view(state)
     goals = view.goals if state.get("mode") == "lifelong" else None
-    length = int(state.get("window", DEFAULT_WINDOW))
+    length = WHOLE_PLAN if whole_plan else int(state.get("window", DEFAULT_WINDOW))
     paths = None
     if state.get("pinned"):
         # Robots held on their way: the others routed round them (None: no such window, the plain one then).
@@ -58,8 +61,8 @@ class WindowReply:
         self.node = node
         self.pub = node.create_publisher(String, WINDOW_TOPIC, LATCHED_QOS)
 
-    def answer(self, planner, state: dict, grid, name: str) -> dict:
+    def answer(self, planner, state: dict, grid, name: str, whole_plan: bool = False) -> dict:
         stamp = self.node.get_clock().now().nanoseconds * 1e-9
-        payload = window_payload(planner, state, grid, name, stamp)
+        payload = window_payload(planner, state, grid, name, stamp, whole_plan)
         self.pub.publish(to_json_msg(payload))
         return payload

@@ -131,3 +131,14 @@ def test_done_first_reports_done_before_the_repeat_and_map_checks():
     assert gate.admit(state(2, done=True)).kind == DONE                     # the same step again, done
     assert gate.admit(state(2, positions=[(1, 1), (0, 0)], done=True)).kind == DONE
     assert gate.admit(state(2, positions=CELLS[:1], done=True)).kind == DROP   # the fleet size first
+
+
+def test_a_tpg_state_may_follow_from_any_distance_and_a_lockstep_one_may_not():
+    far = [(2, 0), (0, 2)]   # both robots 2 cells from where step 0 had them
+    lock = StepGate(ROBOTS, GRID)
+    go(lock, state(0))
+    assert go(lock, state(1, positions=far)).kind == DROP
+    tpg = StepGate(ROBOTS, GRID)
+    go(tpg, {**state(0), "execution": "tpg", "window": 16})
+    assert go(tpg, {**state(1, positions=far), "execution": "tpg", "window": 16}).kind == GO
+    assert go(tpg, {**state(3, positions=far), "execution": "tpg", "window": 16}).kind == DROP   # steps still count
