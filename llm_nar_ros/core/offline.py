@@ -76,12 +76,30 @@ def blocked_cells(*groups: Sequence[Optional[Cell]]) -> list[Cell]:
     return sorted({tuple(c) for g in groups for c in g if c is not None})
 
 
+def rotating(positions: Sequence[Cell], nxt: Sequence[Cell]) -> set[int]:
+    """The robots of one step that move round a cycle (each into the cell the next one leaves): legal in the
+    paper's environment, but under execution tpg every one of them would enter an occupied cell."""
+    origin = {tuple(p): i for i, p in enumerate(positions)}
+    out: set[int] = set()
+    for start in range(len(positions)):
+        if start in out or tuple(nxt[start]) == tuple(positions[start]):
+            continue
+        seen, i = [], start
+        while i is not None and i not in seen and tuple(nxt[i]) != tuple(positions[i]):
+            seen.append(i)
+            i = origin.get(tuple(nxt[i]))
+        if i is not None and i in seen:
+            out.update(seen[seen.index(i):])
+    return out
+
+
 def shield_window(grid: GridMap, paths: Sequence[Sequence[Cell]], hold: frozenset[int] | set[int],
-                  blocked: frozenset[Cell] | set[Cell]) -> list[list[Cell]]:
+                  blocked: frozenset[Cell] | set[Cell], no_rotations: bool = False) -> list[list[Cell]]:
     """A window (one path per robot, plan step by plan step) replayed through ``shield_actions``: every robot of
     ``hold`` stays, nobody enters a ``blocked`` cell, and whoever that leaves in conflict is reverted by the
-    environment's rules. A robot sent back keeps heading for its path's next cell when that is one move away,
-    and stays otherwise. The result is a conflict-free window from the same cells."""
+    environment's rules. With ``no_rotations`` the robots of a rotation (``rotating``) stay too, and whoever
+    follows them. A robot sent back keeps heading for its path's next cell when that is one move away, and stays
+    otherwise. The result is a conflict-free window from the same cells."""
     pos = [tuple(p[0]) for p in paths]
     out = [[c] for c in pos]
     horizon = max((len(p) for p in paths), default=1)
@@ -92,6 +110,12 @@ def shield_window(grid: GridMap, paths: Sequence[Sequence[Cell]], hold: frozense
             actions.append(action_between(pos[i], want) if abs(want[0] - pos[i][0]) + abs(want[1] - pos[i][1]) <= 1
                            else 0)
         actions, _ = shield_actions(grid, pos, actions, hold, blocked)
+        if no_rotations:
+            nxt = [(c[0] + ACTION_DELTAS[a][0], c[1] + ACTION_DELTAS[a][1]) for c, a in zip(pos, actions)]
+            cycle = rotating(pos, nxt)
+            if cycle:
+                actions = [0 if i in cycle else a for i, a in enumerate(actions)]
+                nxt, actions, _, _ = resolve_joint_action(grid, pos, actions)   # their followers stay as well
         pos = [(c[0] + ACTION_DELTAS[a][0], c[1] + ACTION_DELTAS[a][1]) for c, a in zip(pos, actions)]
         for path, c in zip(out, pos):
             path.append(c)

@@ -42,12 +42,26 @@ from typing import Optional, Sequence
 
 from .env import episode_metrics
 from .grid import Cell
+from .errors import PlanError
 from .messages import state_digest
+from .offline import rotating
 from .step_clock import DONE, MOVING, WAITING_ACTION, StepClock
 from .tpg import TemporalPlanGraph
 
 WINDOW_TOPIC = "mapf/window"       # planner -> grid_state: the message of mapf/plan's schema, acted on
 PROGRESS_TOPIC = "mapf/progress"   # grid_state -> dispatcher: every robot's place in the window
+
+
+def rotation_in(paths: Sequence[Sequence[Cell]]) -> str:
+    """The first plan step at which robots move round a cycle ('' none): under execution tpg each of them would
+    drive into an occupied cell (the planner nodes wait them out: core/offline.shield_window)."""
+    horizon = max((len(p) for p in paths), default=0)
+    at = lambda i, t: tuple(paths[i][min(t, len(paths[i]) - 1)])  # noqa: E731
+    for t in range(1, horizon):
+        cycle = rotating([at(i, t - 1) for i in range(len(paths))], [at(i, t) for i in range(len(paths))])
+        if cycle:
+            return f"step {t}: robots {sorted(cycle)} move round a cycle"
+    return ""
 
 
 def check_window(grid, positions: Sequence[Cell], paths: Sequence[Sequence[Cell]]) -> str:
@@ -113,6 +127,7 @@ class TpgClock(StepClock):
         self.window_complete = False                      # the window takes every robot to its goal
         self.pinned: dict[int, list] = {}                 # robots held on their way and their cells, until they go on
         self.pins = 0
+        self.windows_refused = 0
         self.goal_moves: list[Optional[int]] = [None] * n  # moves a robot had made when it last reached its goal
         self.robot_moves = [0] * n                        # moves each robot has made
 
@@ -120,21 +135,22 @@ class TpgClock(StepClock):
     def on_joint_action(self, payload: dict, now: float):
         return [], [], "execution is tpg: the planner answers with mapf/window, not a joint action"
 
-    def on_window(self, payload: dict, now: float) -> tuple[list[dict], list[dict], Optional[str]]:
-        """A validated mapf/window. Returns (progress payloads, events, why it was dropped or None)."""
+    def on_window(self, payload: dict, now: float) -> tuple[list[dict], list[dict], list[dict], Optional[str]]:
+        """A validated mapf/window. Returns (state payloads, progress payloads, events, why it was dropped or
+        None). A window of the open request that cannot run is refused, and the next request goes out."""
         if self.phase == DONE:
-            return [], [], "the episode is finished"
+            return [], [], [], "the episode is finished"
         if payload["episode"] != self.episode or payload["step"] != self.step:
-            return [], [], (f"window for episode {payload['episode']!r} step {payload['step']}, expected episode "
-                            f"{self.episode!r} step {self.step}")
+            return [], [], [], (f"window for episode {payload['episode']!r} step {payload['step']}, expected "
+                                f"episode {self.episode!r} step {self.step}")
         if not self.requested:
-            return [], [], f"step {self.step} already has its window"
+            return [], [], [], f"step {self.step} already has its window"
         if "state" in payload and payload["state"] != state_digest(self.positions):
-            return [], [], f"window of step {self.step} was planned for other cells than state {self.step}'s"
+            return [], [], [], f"window of step {self.step} was planned for other cells than state {self.step}'s"
         paths = [[tuple(c) for c in p] for p in payload["paths"]]
         if self.offline:
             paths = [[self.positions[i]] if i in self.offline else p for i, p in enumerate(paths)]
-        why = check_window(self.config.grid, self.positions, paths)
+        why = check_window(self.config.grid, self.positions, paths) or rotation_in(paths)
         if not why and self.lifelong and self.offline:
             # Nobody is driven into a cell an offline robot may be in (the planner nodes shield their windows:
             # core/offline.shield_window).
@@ -142,7 +158,7 @@ class TpgClock(StepClock):
             why = next((f"path {i} enters {list(c)}, blocked (an offline robot may be there)" for i, p in
                         enumerate(paths) if i not in self.offline for c in p[1:] if c in blocked), "")
         if why:
-            return [], [], f"window of step {self.step}: {why}"
+            return self._refuse_window(now, why)
         # A robot still moving keeps its move as the graph's first: its path starts where it comes from, and
         # everybody else's is one plan step later (its first cell twice) so that the plan's order holds.
         graph_paths = []
@@ -151,7 +167,11 @@ class TpgClock(StepClock):
                 graph_paths.append([self.cells[i]] + p)
             else:
                 graph_paths.append([p[0]] + p)
-        self.tpg = TemporalPlanGraph.from_paths(graph_paths)
+        try:
+            tpg = TemporalPlanGraph.from_paths(graph_paths)
+        except PlanError as exc:
+            return self._refuse_window(now, f"its graph from where the robots are committed to be: {exc}")
+        self.tpg = tpg
         goals = self.goals()
         # A window that takes every robot to its goal needs no successor at half-time (only if it stalls).
         self.window_complete = all(tuple(p[-1]) == tuple(goals[i]) for i, p in enumerate(paths)
@@ -161,7 +181,16 @@ class TpgClock(StepClock):
         self.phase = MOVING
         self.waiting_since = now
         events = self._start_moves(now)
-        return [self.progress(now)], events, None
+        return [], [self.progress(now)], events, None
+
+    def _refuse_window(self, now: float, why: str) -> tuple[list[dict], list[dict], list[dict], str]:
+        """A window that cannot run is dropped, and the next is asked for at once (the planner answers a state
+        once: the request would stay open until action_timeout_s)."""
+        self.windows_refused += 1
+        detail = f"window of step {self.step}: {why}"
+        states, events = self._request(now, f"the window of step {self.step} was refused")
+        events.insert(0, self.event("info", now, f"refused the {detail}"))
+        return states, [self.progress(now)], events, detail
 
     def _request(self, now: float, why: str) -> tuple[list[dict], list[dict]]:
         """Ask for the next window: state k+1 at the cells every robot is committed to."""
@@ -452,7 +481,8 @@ class TpgClock(StepClock):
             cost = [self.config.t_max if m is None else m for m in self.goal_moves]
             out["soc"], out["makespan"] = int(sum(cost)), int(max(cost))
         out.update(execution="tpg", windows=self.windows, moves=self.moves, tpg_waits=self.waits,
-                   rotations=self.rotations, pins=self.pins, step_time_s=self.step_time_s)
+                   rotations=self.rotations, pins=self.pins, windows_refused=self.windows_refused,
+                   step_time_s=self.step_time_s)
         return out
 
     def _all_at_goal(self) -> bool:

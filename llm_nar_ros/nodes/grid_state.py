@@ -309,10 +309,10 @@ class GridStateNode(Node):
             return
         if self.resume_pending:
             return   # a latched window of before the restart: the resumed episode asks for a new one
-        progress, events, why = self.clock_core.on_window(window, self.now())
+        states, progress, events, why = self.clock_core.on_window(window, self.now())
         if why:
             self.throttled.warn(f"dropped mapf/window: {why}")
-        self.publish([], events)
+        self.publish(states, events)
         for p in progress:
             self.publish_progress(p)
         if progress:

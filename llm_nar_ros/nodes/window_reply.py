@@ -1,9 +1,10 @@
 """The planner side of ``execution: tpg``: a state that asks for a window (``"execution": "tpg"``) is answered on
 ``mapf/window`` with the planner's window (planners/window.py: a search planner's own paths, a step policy
 rolled out in the pure rules; with ``pinned`` robots the others routed round them: planners/window.plan_around),
-shielded for the robots a lifelong state lists offline (they stay) and the cells it blocks (nobody enters them:
-core/offline.shield_window). The message is mapf/plan's (msg_schemas/mapf_plan.schema.json); grid_state executes
-it as a temporal plan graph (core/tpg_clock.py)."""
+shielded (core/offline.shield_window) for the robots a lifelong state lists offline (they stay), the cells it
+blocks (nobody enters them) and rotations (robots moving round a cycle in one step wait: each would enter an
+occupied cell). The message is mapf/plan's (msg_schemas/mapf_plan.schema.json); grid_state executes it as a
+temporal plan graph (core/tpg_clock.py)."""
 
 from __future__ import annotations
 
@@ -48,8 +49,8 @@ def window_payload(planner, state: dict, grid, name: str, stamp: float, whole_pl
                             length, grid, pinned)
     if paths is None:
         paths = plan_window(planner, view.positions, goals, state["step"], length, grid)
-    if view.offline or view.blocked:
-        paths = shield_window(grid, paths, view.offline, view.blocked)
+    # No rotation either: the robots of a cycle would each drive into an occupied cell (they wait instead).
+    paths = shield_window(grid, paths, view.offline, view.blocked, no_rotations=True)
     return {"episode": state["episode"], "step": state["step"], "planner": name,
             "paths": [[list(c) for c in p] for p in paths], "stamp": stamp, "state": state_digest(state["positions"])}
 

@@ -73,7 +73,7 @@ class Fleet:
                         window = {"episode": s["episode"], "step": s["step"], "planner": "test",
                                   "paths": [[list(c) for c in p] for p in paths], "state": state_digest(s["positions"])}
                         validate("plan", window)
-                        prog, ev, why = self.clock.on_window(window, self.t)
+                        states, prog, ev, why = self.clock.on_window(window, self.t)
                         assert why is None, why
                         self.events += ev
                         self.progress += prog
@@ -153,25 +153,38 @@ def test_a_follower_enters_a_cell_only_once_its_robot_has_reached_the_next():
     assert clock.metrics()["tpg_waits"] >= 1
 
 
-def test_a_window_that_cannot_run_is_dropped_naming_why():
+def test_a_window_that_cannot_run_is_dropped_naming_why_and_the_next_is_asked_for():
     robots = ["limo1", "limo2"]
     clock = TpgClock(config(robots, [(0, 0), (2, 0)], [(2, 0), (0, 0)], ("...", "..."), t_max=20), "ep-w")
     fleet = Fleet(clock)
     fleet.run(0.5)
-    s = fleet.states[0]
+    assert clock.step == 0 and clock.requested
 
     def offer(paths, **extra):
-        w = {"episode": s["episode"], "step": s["step"], "planner": "t", "paths": [[list(c) for c in p] for p in paths],
-             **extra}
-        return clock.on_window(w, fleet.t)[2]
+        step = clock.step
+        w = {"episode": "ep-w", "step": step, "planner": "t", "paths": [[list(c) for c in p] for p in paths], **extra}
+        states, _, _, why = clock.on_window(w, fleet.t)
+        if why and why.startswith(f"window of step {step}: "):
+            # refused: the next request (state step + 1) goes out at once, from the same cells
+            assert [s["step"] for s in states] == [step + 1] and states[0]["positions"] == [[0, 0], [2, 0]], states
+        return why
 
     assert "starts on" in offer([[(1, 0)], [(2, 0)]])
     assert "more than one cell" in offer([[(0, 0), (2, 0)], [(2, 0)]])
     assert "both on" in offer([[(0, 0), (1, 0)], [(2, 0), (1, 0)]])
     assert "other cells" in offer([[(0, 0)], [(2, 0)]], state="0123456789ab")
-    assert "expected episode" in clock.on_window({"episode": "x", "step": 0, "planner": "t", "paths": []}, 1.0)[2]
+    assert "expected episode" in clock.on_window({"episode": "x", "step": 0, "planner": "t", "paths": []}, 1.0)[3]
+    assert clock.metrics()["windows_refused"] == 3
     assert offer([[(0, 0), (0, 1), (1, 1), (2, 1), (2, 0)], [(2, 0), (1, 0), (0, 0)]]) is None
     assert "already has its window" in offer([[(0, 0)], [(2, 0)]])
+
+
+def test_a_window_with_a_rotation_is_refused():
+    from llm_nar_ros.core.tpg_clock import rotation_in
+
+    square = [[(0, 0), (1, 0)], [(1, 0), (1, 1)], [(1, 1), (0, 1)], [(0, 1), (0, 0)]]
+    assert "move round a cycle" in rotation_in(square)
+    assert rotation_in([[(0, 0), (1, 0), (2, 0)], [(1, 0), (2, 0), (3, 0)]]) == ""   # following is no cycle
 
 
 def test_check_window_finds_swaps_and_followers_are_fine():
@@ -310,4 +323,50 @@ def test_a_robot_held_on_its_way_is_pinned_and_the_robot_behind_it_goes_round():
     fleet.held.clear()
     fleet.run(30.0, answer)
     assert clock.reason == "all_at_goal" and clock.metrics()["executed_collisions"] == 0
+    assert fleet.min_gap >= RELEASE - 1e-6
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_crowded_room_with_holds_pins_and_pibt_windows_keeps_every_robot_on_its_cells(seed):
+    """24 robots on an 8x8 room, a sixth of them held at any time, PIBT windows shielded as the planner nodes
+    shield them (no rotation), pins on: every robot is always on the cell it is committed to or the one it is
+    driving to, no two robots ever closer than the release distance, no window refused."""
+    import numpy as np
+
+    from llm_nar_ros.core.grid import GridMap
+    from llm_nar_ros.core.instance import random_instance
+    from llm_nar_ros.core.offline import shield_window
+    from llm_nar_ros.planners.pibt import PibtPlanner
+    from llm_nar_ros.planners.window import plan_around, plan_window
+
+    rows = ("........", "..@..@..", "........", ".@....@.", "........", "..@..@..", "........", "........")
+    grid = GridMap.from_ascii("\n".join(rows) + "\n")
+    rng = np.random.default_rng(seed)
+    inst = random_instance(grid, 24, rng)
+    robots = [f"r{i}" for i in range(24)]
+    cfg = config(robots, inst.starts, inst.goals, rows, t_max=80)
+    clock = TpgClock(cfg, f"ep-c{seed}", step_timeout_s=1e6, window=6, pin_after_s=1.0)
+    planner = PibtPlanner(seed=seed)
+    planner.reset(cfg.instance)
+    fleet = Fleet(clock)
+
+    def answer(state):
+        cells = [tuple(c) for c in state["positions"]]
+        paths = None
+        if state.get("pinned"):
+            pins = {robots.index(p["robot"]): [tuple(c) for c in p["cells"]] for p in state["pinned"]}
+            paths = plan_around(planner, cells, [tuple(g) for g in state["goals"]], state["step"], 6, grid, pins)
+        if paths is None:
+            paths = plan_window(planner, cells, None, state["step"], 6, grid)
+        return shield_window(grid, paths, set(), set(), no_rotations=True)
+
+    while clock.phase != DONE and fleet.t < 60.0:
+        fleet.held = {int(i) for i in np.flatnonzero(rng.random(24) < 0.15)}
+        fleet.run(0.5, answer)
+        for i in range(24):
+            here = cfg.grid.cell_at(tuple(fleet.xy[i]))
+            assert here in {tuple(clock.cells[i]), clock.targets[i]}, (fleet.t, i, here, clock.cells[i],
+                                                                     clock.targets[i])
+    m = clock.metrics()
+    assert m["executed_collisions"] == 0 and m["windows_refused"] == 0 and m["pins"] >= 1 and m["moves"] >= 50
     assert fleet.min_gap >= RELEASE - 1e-6

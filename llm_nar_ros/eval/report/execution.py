@@ -14,6 +14,9 @@ from .results import Results
 
 OFFLINE = "execution.jsonl"
 GRAPH = "execution-graph.jsonl"
+GRAPH_COLUMNS = ("case", "robots", "execution", "delays", "reason", "graph_s", "makespan_s", "success_rate",
+                 "tasks_done", "tasks_per_minute", "holds", "windows", "moves", "executed_collisions", "tpg_refusals",
+                 "speedup", "wall_s")
 TARGET_LOSS = 0.15        # TPG at p = 0.02 loses at most this against no delays
 TARGET_RATIO = 1.5        # TPG at least this x lockstep at p = 0.02 with 128+ robots
 STYLE = {"lockstep": ("tab:red", "o-"), "tpg": ("tab:blue", "s-"), "tpg-strict": ("tab:gray", "^--")}
@@ -129,9 +132,14 @@ def section_execution(res: Results) -> list[str]:
         lines += ["![execution](figures/execution.png)", ""]
     lines += ["### The node graph", ""]
     if graph:
-        lines += ["`execution: tpg` in the node graph (rows of `execution-graph.jsonl`):", ""]
-        cols = list(dict.fromkeys(c for r in graph for c in r if not isinstance(r[c], (list, dict))))
-        lines += table(cols, [[str(r.get(c, "")) for c in cols] for r in graph]) + [""]
+        lines += ["The whole node graph over real DDS (`python bench/execution_graph.py --record`: "
+                  "scripts/bringup.sh with `--execution` and kinematic_sim's `--delays`, per robot per graph second, "
+                  "holds of 2-10 graph s; the same seeded hold timeline for both executions). One-shot: graph "
+                  "seconds until every robot is home (lockstep: its step limit may end it first); lifelong: tasks "
+                  "per graph minute. Collisions are grid_state's executed collisions; TPG refusals are targets the "
+                  "dispatcher refused (the goal: none).", ""]
+        cols = [c for c in GRAPH_COLUMNS if any(c in r for r in graph)]
+        lines += table(cols, [["" if r.get(c) is None else str(r.get(c)) for c in cols] for r in graph]) + [""]
     else:
         lines += ["No graph runs recorded yet (`bench/results/execution-graph.jsonl`).", ""]
     return lines
