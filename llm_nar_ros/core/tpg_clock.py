@@ -128,6 +128,7 @@ class TpgClock(StepClock):
         self.pinned: dict[int, list] = {}                 # robots held on their way and their cells, until they go on
         self.pins = 0
         self.windows_refused = 0
+        self.off_track: set = set()                       # robots reported off their cells (once, until back)
         self.goal_moves: list[Optional[int]] = [None] * n  # moves a robot had made when it last reached its goal
         self.robot_moves = [0] * n                        # moves each robot has made
 
@@ -199,8 +200,13 @@ class TpgClock(StepClock):
         self.step += 1
         if self.lifelong:
             moving = [i for i, t in enumerate(self.targets) if t is not None]
+            was_offline = set(self.offline)
             cells, more = self._offline_changes(cells, now, moving)
             events.extend(more)
+            for i in was_offline - set(self.offline):
+                # Back online where it stands: that is now where it is committed to be.
+                self.cells[i], self.targets[i], self.released[i] = tuple(cells[i]), None, True
+                self.off_track.discard(i)
         self.positions = cells
         self.expected = cells
         self.request_offline = frozenset(self.offline)
@@ -292,6 +298,22 @@ class TpgClock(StepClock):
         goals = self.goals()
         grid = self.config.grid
         release = 0.5 * grid.cell_size + self.footprint_m
+        for i, tr in enumerate(self.tracks):
+            # A robot's pose is on the cell it is committed to or on the one it drives to; anything else is news.
+            if i in self.offline or not self.fresh(i, now):
+                continue
+            if tr.cell != tuple(self.cells[i]) and tr.cell != self.targets[i]:
+                if i in self.off_track:
+                    continue
+                self.off_track.add(i)
+                events.append(self.event("info", now, f"{self.config.robots[i]} is on {list(tr.cell)}: committed "
+                                         f"to {list(self.cells[i])}, target {self.targets[i]}, released "
+                                         f"{self.released[i]}, window progress "
+                                         f"{self.tpg.progress[i] if self.tpg else None} of "
+                                         f"{self.tpg.visits[i][:6] if self.tpg else None}",
+                                         robots=[self.config.robots[i]]))
+            elif i in self.off_track:
+                self.off_track.discard(i)
         for i, target in enumerate(self.targets):
             if target is None or i in self.offline:
                 continue
