@@ -102,8 +102,8 @@ class MecanumRobot:
     def active_command(self, now: float) -> tuple[float, float, float]:
         """The command in force at ``now``: zero when held, when none was given or it is older than
         ``cmd_timeout``."""
-        if self.held or self._cmd_time is None:
-            return (0.0, 0.0, 0.0)
+        if self.held or self._cmd_time is None or now < self._cmd_time - 1e-9:
+            return (0.0, 0.0, 0.0)   # held, never commanded, or before the newest command came (see KinematicSim)
         if now - self._cmd_time > self.params.cmd_timeout + 1e-9:  # float sums of dt
             return (0.0, 0.0, 0.0)
         return self._cmd

@@ -202,9 +202,16 @@ class KinematicSim(Node):
         stamp = self._stamp()
         if self.clock_pub is not None:
             self.clock_pub.publish(ClockMsg(clock=stamp))
+        # Following the wall clock (speedup 1), a starved process sees long ticks: integrated in one step, a robot
+        # went on at its newest command for the whole gap and jumped up to a cell (150 robots on a busy host). In
+        # steps of the nominal tick, it goes without a command until the newest one came, and brakes meanwhile.
+        n = max(1, math.ceil(dt * self.rate_hz / self.speedup - 1e-6))
+        h, start = dt / n, previous * 1e-9
         poses = []
         for robot in self.robots.values():
-            s = robot.step(dt, self.now_s())
+            for k in range(1, n):
+                robot.step(h, start + k * h)
+            s = robot.step(h, self.now_s())
             pose = Pose()
             pose.position.x, pose.position.y = s.x, s.y
             o = pose.orientation

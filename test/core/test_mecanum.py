@@ -151,3 +151,24 @@ def test_bad_params_rejected():
         MecanumParams(max_accel=-1.0)
     with pytest.raises(ValueError, match="time_constant"):
         MecanumParams(time_constant=float("nan"))
+
+
+def test_a_long_gap_in_small_steps_brakes_until_the_newest_command_came():
+    # A starved simulator: the robot drove at 0.3 m/s, then nothing was simulated for 2 s, and the newest
+    # command (the same twist) came only at the end of the gap. Stepped through the gap, the robot brakes until
+    # that command came (none was in force) instead of driving on for the whole gap.
+    params = MecanumParams(time_constant=0.15, max_vx=0.5, max_vy=0.5, max_accel=1.0, cmd_timeout=0.3)
+    robot = MecanumRobot(params, MecanumState())
+    for k in range(1, 51):   # 1 s at 0.3 m/s, 50 Hz
+        robot.command(0.3, 0.0, 0.0, 0.02 * (k - 1))
+        robot.step(0.02, 0.02 * k)
+    x0 = robot.state.x
+    robot.command(0.3, 0.0, 0.0, 3.0)           # processed at the end of the gap
+    for k in range(1, 101):
+        robot.step(0.02, 1.0 + 0.02 * k)
+    assert robot.state.x - x0 < 0.1             # braked
+    # The same gap in one step drives on at the command for the whole 2 s (what kinematic_sim did).
+    one = MecanumRobot(params, MecanumState(vx=0.3))
+    one.command(0.3, 0.0, 0.0, 3.0)
+    one.step(2.0, 3.0)
+    assert one.state.x > 0.5
