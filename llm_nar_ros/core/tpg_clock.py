@@ -28,8 +28,8 @@ geofence, pauses, offline robots and journal it keeps):
   last reached its goal, and success and ``average_step`` are judged on graph time.
 - A window that takes every robot to its goal is followed by another only if it stalls (or, lifelong, the goals
   change or a robot goes offline); otherwise the next one is asked for once ``remake_share`` of its moves are done.
-- A robot held on its way (its move older than ``pin_after_s``, its cell not left) that others wait for is
-  *pinned*: the next window is asked for with it and its cells in ``pinned``, and the planners route the others
+- One-shot: a robot held on its way (its move older than ``pin_after_s``, its cell not left) that others wait for
+  is *pinned*: the next window is asked for with it and its cells in ``pinned``, and the planners route the others
   round it (planners/window.plan_around) in every window until it has left its cell; then it rejoins. Counted in
   ``pins``.
 - A move not done within ``step_timeout_s`` is a ``robot_timeout`` (lifelong: that robot goes offline, stuck).
@@ -370,7 +370,9 @@ class TpgClock(StepClock):
         tpg, n = self.tpg, len(self.targets)
         if tpg is None:
             return "no window"
-        if self.pin_after_s > 0:
+        # Pins in one-shot runs only: offline they did not help lifelong throughput (bench/execution.py), and at 150
+        # robots every routed-round window rebuilt the planner (about a second of PIBT's distance tables each).
+        if self.pin_after_s > 0 and not self.lifelong:
             i = self._overdue(self.last_now)
             if i is not None:
                 self.pinned[i] = [tuple(self.cells[i]), tuple(self.targets[i])]
