@@ -207,6 +207,8 @@ class TpgClock(StepClock):
                 # Back online where it stands: that is now where it is committed to be.
                 self.cells[i], self.targets[i], self.released[i] = tuple(cells[i]), None, True
                 self.off_track.discard(i)
+                if getattr(self, "_committed_seen", None):
+                    self._committed_seen[i] = (tuple(cells[i]), None)
         self.positions = cells
         self.expected = cells
         self.request_offline = frozenset(self.offline)
@@ -448,7 +450,9 @@ class TpgClock(StepClock):
                                     f"{now - self.waiting_since:.1f} s after its state (action_timeout_s "
                                     f"{self.action_timeout_s})", now, event="stall"))
             return states, events
+        events.extend(self.check_commitments(now))
         events.extend(self._arrivals(now))
+        events.extend(self.check_commitments(now))
         for i in range(n):
             late = now - self.move_started[i] > self.step_timeout_s
             if self.targets[i] is not None and i not in self.offline and late:
@@ -483,6 +487,20 @@ class TpgClock(StepClock):
         if not self.progress_dirty or not self.cells:
             return None
         return self.progress(now)
+
+    def check_commitments(self, now: float) -> list[dict]:
+        """A robot's committed cell changes only to the target it arrived on (or where it rejoins): anything else
+        is named in an info event (a diagnostic: it has not been seen in the tests)."""
+        events = []
+        last = getattr(self, "_committed_seen", None)
+        if last is not None and len(last) == len(self.cells):
+            for i, (before, now_cell) in enumerate(zip(last, self.cells)):
+                if tuple(before[0]) != tuple(now_cell) and tuple(now_cell) != before[1] and i not in self.offline:
+                    events.append(self.event("info", now, f"{self.config.robots[i]}'s committed cell went from "
+                                             f"{list(before[0])} to {list(now_cell)} (its target was {before[1]})",
+                                             robots=[self.config.robots[i]]))
+        self._committed_seen = [(tuple(c), t, ) for c, t in zip(self.cells, self.targets)]
+        return events
 
     # -- the end ------------------------------------------------------------------------------------
     def _finish(self, reason: str, now: float, events: list[dict]) -> None:
