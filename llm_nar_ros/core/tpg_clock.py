@@ -104,7 +104,10 @@ class TpgClock(StepClock):
     remake_share: float = 0.5        # the next window is asked for once this share of the moves is done
     step_time_s: float = 4.0         # one-shot: the episode ends t_max * step_time_s graph seconds after state 0
     footprint_m: float = 0.2         # the robot's radius: its cell is free once its centre is this far beyond it
-    pin_after_s: float = 5.0         # a robot this long on one move that others wait for is routed round (0: never)
+    # A robot this long on one move that others wait for is routed round (0: never, the default: every pin is a
+    # window request, and no robot starts a move while one is open; at 128 robots with delays a pin came every
+    # second, each a LaCAM* search round the pinned robots, and the fleet mostly stood: a move timed out).
+    pin_after_s: float = 0.0
 
     tpg: Optional[TemporalPlanGraph] = field(default=None, init=False)
 

@@ -115,8 +115,9 @@ class GridStateNode(Node):
             remake_share=declare(self, "remake_share", 0.5, "execution tpg: the next window is asked for once "
                                  "this share of the window's moves is done", low=0.01, high=1.0,
                                  live=knob("remake_share")),
-            pin_after_s=declare(self, "pin_after_s", 5.0, "execution tpg: a robot this long on one move that others "
-                                "wait for is routed round in the next window, graph seconds (0: never)", low=0.0,
+            pin_after_s=declare(self, "pin_after_s", 0.0, "execution tpg, one episode: a robot this long on one move "
+                                "that others wait for is routed round in the next windows, graph seconds (0: never)",
+                                low=0.0,
                                 high=3600.0, live=knob("pin_after_s")),
             step_time_s=declare(self, "step_time_s", 4.0, "execution tpg, one episode: graph seconds one step of "
                                 "t_max stands for (the episode ends t_max * step_time_s after state 0)", low=0.01,
