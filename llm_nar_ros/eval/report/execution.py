@@ -16,7 +16,7 @@ OFFLINE = "execution.jsonl"
 GRAPH = "execution-graph.jsonl"
 GRAPH_COLUMNS = ("case", "robots", "execution", "delays", "reason", "graph_s", "makespan_s", "success_rate",
                  "tasks_done", "tasks_per_minute", "holds", "windows", "moves", "executed_collisions", "tpg_refusals",
-                 "speedup", "wall_s")
+                 "speedup", "wall_s", "note")
 TARGET_LOSS = 0.15        # TPG at p = 0.02 loses at most this against no delays
 TARGET_RATIO = 1.5        # TPG at least this x lockstep at p = 0.02 with 128+ robots
 STYLE = {"lockstep": ("tab:red", "o-"), "tpg": ("tab:blue", "s-"), "tpg-strict": ("tab:gray", "^--")}
@@ -154,7 +154,8 @@ def plot_execution(res: Results, out: Path) -> Optional[Path]:
     from .figures import _pyplot, _save
 
     plt = _pyplot()
-    graph = group_rows(res.other_rows.get(GRAPH) or [])
+    # Graph rows in the offline rows' keys only (bench/execution_graph.py's rows are cases of their own: the table)
+    graph = group_rows([r for r in res.other_rows.get(GRAPH) or [] if "kind" in r])
     groups = group_rows(rows)
     panels = list(dict.fromkeys(k[:5] for k in groups))
     cols = min(4, len(panels))
