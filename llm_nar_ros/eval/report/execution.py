@@ -151,7 +151,7 @@ def plot_execution(res: Results, out: Path) -> Optional[Path]:
     rows = res.other_rows.get(OFFLINE)
     if not rows:
         return None
-    from .figures import _pyplot, _save
+    from .figure_files import pyplot as _pyplot, save as _save
 
     plt = _pyplot()
     # Graph rows in the offline rows' keys only (bench/execution_graph.py's rows are cases of their own: the table)

@@ -14,30 +14,13 @@ from ..paper import AVERAGE_STEP, SUCCESS_RATE
 from .results import (CBS, LLM, LLM_NAR, NAR, NAR_GREEDY, OURS, PIBT, TRAJECTORY_CELL, TRAJECTORY_SEED, Results,
                       label_of)
 from .scale import recorded_cells
+from .figure_files import pyplot as _pyplot, save as _save
 from .stats import map_groups, map_label, per_cell
 
-FIGURE_DPI = 100
 TRAJECTORY_SOURCES = (CBS, NAR, NAR_GREEDY, PIBT, LLM, LLM_NAR)
 COLOURS = {CBS.file: "tab:green", NAR.file: "tab:blue", PIBT.file: "tab:orange", LLM.file: "tab:purple",
            LLM_NAR.file: "tab:red", NAR_GREEDY.file: "tab:cyan", "lacam.jsonl": "tab:brown",
            "lacam_nar.jsonl": "tab:pink", "lacam_nar-full-guide.jsonl": "tab:gray"}
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, out: Path) -> Path:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    # No Software/date metadata: the same data gives the same bytes.
-    fig.savefig(out, dpi=FIGURE_DPI, metadata={"Software": None})
-    _pyplot().close(fig)
-    return out
 
 
 def plot_curves(res: Results, out: Path, key: str, paper: dict, ylabel: str) -> Path:
