@@ -132,6 +132,7 @@ class TpgClock(StepClock):
         self.pins = 0
         self.windows_refused = 0
         self.off_track: set = set()                       # robots reported off their cells (once, until back)
+        self._committed_seen: list = []                   # (cell, target) per robot at the last check
         self.goal_moves: list[Optional[int]] = [None] * n  # moves a robot had made when it last reached its goal
         self.robot_moves = [0] * n                        # moves each robot has made
 
@@ -210,7 +211,7 @@ class TpgClock(StepClock):
                 # Back online where it stands: that is now where it is committed to be.
                 self.cells[i], self.targets[i], self.released[i] = tuple(cells[i]), None, True
                 self.off_track.discard(i)
-                if getattr(self, "_committed_seen", None):
+                if self._committed_seen:
                     self._committed_seen[i] = (tuple(cells[i]), None)
         self.positions = cells
         self.expected = cells
@@ -495,14 +496,14 @@ class TpgClock(StepClock):
         """A robot's committed cell changes only to the target it arrived on (or where it rejoins): anything else
         is named in an info event (a diagnostic: it has not been seen in the tests)."""
         events = []
-        last = getattr(self, "_committed_seen", None)
-        if last is not None and len(last) == len(self.cells):
+        last = self._committed_seen
+        if len(last) == len(self.cells):
             for i, (before, now_cell) in enumerate(zip(last, self.cells)):
                 if tuple(before[0]) != tuple(now_cell) and tuple(now_cell) != before[1] and i not in self.offline:
                     events.append(self.event("info", now, f"{self.config.robots[i]}'s committed cell went from "
                                              f"{list(before[0])} to {list(now_cell)} (its target was {before[1]})",
                                              robots=[self.config.robots[i]]))
-        self._committed_seen = [(tuple(c), t, ) for c, t in zip(self.cells, self.targets)]
+        self._committed_seen = [(tuple(c), t) for c, t in zip(self.cells, self.targets)]
         return events
 
     # -- the end ------------------------------------------------------------------------------------

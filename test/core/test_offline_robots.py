@@ -51,3 +51,17 @@ def test_the_gate_lets_a_robot_rejoin_far_from_where_it_went_offline():
     gate.record(back)
     jump = gate.admit(state(7, [(4, 0), (0, 2)]))   # a was online: a jump of 3 cells is refused
     assert not jump.go and "robot 'a'" in jump.reason
+
+
+def test_a_rotation_is_found_and_a_shielded_window_waits_it_out():
+    from llm_nar_ros.core.offline import rotating, shield_window
+
+    square = [(0, 0), (1, 0), (1, 1), (0, 1)]
+    turned = [(1, 0), (1, 1), (0, 1), (0, 0)]
+    assert rotating(square, turned) == {0, 1, 2, 3}
+    assert rotating([(0, 0), (1, 0)], [(1, 0), (2, 0)]) == set()          # following is no cycle
+    grid = GridMap.from_ascii("....\n....\n")
+    paths = [[square[i], turned[i]] for i in range(4)] + [[(3, 0), (3, 1)]]
+    out = shield_window(grid, paths, set(), set(), no_rotations=True)
+    assert [p[1] for p in out[:4]] == square and out[4] == [(3, 0), (3, 1)]   # the four wait, the fifth goes
+    assert shield_window(grid, paths, set(), set())[0][1] == (1, 0)          # without the rule they turn

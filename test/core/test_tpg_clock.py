@@ -370,3 +370,25 @@ def test_a_crowded_room_with_holds_pins_and_pibt_windows_keeps_every_robot_on_it
     m = clock.metrics()
     assert m["executed_collisions"] == 0 and m["windows_refused"] == 0 and m["pins"] >= 1 and m["moves"] >= 50
     assert fleet.min_gap >= RELEASE - 1e-6
+
+
+def test_a_restarted_clock_goes_on_from_its_journal_and_asks_for_a_window():
+    robots = ["limo1", "limo2"]
+    cfg = config(robots, [(0, 0), (0, 1)], [(4, 0), (4, 1)], (".....", "....."), t_max=40)
+
+    def answer(state):   # each robot straight along its own row
+        return [[(x, c[1]) for x in range(c[0], 5)] for c in state["positions"]]
+
+    clock = TpgClock(cfg, "ep-r", step_timeout_s=30.0)
+    fleet = Fleet(clock)
+    fleet.run(1.5, answer)
+    snap = clock.snapshot()
+    assert snap["tpg"]["cells"] == [list(c) for c in clock.cells] and snap["tpg"]["moves"] == clock.moves > 0
+    again = TpgClock(cfg, "ep-r", step_timeout_s=30.0)
+    again.restore(snap, fleet.t)
+    assert again.cells == [tuple(c) for c in clock.cells] and again.targets == [None, None] and again.tpg is None
+    fleet.clock = again
+    fleet.run(30.0, answer)
+    assert again.reason == "all_at_goal" and again.metrics()["executed_collisions"] == 0
+    assert again.metrics()["moves"] == 8 and again.windows >= 2   # the moves before the restart count too
+    assert fleet.min_gap >= RELEASE - 1e-6
