@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -50,7 +51,7 @@ def last_json(text: str) -> dict:
     return {}
 
 
-def params_for(name: str, work: Path, seed: int) -> tuple[Path, list[str]]:
+def params_for(name: str, work: Path, seed: int, step_timeout_s: float) -> tuple[Path, list[str]]:
     """The params file and the bring-up arguments of a case."""
     work.mkdir(parents=True, exist_ok=True)
     if name == "oneshot-128":
@@ -66,11 +67,19 @@ def params_for(name: str, work: Path, seed: int) -> tuple[Path, list[str]]:
         raise SystemExit(f"unknown case {name!r} (known: oneshot-128, lifelong-150)")
     if res.returncode != 0 or params is None or not params.is_file():
         raise SystemExit(f"make-params failed: {res.stderr[-2000:]}")
+    # A move may meet several holds back to back (at 0.02 per robot per second, 128 robots and 10 s holds a robot
+    # held twice on one move is a matter of minutes): grid_state's step_timeout_s (20 s in every params file) is
+    # a fault bound, set here above the delays the run injects.
+    text = params.read_text()
+    pattern = re.compile(r"step_timeout_s: [0-9.]+")
+    if not pattern.search(text):
+        raise SystemExit(f"{params}: no grid_state step_timeout_s to set")
+    params.write_text(pattern.sub(f"step_timeout_s: {float(step_timeout_s)}", text, count=1))
     return params, args
 
 
 def one(name: str, execution: str, args, work: Path) -> dict:
-    params, extra = params_for(name, work, args.seed)
+    params, extra = params_for(name, work, args.seed, args.step_timeout)
     log_dir = work / f"bringup-{execution}"
     cmd = [str(ROOT / "scripts/bringup.sh"), str(params), *extra, "--execution", execution, "--seed", str(args.seed),
            "--domain", str(args.domain), "--timeout", str(args.timeout), "--log-dir", str(log_dir), "--no-view",
@@ -96,13 +105,15 @@ def one(name: str, execution: str, args, work: Path) -> dict:
     if moves is None and execution == "lockstep":
         moves = None   # lockstep counts steps, not moves (soc is the robots' steps off their goals)
     row = {"case": name, "execution": execution, "delays": args.delays, "robots": robots, "seed": args.seed,
-           "speedup": args.speedup, "exit": res.returncode, "ok": m.get("ok"), "reason": m.get("reason"),
+           "speedup": args.speedup, "step_timeout_s": args.step_timeout, "exit": res.returncode, "ok": m.get("ok"),
+           "reason": m.get("reason"),
            "wall_s": round(wall, 1), "graph_s": None if graph_s is None else round(graph_s, 2),
            "steps": m.get("steps"), "executed_collisions": m.get("executed_collisions"),
            "tpg_refusals": m.get("tpg_refusals"), "refused": m.get("events", {}).get("refused", 0),
            "holds": m.get("events", {}).get("robot_delayed", 0), "windows": m.get("windows"), "moves": moves,
            "tpg_waits": m.get("tpg_waits"), "success_rate": m.get("success_rate"), "makespan_s": m.get("makespan_s"),
            "tasks_done": m.get("tasks_done"), "tasks_per_minute": m.get("tasks_per_minute"),
+           "idle_per_move_s": m.get("idle_per_move_s"),
            "log_dir": str(log_dir.relative_to(ROOT)) if ROOT in log_dir.parents else str(log_dir)}
     if moves and graph_s:
         # The graph's time per robot move: graph seconds x robots / moves (lower is better; lockstep has none).
@@ -118,6 +129,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=300.0, help="lifelong: graph seconds per run (default 300)")
     ap.add_argument("--speedup", type=float, default=1.0, help="sim time speedup (default 1: 128+ robots on 2 cores)")
     ap.add_argument("--timeout", type=float, default=1800.0, help="wall seconds a one-shot run may take")
+    ap.add_argument("--step-timeout", type=float, default=60.0,
+                    help="grid_state step_timeout_s of the runs (default 60: above 10 s holds met back to back)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--domain", type=int, default=None)
     ap.add_argument("--force", action="store_true")

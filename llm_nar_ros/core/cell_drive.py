@@ -1,9 +1,11 @@
 """Drive one mecanum robot to a cell centre (no ROS here): pose in, body-frame twist out.
 
 Proportional on the position error, the commanded world velocity limited in magnitude (``max_speed``, or a
-lower ``speed_limit`` for one command) and in change per second (``max_accel``), zero inside ``arrival_tol``,
-rotated into the body frame by the yaw, and a proportional yaw hold at 0. A speed limit below the last
-command brakes at once (as a hold does); speeding up again is accel-limited.
+lower ``speed_limit`` for one command), zero inside ``arrival_tol``, rotated into the body frame by the yaw,
+and a proportional yaw hold at 0. Speeding up is limited in change per second (``max_accel``); slowing down is
+not: the command drops at once to the part of the last one that the wanted velocity keeps (the base brakes at its
+own limit). An accel-limited brake overshot whole cells when the control loop was starved: each late period
+changed the command by only ``max_accel * dt`` of the nominal period while the robot ran on at the old speed.
 """
 
 from __future__ import annotations
@@ -47,14 +49,17 @@ class CellDrive:
             self.reset()
             return 0.0, 0.0, 0.0
         cap = self.max_speed if speed_limit is None else max(0.0, min(self.max_speed, speed_limit))
-        last = math.hypot(self.vx, self.vy)
-        if last > cap:
-            self.vx, self.vy = self.vx * cap / last, self.vy * cap / last
         ex, ey = tx - x, ty - y
         wx, wy = self.k_p * ex, self.k_p * ey
         speed = math.hypot(wx, wy)
         if speed > cap:
             wx, wy = wx * cap / speed, wy * cap / speed
+            speed = cap
+        # Braking is immediate: keep only the last command's component along the wanted velocity, no faster than
+        # it (a reversal or a turn drops the rest); the ramp below then only ever speeds up.
+        along = 0.0 if speed == 0.0 else (self.vx * wx + self.vy * wy) / speed
+        along = min(max(along, 0.0), speed)
+        self.vx, self.vy = (0.0, 0.0) if speed == 0.0 else (wx * along / speed, wy * along / speed)
         dvx, dvy = wx - self.vx, wy - self.vy
         dv, dv_max = math.hypot(dvx, dvy), self.max_accel * max(dt, 0.0)
         if dv > dv_max:

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Optional, Sequence
 
 from .env import episode_metrics, resolve_joint_action
 from .offline import blocked_cells
@@ -519,9 +519,11 @@ class StepClock:
         return events
 
     # -- internals ----------------------------------------------------------------------------------
-    def _incidents(self, now: float) -> list[dict]:
-        """Executed collisions and off-map robots seen in the poses, each reported once while it lasts."""
+    def _incidents(self, now: float, home: Optional[Sequence[Cell]] = None) -> list[dict]:
+        """Executed collisions and off-map robots seen in the poses, each reported once while it lasts. A robot is
+        displaced when it is more than a cell from its cell in ``home`` (default: the state's cells)."""
         grid, names, n = self.config.grid, self.config.robots, len(self.tracks)
+        homes = self.positions if home is None else home
         found: dict[tuple, tuple[str, str]] = {}
         for i in range(n):
             tr = self.tracks[i]
@@ -531,13 +533,12 @@ class StepClock:
                                           f"{beyond:.3f} m beyond the geofence (map + {self.config.geofence_margin} m)")
             elif not grid.in_bounds(tr.cell):
                 found[("offmap", i)] = ("info", f"{names[i]} is off the map at ({tr.x:.3f}, {tr.y:.3f}) m")
-            if self.positions and self.phase in (WAITING_ACTION, MOVING) and self.fresh(i, now) \
-                    and i not in self.offline:
-                home = self.positions[i]
-                far = abs(tr.cell[0] - home[0]) + abs(tr.cell[1] - home[1])
+            if homes and self.phase in (WAITING_ACTION, MOVING) and self.fresh(i, now) and i not in self.offline:
+                cell = homes[i]
+                far = abs(tr.cell[0] - cell[0]) + abs(tr.cell[1] - cell[1])
                 if far > 1:
                     found[("displaced", i)] = ("robot_displaced", f"{names[i]} is on {list(tr.cell)}, {far} cells "
-                                               f"from {list(home)} where step {self.step} has it")
+                                               f"from {list(cell)} where step {self.step} has it")
             if grid.in_bounds(tr.cell) and not grid.is_free(tr.cell):
                 found[("obstacle", i)] = ("collision", f"{names[i]} is on the obstacle cell {list(tr.cell)}")
             for j in range(i + 1, n):
@@ -567,7 +568,7 @@ class StepClock:
                     # One robot off its cells (pushed, overshot, carried) is that robot's fault, not the fleet's.
                     i = key[1]
                     events.extend(self._go_offline(i, "displaced", now, detail, cells=[
-                        self.positions[i], self.tracks[i].cell] + ([self.expected[i]] if self.phase == MOVING else [])))
+                        homes[i], self.tracks[i].cell] + ([self.expected[i]] if self.phase == MOVING else [])))
         self._active = set(found)
         if failure is not None and self.phase != DONE:
             self._finish(failure, now, events)

@@ -135,6 +135,11 @@ class TpgClock(StepClock):
         self._committed_seen: list = []                   # (cell, target) per robot at the last check
         self.goal_moves: list[Optional[int]] = [None] * n  # moves a robot had made when it last reached its goal
         self.robot_moves = [0] * n                        # moves each robot has made
+        # Overhead per move: graph seconds a robot with somewhere to go stood without a target while no other robot
+        # held it (waiting for a window, for a tick): from then until its next move began.
+        self.idle_since: list[Optional[float]] = [None] * n
+        self.idle_acc = [0.0] * n                         # idle time since its last move began, before idle_since
+        self.idle_s: list[float] = []                     # one sample per move started
 
     # -- windows ------------------------------------------------------------------------------------
     def on_joint_action(self, payload: dict, now: float):
@@ -287,6 +292,9 @@ class TpgClock(StepClock):
                 self.released[i] = False
                 self.move_started[i] = now
                 self.waited.discard(i)
+                since, self.idle_since[i] = self.idle_since[i], None
+                self.idle_s.append(self.idle_acc[i] + (0.0 if since is None else now - since))
+                self.idle_acc[i] = 0.0
             if len(group) > 1:
                 self.rotations += 1
             started = True
@@ -433,12 +441,7 @@ class TpgClock(StepClock):
         self.last_now = now
         events.extend(self._staleness(now))
         # Displacement is judged from where each robot is committed to be, not from the last state's cells.
-        self.positions, window_cells = tuple(self.cells), self.positions
-        try:
-            events.extend(self._incidents(now))
-        finally:
-            if self.phase != DONE:
-                self.positions = window_cells
+        events.extend(self._incidents(now, home=self.cells))
         if self.phase == DONE:
             return states, events
         if self.lifelong:
@@ -454,7 +457,6 @@ class TpgClock(StepClock):
                                     f"{now - self.waiting_since:.1f} s after its state (action_timeout_s "
                                     f"{self.action_timeout_s})", now, event="stall"))
             return states, events
-        events.extend(self.check_commitments(now))
         events.extend(self._arrivals(now))
         events.extend(self.check_commitments(now))
         for i in range(n):
@@ -484,7 +486,26 @@ class TpgClock(StepClock):
                 self.progress_dirty = True
             else:
                 events.extend(self._start_moves(now))
+        self._track_idle(now)
         return states, events
+
+    def _track_idle(self, now: float) -> None:
+        """Mark the robots that could move on but have no target, not for another robot (see ``idle_s``)."""
+        tpg, goals = self.tpg, self.goals()
+        for i, target in enumerate(self.targets):
+            if target is not None or i in self.offline:
+                self.idle_since[i] = None if target is None else self.idle_since[i]
+                continue
+            nxt = None if tpg is None else tpg.next_cell(i)
+            somewhere = nxt is not None or tuple(self.cells[i]) != tuple(goals[i])
+            for_another = not self.requested and nxt is not None and bool(tpg.blockers(i))
+            if somewhere and not for_another:
+                if self.idle_since[i] is None:
+                    self.idle_since[i] = now
+            elif self.idle_since[i] is not None:
+                # Its wait becomes a wait for another robot (or it has nowhere to go): the time so far counts.
+                self.idle_acc[i] += now - self.idle_since[i]
+                self.idle_since[i] = None
 
     def take_progress(self, now: float) -> Optional[dict]:
         """The progress payload when something changed since the last one (else None)."""
@@ -508,6 +529,8 @@ class TpgClock(StepClock):
 
     # -- the end ------------------------------------------------------------------------------------
     def _finish(self, reason: str, now: float, events: list[dict]) -> None:
+        if self.cells:
+            self.positions = tuple(self.cells)   # the final state: where every robot is committed to be
         self.targets = [None] * len(self.targets)
         self.progress_dirty = True
         super()._finish(reason, now, events)
@@ -526,6 +549,12 @@ class TpgClock(StepClock):
             # In moves: each robot's own moves until it last reached its goal (t_max for one off it at the end).
             cost = [self.config.t_max if m is None else m for m in self.goal_moves]
             out["soc"], out["makespan"] = int(sum(cost)), int(max(cost))
+        idle = sorted(self.idle_s)
+        if idle:
+            # Per robot move, the graph's own overhead (not the plan's waits): mean, median and 95th percentile.
+            out["idle_per_move_s"] = {"mean": round(sum(idle) / len(idle), 3), "p50": round(idle[len(idle) // 2], 3),
+                                      "p95": round(idle[min(len(idle) - 1, int(0.95 * len(idle)))], 3),
+                                      "samples": len(idle)}
         out.update(execution="tpg", windows=self.windows, moves=self.moves, tpg_waits=self.waits,
                    rotations=self.rotations, pins=self.pins, windows_refused=self.windows_refused,
                    step_time_s=self.step_time_s)

@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import array
 import json
+import os
 import signal
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any, Callable, Optional
 
 import rclpy
@@ -175,6 +177,15 @@ def declare_fleet(node: Node, own: tuple[str, ...] = ()) -> FleetConfig:
 
 def fleet_id() -> str:
     return _fleet.fleet_id if _fleet is not None else DEFAULT_FLEET_ID
+
+
+def write_journal(path: str, text: str) -> None:
+    """Write a node's journal atomically (a temporary file beside it, then os.replace): a kill at any moment
+    leaves the old journal or the new one, never half of one."""
+    target = Path(path)
+    tmp = target.with_name(target.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, target)
 
 
 def to_json_msg(payload: dict) -> String:

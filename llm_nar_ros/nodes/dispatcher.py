@@ -117,6 +117,7 @@ class DispatcherNode(Node):
         self.holds: dict[str, str] = {}         # why every robot is held now -> detail (empty: may drive)
         self.refusals = 0                       # moves refused so far (reported in the events)
         self.dt = 1.0 / rate
+        self.last_control: float | None = None   # graph time of the last control period
         self.throttled = Throttled(self)
         self.pub_cmd = [self.create_publisher(Twist, f"{r}/cmd_vel", COMMAND_QOS) for r in self.names]
         self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
@@ -610,6 +611,10 @@ class DispatcherNode(Node):
 
     def _control(self) -> None:
         now = self.now()
+        # The ramp's period is the one that passed (a starved loop runs late), at least the nominal one, at most
+        # a second (after a pause or a clock jump the ramp starts over anyway).
+        last, self.last_control = self.last_control, now
+        period = self.dt if last is None else min(max(now - last, self.dt), 1.0)
         if self.tpg:
             self._accept_targets(now)
         if self.deferred:
@@ -653,7 +658,7 @@ class DispatcherNode(Node):
                 tx, ty = self.config.grid.cell_centre(self.config.grid.cell_at(pose[:2]))
                 limit = self.drives[i].max_speed * speed_scale(now, pose[3], self.stale_timeout)
                 twist.linear.x, twist.linear.y, twist.angular.z = self.drives[i].command(
-                    pose[0], pose[1], pose[2], tx, ty, self.dt, limit)
+                    pose[0], pose[1], pose[2], tx, ty, period, limit)
             elif plan is None or fleet_held or i in robots_held or pose is None:
                 self.drives[i].reset()
             else:
@@ -662,7 +667,7 @@ class DispatcherNode(Node):
                 limit = self.drives[i].max_speed * speed_scale(now, pose[3], self.stale_timeout)
                 if i in self.approach:
                     limit *= APPROACH_SCALE
-                vx, vy, wz = self.drives[i].command(pose[0], pose[1], pose[2], tx, ty, self.dt, limit)
+                vx, vy, wz = self.drives[i].command(pose[0], pose[1], pose[2], tx, ty, period, limit)
                 if (vx or vy) and self._too_close(i, vx, vy):
                     self.drives[i].reset()
                     vx = vy = wz = 0.0

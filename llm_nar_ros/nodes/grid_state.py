@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from collections import deque
 from pathlib import Path
@@ -40,7 +39,7 @@ from ..core.step_clock import DONE, WAITING_START, StepClock
 from ..core.tpg_clock import PROGRESS_TOPIC, WINDOW_TOPIC, TpgClock
 
 from .common import (LATCHED_QOS, RELIABLE_QOS, HeartbeatWatch, Throttled, declare, declare_fleet,
-                     parse_or_drop, run, stop_signal, to_json_msg, spin_events, wait_acked)
+                     parse_or_drop, run, stop_signal, to_json_msg, spin_events, wait_acked, write_journal)
 from .pose_topics import subscribe_poses
 
 WATCH_HZ = 10.0  # wall-clock rate of the liveness check
@@ -188,10 +187,7 @@ class GridStateNode(Node):
     def _write_journal(self) -> None:
         if not self.journal:
             return
-        path = Path(self.journal)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.clock_core.snapshot()))
-        os.replace(tmp, path)  # atomic: a kill never leaves half a journal
+        write_journal(self.journal, json.dumps(self.clock_core.snapshot()))
 
     # -- input --------------------------------------------------------------------------------------
     def on_pose(self, index: int, pose: Pose, stamp_msg: Time) -> None:

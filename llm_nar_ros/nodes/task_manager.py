@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from pathlib import Path
 from typing import Optional
@@ -41,7 +40,7 @@ from ..core.messages import max_bytes
 from ..core.step_gate import StepGate
 from ..core.task_service import TASKS_TOPIC, JournalMismatch, TaskService
 from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, params_source, parse_or_drop,
-                     run, to_json_msg)
+                     run, to_json_msg, write_journal)
 from .pose_topics import FRAME_ID
 
 GOALS_TOPIC = "mapf/goals"
@@ -138,12 +137,9 @@ class TaskManagerNode(Node):
     def _write_journal(self, outbox: list[dict] = ()) -> None:
         if not self.journal:
             return
-        path = Path(self.journal)
-        tmp = path.with_name(path.name + ".tmp")
         text = self.service.journal_text()
         # The journal is one JSON object: the outbox goes in as one more key, written in the same atomic step.
-        tmp.write_text(text[:-1] + ',"outbox":' + json.dumps(list(outbox), separators=(",", ":")) + "}")
-        os.replace(tmp, path)  # atomic: a kill never leaves half a journal
+        write_journal(self.journal, text[:-1] + ',"outbox":' + json.dumps(list(outbox), separators=(",", ":")) + "}")
 
     # -- output -------------------------------------------------------------------------------------
     def now(self) -> float:

@@ -30,8 +30,27 @@ def test_acceleration_limit_ramps_the_command():
     for _ in range(30):
         vx, _, _ = d.command(0.0, 0.0, 0.0, 1.0, 0.0, 0.02)
     assert vx == pytest.approx(0.3)
-    # deceleration is limited too: target now 0.05 m behind (desired -0.1), one period changes 0.016
-    assert d.command(0.0, 0.0, 0.0, -0.05, 0.0, 0.02)[0] == pytest.approx(0.284)
+    # braking is not: target now 0.05 m behind (desired -0.1): the eastward command drops at once, and the
+    # reversal ramps up like any start (0.016 per period)
+    assert d.command(0.0, 0.0, 0.0, -0.05, 0.0, 0.02)[0] == pytest.approx(-0.016)
+
+
+def test_braking_is_immediate_and_a_turn_keeps_only_the_component_along_the_new_way():
+    d = CellDrive(max_speed=0.3, max_accel=0.8, arrival_tol=0.02, k_p=2.0)
+    for _ in range(40):
+        d.command(0.0, 0.0, 0.0, 1.0, 0.0, 0.02)          # full speed east
+    # near the target (0.05 m: k_p wants 0.1 m/s): 0.1 at once, not 0.3 - 0.016
+    assert d.command(0.0, 0.0, 0.0, 0.05, 0.0, 0.02)[0] == pytest.approx(0.1)
+    for _ in range(40):
+        d.command(0.0, 0.0, 0.0, 1.0, 0.0, 0.02)
+    # a turn north-east (45 deg): the eastward 0.3 keeps 0.3 cos 45 along the new way, the rest ramps
+    vx, vy, _ = d.command(0.0, 0.0, 0.0, 1.0, 1.0, 0.02)
+    keep = 0.3 * math.cos(math.pi / 4)
+    assert math.hypot(vx, vy) == pytest.approx(keep + 0.016)
+    assert vx == pytest.approx(vy)
+    # a late control period (a starved loop: 0.5 s) may speed up by max_accel x 0.5 s
+    d.reset()
+    assert d.command(0.0, 0.0, 0.0, 1.0, 0.0, 0.5)[0] == pytest.approx(0.3)
 
 
 def test_world_to_body_rotation_and_yaw_hold():
@@ -66,3 +85,24 @@ def test_a_lower_speed_limit_brakes_at_once_and_speeding_up_again_is_ramped():
     assert drive.command(0.0, 0.0, 0.0, 2.0, 0.0, 0.02, speed_limit=0.1)[0] == pytest.approx(0.1)  # at once
     assert drive.command(0.0, 0.0, 0.0, 2.0, 0.0, 0.02, speed_limit=0.0)[0] == pytest.approx(0.0)
     assert drive.command(0.0, 0.0, 0.0, 2.0, 0.0, 0.02)[0] == pytest.approx(0.02)   # back up at max_accel
+
+
+@pytest.mark.parametrize("period", [0.02, 0.25])
+def test_a_starved_control_loop_still_stops_the_robot_in_its_target_cell(period):
+    # The dispatcher's loop runs every `period` s of the simulator's 50 Hz, passing the nominal 0.02 s to the ramp
+    # (as it did before it measured its period). With an accel-limited brake a late loop lowered the command by
+    # 0.016 m/s per call while the robot ran on: 150 robots on a starved host ran a whole cell past their targets.
+    from llm_nar_ros.core.mecanum import MecanumParams, MecanumRobot
+    robot = MecanumRobot(MecanumParams(max_vx=0.3, max_vy=0.3, max_accel=0.8, cmd_timeout=0.3))
+    drive = CellDrive(max_speed=0.3, max_accel=0.8, arrival_tol=0.02, k_p=2.0)
+    target, t, h, next_call, furthest = 1.5, 0.0, 0.02, 0.0, 0.0   # three 0.5 m cells east
+    while t < 20.0:
+        if t >= next_call - 1e-9:
+            s = robot.state
+            robot.command(*drive.command(s.x, s.y, s.yaw, target, 0.0, 0.02), t)
+            next_call += period
+        t += h
+        robot.step(h, t)
+        furthest = max(furthest, robot.state.x)
+    assert furthest < target + 0.25                      # never into the next cell
+    assert abs(robot.state.x - target) < 0.05            # and it gets there

@@ -153,6 +153,38 @@ def test_a_follower_enters_a_cell_only_once_its_robot_has_reached_the_next():
     assert clock.metrics()["tpg_waits"] >= 1
 
 
+@pytest.mark.parametrize("late_s", [0.0, 1.0])
+def test_overhead_per_move_counts_the_wait_for_a_window_not_the_wait_for_another_robot(late_s):
+    # The corridor again, windows of 2 plan steps answered `late_s` after their state: every window costs each
+    # robot with somewhere to go that wait before its next move; limo2 waiting for limo1's cell costs nothing.
+    robots = ["limo1", "limo2"]
+    clock = TpgClock(config(robots, [(1, 0), (0, 0)], [(4, 0), (3, 0)], (".....",), t_max=30), "ep-o",
+                     step_timeout_s=30.0, window=2, remake_share=1.0)
+    fleet = Fleet(clock)
+    pending: list = []
+
+    def straight(state):
+        cells, goals = [tuple(c) for c in state["positions"]], [(4, 0), (3, 0)]
+        return [[(x, 0) for x in range(c[0], g[0] + 1)][: clock.window + 1] for c, g in zip(cells, goals)]
+
+    while clock.phase != DONE and fleet.t < 40.0:
+        fleet.run(DT, lambda s: pending.append((fleet.t + late_s, s)) if late_s else straight(s))
+        for due, s in [p for p in pending if p[0] <= fleet.t + 1e-9]:
+            pending.remove((due, s))
+            window = {"episode": s["episode"], "step": s["step"], "planner": "test",
+                      "state": state_digest(s["positions"]), "paths": [[list(c) for c in p] for p in straight(s)]}
+            fleet.events += clock.on_window(window, fleet.t)[2]
+    m = clock.metrics()
+    assert m["reason"] == "all_at_goal"
+    idle = m["idle_per_move_s"]
+    assert idle["samples"] == m["moves"] == 6 and m["windows"] >= 2
+    if late_s:
+        # Each window after the first stalls every robot with somewhere to go for 1 s (within a tick).
+        assert idle["p95"] == pytest.approx(late_s, abs=2 * DT) and idle["mean"] >= late_s / 3
+    else:
+        assert idle["p95"] <= 2 * DT    # answered at once: at most a tick or two per move
+
+
 def test_a_window_that_cannot_run_is_dropped_naming_why_and_the_next_is_asked_for():
     robots = ["limo1", "limo2"]
     clock = TpgClock(config(robots, [(0, 0), (2, 0)], [(2, 0), (0, 0)], ("...", "..."), t_max=20), "ep-w")
