@@ -17,6 +17,7 @@ each row's loss against the same execution without delays, lockstep's loss on th
 TPG / lockstep ratio.
 
     nice -n 10 python bench/execution.py --record   # the whole set, into bench/results/execution.jsonl
+    nice -n 10 python bench/execution.py --record --kinds lifelong   # one kind of run only
     python bench/execution.py --quick               # one seed, random-32-32-10 32 robots, room 64 robots 100
                                                     # ticks, delays 0 and 0.02
 """
@@ -97,6 +98,7 @@ def main() -> int:
                     "(100 ticks), delays 0 and 0.02")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--ticks", type=int, default=300, help="lifelong ticks (default 300)")
+    ap.add_argument("--kinds", default="one-shot,lifelong", help="the kinds of run to do (default both)")
     add_out_arguments(ap, "execution.jsonl")
     args = ap.parse_args()
     seeds = range(1 if args.quick else args.seeds)
@@ -112,7 +114,10 @@ def main() -> int:
     jobs += [("lifelong", (name, prob, n, p, e, d, s, ticks), (name, n, p, e, d, s, ticks))
              for name, prob, n, p in life for d in delays for s in seeds for e in executions(n, "lifelong")]
     jobs.sort(key=lambda j: j[1][1] if j[0] == "one-shot" else j[1][2] * 2)
-    todo = [(kind, a) for kind, a, k in jobs if (kind,) + k not in have]
+    kinds = set(args.kinds.split(","))
+    if kinds - {"one-shot", "lifelong"}:
+        ap.error(f"--kinds: {sorted(kinds - {'one-shot', 'lifelong'})} (known: one-shot, lifelong)")
+    todo = [(kind, a) for kind, a, k in jobs if (kind,) + k not in have and kind in kinds]
     print(f"seeds {list(seeds)}; {len(todo)} run(s) to do, {len(jobs) - len(todo)} already in {path}", file=sys.stderr)
     with open(path, "a") as f:
         for kind, a in tqdm(todo, desc="execution", unit="run", file=sys.stderr):

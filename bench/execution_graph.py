@@ -51,7 +51,7 @@ def last_json(text: str) -> dict:
     return {}
 
 
-def params_for(name: str, work: Path, seed: int, step_timeout_s: float) -> tuple[Path, list[str]]:
+def params_for(name: str, work: Path, seed: int, step_timeout_s: float, footprint_m: float) -> tuple[Path, list[str]]:
     """The params file and the bring-up arguments of a case."""
     work.mkdir(parents=True, exist_ok=True)
     if name == "oneshot-128":
@@ -74,12 +74,14 @@ def params_for(name: str, work: Path, seed: int, step_timeout_s: float) -> tuple
     pattern = re.compile(r"step_timeout_s: [0-9.]+")
     if not pattern.search(text):
         raise SystemExit(f"{params}: no grid_state step_timeout_s to set")
-    params.write_text(pattern.sub(f"step_timeout_s: {float(step_timeout_s)}", text, count=1))
+    # grid_state's footprint_m (execution tpg: a cell is free once its robot's centre is half a cell plus this away)
+    params.write_text(pattern.sub(f"step_timeout_s: {float(step_timeout_s)}, footprint_m: {float(footprint_m)}",
+                                  text, count=1))
     return params, args
 
 
 def one(name: str, execution: str, args, work: Path) -> dict:
-    params, extra = params_for(name, work, args.seed, args.step_timeout)
+    params, extra = params_for(name, work, args.seed, args.step_timeout, args.footprint)
     log_dir = work / f"bringup-{execution}"
     cmd = [str(ROOT / "scripts/bringup.sh"), str(params), *extra, "--execution", execution, "--seed", str(args.seed),
            "--domain", str(args.domain), "--timeout", str(args.timeout), "--log-dir", str(log_dir), "--no-view",
@@ -105,7 +107,8 @@ def one(name: str, execution: str, args, work: Path) -> dict:
     if moves is None and execution == "lockstep":
         moves = None   # lockstep counts steps, not moves (soc is the robots' steps off their goals)
     row = {"case": name, "execution": execution, "delays": args.delays, "robots": robots, "seed": args.seed,
-           "speedup": args.speedup, "step_timeout_s": args.step_timeout, "exit": res.returncode, "ok": m.get("ok"),
+           "speedup": args.speedup, "step_timeout_s": args.step_timeout,
+           "footprint_m": args.footprint if execution == "tpg" else None, "exit": res.returncode, "ok": m.get("ok"),
            "reason": m.get("reason"),
            "wall_s": round(wall, 1), "graph_s": None if graph_s is None else round(graph_s, 2),
            "steps": m.get("steps"), "executed_collisions": m.get("executed_collisions"),
@@ -131,6 +134,8 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=1800.0, help="wall seconds a one-shot run may take")
     ap.add_argument("--step-timeout", type=float, default=60.0,
                     help="grid_state step_timeout_s of the runs (default 60: above 10 s holds met back to back)")
+    ap.add_argument("--footprint", type=float, default=0.2,
+                    help="grid_state footprint_m of the tpg runs (default 0.2, the robot's radius)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--domain", type=int, default=None)
     ap.add_argument("--force", action="store_true")
@@ -139,11 +144,12 @@ def main(argv=None) -> int:
     args.domain = project_domain("bench-graph", 0) if args.domain is None else args.domain
     out = out_path(args, "execution-graph.jsonl")
     print(f"seed {args.seed}, delays {args.delays}, speedup x{args.speedup:g}, out {out}", file=sys.stderr)
-    key = lambda r: (r["case"], r["execution"], r["delays"], r["seed"])  # noqa: E731
+    key = lambda r: (r["case"], r["execution"], r["delays"], r["seed"],  # noqa: E731
+                     r.get("footprint_m", 0.2) if r["execution"] == "tpg" else None)
     for name in args.cases.split(","):
         for execution in args.executions.split(","):
             rows = read_json_lines(out)[0] if out.is_file() else []
-            want = (name, execution, args.delays, args.seed)
+            want = (name, execution, args.delays, args.seed, args.footprint if execution == "tpg" else None)
             if any(key(r) == want for r in rows) and not args.force:
                 print(f"{name} {execution}: already in {out} (--force runs it again)", file=sys.stderr)
                 continue

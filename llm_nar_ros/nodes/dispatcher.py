@@ -76,7 +76,8 @@ class DispatcherNode(Node):
         drive = dict(
             max_speed=declare(self, "max_speed", 0.3, "speed limit of the commanded velocity, m/s",
                               low=0.001, high=5.0, live=drive_knob("max_speed")),
-            max_accel=declare(self, "max_accel", 0.8, "limit on the change of the commanded velocity, m/s^2",
+            max_accel=declare(self, "max_accel", 0.8, "limit on speeding up the commanded velocity, m/s^2 (braking "
+                              "is not limited)",
                               low=0.0, high=20.0, live=drive_knob("max_accel")),
             arrival_tol=declare(self, "arrival_tol", 0.02, "closer than this to the cell centre: zero command, "
                                 "metres", low=0.0, high=1.0, live=drive_knob("arrival_tol")),

@@ -121,6 +121,10 @@ class GridStateNode(Node):
             step_time_s=declare(self, "step_time_s", 4.0, "execution tpg, one episode: graph seconds one step of "
                                 "t_max stands for (the episode ends t_max * step_time_s after state 0)", low=0.01,
                                 high=3600.0, live=knob("step_time_s")),
+            footprint_m=declare(self, "footprint_m", 0.2, "execution tpg: a robot's cell is free for the next robot "
+                                "once its centre is half a cell plus this far from the cell's centre, metres (the "
+                                "robot's radius; 0: once its centre has left the cell)", low=0.0, high=10.0,
+                                live=knob("footprint_m")),
         )
         self.tpg = self.config.execution == "tpg"
         clock = TpgClock if self.tpg else StepClock

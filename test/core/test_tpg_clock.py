@@ -153,6 +153,25 @@ def test_a_follower_enters_a_cell_only_once_its_robot_has_reached_the_next():
     assert clock.metrics()["tpg_waits"] >= 1
 
 
+def test_with_no_footprint_a_cell_is_free_once_its_robot_centre_has_left_it():
+    robots = ["limo1", "limo2"]
+    clock = TpgClock(config(robots, [(1, 0), (0, 0)], [(4, 0), (3, 0)], (".....",), t_max=30), "ep-z",
+                     step_timeout_s=30.0, footprint_m=0.0)
+    fleet = Fleet(clock)
+
+    def answer(state):
+        cells, goals = [tuple(c) for c in state["positions"]], [(4, 0), (3, 0)]
+        return [[(x, 0) for x in range(c[0], g[0] + 1)] for c, g in zip(cells, goals)]
+
+    fleet.run(DT, answer)
+    while clock.targets[1] is None:
+        fleet.run(DT, answer)
+    gone = math.dist(fleet.xy[0], (0.75, 0.25))           # limo1 from the centre of (1, 0)
+    assert 0.25 - 1e-9 <= gone < RELEASE                  # out of the cell, its body not yet
+    fleet.run(30.0, answer)
+    assert clock.reason == "all_at_goal" and fleet.min_gap >= 0.25 - 1e-6
+
+
 @pytest.mark.parametrize("late_s", [0.0, 1.0])
 def test_overhead_per_move_counts_the_wait_for_a_window_not_the_wait_for_another_robot(late_s):
     # The corridor again, windows of 2 plan steps answered `late_s` after their state: every window costs each

@@ -15,8 +15,8 @@ from .results import Results
 OFFLINE = "execution.jsonl"
 GRAPH = "execution-graph.jsonl"
 GRAPH_COLUMNS = ("case", "robots", "execution", "delays", "reason", "graph_s", "makespan_s", "success_rate",
-                 "tasks_done", "tasks_per_minute", "holds", "windows", "moves", "executed_collisions", "tpg_refusals",
-                 "speedup", "wall_s", "note")
+                 "tasks_done", "tasks_per_minute", "holds", "windows", "moves", "idle_per_move_s",
+                 "executed_collisions", "tpg_refusals", "step_timeout_s", "footprint_m", "speedup", "wall_s", "note")
 TARGET_LOSS = 0.15        # TPG at p = 0.02 loses at most this against no delays
 TARGET_RATIO = 1.5        # TPG at least this x lockstep at p = 0.02 with 128+ robots
 STYLE = {"lockstep": ("tab:red", "o-"), "tpg": ("tab:blue", "s-"), "tpg-strict": ("tab:gray", "^--")}
@@ -106,6 +106,46 @@ def targets(rows: list[dict]) -> list[str]:
     return out
 
 
+def graph_cell(row: dict, column: str) -> str:
+    value = row.get(column)
+    if value is None:
+        return ""
+    if column == "idle_per_move_s":
+        return f"{value['mean']} / {value['p95']}"   # mean / 95th percentile, graph s
+    return str(value)
+
+
+def graph_targets(graph: list[dict]) -> list[str]:
+    """One line per graph case at p = 0.02: TPG's loss against its run without delays, lockstep's, TPG / lockstep.
+    A one-shot run that did not bring every robot home has no makespan: named with its reason instead."""
+    # The default release rule only (footprint_m 0.2: a cell is free once its robot's body has left it).
+    by = {(r["case"], r["execution"], r["delays"]): r for r in graph
+          if "case" in r and r.get("footprint_m") in (None, 0.2)}
+    out = []
+    for case in sorted({k[0] for k in by}):
+        metric = "tasks_per_minute" if case.startswith("lifelong") else "makespan_s"
+        cells = {}
+        for execution in ("tpg", "lockstep"):
+            for delays in ("0", "0.02,2,10"):
+                r = by.get((case, execution, delays))
+                done = r is not None and r.get(metric) is not None and (metric != "makespan_s" or r.get("ok"))
+                cells[execution, delays] = (r, float(r[metric]) if done else None)
+        parts = []
+        for execution in ("tpg", "lockstep"):
+            v0, (r2, v2) = cells[execution, "0"][1], cells[execution, "0.02,2,10"]
+            if v0 and v2:
+                lost = loss(v2, v0, "makespan" if metric == "makespan_s" else "throughput")
+                parts.append(f"{execution} loses {100 * lost:+.0f}% against no delays")
+            elif r2 is not None and v2 is None:
+                parts.append(f"{execution} at p = 0.02 ended by {r2.get('reason')} after {r2.get('graph_s')} graph s")
+        t, lk = cells["tpg", "0.02,2,10"][1], cells["lockstep", "0.02,2,10"][1]
+        if t and lk:
+            parts.append(f"tpg x{(lk / t if metric == 'makespan_s' else t / lk):.2f} lockstep at p = 0.02")
+        if parts:
+            out.append(f"- {case}: " + ", ".join(parts))
+    return out
+
+
 def section_execution(res: Results) -> list[str]:
     rows = res.other_rows.get(OFFLINE)
     graph = res.other_rows.get(GRAPH)
@@ -139,7 +179,10 @@ def section_execution(res: Results) -> list[str]:
                   "per graph minute. Collisions are grid_state's executed collisions; TPG refusals are targets the "
                   "dispatcher refused (the goal: none).", ""]
         cols = [c for c in GRAPH_COLUMNS if any(c in r for r in graph)]
-        lines += table(cols, [["" if r.get(c) is None else str(r.get(c)) for c in cols] for r in graph]) + [""]
+        lines += table(cols, [[graph_cell(r, c) for c in cols] for r in graph]) + [""]
+        lines += ["`idle_per_move_s`: per robot move, graph seconds (mean / 95th percentile) a robot with somewhere "
+                  "to go stood without a target while no other robot held it (waiting for a window, for a tick).", ""]
+        lines += graph_targets(graph) + [""]
     else:
         lines += ["No graph runs recorded yet (`bench/results/execution-graph.jsonl`).", ""]
     return lines

@@ -1,0 +1,35 @@
+"""The report's execution section, graph part: per case, TPG's and lockstep's loss to the delays and their ratio,
+a run that did not finish named by its reason."""
+
+from llm_nar_ros.eval.report.execution import graph_cell, graph_targets
+
+
+def row(case, execution, delays, **kw):
+    return {"case": case, "execution": execution, "delays": delays, **kw}
+
+
+def test_graph_targets_compare_each_execution_with_its_run_without_delays():
+    graph = [row("oneshot-128", "tpg", "0", makespan_s=200.0, ok=True),
+             row("oneshot-128", "tpg", "0.02,2,10", makespan_s=230.0, ok=True),
+             row("oneshot-128", "lockstep", "0", makespan_s=250.0, ok=True),
+             row("oneshot-128", "lockstep", "0.02,2,10", makespan_s=None, ok=False, reason="robot_timeout",
+                 graph_s=173.2),
+             row("lifelong-150", "tpg", "0", tasks_per_minute=8.0),
+             row("lifelong-150", "tpg", "0.02,2,10", tasks_per_minute=7.0),
+             row("lifelong-150", "lockstep", "0", tasks_per_minute=2.0),
+             row("lifelong-150", "lockstep", "0.02,2,10", tasks_per_minute=0.5)]
+    lines = graph_targets(graph)
+    assert lines == [
+        "- lifelong-150: tpg loses +12% against no delays, lockstep loses +75% against no delays, "
+        "tpg x14.00 lockstep at p = 0.02",
+        "- oneshot-128: tpg loses +15% against no delays, lockstep at p = 0.02 ended by robot_timeout after 173.2 "
+        "graph s"]
+
+
+def test_a_one_shot_run_that_failed_has_no_makespan_to_compare():
+    graph = [row("oneshot-128", "tpg", "0", makespan_s=200.0, ok=True),
+             row("oneshot-128", "tpg", "0.02,2,10", makespan_s=384.0, ok=False, reason="robot_timeout", graph_s=20.8)]
+    assert graph_targets(graph) == ["- oneshot-128: tpg at p = 0.02 ended by robot_timeout after 20.8 graph s"]
+    assert graph_cell({"idle_per_move_s": {"mean": 0.09, "p50": 0.0, "p95": 0.41, "samples": 9}},
+                      "idle_per_move_s") == "0.09 / 0.41"
+    assert graph_cell({}, "windows") == ""
