@@ -9,7 +9,8 @@ times; the same seeds (instance, planner and delay timeline) for every execution
 ``lockstep``; ``tpg`` (``eval.execution.TpgOptions()``: sub-ticks, release on leaving, overdue robots pinned and
 routed round, lifelong goal changes batched); ``tpg-strict`` (the first executor: release on arrival, no pins,
 a re-make on every goal change) on the 32-robot one-shot and 64-robot lifelong runs, the before of the
-before/after. Every row also carries the executed collisions (must be 0), window re-makes (and those with a
+before/after, and ``tpg-centre`` there too (a cell free once its robot's centre has left it: half a move).
+Every row also carries the executed collisions (must be 0), window re-makes (and those with a
 robot pinned), rotation groups moved and ticks with a robot waiting on another.
 
 One JSON line per run, appended as it ends (rows already in the file are skipped: resume), then a table with
@@ -40,8 +41,10 @@ from llm_nar_ros.eval.report.execution import markdown_table
 from record import ROOT, add_out_arguments, out_path  # bench/record.py: measuring apart from recording
 
 DELAYS = ("0", "0.005,2,10", "0.02,2,10")
-EXECUTIONS = {"lockstep": None, "tpg": TpgOptions(), "tpg-strict": STRICT}
-BEFORE = "tpg-strict"
+# tpg-centre: a cell is free once its robot's centre has left it (half a move; grid_state's footprint_m 0), for
+# robots small against their cells; the default keeps a 0.2 m radius robot's body clear of 0.6 m cells.
+EXECUTIONS = {"lockstep": None, "tpg": TpgOptions(), "tpg-strict": STRICT, "tpg-centre": TpgOptions(release_share=0.5)}
+SMALL_ONLY = ("tpg-strict", "tpg-centre")
 MAPS = ("random-32-32-10", "warehouse-10-20-10-2-1", "den312d")
 ONE_SHOT = [(m, n, planner) for n in (32, 128) for m in MAPS for planner in ("lacam", "pibt")]
 ROOM = ROOT / "data" / "lorr" / "example_problems" / "room.domain" / "room-example_150.json"
@@ -54,7 +57,7 @@ COUNTERS = ("executed_collisions", "window_remakes", "pin_remakes", "rotation_gr
 def executions(robots: int, kind: str) -> list[str]:
     """Every run gets lockstep and tpg; the small ones also the first executor (the before)."""
     small = robots == (32 if kind == "one-shot" else 64)
-    return [e for e in EXECUTIONS if e != BEFORE or small]
+    return [e for e in EXECUTIONS if e not in SMALL_ONLY or small]
 
 
 def key(row: dict) -> tuple:
@@ -117,7 +120,8 @@ def main() -> int:
     kinds = set(args.kinds.split(","))
     if kinds - {"one-shot", "lifelong"}:
         ap.error(f"--kinds: {sorted(kinds - {'one-shot', 'lifelong'})} (known: one-shot, lifelong)")
-    todo = [(kind, a) for kind, a, k in jobs if (kind,) + k not in have and kind in kinds]
+    jobs = [j for j in jobs if j[0] in kinds]
+    todo = [(kind, a) for kind, a, k in jobs if (kind,) + k not in have]
     print(f"seeds {list(seeds)}; {len(todo)} run(s) to do, {len(jobs) - len(todo)} already in {path}", file=sys.stderr)
     with open(path, "a") as f:
         for kind, a in tqdm(todo, desc="execution", unit="run", file=sys.stderr):

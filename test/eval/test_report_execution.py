@@ -9,9 +9,9 @@ def row(case, execution, delays, **kw):
 
 
 def test_graph_targets_compare_each_execution_with_its_run_without_delays():
-    graph = [row("oneshot-128", "tpg", "0", makespan_s=200.0, ok=True),
-             row("oneshot-128", "tpg", "0.02,2,10", makespan_s=230.0, ok=True),
-             row("oneshot-128", "lockstep", "0", makespan_s=250.0, ok=True),
+    graph = [row("oneshot-128", "tpg", "0", makespan_s=200.0, ok=True, reason="all_at_goal"),
+             row("oneshot-128", "tpg", "0.02,2,10", makespan_s=230.0, ok=True, reason="all_at_goal"),
+             row("oneshot-128", "lockstep", "0", makespan_s=None, graph_s=150.0, ok=True, reason="all_at_goal"),
              row("oneshot-128", "lockstep", "0.02,2,10", makespan_s=None, ok=False, reason="robot_timeout",
                  graph_s=173.2),
              row("lifelong-150", "tpg", "0", tasks_per_minute=8.0),
@@ -24,10 +24,15 @@ def test_graph_targets_compare_each_execution_with_its_run_without_delays():
         "tpg x14.00 lockstep at p = 0.02",
         "- oneshot-128: tpg loses +15% against no delays, lockstep at p = 0.02 ended by robot_timeout after 173.2 "
         "graph s"]
+    # lockstep home at p = 0.02 too: its graph_s is its makespan
+    graph[3] = row("oneshot-128", "lockstep", "0.02,2,10", makespan_s=None, ok=True, reason="all_at_goal",
+                   graph_s=460.0)
+    assert graph_targets(graph)[1] == ("- oneshot-128: tpg loses +15% against no delays, lockstep loses +207% against "
+                                       "no delays, tpg x2.00 lockstep at p = 0.02")
 
 
 def test_a_one_shot_run_that_failed_has_no_makespan_to_compare():
-    graph = [row("oneshot-128", "tpg", "0", makespan_s=200.0, ok=True),
+    graph = [row("oneshot-128", "tpg", "0", makespan_s=200.0, ok=True, reason="all_at_goal"),
              row("oneshot-128", "tpg", "0.02,2,10", makespan_s=384.0, ok=False, reason="robot_timeout", graph_s=20.8)]
     assert graph_targets(graph) == ["- oneshot-128: tpg at p = 0.02 ended by robot_timeout after 20.8 graph s"]
     assert graph_cell({"idle_per_move_s": {"mean": 0.09, "p50": 0.0, "p95": 0.41, "samples": 9}},

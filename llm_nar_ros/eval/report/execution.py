@@ -19,7 +19,8 @@ GRAPH_COLUMNS = ("case", "robots", "execution", "delays", "reason", "graph_s", "
                  "executed_collisions", "tpg_refusals", "step_timeout_s", "footprint_m", "speedup", "wall_s", "note")
 TARGET_LOSS = 0.15        # TPG at p = 0.02 loses at most this against no delays
 TARGET_RATIO = 1.5        # TPG at least this x lockstep at p = 0.02 with 128+ robots
-STYLE = {"lockstep": ("tab:red", "o-"), "tpg": ("tab:blue", "s-"), "tpg-strict": ("tab:gray", "^--")}
+STYLE = {"lockstep": ("tab:red", "o-"), "tpg": ("tab:blue", "s-"), "tpg-strict": ("tab:gray", "^--"),
+         "tpg-centre": ("tab:green", "d-.")}
 
 
 def _metric(kind: str) -> str:
@@ -128,8 +129,12 @@ def graph_targets(graph: list[dict]) -> list[str]:
         for execution in ("tpg", "lockstep"):
             for delays in ("0", "0.02,2,10"):
                 r = by.get((case, execution, delays))
-                done = r is not None and r.get(metric) is not None and (metric != "makespan_s" or r.get("ok"))
-                cells[execution, delays] = (r, float(r[metric]) if done else None)
+                value = None if r is None else r.get(metric)
+                if r is not None and metric == "makespan_s":
+                    # Lockstep has no makespan_s: an episode that brought every robot home lasted its graph_s.
+                    home = r.get("ok") and r.get("reason") == "all_at_goal"
+                    value = (value if value is not None else r.get("graph_s")) if home else None
+                cells[execution, delays] = (r, None if value is None else float(value))
         parts = []
         for execution in ("tpg", "lockstep"):
             v0, (r2, v2) = cells[execution, "0"][1], cells[execution, "0.02,2,10"]
@@ -163,7 +168,9 @@ def section_execution(res: Results) -> list[str]:
             "needs; a robot releases its cell once its body has left it (5/6 through the move: (0.3 + 0.2) / 0.6 "
             "for 0.6 m cells and a 0.2 m robot radius), a robot held past a move time while others wait on it is "
             "pinned and the others re-planned round it. `tpg-strict`: the first executor (release on arrival, no "
-            "pins), the before. One-shot: makespan, a robot not home by the instance's limit counts as the "
+            "pins), the before. `tpg-centre`: `tpg` with a cell free once its robot's centre has left it (half "
+            "a move: robots small against their cells; grid_state's `footprint_m` 0). One-shot: makespan, a robot "
+            "not home by the instance's limit counts as the "
             "limit. Lifelong: tasks per move time. \"loss vs 0\": against the same execution without delays; "
             "\"x lockstep\": TPG's throughput over lockstep's (one-shot: lockstep's makespan over TPG's). "
             "Collisions: every tick re-checked, and every sub-tick no cell held by two robots.", ""]
