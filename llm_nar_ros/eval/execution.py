@@ -49,10 +49,11 @@ from ..core.errors import ConfigError
 from ..core.grid import Cell, action_between
 from ..core.instance import MAPFInstance
 from ..core.tpg import TemporalPlanGraph
-from ..planners.window import plan_around, plan_window
+from ..planners.window import _one_shot_search, plan_around, plan_window
 from .episodes import percentiles_ms, transition_violations
 
 EXECUTIONS = ("lockstep", "tpg")
+WHOLE_PLAN = 100_000  # plan steps: longer than any one-shot plan (a one-shot search's whole plan is one window)
 DEFAULT_WINDOW = 16   # steps per TPG window: re-made after about half of it, so ~8 steps of look-ahead stay
 
 
@@ -285,11 +286,17 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
     refused: set[int] = set()                # overdue robots no pinned window was found for (until they move)
     goals0 = side.goals()
     one_shot_goal = [None if side.lifelong else tuple(g) for g in goals0]
+    # A one-shot search hands over its whole plan, as the graph's expert does (nodes/window_reply.py): windows of it
+    # re-searched from where the robots were committed (never a state of the plan: they run at their own pace)
+    # went round in circles, and robots never got home without delays.
+    whole = not side.lifelong and _one_shot_search(planner) is not None
+    length = WHOLE_PLAN if whole else window
+    complete = False                          # the window takes every robot to its goal (no re-make at half-time)
     on_goal = [0 if one_shot_goal[i] == where[i] else None for i in range(n)]
     sub = 0
 
     def remake(pin: set[int]) -> None:
-        nonlocal graph, goals_of_window, last_remake, pinned
+        nonlocal graph, goals_of_window, last_remake, pinned, complete
         goals = side.goals()
         committed = [m.target if (m := moves.get(i)) is not None and not m.released else where[i]
                      for i in range(n)]
@@ -297,7 +304,7 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
         paths = None
         if pin:
             cells = {i: {where[i], committed[i]} for i in pin}
-            paths = plan_around(planner, committed, goals, c.ticks, window, side.grid, cells)
+            paths = plan_around(planner, committed, goals, c.ticks, length, side.grid, cells)
             if paths is None:
                 c.pins_refused += 1
                 refused.update(pin - pinned)
@@ -305,8 +312,9 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
             else:
                 c.pin_remakes += 1
         if paths is None:
-            paths = plan_window(planner, committed, goals, c.ticks, window, side.grid)
+            paths = plan_window(planner, committed, goals, c.ticks, length, side.grid)
         c.plan_s.append(time.perf_counter() - t0)
+        complete = whole and all(tuple(p[-1]) == one_shot_goal[i] for i, p in enumerate(paths))
         if committed != where:   # moves short of their release point are the new window's first step
             paths = [[where[i]] + list(p) for i, p in enumerate(paths)]
         c.plan_calls += 1
@@ -329,7 +337,7 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
                        and sub - t > opts.pin_after * S * delays.move_ticks(i)}
             if overdue:
                 overdue &= {j for i in range(n) if i not in moves for j in graph.blockers(i)}
-        if (graph is None or graph.done or 2 * graph.executed_moves >= graph.total_moves
+        if (graph is None or graph.done or (not complete and 2 * graph.executed_moves >= graph.total_moves)
                 or (side.lifelong and goals != goals_of_window and tick - last_remake // S >= opts.goal_gap)
                 or free_again or overdue):
             remake((pinned - free_again) | overdue)

@@ -221,3 +221,14 @@ def test_a_held_robot_is_pinned_and_the_robot_behind_it_goes_round(planner):
     assert waited["pin_remakes"] == 0 and home(waited) > 30
     assert pinned["pin_remakes"] >= 1 and home(pinned) <= 14, home(pinned)
     assert all(tuple(joint[1]) != (2, 1) for joint in pinned["positions"][:30]), "1 kept off 0's cell"
+
+
+def test_a_one_shot_search_hands_over_its_whole_plan_and_tpg_keeps_up_with_lockstep():
+    # Windows of 16 steps re-searched from where the robots were committed went round in circles on the warehouse
+    # at 128 robots: without any delay three robots were not home at t_max (740 ticks; lockstep: 219).
+    inst = random_instance(read_map(MAPS_DIR / "warehouse-10-20-10-2-1.map"), 128, np.random.default_rng(0))
+    lock = run_execution_episode(one_shot("lacam"), inst, "lockstep", make_delays(128, "0", 0), inst.horizon())
+    tpg = run_execution_episode(one_shot("lacam"), inst, "tpg", make_delays(128, "0", 0), inst.horizon())
+    assert lock["csr"] and tpg["csr"] and tpg["executed_collisions"] == 0
+    assert tpg["makespan"] <= 1.1 * lock["makespan"], (tpg["makespan"], lock["makespan"])
+    assert tpg["window_remakes"] <= 2     # the plan, then at most the end of the graph
