@@ -283,6 +283,7 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
     moves: dict[int, _Move] = {}             # robot -> its move in flight
     owed_since: dict[int, int] = {}          # robot -> sub-tick from which it could make its next move
     pinned: set[int] = set()                 # robots pinned in the current window
+    released_in: dict[int, int] = {}         # robot -> the tick of its last release
     refused: set[int] = set()                # overdue robots no pinned window was found for (until they move)
     goals0 = side.goals()
     one_shot_goal = [None if side.lifelong else tuple(g) for g in goals0]
@@ -358,8 +359,13 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
             if m.done < m.duration and not delays.held(i):
                 m.done += 1
         for i, m in list(moves.items()):
-            if not m.released and all(moves[j].done >= moves[j].release for j in m.group):
+            # At most one release per robot per tick: the environment sees a cell per tick. A robot whose move was
+            # done while its rotation group waited for a held member could otherwise release that move and its next
+            # one within one tick (two cells).
+            if not m.released and all(moves[j].done >= moves[j].release and released_in.get(j) != tick
+                                      for j in m.group):
                 for j in m.group:
+                    released_in[j] = tick
                     moves[j].released = True
                     graph.advance(j)
                     where[j] = moves[j].target

@@ -232,3 +232,14 @@ def test_a_one_shot_search_hands_over_its_whole_plan_and_tpg_keeps_up_with_locks
     assert lock["csr"] and tpg["csr"] and tpg["executed_collisions"] == 0
     assert tpg["makespan"] <= 1.1 * lock["makespan"], (tpg["makespan"], lock["makespan"])
     assert tpg["window_remakes"] <= 2     # the plan, then at most the end of the graph
+
+
+@pytest.mark.parametrize("seed", [37, 38])
+def test_a_robot_released_with_its_rotation_group_does_not_land_its_next_move_in_the_same_tick(seed):
+    # 24 robots on an open 6 x 6 grid, holds of 1-4 ticks at 0.2: a rotation group waits for a held member while
+    # the others' moves are done; released together, one of them started and released its next move within the
+    # same tick, and the environment saw it jump two cells (MapError).
+    inst = generate_instance(6, 0.0, 24, seed)
+    res = run_execution_episode(one_shot("lacam"), inst, "tpg", make_delays(24, "0.2,1,4", seed), t_max=300)
+    assert res["executed_collisions"] == 0, res["collision_details"]
+    assert res["csr"]
