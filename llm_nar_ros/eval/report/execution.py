@@ -103,6 +103,11 @@ def targets(rows: list[dict]) -> list[str]:
         verdict = [f"loss {100 * tpg_loss:+.0f}% ({'meets' if tpg_loss <= TARGET_LOSS else 'misses'} <= 15%)"]
         if k[2] >= 128:
             verdict.append(f"x{ratio:.2f} lockstep ({'meets' if ratio >= TARGET_RATIO else 'misses'} >= 1.5)")
+        lock0 = groups.get(k[:-2] + ("lockstep", "0"))
+        if lock0:
+            # The loss is against TPG's own run without delays: how good that run is, against lockstep's.
+            b, lb = mean(base, metric), mean(lock0, metric)
+            verdict.append(f"without delays x{(lb / b if metric == 'makespan' else b / lb):.2f} lockstep")
         out.append(f"- {k[1]} {k[2]} robots, {k[3]}: " + ", ".join(verdict))
     return out
 
