@@ -49,7 +49,7 @@ from ..core.errors import ConfigError
 from ..core.grid import Cell, action_between
 from ..core.instance import MAPFInstance
 from ..core.tpg import TemporalPlanGraph
-from ..planners.window import _one_shot_search, plan_around, plan_window
+from ..planners.window import one_shot_search, plan_around, plan_window
 from .episodes import percentiles_ms, transition_violations
 
 EXECUTIONS = ("lockstep", "tpg")
@@ -290,7 +290,7 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
     # A one-shot search hands over its whole plan, as the graph's expert does (nodes/window_reply.py): windows of it
     # re-searched from where the robots were committed (never a state of the plan: they run at their own pace)
     # went round in circles, and robots never got home without delays.
-    whole = not side.lifelong and _one_shot_search(planner) is not None
+    whole = not side.lifelong and one_shot_search(planner) is not None
     length = WHOLE_PLAN if whole else window
     complete = False                          # the window takes every robot to its goal (no re-make at half-time)
     on_goal = [0 if one_shot_goal[i] == where[i] else None for i in range(n)]

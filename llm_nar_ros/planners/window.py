@@ -45,7 +45,7 @@ def takes_goals(planner) -> bool:
     return len(inspect.signature(planner.act).parameters) >= 3
 
 
-def _one_shot_search(planner):
+def one_shot_search(planner):
     """The CBS / LaCAM* planner behind ``planner`` (itself, or evaluate's plan-once ``inner``), else None."""
     from .expert import ExpertPlanner
 
@@ -124,7 +124,7 @@ def plan_window(planner, positions: Sequence[Cell], goals: Optional[Sequence[Opt
     positions = [tuple(map(int, p)) for p in positions]
     from .lifelong import WindowedLifelong
 
-    search = _one_shot_search(planner)
+    search = one_shot_search(planner)
     if search is not None:
         if search.instance is None:
             raise RuntimeError("plan_window() before reset()")
@@ -193,7 +193,7 @@ def plan_around(planner, positions: Sequence[Cell], goals: Optional[Sequence[Opt
                      else tuple(goals[i]) for i in others]
     else:
         sub_goals = [tuple(goals[i]) for i in others]
-    search = _one_shot_search(planner)
+    search = one_shot_search(planner)
     try:
         if search is not None:
             result = search._search(MAPFInstance(around, tuple(starts), tuple(sub_goals), source="pinned window"))
