@@ -132,6 +132,7 @@ class TpgClock(StepClock):
         self.pins = 0
         self.windows_refused = 0
         self.off_track: set = set()                       # robots reported off their cells (once, until back)
+        self._committed_seen: list = []                   # (cell, target) per robot at the last check
         self.goal_moves: list[Optional[int]] = [None] * n  # moves a robot had made when it last reached its goal
         self.robot_moves = [0] * n                        # moves each robot has made
         # Overhead per move: graph seconds a robot with somewhere to go stood without a target while no other robot
@@ -215,6 +216,8 @@ class TpgClock(StepClock):
                 # Back online where it stands: that is now where it is committed to be.
                 self.cells[i], self.targets[i], self.released[i] = tuple(cells[i]), None, True
                 self.off_track.discard(i)
+                if self._committed_seen:
+                    self._committed_seen[i] = (tuple(cells[i]), None)
         self.positions = cells
         self.expected = cells
         self.request_offline = frozenset(self.offline)
@@ -455,6 +458,7 @@ class TpgClock(StepClock):
                                     f"{self.action_timeout_s})", now, event="stall"))
             return states, events
         events.extend(self._arrivals(now))
+        events.extend(self.check_commitments(now))
         for i in range(n):
             late = now - self.move_started[i] > self.step_timeout_s
             if self.targets[i] is not None and i not in self.offline and late:
@@ -490,7 +494,7 @@ class TpgClock(StepClock):
         tpg, goals = self.tpg, self.goals()
         for i, target in enumerate(self.targets):
             if target is not None or i in self.offline:
-                self.idle_since[i] = None   # moving (its move's start took the sample) or offline
+                self.idle_since[i] = None if target is None else self.idle_since[i]
                 continue
             nxt = None if tpg is None else tpg.next_cell(i)
             somewhere = nxt is not None or tuple(self.cells[i]) != tuple(goals[i])
@@ -508,6 +512,20 @@ class TpgClock(StepClock):
         if not self.progress_dirty or not self.cells:
             return None
         return self.progress(now)
+
+    def check_commitments(self, now: float) -> list[dict]:
+        """A robot's committed cell changes only to the target it arrived on (or where it rejoins): anything else
+        is named in an info event (a diagnostic: it has not been seen in the tests)."""
+        events = []
+        last = self._committed_seen
+        if len(last) == len(self.cells):
+            for i, (before, now_cell) in enumerate(zip(last, self.cells)):
+                if tuple(before[0]) != tuple(now_cell) and tuple(now_cell) != before[1] and i not in self.offline:
+                    events.append(self.event("info", now, f"{self.config.robots[i]}'s committed cell went from "
+                                             f"{list(before[0])} to {list(now_cell)} (its target was {before[1]})",
+                                             robots=[self.config.robots[i]]))
+        self._committed_seen = [(tuple(c), t) for c, t in zip(self.cells, self.targets)]
+        return events
 
     # -- the end ------------------------------------------------------------------------------------
     def _finish(self, reason: str, now: float, events: list[dict]) -> None:
