@@ -13,3 +13,10 @@ COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, histor
 # gets the current step, and the episode/step check in every receiver drops a replayed old one.
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# mapf/events: reliable, transient local, the last 50 of each writer kept. Events are a log, like /rosout
+# (transient local too): a reader that matches a writer late still gets what it said meanwhile. A restarted
+# node speaks at once ("goes on at step k from its journal") while discovery may pair it with one reader a
+# moment after another; with a volatile writer the late reader had lost those events for good. A volatile
+# reader (the dispatcher, ros2 topic echo by default) is compatible and gets only what comes after it.
+EVENTS_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)

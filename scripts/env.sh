@@ -17,8 +17,12 @@ fi
 _llm_nar_had_ros2="$(command -v ros2 2>/dev/null || true)"
 # shellcheck disable=SC1091
 source "$_llm_nar_root/.venv/bin/activate"
+# colcon's setup scripts read unset variables (COLCON_TRACE): sourced from a `set -u` script (bringup.sh, with no
+# ROS environment sourced before it) they would stop it. Nounset is off while they run, then as it was.
+case $- in *u*) _llm_nar_nounset=1; set +u ;; *) _llm_nar_nounset= ;; esac
 # shellcheck disable=SC1091
 source "$_llm_nar_root/install/setup.bash"
+[ -z "$_llm_nar_nounset" ] || set -u
 _llm_nar_prefixes=""
 for _llm_nar_p in "$_llm_nar_root/install/llm_nar_ros" ${AMENT_PREFIX_PATH//:/ } "$VIRTUAL_ENV"; do
   case ":$_llm_nar_prefixes:" in *":$_llm_nar_p:"*) ;; *) _llm_nar_prefixes="${_llm_nar_prefixes:+$_llm_nar_prefixes:}$_llm_nar_p" ;; esac
@@ -29,4 +33,4 @@ export PATH="$_llm_nar_root/install/llm_nar_ros/bin:$PATH"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export ROS_HOME="${ROS_HOME:-$_llm_nar_root/.ros}"
 export MPLBACKEND="${MPLBACKEND:-Agg}"
-unset _llm_nar_root _llm_nar_had_ros2 _llm_nar_prefixes _llm_nar_p
+unset _llm_nar_root _llm_nar_had_ros2 _llm_nar_prefixes _llm_nar_p _llm_nar_nounset

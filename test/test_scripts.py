@@ -46,6 +46,16 @@ def test_no_script_but_env_sh_needs_the_venv():
     assert not hits, "scripts that name .venv (use the python3 on PATH):\n" + "\n".join(hits)
 
 
+def test_env_sh_can_be_sourced_by_a_nounset_script_with_nothing_sourced_before():
+    # bringup.sh runs under `set -u` and sources env.sh when no ROS environment is on: colcon's setup.bash reads
+    # COLCON_TRACE unset, which stopped every such bring-up ("COLCON_TRACE: unbound variable").
+    script = f'set -eu; source "{ROOT}/scripts/env.sh"; case $- in *u*) echo "nounset $AMENT_PREFIX_PATH" ;; esac'
+    proc = subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=60,
+                          env={"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")})
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith(f"nounset {ROOT / 'install' / 'llm_nar_ros'}:"), proc.stdout
+
+
 def interpreter_dir(tmp_path: Path, *flags: str) -> Path:
     """A directory (no '.venv' in its path) whose ``python3`` runs the venv's interpreter by its own path."""
     bin_dir = tmp_path / "bin"

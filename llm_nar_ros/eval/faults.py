@@ -71,7 +71,7 @@ class Injector:
         from rclpy.qos import QoSProfile
         from std_msgs.msg import String
 
-        from ..qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
+        from ..qos import EVENTS_QOS, LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 
         self.rclpy = rclpy
         rclpy.init()
@@ -91,7 +91,7 @@ class Injector:
                 SENSOR_QOS)
             self.node.create_subscription(Twist, f"{r}/cmd_vel", lambda m, r=r: self.twists[r].append(
                 (time.monotonic(), m.linear.x, m.linear.y)), RELIABLE_QOS)
-        self.node.create_subscription(String, "mapf/events", self.on_event, RELIABLE_QOS)
+        self.node.create_subscription(String, "mapf/events", self.on_event, EVENTS_QOS)
         self.fleet = fleet
         # Deeper than the latched depth 1: a forged state and grid_state's answer come within milliseconds.
         states_qos = QoSProfile(depth=20, reliability=LATCHED_QOS.reliability, history=LATCHED_QOS.history,
@@ -99,7 +99,7 @@ class Injector:
         self.node.create_subscription(String, "mapf/state", self.on_state, states_qos)
         self.pub = {"mapf/state": self.node.create_publisher(String, "mapf/state", LATCHED_QOS),
                     "mapf/joint_action": self.node.create_publisher(String, "mapf/joint_action", LATCHED_QOS),
-                    "mapf/events": self.node.create_publisher(String, "mapf/events", RELIABLE_QOS)}
+                    "mapf/events": self.node.create_publisher(String, "mapf/events", EVENTS_QOS)}
 
     @property
     def name(self) -> str:
@@ -455,6 +455,19 @@ def _after_restart(run: Run) -> dict:
 KILL_OVERRIDES = {"grid_state": {"lost_grace_s": 120.0}}
 
 
+RECOVERY_S = 90.0   # wall seconds a killed node may take to be back (restarts of 15 s and more seen under load)
+
+
+def recovered(node: str, events: list[dict]) -> bool:
+    """The graph has said ``node`` is back: a restarted grid_state goes on from its journal; any other node's
+    return is a node_back naming it, then an episode_resumed."""
+    if node == "grid_state":
+        return any(e.get("event") == "info" and e.get("source") == "grid_state"
+                   and "from its journal" in e.get("detail", "") for e in events)
+    back = next((k for k, e in enumerate(events) if e.get("event") == "node_back" and names_node(e, node)), None)
+    return back is not None and any(e.get("event") == "episode_resumed" for e in events[back + 1:])
+
+
 def _kill_and_restart(node: str):
     def inject(run: Run) -> Injection:
         inj = run.injector
@@ -465,6 +478,9 @@ def _kill_and_restart(node: str):
                                    for e in inj.events[mark:]), 20.0)
         inj.spin_for(1.0)
         run.restart(cmd, env, node)
+        # The window ends at the next fault's injection: wait until the graph has said it is back (a restarted
+        # grid_state resumes at once and the fleet may reach the next fault's step within a moment of it).
+        inj.spin_until(lambda: recovered(node, inj.events[mark:]), RECOVERY_S)
         return Injection(t)
     inject.__name__ = f"kill_{node}"
     return inject

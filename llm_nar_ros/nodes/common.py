@@ -27,7 +27,8 @@ from ..core.errors import BagError, ConfigError
 from ..core.liveness import NodeWatch
 from ..core.messages import MessageError, max_bytes, parse
 from ..core.fleet_config import DEFAULT_FLEET_ID, FLEET_PARAMETERS, OPTIONAL_DEFAULTS, FleetConfig
-from ..qos import COMMAND_QOS, LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS  # noqa: F401 (the nodes import them from here)
+# the nodes import the profiles from here
+from ..qos import COMMAND_QOS, EVENTS_QOS, LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS  # noqa: F401
 
 # One process runs one node: the fleet it declared is what its JSON messages carry and what it accepts
 # (set by declare_fleet; None in a process without a fleet, like a test's probe).
@@ -295,7 +296,7 @@ def count_drop(throttled: Throttled, topic: str, why: str) -> None:
     node = throttled.node
     entry = _drop_events.get(id(node))
     if entry is None:
-        entry = _drop_events[id(node)] = [node.create_publisher(String, "mapf/events", RELIABLE_QOS), -1e9]
+        entry = _drop_events[id(node)] = [node.create_publisher(String, "mapf/events", EVENTS_QOS), -1e9]
     now = time.monotonic()
     if now - entry[1] >= DROP_EVENT_PERIOD_S:
         entry[1] = now

@@ -49,7 +49,7 @@ from ..core.dispatch_guard import approaching, cells_apart, guard_step, guard_ta
 from ..core.messages import state_digest
 from ..core.stamps import describe_age, fresh, replaces, speed_scale
 from ..core.step_gate import DROP, REPEAT, StepGate
-from .common import (COMMAND_QOS, LATCHED_QOS, RELIABLE_QOS, HeartbeatWatch, Throttled, declare,
+from .common import (COMMAND_QOS, LATCHED_QOS, EVENTS_QOS, RELIABLE_QOS, HeartbeatWatch, Throttled, declare,
                      declare_fleet, parse_or_drop, run, to_json_msg, wait_acked, spin_events)
 from .pose_topics import subscribe_poses
 from ..core.tpg_clock import PROGRESS_TOPIC
@@ -121,7 +121,7 @@ class DispatcherNode(Node):
         self.last_control: float | None = None   # graph time of the last control period
         self.throttled = Throttled(self)
         self.pub_cmd = [self.create_publisher(Twist, f"{r}/cmd_vel", COMMAND_QOS) for r in self.names]
-        self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
+        self.pub_events = self.create_publisher(String, "mapf/events", EVENTS_QOS)
         subscribe_poses(self, self.config, "mocap", self.on_pose)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         self.tpg = self.config.execution == "tpg"

@@ -44,7 +44,7 @@ from std_msgs.msg import String
 
 from ..core.step_gate import DONE, GO, StepGate
 from ..eval.lifelong_graph import ROBOT_EVENTS, TASK_EVENTS, TaskLedger, lifelong_ok, map_name, picture_title
-from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, count_drop, declare, declare_fleet, params_files,
+from .common import (LATCHED_QOS, EVENTS_QOS, Throttled, count_drop, declare, declare_fleet, params_files,
                      parse_or_drop, run, to_json_msg)
 from .pose_topics import subscribe_poses
 
@@ -93,11 +93,12 @@ class EpisodeMonitor(Node):
         if self.log_dir:
             Path(self.log_dir).mkdir(parents=True, exist_ok=True)
             self.events_file = open(Path(self.log_dir) / "events.jsonl", "a")
-        self.create_subscription(String, "mapf/events", self.on_event, RELIABLE_QOS)
+        # with history: what a node said before this reader was matched with it is kept too (qos.EVENTS_QOS)
+        self.create_subscription(String, "mapf/events", self.on_event, EVENTS_QOS)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         if self.config.lifelong:
             self.ledger = TaskLedger(self.config.robots)
-            self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
+            self.pub_events = self.create_publisher(String, "mapf/events", EVENTS_QOS)
             self.create_subscription(String, "mapf/goals", self.on_goals, LATCHED_QOS)
         subscribe_poses(self, self.config, "mocap", self.on_pose)
         # A wall-clock timer: under use_sim_time a ROS timer would stop with a dead simulator.

@@ -27,7 +27,7 @@ from ..core.messages import state_digest
 from ..core.step_gate import StepGate
 from ..planners.expert import ExpertPlanner
 from ..planners.lacam import CbsThenLacamPlanner, LacamPlanner
-from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, parse_or_drop, run,
+from .common import (LATCHED_QOS, EVENTS_QOS, Throttled, declare, declare_fleet, parse_or_drop, run,
                      to_json_msg)
 from .window_reply import WindowReply, mismatch, wants_window
 
@@ -65,7 +65,7 @@ class ExpertNode(Node):
         self.gate = StepGate(self.config.robots, self.config.grid, by_cells=True)
         self.throttled = Throttled(self)
         self.pub_action = self.create_publisher(String, "mapf/joint_action", LATCHED_QOS)
-        self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
+        self.pub_events = self.create_publisher(String, "mapf/events", EVENTS_QOS)
         self.pub_plan = self.create_publisher(String, "mapf/plan", LATCHED_QOS)
         self.windows = WindowReply(self) if self.config.execution == "tpg" else None
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)

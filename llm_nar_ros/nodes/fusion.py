@@ -66,7 +66,7 @@ from ..nar.checkpoint import DEFAULT_CHECKPOINT as NAR_CHECKPOINT
 from ..nar.checkpoint import CheckpointError
 from ..planners.llm_nar import FUSION_MODES, FusionDecider, fused_logits
 from ..planners.nar import NarPlanner
-from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, count_drop, declare, declare_fleet, fleet_id,
+from .common import (LATCHED_QOS, EVENTS_QOS, RELIABLE_QOS, Throttled, count_drop, declare, declare_fleet, fleet_id,
                      params_source, parse_or_drop, run, to_json_msg)
 from .feature_array import FeatureLayoutError, decode
 
@@ -158,7 +158,7 @@ class FusionNode(Node):
         self.llm_use: dict[str, int] = {"fresh": 0, "stale": 0, "none": 0}   # steps by the LLM answer they used
         self.throttled = {k: Throttled(self) for k in ("state", "features", "theta", "actions", "degraded")}
         self.pub_action = self.create_publisher(String, "mapf/joint_action", LATCHED_QOS)
-        self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
+        self.pub_events = self.create_publisher(String, "mapf/events", EVENTS_QOS)
         self.pub_decision = self.create_publisher(String, DECISION_TOPIC, RELIABLE_QOS)
         # The state first: when a state and an input of its step are ready together, the state is taken first.
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)

@@ -38,7 +38,7 @@ import signal
 from ..core.step_clock import DONE, WAITING_START, StepClock
 from ..core.tpg_clock import PROGRESS_TOPIC, WINDOW_TOPIC, TpgClock
 
-from .common import (LATCHED_QOS, RELIABLE_QOS, HeartbeatWatch, Throttled, declare, declare_fleet,
+from .common import (LATCHED_QOS, EVENTS_QOS, RELIABLE_QOS, HeartbeatWatch, Throttled, declare, declare_fleet,
                      parse_or_drop, run, stop_signal, to_json_msg, spin_events, wait_acked, write_journal)
 from .pose_topics import subscribe_poses
 
@@ -132,7 +132,7 @@ class GridStateNode(Node):
                                 fleet_id=self.config.fleet_id, **p, **life, **(tpg if self.tpg else {}))
         self.throttled = Throttled(self)
         self.pub_state = self.create_publisher(String, "mapf/state", LATCHED_QOS)
-        self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
+        self.pub_events = self.create_publisher(String, "mapf/events", EVENTS_QOS)
         self.sent: deque = deque(maxlen=SENT_KEPT)   # the texts of the states this node published
         self.forged = 0
         self.create_subscription(String, "mapf/state", self.on_state_topic, LATCHED_QOS)

@@ -37,8 +37,8 @@ from std_msgs.msg import String
 from ..core.delays import DelayModel, DelaySpec, Hold, parse_hand_hold
 from ..core.errors import ConfigError
 from ..core.mecanum import MecanumParams, MecanumRobot, MecanumState, yaw_to_quaternion
-from .common import (COMMAND_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, params_source, run, spin_events,
-                     to_json_msg)
+from .common import (COMMAND_QOS, EVENTS_QOS, Throttled, declare, declare_fleet, params_source, run,
+                     spin_events, to_json_msg)
 from .pose_topics import PosePublisher
 
 CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # matches best-effort /clock readers
@@ -86,7 +86,7 @@ class KinematicSim(Node):
             x, y = grid.cell_centre(start)
             self.robots[name] = MecanumRobot(self.params, MecanumState(x=x, y=y, yaw=0.0), rng=rng)
             self.create_subscription(Twist, f"{name}/cmd_vel", lambda msg, n=name: self.on_cmd(n, msg), COMMAND_QOS)
-        self.events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
+        self.events = self.create_publisher(String, "mapf/events", EVENTS_QOS)
         self.delays = DelayModel(len(self.robots), delays["spec"], delays["seed"], delays["speed"])
         self._set_model()
 

@@ -26,7 +26,8 @@ from ..core.messages import state_digest
 from ..core.offline import lifelong_view, shield_actions
 from ..core.step_gate import StepGate
 from ..planners.lifelong import CBS_MAX_ROBOTS, LIFELONG_PLANNERS, make_lifelong_planner
-from .common import LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, parse_or_drop, run, to_json_msg
+from .common import (EVENTS_QOS, LATCHED_QOS, Throttled, declare, declare_fleet, parse_or_drop, run,
+                     to_json_msg)
 from .window_reply import WindowReply, mismatch, wants_window
 
 WINDOWED = ("lacam", "lacam_nar", "cbs")
@@ -68,7 +69,7 @@ class LifelongPlannerNode(Node):
         self.gate = StepGate(self.config.robots, self.config.grid, by_cells=True)
         self.throttled = Throttled(self)
         self.pub_action = self.create_publisher(String, "mapf/joint_action", LATCHED_QOS)
-        self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
+        self.pub_events = self.create_publisher(String, "mapf/events", EVENTS_QOS)
         self.windows = WindowReply(self) if self.config.execution == "tpg" else None
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         self.plan_seconds: list[float] = []

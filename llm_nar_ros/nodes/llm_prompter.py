@@ -73,8 +73,8 @@ from ..llm.parse import parse_reply
 from ..llm.local_session import PROMPTS, LocalLlmSession, open_session
 from ..llm.session import LlmSession, StepResult
 from ..llm.theta import THETA_KINDS, needs_hidden, theta, theta_width
-from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, params_source, parse_or_drop,
-                     run, to_json_msg)
+from .common import (EVENTS_QOS, LATCHED_QOS, Throttled, declare, declare_fleet, params_source,
+                     parse_or_drop, run, to_json_msg)
 from .feature_array import encode
 
 ACTIONS_TOPIC = "mapf/llm/actions"
@@ -286,7 +286,7 @@ class LlmPrompterNode(Node):
         self._closing = False
         self.pub_actions = self.create_publisher(String, ACTIONS_TOPIC, LATCHED_QOS)
         self.pub_theta = self.create_publisher(Float32MultiArray, THETA_TOPIC, LATCHED_QOS)
-        self.pub_events = self.create_publisher(String, EVENTS_TOPIC, RELIABLE_QOS)
+        self.pub_events = self.create_publisher(String, EVENTS_TOPIC, EVENTS_QOS)
         self.session: Optional[LlmSession | LocalLlmSession] = None   # the worker's; never touched by the executor
         self.mailbox = _Mailbox()
         self._cancel = threading.Event()             # set by destroy_node: the reply in flight stops

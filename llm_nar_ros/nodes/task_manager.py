@@ -39,8 +39,8 @@ from ..core.lorr import read_lorr_problem
 from ..core.messages import max_bytes
 from ..core.step_gate import StepGate
 from ..core.task_service import TASKS_TOPIC, JournalMismatch, TaskService
-from .common import (LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, params_source, parse_or_drop,
-                     run, to_json_msg, write_journal)
+from .common import (EVENTS_QOS, LATCHED_QOS, RELIABLE_QOS, Throttled, declare, declare_fleet, params_source,
+                     parse_or_drop, run, to_json_msg, write_journal)
 from .pose_topics import FRAME_ID
 
 GOALS_TOPIC = "mapf/goals"
@@ -80,7 +80,7 @@ class TaskManagerNode(Node):
         self.service, opened = self._open_journal()
         self.gate = StepGate(self.config.robots, self.config.grid)
         self.pub_goals = self.create_publisher(String, GOALS_TOPIC, LATCHED_QOS)
-        self.pub_events = self.create_publisher(String, "mapf/events", RELIABLE_QOS)
+        self.pub_events = self.create_publisher(String, "mapf/events", EVENTS_QOS)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         self.create_subscription(String, TASKS_TOPIC, self.on_task, RELIABLE_QOS)
         if self.goal_topic:

@@ -36,11 +36,11 @@ def test_a_forged_state_of_the_next_step_does_not_make_the_true_finish_look_forg
 
     from std_msgs.msg import String
 
-    from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
+    from llm_nar_ros.nodes.common import EVENTS_QOS, LATCHED_QOS, RELIABLE_QOS
 
     node = launch("episode_monitor", "-p", "episode_monitor:timeout_s:=3600.0", params=ROOM)
     states = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
-    events = probe.node.create_publisher(String, "mapf/events", RELIABLE_QOS)
+    events = probe.node.create_publisher(String, "mapf/events", EVENTS_QOS)
     probe.wait_for_subscriber(states, timeout=WAIT)
     probe.wait_for_subscriber(events, timeout=WAIT)
     starts, goals = [[0, 0], [4, 0], [0, 3], [4, 3]], [[4, 3], [0, 3], [4, 0], [0, 0]]
@@ -87,10 +87,10 @@ def test_the_simulators_holds_are_counted_in_the_report_not_logged_one_by_one(la
 
     from std_msgs.msg import String
 
-    from llm_nar_ros.nodes.common import RELIABLE_QOS
+    from llm_nar_ros.nodes.common import EVENTS_QOS
 
     node = launch("episode_monitor", "-p", "episode_monitor:timeout_s:=3600.0", params=ROOM)
-    events = probe.node.create_publisher(String, "mapf/events", RELIABLE_QOS)
+    events = probe.node.create_publisher(String, "mapf/events", EVENTS_QOS)
     probe.wait_for_subscriber(events, timeout=WAIT)
     hold = {"episode": "", "step": 0, "source": "kinematic_sim", "robot": "limo2", "robots": ["limo2"],
             "cause": "random", "duration_s": 2.5}
@@ -135,7 +135,7 @@ def test_the_tracks_picture_is_titled_with_the_map_the_planner_and_the_fleet(lau
 
     from std_msgs.msg import String
 
-    from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
+    from llm_nar_ros.nodes.common import EVENTS_QOS, LATCHED_QOS
     from support.fleet_inputs import PoseFeeder, state_payload
 
     overrides = tmp_path / "params" / "episode_monitor.yaml"
@@ -147,7 +147,7 @@ def test_the_tracks_picture_is_titled_with_the_map_the_planner_and_the_fleet(lau
     feeder = PoseFeeder(probe, ["limo1", "limo2", "limo3", "limo4"])
     feeder.set((0.3, 0.3), (2.7, 0.3), (0.3, 2.1), (2.7, 2.1))
     states = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
-    events = probe.node.create_publisher(String, "mapf/events", RELIABLE_QOS)
+    events = probe.node.create_publisher(String, "mapf/events", EVENTS_QOS)
     probe.wait_for_subscriber(events, timeout=WAIT)
     feeder.wait_matched(WAIT)
     states.publish(String(data=json.dumps({**state_payload(ROOM, 0, episode="ep-title"), "fleet": "room-4-77"})))
@@ -177,7 +177,7 @@ def test_lifelong_throughput_once_a_graph_minute_and_the_final_figures(launch, p
     from std_msgs.msg import String
 
     from llm_nar_ros.core.messages import parse
-    from llm_nar_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
+    from llm_nar_ros.nodes.common import EVENTS_QOS, LATCHED_QOS, RELIABLE_QOS
     from support.fleet_inputs import PoseFeeder, state_payload
 
     node = launch("episode_monitor", "-p", "mode:=lifelong", "-p", "use_sim_time:=true", "-p", "fleet_id:=life",
@@ -186,7 +186,7 @@ def test_lifelong_throughput_once_a_graph_minute_and_the_final_figures(launch, p
     clock = probe.node.create_publisher(Clock, "/clock", 10)
     states = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
     goals = probe.node.create_publisher(String, "mapf/goals", LATCHED_QOS)
-    events = probe.node.create_publisher(String, "mapf/events", RELIABLE_QOS)
+    events = probe.node.create_publisher(String, "mapf/events", EVENTS_QOS)
     heard = probe.collect(String, "mapf/events", RELIABLE_QOS)
     feeder = PoseFeeder(probe, ["limo1", "limo2", "limo3", "limo4"])
     feeder.set((0.3, 0.3), (2.7, 0.3), (0.3, 2.1), (2.7, 2.1))
