@@ -486,6 +486,34 @@ def run_execution_lifelong(env, planner, ticks: int, execution: str = "lockstep"
     return out
 
 
+def moves_per_robot(positions: Sequence[Sequence[Cell]]) -> list[int]:
+    """How many moves each robot made in a run's ``positions`` (one joint position per tick, the start first)."""
+    n = len(positions[0]) if positions else 0
+    return [sum(tuple(a[i]) != tuple(b[i]) for a, b in zip(positions, positions[1:])) for i in range(n)]
+
+
+def solo_finish(moves: Sequence[int], delays: DelayModel, t_max: int) -> list[Optional[int]]:
+    """The tick at which each robot would have made its ``moves`` alone: no other robot to wait for, held by
+    ``delays`` (a fresh model, advanced once per tick as the executors do) whenever it still has moves to make.
+    None: not done by ``t_max``. An execution that takes the robots along paths of these lengths cannot finish a
+    robot earlier: the max over robots is a floor under its makespan with these delays."""
+    if delays.robots != len(moves):
+        raise ConfigError(f"delays: the model has {delays.robots} robots, the moves {len(moves)}")
+    need = [m * delays.move_ticks(i) for i, m in enumerate(moves)]    # ticks of progress each robot needs
+    done: list[Optional[int]] = [0 if k == 0 else None for k in need]
+    made = [0] * len(moves)
+    for tick in range(1, t_max + 1):
+        if all(d is not None for d in done):
+            break
+        delays.advance(1)
+        for i, k in enumerate(need):
+            if done[i] is None and not delays.held(i):
+                made[i] += 1
+                if made[i] == k:
+                    done[i] = tick
+    return done
+
+
 def delay_text(spec: DelaySpec) -> str:
     """``P,LO,HI`` as a results row records it (``0``: none)."""
     return "0" if spec.none else f"{spec.rate:g},{spec.lo:g},{spec.hi:g}"
@@ -500,5 +528,5 @@ def make_delays(robots: int, spec: DelaySpec | str, seed: int, speed: Optional[S
 
 
 __all__ = ["DEFAULT_WINDOW", "EXECUTIONS", "RELEASE_SHARE", "STRICT", "ExecutionCounters", "TpgOptions",
-           "check_execution", "delay_text", "make_delays", "no_delays", "physical_release_share",
-           "run_execution_episode", "run_execution_lifelong"]
+           "check_execution", "delay_text", "make_delays", "moves_per_robot", "no_delays",
+           "physical_release_share", "run_execution_episode", "run_execution_lifelong", "solo_finish"]

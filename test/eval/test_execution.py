@@ -17,8 +17,8 @@ from llm_nar_ros.eval.episodes import run_episode
 from llm_nar_ros.eval.evaluate import MAPS_DIR
 from llm_nar_ros.core.grid import GridMap
 from llm_nar_ros.core.instance import MAPFInstance
-from llm_nar_ros.eval.execution import (STRICT, TpgOptions, make_delays, physical_release_share,
-                                        run_execution_episode, run_execution_lifelong)
+from llm_nar_ros.eval.execution import (STRICT, TpgOptions, make_delays, moves_per_robot, physical_release_share,
+                                        run_execution_episode, run_execution_lifelong, solo_finish)
 from llm_nar_ros.eval.lifelong import run_lifelong
 from llm_nar_ros.planners import make_planner
 from llm_nar_ros.planners.lifelong import make_lifelong_planner
@@ -85,6 +85,33 @@ def test_tpg_keeps_the_others_moving_while_one_is_held():
     moved = [i for i in range(1, 6) if res["positions"][5][i] != res["positions"][0][i]]
     assert len(moved) >= 3, "the robots that do not need robot 0's cells go on"
     assert res["positions"][5][0] == res["positions"][0][0]
+
+
+@pytest.mark.parametrize("seed", [3, 5, 8])
+def test_a_lone_robot_under_holds_finishes_when_its_solo_floor_says(seed):
+    # Nobody to wait for: the TPG's robot makes its moves whenever it is not held, as the floor's does.
+    inst = generate_instance(10, 0.0, 1, seed)
+    base = run_execution_episode(one_shot("expert"), inst, "tpg", make_delays(1, "0", seed))
+    moves = moves_per_robot(base["positions"])
+    assert moves[0] > 0 and solo_finish(moves, make_delays(1, "0", seed), 100) == [moves[0]]
+    held = run_execution_episode(one_shot("expert"), inst, "tpg", make_delays(1, "0.3,1,3", seed))
+    floor = solo_finish(moves, make_delays(1, "0.3,1,3", seed), 100)
+    assert floor[0] > moves[0], "some hold fell on the robot's way"
+    assert held["makespan"] == floor[0] and held["holds"] >= 1
+
+
+def test_the_solo_floor_is_under_every_robot_of_a_fleet_under_holds():
+    # Seed 2 with these holds pins nobody (a pinned robot's window re-routes the others: other paths, and the
+    # floor, made of the paths without delays, bounds them no more).
+    inst = generate_instance(12, 0.15, 10, 2)
+    base = run_execution_episode(one_shot("lacam"), inst, "tpg", make_delays(10, "0", 2), t_max=400)
+    moves = moves_per_robot(base["positions"])
+    held = run_execution_episode(one_shot("lacam"), inst, "tpg", make_delays(10, "0.05,1,3", 2), t_max=400)
+    assert held["csr"] and held["pin_remakes"] == 0 and held["holds"] >= 3
+    floor = solo_finish(moves, make_delays(10, "0.05,1,3", 2), 400)
+    assert max(moves) < max(floor) <= held["makespan"]
+    with pytest.raises(ConfigError, match="the moves 3"):
+        solo_finish([1, 2, 3], make_delays(10, "0", 1), 10)
 
 
 @pytest.mark.parametrize("planner", ["pibt", "lacam", "expert"])

@@ -36,7 +36,7 @@ def test_a_forged_state_of_the_next_step_does_not_make_the_true_finish_look_forg
 
     from std_msgs.msg import String
 
-    from llm_nar_ros.nodes.common import EVENTS_QOS, LATCHED_QOS, RELIABLE_QOS
+    from llm_nar_ros.nodes.common import EVENTS_QOS, LATCHED_QOS
 
     node = launch("episode_monitor", "-p", "episode_monitor:timeout_s:=3600.0", params=ROOM)
     states = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
