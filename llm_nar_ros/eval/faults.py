@@ -620,7 +620,7 @@ SCENARIOS: dict[str, Scenario] = {
     "dropout_one_robot": Scenario("mocap drops every pose of limo2 from mid-episode",
                                   _mocap({"dropout_robots": ["limo2"], "dropout_prob": 1.0}),
                                   verdict_stale(("limo2",)), stop_figure=True),
-    "big_message": Scenario("a valid 4 MB mapf/joint_action", big_message, verdict_big_message, 1),
+    "big_message": Scenario("a valid 4 MB mapf/joint_action", big_message, verdict_big_message, 4),
     "forged_finish": Scenario("episode_finish forged for another episode and for another fleet", forged_finish,
                               verdict_forged_finish, 2),
     "second_graph": Scenario("a second bring-up on the same domain", second_graph, verdict_second_graph, 3,
@@ -635,11 +635,13 @@ SCENARIOS: dict[str, Scenario] = {
 # injection to the next one's). Each saves a bring-up.
 # - the ten forged states: three from step 1, 2 and 3 on, each once grid_state has answered the one before (or
 #   its time is past), and the copy with the step bumped from step 4 on, while the robots move;
-# - the big message, the forged finish and the second graph; second_graph goes last, its override (a step
-#   that may be held for minutes) changes nothing for the others;
+# - the forged finish, the second graph and the big message (its override, a step that may be held for
+#   minutes, changes nothing for the others); the big message goes last: when DDS delivers the 4 MB to one
+#   taker only, its injection waits its whole 20 s for the second drop, and a six-step episode was over by
+#   then (seen in CI: the two faults after it never injected);
 # - a node killed and restarted: the fleet stops, then goes on when the node is back.
 GROUPS = (tuple(n for n in SCENARIOS if n.startswith("forged_") and n != "forged_finish"),
-          ("big_message", "forged_finish", "second_graph"),
+          ("forged_finish", "second_graph", "big_message"),
           ("kill_dispatcher", "kill_grid_state", "kill_mocap", "kill_expert"))
 
 # Faults whose records cannot differ, so neither verdict can reject the other's record:
