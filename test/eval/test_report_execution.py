@@ -38,3 +38,27 @@ def test_a_one_shot_run_that_failed_has_no_makespan_to_compare():
     assert graph_cell({"idle_per_move_s": {"mean": 0.09, "p50": 0.0, "p95": 0.41, "samples": 9}},
                       "idle_per_move_s") == "0.09 / 0.41"
     assert graph_cell({}, "windows") == ""
+
+
+def offline(execution, delays, seed, makespan):
+    return {"kind": "one-shot", "map": "warehouse", "robots": 128, "planner": "lacam", "execution": execution,
+            "delays": delays, "seed": seed, "makespan": makespan}
+
+
+def solo(delays, seed, tpg0, floor):
+    return {"kind": "one-shot", "map": "warehouse", "robots": 128, "planner": "lacam", "delays": delays,
+            "seed": seed, "tpg0_makespan": tpg0, "max_moves": tpg0 - 5, "floor_makespan": floor}
+
+
+def test_the_floor_is_set_against_tpg_without_delays_beside_the_measured_loss():
+    from llm_nar_ros.eval.report.execution import floor_lines, targets
+
+    rows = [offline("tpg", "0", 0, 200), offline("tpg", "0", 1, 100), offline("tpg", "0.02,2,10", 0, 260),
+            offline("tpg", "0.02,2,10", 1, 130), offline("lockstep", "0", 0, 150), offline("lockstep", "0", 1, 90),
+            offline("lockstep", "0.02,2,10", 0, 600), offline("lockstep", "0.02,2,10", 1, 300)]
+    floor = [solo("0.02,2,10", 0, 200, 236), solo("0.02,2,10", 1, 100, 109)]
+    assert floor_lines(floor, rows) == ["- warehouse 128 robots, lacam, delays 0.02,2,10: floor +15% (2 seeds), "
+                                        "TPG +30%"]
+    line, = targets(rows, floor)
+    assert "loss +30% (misses <= 15%)" in line and "floor +15% (under 15%" in line, line
+    assert "floor" not in targets(rows)[0]

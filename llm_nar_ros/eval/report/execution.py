@@ -14,6 +14,7 @@ from .results import Results
 
 OFFLINE = "execution.jsonl"
 GRAPH = "execution-graph.jsonl"
+FLOOR = "execution-floor.jsonl"     # bench/execution_floor.py: each robot alone along its paths, same delays
 GRAPH_COLUMNS = ("case", "robots", "execution", "delays", "reason", "graph_s", "makespan_s", "success_rate",
                  "tasks_done", "tasks_per_minute", "holds", "windows", "moves", "idle_per_move_s",
                  "executed_collisions", "tpg_refusals", "step_timeout_s", "footprint_m", "speedup", "wall_s", "note")
@@ -84,9 +85,35 @@ def markdown_table(rows: list[dict]) -> str:
     return "\n".join(table(head, body, left=4)) + "\n"
 
 
-def targets(rows: list[dict]) -> list[str]:
+def floor_loss(floor: list[dict], run: tuple, delays: str) -> Optional[float]:
+    """The solo floor's loss at ``delays`` against TPG without delays, means over seeds, for ``run`` = (map,
+    robots, planner); None where not recorded."""
+    rs = [r for r in floor if (r["map"], r["robots"], r["planner"]) == run and r["delays"] == delays]
+    if not rs:
+        return None
+    return statistics.fmean(r["floor_makespan"] for r in rs) / statistics.fmean(r["tpg0_makespan"] for r in rs) - 1
+
+
+def floor_lines(floor: list[dict], rows: list[dict]) -> list[str]:
+    """One line per one-shot run and delay rate: the floor's loss, and TPG's measured one where ``rows`` has it."""
+    groups = group_rows(rows)
+    out = []
+    for run in dict.fromkeys((r["map"], r["robots"], r["planner"]) for r in floor):
+        for delays in dict.fromkeys(r["delays"] for r in floor if (r["map"], r["robots"], r["planner"]) == run):
+            fl = floor_loss(floor, run, delays)
+            seeds = sum(1 for r in floor if (r["map"], r["robots"], r["planner"]) == run and r["delays"] == delays)
+            line = f"- {run[0]} {run[1]} robots, {run[2]}, delays {delays}: floor {100 * fl:+.0f}% ({seeds} seeds)"
+            got, base = (groups.get(("one-shot", *run, None, "tpg", d)) for d in (delays, "0"))
+            if got and base:
+                value, base_value = (statistics.fmean(r["makespan"] for r in rs) for rs in (got, base))
+                line += f", TPG {100 * loss(value, base_value, 'makespan'):+.0f}%"
+            out.append(line)
+    return out
+
+
+def targets(rows: list[dict], floor: Optional[list[dict]] = None) -> list[str]:
     """One line per run at p = 0.02: TPG's loss against no delays (target at most 15%), lockstep's, and (128+
-    robots) TPG / lockstep (target at least 1.5)."""
+    robots) TPG / lockstep (target at least 1.5); for one-shot runs the floor's loss where ``floor`` has it."""
     groups = group_rows(rows)
     mean = lambda rs, m: statistics.fmean(float(r[m]) for r in rs)   # noqa: E731
     out = []
@@ -101,6 +128,10 @@ def targets(rows: list[dict]) -> list[str]:
         tpg_loss = loss(value, mean(base, metric), metric)
         ratio = (lv / value if metric == "makespan" else value / lv) if value and lv else float("nan")
         verdict = [f"loss {100 * tpg_loss:+.0f}% ({'meets' if tpg_loss <= TARGET_LOSS else 'misses'} <= 15%)"]
+        fl = floor_loss(floor or [], k[1:4], k[-1]) if k[0] == "one-shot" else None
+        if fl is not None:
+            verdict.append(f"floor {100 * fl:+.0f}% ({'under' if fl <= TARGET_LOSS else 'over'} 15%: each robot alone "
+                           "along the same paths)")
         if k[2] >= 128:
             verdict.append(f"x{ratio:.2f} lockstep ({'meets' if ratio >= TARGET_RATIO else 'misses'} >= 1.5)")
         lock0 = groups.get(k[:-2] + ("lockstep", "0"))
@@ -180,7 +211,13 @@ def section_execution(res: Results) -> list[str]:
             "\"x lockstep\": TPG's throughput over lockstep's (one-shot: lockstep's makespan over TPG's). "
             "Collisions: every tick re-checked, and every sub-tick no cell held by two robots.", ""]
         lines += table(*summary(rows), left=4) + [""]
-        lines += ["Targets at p = 0.02:", ""] + targets(rows) + [""]
+        floor = res.other_rows.get(FLOOR)
+        if floor:
+            lines += ["The floor (`nice -n 10 python bench/execution_floor.py --record`): each robot alone makes the "
+                      "moves of its TPG run without delays, held by the same delay timeline, nobody to wait for; the "
+                      "slowest one's finish is under the makespan of any execution along those paths (pins re-route, "
+                      "so they may beat it). Its loss against TPG without delays is what the delays alone cost.", ""]
+        lines += ["Targets at p = 0.02:", ""] + targets(rows, floor) + [""]
         lines += ["![execution](figures/execution.png)", ""]
     lines += ["### The node graph", ""]
     if graph:
@@ -228,6 +265,14 @@ def plot_execution(res: Results, out: Path) -> Optional[Path]:
                 ax.plot([p[0] for p in pts], [p[1] for p in pts], marker_of or style[0], ls=style[1:] if not
                         marker_of else ":", color=colour, lw=1.5, ms=5,
                         label=execution + (" (graph)" if marker_of else ""))
+        solo = [r for r in res.other_rows.get(FLOOR) or [] if panel[0] == "one-shot"
+                and (r["map"], r["robots"], r["planner"]) == panel[1:4]]
+        if solo:
+            by_rate: dict[float, list[float]] = {0.0: [float(r["max_moves"]) for r in solo]}
+            for r in solo:
+                by_rate.setdefault(_rate(r["delays"]), []).append(float(r["floor_makespan"]))
+            pts = sorted((rate, statistics.fmean(v)) for rate, v in by_rate.items())
+            ax.plot([q[0] for q in pts], [q[1] for q in pts], "k:", lw=1.2, label="floor (each robot alone)")
         ax.set_xticks(sorted({_rate(k[6]) for k in groups if k[:5] == panel}))
         ax.set_title(f"{panel[1]} {panel[2]} robots, {panel[3]}", fontsize=8)
         ax.set_xlabel("delay rate p (per robot per move time)", fontsize=7)
