@@ -19,6 +19,11 @@ Namespaces (ids: the robot's index, 0 for the map's):
 - ``bodies`` (only with ``body_frames``) an arrow in each robot's own TF frame ``<robot>/base_link``,
   frame-locked, so the viewer moves it with the live mocap pose.
 
+Under ``execution: tpg`` a state is only a window request, and the robots move on one by one: with the
+``mapf/progress`` of the state's episode and step, each robot stands on its cell there (not the state's), its
+``next_cells`` square is its target (deleted while it holds), its path runs through the rest of its visits of the
+window (``mapf/window`` of that step: ``tpg_scene``), and the label of a robot that waits says for whom.
+
 A lifelong state (``mode: lifelong``, with ``tasks``, ``offline``, ``blocked``) changes three things: a robot's
 goal is drawn only while it has a task (deleted otherwise: its goal is then its own cell), labelled with the
 task id (``goal_labels``); an offline robot is grey everywhere (body, arrow) and its label says
@@ -127,14 +132,72 @@ def planned_paths(state: dict, plan: Optional[dict]) -> Optional[list[list[tuple
     return paths
 
 
+@dataclass(frozen=True)
+class TpgScene:
+    """Where the robots are in a TPG window: cell, target (None: it holds), the cells still to visit (from its
+    cell on; None: no window of this step) and whom it waits for, per robot."""
+
+    cells: list
+    targets: list
+    paths: Optional[list]
+    waits: list
+
+
+def _merged(path) -> list[tuple[int, int]]:
+    """A window path's visits: its cells with consecutive repeats merged."""
+    out: list[tuple[int, int]] = []
+    for c in path:
+        if not out or out[-1] != tuple(c):
+            out.append((int(c[0]), int(c[1])))
+    return out
+
+
+def tpg_scene(state: dict, progress: Optional[dict], window: Optional[dict] = None) -> Optional[TpgScene]:
+    """The scene of an ``execution: tpg`` state from its ``mapf/progress`` (None: not a TPG state, no progress
+    of its episode and step, or the episode is done) and, for the paths, the ``mapf/window`` of that step.
+
+    A robot's place in the window is its visit ``progress[i]`` of the graph grid_state built, which is the
+    window path's visits, led by the cell it came from where it was still moving when the window came
+    (core/tpg_clock.on_window): the path drawn starts from the robot's cell either way."""
+    if state.get("execution") != "tpg" or progress is None or state["done"] or progress.get("done"):
+        return None
+    if (progress["episode"], progress["step"]) != (state["episode"], state["step"]):
+        return None
+    n = len(state["positions"])
+    if len(progress["cells"]) != n:
+        return None
+    cells = [tuple(c) for c in progress["cells"]]
+    targets = [None if t is None else tuple(t) for t in progress["targets"]]
+    paths = None
+    if window is not None and (window["episode"], window["step"]) == (state["episode"], state["step"]) \
+            and len(window["paths"]) == n:
+        paths = []
+        for i, p in enumerate(window["paths"]):
+            visits, k = _merged(p), int(progress["progress"][i])
+            if k < len(visits) and visits[k] == cells[i]:
+                rest = visits[k:]
+            elif 0 < k <= len(visits) and visits[k - 1] == cells[i]:
+                rest = visits[k - 1:]                       # the graph's visits were led by the cell it came from
+            else:
+                rest = [cells[i]] + (visits if k == 0 else [])
+            paths.append(rest)
+    return TpgScene(cells, targets, paths, [list(w) for w in progress.get("waiting_for") or [[]] * n])
+
+
 def fleet_markers(grid: GridMap, robots: Sequence[str], state: dict, joint_action: Optional[dict] = None,
-                  frame_id: str = "map", body_frames: bool = False, plan: Optional[dict] = None) -> list[MarkerSpec]:
+                  frame_id: str = "map", body_frames: bool = False, plan: Optional[dict] = None,
+                  progress: Optional[dict] = None, window: Optional[dict] = None) -> list[MarkerSpec]:
     """Every marker of the scene: the map, then per robot its body, label, goal, next cell and path (and in a
-    lifelong state the goals' task ids, offline robots in grey and the blocked cells)."""
+    lifelong state the goals' task ids, offline robots in grey and the blocked cells; under TPG the robots
+    where ``progress`` has them, see ``tpg_scene``)."""
     s = grid.cell_size
     height = 0.3 * s
-    targets = next_cells(state, joint_action)
-    paths = planned_paths(state, plan)
+    scene = tpg_scene(state, progress, window)
+    if scene is not None:
+        cells, targets, paths = scene.cells, scene.targets, scene.paths
+    else:
+        cells = [tuple(c) for c in state["positions"]]
+        targets, paths = next_cells(state, joint_action), planned_paths(state, plan)
     specs = map_markers(grid, frame_id)
     lifelong = state.get("mode") == "lifelong"
     tasks = state.get("tasks") or [None] * len(robots)
@@ -142,15 +205,18 @@ def fleet_markers(grid: GridMap, robots: Sequence[str], state: dict, joint_actio
     for i, name in enumerate(robots):
         away = lifelong and name in offline
         colour = OFFLINE_COLOUR if away else robot_colour(i)
-        x, y = grid.cell_centre(tuple(state["positions"][i]))
+        label = f"{name} (offline)" if away else name
+        if scene is not None and scene.waits[i] and not away:
+            label = f"{name} (waits for {', '.join(scene.waits[i])})"
+        x, y = grid.cell_centre(cells[i])
         specs += [
             MarkerSpec("robots", i, CYLINDER, frame_id, position=(x, y, height / 2),
                        scale=(0.6 * s, 0.6 * s, height), colour=colour),
             MarkerSpec("labels", i, TEXT_VIEW_FACING, frame_id, position=(x, y, height + 0.15 * s),
-                       scale=(0.0, 0.0, 0.25 * s), colour=LABEL_COLOUR, text=f"{name} (offline)" if away else name),
+                       scale=(0.0, 0.0, 0.25 * s), colour=LABEL_COLOUR, text=label),
         ]
         specs += goal_markers(grid, i, state["goals"][i], tasks[i] if lifelong else "", frame_id)
-        if targets is None:
+        if targets is None or targets[i] is None:
             specs.append(MarkerSpec("next_cells", i, CUBE, frame_id, action=DELETE))
         else:
             nx, ny = grid.cell_centre(targets[i])

@@ -1,14 +1,15 @@
-"""fleet_view node: the fleet for RViz2 and Foxglove. mapf/state, mapf/joint_action, mapf/plan, poses in;
-markers and TF out.
+"""fleet_view node: the fleet for RViz2 and Foxglove. mapf/state, mapf/joint_action, mapf/plan, poses in (under
+``execution: tpg`` also mapf/progress and mapf/window); markers and TF out.
 
 - ``mapf/markers`` (visualization_msgs/MarkerArray, latched): the whole scene in frame ``frame_id`` (``map``)
   whenever the state, its joint action or its plan changes, at most ``max_marker_rate_hz`` arrays a second
   (a burst - state, action and plan of one step - becomes one array) - map, obstacles, robots on their
   state cells, goals, next cells, planned paths where the planner publishes a plan (the CBS expert), one
-  colour per robot (core/fleet_markers.py); a lifelong state (``mode: lifelong``) also labels each goal with its
-  task id (no goal for a robot without a task), greys the offline robots ("<robot> (offline)") and draws the
-  blocked cells. Stamps are zero ("the latest transform"), so a latched array
-  or one replayed from a bag is drawn whatever the clock says.
+  colour per robot (core/fleet_markers.py); under TPG each robot on its cell of ``mapf/progress``, its target
+  as the next cell, the rest of its window as its path, and whom it waits for in its label; a lifelong state
+  (``mode: lifelong``) also labels each goal with its task id (no goal for a robot without a task), greys the
+  offline robots ("<robot> (offline)") and draws the blocked cells. Stamps are zero ("the latest transform"),
+  so a latched array or one replayed from a bag is drawn whatever the clock says.
 - ``/tf`` (tf2_msgs/TFMessage): ``map`` -> ``<robot>/base_link`` from ``mocap/<robot>/pose`` and ``map`` ->
   ``<robot>/truth`` from the simulator's ``sim/<robot>/pose``, ``tf_rate_hz`` times a second with each
   robot's newest pose (its own stamp; with ``pose_topics: fleet`` from the frames ``mocap/poses`` and
@@ -34,6 +35,7 @@ from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core.fleet_markers import MarkerSpec, fleet_markers
+from ..core.tpg_clock import PROGRESS_TOPIC, WINDOW_TOPIC
 from .common import (LATCHED_QOS, SENSOR_QOS, Throttled, declare, declare_fleet, parse_or_drop, run,
                      spin_events)
 from .pose_topics import FLEET_TOPIC, tracked
@@ -72,12 +74,19 @@ class FleetViewNode(Node):
         self.state = None
         self.joint_action = None
         self.plan = None
+        self.window = None
+        # The newest mapf/progress, parsed only when an array goes out: grid_state sends one per change of any
+        # robot (tens a second at 150 robots), a viewer needs the one it draws.
+        self.progress = None
+        self.progress_raw: Optional[String] = None
         self.changed = False      # something arrived that the last published array does not show yet
         self.last_specs = None    # the last published scene: an identical one (a repeated latched sample) is not sent
         self.pub_markers = self.create_publisher(MarkerArray, MARKERS_TOPIC, LATCHED_QOS)
         self.create_subscription(String, "mapf/state", self.on_state, LATCHED_QOS)
         self.create_subscription(String, "mapf/joint_action", self.on_joint_action, LATCHED_QOS)
         self.create_subscription(String, "mapf/plan", self.on_plan, LATCHED_QOS)
+        self.create_subscription(String, WINDOW_TOPIC, self.on_window, LATCHED_QOS)
+        self.create_subscription(String, PROGRESS_TOPIC, self.on_progress, LATCHED_QOS)
         # Wall-clock timers: a viewer's rates hold whatever /clock does (sim time, or none yet).
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / marker_rate, self.publish_markers, clock=steady)
@@ -130,12 +139,29 @@ class FleetViewNode(Node):
         self.plan = plan
         self.changed = True
 
+    def on_window(self, msg: String) -> None:
+        window = parse_or_drop(self.throttled, "plan", msg)   # mapf/window carries mapf/plan's schema
+        if window is None:
+            return
+        self.window = window
+        self.changed = True
+
+    def on_progress(self, msg: String) -> None:
+        self.progress_raw = msg
+        self.changed = True
+
     def publish_markers(self) -> None:
         if self.state is None or not self.changed:
             return
         self.changed = False
+        if self.progress_raw is not None:
+            progress = parse_or_drop(self.throttled, "progress", self.progress_raw)
+            self.progress_raw = None
+            if progress is not None:
+                self.progress = progress
         specs = fleet_markers(self.config.grid, self.config.robots, self.state, self.joint_action,
-                              frame_id=self.frame, body_frames=self.tf, plan=self.plan)
+                              frame_id=self.frame, body_frames=self.tf, plan=self.plan, progress=self.progress,
+                              window=self.window)
         if specs == self.last_specs:
             return
         self.last_specs = specs

@@ -162,3 +162,51 @@ def test_the_lifelong_example_of_the_state_schema_draws():
     assert [(s.action, s.text) for s in by_ns(specs, "goal_labels")] == [(ADD, "pick-17"), (DELETE, "")]
     assert [s.text for s in by_ns(specs, "labels")] == ["limo1", "limo2 (offline)"]
     assert len(by_ns(specs, "blocked")[0].points) == len(example["blocked"])
+
+
+TPG_STATE = {**STATE, "execution": "tpg", "window": 16}
+WINDOW = {"episode": "e1", "step": 3, "planner": "lacam", "paths": [[[1, 0], [2, 0], [2, 0], [2, 1]],
+                                                                  [[3, 2], [3, 1], [3, 0]]]}
+PROGRESS = {"episode": "e1", "step": 3, "seq": 5, "stamp": 2.0, "robots": list(ROBOTS), "cells": [[2, 0], [3, 2]],
+            "targets": [[2, 1], None], "progress": [1, 0], "arrived": [1.5, 0.0], "waiting_for": [[], ["limo1"]],
+            "done": False}
+
+
+def test_under_tpg_the_robots_stand_where_their_progress_has_them_and_draw_the_rest_of_their_window():
+    from llm_nar_ros.core.messages import validate
+
+    validate("progress", PROGRESS)
+    validate("plan", WINDOW)
+    validate("state", TPG_STATE)
+    specs = fleet_markers(GRID, ROBOTS, TPG_STATE, progress=PROGRESS, window=WINDOW)
+    # limo1 on (2, 0), not the request's (1, 0); limo2 on (3, 2)
+    assert [s.position[:2] for s in by_ns(specs, "robots")] == [(2.25, -1.75), (2.75, -0.75)]
+    nxt = by_ns(specs, "next_cells")
+    assert nxt[0].action == ADD and nxt[0].position[:2] == (2.25, -1.25) and nxt[1].action == DELETE
+    paths = by_ns(specs, "paths")
+    assert [p[:2] for p in paths[0].points] == [(2.25, -1.75), (2.25, -1.25)]              # (2, 0) -> (2, 1)
+    assert [p[:2] for p in paths[1].points] == [(2.75, -0.75), (2.75, -1.25), (2.75, -1.75)]
+    assert [s.text for s in by_ns(specs, "labels")] == ["limo1", "limo2 (waits for limo1)"]
+
+
+def test_a_window_that_came_while_a_robot_moved_is_drawn_from_the_robot_cell():
+    from llm_nar_ros.core.fleet_markers import tpg_scene
+
+    window = {**WINDOW, "paths": [[[2, 0], [2, 1]], [[3, 2]]]}    # limo1 was still driving (1, 0) -> (2, 0)
+    moving = {**PROGRESS, "cells": [[1, 0], [3, 2]], "targets": [[2, 0], None], "progress": [0, 0]}
+    assert tpg_scene(TPG_STATE, moving, window).paths == [[(1, 0), (2, 0), (2, 1)], [(3, 2)]]
+    arrived = {**PROGRESS, "targets": [[2, 1], None], "progress": [1, 0]}
+    assert tpg_scene(TPG_STATE, arrived, window).paths[0] == [(2, 0), (2, 1)]
+
+
+def test_progress_of_another_step_or_a_lockstep_state_draws_the_state():
+    from llm_nar_ros.core.fleet_markers import tpg_scene
+
+    for state, progress in ((TPG_STATE, {**PROGRESS, "step": 2}), (TPG_STATE, {**PROGRESS, "episode": "e0"}),
+                            (STATE, PROGRESS), ({**TPG_STATE, "done": True}, PROGRESS), (TPG_STATE, None)):
+        assert tpg_scene(state, progress, WINDOW) is None
+        specs = fleet_markers(GRID, ROBOTS, state, progress=progress, window=WINDOW)
+        assert [s.position[:2] for s in by_ns(specs, "robots")] == [(1.75, -1.75), (2.75, -0.75)]
+    # a window of another step: the robots where progress has them, no paths
+    specs = fleet_markers(GRID, ROBOTS, TPG_STATE, progress=PROGRESS, window={**WINDOW, "step": 2})
+    assert all(s.action == DELETE for s in by_ns(specs, "paths"))

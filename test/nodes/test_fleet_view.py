@@ -278,3 +278,50 @@ def test_a_lifelong_state_draws_task_ids_offline_robots_and_blocked_cells(launch
     drawn = {(m.ns, m.id): m for m in arrays[-1].markers}
     assert drawn[("labels", 3)].text == robots[3] and drawn[("goal_labels", 3)].text == "gen-4"
     assert drawn[("blocked", 0)].action == DELETE
+
+
+def test_under_tpg_the_robots_are_drawn_where_mapf_progress_has_them_with_their_window(launch, probe):
+    """fleet_view of a TPG state: the state is a window request, the robots move on one by one; limo1 is drawn on
+    the cell mapf/progress has it on (not the request's), with the rest of its mapf/window as its path, and a
+    robot that waits says for whom."""
+    from std_msgs.msg import String
+    from visualization_msgs.msg import MarkerArray
+
+    from llm_nar_ros.core.params_file import read_params
+    from llm_nar_ros.nodes.common import LATCHED_QOS
+
+    fleet, _ = fleet_params()
+    size, origin, robots = fleet["cell_size"], fleet["map_origin"], fleet["robots"]
+    grid = read_params(PARAMS)[1].grid
+    view = launch("fleet_view", "-p", "publish_tf:=false", params=PARAMS)
+    wait_log(view, "fleet_view ready")
+    arrays = probe.collect(MarkerArray, "mapf/markers", LATCHED_QOS)
+    pubs = {t: probe.node.create_publisher(String, t, LATCHED_QOS) for t in ("mapf/state", "mapf/window",
+                                                                              "mapf/progress")}
+    state = {**state_payload(PARAMS, 2, episode="tpg", stamp=1.0), "execution": "tpg", "window": 16}
+    starts = [tuple(p) for p in state["positions"]]
+    step1 = next(c for c in grid.neighbours(starts[0]) if c not in starts)
+    step2 = next(c for c in grid.neighbours(step1) if c not in starts and c != starts[0])
+    window = {"episode": "tpg", "step": 2, "planner": "lacam",
+              "paths": [[list(starts[0]), list(step1), list(step2)]] + [[list(s)] for s in starts[1:]]}
+    progress = {"episode": "tpg", "step": 2, "seq": 1, "stamp": 2.0, "robots": robots,
+                "cells": [list(step1)] + [list(s) for s in starts[1:]], "targets": [list(step2)] + [None] * 3,
+                "progress": [1, 0, 0, 0], "arrived": [1.5, 0.0, 0.0, 0.0],
+                "waiting_for": [[], [robots[0]], [], []], "done": False}
+    for topic, payload in (("mapf/state", state), ("mapf/window", window), ("mapf/progress", progress)):
+        pubs[topic].publish(String(data=json.dumps(payload)))
+
+    def drawn() -> dict:
+        return {(m.ns, m.id): m for m in arrays[-1].markers} if arrays else {}
+
+    probe.spin_until(lambda: drawn().get(("labels", 1)) is not None and "waits" in drawn()[("labels", 1)].text,
+                     WAIT, "an array drawn from mapf/progress")
+    scene = drawn()
+    body = scene[("robots", 0)].pose.position
+    assert (body.x, body.y) == pytest.approx(centre(step1, size, origin))
+    assert [(p.x, p.y) for p in scene[("paths", 0)].points] == [pytest.approx(centre(c, size, origin))
+                                                                 for c in (step1, step2)]
+    nxt = scene[("next_cells", 0)].pose.position
+    assert (nxt.x, nxt.y) == pytest.approx(centre(step2, size, origin))
+    assert scene[("labels", 1)].text == f"{robots[1]} (waits for {robots[0]})"
+    assert scene[("next_cells", 1)].action == DELETE and scene[("paths", 1)].action == DELETE
