@@ -7,6 +7,7 @@ top row first, so row ``r`` of the text holds ``y = height - 1 - r``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
@@ -118,6 +119,12 @@ class GridMap:
     def obstacles(self) -> list[Cell]:
         ys, xs = np.nonzero(self.blocked)
         return [(int(x), int(y)) for y, x in zip(ys, xs)]
+
+    @functools.cached_property
+    def neighbour_table(self) -> dict[Cell, tuple[Cell, ...]]:
+        """Every free cell's free 4-neighbours in action order, computed once (searches that run many times a step
+        read it instead of calling ``is_free``: the map never changes)."""
+        return {c: tuple(self.neighbours(c)) for c in self.free_cells()}
 
     def neighbours(self, cell: Cell) -> list[Cell]:
         """Free 4-neighbours in action order (up, down, left, right)."""

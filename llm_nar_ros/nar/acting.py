@@ -105,15 +105,23 @@ class PibtShield:
         """Scores from the true distance to agent i's goal on the map with parked agents' cells blocked."""
         goal = self.goals[i]
         blocked = parked - {positions[i], goal}
+        adj = self.grid.neighbour_table
+        x, y = positions[i]
+        # Breadth first from the goal, until the cells agent i can step to are reached: a cell's distance is
+        # final when it is first reached (a whole-map search per escaping agent per step was most of a 150-robot
+        # window's time: bench/window_latency.py).
+        wanted = {v for dx, dy in ACTION_DELTAS if (v := (x + dx, y + dy)) in adj and v not in blocked}
+        left = len(wanted - {goal})
         dist = {goal: 0}
         queue = collections.deque([goal])
-        while queue:
+        while queue and left:
             u = queue.popleft()
-            for dx, dy in ACTION_DELTAS[1:]:
-                v = (u[0] + dx, u[1] + dy)
-                if v not in dist and v not in blocked and self.grid.is_free(v):
-                    dist[v] = dist[u] + 1
+            d = dist[u] + 1
+            for v in adj[u]:
+                if v not in dist and v not in blocked:
+                    dist[v] = d
                     queue.append(v)
+                    left -= v in wanted
         out = np.full(5, -1e6)
         for a, (dx, dy) in enumerate(ACTION_DELTAS):
             v = (positions[i][0] + dx, positions[i][1] + dy)

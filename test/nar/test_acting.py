@@ -117,3 +117,39 @@ def test_spare_parked_prefers_an_equally_short_move():
     assert plain(positions, prefs)[0] == 4
     spare = PibtShield(grid, goals, [0.2, 0.1], distances=GoalDistances(grid, goals))
     assert spare(positions, prefs) == [1, 0] and spare.demoted == 1
+
+
+def _detour_by_whole_search(grid, goal, position, blocked):
+    """The detour scores from distances of a search of the whole map (what _detour_prefs stops short of)."""
+    import collections
+
+    dist, queue = {goal: 0}, collections.deque([goal])
+    while queue:
+        u = queue.popleft()
+        for v in grid.neighbours(u):
+            if v not in dist and v not in blocked:
+                dist[v] = dist[u] + 1
+                queue.append(v)
+    out = np.full(5, -1e6)
+    for a, (dx, dy) in enumerate(ACTION_DELTAS):
+        v = (position[0] + dx, position[1] + dy)
+        if v in dist:
+            out[a] = -dist[v] - (0.5 if a == 0 else 0.0)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_detour_stopped_once_the_agents_next_cells_are_reached_scores_as_a_whole_map_search(seed):
+    rng = np.random.default_rng(seed)
+    inst = generate_instance(14, 0.2, 30, seed)
+    positions = list(inst.starts)
+    free_goals = [i for i, g in enumerate(inst.goals) if g not in inst.starts]
+    for i in free_goals[:int(rng.integers(5, 20))]:
+        positions[i] = inst.goals[i]                           # some agents parked on their goals
+    assert len(set(positions)) == len(positions) and sum(p == g for p, g in zip(positions, inst.goals)) >= 5
+    shield = PibtShield(inst.grid, inst.goals, [i / 100 for i in range(30)], escape=True)
+    parked = {p for p, g in zip(positions, inst.goals) if p == g}
+    for i in range(30):
+        blocked = parked - {positions[i], inst.goals[i]}
+        want = _detour_by_whole_search(inst.grid, inst.goals[i], positions[i], blocked)
+        assert shield._detour_prefs(i, positions, parked).tolist() == want.tolist(), i
