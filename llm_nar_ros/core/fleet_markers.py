@@ -164,8 +164,8 @@ def tpg_scene(state: dict, progress: Optional[dict], window: Optional[dict] = No
     if (progress["episode"], progress["step"]) != (state["episode"], state["step"]):
         return None
     n = len(state["positions"])
-    if len(progress["cells"]) != n:
-        return None
+    if any(len(progress.get(k) or ()) != n for k in ("cells", "targets", "progress")):
+        return None   # not this fleet's progress (the schema does not tie the lengths together)
     cells = [tuple(c) for c in progress["cells"]]
     targets = [None if t is None else tuple(t) for t in progress["targets"]]
     paths = None
@@ -181,7 +181,8 @@ def tpg_scene(state: dict, progress: Optional[dict], window: Optional[dict] = No
             else:
                 rest = [cells[i]] + (visits if k == 0 else [])
             paths.append(rest)
-    return TpgScene(cells, targets, paths, [list(w) for w in progress.get("waiting_for") or [[]] * n])
+    waits = progress.get("waiting_for") or []
+    return TpgScene(cells, targets, paths, [list(waits[i]) if i < len(waits) else [] for i in range(n)])
 
 
 def fleet_markers(grid: GridMap, robots: Sequence[str], state: dict, joint_action: Optional[dict] = None,

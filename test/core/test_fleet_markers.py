@@ -207,6 +207,9 @@ def test_progress_of_another_step_or_a_lockstep_state_draws_the_state():
         assert tpg_scene(state, progress, WINDOW) is None
         specs = fleet_markers(GRID, ROBOTS, state, progress=progress, window=WINDOW)
         assert [s.position[:2] for s in by_ns(specs, "robots")] == [(1.75, -1.75), (2.75, -0.75)]
+    for short in ("cells", "targets", "progress"):         # another fleet's lengths: not this scene
+        assert tpg_scene(TPG_STATE, {**PROGRESS, short: PROGRESS[short][:1]}, WINDOW) is None
+    assert tpg_scene(TPG_STATE, {**PROGRESS, "waiting_for": [[]]}, WINDOW).waits == [[], []]
     # a window of another step: the robots where progress has them, no paths
     specs = fleet_markers(GRID, ROBOTS, TPG_STATE, progress=PROGRESS, window={**WINDOW, "step": 2})
     assert all(s.action == DELETE for s in by_ns(specs, "paths"))
