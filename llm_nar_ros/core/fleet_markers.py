@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
 from .grid import ACTION_DELTAS, GridMap
+from .tpg import path_visits
 
 # Marker types and actions, named as visualization_msgs/Marker has them.
 ARROW, CUBE, SPHERE, CYLINDER, LINE_STRIP, LINE_LIST, CUBE_LIST = 0, 1, 2, 3, 4, 5, 6
@@ -143,15 +144,6 @@ class TpgScene:
     waits: list
 
 
-def _merged(path) -> list[tuple[int, int]]:
-    """A window path's visits: its cells with consecutive repeats merged."""
-    out: list[tuple[int, int]] = []
-    for c in path:
-        if not out or out[-1] != tuple(c):
-            out.append((int(c[0]), int(c[1])))
-    return out
-
-
 def tpg_scene(state: dict, progress: Optional[dict], window: Optional[dict] = None) -> Optional[TpgScene]:
     """The scene of an ``execution: tpg`` state from its ``mapf/progress`` (None: not a TPG state, no progress
     of its episode and step, or the episode is done) and, for the paths, the ``mapf/window`` of that step.
@@ -173,7 +165,7 @@ def tpg_scene(state: dict, progress: Optional[dict], window: Optional[dict] = No
             and len(window["paths"]) == n:
         paths = []
         for i, p in enumerate(window["paths"]):
-            visits, k = _merged(p), int(progress["progress"][i])
+            visits, k = path_visits(p)[0], int(progress["progress"][i])
             if k < len(visits) and visits[k] == cells[i]:
                 rest = visits[k:]
             elif 0 < k <= len(visits) and visits[k - 1] == cells[i]:

@@ -40,7 +40,7 @@ class Edge(NamedTuple):
     later: Visit
 
 
-def _visits(path: Sequence[Cell]) -> tuple[list[Cell], list[int]]:
+def path_visits(path: Sequence[Cell]) -> tuple[list[Cell], list[int]]:
     """(cells with consecutive repeats merged, the plan time each is entered)."""
     cells, enter = [tuple(path[0])], [0]
     for t in range(1, len(path)):
@@ -143,7 +143,7 @@ class TemporalPlanGraph:
         check_paths(paths)
         visits, enter = [], []
         for p in paths:
-            cells, times = _visits(p)
+            cells, times = path_visits(p)
             visits.append(cells)
             enter.append(times)
         by_cell: dict[Cell, list[tuple[int, Visit]]] = {}

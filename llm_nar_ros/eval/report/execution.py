@@ -85,12 +85,16 @@ def markdown_table(rows: list[dict]) -> str:
     return "\n".join(table(head, body, left=4)) + "\n"
 
 
-def floor_loss(floor: list[dict], run: tuple, delays: str) -> Optional[float]:
-    """The solo floor's loss at ``delays`` against TPG without delays, means over seeds, for ``run`` = (map,
-    robots, planner); None where not recorded."""
-    rs = [r for r in floor if (r["map"], r["robots"], r["planner"]) == run and r["delays"] == delays]
-    if not rs:
-        return None
+def floor_groups(floor: list[dict]) -> dict[tuple, list[dict]]:
+    """Floor rows by ((map, robots, planner), delays), in the order first seen."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in floor:
+        groups.setdefault(((r["map"], r["robots"], r["planner"]), r["delays"]), []).append(r)
+    return groups
+
+
+def floor_loss(rs: list[dict]) -> float:
+    """The solo floor's loss against TPG without delays, means over the seeds of ``rs`` (one run, one rate)."""
     return statistics.fmean(r["floor_makespan"] for r in rs) / statistics.fmean(r["tpg0_makespan"] for r in rs) - 1
 
 
@@ -98,16 +102,14 @@ def floor_lines(floor: list[dict], rows: list[dict]) -> list[str]:
     """One line per one-shot run and delay rate: the floor's loss, and TPG's measured one where ``rows`` has it."""
     groups = group_rows(rows)
     out = []
-    for run in dict.fromkeys((r["map"], r["robots"], r["planner"]) for r in floor):
-        for delays in dict.fromkeys(r["delays"] for r in floor if (r["map"], r["robots"], r["planner"]) == run):
-            fl = floor_loss(floor, run, delays)
-            seeds = sum(1 for r in floor if (r["map"], r["robots"], r["planner"]) == run and r["delays"] == delays)
-            line = f"- {run[0]} {run[1]} robots, {run[2]}, delays {delays}: floor {100 * fl:+.0f}% ({seeds} seeds)"
-            got, base = (groups.get(("one-shot", *run, None, "tpg", d)) for d in (delays, "0"))
-            if got and base:
-                value, base_value = (statistics.fmean(r["makespan"] for r in rs) for rs in (got, base))
-                line += f", TPG {100 * loss(value, base_value, 'makespan'):+.0f}%"
-            out.append(line)
+    for (run, delays), rs in floor_groups(floor).items():
+        line = f"- {run[0]} {run[1]} robots, {run[2]}, delays {delays}: floor {100 * floor_loss(rs):+.0f}% " \
+               f"({len(rs)} seeds)"
+        got, base = (groups.get(("one-shot", *run, None, "tpg", d)) for d in (delays, "0"))
+        if got and base:
+            value, base_value = (statistics.fmean(r["makespan"] for r in g) for g in (got, base))
+            line += f", TPG {100 * loss(value, base_value, 'makespan'):+.0f}%"
+        out.append(line)
     return out
 
 
@@ -115,6 +117,7 @@ def targets(rows: list[dict], floor: Optional[list[dict]] = None) -> list[str]:
     """One line per run at p = 0.02: TPG's loss against no delays (target at most 15%), lockstep's, and (128+
     robots) TPG / lockstep (target at least 1.5); for one-shot runs the floor's loss where ``floor`` has it."""
     groups = group_rows(rows)
+    floors = floor_groups(floor or [])
     mean = lambda rs, m: statistics.fmean(float(r[m]) for r in rs)   # noqa: E731
     out = []
     for k, rs in groups.items():
@@ -128,8 +131,9 @@ def targets(rows: list[dict], floor: Optional[list[dict]] = None) -> list[str]:
         tpg_loss = loss(value, mean(base, metric), metric)
         ratio = (lv / value if metric == "makespan" else value / lv) if value and lv else float("nan")
         verdict = [f"loss {100 * tpg_loss:+.0f}% ({'meets' if tpg_loss <= TARGET_LOSS else 'misses'} <= 15%)"]
-        fl = floor_loss(floor or [], k[1:4], k[-1]) if k[0] == "one-shot" else None
-        if fl is not None:
+        solo = floors.get((k[1:4], k[-1])) if k[0] == "one-shot" else None
+        if solo:
+            fl = floor_loss(solo)
             verdict.append(f"floor {100 * fl:+.0f}% ({'under' if fl <= TARGET_LOSS else 'over'} 15%: each robot alone "
                            "along the same paths)")
         if k[2] >= 128:
@@ -255,6 +259,7 @@ def plot_execution(res: Results, out: Path) -> Optional[Path]:
     fig, axes = plt.subplots(nrows, cols, figsize=(3.6 * cols, 2.9 * nrows), squeeze=False)
     for ax in axes.flat[len(panels):]:
         ax.set_visible(False)
+    floor_rows = res.other_rows.get(FLOOR) or []
     for ax, panel in zip(axes.flat, panels):
         metric = _metric(panel[0])
         for source, marker_of in ((groups, None), (graph, "x")):
@@ -265,8 +270,7 @@ def plot_execution(res: Results, out: Path) -> Optional[Path]:
                 ax.plot([p[0] for p in pts], [p[1] for p in pts], marker_of or style[0], ls=style[1:] if not
                         marker_of else ":", color=colour, lw=1.5, ms=5,
                         label=execution + (" (graph)" if marker_of else ""))
-        solo = [r for r in res.other_rows.get(FLOOR) or [] if panel[0] == "one-shot"
-                and (r["map"], r["robots"], r["planner"]) == panel[1:4]]
+        solo = [r for r in floor_rows if panel[0] == "one-shot" and (r["map"], r["robots"], r["planner"]) == panel[1:4]]
         if solo:
             by_rate: dict[float, list[float]] = {0.0: [float(r["max_moves"]) for r in solo]}
             for r in solo:
