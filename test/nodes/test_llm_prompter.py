@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from rcl_interfaces.srv import GetParameters
 from rclpy.duration import Duration
+from rclpy.qos import QoSProfile
 from std_msgs.msg import Float32MultiArray, String
 
 from llm_nar_ros.core.messages import validate
@@ -28,6 +29,11 @@ KEY = "sk-llm-prompter-9f8e7d6c5b4a"
 GOOD = "Agent 1: up\nAgent 2: left\nAgent 3: right\nAgent 4: down"   # all legal from ROOM_STARTS
 GOOD_ACTIONS = [1, 3, 4, 2]
 WAIT = 60.0        # s: deadline of every wait, reached only when something is broken
+# The answers' reader: transient local like the publisher, but deeper than its depth 1. Two answers published
+# back to back (step 0's held reply, then step 2's) would leave a depth-1 reader only the second if this process
+# had not taken the first yet (seen once in CI: "timed out waiting for the answers to steps 0 and 2").
+ANSWERS_QOS = QoSProfile(depth=10, reliability=LATCHED_QOS.reliability, history=LATCHED_QOS.history,
+                         durability=LATCHED_QOS.durability)
 BUDGET = 10.0      # s: the node's timeout_s where a test needs one to run out (against a server that never
                    # answers); far above what the loopback server takes to answer or refuse, on a busy machine too
 
@@ -38,8 +44,8 @@ def start(launch, probe, ros_env, url, timeout_s=WAIT, *extra):
     node = launch("llm_prompter", "-p", "llm_prompter:backend:=http", "-p", f"llm_prompter:base_url:={url}",
                   "-p", "llm_prompter:model:=test-model", "-p", f"llm_prompter:timeout_s:={timeout_s}", *extra,
                   params=ROOM)
-    box = {"actions": probe.collect(String, "mapf/llm/actions", LATCHED_QOS),
-           "theta": probe.collect(Float32MultiArray, "mapf/llm/theta", LATCHED_QOS),
+    box = {"actions": probe.collect(String, "mapf/llm/actions", ANSWERS_QOS),
+           "theta": probe.collect(Float32MultiArray, "mapf/llm/theta", ANSWERS_QOS),
            "events": probe.collect(String, "mapf/events", RELIABLE_QOS)}
     pub = probe.node.create_publisher(String, "mapf/state", LATCHED_QOS)
     probe.wait_for_subscriber(pub, WAIT)
