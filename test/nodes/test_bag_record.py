@@ -186,13 +186,15 @@ def test_a_long_run_splits_by_size_and_each_part_reads_and_replays_on_its_own(la
     deadline = time.monotonic() + WAIT
     while rec.output().count("split: closed") < 4:   # the poses alone fill a part in well under a second
         assert time.monotonic() < deadline, rec.output()
-        # three at a time: on a busy host the poses of one part can crowd out single events (a CI run had no
-        # later part with two of them)
+        # Three at a time, then none until the next part: a burst lands in one part, and each later part gets its
+        # own (on a busy host a steady stream was crowded out by the poses: CI runs had no later part with two).
+        closed = rec.output().count("split: closed")
         for _ in range(3):
             events.publish(String(data=json.dumps({"event": "info", "episode": "e", "step": sent, "stamp": 0.0,
                                                    "detail": "x" * 200})))
             sent += 1
-        probe.executor.spin_once(timeout_sec=0.02)
+        while rec.output().count("split: closed") == closed and time.monotonic() < deadline:
+            probe.executor.spin_once(timeout_sec=0.02)
     assert events.wait_for_all_acked()
     assert stop(rec) == 0, rec.output()
     meta = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
