@@ -7,10 +7,11 @@ instance horizon; a robot not home by then counts as t_max). Lifelong: pibt on t
 150 robots for 300 ticks: tasks per tick. Delays 0, 0.005 and 0.02 per robot per move time, holds of 2-10 move
 times; the same seeds (instance, planner and delay timeline) for every execution of a run. Executions:
 ``lockstep``; ``tpg`` (``eval.execution.TpgOptions()``: sub-ticks, release on leaving, overdue robots pinned and
-routed round, lifelong goal changes batched); ``tpg-strict`` (the first executor: release on arrival, no pins,
-a re-make on every goal change) on the 32-robot one-shot and 64-robot lifelong runs, the before of the
-before/after, and ``tpg-centre`` there too (a cell free once its robot's centre has left it: half a move).
-Every row also carries the executed collisions (must be 0), window re-makes (and those with a
+routed round when the re-made window's critical path says it pays, lifelong goal changes batched);
+``tpg-strict`` (the first executor: release on arrival, no pins, a re-make on every goal change) on the
+32-robot one-shot and 64-robot lifelong runs, the before of the before/after, and ``tpg-centre`` there too (a
+cell free once its robot's centre has left it: half a move). Every row also carries the executed collisions
+(must be 0), window re-makes (and those with a robot pinned, and pins judged not to pay and kept waiting),
 robot pinned), rotation groups moved and ticks with a robot waiting on another.
 
 One JSON line per run, appended as it ends (rows already in the file are skipped: resume), then a table with
@@ -50,7 +51,7 @@ ONE_SHOT = [(m, n, planner) for n in (32, 128) for m in MAPS for planner in ("la
 ROOM = ROOT / "data" / "lorr" / "example_problems" / "room.domain" / "room-example_150.json"
 LIFELONG = [("room-example_150", ROOM, n, "pibt") for n in (64, 150)]
 QUICK_ONE_SHOT, QUICK_LIFELONG = ONE_SHOT[:2], LIFELONG[:1]
-COUNTERS = ("executed_collisions", "window_remakes", "pin_remakes", "rotation_groups_moved",
+COUNTERS = ("executed_collisions", "window_remakes", "pin_remakes", "pins_kept", "rotation_groups_moved",
             "dependency_wait_ticks", "holds")
 
 

@@ -239,3 +239,76 @@ class TemporalPlanGraph:
     @property
     def done(self) -> bool:
         return all(p == len(v) - 1 for p, v in zip(self.progress, self.visits))
+
+
+def finish_times(graph: TemporalPlanGraph, free_at: Sequence[float], duration: Sequence[float],
+                 release: Sequence[float], started: Optional[Sequence[Optional[float]]] = None) -> list[float]:
+    """When each robot would reach the end of its window if nothing more went wrong (the graph's critical paths).
+
+    ``free_at[i]``: the earliest time robot i may start its next move (0: now; later for a robot held or still
+    arriving). ``duration[i]``: its move time; ``release[i]``: how far into a move it frees its source cell.
+    ``started[i]``: the time its next move already started (a move in flight, not yet released), else None.
+    A robot at the end of its window finishes at ``free_at[i]``."""
+    n = graph.num_robots
+    started = started if started is not None else [None] * n
+    start: dict[Visit, float] = {}
+    layers: dict[int, list[Visit]] = {}
+    for i in range(n):
+        for k in range(graph.progress[i] + 1, len(graph.visits[i])):
+            layers.setdefault(graph.enter[i][k], []).append(Visit(i, k))
+    neg = float("-inf")
+
+    def reached(v: Visit) -> Optional[float]:
+        """When robot v.robot reaches visit v.index (frees the one before); None while not known yet."""
+        if v.index <= graph.progress[v.robot]:
+            return neg
+        s = start.get(v)
+        return None if s is None else s + release[v.robot]
+
+    for t in sorted(layers):
+        todo = layers[t]
+        while todo:
+            later = []
+            for v in todo:
+                i, k = v
+                gi = graph._group_of.get(v)
+                members = graph.groups[gi] if gi is not None else [v]
+                inside = set(members)
+                best, known = neg, True
+                for m in members:
+                    r, q = m
+                    if q == graph.progress[r] + 1:
+                        s0 = started[r]
+                        if s0 is not None:
+                            best = max(best, s0)
+                            continue
+                        best = max(best, free_at[r])
+                    else:
+                        prev = start.get(Visit(r, q - 1))
+                        if prev is None:
+                            known = False
+                            break
+                        best = max(best, prev + duration[r])
+                    for need in graph._needs[r][q]:
+                        if need in inside:
+                            continue
+                        at = reached(need)
+                        if at is None:
+                            known = False
+                            break
+                        best = max(best, at)
+                    if not known:
+                        break
+                if not known:
+                    later.append(v)
+                    continue
+                for m in members:
+                    start[m] = best
+            if len(later) == len(todo):
+                raise PlanError(f"finish_times: visits entered at plan time {t} wait on each other")
+            todo = later
+    out = []
+    for i in range(n):
+        last = len(graph.visits[i]) - 1
+        out.append(free_at[i] if last <= graph.progress[i] else start[Visit(i, last)] + duration[i])
+    return out

@@ -17,12 +17,15 @@ executions with one seed), a held robot makes no progress on its move, and the e
   waiting for that cell may start; it stays busy until it arrives. *Pins*: a robot whose move is overdue
   (``pin_after`` of its move times since it could make it, held) while another waits on it is pinned: the
   window is re-made with it staying put and its cells blocked for the others (``planners.window.plan_around``),
-  so they go round it; once it is free again the next window has it rejoin. The window is also re-made when
-  half its moves are executed (or it is spent), and in lifelong runs when a goal changes (at most every
-  ``goal_gap`` ticks). A re-made window is planned from where every robot is committed to be: a robot short of
-  its release point keeps its move as the new window's first step (its source stays held until it releases);
-  one past it needs no prefix (offline robots do not exist offline: LifelongEnv has none). The env is
-  stepped once per tick with each robot's graph cell (a robot counts on its new cell from its release point);
+  so they go round it; once it is free again the next window has it rejoin. *Judged pins* (``judge_pins``): a
+  pin is taken only when the pinned window's critical path (``core.tpg.finish_times``) ends sooner than the
+  current one's, each held robot's hold guessed to last as long again as it has (the executor is not told how
+  long a hold lasts); otherwise the fleet waits, and the pin is weighed again a move time later. The window is
+  also re-made when half its moves are executed (or it is spent), and in lifelong runs when a goal changes (at
+  most every ``goal_gap`` ticks). A re-made window is planned from where every robot is committed to be: a
+  robot short of its release point keeps its move as the new window's first step (its source stays held until
+  it releases); one past it needs no prefix (offline robots do not exist offline: LifelongEnv has none). The
+  env is stepped once per tick with each robot's graph cell (a robot counts on its new cell from its release point);
   one-shot makespan and soc count from when each robot came to rest on its goal, in move times (fractions
   with sub-ticks; the env's own as ``makespan_env`` / ``soc_env``). ``STRICT`` is the first executor: one
   sub-tick, release on arrival, no pins.
@@ -30,7 +33,7 @@ executions with one seed), a held robot makes no progress on its move, and the e
 Every tick is re-checked with ``eval.episodes.transition_violations`` and against what the executor meant to
 do, and (tpg) every sub-tick no cell may be held by two robots (a mover holds its source until its release
 point and its target from its start); anything found counts in ``executed_collisions`` (must be 0).
-Counters: ``window_remakes``, ``pin_remakes`` / ``pins_refused``, ``rotation_groups_moved``,
+Counters: ``window_remakes``, ``pin_remakes`` / ``pins_kept`` / ``pins_refused``, ``rotation_groups_moved``,
 ``dependency_wait_ticks`` (ticks in which some robot, not held and with a move to make, waited on another
 robot: in lockstep a mover done with its move waiting for the step to end) and ``robot_wait_ticks`` (the same
 summed over robots), ``holds`` and ``held_robot_ticks``.
@@ -48,7 +51,7 @@ from ..core.env import MAPFEnv, resolve_joint_action
 from ..core.errors import ConfigError
 from ..core.grid import Cell, action_between
 from ..core.instance import MAPFInstance
-from ..core.tpg import TemporalPlanGraph
+from ..core.tpg import TemporalPlanGraph, finish_times
 from ..planners.window import one_shot_search, plan_around, plan_window
 from .episodes import percentiles_ms, transition_violations
 
@@ -70,6 +73,7 @@ class ExecutionCounters:
     planner_invalid: int = 0
     planner_reverted: int = 0
     pin_remakes: int = 0             # tpg: windows re-made with an overdue robot pinned
+    pins_kept: int = 0               # tpg: pins judged slower than waiting (the window kept)
     pins_refused: int = 0            # tpg: pins asked for but not plannable (then a plain re-make)
     collisions: list = field(default_factory=list)
     plan_s: list = field(default_factory=list)
@@ -213,12 +217,18 @@ class TpgOptions:
     than this many of its move times: held) while another robot waits on it is pinned: the window is re-made
     with it staying where it is and its cells blocked for the others (``planners.window.plan_around``); 0 turns
     it off. ``goal_gap``: lifelong, a changed goal re-makes the window only once this many ticks have passed
-    since the last re-make (1: at once, every changed goal)."""
+    since the last re-make (1: at once, every changed goal). ``judge_pins``: a pin alone (no re-make due anyway)
+    is taken only when the pinned window's slowest robot would finish sooner than the current window's, both
+    by their critical paths, a held robot's hold guessed at ``hold_guess`` times what it has lasted so far (at
+    least a move time); a pin judged slower is weighed again after ``rejudge`` move times."""
 
     substeps: int = 6
     release_share: float = RELEASE_SHARE
     pin_after: float = 1.0
     goal_gap: int = 1
+    judge_pins: bool = True
+    hold_guess: float = 1.0
+    rejudge: float = 1.0
 
     def __post_init__(self) -> None:
         if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or self.substeps < 1:
@@ -227,11 +237,16 @@ class TpgOptions:
             raise ConfigError(f"tpg release_share must be in (0, 1], got {self.release_share!r}")
         if not self.pin_after >= 0:
             raise ConfigError(f"tpg pin_after must be >= 0 move times, got {self.pin_after!r}")
+        if not self.hold_guess > 0:
+            raise ConfigError(f"tpg hold_guess must be > 0, got {self.hold_guess!r}")
+        if not self.rejudge > 0:
+            raise ConfigError(f"tpg rejudge must be > 0 move times, got {self.rejudge!r}")
         if isinstance(self.goal_gap, bool) or not isinstance(self.goal_gap, int) or self.goal_gap < 1:
             raise ConfigError(f"tpg goal_gap must be a whole number >= 1, got {self.goal_gap!r}")
 
 
-STRICT = TpgOptions(substeps=1, release_share=1.0, pin_after=0.0)   # the first executor: release on arrival
+# the first executor: release on arrival, no pins
+STRICT = TpgOptions(substeps=1, release_share=1.0, pin_after=0.0, judge_pins=False)
 
 
 @dataclass
@@ -285,6 +300,8 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
     pinned: set[int] = set()                 # robots pinned in the current window
     released_in: dict[int, int] = {}         # robot -> the tick of its last release
     refused: set[int] = set()                # overdue robots no pinned window was found for (until they move)
+    kept_at: dict[int, int] = {}             # overdue robot -> sub-tick a pin was judged slower than waiting
+    held_since: dict[int, int] = {}          # held robot -> sub-tick its hold was first seen
     goals0 = side.goals()
     one_shot_goal = [None if side.lifelong else tuple(g) for g in goals0]
     # A one-shot search hands over its whole plan, as the graph's expert does (nodes/window_reply.py): windows of it
@@ -296,7 +313,35 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
     on_goal = [0 if one_shot_goal[i] == where[i] else None for i in range(n)]
     sub = 0
 
-    def remake(pin: set[int]) -> None:
+    def finish_guess(g: TemporalPlanGraph, stay: set[int]) -> list[float]:
+        """Each robot's finish in sub-ticks from now along ``g`` if nothing more went wrong, a held robot's hold
+        guessed to last ``hold_guess`` times what it has lasted (at least a move time): the executor does not
+        know how long a hold lasts. ``stay``: robots pinned in ``g``, whose way home is what the current window
+        had left for them, once free."""
+        dur = [delays.move_ticks(i) * S for i in range(n)]
+        rel = [_release_point(d, opts.release_share) for d in dur]
+        free_at, started = [0.0] * n, [None] * n
+        for i in range(n):
+            hold = max(sub - held_since.get(i, sub), S) * opts.hold_guess if delays.held(i) else 0.0
+            m = moves.get(i)
+            if m is not None and not m.released:
+                started[i] = hold - m.done
+            else:
+                free_at[i] = hold + (m.duration - m.done if m is not None else 0)
+        out = finish_times(g, free_at, dur, rel, started)
+        for i in stay:
+            out[i] = free_at[i] + (started[i] or 0) + (len(graph.visits[i]) - 1 - graph.progress[i]) * dur[i]
+        return out
+
+    def pin_pays(paths, pin: set[int], committed: list) -> bool:
+        """Whether the window with ``pin`` pinned would finish the fleet sooner than waiting in the current one
+        (the slowest robot's guessed finish)."""
+        keep = max(finish_guess(graph, set()))
+        if committed != where:
+            paths = [[where[i]] + list(p) for i, p in enumerate(paths)]
+        return max(finish_guess(TemporalPlanGraph.from_paths(paths), pin)) < keep
+
+    def remake(pin: set[int], judge: bool = False) -> None:
         nonlocal graph, goals_of_window, last_remake, pinned, complete
         goals = side.goals()
         committed = [m.target if (m := moves.get(i)) is not None and not m.released else where[i]
@@ -310,6 +355,11 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
                 c.pins_refused += 1
                 refused.update(pin - pinned)
                 pin = set()
+            elif judge and graph is not None and (pin - pinned) and not pin_pays(paths, pin, committed):
+                c.pins_kept += 1
+                for i in pin - pinned:
+                    kept_at[i] = sub
+                return
             else:
                 c.pin_remakes += 1
         if paths is None:
@@ -328,6 +378,11 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
     while not side.done:
         if sub % S == 0:
             _advance_delays(delays, c)
+            for i in range(n):
+                if delays.held(i):
+                    held_since.setdefault(i, sub)
+                else:
+                    held_since.pop(i, None)
         tick = sub // S
         goals = side.goals()
         free_again = {i for i in pinned if i not in moves and not delays.held(i)}   # rejoins the fleet
@@ -335,13 +390,16 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
         if opts.pin_after > 0 and graph is not None:
             overdue = {i for i, t in owed_since.items()
                        if i not in pinned and i not in refused and delays.held(i)
+                       and sub - kept_at.get(i, -10**9) >= S * opts.rejudge
                        and sub - t > opts.pin_after * S * delays.move_ticks(i)}
             if overdue:
                 overdue &= {j for i in range(n) if i not in moves for j in graph.blockers(i)}
-        if (graph is None or graph.done or (not complete and 2 * graph.executed_moves >= graph.total_moves)
-                or (side.lifelong and goals != goals_of_window and tick - last_remake // S >= opts.goal_gap)
-                or free_again or overdue):
-            remake((pinned - free_again) | overdue)
+        routine = (graph is None or graph.done or (not complete and 2 * graph.executed_moves >= graph.total_moves)
+                   or (side.lifelong and goals != goals_of_window and tick - last_remake // S >= opts.goal_gap)
+                   or bool(free_again))
+        if routine or overdue:
+            # a pin alone is weighed against waiting; a re-make due anyway takes it
+            remake((pinned - free_again) | overdue, judge=opts.judge_pins and not routine)
         # start the moves the graph allows
         for group in graph.ready_groups():
             if any(i in moves for i in group):
@@ -375,6 +433,7 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
                 del moves[i]
                 owed_since.pop(i, None)
                 refused.discard(i)
+                kept_at.pop(i, None)
                 if where[i] == one_shot_goal[i]:
                     on_goal[i] = sub + 1
         for i in list(owed_since):

@@ -12,7 +12,7 @@ from llm_nar_ros.core.errors import MapError, PlanError
 from llm_nar_ros.core.grid import GridMap
 from llm_nar_ros.core.instance import random_grid, random_instance
 from llm_nar_ros.core.lacam import LaCAMOptions, solve_lacam
-from llm_nar_ros.core.tpg import Edge, TemporalPlanGraph, Visit
+from llm_nar_ros.core.tpg import Edge, TemporalPlanGraph, Visit, finish_times
 from llm_nar_ros.eval.episodes import transition_violations
 
 # A 2 x 2 block turning once clockwise in one step: legal in the paper's env (no vertex, no swap conflict).
@@ -239,3 +239,25 @@ def test_a_follower_starts_once_the_leader_is_past_its_release_point():
     paths = [[(1, 0), (2, 0), (3, 0)], [(0, 0), (1, 0), (2, 0)]]
     assert execute_released(paths, 0, 0.0) == 6 + 5 + 6      # 0's two moves end at 12, 1's at 5 + 12
     assert execute_released(paths, 0, 0.0, release=6) == 6 + 6 + 6   # release on arrival: a move time later
+
+
+def test_finish_times_are_the_sub_ticks_an_execution_without_holds_takes():
+    """The critical paths through the graph (moves of 6 sub-ticks released after 5) give exactly the finish of
+    executing the plan, rotations and followers included, for every plan of the corpus."""
+    for name, _, paths in plans():
+        g = TemporalPlanGraph.from_paths(paths)
+        n = len(paths)
+        assert max(finish_times(g, [0] * n, [6] * n, [5] * n)) == execute_released(paths, 0, 0.0), name
+        assert max(finish_times(g, [0] * n, [6] * n, [6] * n)) == execute_released(paths, 0, 0.0, release=6), name
+
+
+def test_finish_times_of_a_late_leader_a_move_in_flight_and_a_robot_done():
+    paths = [[(1, 0), (2, 0), (3, 0)], [(0, 0), (1, 0), (2, 0)], [(5, 5)]]
+    g = TemporalPlanGraph.from_paths(paths)
+    # the leader may start at 7: its moves start at 7 and 13; the follower enters (1, 0) once the leader is 5
+    # into its first move (12, arriving 18) and (2, 0) once it is 5 into its second (18); robot 2 has no move
+    assert finish_times(g, [7, 0, 4], [6, 6, 6], [5, 5, 5]) == [19, 24, 4]
+    # the leader's first move started 2 sub-ticks ago: it releases at 3, arrives at 4; a slower follower (8)
+    assert finish_times(g, [0, 0, 0], [6, 8, 6], [5, 7, 5], started=[-2, None, None]) == [10, 3 + 8 + 8, 0]
+    g.advance(0)   # the leader has reached (2, 0): the follower may enter (1, 0) now
+    assert finish_times(g, [0, 0, 0], [6, 6, 6], [5, 5, 5]) == [6, 12, 0]   # two moves of its own

@@ -250,6 +250,34 @@ def test_a_held_robot_is_pinned_and_the_robot_behind_it_goes_round(planner):
     assert all(tuple(joint[1]) != (2, 1) for joint in pinned["positions"][:30]), "1 kept off 0's cell"
 
 
+# Robot 0 leads robot 1 down a corridor (y = 2) to its alcove (6, 3); the only way round it is the loop over the
+# top row: 8 cells longer than the corridor.
+LOOP = np.zeros((4, 11), bool)
+LOOP[1, 1:10] = True
+LOOP[3, :] = True
+LOOP[3, 6] = False
+CORRIDOR = MAPFInstance(GridMap(LOOP), ((3, 2), (2, 2)), ((6, 3), (10, 2)))
+
+
+def test_a_judged_pin_waits_out_a_short_hold_and_goes_round_a_long_one():
+    """Held 5 move times at the start, robot 0 is worth waiting for: the judged executor keeps the window
+    (pins_kept) and robot 1 is home sooner than when the pin is always taken (round the loop). Held 30, the
+    guessed hold grows until going round pays: robot 1 is pinned round it and home long before 0 is free."""
+    def run(hold, judge):
+        delays = make_delays(2, "0", 0)
+        delays.hold(0, hold)
+        res = run_execution_episode(one_shot("expert"), CORRIDOR, "tpg", delays, t_max=100,
+                                    tpg=TpgOptions(judge_pins=judge))
+        assert res["executed_collisions"] == 0 and res["csr"], res["collision_details"]
+        return res, next(t for t, joint in enumerate(res["positions"]) if tuple(joint[1]) == (10, 2))
+
+    (always, always_home), (judged, judged_home) = run(5, False), run(5, True)
+    assert always["pin_remakes"] >= 1 and judged["pin_remakes"] == 0 and judged["pins_kept"] >= 1
+    assert judged_home < always_home, (judged_home, always_home)
+    long_hold, long_home = run(30, True)
+    assert long_hold["pins_kept"] >= 1 and long_hold["pin_remakes"] >= 1 and long_home < 30, long_home
+
+
 def test_a_one_shot_search_hands_over_its_whole_plan_and_tpg_keeps_up_with_lockstep():
     # Windows of 16 steps re-searched from where the robots were committed went round in circles on the warehouse
     # at 128 robots: without any delay three robots were not home at t_max (740 ticks; lockstep: 219).

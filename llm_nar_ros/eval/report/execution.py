@@ -53,7 +53,8 @@ def summary(rows: list[dict]) -> tuple[list[str], list[list[str]]]:
     groups = group_rows(rows)
     mean = lambda rs, m: statistics.fmean(float(r[m]) for r in rs)   # noqa: E731
     head = ["run", "planner", "execution", "delays", "seeds", "makespan (move times)", "tasks per move time",
-            "loss vs 0", "lockstep loss", "x lockstep", "collisions", "re-makes", "pinned", "rotations",
+            "loss vs 0", "lockstep loss", "x lockstep", "collisions", "re-makes", "pinned", "pins kept",
+            "rotations",
             "wait ticks"]
     body = []
     for k, rs in groups.items():
@@ -76,7 +77,8 @@ def summary(rows: list[dict]) -> tuple[list[str], list[list[str]]]:
                      f"{value:.3f}" if metric != "makespan" else "–", own, theirs, ratio,
                      str(sum(int(r.get("executed_collisions", 0)) for r in rs)),
                      *(f"{statistics.fmean(float(r.get(c, 0)) for r in rs):.0f}"
-                       for c in ("window_remakes", "pin_remakes", "rotation_groups_moved", "dependency_wait_ticks"))])
+                       for c in ("window_remakes", "pin_remakes", "pins_kept", "rotation_groups_moved",
+                                 "dependency_wait_ticks"))])
     return head, body
 
 
@@ -207,7 +209,10 @@ def section_execution(res: Results) -> list[str]:
             "the planner's window as a temporal plan graph, each robot waiting only on the robots whose cells it "
             "needs; a robot releases its cell once its body has left it (5/6 through the move: (0.3 + 0.2) / 0.6 "
             "for 0.6 m cells and a 0.2 m robot radius), a robot held past a move time while others wait on it is "
-            "pinned and the others re-planned round it. `tpg-strict`: the first executor (release on arrival, no "
+            "pinned and the others re-planned round it when that pays: the re-made window's critical path ends "
+            "sooner than the current one's, the hold guessed to last as long again as it has (else the fleet "
+            "waits, \"pins kept\", and the pin is weighed again a move time later). `tpg-strict`: the first "
+            "executor (release on arrival, no "
             "pins), the before. `tpg-centre`: `tpg` with a cell free once its robot's centre has left it (half "
             "a move: robots small against their cells; grid_state's `footprint_m` 0). One-shot: makespan, a robot "
             "not home by the instance's limit counts as the "
