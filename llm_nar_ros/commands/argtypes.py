@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 
 from ..core.errors import LlmNarError
 
@@ -104,3 +105,22 @@ def add_execution_arguments(parser) -> None:
     parser.add_argument("--window", type=positive_int, default=DEFAULT_WINDOW, metavar="STEPS",
                         help=f"--execution tpg: steps of each plan window (default {DEFAULT_WINDOW}; re-made when "
                         "half of its moves are done)")
+
+
+def scheduler_address(text: str) -> str:
+    """A Dask scheduler's address: tcp://HOST:PORT (or tls://, inproc://)."""
+    if not re.fullmatch(r"(tcp|tls|inproc|ucx)://[^\s/]+(:\d+)?/?", text):
+        raise argparse.ArgumentTypeError(f"expected a Dask scheduler address such as tcp://HOST:8786, got {text!r}")
+    return text
+
+
+def add_cluster_arguments(parser, what: str = "episodes") -> None:
+    """``--workers`` and ``--scheduler``: the Dask cluster that runs the ``what`` (``eval.cluster``)."""
+    parser.add_argument("--workers", type=positive_int, default=1,
+                        help=f"{what} on a local Dask cluster of N worker processes (default 1: serial, in this "
+                        "process); each worker builds its planner once, results arrive here as they finish and the "
+                        "results file stays resumable")
+    parser.add_argument("--scheduler", type=scheduler_address, default=None, metavar="tcp://HOST:PORT",
+                        help=f"{what} on the Dask cluster of this scheduler (`dask scheduler`, `dask worker "
+                        "ADDRESS --nthreads 1` on each machine, with this package and its files at the same paths); "
+                        "--workers is then ignored")

@@ -8,7 +8,7 @@ import sys
 
 from ..fusion.settings import DEFAULT_CHECKPOINT_NAME as FUSION_CHECKPOINT_NAME
 from ..nar.settings import DEFAULT_CHECKPOINT_NAME as NAR_CHECKPOINT_NAME
-from .argtypes import add_execution_arguments, nonnegative_float, positive_float, positive_int
+from .argtypes import add_cluster_arguments, add_execution_arguments, nonnegative_float, positive_float, positive_int
 from .options import add_llm_arguments, fusion_checkpoint, nar_checkpoint, planner_from_args
 
 RECORD = "bench/results"      # the committed record docs/RESULTS.md is rendered from: written only with --record
@@ -76,8 +76,7 @@ def add_evaluate(sub) -> None:
     p.add_argument("--horizon", default="auto", metavar="RULE", help="episode limit: paper (T_max = 3 x side), "
                    "instance (4 x the longest shortest path, at least 3 x side), a number of steps, or auto (the "
                    "default: paper on the paper's cells, instance on the MovingAI cells); recorded per episode")
-    p.add_argument("--workers", type=positive_int, default=1, help="episodes in parallel processes (default 1; "
-                   "not for the LLM planners); each worker loads its planner once, the results file stays resumable")
+    add_cluster_arguments(p)
     p.add_argument("--guide-share", type=nonnegative_float, default=None, metavar="X", help="lacam_nar: the "
                    "network time the GNN-NAR may spend guiding, as a share of --time-limit (default 0.2; 1: the "
                    "whole budget); past it the search goes on by distances alone")
@@ -118,6 +117,13 @@ def _llm(args):
     return planner, config
 
 
+def _worker_args(args):
+    """The parsed options without what cannot travel to a Dask worker (the sub-command's function)."""
+    import argparse
+
+    return argparse.Namespace(**{k: v for k, v in vars(args).items() if not callable(v)})
+
+
 def command_line(args) -> str:
     """The command with every option spelt out, so that the report says exactly what ran."""
     argv = ["llm-nar", "evaluate", "--planner", args.planner]
@@ -155,7 +161,9 @@ def command_line(args) -> str:
         argv += ["--threads", str(args.threads)]
     if args.horizon != "auto":
         argv += ["--horizon", args.horizon]
-    if args.workers != 1:
+    if args.scheduler:
+        argv += ["--scheduler", args.scheduler]
+    elif args.workers != 1:
         argv += ["--workers", str(args.workers)]
     if getattr(args, "execution", "lockstep") != "lockstep":
         argv += ["--execution", args.execution, "--window", str(args.window)]
@@ -244,14 +252,16 @@ def _evaluate_one(args) -> dict:
     from ..eval.evaluate import EvalOptions, run_evaluation
 
     llm_planner, llm_config = _llm(args) if args.planner in ("llm", "llm_nar") else (None, None)
-    opts = EvalOptions(planner=args.planner, llm_planner=llm_planner, llm_config=llm_config,
+    llm_args = _worker_args(args) if llm_planner is not None else None
+    opts = EvalOptions(planner=args.planner, llm_planner=llm_planner, llm_config=llm_config, llm_args=llm_args,
                        checkpoint=args.checkpoint, acting=args.acting,
                        episodes=args.episodes, cells=args.cells, out=args.out, time_limit_s=args.time_limit,
                        threads=args.threads, spare_parked=not args.no_spare_parked,
                        livelock_noise=args.livelock_noise, escape=not args.no_escape,
                        progress=not args.no_progress, plots=not args.no_plots,
                        note=args.note, command=command_line(args), tag=args.tag, horizon=args.horizon,
-                       workers=args.workers, guide_share=args.guide_share, execution=args.execution,
+                       workers=args.workers, scheduler=args.scheduler, guide_share=args.guide_share,
+                       execution=args.execution,
                        delays=_delays_text(args), window=args.window)
     ticked = "" if opts.execution == "lockstep" and opts.delays == "0" else \
         f", execution {opts.execution}, delays {opts.delays} (in ticks)"

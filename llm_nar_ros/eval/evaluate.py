@@ -209,11 +209,13 @@ class EvalOptions:
     time_limit_s: float = 10.0            # search budget per episode (planners expert, lacam, lacam_nar)
     threads: int = 1
     horizon: str = "auto"                 # HORIZONS, or a number of steps
-    workers: int = 1                      # episodes in parallel processes (not for the LLM planners)
+    workers: int = 1                      # episodes on a local Dask cluster of this many processes (1: serial)
+    scheduler: Optional[str] = None       # episodes on the Dask cluster of this scheduler (tcp://HOST:PORT)
     spare_parked: bool = True             # shielded acting: the parked-agent tie-break
     livelock_noise: float = 0.0           # shielded acting: noise when the fleet repeats a joint state
     escape: bool = True                   # shielded acting: detours out of a repeated joint state
     llm_planner: object = None            # planner llm: an LlmPlanner built by the CLI from its options
+    llm_args: object = None               # planner llm: those options (argparse.Namespace), for Dask workers
     llm_config: dict = None               # planner llm: what identifies the backend (stored per episode)
     tag: str = ""                         # appended to the result name (ablations: e.g. llm_nar-gate-closed)
     guide_share: Optional[float] = None   # lacam_nar: the guide's share of the budget (None: GUIDE_SHARE)
@@ -367,9 +369,8 @@ def run_evaluation(opts: EvalOptions) -> dict:
     jsonl = out / f"{name}.jsonl"
     if opts.workers < 1:
         raise EvalError(f"--workers must be >= 1, got {opts.workers}")
-    if opts.workers > 1 and opts.planner in ("llm", "llm_nar"):
-        raise EvalError(f"--workers {opts.workers}: the LLM planners run in one process (one model in memory); "
-                        "use --workers 1")
+    if parallel(opts) and opts.planner in ("llm", "llm_nar") and opts.llm_args is None:
+        raise EvalError(f"--planner {opts.planner} on workers: the LLM options are needed to build it there")
     rules = {horizon_rule(c, opts.horizon) for c in cells}
     planner, config = make_eval_planner(opts)
     if rules != {"paper"}:  # the paper's horizon is what every results file before --horizon was run with
@@ -498,6 +499,11 @@ _worker: dict = {}
 
 
 def _worker_start(opts: EvalOptions) -> None:
+    """A worker process's planner, built once (a Dask worker plugin calls this before its first episode)."""
+    if opts.planner in ("llm", "llm_nar") and opts.llm_planner is None:
+        from ..commands.options import planner_from_args
+
+        opts = dataclasses.replace(opts, llm_planner=planner_from_args(opts.llm_args))
     _worker["planner"], _worker["config"] = make_eval_planner(opts)
     _worker["horizon"] = opts.horizon
     _worker["opts"] = opts
@@ -511,23 +517,24 @@ def _worker_episode(job: tuple[EvalCell, int]) -> dict:
     return run_cell_episode(_worker["planner"], _worker["config"], cell, seed, _worker["horizon"], _worker["opts"])
 
 
+def parallel(opts: EvalOptions) -> bool:
+    """Episodes go to Dask: a scheduler named, or more than one local worker."""
+    return bool(opts.scheduler) or opts.workers > 1
+
+
 def _episodes(opts: EvalOptions, planner, config: dict, todo: list[tuple[EvalCell, int]]):
-    """The records of ``todo``, in order with one worker, as they finish with several (each worker process
-    builds its own planner once; the parent writes every line, so resuming works as with one)."""
-    if opts.workers == 1 or len(todo) <= 1:
+    """The records of ``todo``, in order serially, as they finish on Dask workers (``eval.cluster``: each
+    worker builds its own planner once; the parent writes every line, so resuming works as serially)."""
+    if not parallel(opts) or (not opts.scheduler and len(todo) <= 1):
         for cell, seed in todo:
             yield run_cell_episode(planner, config, cell, seed, opts.horizon, opts)
         return
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from .cluster import cluster_client, run_on_cluster
 
     worker_opts = dataclasses.replace(opts, llm_planner=None, progress=False)
-    ctx = multiprocessing.get_context("spawn")  # no torch state shared through fork
-    with ProcessPoolExecutor(max_workers=min(opts.workers, len(todo)), mp_context=ctx,
-                             initializer=_worker_start, initargs=(worker_opts,)) as pool:
-        futures = [pool.submit(_worker_episode, job) for job in todo]
-        for fut in as_completed(futures):
-            rec = fut.result()
+    with cluster_client(min(opts.workers, len(todo)), opts.scheduler) as client:
+        names = [f"{cell.name} seed {seed}" for cell, seed in todo]
+        for rec in run_on_cluster(client, _worker_start, worker_opts, _worker_episode, todo, names):
             rec["config"] = config
             yield rec
 

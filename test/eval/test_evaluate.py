@@ -294,8 +294,24 @@ def test_workers_give_the_same_episodes_and_resume(capsys, tmp_path):
     assert "--workers 2" in (tmp_path / "two" / "pibt.md").read_text()
     rc, o, e = evaluate(capsys, tmp_path / "two", "--planner", "pibt", "--workers", "2")
     assert rc == 0 and json.loads(o.strip().splitlines()[-1])["ran"] == 0
-    rc, o, e = evaluate(capsys, tmp_path / "llm", "--planner", "llm", "--workers", "2")
-    assert rc == 2 and "--workers 1" in e
+
+
+@pytest.mark.slow
+def test_the_llm_planner_runs_on_workers_each_with_its_own_model(capsys, tmp_path):
+    """--workers 2 with the embedded LLM: each worker builds the planner from the options once; the episodes are
+    the serial run's."""
+    def run(out, *extra):
+        rc = main(["evaluate", "--planner", "llm", "--episodes", "2", "--cells", "8x8-0pct-2a", "--out", str(out),
+                   "--no-progress", "--no-plots", *extra])
+        o, e = capsys.readouterr()
+        assert rc == 0, e
+        return sorted(lines(out / "llm.jsonl"), key=lambda r: r["seed"]), e
+
+    serial, _ = run(tmp_path / "one")
+    spread, err = run(tmp_path / "two", "--workers", "2")
+    assert "a local cluster of 2 worker processes" in err
+    decided = lambda rs: [(r["seed"], r["soc"], r["steps"], r.get("positions"), r["config"]) for r in rs]  # noqa: E731
+    assert decided(serial) == decided(spread)
 
 
 def test_fleet_cells_put_512_and_1000_robots_on_the_larger_maps():
