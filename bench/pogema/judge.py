@@ -422,6 +422,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                     help="the policy server command (default: %(default)s, llm-nar from PATH: source scripts/env.sh)")
     ap.add_argument("--reply-timeout", type=float, default=600.0, metavar="S",
                     help="longest wait for one reply of the server (default %(default)g s)")
+    ap.add_argument("--workers", type=_positive, default=1, help="episodes on a local Dask cluster of N worker "
+                    "processes, each with its own policy server (default 1: serially, one server)")
+    ap.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="episodes on the Dask cluster of this scheduler "
+                    "(its workers run under .venv-pogema with `llm-nar` on PATH); --workers is then ignored")
     args = ap.parse_args(own)
     args.server_args = server_args
     return args
@@ -453,7 +457,21 @@ def judge(args) -> int:
     todo = [key for key in configs if key not in done]
     print(f"judge: {set_name}, planner {args.planner}: {len(configs)} episodes, {len(configs) - len(todo)} already "
           f"in {episodes_path}", file=sys.stderr)
-    if todo:
+    if todo and (args.scheduler or (args.workers > 1 and len(todo) > 1)):
+        with open(episodes_path, "a") as sink, tqdm(total=len(todo), desc=f"{set_name} {args.planner}", unit="ep",
+                                                    file=sys.stderr, dynamic_ncols=True) as bar:
+            from judge_dask import episodes_on_dask   # bench/pogema/judge_dask.py: imported only for Dask
+
+            for key, result in episodes_on_dask(args, command, out, [(k, configs[k]) for k in todo], JudgeError):
+                n, m, s = key
+                rec = {**run, "num_agents": n, "map_name": m, "seed": s,
+                       **{k: fixed[k] for k in CONFIG_KEYS if k in fixed}, **result}
+                sink.write(json.dumps(rec) + "\n")
+                sink.flush()
+                done[key] = rec
+                bar.set_postfix_str(f"{n} agents, {m}, seed {s}")
+                bar.update(1)
+    elif todo:
         server = PolicyServer(command, out / "server.log", args.reply_timeout)
         try:
             with open(episodes_path, "a") as sink, tqdm(todo, desc=f"{set_name} {args.planner}", unit="ep",

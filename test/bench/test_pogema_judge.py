@@ -60,6 +60,25 @@ def test_two_random_maps_of_8_agents_scored_by_pogema_then_resumed(tmp_path):
     assert json.loads(again.stdout.splitlines()[-1]) == result
 
 
+def test_episodes_on_two_dask_workers_are_the_serial_ones(tmp_path):
+    """--workers 2: a local Dask cluster, each worker with its own policy server; every episode once, scored as
+    serially (the planner's decisions do not depend on where they run)."""
+    serial = run_judge("--planner", "pibt", "--agents", "8", "--first", "4", "--out", tmp_path / "serial")
+    spread = run_judge("--planner", "pibt", "--agents", "8", "--first", "4", "--out", tmp_path / "dask",
+                       "--workers", "2")
+    assert serial.returncode == 0 and spread.returncode == 0, spread.stderr[-3000:]
+    assert "judge: dask, 2 worker(s) now; dashboard http://127.0.0.1:" in spread.stderr
+
+    def episodes(out):
+        rows = [json.loads(ln) for ln in (out / "episodes.jsonl").read_text().splitlines()]
+        return sorted((r["map_name"], r["seed"], r["avg_throughput"], r["steps"], r["executed_collisions"])
+                      for r in rows)
+
+    assert len(episodes(tmp_path / "dask")) == 4
+    assert episodes(tmp_path / "serial") == episodes(tmp_path / "dask")
+    assert sorted(p.name for p in (tmp_path / "dask").glob("server-*.log")) == ["server-0.log", "server-1.log"]
+
+
 @pytest.mark.parametrize("old, new, named", [
     pytest.param("collision_system: 'soft'", "colision_system: 'soft'", "environment.colision_system: unknown key",
                  id="misspelt key"),
