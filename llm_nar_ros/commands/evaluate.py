@@ -106,14 +106,22 @@ def _llm(args):
                   "decoding": args.llm_decoding, "dtype": resolve_dtype(args.llm_dtype)}
     if args.llm_prompt != "auto":   # auto (the default) is the paper's prompt wherever it fits: older records
         config["prompt"] = args.llm_prompt
-    planner = planner_from_args(args)
+    # On Dask workers each worker builds the planner; the command itself needs only what identifies it.
+    on_workers = bool(args.scheduler) or args.workers > 1
+    planner = None if on_workers else planner_from_args(args)
     if args.planner == "llm_nar":
         from ..eval.evaluate import sha256_of
 
+        if planner is not None:
+            theta = planner.kind
+        else:
+            from ..fusion.checkpoint import load_fusion
+
+            theta = load_fusion(fusion_checkpoint(args))[0].cfg.theta_kind
         # the path as typed (not the install location); the sha256 is what identifies the weights
         config.update(fusion_checkpoint=args.fusion_checkpoint or FUSION_CHECKPOINT_NAME,
                       fusion_sha256=sha256_of(fusion_checkpoint(args)), nar_sha256=sha256_of(nar_checkpoint(args)),
-                      acting=args.acting, close_gates=bool(args.close_gates), theta=planner.kind)
+                      acting=args.acting, close_gates=bool(args.close_gates), theta=theta)
     return planner, config
 
 
@@ -252,7 +260,7 @@ def _evaluate_one(args) -> dict:
     from ..eval.evaluate import EvalOptions, run_evaluation
 
     llm_planner, llm_config = _llm(args) if args.planner in ("llm", "llm_nar") else (None, None)
-    llm_args = _worker_args(args) if llm_planner is not None else None
+    llm_args = _worker_args(args) if args.planner in ("llm", "llm_nar") else None
     opts = EvalOptions(planner=args.planner, llm_planner=llm_planner, llm_config=llm_config, llm_args=llm_args,
                        checkpoint=args.checkpoint, acting=args.acting,
                        episodes=args.episodes, cells=args.cells, out=args.out, time_limit_s=args.time_limit,

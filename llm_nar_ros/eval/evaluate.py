@@ -372,7 +372,10 @@ def run_evaluation(opts: EvalOptions) -> dict:
     if parallel(opts) and opts.planner in ("llm", "llm_nar") and opts.llm_args is None:
         raise EvalError(f"--planner {opts.planner} on workers: the LLM options are needed to build it there")
     rules = {horizon_rule(c, opts.horizon) for c in cells}
-    planner, config = make_eval_planner(opts)
+    if parallel(opts) and opts.planner in ("llm", "llm_nar") and opts.llm_planner is None:
+        planner, config = None, {"planner": opts.planner, **(opts.llm_config or {})}   # built on the workers only
+    else:
+        planner, config = make_eval_planner(opts)
     if rules != {"paper"}:  # the paper's horizon is what every results file before --horizon was run with
         config["horizon"] = opts.horizon
     if ticked(opts):        # lockstep without delays is what every results file before --execution was run with
@@ -525,7 +528,7 @@ def parallel(opts: EvalOptions) -> bool:
 def _episodes(opts: EvalOptions, planner, config: dict, todo: list[tuple[EvalCell, int]]):
     """The records of ``todo``, in order serially, as they finish on Dask workers (``eval.cluster``: each
     worker builds its own planner once; the parent writes every line, so resuming works as serially)."""
-    if not parallel(opts) or (not opts.scheduler and len(todo) <= 1):
+    if not parallel(opts) or (planner is not None and not opts.scheduler and len(todo) <= 1):
         for cell, seed in todo:
             yield run_cell_episode(planner, config, cell, seed, opts.horizon, opts)
         return
