@@ -18,9 +18,10 @@ executions with one seed), a held robot makes no progress on its move, and the e
   (``pin_after`` of its move times since it could make it, held) while another waits on it is pinned: the
   window is re-made with it staying put and its cells blocked for the others (``planners.window.plan_around``),
   so they go round it; once it is free again the next window has it rejoin. *Judged pins* (``judge_pins``): a
-  pin is taken only when the pinned window's critical path (``core.tpg.finish_times``) ends sooner than the
-  current one's, each held robot's hold guessed to last as long again as it has (the executor is not told how
-  long a hold lasts); otherwise the fleet waits, and the pin is weighed again a move time later. The window is
+  pin of a one-shot search's whole plan is taken only when the pinned plan's critical path
+  (``core.tpg.finish_times``: the makespan if nothing more goes wrong) ends sooner than the current one's,
+  each held robot's hold guessed to last as long again as it has (the executor is not told how long a hold
+  lasts); otherwise the fleet waits, and the pin is weighed again a move time later. The window is
   also re-made when half its moves are executed (or it is spent), and in lifelong runs when a goal changes (at
   most every ``goal_gap`` ticks). A re-made window is planned from where every robot is committed to be: a
   robot short of its release point keeps its move as the new window's first step (its source stays held until
@@ -218,9 +219,10 @@ class TpgOptions:
     with it staying where it is and its cells blocked for the others (``planners.window.plan_around``); 0 turns
     it off. ``goal_gap``: lifelong, a changed goal re-makes the window only once this many ticks have passed
     since the last re-make (1: at once, every changed goal). ``judge_pins``: a pin alone (no re-make due anyway)
-    is taken only when the pinned window's slowest robot would finish sooner than the current window's, both
-    by their critical paths, a held robot's hold guessed at ``hold_guess`` times what it has lasted so far (at
-    least a move time); a pin judged slower is weighed again after ``rejudge`` move times."""
+    of a one-shot search's whole plan (not of a window: its end is no goal) is taken only when the pinned plan's
+    slowest robot would finish sooner than the current plan's, both by their critical paths, a held robot's hold
+    guessed at ``hold_guess`` times what it has lasted so far (at least a move time); a pin judged slower is
+    weighed again after ``rejudge`` move times."""
 
     substeps: int = 6
     release_share: float = RELEASE_SHARE
@@ -398,8 +400,10 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
                    or (side.lifelong and goals != goals_of_window and tick - last_remake // S >= opts.goal_gap)
                    or bool(free_again))
         if routine or overdue:
-            # a pin alone is weighed against waiting; a re-make due anyway takes it
-            remake((pinned - free_again) | overdue, judge=opts.judge_pins and not routine)
+            # a pin alone is weighed against waiting (on a whole plan: its critical path is the makespan; a window's
+            # end is no goal, and judged pins of PIBT's windows left a robot short of home); a re-make due anyway
+            # takes it
+            remake((pinned - free_again) | overdue, judge=opts.judge_pins and whole and not routine)
         # start the moves the graph allows
         for group in graph.ready_groups():
             if any(i in moves for i in group):

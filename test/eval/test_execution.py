@@ -276,6 +276,11 @@ def test_a_judged_pin_waits_out_a_short_hold_and_goes_round_a_long_one():
     assert judged_home < always_home, (judged_home, always_home)
     long_hold, long_home = run(30, True)
     assert long_hold["pins_kept"] >= 1 and long_hold["pin_remakes"] >= 1 and long_home < 30, long_home
+    # a window of rollouts is no whole plan: its pins are not judged
+    delays = make_delays(2, "0", 0)
+    delays.hold(0, 5)
+    rolled = run_execution_episode(one_shot("pibt"), CORRIDOR, "tpg", delays, t_max=100, tpg=TpgOptions())
+    assert rolled["pins_kept"] == 0 and rolled["pin_remakes"] >= 1 and rolled["executed_collisions"] == 0
 
 
 def test_a_one_shot_search_hands_over_its_whole_plan_and_tpg_keeps_up_with_lockstep():
