@@ -102,3 +102,25 @@ def test_tpg_with_delays_in_ticks(capsys, small_map, tmp_path):
     assert (m["execution"], m["delays"], m["steps"], m["seed"]) == ("tpg", "0.05,2,6", 60, 2)
     assert m["executed_collisions"] == 0 and m["tasks_finished"] > 0 and m["holds"] > 0
     assert json.loads((out / "metrics.json").read_text())["window_remakes"] == m["window_remakes"] > 0
+
+
+def test_seeds_run_serially_and_on_two_dask_workers_alike(capsys, small_map, tmp_path):
+    """--seeds 3: one run per seed in OUT/s<seed>, and their mean; on --workers 2 (a local Dask cluster) the same
+    runs, each seed once."""
+    def seeds(out, *extra):
+        rc = main(["lifelong", "--map", str(small_map), "--agents", "6", "--planner", "pibt", "--steps", "40",
+                   "--seeds", "3", "--seed", "4", "--out", str(out), "--no-progress", "--json", *extra])
+        o, e = capsys.readouterr()
+        assert rc == 0, e
+        return json.loads(o.strip().splitlines()[-1]), e
+
+    serial, _ = seeds(tmp_path / "serial")
+    spread, err = seeds(tmp_path / "dask", "--workers", "2")
+    assert "a local cluster of 2 worker processes" in err
+    assert serial["seeds"] == spread["seeds"] == [4, 5, 6]
+    assert [(r["seed"], r["tasks_finished"]) for r in serial["runs"]] == \
+        [(r["seed"], r["tasks_finished"]) for r in spread["runs"]]
+    assert serial["mean"] == spread["mean"]
+    for s in (4, 5, 6):
+        assert json.loads((tmp_path / "dask" / f"s{s}" / "metrics.json").read_text())["seed"] == s
+    assert json.loads((tmp_path / "dask" / "seeds.json").read_text())["seeds"] == [4, 5, 6]

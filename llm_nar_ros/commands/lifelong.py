@@ -3,11 +3,14 @@ goals) for ``--steps`` steps; metrics, a LoRR-like output JSON and a throughput 
 
     llm-nar lifelong --problem LORR.json --planner pibt --steps 500 --seed 0 [--agents N] [--json]
     llm-nar lifelong --map FILE --agents N --planner nar --steps 256 --seed 0 [--out DIR] [--json]
+    llm-nar lifelong --problem LORR.json --planner pibt --steps 500 --seeds 8 --workers 2   # 8 runs on Dask
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import statistics
 import sys
 from pathlib import Path
 
@@ -22,8 +25,9 @@ from ..core.lifelong_env import LifelongEnv
 from ..core.task_source import RestartGoals, TaskPool
 from ..nar.acting import ACTING_MODES
 from ..planners.lifelong import LIFELONG_PLANNERS, make_lifelong_planner
-from .argtypes import UsageError, add_execution_arguments, nonnegative_int, positive_float, positive_int
-from .options import add_llm_arguments, lifelong_planner_options
+from .argtypes import (UsageError, add_cluster_arguments, add_execution_arguments, nonnegative_int, positive_float,
+                       positive_int)
+from .options import add_llm_arguments, lifelong_planner_options, llm_backend_options
 
 
 def add_lifelong(sub) -> None:
@@ -42,6 +46,10 @@ def add_lifelong(sub) -> None:
                    "step) or lacam, lacam_nar, cbs (windowed)")
     p.add_argument("--steps", type=positive_int, required=True, help="steps to run")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of starts, goals, ties (default 0)")
+    p.add_argument("--seeds", type=positive_int, default=1, metavar="K",
+                   help="K runs, seeds --seed .. --seed+K-1, each in OUT/s<seed> (resumed there; OUT defaults to "
+                   "out/lifelong/<tasks>-<planner>), then their mean (default 1: the one run in OUT)")
+    add_cluster_arguments(p, "the --seeds runs")
     p.add_argument("--assign", choices=ASSIGNERS, default="nearest",
                    help="LoRR tasks: nearest idle robot per task (default) or a batch assignment")
     p.add_argument("--commit", type=positive_int, metavar="H",
@@ -94,12 +102,35 @@ def build_env(args) -> tuple[LifelongEnv, str]:
 
 
 def _cmd_lifelong(args) -> int:
+    if args.seeds > 1 or args.scheduler or args.workers > 1:
+        return _cmd_lifelong_seeds(args)
+    metrics = run_one(args)
+    if args.json:
+        print(json.dumps(metrics))
+    else:
+        for k in ("tasks_finished", "errands_finished", "throughput_per_step", "throughput_per_hour",
+                  "plan_time_p50_s", "plan_time_p95_s", "plan_time_max_s", "idle_share", "task_latency_p50_steps",
+                  "task_latency_p95_steps", "executed_collisions", "seed"):
+            print(f"{k:24s} {metrics[k]}")
+        for k in ("execution", "delays", "window_remakes", "rotation_groups_moved", "dependency_wait_ticks",
+                  "holds"):
+            if k in metrics:
+                print(f"{k:24s} {metrics[k]}")
+    return 0
+
+
+def run_one(args, backend=None) -> dict:
+    """One run of ``args`` (its ``--seed``, into its ``--out``): the metrics. ``backend``: an LLM backend built
+    already (a Dask worker's, shared by its runs)."""
     from ..eval.lifelong import run_lifelong
 
     env, name = build_env(args)
     options = lifelong_planner_options(args)
     if args.planner == "llm_nar":
         options["t_max"] = args.steps     # the horizon the LLM's prompt names
+        if backend is not None:
+            options["backend"] = backend
+            options.pop("backend_options", None)
     planner = make_lifelong_planner(args.planner, seed=args.seed, **options)
     out = Path(args.out) if args.out else Path("out/lifelong") / f"{name}-{args.planner}-s{args.seed}"
     ticked = args.execution != "lockstep" or args.delays is not None and not args.delays.none
@@ -116,17 +147,65 @@ def _cmd_lifelong(args) -> int:
         if hasattr(planner, "close"):
             planner.close()
     metrics.update({"planner": args.planner, "tasks_from": args.problem or args.map, "out": str(out)})
-    if args.json:
-        print(json.dumps(metrics))
+    return metrics
+
+
+_worker: dict = {}
+
+
+def _seeds_worker_start(args) -> None:
+    """A Dask worker's LLM backend, loaded once for all its runs (the other planners are light to build)."""
+    if args.planner == "llm_nar":
+        from ..llm.backends import make_backend
+
+        name, options = llm_backend_options(args)
+        _worker["backend"] = make_backend(name, **options)
+
+
+def _seeds_worker_run(args) -> dict:
+    return run_one(args, _worker.get("backend"))
+
+
+def _cmd_lifelong_seeds(args) -> int:
+    """``--seeds`` runs, serially or on Dask (``eval.cluster``): each into OUT/s<seed>, then their mean."""
+    _, name = build_env(args)           # a bad map or problem stops here, before any run
+    base = Path(args.out) if args.out else Path("out/lifelong") / f"{name}-{args.planner}"
+    plain = {k: v for k, v in vars(args).items() if not callable(v)}
+    jobs = [argparse.Namespace(**{**plain, "seed": s, "seeds": 1, "out": str(base / f"s{s}"), "no_progress": True,
+                                  "json": True}) for s in range(args.seed, args.seed + args.seeds)]
+    print(f"lifelong: {name}, planner {args.planner}, seeds {args.seed}..{args.seed + args.seeds - 1}, out {base}",
+          file=sys.stderr)
+    from tqdm import tqdm
+
+    results = []
+    with tqdm(total=len(jobs), desc=f"{name} {args.planner}", unit="run", file=sys.stderr,
+              disable=args.no_progress) as bar:
+        if args.scheduler or args.workers > 1:
+            from ..eval.cluster import cluster_client, run_on_cluster
+
+            with cluster_client(min(args.workers, len(jobs)), args.scheduler) as client:
+                results = list(run_on_cluster(client, _seeds_worker_start, jobs[0], _seeds_worker_run, jobs,
+                                              [f"seed {j.seed}" for j in jobs], progress=bar))
+        else:
+            for job in jobs:
+                results.append(run_one(job))
+                bar.update(1)
+    results.sort(key=lambda m: m["seed"])
+    mean = {k: statistics.fmean(float(m[k]) for m in results)
+            for k in ("tasks_finished", "throughput_per_step", "throughput_per_hour", "executed_collisions")}
+    summary = {"planner": args.planner, "tasks_from": args.problem or args.map, "seeds": [m["seed"] for m in results],
+               "mean": mean, "runs": [{k: m[k] for k in ("seed", "tasks_finished", "throughput_per_step",
+                                                          "executed_collisions", "out")} for m in results]}
+    base.mkdir(parents=True, exist_ok=True)
+    (base / "seeds.json").write_text(json.dumps(summary, indent=1))
+    if not args.json:
+        for m in results:
+            print(f"seed {m['seed']:<4d} tasks_finished {m['tasks_finished']:<6} throughput_per_step "
+                  f"{m['throughput_per_step']:.4f}  executed_collisions {m['executed_collisions']}  {m['out']}")
+        print(f"mean      tasks_finished {mean['tasks_finished']:.1f}  throughput_per_step "
+              f"{mean['throughput_per_step']:.4f}  ({base / 'seeds.json'})")
     else:
-        for k in ("tasks_finished", "errands_finished", "throughput_per_step", "throughput_per_hour",
-                  "plan_time_p50_s", "plan_time_p95_s", "plan_time_max_s", "idle_share", "task_latency_p50_steps",
-                  "task_latency_p95_steps", "executed_collisions", "seed"):
-            print(f"{k:24s} {metrics[k]}")
-        for k in ("execution", "delays", "window_remakes", "rotation_groups_moved", "dependency_wait_ticks",
-                  "holds"):
-            if k in metrics:
-                print(f"{k:24s} {metrics[k]}")
+        print(json.dumps(summary))
     return 0
 
 
