@@ -159,6 +159,24 @@ def test_evaluate_llm_over_http_reports_invalid_answers_and_resets(tmp_path, cha
     assert len(rows) == 2 and rows[0]["llm"]["answers"] > 0 and rows[0]["config"]["backend"] == "http"
 
 
+def test_workers_share_one_llm_server_over_http(tmp_path, chat_server, capsys):
+    """--workers 2 with the HTTP backend: each worker process asks the one server (real HTTP on loopback)."""
+    from llm_nar_ros.cli import main
+
+    for _ in range(400):
+        chat_server.push_completion("Agent 1: up\nAgent 2: right")
+    rc = main(["evaluate", "--planner", "llm", "--backend", "http", "--base-url", chat_server.url, "--model", "m",
+               "--cells", "8x8-0pct-2a,8x8-10pct-2a", "--episodes", "2", "--out", str(tmp_path), "--no-progress",
+               "--no-plots", "--workers", "2"])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "a local cluster of 2 worker processes" in err
+    rows = [json.loads(x) for x in (tmp_path / "llm.jsonl").read_text().splitlines()]
+    assert len(rows) == 4 and all(r["llm"]["answers"] > 0 and r["config"]["backend"] == "http" for r in rows)
+    # every request came from these episodes: one answer per agent, two agents per request
+    assert 2 * len(chat_server.requests) == sum(r["llm"]["answers"] for r in rows)
+
+
 def test_evaluate_llm_nar_over_http_with_a_gate_closed_ablation(tmp_path, chat_server, capsys):
     import torch
 
