@@ -262,6 +262,7 @@ def _evaluate_one(args) -> dict:
     llm_planner, llm_config = _llm(args) if args.planner in ("llm", "llm_nar") else (None, None)
     llm_args = _worker_args(args) if args.planner in ("llm", "llm_nar") else None
     opts = EvalOptions(planner=args.planner, llm_planner=llm_planner, llm_config=llm_config, llm_args=llm_args,
+                       llm_factory=planner_from_args if llm_args is not None else None,
                        checkpoint=args.checkpoint, acting=args.acting,
                        episodes=args.episodes, cells=args.cells, out=args.out, time_limit_s=args.time_limit,
                        threads=args.threads, spare_parked=not args.no_spare_parked,

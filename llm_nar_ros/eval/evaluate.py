@@ -216,6 +216,7 @@ class EvalOptions:
     escape: bool = True                   # shielded acting: detours out of a repeated joint state
     llm_planner: object = None            # planner llm: an LlmPlanner built by the CLI from its options
     llm_args: object = None               # planner llm: those options (argparse.Namespace), for Dask workers
+    llm_factory: object = None            # planner llm: builds it from llm_args on a worker (a module function)
     llm_config: dict = None               # planner llm: what identifies the backend (stored per episode)
     tag: str = ""                         # appended to the result name (ablations: e.g. llm_nar-gate-closed)
     guide_share: Optional[float] = None   # lacam_nar: the guide's share of the budget (None: GUIDE_SHARE)
@@ -369,7 +370,7 @@ def run_evaluation(opts: EvalOptions) -> dict:
     jsonl = out / f"{name}.jsonl"
     if opts.workers < 1:
         raise EvalError(f"--workers must be >= 1, got {opts.workers}")
-    if parallel(opts) and opts.planner in ("llm", "llm_nar") and opts.llm_args is None:
+    if parallel(opts) and opts.planner in ("llm", "llm_nar") and (opts.llm_args is None or opts.llm_factory is None):
         raise EvalError(f"--planner {opts.planner} on workers: the LLM options are needed to build it there")
     rules = {horizon_rule(c, opts.horizon) for c in cells}
     if parallel(opts) and opts.planner in ("llm", "llm_nar") and opts.llm_planner is None:
@@ -504,9 +505,7 @@ _worker: dict = {}
 def _worker_start(opts: EvalOptions) -> None:
     """A worker process's planner, built once (a Dask worker plugin calls this before its first episode)."""
     if opts.planner in ("llm", "llm_nar") and opts.llm_planner is None:
-        from ..commands.options import planner_from_args
-
-        opts = dataclasses.replace(opts, llm_planner=planner_from_args(opts.llm_args))
+        opts = dataclasses.replace(opts, llm_planner=opts.llm_factory(opts.llm_args))
     _worker["planner"], _worker["config"] = make_eval_planner(opts)
     _worker["horizon"] = opts.horizon
     _worker["opts"] = opts
