@@ -97,16 +97,17 @@ def test_a_lifelong_room_serves_a_clicked_goal_survives_a_robot_out_and_a_task_m
 
         # 2. A robot taken out by hand: offline, the others keep finishing errands, then back.
         fleet_pub.publish(String(data=json.dumps({"robot": "limo2", "command": "offline"})))
-        off = wait_for(lambda: [e for e in events.named("robot_offline") if e["robot"] == "limo2"], 60,
-                       "limo2 offline", proc, logs)
-        assert off[0]["cause"] == "command"
+        # (on a busy host limo2 may have been out once already, stuck behind stale mocap: that one is not ours)
+        off = wait_for(lambda: [e for e in events.named("robot_offline")
+                                if e["robot"] == "limo2" and e["cause"] == "command"], 60,
+                       "limo2 offline by the command", proc, logs)
         off_at = off[0]["stamp"]
         wait_for(lambda: len([e for e in events.named("errand_done") if e["stamp"] > off_at
                               and e["task"]["robot"] != "limo2"]) >= 2, 180,
                  "two errands done by the others while limo2 is out", proc, logs)
         fleet_pub.publish(String(data=json.dumps({"robot": "limo2", "command": "online"})))
-        back = wait_for(lambda: [e for e in events.named("robot_online") if e["robot"] == "limo2"], 60,
-                        "limo2 back", proc, logs)
+        back = wait_for(lambda: [e for e in events.named("robot_online")
+                                 if e["robot"] == "limo2" and e["stamp"] > off_at], 60, "limo2 back", proc, logs)
         on_at = back[0]["stamp"]
         assert not [e for e in events.named("errand_done")
                     if off_at < e["stamp"] < on_at and e["task"]["robot"] == "limo2"]   # it did nothing while out
