@@ -335,21 +335,23 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
             out[i] = free_at[i] + (started[i] or 0) + (len(graph.visits[i]) - 1 - graph.progress[i]) * dur[i]
         return out
 
-    def pin_pays(paths, pin: set[int], committed: list) -> bool:
+    def pin_pays(pinned_graph: TemporalPlanGraph, pin: set[int]) -> bool:
         """Whether the window with ``pin`` pinned would finish the fleet sooner than waiting in the current one
         (the slowest robot's guessed finish)."""
-        keep = max(finish_guess(graph, set()))
-        if committed != where:
-            paths = [[where[i]] + list(p) for i, p in enumerate(paths)]
-        return max(finish_guess(TemporalPlanGraph.from_paths(paths), pin)) < keep
+        return max(finish_guess(pinned_graph, pin)) < max(finish_guess(graph, set()))
 
     def remake(pin: set[int], judge: bool = False) -> None:
         nonlocal graph, goals_of_window, last_remake, pinned, complete
         goals = side.goals()
         committed = [m.target if (m := moves.get(i)) is not None and not m.released else where[i]
                      for i in range(n)]
+        def graph_of(paths) -> TemporalPlanGraph:
+            if committed != where:   # moves short of their release point are the new window's first step
+                paths = [[where[i]] + list(p) for i, p in enumerate(paths)]
+            return TemporalPlanGraph.from_paths(paths)
+
         t0 = time.perf_counter()
-        paths = None
+        paths, new_graph = None, None
         if pin:
             cells = {i: {where[i], committed[i]} for i in pin}
             paths = plan_around(planner, committed, goals, c.ticks, length, side.grid, cells)
@@ -357,22 +359,21 @@ def _tpg(planner, side, delays: DelayModel, c: ExecutionCounters, window: int, o
                 c.pins_refused += 1
                 refused.update(pin - pinned)
                 pin = set()
-            elif judge and graph is not None and (pin - pinned) and not pin_pays(paths, pin, committed):
-                c.pins_kept += 1
-                for i in pin - pinned:
-                    kept_at[i] = sub
-                return
             else:
+                new_graph = graph_of(paths)
+                if judge and graph is not None and (pin - pinned) and not pin_pays(new_graph, pin):
+                    c.pins_kept += 1
+                    for i in pin - pinned:
+                        kept_at[i] = sub
+                    return
                 c.pin_remakes += 1
         if paths is None:
             paths = plan_window(planner, committed, goals, c.ticks, length, side.grid)
         c.plan_s.append(time.perf_counter() - t0)
         complete = whole and all(tuple(p[-1]) == one_shot_goal[i] for i, p in enumerate(paths))
-        if committed != where:   # moves short of their release point are the new window's first step
-            paths = [[where[i]] + list(p) for i, p in enumerate(paths)]
         c.plan_calls += 1
         c.window_remakes += graph is not None
-        graph, goals_of_window, last_remake, pinned = TemporalPlanGraph.from_paths(paths), goals, sub, set(pin)
+        graph, goals_of_window, last_remake, pinned = new_graph or graph_of(paths), goals, sub, set(pin)
         for i in list(owed_since):
             if i not in moves:
                 del owed_since[i]      # owed in the old window; the new one says when it can move
