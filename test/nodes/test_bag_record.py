@@ -184,7 +184,10 @@ def test_a_long_run_splits_by_size_and_each_part_reads_and_replays_on_its_own(la
     assert "split at 0.003 MB" in rec.output()
     sent = 0
     deadline = time.monotonic() + WAIT
-    while rec.output().count("split: closed") < 4:   # the poses alone fill a part in well under a second
+    # Four parts closed after the bursts begin, counted from here: the poses alone fill a part in well under a
+    # second, so on a busy host the warm-up can outlast many parts (a CI run had 15 closed before the first burst).
+    before = rec.output().count("split: closed")
+    while rec.output().count("split: closed") < before + 4:
         assert time.monotonic() < deadline, rec.output()
         # Three at a time, then none until the next part: a burst lands in one part, and each later part gets its
         # own (on a busy host a steady stream was crowded out by the poses: CI runs had no later part with two).
