@@ -8,7 +8,7 @@ VENV_STAMP := $(VENV)/.requirements-installed
 POGEMA_VENV := .venv-pogema
 POGEMA_STAMP := $(POGEMA_VENV)/.requirements-installed
 BUILD_STAMP := install/.llm_nar_ros-built
-SOURCES := $(shell find llm_nar_ros msg_schemas params resource rviz foxglove -type f -not -name '*.pyc' 2>/dev/null) \
+SOURCES := $(shell find llm_nar_ros msg_schemas params resource rviz foxglove -type f -not -name '*.pyc' -not -name '*.so' 2>/dev/null) \
            setup.py setup.cfg package.xml
 # tf2_msgs has no wheel on PyPI: vendor/tf2_msgs builds its TFMessage (upstream definition, same type hash)
 # with the rosidl wheels, unless another prefix on AMENT_PREFIX_PATH has tf2_msgs (a normal Jazzy install).
@@ -47,6 +47,10 @@ $(BUILD_STAMP): $(VENV_STAMP) $(SOURCES) $(TF2_STAMP)
 	$(COLCON) --paths .
 	# Only the CLI goes on PATH (scripts/env.sh); the nodes are started with `ros2 run llm_nar_ros <node>`.
 	mkdir -p install/llm_nar_ros/bin && ln -sf ../lib/llm_nar_ros/llm-nar install/llm_nar_ros/bin/llm-nar
+	# The compiled LNS core beside its source too: tests and tools run from the checkout import the package there.
+	rm -f llm_nar_ros/core/_lns_native*.so
+	cp install/llm_nar_ros/lib/python3*/site-packages/llm_nar_ros/core/_lns_native*.so llm_nar_ros/core/ 2>/dev/null || \
+		echo "the compiled LNS core was not built: core/lns.py runs in Python"
 	touch $@
 
 # CMake finds ament_cmake and the generators in the venv prefix; rosidl looks its type supports up in the

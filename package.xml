@@ -34,6 +34,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>mcap-ros2-support</exec_depend>
 
+  <!-- setup.py compiles the LNS core (llm_nar_ros/core/_lns_native.cpp) with pybind11's headers when present. -->
+  <build_depend>pybind11-dev</build_depend>
+
   <test_depend>python3-catkin-pkg</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-pil</test_depend>

@@ -6,10 +6,21 @@ from setuptools import find_packages, setup
 
 package_name = "llm_nar_ros"
 
+# The compiled LNS core (core/_lns_native.cpp, C++17 through pybind11): optional, since core/lns.py plans the
+# same without it, only slower. -ffp-contract=off keeps the ALNS weights' arithmetic the same as Python's.
+try:
+    from pybind11.setup_helpers import Pybind11Extension
+
+    ext_modules = [Pybind11Extension(f"{package_name}.core._lns_native", [f"{package_name}/core/_lns_native.cpp"],
+                                     cxx_std=17, extra_compile_args=["-O2", "-ffp-contract=off"], optional=True)]
+except ImportError:  # no pybind11 in the build environment: the Python core alone
+    ext_modules = []
+
 setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(include=[package_name, f"{package_name}.*"]),
+    ext_modules=ext_modules,
     # Shipped weights, the benchmark maps the evaluation uses and the paper's figures travel inside the Python package.
     package_data={package_name: ["weights/*.pt", "weights/*.md", "eval/maps/*.map", "eval/paper_figures.json"]},
     include_package_data=True,

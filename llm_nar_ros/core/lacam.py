@@ -38,6 +38,7 @@ from .instance import MAPFInstance
 Guide = Callable[[Sequence[int]], Optional[np.ndarray]]
 
 _UNREACHABLE = 1 << 30
+LNS_NEIGHBOURHOOD = 8             # robots replanned per LNS round (MAPF-LNS2's size)
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,8 @@ class LaCAMOptions:
     # (warehouse-128, 10 s: 8 -> 11,762, 32 -> 10,978: few rounds fit a budget in Python, bigger ones pay).
     lns_neighbourhood: int = 0
     lns_rounds: int = 0           # stop the refinement after this many rounds (0: at the time limit)
+    lns_neighbourhoods: tuple = ("random", "agent", "map")   # which core/lns.py neighbourhoods ALNS may choose
+    lns_native: Optional[bool] = None   # the compiled LNS core: None when built, True required, False never
     seed: int = 0
     restart_rate: float = 0.001   # after a solution: chance per iteration to search again from the start
     node_limit: int = 0           # configurations kept; 0: about 20 M agent-cells (memory stays near 1 GB)
@@ -69,6 +72,10 @@ class LaCAMOptions:
             raise ConfigError(f"refine_with must be 'lns' or 'lacam', got {self.refine_with!r}")
         if self.lns_rounds < 0:
             raise ConfigError(f"lns_rounds must be >= 0, got {self.lns_rounds}")
+        unknown = set(self.lns_neighbourhoods) - {"random", "agent", "map"}
+        if unknown or not self.lns_neighbourhoods:
+            raise ConfigError(f"lns_neighbourhoods must be a non-empty subset of random, agent, map, got "
+                              f"{self.lns_neighbourhoods!r}")
         if self.lns_neighbourhood < 0:
             raise ConfigError(f"lns_neighbourhood must be >= 0, got {self.lns_neighbourhood}")
         if not self.guide_weight >= 0:
@@ -403,13 +410,15 @@ class LaCAM:
         if best is not None and opts.anytime and opts.refine_with == "lns":
             from .lns import refine
 
-            paths, lns = refine(self.instance.grid, self.goals, self.dist, self._paths(best), deadline, self.rng,
-                                opts.lns_neighbourhood or min(32, max(8, n // 4)), opts.lns_rounds)
+            paths, lns = refine(self.instance.grid, self.goals, self.dist, self._paths(best), deadline,
+                                self.rng.getrandbits(64), opts.lns_neighbourhood or LNS_NEIGHBOURHOOD,
+                                opts.lns_rounds, opts.lns_neighbourhoods, opts.lns_native)
             # (The sum of loss is LaCAM*'s figure; the refined plan is judged by its sum of costs alone.)
             result = self._result("solved", None, t0, first_s, first_soc, iterations, False, len(explored),
                                   None, paths)
             result.stats["lns"] = {"rounds": lns.rounds, "improved": lns.improved, "failed": lns.failed,
-                                   "history": lns.history}
+                                   "history": lns.history, "native": lns.native, "chosen": lns.chosen,
+                                   "gains": lns.gains}
             return result
         if best is not None:
             # Out of nodes with a solution in hand: every plan of a lower sum of loss was ruled out.

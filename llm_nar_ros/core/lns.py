@@ -1,52 +1,91 @@
-"""Large neighbourhood search over a MAPF plan (MAPF-LNS, Li et al. IJCAI 2021): lower the sum of costs.
+"""Large neighbourhood search over a MAPF plan (MAPF-LNS2, Li et al. AAAI 2022): lower the sum of costs.
 
 Take a valid plan, pick a few agents (a neighbourhood), drop their paths, replan them one after the other with
 space-time A* around everyone else's paths (prioritised planning, in a random order), and keep the new paths
-only if their sum of costs is lower. Each round is cheap and any valid plan stays valid, so it is an anytime
-refinement for the plans of a complete search such as LaCAM* (LaCAM3 refines the same way).
+only if their sum of costs is lower. Any valid plan stays valid, so it is an anytime refinement for the plans
+of a complete search such as LaCAM* (LaCAM3 refines the same way).
+
+Three neighbourhoods, chosen adaptively (ALNS: each one's weight follows the cost it recently saved per agent):
+``random`` agents; ``agent``-based (the agent furthest behind its shortest path, not picked lately, and the
+agents standing on a shortest path of it); ``map``-based (the agents through an intersection and the cells
+around it). The search is bounded by the cost to beat: an agent's A* drops every node whose cost, plus the
+shortest paths of the agents still to replan, cannot improve on the old paths, so a round that cannot pay
+fails in a few expansions instead of exhausting its budget.
 
 Paths are lists of cell ids (``GridMap.index``), each ending where the agent then rests on its goal for good
-(``plan.check_plan``'s convention). Neighbourhoods: random agents, or one agent far behind its shortest path
-with the agents that share cells with that path (agent-based, as in the paper), chosen alternately; a round
-whose replanning fails halves the neighbourhood (down to 4 robots).
+(``plan.check_plan``'s convention). ``refine`` runs the compiled core (``_lns_native``, C++ through pybind11,
+built by setup.py) when it is built, else this module's Python; both draw from the same SplitMix64 stream and
+break every tie the same way, so for a round count they return the same plan (test/core/test_lns.py).
 """
 
 from __future__ import annotations
 
 import heapq
-import random
 import time
 from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
+import numpy as np
+
 from .grid import GridMap
+
+try:  # built by setup.py (optional: without a compiler the Python below plans the same, more slowly)
+    from . import _lns_native
+except ImportError:  # pragma: no cover - depends on the build
+    _lns_native = None
+
+NEIGHBOURHOODS = ("random", "agent", "map")
+REACTION = 0.01          # ALNS: how fast a neighbourhood's weight follows its recent savings (MAPF-LNS2's 0.01)
+MIN_WEIGHT = 1e-6        # a weight never reaches 0, so every enabled neighbourhood stays possible
+EXPANSION_BUDGET = 200_000
+_MASK = (1 << 64) - 1
 
 
 @dataclass
 class LNSStats:
     rounds: int = 0
     improved: int = 0
-    failed: int = 0             # rounds whose replanning found no path within the horizon
+    failed: int = 0             # rounds where some agent had no path within the bound, horizon or budget
     soc_before: int = 0
     soc_after: int = 0
+    native: bool = False        # whether the compiled core ran
     history: list = field(default_factory=list)   # (seconds since start, sum of costs) at each improvement
+    chosen: dict = field(default_factory=dict)    # neighbourhood -> rounds it was chosen
+    gains: dict = field(default_factory=dict)     # neighbourhood -> rounds it improved the plan
+
+
+class SplitMix64:
+    """The random stream both cores share (Steele et al. 2014): ``below(n)`` is ``next() % n``."""
+
+    def __init__(self, seed: int):
+        self.state = seed & _MASK
+
+    def next(self) -> int:
+        self.state = (self.state + 0x9E3779B97F4A7C15) & _MASK
+        z = self.state
+        z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
+        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK
+        return z ^ (z >> 31)
+
+    def below(self, n: int) -> int:
+        return self.next() % n
+
+    def uniform(self) -> float:
+        return (self.next() >> 11) * (1.0 / 9007199254740992.0)
 
 
 class _Reservations:
-    """Where every planned agent is at each time step: vertex and move tables, and goal rests."""
+    """Where every planned agent is at each time step (``t * N + v -> agent``), and who rests on which goal."""
 
     def __init__(self, n_cells: int):
         self.N = n_cells
-        self.at: dict[int, int] = {}             # t * N + v -> agent
-        self.moves: dict[tuple[int, int, int], int] = {}   # (t, u, v): agent moving u -> v arriving at t
+        self.at: dict[int, int] = {}
         self.rest: dict[int, tuple[int, int]] = {}   # goal cell -> (time from which the agent rests, agent)
 
     def add(self, agent: int, path: Sequence[int]) -> None:
         N = self.N
         for t, v in enumerate(path):
             self.at[t * N + v] = agent
-            if t and path[t - 1] != v:
-                self.moves[(t, path[t - 1], v)] = agent
         self.rest[path[-1]] = (len(path) - 1, agent)
 
     def remove(self, agent: int, path: Sequence[int]) -> None:
@@ -54,19 +93,21 @@ class _Reservations:
         for t, v in enumerate(path):
             if self.at.get(t * N + v) == agent:
                 del self.at[t * N + v]
-            if t and path[t - 1] != v and self.moves.get((t, path[t - 1], v)) == agent:
-                del self.moves[(t, path[t - 1], v)]
         if self.rest.get(path[-1], (0, -1))[1] == agent:
             del self.rest[path[-1]]
 
     def free(self, u: int, v: int, t: int) -> bool:
         """Whether an agent may move u -> v arriving at t (v empty at t, no swap, v not someone's rest)."""
-        if t * self.N + v in self.at:
+        N = self.N
+        if t * N + v in self.at:
             return False
         r = self.rest.get(v)
         if r is not None and r[0] <= t:
             return False
-        return u == v or (t, v, u) not in self.moves
+        if u == v:
+            return True
+        a = self.at.get(t * N + u)      # someone arriving on u at t from v: a swap
+        return a is None or self.at.get((t - 1) * N + v) != a
 
     def last_visit(self, v: int, horizon: int) -> int:
         """The last time step at which another agent stands on v (-1 if none up to the horizon)."""
@@ -76,22 +117,39 @@ class _Reservations:
                 return t
         return -1
 
+    def agents_at(self, v: int, rows: int) -> list[int]:
+        """The agents on v at some time step below ``rows``, by first visit, then the one resting there."""
+        N, out = self.N, []
+        for t in range(rows):
+            a = self.at.get(t * N + v)
+            if a is not None and a not in out:
+                out.append(a)
+        r = self.rest.get(v)
+        if r is not None and r[1] not in out:
+            out.append(r[1])
+        return out
+
 
 def space_time_astar(adj: Sequence[Sequence[int]], dist: Sequence[int], start: int, goal: int,
-                     res: _Reservations, horizon: int, budget: int = 200_000,
-                     deadline: float = float("inf")) -> Optional[list[int]]:
-    """Shortest path from start (t = 0) to resting on goal for good, around ``res``; None past the horizon,
-    the expansion budget or the deadline (time.perf_counter(), checked every 1,024 expansions)."""
+                     res: _Reservations, horizon: int, budget: int = EXPANSION_BUDGET,
+                     deadline: float = float("inf"), bound: int = 1 << 60) -> Optional[list[int]]:
+    """Shortest path from start (t = 0) to resting on goal for good, around ``res``, costing at most ``bound``;
+    None past the bound, the horizon, the expansion budget or the deadline (time.perf_counter(), checked
+    every 1,024 expansions)."""
     if not res.free(start, start, 0):
         return None
     after = res.last_visit(goal, horizon) + 1     # rest on goal only once nobody else comes there any more
+    if max(after, dist[start]) > bound:
+        return None
+    horizon = min(horizon, bound)
     N = res.N
-    # Ties on f go to the deeper node (nearer the goal): entries are (f, -t, v).
-    open_ = [(dist[start], 0, start)]
+    # f = t + h with h = max(distance, time left until the goal is free for good); ties on f go to the deeper
+    # node (nearer the goal), then to the lower cell id: entries are (f, -t, v), each (t, v) pushed once.
+    open_ = [(max(dist[start], after), 0, start)]
     parent: dict[int, int] = {start: -1}          # t * N + v -> previous key
     expanded = 0
     while open_:
-        f, neg_t, v = heapq.heappop(open_)
+        _, neg_t, v = heapq.heappop(open_)
         t = -neg_t
         if v == goal and t >= after:
             path, key = [], t * N + v
@@ -106,94 +164,195 @@ def space_time_astar(adj: Sequence[Sequence[int]], dist: Sequence[int], start: i
             continue
         key = t * N + v
         for u in (v, *adj[v]):
+            f = max(t + 1 + dist[u], after)
+            if f > bound:
+                continue
             nkey = (t + 1) * N + u
             if nkey in parent or not res.free(v, u, t + 1):
                 continue
             parent[nkey] = key
-            heapq.heappush(open_, (t + 1 + dist[u], -(t + 1), u))
+            heapq.heappush(open_, (f, -(t + 1), u))
     return None
 
 
-def refine(grid: GridMap, goals: Sequence[int], dists: Sequence[Sequence[int]], paths: list[list[int]],
-           deadline: float, rng: random.Random, neighbourhood: int = 8, max_rounds: int = 0
-           ) -> tuple[list[list[int]], LNSStats]:
-    """Rounds of LNS until ``deadline`` (time.perf_counter()) or ``max_rounds`` (0: no limit; a round count
-    makes the outcome independent of the machine's speed); returns the best plan and what happened."""
-    n = len(paths)
-    paths = [list(p) for p in paths]
-    adj = grid.adjacency()
-    res = _Reservations(grid.width * grid.height)
-    for i, p in enumerate(paths):
-        res.add(i, p)
-    soc = sum(len(p) - 1 for p in paths)
-    stats = LNSStats(soc_before=soc, soc_after=soc)
-    t0 = time.perf_counter()
-    k = min(neighbourhood, n)
-    bound = sum(dists[i][p[0]] for i, p in enumerate(paths))   # no plan costs less: stop there
-    while (time.perf_counter() < deadline and n > 1 and soc > bound
-           and not (max_rounds and stats.rounds >= max_rounds)):
-        stats.rounds += 1
-        group = _agent_based(paths, goals, dists, res, adj, k, rng) if stats.rounds % 2 else rng.sample(range(n), k)
-        old = {i: paths[i] for i in group}
-        for i in group:
-            res.remove(i, paths[i])
-        horizon = max(len(p) for p in paths) + 2 * grid.width + 2 * grid.height
-        order = list(group)
-        rng.shuffle(order)
-        new: dict[int, list[int]] = {}
-        for i in order:
-            p = space_time_astar(adj, dists[i], paths[i][0], goals[i], res, horizon, deadline=deadline)
-            if p is None:
-                break
-            new[i] = p
-            res.add(i, p)
-        if len(new) == len(group) and sum(len(p) for p in new.values()) < sum(len(p) for p in old.values()):
-            for i, p in new.items():
-                paths[i] = p
-            soc = sum(len(p) - 1 for p in paths)
-            stats.improved += 1
-            stats.history.append((round(time.perf_counter() - t0, 3), soc))
-            continue
-        if len(new) < len(group):
-            stats.failed += 1
-            # Prioritised planning fails more often the more robots it replans at once (mazes: dead ends);
-            # halve the neighbourhood after a failure instead of failing at that size all budget long.
-            k = max(min(4, n), k // 2)
-        for i, p in new.items():
-            res.remove(i, p)
-        for i in group:
-            res.add(i, old[i])
-    stats.soc_after = soc
-    return paths, stats
+def _sample(rng: SplitMix64, pool: list[int], k: int) -> list[int]:
+    """k of ``pool`` by a partial Fisher-Yates shuffle (``pool`` is reordered)."""
+    k = min(k, len(pool))
+    for j in range(k):
+        r = j + rng.below(len(pool) - j)
+        pool[j], pool[r] = pool[r], pool[j]
+    return pool[:k]
 
 
-def _agent_based(paths, goals, dists, res: _Reservations, adj, k: int, rng: random.Random) -> list[int]:
-    """The agent with the most delay over its shortest path (ties at random) and the agents standing on a
-    shortest path of it, at the times it would pass there, then random agents up to k."""
+def _fill(group: list[int], n: int, k: int, rng: SplitMix64) -> list[int]:
+    """``group`` (cut to k) and random other agents up to k."""
+    group = group[:k]
+    taken = set(group)
+    return group + _sample(rng, [a for a in range(n) if a not in taken], k - len(group))
+
+
+def _agent_based(paths, dists, res: _Reservations, adj, k: int, rng: SplitMix64, tabu: set) -> list[int]:
+    """The agent with the most delay over its shortest path (among those not picked lately; ties at random) and
+    the agents standing on a shortest path of it, at the times it would pass there, then random agents."""
     n = len(paths)
     delays = [len(p) - 1 - dists[i][p[0]] for i, p in enumerate(paths)]
-    top = max(delays)
-    if top <= 0:
-        return rng.sample(range(n), k)
-    worst = rng.choice([i for i in range(n) if delays[i] == top])
-    group, seen = [worst], {worst}
-    d, N = dists[worst], res.N
+    late = [i for i in range(n) if delays[i] > 0 and i not in tabu]
+    if not late:
+        tabu.clear()
+        late = [i for i in range(n) if delays[i] > 0]
+        if not late:
+            return _sample(rng, list(range(n)), k)
+    top = max(delays[i] for i in late)
+    ties = [i for i in late if delays[i] == top]
+    worst = ties[rng.below(len(ties))]
+    tabu.add(worst)
+    group, d, N = [worst], dists[worst], res.N
     v, t = paths[worst][0], 0
     while len(group) < k:
         for dt in (0, 1):
             a = res.at.get((t + dt) * N + v)
-            if a is not None and a not in seen:
-                seen.add(a)
+            if a is not None and a not in group:
                 group.append(a)
         if d[v] == 0:
             r = res.rest.get(v)           # someone resting on its goal across the path's end
-            if r is not None and r[1] not in seen and len(group) < k:
-                seen.add(r[1])
+            if r is not None and r[1] not in group:
                 group.append(r[1])
             break
-        v = rng.choice([u for u in adj[v] if d[u] == d[v] - 1])
+        down = [u for u in adj[v] if d[u] == d[v] - 1]
+        v = down[rng.below(len(down))]
         t += 1
-    group = group[:k]
-    rest = [a for a in range(n) if a not in seen]
-    group += rng.sample(rest, max(0, min(k - len(group), len(rest))))
-    return group
+    return _fill(group, n, k, rng)
+
+
+def _map_based(n: int, res: _Reservations, adj, crossings: list[int], rows: int, k: int,
+               rng: SplitMix64) -> list[int]:
+    """The agents through a random intersection, then through the cells around it (breadth first)."""
+    s = crossings[rng.below(len(crossings))]
+    group: list[int] = []
+    seen, queue, head = {s}, [s], 0
+    while head < len(queue) and len(group) < k:
+        v = queue[head]
+        head += 1
+        for a in res.agents_at(v, rows):
+            if a not in group:
+                group.append(a)
+        for u in adj[v]:
+            if u not in seen:
+                seen.add(u)
+                queue.append(u)
+    return _fill(group, n, k, rng)
+
+
+def _choose(weights: list[float], rng: SplitMix64) -> int:
+    total = 0.0
+    for w in weights:
+        total += w
+    r, acc = rng.uniform() * total, 0.0
+    for h, w in enumerate(weights):
+        acc += w
+        if r < acc:
+            return h
+    return len(weights) - 1
+
+
+def _refine_python(adj, goals: Sequence[int], dists, paths: list[list[int]], n_cells: int, width_height: int,
+                   seed: int, k: int, max_rounds: int, deadline: float, enabled: Sequence[bool]) -> dict:
+    n = len(paths)
+    rng = SplitMix64(seed)
+    res = _Reservations(n_cells)
+    for i, p in enumerate(paths):
+        res.add(i, p)
+    crossings = [v for v in range(n_cells) if len(adj[v]) >= 3] or [v for v in range(n_cells) if adj[v]]
+    weights = [1.0 if on else 0.0 for on in enabled]
+    soc = sum(len(p) - 1 for p in paths)
+    bound = sum(dists[i][p[0]] for i, p in enumerate(paths))   # no plan costs less: stop there
+    out = {"rounds": 0, "improved": 0, "failed": 0, "history": [], "chosen": [0, 0, 0], "gains": [0, 0, 0]}
+    tabu: set = set()
+    t0 = time.perf_counter()
+    k = min(k, n)
+    while soc > bound and n > 1 and not (max_rounds and out["rounds"] >= max_rounds) \
+            and time.perf_counter() < deadline:
+        out["rounds"] += 1
+        h = _choose(weights, rng)
+        out["chosen"][h] += 1
+        rows = max(len(p) for p in paths)
+        if h == 1:
+            group = _agent_based(paths, dists, res, adj, k, rng, tabu)
+        elif h == 2:
+            group = _map_based(n, res, adj, crossings, rows, k, rng)
+        else:
+            group = _sample(rng, list(range(n)), k)
+        order = _sample(rng, list(group), len(group))      # the replanning order, shuffled
+        old = {i: paths[i] for i in order}
+        old_cost = sum(len(p) - 1 for p in old.values())
+        for i in order:
+            res.remove(i, paths[i])
+        horizon = rows + 2 * width_height
+        lbs = [dists[i][paths[i][0]] for i in order]
+        rest_lb, cost, new = sum(lbs), 0, {}
+        for j, i in enumerate(order):
+            rest_lb -= lbs[j]
+            p = space_time_astar(adj, dists[i], paths[i][0], goals[i], res, horizon, deadline=deadline,
+                                 bound=old_cost - 1 - cost - rest_lb)
+            if p is None:
+                break
+            new[i] = p
+            res.add(i, p)
+            cost += len(p) - 1
+        gain = 0
+        if len(new) == len(order):           # complete, and within the bound: cheaper by construction
+            for i, p in new.items():
+                paths[i] = p
+            gain = old_cost - cost
+            soc -= gain
+            out["improved"] += 1
+            out["gains"][h] += 1
+            out["history"].append((round(time.perf_counter() - t0, 3), soc))
+        else:
+            out["failed"] += 1
+            for i, p in new.items():
+                res.remove(i, p)
+            for i in order:
+                res.add(i, old[i])
+        weights[h] = max(MIN_WEIGHT, REACTION * gain / len(order) + (1 - REACTION) * weights[h])
+    out["paths"] = paths
+    return out
+
+
+def refine(grid: GridMap, goals: Sequence[int], dists: Sequence[Sequence[int]], paths: list[list[int]],
+           deadline: float, seed: int, neighbourhood: int = 8, max_rounds: int = 0,
+           neighbourhoods: Sequence[str] = NEIGHBOURHOODS, native: Optional[bool] = None
+           ) -> tuple[list[list[int]], LNSStats]:
+    """Rounds of LNS until ``deadline`` (time.perf_counter()) or ``max_rounds`` (0: no limit; a round count
+    makes the outcome independent of the machine's speed); returns the best plan and what happened.
+
+    ``neighbourhoods``: which of ``NEIGHBOURHOODS`` may be chosen; ``native``: None runs the compiled core when
+    it is built, True requires it, False runs the Python."""
+    unknown = set(neighbourhoods) - set(NEIGHBOURHOODS)
+    if unknown or not neighbourhoods:
+        raise ValueError(f"neighbourhoods must be a non-empty subset of {NEIGHBOURHOODS}, got {neighbourhoods}")
+    if native and _lns_native is None:
+        raise RuntimeError("the compiled LNS core (llm_nar_ros.core._lns_native) is not built")
+    use_native = _lns_native is not None if native is None else native
+    enabled = [h in neighbourhoods for h in NEIGHBOURHOODS]
+    paths = [list(p) for p in paths]
+    soc = sum(len(p) - 1 for p in paths)
+    adj = grid.adjacency()
+    n_cells = grid.width * grid.height
+    if use_native:
+        offsets = np.zeros(n_cells + 1, dtype=np.int32)
+        offsets[1:] = np.cumsum([len(a) for a in adj])
+        flat = np.fromiter((u for a in adj for u in a), dtype=np.int32, count=int(offsets[-1]))
+        table = np.asarray(dists, dtype=np.int32)
+        out = _lns_native.refine(offsets, flat, np.asarray(goals, dtype=np.int32), table, paths,
+                                 grid.width + grid.height, seed & _MASK, neighbourhood, max_rounds,
+                                 max(0.0, deadline - time.perf_counter()), enabled)
+    else:
+        out = _refine_python(adj, goals, dists, paths, n_cells, grid.width + grid.height, seed, neighbourhood,
+                             max_rounds, deadline, enabled)
+    stats = LNSStats(rounds=out["rounds"], improved=out["improved"], failed=out["failed"], soc_before=soc,
+                     soc_after=sum(len(p) - 1 for p in out["paths"]), native=use_native,
+                     history=[tuple(h) for h in out["history"]],
+                     chosen={name: c for name, c, on in zip(NEIGHBOURHOODS, out["chosen"], enabled) if on},
+                     gains={name: c for name, c, on in zip(NEIGHBOURHOODS, out["gains"], enabled) if on})
+    return out["paths"], stats

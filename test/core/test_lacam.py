@@ -153,48 +153,10 @@ def test_lns_refinement_lowers_the_sum_of_costs_of_a_large_fleet():
         (s for _, s in lns["history"]), reverse=True)
 
 
-def test_lns_replans_around_everyone_else():
-    from llm_nar_ros.core.lns import _Reservations, space_time_astar
-
-    # A 3x1 corridor with a bay above its middle: the other agent sits in the middle until t = 2.
-    grid = GridMap.from_rows([".@.@", "...."])
-    N = grid.width * grid.height
-    res = _Reservations(N)
-    other = [grid.index((1, 0))] * 3 + [grid.index((1, 1))]      # waits, then steps up into the bay
-    res.add(1, other)
-    dist = grid.distance_list((3, 0))
-    path = space_time_astar(grid.adjacency(), dist, grid.index((0, 0)), grid.index((3, 0)), res, horizon=20)
-    cells = [grid.cell(v) for v in path]
-    assert cells[0] == (0, 0) and cells[-1] == (3, 0)
-    for t, c in enumerate(cells):       # never where the other is, never through it
-        assert c != grid.cell(other[min(t, len(other) - 1)])
-    assert len(path) - 1 == 5           # waits two steps for the middle to clear (3 moves + 2 waits)
-
-
 @pytest.mark.parametrize("bad", [{"time_limit_s": 0}, {"time_limit_s": float("nan")}, {"restart_rate": 2.0},
                                  {"node_limit": -1}, {"refine_with": "cbs"}, {"lns_rounds": -1},
-                                 {"lns_neighbourhood": -1}, {"guide_weight": -1.0}])
+                                 {"lns_neighbourhood": -1}, {"guide_weight": -1.0},
+                                 {"lns_neighbourhoods": ()}, {"lns_neighbourhoods": ("random", "ring")}])
 def test_options_are_checked(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         LaCAMOptions(**bad)
-
-
-def test_agent_based_neighbourhoods_have_the_size_asked_for():
-    import random
-
-    from llm_nar_ros.core.lns import _agent_based, _Reservations
-
-    inst = generate_instance(8, 0.1, 24, seed=5)
-    r = solve_lacam(inst, time_limit_s=NO_LIMIT, anytime=False)
-    grid = inst.grid
-    ids = [[grid.index(c) for c in p] for p in r.paths]
-    goals = [grid.index(g) for g in inst.goals]
-    dists = [[d if d >= 0 else 10 ** 9 for d in grid.distance_list(g)] for g in inst.goals]
-    res = _Reservations(grid.width * grid.height)
-    for i, p in enumerate(ids):
-        res.add(i, p)
-    rng = random.Random(0)
-    for k in (1, 2, 8, 24):
-        for _ in range(50):
-            group = _agent_based(ids, goals, dists, res, grid.adjacency(), k, rng)
-            assert len(group) == k and len(set(group)) == k

@@ -1,0 +1,379 @@
+// The compiled core of core/lns.py: the same large neighbourhood search, round for round.
+//
+// Every step mirrors the Python in core/lns.py (SplitMix64 draws, neighbourhoods, the bounded space-time A*,
+// the ALNS weights), so that for a round count both return the same plan; only the tables differ: flat
+// arrays indexed by t * N + v instead of dicts. Built by setup.py as llm_nar_ros.core._lns_native.
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdint>
+#include <queue>
+#include <tuple>
+#include <unordered_set>
+#include <vector>
+
+namespace py = pybind11;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+constexpr double kReaction = 0.01;
+constexpr double kMinWeight = 1e-6;
+constexpr long kBudget = 200000;
+
+struct SplitMix64 {
+  uint64_t state;
+  uint64_t next() {
+    state += 0x9E3779B97F4A7C15ULL;
+    uint64_t z = state;
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+    return z ^ (z >> 31);
+  }
+  int64_t below(int64_t n) { return static_cast<int64_t>(next() % static_cast<uint64_t>(n)); }
+  double uniform() { return static_cast<double>(next() >> 11) * (1.0 / 9007199254740992.0); }
+};
+
+struct Grid {
+  std::vector<int32_t> offsets, flat;  // CSR adjacency in the grid's action order
+  int N = 0;
+  int degree(int v) const { return offsets[v + 1] - offsets[v]; }
+};
+
+// Where every planned agent is at each time step, and who rests on which goal (core/lns.py: _Reservations).
+struct Reservations {
+  int N;
+  std::vector<int32_t> at;                       // rows * N, -1: nobody
+  std::vector<std::pair<int, int>> rest;         // goal cell -> (time from which the agent rests, agent)
+  explicit Reservations(int n_cells) : N(n_cells), rest(n_cells, {0, -1}) {}
+  int rows() const { return static_cast<int>(at.size() / N); }
+  int get(long t, int v) const {
+    if (t < 0 || t >= rows()) return -1;
+    return at[t * N + v];
+  }
+  void add(int agent, const std::vector<int>& path) {
+    if (static_cast<int>(path.size()) > rows()) at.resize(path.size() * N, -1);
+    for (size_t t = 0; t < path.size(); ++t) at[t * N + path[t]] = agent;
+    rest[path.back()] = {static_cast<int>(path.size()) - 1, agent};
+  }
+  void remove(int agent, const std::vector<int>& path) {
+    for (size_t t = 0; t < path.size(); ++t)
+      if (at[t * N + path[t]] == agent) at[t * N + path[t]] = -1;
+    if (rest[path.back()].second == agent) rest[path.back()] = {0, -1};
+  }
+  bool free(int u, int v, long t) const {
+    if (get(t, v) != -1) return false;
+    const auto& r = rest[v];
+    if (r.second != -1 && r.first <= t) return false;
+    if (u == v) return true;
+    int a = get(t, u);  // someone arriving on u at t from v: a swap
+    return a == -1 || get(t - 1, v) != a;
+  }
+  int last_visit(int v, long horizon) const {
+    for (long t = horizon; t >= 0; --t)
+      if (get(t, v) != -1) return static_cast<int>(t);
+    return -1;
+  }
+  void agents_at(int v, int rows_, std::vector<int>& out) const {
+    out.clear();
+    for (int t = 0; t < rows_; ++t) {
+      int a = get(t, v);
+      if (a != -1 && std::find(out.begin(), out.end(), a) == out.end()) out.push_back(a);
+    }
+    int r = rest[v].second;
+    if (r != -1 && std::find(out.begin(), out.end(), r) == out.end()) out.push_back(r);
+  }
+};
+
+// Space-time A* (core/lns.py: space_time_astar); parent cells per (t, v), valid where stamp == search id.
+struct SpaceTimeAStar {
+  std::vector<int32_t> parent, stamp;
+  int32_t search = 0;
+  bool timed_out = false;
+
+  bool run(const Grid& g, const int32_t* dist, int start, int goal, const Reservations& res, long horizon,
+           long bound, Clock::time_point deadline, std::vector<int>& path) {
+    const int N = g.N;
+    if (!res.free(start, start, 0)) return false;
+    const long after = res.last_visit(goal, horizon) + 1;
+    if (std::max<long>(after, dist[start]) > bound) return false;
+    horizon = std::min(horizon, bound);
+    const size_t need = static_cast<size_t>(horizon + 2) * N;
+    if (stamp.size() < need) {
+      stamp.resize(need, 0);
+      parent.resize(need, -1);
+    }
+    ++search;
+    using Entry = std::tuple<long, long, int>;  // (f, -t, v): the same order as Python's heap
+    std::priority_queue<Entry, std::vector<Entry>, std::greater<Entry>> open;
+    open.emplace(std::max<long>(dist[start], after), 0, start);
+    stamp[start] = search;
+    parent[start] = -1;
+    long expanded = 0;
+    while (!open.empty()) {
+      auto [f, neg_t, v] = open.top();
+      (void)f;
+      open.pop();
+      const long t = -neg_t;
+      if (v == goal && t >= after) {
+        path.assign(t + 1, 0);
+        int cell = v;
+        for (long s = t; s >= 0; --s) {
+          path[s] = cell;
+          cell = parent[s * N + cell];
+        }
+        return true;
+      }
+      ++expanded;
+      if (expanded > kBudget) return false;
+      if ((expanded & 1023) == 0 && Clock::now() > deadline) return false;
+      if (t >= horizon) continue;
+      for (int j = -1; j < g.degree(v); ++j) {
+        const int u = j < 0 ? v : g.flat[g.offsets[v] + j];
+        const long nf = std::max<long>(t + 1 + dist[u], after);
+        if (nf > bound) continue;
+        const size_t nkey = static_cast<size_t>(t + 1) * N + u;
+        if (stamp[nkey] == search || !res.free(v, u, t + 1)) continue;
+        stamp[nkey] = search;
+        parent[nkey] = v;
+        open.emplace(nf, -(t + 1), u);
+      }
+    }
+    return false;
+  }
+};
+
+std::vector<int> sample(SplitMix64& rng, std::vector<int> pool, size_t k) {
+  k = std::min(k, pool.size());
+  for (size_t j = 0; j < k; ++j) {
+    size_t r = j + static_cast<size_t>(rng.below(static_cast<int64_t>(pool.size() - j)));
+    std::swap(pool[j], pool[r]);
+  }
+  pool.resize(k);
+  return pool;
+}
+
+bool contains(const std::vector<int>& v, int x) { return std::find(v.begin(), v.end(), x) != v.end(); }
+
+std::vector<int> fill(std::vector<int> group, int n, size_t k, SplitMix64& rng) {
+  if (group.size() > k) group.resize(k);
+  std::vector<char> taken(n, 0);
+  for (int a : group) taken[a] = 1;
+  std::vector<int> pool;
+  for (int a = 0; a < n; ++a)
+    if (!taken[a]) pool.push_back(a);
+  for (int a : sample(rng, pool, k - group.size())) group.push_back(a);
+  return group;
+}
+
+std::vector<int> all_agents(int n) {
+  std::vector<int> v(n);
+  for (int i = 0; i < n; ++i) v[i] = i;
+  return v;
+}
+
+struct Problem {
+  Grid grid;
+  std::vector<int32_t> goals;
+  std::vector<int32_t> dists;  // n * N
+  int n = 0;
+  const int32_t* dist(int i) const { return dists.data() + static_cast<size_t>(i) * grid.N; }
+};
+
+std::vector<int> agent_based(const Problem& P, const std::vector<std::vector<int>>& paths, const Reservations& res,
+                             size_t k, SplitMix64& rng, std::unordered_set<int>& tabu) {
+  const int n = P.n;
+  std::vector<long> delays(n);
+  for (int i = 0; i < n; ++i) delays[i] = static_cast<long>(paths[i].size()) - 1 - P.dist(i)[paths[i][0]];
+  std::vector<int> late;
+  for (int i = 0; i < n; ++i)
+    if (delays[i] > 0 && !tabu.count(i)) late.push_back(i);
+  if (late.empty()) {
+    tabu.clear();
+    for (int i = 0; i < n; ++i)
+      if (delays[i] > 0) late.push_back(i);
+    if (late.empty()) return sample(rng, all_agents(n), k);
+  }
+  long top = delays[late[0]];
+  for (int i : late) top = std::max(top, delays[i]);
+  std::vector<int> ties;
+  for (int i : late)
+    if (delays[i] == top) ties.push_back(i);
+  const int worst = ties[rng.below(static_cast<int64_t>(ties.size()))];
+  tabu.insert(worst);
+  std::vector<int> group{worst};
+  const int32_t* d = P.dist(worst);
+  int v = paths[worst][0];
+  long t = 0;
+  std::vector<int> down;
+  while (group.size() < k) {
+    for (int dt = 0; dt < 2; ++dt) {
+      int a = res.get(t + dt, v);
+      if (a != -1 && !contains(group, a)) group.push_back(a);
+    }
+    if (d[v] == 0) {
+      int r = res.rest[v].second;
+      if (r != -1 && !contains(group, r)) group.push_back(r);
+      break;
+    }
+    down.clear();
+    for (int j = P.grid.offsets[v]; j < P.grid.offsets[v + 1]; ++j)
+      if (d[P.grid.flat[j]] == d[v] - 1) down.push_back(P.grid.flat[j]);
+    v = down[rng.below(static_cast<int64_t>(down.size()))];
+    ++t;
+  }
+  return fill(group, n, k, rng);
+}
+
+std::vector<int> map_based(const Problem& P, const Reservations& res, const std::vector<int>& crossings, int rows,
+                           size_t k, SplitMix64& rng) {
+  const int s = crossings[rng.below(static_cast<int64_t>(crossings.size()))];
+  std::vector<int> group, queue{s}, here;
+  std::vector<char> seen(P.grid.N, 0);
+  seen[s] = 1;
+  size_t head = 0;
+  while (head < queue.size() && group.size() < k) {
+    const int v = queue[head++];
+    res.agents_at(v, rows, here);
+    for (int a : here)
+      if (!contains(group, a)) group.push_back(a);
+    for (int j = P.grid.offsets[v]; j < P.grid.offsets[v + 1]; ++j) {
+      const int u = P.grid.flat[j];
+      if (!seen[u]) {
+        seen[u] = 1;
+        queue.push_back(u);
+      }
+    }
+  }
+  return fill(group, P.n, k, rng);
+}
+
+int choose(const double* weights, SplitMix64& rng) {
+  double total = 0.0;
+  for (int h = 0; h < 3; ++h) total += weights[h];
+  const double r = rng.uniform() * total;
+  double acc = 0.0;
+  for (int h = 0; h < 3; ++h) {
+    acc += weights[h];
+    if (r < acc) return h;
+  }
+  return 2;
+}
+
+py::dict refine(py::array_t<int32_t, py::array::c_style | py::array::forcecast> offsets,
+                py::array_t<int32_t, py::array::c_style | py::array::forcecast> flat,
+                py::array_t<int32_t, py::array::c_style | py::array::forcecast> goals,
+                py::array_t<int32_t, py::array::c_style | py::array::forcecast> dists,
+                std::vector<std::vector<int>> paths, int width_height, uint64_t seed, int k_asked, long max_rounds,
+                double seconds, std::vector<bool> enabled) {
+  Problem P;
+  P.grid.offsets.assign(offsets.data(), offsets.data() + offsets.size());
+  P.grid.flat.assign(flat.data(), flat.data() + flat.size());
+  P.grid.N = static_cast<int>(offsets.size()) - 1;
+  P.goals.assign(goals.data(), goals.data() + goals.size());
+  P.dists.assign(dists.data(), dists.data() + dists.size());
+  P.n = static_cast<int>(paths.size());
+  if (static_cast<size_t>(P.n) * P.grid.N != P.dists.size() || P.goals.size() != static_cast<size_t>(P.n))
+    throw std::invalid_argument("dists must be agents x cells and goals one per agent");
+  long rounds = 0, improved = 0, failed = 0;
+  long chosen[3] = {0, 0, 0}, gains[3] = {0, 0, 0};
+  std::vector<std::pair<double, long>> history;
+  {
+    py::gil_scoped_release release;
+    const auto t0 = Clock::now();
+    seconds = std::min(std::max(seconds, 0.0), 1e9);  // no limit (inf) would overflow the clock's duration
+    const auto deadline = t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
+    const int n = P.n, N = P.grid.N;
+    SplitMix64 rng{seed};
+    Reservations res(N);
+    for (int i = 0; i < n; ++i) res.add(i, paths[i]);
+    std::vector<int> crossings;
+    for (int v = 0; v < N; ++v)
+      if (P.grid.degree(v) >= 3) crossings.push_back(v);
+    if (crossings.empty())
+      for (int v = 0; v < N; ++v)
+        if (P.grid.degree(v) > 0) crossings.push_back(v);
+    double weights[3];
+    for (int h = 0; h < 3; ++h) weights[h] = enabled[h] ? 1.0 : 0.0;
+    long soc = 0, bound = 0;
+    for (int i = 0; i < n; ++i) {
+      soc += static_cast<long>(paths[i].size()) - 1;
+      bound += P.dist(i)[paths[i][0]];
+    }
+    std::unordered_set<int> tabu;
+    const size_t k = static_cast<size_t>(std::min(k_asked, n));
+    SpaceTimeAStar astar;
+    std::vector<int> path;
+    while (soc > bound && n > 1 && !(max_rounds && rounds >= max_rounds) && Clock::now() < deadline) {
+      ++rounds;
+      const int h = choose(weights, rng);
+      ++chosen[h];
+      int rows = 0;
+      for (const auto& p : paths) rows = std::max(rows, static_cast<int>(p.size()));
+      std::vector<int> group = h == 1   ? agent_based(P, paths, res, k, rng, tabu)
+                               : h == 2 ? map_based(P, res, crossings, rows, k, rng)
+                                        : sample(rng, all_agents(n), k);
+      const std::vector<int> order = sample(rng, group, group.size());
+      std::vector<std::vector<int>> old(order.size());
+      long old_cost = 0;
+      for (size_t j = 0; j < order.size(); ++j) {
+        old[j] = paths[order[j]];
+        old_cost += static_cast<long>(old[j].size()) - 1;
+      }
+      for (int i : order) res.remove(i, paths[i]);
+      const long horizon = rows + 2L * width_height;
+      std::vector<long> lbs(order.size());
+      long rest_lb = 0, cost = 0;
+      for (size_t j = 0; j < order.size(); ++j) {
+        lbs[j] = P.dist(order[j])[paths[order[j]][0]];
+        rest_lb += lbs[j];
+      }
+      std::vector<std::vector<int>> fresh;
+      for (size_t j = 0; j < order.size(); ++j) {
+        const int i = order[j];
+        rest_lb -= lbs[j];
+        if (!astar.run(P.grid, P.dist(i), paths[i][0], P.goals[i], res, horizon, old_cost - 1 - cost - rest_lb,
+                       deadline, path))
+          break;
+        fresh.push_back(path);
+        res.add(i, path);
+        cost += static_cast<long>(path.size()) - 1;
+      }
+      long gain = 0;
+      if (fresh.size() == order.size()) {
+        for (size_t j = 0; j < order.size(); ++j) paths[order[j]] = fresh[j];
+        gain = old_cost - cost;
+        soc -= gain;
+        ++improved;
+        ++gains[h];
+        const double s = std::chrono::duration<double>(Clock::now() - t0).count();
+        history.emplace_back(static_cast<double>(static_cast<long>(s * 1000.0 + 0.5)) / 1000.0, soc);
+      } else {
+        ++failed;
+        for (size_t j = 0; j < fresh.size(); ++j) res.remove(order[j], fresh[j]);
+        for (size_t j = 0; j < order.size(); ++j) res.add(order[j], old[j]);
+      }
+      weights[h] = std::max(kMinWeight, kReaction * static_cast<double>(gain) / static_cast<double>(order.size()) +
+                                            (1 - kReaction) * weights[h]);
+    }
+  }
+  py::dict out;
+  out["rounds"] = rounds;
+  out["improved"] = improved;
+  out["failed"] = failed;
+  out["history"] = history;
+  out["chosen"] = std::vector<long>(chosen, chosen + 3);
+  out["gains"] = std::vector<long>(gains, gains + 3);
+  out["paths"] = paths;
+  return out;
+}
+
+}  // namespace
+
+PYBIND11_MODULE(_lns_native, m) {
+  m.doc() = "The compiled core of llm_nar_ros.core.lns (same rounds, same plans, flat tables).";
+  m.def("refine", &refine, "Rounds of LNS on a plan; see llm_nar_ros.core.lns.refine.");
+}
