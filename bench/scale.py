@@ -14,6 +14,13 @@ skips the rows already there (resume), and prints the table (also written beside
     python bench/scale.py --cells maze-32-32-2-256a --seeds 0
     python bench/scale.py --cells fleet --budget 60         # 512 and 1,000 robots (evaluate --cells fleet)
 
+``--lacam3`` re-measures LaCAM3 (C++, default settings, ``--lacam3-budget`` 10 s; the binary from
+``bench/build_lacam3.sh``) on each instance right after ours, in the same run, into ``scale-lacam3.jsonl``
+(resumed the same way; one measurement serves ``lacam`` and ``lacam_nar``); the table then compares against
+those rows instead of the reference, and gives each instance's first-plan time over LaCAM3's (the target: 2 x).
+
+    python bench/scale.py --planner lacam_nar --budget 30 --lacam3
+
 Each row also records the instance horizon (``evaluate --horizon instance``): a plan longer than it would not
 get every robot home in an episode under that limit; the table counts the plans within it.
 """
@@ -24,6 +31,7 @@ import argparse
 import json
 import statistics
 import sys
+from pathlib import Path
 
 from tqdm import tqdm
 
@@ -32,7 +40,10 @@ from llm_nar_ros.core.plan import check_plan, lower_bound
 from llm_nar_ros.eval.evaluate import fleet_cells, scale_cells, select_cells
 from llm_nar_ros.eval.jsonl import read_json_lines
 from llm_nar_ros.eval.reference import LACAM3
+from lacam3 import DEFAULT_BINARY, run_lacam3  # bench/lacam3.py: the C++ anchor on our instances
 from record import add_out_arguments, out_path  # bench/record.py: measuring apart from recording
+
+LACAM3_BUDGET_S = 10.0
 
 
 
@@ -51,35 +62,58 @@ def run_one(cell, seed: int, planner: str, budget: float) -> dict:
             "first_solution_s": r.first_solution_s, "first_soc": r.first_soc, "soc": r.soc,
             "makespan": r.makespan, "lower_bound": lower_bound(inst), "runtime_s": r.runtime_s,
             "horizon": inst.horizon(),
-            "lns_rounds": r.stats.get("lns", {}).get("rounds", 0)}
+            "lns_rounds": r.stats.get("lns", {}).get("rounds", 0),
+            "lns_native": r.stats.get("lns", {}).get("native"), "guide_s": r.stats.get("guide_s")}
 
 
-def table(rows: list[dict], planner: str, budget: float) -> str:
+def run_reference(cell, seed: int, binary: str, budget: float) -> dict:
+    inst = cell.instance(seed)
+    r = run_lacam3(inst, budget, binary, seed=0)   # default settings: LaCAM3's own seed 0, as the reference
+    return {"cell": cell.name, "seed": seed, "planner": "lacam3", "budget_s": budget, "agents": inst.num_agents,
+            "solved": r["solved"], "first_solution_s": r["first_solution_s"], "soc": r["soc"],
+            "makespan": r["makespan"], "lower_bound": lower_bound(inst), "runtime_s": r["runtime_s"],
+            "wall_s": r["wall_s"]}
+
+
+def table(rows: list[dict], planner: str, budget: float, measured: dict | None = None) -> str:
+    """Markdown; ``measured``: LaCAM3 rows of this run by (cell, seed), compared where every seed has one."""
+    measured = measured or {}
+    source = ("LaCAM3 re-measured in the same run (`--lacam3`, 10 s, default settings)" if measured else
+              "LaCAM3: docs/reference/lacam3-scale.md (10 s, mean of the same 5 instances)")
     out = [f"# {planner} on the scale suite ({budget:g} s budget, this 2-core machine)", "",
            "`python bench/scale.py" + (f" --planner {planner}" if planner != "lacam" else "")
-           + (f" --budget {budget:g}" if budget != 10 else "") + "`. LaCAM3: docs/reference/lacam3-scale.md "
-           "(10 s, mean of the same 5 instances).", "",
-           "| cell | solved | within the instance horizon | first plan: max s, mean SoC | after refinement: mean SoC "
-           "| SoC / lower bound | LaCAM3 10 s: SoC, first plan | SoC / LaCAM3 |",
-           "|---|---:|---:|---|---:|---:|---|---:|"]
+           + (f" --budget {budget:g}" if budget != 10 else "") + (" --lacam3" if measured else "") + f"`. {source}.",
+           "", "| cell | solved | within the instance horizon | first plan: max s, mean SoC "
+           "| after refinement: mean SoC "
+           "| SoC / lower bound | LaCAM3 10 s: SoC, first plan | SoC / LaCAM3 | first plan / LaCAM3's, worst |",
+           "|---|---:|---:|---|---:|---:|---|---:|---:|"]
     for cell in scale_cells() + fleet_cells():
         rs = [r for r in rows if r["cell"] == cell.name]
         if not rs:
             continue
         ok = [r for r in rs if r["solved"]]
-        ref = LACAM3.get(cell.name)
-        if ok:
-            soc = statistics.mean(r["soc"] for r in ok)
-            first = f"{max(r['first_solution_s'] for r in ok):.2f} s, {statistics.mean(r['first_soc'] for r in ok):.0f}"
-            lb = statistics.mean(r["soc"] / r["lower_bound"] for r in ok)
-            vs = f"{soc / ref[0]:.2f}" if ref and len(ok) == len(rs) == 5 else "-"   # the same 5 instances
-            within = [r for r in ok if "horizon" in r]
-            fits = f"{sum(r['makespan'] <= r['horizon'] for r in within)}/{len(within)}" if within else "-"
-            out.append(f"| {cell.name} | {len(ok)}/{len(rs)} | {fits} | {first} | {soc:.0f} | {lb:.2f} | "
-                       f"{ref[0]}, {ref[1]} s | {vs} |" if ref else
-                       f"| {cell.name} | {len(ok)}/{len(rs)} | {fits} | {first} | {soc:.0f} | {lb:.2f} | - | - |")
-        else:
-            out.append(f"| {cell.name} | 0/{len(rs)} | - | - | - | - | - | - |")
+        refs = [measured.get((cell.name, r["seed"])) for r in rs]
+        if not ok:
+            out.append(f"| {cell.name} | 0/{len(rs)} | - | - | - | - | - | - | - |")
+            continue
+        soc = statistics.mean(r["soc"] for r in ok)
+        first = f"{max(r['first_solution_s'] for r in ok):.2f} s, {statistics.mean(r['first_soc'] for r in ok):.0f}"
+        lb = statistics.mean(r["soc"] / r["lower_bound"] for r in ok)
+        within = [r for r in ok if "horizon" in r]
+        fits = f"{sum(r['makespan'] <= r['horizon'] for r in within)}/{len(within)}" if within else "-"
+        ref, vs, speed = "-", "-", "-"
+        if measured and all(refs) and all(x["solved"] for x in refs) and len(ok) == len(rs):
+            ref_soc = statistics.mean(x["soc"] for x in refs)
+            ref = f"{ref_soc:.0f}, {max(x['first_solution_s'] for x in refs):.2f} s"
+            vs = f"{soc / ref_soc:.3f}"
+            # LaCAM3 reports whole milliseconds: a first plan in under 1 ms counts as 1 ms.
+            speed = f"{max(r['first_solution_s'] / max(x['first_solution_s'], 1e-3) for r, x in zip(rs, refs)):.2f}"
+        elif not measured and cell.name in LACAM3:
+            ref_soc, ref_first = LACAM3[cell.name]
+            ref = f"{ref_soc}, {ref_first} s"
+            vs = f"{soc / ref_soc:.3f}" if len(ok) == len(rs) == 5 else "-"   # the same 5 instances
+        out.append(f"| {cell.name} | {len(ok)}/{len(rs)} | {fits} | {first} | {soc:.0f} | {lb:.2f} | {ref} | {vs} "
+                   f"| {speed} |")
     return "\n".join(out) + "\n"
 
 
@@ -90,8 +124,14 @@ def main(argv=None) -> int:
     ap.add_argument("--cells", default="scale", help="'scale', 'fleet' (512 and 1,000 robots) or cell names, "
                     "comma-separated")
     ap.add_argument("--seeds", default="0,1,2,3,4", help="instance seeds (default 0..4)")
+    ap.add_argument("--lacam3", nargs="?", const=DEFAULT_BINARY, default=None, metavar="BINARY",
+                    help="also run LaCAM3 on each instance (default binary: bench/build_lacam3.sh's)")
+    ap.add_argument("--lacam3-budget", type=float, default=LACAM3_BUDGET_S, help="LaCAM3's seconds (default 10)")
     add_out_arguments(ap, "scale-<planner>.jsonl (fleet-<planner>.jsonl for --cells fleet)")
     args = ap.parse_args(argv)
+    if args.lacam3 and not Path(args.lacam3).is_file():
+        print(f"error: no LaCAM3 binary at {args.lacam3}: build it with bench/build_lacam3.sh", file=sys.stderr)
+        return 2
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     print(f"seeds: {seeds} (instance seeds; LaCAM* is seeded with the same)", file=sys.stderr)
     out = out_path(args, f"{'fleet' if args.cells == 'fleet' else 'scale'}-{args.planner}.jsonl", script="scale")
@@ -100,15 +140,27 @@ def main(argv=None) -> int:
         for r in read_json_lines(out)[0]:
             if r["budget_s"] == args.budget:
                 done[(r["cell"], r["seed"])] = r
-    todo = [(c, s) for c in select_cells(args.cells) for s in seeds if (c.name, s) not in done]
+    ref_out = out.with_name(out.name.replace(f"-{args.planner}.", "-lacam3."))
+    measured = {}
+    if args.lacam3 and ref_out.is_file():
+        measured = {(r["cell"], r["seed"]): r for r in read_json_lines(ref_out)[0]
+                    if r["budget_s"] == args.lacam3_budget}
+    wanted = [(c, s) for c in select_cells(args.cells) for s in seeds]
+    todo = [(c, s) for c, s in wanted if (c.name, s) not in done or (args.lacam3 and (c.name, s) not in measured)]
     out.parent.mkdir(parents=True, exist_ok=True)
-    with out.open("a") as fh:
+    with out.open("a") as fh, ref_out.open("a") if args.lacam3 else open("/dev/null", "w") as ref_fh:
         for cell, seed in tqdm(todo, desc=args.planner, unit="instance"):
-            row = run_one(cell, seed, args.planner, args.budget)
-            done[(cell.name, seed)] = row
-            fh.write(json.dumps(row) + "\n")
-            fh.flush()
-    text = table(list(done.values()), args.planner, args.budget)
+            if (cell.name, seed) not in done:
+                row = run_one(cell, seed, args.planner, args.budget)
+                done[(cell.name, seed)] = row
+                fh.write(json.dumps(row) + "\n")
+                fh.flush()
+            if args.lacam3 and (cell.name, seed) not in measured:
+                ref = run_reference(cell, seed, args.lacam3, args.lacam3_budget)
+                measured[(cell.name, seed)] = ref
+                ref_fh.write(json.dumps(ref) + "\n")
+                ref_fh.flush()
+    text = table(list(done.values()), args.planner, args.budget, measured)
     out.with_suffix(".md").write_text(text)
     print(text)
     return 0 if all(r["solved"] for r in done.values()) else 1

@@ -408,24 +408,32 @@ class LaCAM:
             self.nodes_generated += 1
             open_.append(child)
         if best is not None and opts.anytime and opts.refine_with == "lns":
-            from .lns import refine
-
-            paths, lns = refine(self.instance.grid, self.goals, self.dist, self._paths(best), deadline,
-                                self.rng.getrandbits(64), opts.lns_neighbourhood or LNS_NEIGHBOURHOOD,
-                                opts.lns_rounds, opts.lns_neighbourhoods, opts.lns_native)
-            # (The sum of loss is LaCAM*'s figure; the refined plan is judged by its sum of costs alone.)
             result = self._result("solved", None, t0, first_s, first_soc, iterations, False, len(explored),
-                                  None, paths)
-            result.stats["lns"] = {"rounds": lns.rounds, "improved": lns.improved, "failed": lns.failed,
-                                   "history": lns.history, "native": lns.native, "chosen": lns.chosen,
-                                   "gains": lns.gains}
-            return result
+                                  None, self._paths(best))
+            return self.refine(result, t0, deadline)
         if best is not None:
             # Out of nodes with a solution in hand: every plan of a lower sum of loss was ruled out.
             optimal = not open_ and status is None and opts.anytime
             return self._result("solved", best, t0, first_s, first_soc, iterations, optimal, len(explored),
                                 best_loss)
         return self._result(status or "infeasible", None, t0, None, None, iterations, False, len(explored))
+
+    def refine(self, result: LaCAMResult, t0: float, deadline: float) -> LaCAMResult:
+        """``result``'s plan refined by LNS (core/lns.py) until ``deadline`` (time.perf_counter()); its first
+        solution figures are kept, the time counts from ``t0``, ``stats["lns"]`` says what the refinement did."""
+        from .lns import refine
+
+        opts, grid = self.options, self.instance.grid
+        ids = [[grid.index(c) for c in p] for p in result.paths]
+        paths, lns = refine(grid, self.goals, self.dist, ids, deadline, self.rng.getrandbits(64),
+                            opts.lns_neighbourhood or LNS_NEIGHBOURHOOD, opts.lns_rounds, opts.lns_neighbourhoods,
+                            opts.lns_native)
+        # (The sum of loss is LaCAM*'s figure; the refined plan is judged by its sum of costs alone.)
+        out = self._result("solved", None, t0, result.first_solution_s, result.first_soc, result.iterations,
+                           False, result.stats.get("configurations_kept", 0), None, paths)
+        out.stats["lns"] = {"rounds": lns.rounds, "improved": lns.improved, "failed": lns.failed,
+                            "history": lns.history, "native": lns.native, "chosen": lns.chosen, "gains": lns.gains}
+        return out
 
     # -- plans ------------------------------------------------------------------------------------------
     @staticmethod

@@ -15,7 +15,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from ..core.instance import MAPFInstance
-from ..core.lacam import Guide, LaCAMOptions, LaCAMResult, solve_lacam
+from ..core.lacam import Guide, LaCAM, LaCAMOptions, LaCAMResult, solve_lacam
 from .expert import ExpertPlanner
 
 
@@ -63,14 +63,46 @@ class NarGuide:
 def solve_lacam_nar(instance: MAPFInstance, options: LaCAMOptions | None = None,
                     checkpoint: Optional[str | Path] = None, threads: int = 1, model=None,
                     guide_share: float = GUIDE_SHARE, **overrides) -> LaCAMResult:
-    """LaCAM* guided by the GNN-NAR for ``guide_share`` of the time limit (1.0: all of it); ``stats`` gains the
-    guide's calls, network inferences and seconds spent in them."""
-    options = options or LaCAMOptions()
+    """LaCAM* guided by the GNN-NAR, the guide never in the way of the first plan.
+
+    PIBT's own order finds a first plan first (tenths of a second at hundreds of robots, where the network's
+    inferences took seconds); then a search guided for ``guide_share`` of the time limit looks for a cheaper
+    one; the cheaper of the two is refined by LNS for the rest of the budget. ``stats`` gains the guide's
+    calls, network inferences and seconds, and ``guided_soc`` / ``unguided_soc`` (the two first plans)."""
+    from dataclasses import replace
+
+    distances = overrides.pop("distances", None)     # a caller's distance cache (core.lacam.LaCAM's)
+    options = replace(options or LaCAMOptions(), **overrides)
+    t0 = time.perf_counter()
+    deadline = t0 + options.time_limit_s
+    search = LaCAM(instance, options, distances=distances)
+    plain = LaCAM(instance, replace(options, anytime=False), distances=distances).solve()
     guide = NarGuide(instance, checkpoint, threads=threads, model=model,
                      budget_s=guide_share * options.time_limit_s)
-    result = solve_lacam(instance, options, guide, **overrides)
+    start, guided = plain, None
+    left = deadline - time.perf_counter()
+    if plain.solved and left > 0 and guide_share > 0:
+        guided = LaCAM(instance, replace(options, anytime=False, time_limit_s=min(left, guide.budget_s + 1e-3)),
+                       guide, distances).solve()
+        if guided.solved and guided.soc < plain.soc:
+            start = guided
+    if not plain.solved:
+        result = plain
+    elif not options.anytime:
+        result = start
+        result.first_solution_s, result.first_soc = plain.first_solution_s, plain.first_soc
+    elif options.refine_with == "lns":
+        start.first_solution_s, start.first_soc = plain.first_solution_s, plain.first_soc
+        result = search.refine(start, t0, deadline)
+    else:   # LaCAM*'s own refinement, guided, for the rest of the budget (a proof of optimality, if it ends)
+        result = solve_lacam(instance, replace(options, time_limit_s=max(1e-3, deadline - time.perf_counter())),
+                             guide, distances)
+        result.first_solution_s, result.first_soc = plain.first_solution_s, plain.first_soc
+    result.runtime_s = time.perf_counter() - t0      # both searches and the refinement
     result.stats.update({"guide_calls": guide.calls, "nar_inferences": guide.inferences,
-                         "guide_s": round(guide.spent_s, 3), "guide_budget_s": guide.budget_s})
+                         "guide_s": round(guide.spent_s, 3), "guide_budget_s": guide.budget_s,
+                         "unguided_soc": plain.soc, "guided_soc": guided.soc if guided else None,
+                         "started_from": "guided" if start is guided else "unguided"})
     return result
 
 

@@ -27,3 +27,18 @@ def test_lacam_nar_is_complete_with_no_guidance_and_with_all_of_it():
     assert none.solved and not check_plan(inst, none.paths) and none.stats["nar_inferences"] == 0
     assert full.solved and not check_plan(inst, full.paths) and full.stats["nar_inferences"] > 0
     assert full.stats["guide_budget_s"] == 2.0 and full.stats["guide_s"] <= full.runtime_s
+
+
+def test_the_first_plan_is_unguided_and_the_cheaper_first_plan_is_refined():
+    """The guide never delays the first plan: PIBT's own order finds it, then the guided search may find a
+    cheaper one, and the cheaper of the two is what LNS refines."""
+    inst = generate_instance(16, 0.1, 40, seed=2)
+    first = solve_lacam_nar(inst, LaCAMOptions(time_limit_s=30.0, anytime=False), None, guide_share=1.0)
+    st = first.stats
+    assert st["nar_inferences"] > 0 and st["guided_soc"] is not None
+    assert first.first_soc == st["unguided_soc"] and first.soc == min(st["unguided_soc"], st["guided_soc"])
+    assert st["started_from"] == ("guided" if st["guided_soc"] < st["unguided_soc"] else "unguided")
+    refined = solve_lacam_nar(inst, LaCAMOptions(time_limit_s=30.0, lns_rounds=100), None, guide_share=1.0)
+    assert refined.solved and not check_plan(inst, refined.paths)
+    assert refined.first_soc == st["unguided_soc"] and refined.soc <= first.soc
+    assert refined.stats["lns"]["rounds"] == 100
