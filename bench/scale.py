@@ -33,17 +33,44 @@ import statistics
 import sys
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from llm_nar_ros.core.lacam import LaCAMOptions, solve_lacam
+from llm_nar_ros.core.movingai import read_map
 from llm_nar_ros.core.plan import check_plan, lower_bound
-from llm_nar_ros.eval.evaluate import fleet_cells, scale_cells, select_cells
+from llm_nar_ros.eval.evaluate import EvalCell, fleet_cells, scale_cells, select_cells
 from llm_nar_ros.eval.jsonl import read_json_lines
 from llm_nar_ros.eval.reference import LACAM3
 from lacam3 import DEFAULT_BINARY, run_lacam3  # bench/lacam3.py: the C++ anchor on our instances
 from record import add_out_arguments, out_path  # bench/record.py: measuring apart from recording
 
 LACAM3_BUDGET_S = 10.0
+# Held-out cells (``--cells heldout``): MovingAI maps that no test, tuning or other benchmark uses (bench/maps/),
+# random starts and goals in the largest connected component, as the suite's cells.
+MAPS = Path(__file__).resolve().parent / "maps"
+HELDOUT = (("room-64-64-8", 200), ("room-64-64-8", 400), ("warehouse-20-40-10-2-1", 300),
+           ("warehouse-20-40-10-2-1", 600), ("Paris_1_256", 250), ("Paris_1_256", 500))
+
+
+def heldout_cells() -> list[EvalCell]:
+    cells = []
+    for name, agents in HELDOUT:
+        grid = read_map(MAPS / f"{name}.map")
+        blocked = float(np.count_nonzero(grid.blocked)) / grid.blocked.size
+        cells.append(EvalCell(max(grid.width, grid.height), round(blocked, 3), agents, str(MAPS / f"{name}.map")))
+    return cells
+
+
+def pick_cells(spec: str) -> list[EvalCell]:
+    """``heldout``, or select_cells's sets and names, held-out names among them."""
+    held = {c.name: c for c in heldout_cells()}
+    if spec == "heldout":
+        return list(held.values())
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    if names and all(n in held for n in names):
+        return [held[n] for n in names]
+    return select_cells(spec)
 
 
 
@@ -87,7 +114,7 @@ def table(rows: list[dict], planner: str, budget: float, measured: dict | None =
            "| after refinement: mean SoC "
            "| SoC / lower bound | LaCAM3 10 s: SoC, first plan | SoC / LaCAM3 | first plan / LaCAM3's, worst |",
            "|---|---:|---:|---|---:|---:|---|---:|---:|"]
-    for cell in scale_cells() + fleet_cells():
+    for cell in scale_cells() + fleet_cells() + heldout_cells():
         rs = [r for r in rows if r["cell"] == cell.name]
         if not rs:
             continue
@@ -121,7 +148,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--planner", choices=("lacam", "lacam_nar"), default="lacam")
     ap.add_argument("--budget", type=float, default=10.0, help="seconds per instance (default 10)")
-    ap.add_argument("--cells", default="scale", help="'scale', 'fleet' (512 and 1,000 robots) or cell names, "
+    ap.add_argument("--cells", default="scale", help="'scale', 'fleet' (512 and 1,000 robots), 'heldout' "
+                    "(bench/maps: maps nothing else uses) or cell names, "
                     "comma-separated")
     ap.add_argument("--seeds", default="0,1,2,3,4", help="instance seeds (default 0..4)")
     ap.add_argument("--lacam3", nargs="?", const=DEFAULT_BINARY, default=None, metavar="BINARY",
@@ -134,7 +162,8 @@ def main(argv=None) -> int:
         return 2
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     print(f"seeds: {seeds} (instance seeds; LaCAM* is seeded with the same)", file=sys.stderr)
-    out = out_path(args, f"{'fleet' if args.cells == 'fleet' else 'scale'}-{args.planner}.jsonl", script="scale")
+    suite = args.cells if args.cells in ("fleet", "heldout") else "scale"
+    out = out_path(args, f"{suite}-{args.planner}.jsonl", script="scale")
     done = {}
     if out.is_file():
         for r in read_json_lines(out)[0]:
@@ -145,7 +174,7 @@ def main(argv=None) -> int:
     if args.lacam3 and ref_out.is_file():
         measured = {(r["cell"], r["seed"]): r for r in read_json_lines(ref_out)[0]
                     if r["budget_s"] == args.lacam3_budget}
-    wanted = [(c, s) for c in select_cells(args.cells) for s in seeds]
+    wanted = [(c, s) for c in pick_cells(args.cells) for s in seeds]
     todo = [(c, s) for c, s in wanted if (c.name, s) not in done or (args.lacam3 and (c.name, s) not in measured)]
     out.parent.mkdir(parents=True, exist_ok=True)
     with out.open("a") as fh, ref_out.open("a") if args.lacam3 else open("/dev/null", "w") as ref_fh:

@@ -78,7 +78,10 @@ def _lacam3_lines(res: Results, files: Sequence[str], cells: Sequence[RecordedCe
             + table(head, rows) + [""])
 
 
-SCALE_TABLES = (("scale-lacam.md", "LaCAM* with a 10 s budget per instance, every plan replayed (bench/scale.py)"),
+SCALE_TABLES = (("scale-lacam.md", "LaCAM* with a 30 s budget per instance beside LaCAM3 re-measured at 10 s in the "
+                  "same run, every plan replayed (bench/scale.py --budget 30 --lacam3)"),
+                ("lns-native.md", "the compiled LNS core against its Python fallback: seconds per round, identical "
+                 "plans (bench/lns_native.py)"),
                 ("fleet-lacam.md", "LaCAM* on the fleet cells: 512 and 1,000 robots (bench/scale.py --cells fleet)"),
                 ("graph-fleet.md", "the node graph with 32, 64 and 128 robots (bench/graph.py --robots)"))
 
