@@ -139,6 +139,9 @@ class LaCAM:
 
     def __init__(self, instance: MAPFInstance, options: LaCAMOptions | None = None,
                  guide: Optional[Guide] = None, distances: Optional[Callable[[Cell], list[int]]] = None):
+        # The clock starts here: the budget and the first plan's time include the distance tables (LaCAM3's
+        # clock, too, starts before its pre-processing).
+        self.created = time.perf_counter()
         self.instance = instance
         self.options = options or LaCAMOptions()
         self.guide = guide
@@ -322,7 +325,7 @@ class LaCAM:
 
     def solve(self) -> LaCAMResult:
         opts = self.options
-        t0 = time.perf_counter()
+        t0 = self.created
         deadline = t0 + opts.time_limit_s
         node_limit = opts.node_limit or max(1000, 20_000_000 // max(1, self.n))
         old_limit = sys.getrecursionlimit()

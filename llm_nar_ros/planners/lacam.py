@@ -76,7 +76,12 @@ def solve_lacam_nar(instance: MAPFInstance, options: LaCAMOptions | None = None,
     t0 = time.perf_counter()
     deadline = t0 + options.time_limit_s
     search = LaCAM(instance, options, distances=distances)
-    plain = LaCAM(instance, replace(options, anytime=False), distances=distances).solve()
+    known = {instance.grid.cell(g): d for g, d in zip(search.goals, search.dist)}
+    distances = known.__getitem__            # the tables once, for all three searches
+    first = LaCAM(instance, replace(options, anytime=False), distances=distances)
+    plain = first.solve()
+    if plain.first_solution_s is not None:
+        plain.first_solution_s += first.created - t0     # counted from the start, tables included
     guide = NarGuide(instance, checkpoint, threads=threads, model=model,
                      budget_s=guide_share * options.time_limit_s)
     start, guided = plain, None

@@ -1,0 +1,90 @@
+#!/usr/bin/env python3
+"""Each part of the LNS refinement on and off: which neighbourhoods ALNS may choose, and the compiled core.
+
+For each cell and instance seed, LaCAM* (unguided) with a fixed budget and one refinement variant:
+``all`` (random, agent- and map-based, chosen adaptively: the default), each neighbourhood alone, and ``python``
+(the default in the Python core: the same rounds, fewer of them in the time). Prints the mean sum of costs and
+LNS rounds per variant; rows go to ``lns-ablation.jsonl`` (a second run resumes), the table beside it (``.md``).
+
+    python bench/lns_ablation.py                       # warehouse-10-20-10-2-1-128a, maze-32-32-2-128a, 10 s
+    python bench/lns_ablation.py --cells random-32-32-10-256a --seeds 0,1 --budget 5 --record
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+
+from tqdm import tqdm
+
+from llm_nar_ros.core.lacam import LaCAMOptions, solve_lacam
+from llm_nar_ros.core.plan import check_plan
+from llm_nar_ros.eval.evaluate import select_cells
+from llm_nar_ros.eval.jsonl import read_json_lines
+from record import add_out_arguments, out_path  # bench/record.py: measuring apart from recording
+
+VARIANTS = {
+    "all": {},
+    "random": {"lns_neighbourhoods": ("random",)},
+    "agent": {"lns_neighbourhoods": ("agent",)},
+    "map": {"lns_neighbourhoods": ("map",)},
+    "python": {"lns_native": False},
+}
+
+
+def run_one(cell, seed: int, variant: str, budget: float) -> dict:
+    inst = cell.instance(seed)
+    r = solve_lacam(inst, LaCAMOptions(time_limit_s=budget, seed=seed, **VARIANTS[variant]))
+    lns = r.stats.get("lns", {})
+    return {"cell": cell.name, "seed": seed, "variant": variant, "budget_s": budget,
+            "solved": r.solved and not check_plan(inst, r.paths), "first_soc": r.first_soc, "soc": r.soc,
+            "rounds": lns.get("rounds", 0), "improved": lns.get("improved", 0), "chosen": lns.get("chosen"),
+            "gains": lns.get("gains")}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cells", default="warehouse-10-20-10-2-1-128a,maze-32-32-2-128a")
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--budget", type=float, default=10.0)
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    add_out_arguments(ap, "lns-ablation.jsonl")
+    args = ap.parse_args(argv)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    variants = [v for v in args.variants.split(",") if v]
+    if set(variants) - set(VARIANTS):
+        print(f"error: --variants: known are {', '.join(VARIANTS)}", file=sys.stderr)
+        return 2
+    print(f"seeds: {seeds} (instance seeds; LaCAM* is seeded with the same)", file=sys.stderr)
+    out = out_path(args, "lns-ablation.jsonl", script="lns_ablation")
+    done = {}
+    if out.is_file():
+        done = {(r["cell"], r["seed"], r["variant"]): r for r in read_json_lines(out)[0]
+                if r["budget_s"] == args.budget}
+    cells = select_cells(args.cells)
+    todo = [(c, s, v) for c in cells for s in seeds for v in variants if (c.name, s, v) not in done]
+    with out.open("a") as fh:
+        for cell, seed, variant in tqdm(todo, desc="lns ablation", unit="run"):
+            row = run_one(cell, seed, variant, args.budget)
+            done[(cell.name, seed, variant)] = row
+            fh.write(json.dumps(row) + "\n")
+            fh.flush()
+    lines = [f"# LNS refinement, part by part ({args.budget:g} s budget, seeds {args.seeds}, this 2-core machine)",
+             "", "`python bench/lns_ablation.py`: mean sum of costs (mean LNS rounds) per variant.", "",
+             "| cell | first plan | " + " | ".join(variants) + " |", "|---|---:|" + "---:|" * len(variants)]
+    for cell in cells:
+        rows = {v: [done[(cell.name, s, v)] for s in seeds if (cell.name, s, v) in done] for v in variants}
+        firsts = [r["first_soc"] for rs in rows.values() for r in rs]
+        cols = [f"{statistics.mean(r['soc'] for r in rs):.0f} ({statistics.mean(r['rounds'] for r in rs):.0f})"
+                if rs and all(r["solved"] for r in rs) else "-" for rs in rows.values()]
+        lines.append(f"| {cell.name} | {statistics.mean(firsts):.0f} | " + " | ".join(cols) + " |")
+    text = "\n".join(lines) + "\n"
+    out.with_suffix(".md").write_text(text)
+    print(text)
+    return 0 if all(r["solved"] for r in done.values()) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
