@@ -95,11 +95,20 @@ def run_one(cell, seed: int, planner: str, budget: float) -> dict:
 
 def run_reference(cell, seed: int, binary: str, budget: float) -> dict:
     inst = cell.instance(seed)
-    r = run_lacam3(inst, budget, binary, seed=0)   # default settings: LaCAM3's own seed 0, as the reference
-    return {"cell": cell.name, "seed": seed, "planner": "lacam3", "budget_s": budget, "agents": inst.num_agents,
-            "solved": r["solved"], "first_solution_s": r["first_solution_s"], "soc": r["soc"],
-            "makespan": r["makespan"], "lower_bound": lower_bound(inst), "runtime_s": r["runtime_s"],
-            "wall_s": r["wall_s"]}
+    row = {"cell": cell.name, "seed": seed, "planner": "lacam3", "budget_s": budget, "agents": inst.num_agents,
+           "lower_bound": lower_bound(inst)}
+    crashes = []
+    # LaCAM3 (multi-threaded) now and then dies of a segmentation fault on the same instance it solves on the
+    # next try (maze-32-32-2-256a seed 4: exit -11, then solved): up to 3 tries, each crash kept in the row.
+    for _ in range(3):
+        try:
+            r = run_lacam3(inst, budget, binary, seed=0)   # default settings: its own seed 0, as the reference
+        except RuntimeError as err:
+            crashes.append(str(err)[:200])
+            continue
+        return {**row, "solved": r["solved"], "first_solution_s": r["first_solution_s"], "soc": r["soc"],
+                "makespan": r["makespan"], "runtime_s": r["runtime_s"], "wall_s": r["wall_s"], "crashes": crashes}
+    return {**row, "solved": False, "first_solution_s": None, "soc": None, "makespan": None, "crashes": crashes}
 
 
 def table(rows: list[dict], planner: str, budget: float, measured: dict | None = None) -> str:
