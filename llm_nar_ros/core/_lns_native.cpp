@@ -371,9 +371,49 @@ py::dict refine(py::array_t<int32_t, py::array::c_style | py::array::forcecast> 
   return out;
 }
 
+// Breadth-first distances from each source cell (core/grid.py: GridMap.distance_list, one row per source):
+// ``unreachable`` where no path leads; a source of -1 (a blocked cell) gives a row of ``unreachable``.
+py::array_t<int32_t> distance_tables(py::array_t<int32_t, py::array::c_style | py::array::forcecast> offsets,
+                                     py::array_t<int32_t, py::array::c_style | py::array::forcecast> flat,
+                                     py::array_t<int32_t, py::array::c_style | py::array::forcecast> sources,
+                                     int32_t unreachable) {
+  const int N = static_cast<int>(offsets.size()) - 1;
+  const auto n = static_cast<size_t>(sources.size());
+  py::array_t<int32_t> out({n, static_cast<size_t>(N)});
+  int32_t* table = out.mutable_data();
+  const int32_t* off = offsets.data();
+  const int32_t* adj = flat.data();
+  const int32_t* src = sources.data();
+  {
+    py::gil_scoped_release release;
+    std::vector<int32_t> queue(N);
+    for (size_t k = 0; k < n; ++k) {
+      int32_t* d = table + k * N;
+      std::fill(d, d + N, unreachable);
+      const int s = src[k];
+      if (s < 0 || s >= N) continue;  // no such cell: the caller passes -1 for a blocked source
+      size_t head = 0, tail = 0;
+      queue[tail++] = s;
+      d[s] = 0;
+      while (head < tail) {
+        const int v = queue[head++];
+        for (int j = off[v]; j < off[v + 1]; ++j) {
+          const int u = adj[j];
+          if (d[u] == unreachable) {
+            d[u] = d[v] + 1;
+            queue[tail++] = u;
+          }
+        }
+      }
+    }
+  }
+  return out;
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_lns_native, m) {
   m.doc() = "The compiled core of llm_nar_ros.core.lns (same rounds, same plans, flat tables).";
   m.def("refine", &refine, "Rounds of LNS on a plan; see llm_nar_ros.core.lns.refine.");
+  m.def("distance_tables", &distance_tables, "Breadth-first distances from each source; see GridMap.distance_lists.");
 }

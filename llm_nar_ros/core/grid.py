@@ -188,6 +188,31 @@ class GridMap:
             frontier = nxt
         return dist
 
+    def distance_lists(self, sources: Sequence[Cell], unreachable: int = -1) -> list[list[int]]:
+        """``distance_list`` of each source (``unreachable`` in place of -1), by the compiled breadth-first
+        search when it is built: on a 321 x 123 warehouse, 300 goals took 6 s in Python, longer than LaCAM*'s
+        first plan (bench/results/lns-profile.md)."""
+        from . import lns        # the compiled core lives beside the LNS it was built for
+
+        native = lns._lns_native
+        if native is None or not len(sources):
+            return [[d if d >= 0 else unreachable for d in self.distance_list(s)] for s in sources]
+        offsets, flat = self.csr()
+        ids = np.asarray([self.index(s) if self.is_free(s) else -1 for s in sources], dtype=np.int32)
+        return native.distance_tables(offsets, flat, ids, unreachable).tolist()
+
+    def csr(self) -> tuple[np.ndarray, np.ndarray]:
+        """``adjacency()`` as compressed rows (offsets per cell id, then the neighbours), int32; cached."""
+        cached = self.__dict__.get("_csr")
+        if cached is None:
+            adj = self.adjacency()
+            offsets = np.zeros(len(adj) + 1, dtype=np.int32)
+            offsets[1:] = np.cumsum([len(a) for a in adj])
+            flat = np.fromiter((u for a in adj for u in a), dtype=np.int32, count=int(offsets[-1]))
+            cached = (offsets, flat)
+            object.__setattr__(self, "_csr", cached)
+        return cached
+
     def distances_from(self, source: Cell) -> np.ndarray:
         """Breadth-first shortest-path lengths from ``source``; -1 where unreachable. Indexed ``[y, x]``."""
         return np.asarray(self.distance_list(source), dtype=np.int32).reshape(self.height, self.width)

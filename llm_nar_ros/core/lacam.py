@@ -155,15 +155,14 @@ class LaCAM:
         self._action_of_delta = {0: 0, -1: 3, 1: 4, W: 1, -W: 2}
         self.starts = [grid.index(s) for s in instance.starts]
         self.goals = [grid.index(g) for g in instance.goals]
-        by_goal: dict[int, list[int]] = {}
-        self.dist: list[list[int]] = []
-        for g in self.goals:
-            if g not in by_goal:
-                # ``distances`` (a caller's cache, as lists with _UNREACHABLE) saves one search per goal: a
-                # lifelong fleet replans from goals it has seen before.
-                by_goal[g] = distances(grid.cell(g)) if distances is not None else \
-                    [d if d >= 0 else _UNREACHABLE for d in grid.distance_list(grid.cell(g))]
-            self.dist.append(by_goal[g])
+        distinct = list(dict.fromkeys(self.goals))
+        if distances is not None:
+            # ``distances`` (a caller's cache, as lists with _UNREACHABLE) saves one search per goal: a
+            # lifelong fleet replans from goals it has seen before.
+            by_goal = {g: distances(grid.cell(g)) for g in distinct}
+        else:   # all at once (compiled when built)
+            by_goal = dict(zip(distinct, grid.distance_lists([grid.cell(g) for g in distinct], _UNREACHABLE)))
+        self.dist: list[list[int]] = [by_goal[g] for g in self.goals]
         self.rng = random.Random(self.options.seed)
         self.nodes_generated = 0
 

@@ -340,9 +340,7 @@ def refine(grid: GridMap, goals: Sequence[int], dists: Sequence[Sequence[int]], 
     adj = grid.adjacency()
     n_cells = grid.width * grid.height
     if use_native:
-        offsets = np.zeros(n_cells + 1, dtype=np.int32)
-        offsets[1:] = np.cumsum([len(a) for a in adj])
-        flat = np.fromiter((u for a in adj for u in a), dtype=np.int32, count=int(offsets[-1]))
+        offsets, flat = grid.csr()
         table = np.asarray(dists, dtype=np.int32)
         out = _lns_native.refine(offsets, flat, np.asarray(goals, dtype=np.int32), table, paths,
                                  grid.width + grid.height, seed & _MASK, neighbourhood, max_rounds,

@@ -149,3 +149,17 @@ def test_the_weights_follow_what_pays():
     worst = min(stats.gains, key=stats.gains.get)
     assert stats.gains[best] > stats.gains[worst]
     assert stats.chosen[best] > stats.chosen[worst]
+
+
+def test_the_compiled_distance_tables_are_the_breadth_first_lists():
+    """GridMap.distance_lists (the compiled BFS LaCAM* builds its tables with) equals distance_list per source,
+    blocked and unreachable cells included, on a map with walls and a closed pocket."""
+    assert lns._lns_native is not None, "make build compiles llm_nar_ros/core/_lns_native.cpp"
+    grid = GridMap.from_rows(["..@...", ".@@.@.", "..@@.@", "@...@.", "......"])
+    sources = [grid.cell(v) for v in range(grid.width * grid.height)]
+    assert grid.distance_lists(sources) == [grid.distance_list(s) for s in sources]
+    assert grid.distance_lists(sources, 99) == [[d if d >= 0 else 99 for d in grid.distance_list(s)]
+                                               for s in sources]
+    inst = generate_instance(32, 0.2, 50, seed=11)
+    goals = list(inst.goals)
+    assert inst.grid.distance_lists(goals) == [inst.grid.distance_list(g) for g in goals]
