@@ -111,13 +111,15 @@ def run_reference(cell, seed: int, binary: str, budget: float) -> dict:
     return {**row, "solved": False, "first_solution_s": None, "soc": None, "makespan": None, "crashes": crashes}
 
 
-def table(rows: list[dict], planner: str, budget: float, measured: dict | None = None) -> str:
+def table(rows: list[dict], planner: str, budget: float, measured: dict | None = None, suite: str = "scale") -> str:
     """Markdown; ``measured``: LaCAM3 rows of this run by (cell, seed), compared where every seed has one."""
     measured = measured or {}
     source = ("LaCAM3 re-measured in the same run (`--lacam3`, 10 s, default settings)" if measured else
               "LaCAM3: docs/reference/lacam3-scale.md (10 s, mean of the same 5 instances)")
-    out = [f"# {planner} on the scale suite ({budget:g} s budget, this 2-core machine)", "",
+    what = {"scale": "the scale suite", "fleet": "the fleet cells", "heldout": "held-out MovingAI maps"}[suite]
+    out = [f"# {planner} on {what} ({budget:g} s budget, this 2-core machine)", "",
            "`python bench/scale.py" + (f" --planner {planner}" if planner != "lacam" else "")
+           + (f" --cells {suite}" if suite != "scale" else "")
            + (f" --budget {budget:g}" if budget != 10 else "") + (" --lacam3" if measured else "") + f"`. {source}.",
            "", "| cell | solved | within the instance horizon | first plan: max s, mean SoC "
            "| after refinement: mean SoC "
@@ -198,7 +200,7 @@ def main(argv=None) -> int:
                 measured[(cell.name, seed)] = ref
                 ref_fh.write(json.dumps(ref) + "\n")
                 ref_fh.flush()
-    text = table(list(done.values()), args.planner, args.budget, measured)
+    text = table(list(done.values()), args.planner, args.budget, measured, suite)
     out.with_suffix(".md").write_text(text)
     print(text)
     return 0 if all(r["solved"] for r in done.values()) else 1
