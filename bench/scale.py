@@ -155,6 +155,35 @@ def table(rows: list[dict], planner: str, budget: float, measured: dict | None =
     return "\n".join(out) + "\n"
 
 
+def plot(rows: list[dict], measured: dict, path: Path, title: str) -> bool:
+    """Per cell: our mean SoC over LaCAM3's, and our worst first-plan time over LaCAM3's (the targets: 1 and 2)."""
+    import matplotlib.pyplot as plt
+
+    cells, soc, first = [], [], []
+    for name in dict.fromkeys(r["cell"] for r in rows):
+        pairs = [(r, measured.get((name, r["seed"]))) for r in rows if r["cell"] == name]
+        if not pairs or not all(r["solved"] and x and x["solved"] for r, x in pairs):
+            continue
+        cells.append(name)
+        soc.append(statistics.mean(r["soc"] for r, _ in pairs) / statistics.mean(x["soc"] for _, x in pairs))
+        first.append(max(r["first_solution_s"] / max(x["first_solution_s"], 1e-3) for r, x in pairs))
+    if not cells:
+        return False
+    fig, axes = plt.subplots(1, 2, figsize=(12, 0.35 * len(cells) + 1.6), sharey=True)
+    for ax, values, target, label in ((axes[0], soc, 1.0, "sum of costs / LaCAM3's (mean)"),
+                                      (axes[1], first, 2.0, "first plan s / LaCAM3's (worst instance)")):
+        ax.barh(cells, values, color=["tab:green" if v <= target else "tab:red" for v in values])
+        ax.axvline(target, color="black", linestyle="--", linewidth=1)
+        ax.set_xlabel(label)
+    axes[0].set_xlim(min(0.8, min(soc) - 0.02), max(1.1, max(soc) + 0.02))
+    axes[0].invert_yaxis()
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--planner", choices=("lacam", "lacam_nar"), default="lacam")
@@ -201,6 +230,9 @@ def main(argv=None) -> int:
                 ref_fh.write(json.dumps(ref) + "\n")
                 ref_fh.flush()
     text = table(list(done.values()), args.planner, args.budget, measured, suite)
+    if measured and plot(list(done.values()), measured, out.with_suffix(".png"),
+                         f"{args.planner}, {args.budget:g} s, against LaCAM3 at {args.lacam3_budget:g} s"):
+        text += f"\n![{args.planner} against LaCAM3: green meets the target]({out.with_suffix('.png').name})\n"
     out.with_suffix(".md").write_text(text)
     print(text)
     return 0 if all(r["solved"] for r in done.values()) else 1
