@@ -192,9 +192,8 @@ class GridMap:
         """``distance_list`` of each source (``unreachable`` in place of -1), by the compiled breadth-first
         search when it is built: on a 321 x 123 warehouse, 300 goals took 6 s in Python, longer than LaCAM*'s
         first plan (bench/results/lns-profile.md)."""
-        from . import lns        # the compiled core lives beside the LNS it was built for
+        from .native import NATIVE as native
 
-        native = lns._lns_native
         if native is None or not len(sources):
             return [[d if d >= 0 else unreachable for d in self.distance_list(s)] for s in sources]
         offsets, flat = self.csr()

@@ -29,10 +29,7 @@ import numpy as np
 
 from .grid import GridMap
 
-try:  # built by setup.py (optional: without a compiler the Python below plans the same, more slowly)
-    from . import _lns_native
-except ImportError:  # pragma: no cover - depends on the build
-    _lns_native = None
+from .native import NATIVE as _lns_native   # None when not built: the Python below plans the same, more slowly
 
 NEIGHBOURHOODS = ("random", "agent", "map")
 REACTION = 0.01          # ALNS: how fast a neighbourhood's weight follows its recent savings (MAPF-LNS2's 0.01)

@@ -65,14 +65,26 @@ def solve_lacam_nar(instance: MAPFInstance, options: LaCAMOptions | None = None,
                     guide_share: float = GUIDE_SHARE, **overrides) -> LaCAMResult:
     """LaCAM* guided by the GNN-NAR, the guide never in the way of the first plan.
 
-    PIBT's own order finds a first plan first (tenths of a second at hundreds of robots, where the network's
-    inferences took seconds); then a search guided for ``guide_share`` of the time limit looks for a cheaper
-    one; the cheaper of the two is refined by LNS for the rest of the budget. ``stats`` gains the guide's
-    calls, network inferences and seconds, and ``guided_soc`` / ``unguided_soc`` (the two first plans)."""
+    With ``anytime`` (the default), PIBT's own order finds a first plan first (tenths of a second at hundreds
+    of robots, where the network's inferences took seconds); then a search guided for ``guide_share`` of the
+    time limit looks for a cheaper one; the cheaper of the two is refined by LNS for the rest of the budget.
+    ``stats`` gains the guide's calls, network inferences and seconds, and ``guided_soc`` / ``unguided_soc``
+    (the two first plans). Without ``anytime``, one search guided for its share (then by distances alone)
+    returns its first plan."""
     from dataclasses import replace
 
     distances = overrides.pop("distances", None)     # a caller's distance cache (core.lacam.LaCAM's)
     options = replace(options or LaCAMOptions(), **overrides)
+    if not options.anytime:
+        # First-solution mode (--first-solution, lifelong windows): one search, guided for its share and on by
+        # distances alone after that, so its first plan is the plan returned.
+        guide = NarGuide(instance, checkpoint, threads=threads, model=model,
+                         budget_s=guide_share * options.time_limit_s)
+        result = solve_lacam(instance, options, guide, distances)
+        result.stats.update({"guide_calls": guide.calls, "nar_inferences": guide.inferences,
+                             "guide_s": round(guide.spent_s, 3), "guide_budget_s": guide.budget_s,
+                             "started_from": "guided search"})
+        return result
     t0 = time.perf_counter()
     deadline = t0 + options.time_limit_s
     search = LaCAM(instance, options, distances=distances)
@@ -93,9 +105,6 @@ def solve_lacam_nar(instance: MAPFInstance, options: LaCAMOptions | None = None,
             start = guided
     if not plain.solved:
         result = plain
-    elif not options.anytime:
-        result = start
-        result.first_solution_s, result.first_soc = plain.first_solution_s, plain.first_soc
     elif options.refine_with == "lns":
         start.first_solution_s, start.first_soc = plain.first_solution_s, plain.first_soc
         result = search.refine(start, t0, deadline)

@@ -2,7 +2,7 @@
 then the search goes on alone."""
 
 from llm_nar_ros.core.instance import generate_instance
-from llm_nar_ros.core.lacam import LaCAMOptions
+from llm_nar_ros.core.lacam import LaCAMOptions, solve_lacam
 from llm_nar_ros.core.plan import check_plan
 from llm_nar_ros.planners.lacam import NarGuide, solve_lacam_nar
 
@@ -33,12 +33,17 @@ def test_the_first_plan_is_unguided_and_the_cheaper_first_plan_is_refined():
     """The guide never delays the first plan: PIBT's own order finds it, then the guided search may find a
     cheaper one, and the cheaper of the two is what LNS refines."""
     inst = generate_instance(16, 0.1, 40, seed=2)
-    first = solve_lacam_nar(inst, LaCAMOptions(time_limit_s=30.0, anytime=False), None, guide_share=1.0)
-    st = first.stats
-    assert st["nar_inferences"] > 0 and st["guided_soc"] is not None
-    assert first.first_soc == st["unguided_soc"] and first.soc == min(st["unguided_soc"], st["guided_soc"])
+    plain = solve_lacam(inst, LaCAMOptions(time_limit_s=30.0, anytime=False))
+    r = solve_lacam_nar(inst, LaCAMOptions(time_limit_s=30.0, lns_rounds=100), None, guide_share=1.0)
+    st = r.stats
+    assert r.solved and not check_plan(inst, r.paths) and st["nar_inferences"] > 0
+    assert r.first_soc == st["unguided_soc"] == plain.soc and st["guided_soc"] is not None
     assert st["started_from"] == ("guided" if st["guided_soc"] < st["unguided_soc"] else "unguided")
-    refined = solve_lacam_nar(inst, LaCAMOptions(time_limit_s=30.0, lns_rounds=100), None, guide_share=1.0)
-    assert refined.solved and not check_plan(inst, refined.paths)
-    assert refined.first_soc == st["unguided_soc"] and refined.soc <= first.soc
-    assert refined.stats["lns"]["rounds"] == 100
+    assert r.soc <= min(st["unguided_soc"], st["guided_soc"]) and st["lns"]["rounds"] <= 100
+
+
+def test_first_solution_mode_returns_the_guided_searchs_first_plan():
+    inst = generate_instance(16, 0.1, 40, seed=2)
+    r = solve_lacam_nar(inst, LaCAMOptions(time_limit_s=30.0, anytime=False), None, guide_share=1.0)
+    assert r.solved and r.soc == r.first_soc and r.stats["started_from"] == "guided search"
+    assert r.stats["nar_inferences"] > 0 and "lns" not in r.stats

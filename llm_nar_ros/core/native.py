@@ -1,0 +1,10 @@
+"""The compiled core (``_lns_native``, C++ through pybind11, built by setup.py), or None where it is not built.
+
+One place that tries the import, so the modules that use it (core/lns.py, core/grid.py) need not import each
+other: each has a pure-Python path giving the same results.
+"""
+
+try:
+    from . import _lns_native as NATIVE
+except ImportError:  # pragma: no cover - depends on the build
+    NATIVE = None
