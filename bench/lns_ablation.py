@@ -1,10 +1,14 @@
 #!/usr/bin/env python3
-"""Each part of the LNS refinement on and off: which neighbourhoods ALNS may choose, and the compiled core.
+"""Each part of the refinement on and off: the second searches, which neighbourhoods ALNS may choose, the
+compiled core.
 
-For each cell and instance seed, LaCAM* (unguided) with a fixed budget and one refinement variant:
-``all`` (random, agent- and map-based, chosen adaptively: the default), each neighbourhood alone, and ``python``
-(the default in the Python core: the same rounds, fewer of them in the time). Prints the mean sum of costs and
-LNS rounds per variant; rows go to ``lns-ablation.jsonl`` (a second run resumes), the table beside it (``.md``).
+For each cell and instance seed, LaCAM* (unguided) with a fixed budget and one variant: ``all`` (the default:
+best-of-10 PIBT searches after the first plan, every other one preferring spread-out paths, then LNS with
+random, agent- and map-based neighbourhoods chosen adaptively), ``no-second`` (LNS straight from the first
+plan), ``one-pibt`` (the second searches with one PIBT run per step), ``scatter-first`` (spread-out paths
+before the first search, as LaCAM3), each neighbourhood alone, and ``python`` (the default in the Python core:
+the same steps, fewer of them in the time). Prints the mean sum of costs and LNS rounds per variant; rows go to
+``lns-ablation.jsonl`` (a second run resumes), the table beside it (``.md``).
 
     python bench/lns_ablation.py                       # warehouse-10-20-10-2-1-128a, maze-32-32-2-128a, 10 s
     python bench/lns_ablation.py --cells random-32-32-10-256a --seeds 0,1 --budget 5 --record
@@ -27,6 +31,9 @@ from record import add_out_arguments, out_path  # bench/record.py: measuring apa
 
 VARIANTS = {
     "all": {},
+    "no-second": {"scatter": "off"},
+    "one-pibt": {"monte_carlo": 1},
+    "scatter-first": {"scatter": "first"},
     "random": {"lns_neighbourhoods": ("random",)},
     "agent": {"lns_neighbourhoods": ("agent",)},
     "map": {"lns_neighbourhoods": ("map",)},
@@ -41,7 +48,7 @@ def run_one(cell, seed: int, variant: str, budget: float) -> dict:
     return {"cell": cell.name, "seed": seed, "variant": variant, "budget_s": budget,
             "solved": r.solved and not check_plan(inst, r.paths), "first_soc": r.first_soc, "soc": r.soc,
             "rounds": lns.get("rounds", 0), "improved": lns.get("improved", 0), "chosen": lns.get("chosen"),
-            "gains": lns.get("gains")}
+            "gains": lns.get("gains"), "second_socs": (r.stats.get("scatter") or {}).get("second_socs")}
 
 
 def main(argv=None) -> int:
@@ -71,15 +78,22 @@ def main(argv=None) -> int:
             done[(cell.name, seed, variant)] = row
             fh.write(json.dumps(row) + "\n")
             fh.flush()
-    lines = [f"# LNS refinement, part by part ({args.budget:g} s budget, seeds {args.seeds}, this 2-core machine)",
-             "", "`python bench/lns_ablation.py`: mean sum of costs (mean LNS rounds) per variant.", "",
-             "| cell | first plan | " + " | ".join(variants) + " |", "|---|---:|" + "---:|" * len(variants)]
+    lines = [f"# The refinement, part by part ({args.budget:g} s budget, seeds {args.seeds}, this 2-core machine)",
+             "", "`python bench/lns_ablation.py`: mean sum of costs (mean LNS rounds) per variant. First plan: "
+             "LaCAM*'s, before any refinement (scatter-first's is its own); second searches: the cheapest plan "
+             "of the best-of-10 PIBT searches in `all`, before LNS.", "",
+             "| cell | first plan | second searches | " + " | ".join(variants) + " |",
+             "|---|---:|---:|" + "---:|" * len(variants)]
     for cell in cells:
         rows = {v: [done[(cell.name, s, v)] for s in seeds if (cell.name, s, v) in done] for v in variants}
-        firsts = [r["first_soc"] for rs in rows.values() for r in rs]
+        firsts = [r["first_soc"] for v, rs in rows.items() if v != "scatter-first" for r in rs]
+        seconds = [min(x for x in r["second_socs"] if x is not None) for r in rows.get("all", [])
+                   if any(x is not None for x in r.get("second_socs") or [])]
         cols = [f"{statistics.mean(r['soc'] for r in rs):.0f} ({statistics.mean(r['rounds'] for r in rs):.0f})"
                 if rs and all(r["solved"] for r in rs) else "-" for rs in rows.values()]
-        lines.append(f"| {cell.name} | {statistics.mean(firsts):.0f} | " + " | ".join(cols) + " |")
+        second = f"{statistics.mean(seconds):.0f}" if seconds else "-"
+        first = f"{statistics.mean(firsts):.0f}" if firsts else "-"
+        lines.append(f"| {cell.name} | {first} | {second} | " + " | ".join(cols) + " |")
     text = "\n".join(lines) + "\n"
     out.with_suffix(".md").write_text(text)
     print(text)

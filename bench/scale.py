@@ -90,7 +90,8 @@ def run_one(cell, seed: int, planner: str, budget: float) -> dict:
             "makespan": r.makespan, "lower_bound": lower_bound(inst), "runtime_s": r.runtime_s,
             "horizon": inst.horizon(),
             "lns_rounds": r.stats.get("lns", {}).get("rounds", 0),
-            "lns_native": r.stats.get("lns", {}).get("native"), "guide_s": r.stats.get("guide_s")}
+            "lns_native": r.stats.get("lns", {}).get("native"), "guide_s": r.stats.get("guide_s"),
+            "second_socs": (r.stats.get("scatter") or {}).get("second_socs")}
 
 
 def run_reference(cell, seed: int, binary: str, budget: float) -> dict:

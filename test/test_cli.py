@@ -395,6 +395,8 @@ def test_solve_lacam_refines_within_its_time_limit(capsys):
                                     "--planner", "lacam", "--time-limit", "2", "--json"])
     assert rc == 0 and data["solved"] and data["soc"] <= data["first_soc"]
     assert data["refinement_rounds"] > 0 or data["soc"] == data["lower_bound"]
+    assert data["second_soc"] is None or data["soc"] <= data["second_soc"]
+    jsonschema.validate(data, json.loads(SCHEMA.read_text()), cls=jsonschema.Draft202012Validator)
     inst = generate_instance(20, 0.1, 40, 0)
     assert check_plan(inst, [[tuple(c) for c in p] for p in data["paths"]]) == []
 

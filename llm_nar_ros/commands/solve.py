@@ -48,6 +48,9 @@ def add_solve(sub) -> None:
                    help="time limit of cbs and lacam (default 10 s); lacam refines its first plan until then")
     p.add_argument("--first-solution", action="store_true",
                    help="lacam, lacam_nar: stop at the first plan (no refinement)")
+    p.add_argument("--scatter", choices=("anytime", "first", "off"), default="anytime",
+                   help="lacam, lacam_nar: spread-out paths with best-of-10 PIBT searches after the first plan "
+                        "(anytime, the default), before it as LaCAM3 does (first), or never (off)")
     p.add_argument("--checkpoint", help="GNN-NAR checkpoint for --planner nar (default: the shipped "
                    f"{NAR_CHECKPOINT_NAME})")
     p.add_argument("--acting", choices=ACTING_MODES, default="shielded",
@@ -169,7 +172,7 @@ def _cmd_solve(args) -> int:
         from ..core.lacam import LaCAMOptions, solve_lacam
 
         options = LaCAMOptions(time_limit_s=args.time_limit, anytime=not args.first_solution,
-                               seed=args.seed)
+                               seed=args.seed, scatter=args.scatter)
         if args.planner == "lacam_nar":
             from ..planners.lacam import solve_lacam_nar
 
@@ -194,7 +197,8 @@ def _cmd_solve(args) -> int:
     if args.planner in ("lacam", "lacam_nar"):
         out.update({"first_solution_s": None if result.first_solution_s is None else round(result.first_solution_s, 6),
                     "first_soc": result.first_soc, "optimal": result.optimal,
-                    "refinement_rounds": result.stats.get("lns", {}).get("rounds", 0)})
+                    "refinement_rounds": result.stats.get("lns", {}).get("rounds", 0),
+                    "second_soc": (result.stats.get("scatter") or {}).get("second_soc")})
     if result.solved:
         m = rollout_metrics(instance, result.paths)
         out.update({"success_rate": m["success_rate"], "average_step": m["average_step"],
@@ -215,6 +219,8 @@ def _cmd_solve(args) -> int:
               f"HL nodes {result.nodes_generated}")
         if args.planner in ("lacam", "lacam_nar") and result.solved:
             print(f"first plan after {1000 * result.first_solution_s:.1f} ms: sum of costs {result.first_soc}")
+            if out["second_soc"] is not None:
+                print(f"best-of-10 PIBT searches: sum of costs {out['second_soc']}")
         if result.solved:
             print(f"sum of costs {result.soc} (lower bound {out['lower_bound']})  makespan {result.makespan}")
             print(f"success rate {out['success_rate']:.2%}  average step {out['average_step']:.4f}  "

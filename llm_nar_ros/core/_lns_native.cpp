@@ -1,4 +1,5 @@
-// The compiled core of core/lns.py: the same large neighbourhood search, round for round.
+// The compiled core of core/lns.py (the same large neighbourhood search, round for round) and of
+// core/scatter.py (the same spread-out paths, pass for pass).
 //
 // Every step mirrors the Python in core/lns.py (SplitMix64 draws, neighbourhoods, the bounded space-time A*,
 // the ALNS weights), so that for a round count both return the same plan; only the tables differ: flat
@@ -12,6 +13,7 @@
 #include <cstdint>
 #include <queue>
 #include <tuple>
+#include <unordered_map>
 #include <unordered_set>
 #include <vector>
 
@@ -410,10 +412,344 @@ py::array_t<int32_t> distance_tables(py::array_t<int32_t, py::array::c_style | p
   return out;
 }
 
+// -- scatter (core/scatter.py): spread-out paths before LaCAM*'s search --------------------------------------
+
+// Who is where when (cell -> agents per time step) and who rests on which goal from when (core/scatter.py).
+struct ScatterTable {
+  std::vector<std::vector<std::vector<int>>> at;  // cell -> time -> agents
+  std::vector<std::vector<std::pair<int, int>>> ends;  // cell -> (arrival, agent)
+  explicit ScatterTable(int n_cells) : at(n_cells), ends(n_cells) {}
+  const std::vector<int>* here(int v, long t) const {
+    const auto& row = at[v];
+    return t < static_cast<long>(row.size()) && !row[t].empty() ? &row[t] : nullptr;
+  }
+  long move_cost(int v, int u, long t) const {
+    long cost = 0;
+    if (const auto* next = here(u, t + 1)) cost += static_cast<long>(next->size());
+    if (const auto* before = here(u, t)) {
+      if (const auto* mine = here(v, t + 1)) {
+        for (int j : *mine)
+          if (std::find(before->begin(), before->end(), j) != before->end()) ++cost;
+      }
+    }
+    for (const auto& e : ends[u])
+      if (e.first < t + 1) ++cost;
+    return cost;
+  }
+  long path_cost(const std::vector<int>& path) const {
+    long cost = 0;
+    for (size_t t = 1; t < path.size(); ++t) cost += move_cost(path[t - 1], path[t], static_cast<long>(t) - 1);
+    const auto& row = at[path.back()];
+    for (size_t t = path.size(); t < row.size(); ++t) cost += static_cast<long>(row[t].size());
+    return cost;
+  }
+  void add(int agent, const std::vector<int>& path) {
+    for (size_t t = 0; t < path.size(); ++t) {
+      auto& row = at[path[t]];
+      if (row.size() <= t) row.resize(t + 1);
+      row[t].push_back(agent);
+    }
+    ends[path.back()].push_back({static_cast<int>(path.size()) - 1, agent});
+  }
+  void remove(int agent, const std::vector<int>& path) {
+    for (size_t t = 0; t < path.size(); ++t) {
+      auto& cell = at[path[t]][t];
+      cell.erase(std::find(cell.begin(), cell.end(), agent));
+    }
+    auto& e = ends[path.back()];
+    e.erase(std::find(e.begin(), e.end(), std::make_pair(static_cast<int>(path.size()) - 1, agent)));
+  }
+};
+
+// The path of fewest collisions (then shortest) within `bound` steps; a cell is settled once (_search).
+std::vector<int> scatter_search(const Grid& G, int start, int goal, const int32_t* dist, long bound,
+                                const ScatterTable& table, std::vector<int>& parent, std::vector<int>& settled) {
+  using Entry = std::tuple<long, long, int, long, int>;  // (collisions, f, cell, g, parent)
+  std::priority_queue<Entry, std::vector<Entry>, std::greater<Entry>> heap;
+  heap.emplace(0, dist[start], start, 0, -1);
+  settled.clear();
+  bool found = false;
+  while (!heap.empty()) {
+    const auto [c, f, v, g, p] = heap.top();
+    heap.pop();
+    if (parent[v] != -2) continue;
+    parent[v] = p;
+    settled.push_back(v);
+    if (v == goal) {
+      found = true;
+      break;
+    }
+    for (int j = G.offsets[v]; j < G.offsets[v + 1]; ++j) {
+      const int u = G.flat[j];
+      if (u == start || parent[u] != -2 || g + 1 + dist[u] > bound) continue;
+      heap.emplace(c + table.move_cost(v, u, g), g + 1 + dist[u], u, g + 1, v);
+    }
+  }
+  std::vector<int> path;
+  if (found) {
+    for (int v = goal; v != -1; v = parent[v]) path.push_back(v);
+    std::reverse(path.begin(), path.end());
+  }
+  for (int v : settled) parent[v] = -2;
+  return path;
+}
+
+py::dict scatter(py::array_t<int32_t, py::array::c_style | py::array::forcecast> offsets,
+                 py::array_t<int32_t, py::array::c_style | py::array::forcecast> flat,
+                 py::array_t<int32_t, py::array::c_style | py::array::forcecast> starts,
+                 py::array_t<int32_t, py::array::c_style | py::array::forcecast> goals,
+                 py::array_t<int32_t, py::array::c_style | py::array::forcecast> dists, int margin, uint64_t seed,
+                 long max_passes, double seconds) {
+  Grid G;
+  G.offsets.assign(offsets.data(), offsets.data() + offsets.size());
+  G.flat.assign(flat.data(), flat.data() + flat.size());
+  G.N = static_cast<int>(offsets.size()) - 1;
+  const int n = static_cast<int>(starts.size());
+  if (goals.size() != n || dists.size() != static_cast<py::ssize_t>(n) * G.N)
+    throw std::invalid_argument("goals must be one per agent and dists agents x cells");
+  const int32_t* S = starts.data();
+  const int32_t* T = goals.data();
+  const int32_t* D = dists.data();
+  std::vector<std::vector<int>> paths(n);
+  std::vector<long> history;
+  long total = 0, passes = 0;
+  bool complete = true;
+  {
+    py::gil_scoped_release release;
+    seconds = std::min(std::max(seconds, 0.0), 1e9);
+    const auto deadline = Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                                             std::chrono::duration<double>(seconds));
+    SplitMix64 rng{seed};
+    ScatterTable table(G.N);
+    std::vector<int> parent(G.N, -2), settled;
+    while (true) {
+      const long before = total;
+      ++passes;
+      for (int i : sample(rng, all_agents(n), static_cast<size_t>(n))) {
+        if (Clock::now() > deadline) {
+          complete = false;
+          break;
+        }
+        if (!paths[i].empty()) {
+          table.remove(i, paths[i]);
+          total -= table.path_cost(paths[i]);
+        }
+        const int32_t* d = D + static_cast<size_t>(i) * G.N;
+        auto path = scatter_search(G, S[i], T[i], d, static_cast<long>(d[S[i]]) + margin, table, parent, settled);
+        if (!path.empty()) {
+          total += table.path_cost(path);
+          table.add(i, path);
+        }
+        paths[i] = std::move(path);
+      }
+      history.push_back(total);
+      if (!complete || total == 0 || (max_passes && passes >= max_passes) || (passes >= 2 && total >= before)) break;
+    }
+  }
+  py::dict out;
+  out["paths"] = paths;
+  out["collisions"] = total;
+  out["passes"] = passes;
+  out["history"] = history;
+  out["complete"] = complete;
+  return out;
+}
+
+// -- PIBT, several times per step (core/lacam.py: LaCAM._generate with a SplitMix64 shuffle) ------------------
+
+// LaCAM3's Monte-Carlo configuration generation: from one configuration, under a node's constraints, PIBT (with
+// swap) runs k times on one random stream and the configuration of least f = edge cost + h is kept. Every step
+// mirrors LaCAM._generate, _candidates and the swap helpers, so the Python returns the same configuration.
+class PIBTGenerator {
+ public:
+  PIBTGenerator(py::array_t<int32_t, py::array::c_style | py::array::forcecast> offsets,
+                py::array_t<int32_t, py::array::c_style | py::array::forcecast> flat,
+                py::array_t<int32_t, py::array::c_style | py::array::forcecast> goals,
+                py::array_t<int32_t, py::array::c_style | py::array::forcecast> dists,
+                std::vector<std::vector<int>> scatter_paths) {
+    N_ = static_cast<int>(offsets.size()) - 1;
+    n_ = static_cast<int>(goals.size());
+    if (dists.size() != static_cast<py::ssize_t>(n_) * N_) throw std::invalid_argument("dists must be agents x cells");
+    moves_.resize(N_);
+    for (int v = 0; v < N_; ++v) {
+      moves_[v].push_back(v);  // stay first, then the grid's action order
+      for (int j = offsets.data()[v]; j < offsets.data()[v + 1]; ++j) moves_[v].push_back(flat.data()[j]);
+    }
+    goals_.assign(goals.data(), goals.data() + n_);
+    dists_.assign(dists.data(), dists.data() + dists.size());
+    prefer(scatter_paths);
+    now_of_.assign(N_, -1);
+    next_of_.assign(N_, -1);
+  }
+
+  // The paths whose next cells PIBT puts first (none: distance alone), as LaCAM._candidates' self.scatter.
+  void prefer(const std::vector<std::vector<int>>& paths) {
+    next_.assign(n_, {});
+    for (int i = 0; i < n_ && i < static_cast<int>(paths.size()); ++i)
+      for (size_t t = 0; t + 1 < paths[i].size(); ++t) next_[i][paths[i][t]] = paths[i][t + 1];
+  }
+
+  py::object best(const std::vector<int>& q_from, const std::vector<int>& who, const std::vector<int>& where,
+                  const std::vector<int>& order, uint64_t seed, int k) {
+    std::vector<int> best_q;
+    {
+      py::gil_scoped_release release;
+      SplitMix64 rng{seed};
+      long best_f = -1;
+      for (int i = 0; i < n_; ++i) now_of_[q_from[i]] = i;
+      for (int run = 0; run < k; ++run) {
+        std::vector<int> q_to;
+        if (generate(q_from, who, where, order, rng, q_to)) {
+          long f = 0;
+          for (int i = 0; i < n_; ++i) {
+            f += dist(i)[q_to[i]];
+            if (!(q_from[i] == goals_[i] && q_to[i] == goals_[i])) ++f;
+          }
+          if (best_f < 0 || f < best_f) best_f = f, best_q = q_to;
+        }
+      }
+      for (int i = 0; i < n_; ++i) now_of_[q_from[i]] = -1;
+    }
+    if (best_q.empty()) return py::none();
+    return py::cast(best_q);
+  }
+
+ private:
+  int N_ = 0, n_ = 0;
+  std::vector<std::vector<int>> moves_;
+  std::vector<int32_t> goals_, dists_;
+  std::vector<std::unordered_map<int, int>> next_;
+  std::vector<int> now_of_, next_of_, touched_;
+  const int32_t* dist(int i) const { return dists_.data() + static_cast<size_t>(i) * N_; }
+  int now(int v) const { return now_of_[v]; }
+
+  std::vector<int> candidates(int i, int v, SplitMix64& rng) const {
+    std::vector<int> c = moves_[v];
+    for (size_t j = 0; j < c.size(); ++j) std::swap(c[j], c[j + rng.below(static_cast<int64_t>(c.size() - j))]);
+    const int32_t* d = dist(i);
+    std::stable_sort(c.begin(), c.end(), [d](int a, int b) { return d[a] < d[b]; });
+    const auto it = next_[i].find(v);
+    if (it != next_[i].end() && it->second != c[0]) {
+      const auto pos = std::find(c.begin(), c.end(), it->second);
+      if (pos != c.end()) {
+        c.erase(pos);
+        c.insert(c.begin(), it->second);
+      }
+    }
+    return c;
+  }
+
+  std::pair<int, int> escapes(int v, int v_from) const {
+    int count = 0, nxt = -1;
+    for (size_t j = 1; j < moves_[v].size(); ++j) {
+      const int u = moves_[v][j];
+      const int a = now(u);
+      if (u == v_from || (moves_[u].size() == 2 && a >= 0 && goals_[a] == u)) continue;
+      ++count, nxt = u;
+    }
+    return {count, nxt};
+  }
+  bool swap_required(int pusher, int puller, int v_pusher, int v_puller) const {
+    const int32_t *d_push = dist(pusher), *d_pull = dist(puller);
+    while (d_push[v_puller] < d_push[v_pusher]) {
+      const auto [count, nxt] = escapes(v_puller, v_pusher);
+      if (count >= 2) return false;
+      if (count == 0) break;
+      v_pusher = v_puller, v_puller = nxt;
+    }
+    return d_pull[v_pusher] < d_pull[v_puller] && (d_push[v_pusher] == 0 || d_push[v_puller] < d_push[v_pusher]);
+  }
+  bool swap_possible(int v_pusher, int v_puller) const {
+    const int origin = v_pusher;
+    while (v_puller != origin) {
+      const auto [count, nxt] = escapes(v_puller, v_pusher);
+      if (count >= 2) return true;
+      if (count == 0) return false;
+      v_pusher = v_puller, v_puller = nxt;
+    }
+    return false;
+  }
+  int swapper(int i, int best, const std::vector<int>& q_from, const std::vector<int>& q_to) const {
+    const int here = q_from[i];
+    if (best == here) return -1;
+    const int j = now(best);
+    if (j >= 0 && q_to[j] < 0 && swap_required(i, j, here, best) && swap_possible(best, here)) return j;
+    for (size_t m = 1; m < moves_[here].size(); ++m) {
+      const int k = now(moves_[here][m]);
+      if (k < 0 || best == q_from[k]) continue;
+      if (swap_required(k, i, here, best) && swap_possible(best, here)) return k;
+    }
+    return -1;
+  }
+  void claim(int v, int agent) {
+    if (next_of_[v] < 0) touched_.push_back(v);
+    next_of_[v] = agent;
+  }
+  bool pibt(int i, const std::vector<int>& q_from, std::vector<int>& q_to, SplitMix64& rng) {
+    const int here = q_from[i];
+    std::vector<int> cands = candidates(i, here, rng);
+    const int swap_with = swapper(i, cands[0], q_from, q_to);
+    if (swap_with >= 0) std::reverse(cands.begin(), cands.end());
+    for (size_t k_th = 0; k_th < cands.size(); ++k_th) {
+      const int u = cands[k_th];
+      if (next_of_[u] >= 0) continue;
+      const int k = now(u);
+      if (k >= 0 && k != i && q_to[k] == here) continue;
+      q_to[i] = u;
+      claim(u, i);
+      if (k >= 0 && k != i && q_to[k] < 0 && !pibt(k, q_from, q_to, rng)) continue;
+      if (k_th == 0 && swap_with >= 0 && q_to[swap_with] < 0 && next_of_[here] < 0) {
+        q_to[swap_with] = here;
+        claim(here, swap_with);
+      }
+      return true;
+    }
+    q_to[i] = here;
+    claim(here, i);
+    return false;
+  }
+  bool generate(const std::vector<int>& q_from, const std::vector<int>& who, const std::vector<int>& where,
+                const std::vector<int>& order, SplitMix64& rng, std::vector<int>& q_to) {
+    q_to.assign(n_, -1);
+    bool ok = true;
+    for (size_t c = 0; c < who.size() && ok; ++c) {
+      const int i = who[c], v = where[c];
+      if (next_of_[v] >= 0) {
+        ok = false;
+        break;
+      }
+      const int j = now(v);
+      if (j >= 0 && j != i && q_to[j] == q_from[i]) {
+        ok = false;
+        break;
+      }
+      q_to[i] = v;
+      claim(v, i);
+    }
+    if (ok)
+      for (int i : order)
+        if (q_to[i] < 0 && !pibt(i, q_from, q_to, rng)) {
+          ok = false;
+          break;
+        }
+    for (int v : touched_) next_of_[v] = -1;
+    touched_.clear();
+    return ok;
+  }
+};
+
 }  // namespace
 
 PYBIND11_MODULE(_lns_native, m) {
-  m.doc() = "The compiled core of llm_nar_ros.core.lns (same rounds, same plans, flat tables).";
+  m.doc() = "The compiled core of llm_nar_ros.core.lns and core.scatter (same rounds, same plans, flat tables).";
   m.def("refine", &refine, "Rounds of LNS on a plan; see llm_nar_ros.core.lns.refine.");
+  m.def("scatter", &scatter, "Spread-out paths before LaCAM*'s search; see llm_nar_ros.core.scatter.scatter.");
+  py::class_<PIBTGenerator>(m, "PIBTGenerator", "PIBT k times per step, the least f kept; see core/lacam.py.")
+      .def(py::init<py::array_t<int32_t, py::array::c_style | py::array::forcecast>,
+                    py::array_t<int32_t, py::array::c_style | py::array::forcecast>,
+                    py::array_t<int32_t, py::array::c_style | py::array::forcecast>,
+                    py::array_t<int32_t, py::array::c_style | py::array::forcecast>, std::vector<std::vector<int>>>())
+      .def("best", &PIBTGenerator::best)
+      .def("prefer", &PIBTGenerator::prefer);
   m.def("distance_tables", &distance_tables, "Breadth-first distances from each source; see GridMap.distance_lists.");
 }

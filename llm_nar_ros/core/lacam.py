@@ -13,6 +13,12 @@ best solution is dropped. The cost is the sum of loss - every step an agent is n
 the cost LaCAM* minimises - with ``h`` the sum of distances to the goals (admissible). The paths returned are
 trimmed after each agent's last arrival, so ``soc`` is the usual sum of arrival steps (``check_plan``'s).
 
+With LNS as the refinement (the default), the first plan is followed by a few more searches within a third of
+the time left, as LaCAM3 builds its plans: each completes a step by the best of ``monte_carlo`` PIBT runs (least
+``f``), and every other one prefers each agent's next cell on spread-out paths (core/scatter.py). The cheapest
+of all these plans is what LNS refines. The PIBT runs are compiled when the core is built (``PIBTGenerator``);
+the Python gives the same configurations.
+
 ``guide`` lets a learned policy order PIBT's candidate cells (``lacam_nar``): called once per configuration
 that PIBT completes, it returns a score per agent and action (logits, ``core.grid.ACTIONS`` order), turned into
 probabilities that shift each move's distance to the goal by up to ``guide_weight``, or None (no advice: that
@@ -25,6 +31,7 @@ import random
 import sys
 import time
 from collections import deque
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from typing import Callable, Optional, Sequence
 
@@ -60,6 +67,17 @@ class LaCAMOptions:
     # With a guide: a move's rank is its distance to the goal minus guide_weight x the guide's probability of
     # it, so the guide reorders moves within guide_weight steps of each other (inf: the guide alone).
     guide_weight: float = 1.5
+    # Spread-out paths (core/scatter.py, LaCAM3's "SUO"): PIBT prefers each agent's next cell on its path, so a
+    # dense fleet's plan goes round the crowd, but they take seconds at fleet size. "anytime": after the first
+    # plan, up to second_searches more searches within a third of the time left, every other one preferring
+    # them, the cheapest plan refined (anytime + lns only); "first": they guide the first search, as LaCAM3
+    # (computed within half the time limit); "off": neither. scatter_margin: steps a path may exceed the shortest.
+    scatter: str = "anytime"
+    scatter_margin: int = 10
+    # PIBT runs per step in those searches (LaCAM3's Monte-Carlo configuration generation), the one of least
+    # f = edge cost + h kept: den312d with 1,000 robots, first plan 319,666 -> 258,266. Compiled when built.
+    monte_carlo: int = 10
+    second_searches: int = 8      # at most this many such searches (within a third of the time left)
 
     def __post_init__(self) -> None:
         if not self.time_limit_s > 0:
@@ -80,6 +98,14 @@ class LaCAMOptions:
             raise ConfigError(f"lns_neighbourhood must be >= 0, got {self.lns_neighbourhood}")
         if not self.guide_weight >= 0:
             raise ConfigError(f"guide_weight must be >= 0, got {self.guide_weight}")
+        if self.scatter not in ("anytime", "first", "off"):
+            raise ConfigError(f"scatter must be 'anytime', 'first' or 'off', got {self.scatter!r}")
+        if self.second_searches < 0:
+            raise ConfigError(f"second_searches must be >= 0, got {self.second_searches}")
+        if self.monte_carlo < 1:
+            raise ConfigError(f"monte_carlo must be >= 1, got {self.monte_carlo}")
+        if self.scatter_margin < 0:
+            raise ConfigError(f"scatter_margin must be >= 0, got {self.scatter_margin}")
 
 
 @dataclass
@@ -126,6 +152,17 @@ class _Node:
         self.tree = deque((_Constraint((), ()),))
 
 
+@contextmanager
+def _deep_recursion(n: int):
+    """PIBT's push chains can be fleet-long: the recursion limit raised for a search of n agents."""
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, 4 * n + 1000))
+    try:
+        yield
+    finally:
+        sys.setrecursionlimit(old)
+
+
 def _pack(config: Sequence[int]) -> bytes:
     return np.asarray(config, dtype=np.uint32).tobytes()
 
@@ -164,7 +201,30 @@ class LaCAM:
             by_goal = dict(zip(distinct, grid.distance_lists([grid.cell(g) for g in distinct], _UNREACHABLE)))
         self.dist: list[list[int]] = [by_goal[g] for g in self.goals]
         self.rng = random.Random(self.options.seed)
+        self._shuffle = self.rng.shuffle          # PIBT's tie-breaks (a SplitMix64 stream in _generate_best)
+        self._generator = self._generate          # how the search completes a constraint into a configuration
+        self._dist_array: Optional[np.ndarray] = None
+        self._best_native = None
         self.nodes_generated = 0
+        self.scatter: Optional[list[dict[int, int]]] = None
+        self._scatter_paths: list[list[int]] = []
+        self.scatter_stats: Optional[dict] = None
+        if self.options.scatter == "first":
+            self._scatter(self.created + self.options.time_limit_s / 2)
+
+    def _scatter(self, deadline: float) -> None:
+        """Spread-out paths for PIBT to prefer from now on (core/scatter.py), computed until ``deadline``."""
+        from .scatter import scatter
+
+        opts = self.options
+        t0 = time.perf_counter()
+        # Its own seed, so that the search's random stream is the same with and without it.
+        out = scatter(self.instance.grid, self.starts, self.goals, self._dists_for_native(), opts.scatter_margin,
+                      opts.seed ^ 0x5CA77E12, deadline=deadline, native=opts.lns_native)
+        self.scatter = out.next_cells()
+        self._scatter_paths = out.paths
+        self.scatter_stats = {"collisions": out.collisions, "passes": out.passes, "native": out.native,
+                              "complete": out.complete, "seconds": time.perf_counter() - t0}
 
     # -- costs ------------------------------------------------------------------------------------------
     def _h(self, config: Sequence[int]) -> int:
@@ -179,10 +239,15 @@ class LaCAM:
     def _candidates(self, i: int, v: int, scores: Optional[np.ndarray]) -> list[int]:
         """Agent i's next cells from v, best first: the guide's scores, else distance to goal; random ties."""
         cands = list(self.moves[v])
-        self.rng.shuffle(cands)
+        self._shuffle(cands)
         if scores is None:
             d = self.dist[i]
             cands.sort(key=d.__getitem__)
+            if self.scatter is not None:
+                u = self.scatter[i].get(v)
+                if u is not None and u != cands[0]:
+                    cands.remove(u)            # its next cell on the spread-out path first
+                    cands.insert(0, u)
         else:
             p, action, d, w = scores[i], self._action_of_delta, self.dist[i], self.options.guide_weight
             if w == float("inf"):
@@ -190,6 +255,64 @@ class LaCAM:
             else:
                 cands.sort(key=lambda u: d[u] - w * p[action[u - v]])
         return cands
+
+    def _use_best_of(self, k: int) -> None:
+        """From now on the search completes each constraint by ``k`` PIBT runs, keeping the least f."""
+        from .lns import SplitMix64
+        from .native import NATIVE
+
+        self._best_k = k
+        self._best_stream = SplitMix64(self.options.seed ^ 0xB357)
+        use_native = NATIVE is not None if self.options.lns_native is None else self.options.lns_native
+        if use_native and NATIVE is None:
+            raise RuntimeError("the compiled core (llm_nar_ros.core._lns_native) is not built")
+        self._best_native = None
+        if use_native:
+            offsets, flat = self.instance.grid.csr()
+            self._best_native = NATIVE.PIBTGenerator(offsets, flat, np.asarray(self.goals, dtype=np.int32),
+                                                     self.dist_array(), self._scatter_paths)
+        self._generator = self._generate_best
+
+    def _dists_for_native(self):
+        """The distance table as the compiled core takes it when it will run (no copy per call), else lists."""
+        from .native import NATIVE
+
+        return self.dist_array() if NATIVE is not None and self.options.lns_native is not False else self.dist
+
+    def dist_array(self) -> np.ndarray:
+        """The distance lists as one agents x cells int32 array (built once)."""
+        if self._dist_array is None:
+            self._dist_array = np.asarray(self.dist, dtype=np.int32)
+        return self._dist_array
+
+    def _generate_best(self, q_from: list[int], c: _Constraint, order: list[int]) -> Optional[list[int]]:
+        """LaCAM3's Monte-Carlo configuration generation: PIBT ``_best_k`` times on one SplitMix64 stream (its
+        shuffles instead of ``self.rng``'s), the configuration of least edge cost + h kept (the first on a tie).
+        The compiled ``PIBTGenerator`` runs the same steps and returns the same configuration."""
+        from .lns import SplitMix64
+
+        seed = self._best_stream.next()
+        if self._best_native is not None:
+            return self._best_native.best(q_from, list(c.who), list(c.where), order, seed, self._best_k)
+        rng = SplitMix64(seed)
+
+        def shuffle(cells: list[int]) -> None:      # Fisher-Yates, as the compiled core
+            for j in range(len(cells)):
+                r = j + rng.below(len(cells) - j)
+                cells[j], cells[r] = cells[r], cells[j]
+
+        best, best_f = None, None
+        self._shuffle = shuffle
+        try:
+            for _ in range(self._best_k):
+                q = self._generate(q_from, c, order)
+                if q is not None:
+                    f = self._edge(q_from, q) + self._h(q)
+                    if best_f is None or f < best_f:
+                        best, best_f = q, f
+        finally:
+            self._shuffle = self.rng.shuffle
+        return best
 
     def _generate(self, q_from: list[int], c: _Constraint, order: list[int]) -> Optional[list[int]]:
         n = self.n
@@ -322,17 +445,55 @@ class LaCAM:
                     if goal is not None and b.f < goal.f:
                         open_.append(b)
 
+    def _node_limit(self) -> int:
+        return self.options.node_limit or max(1000, 20_000_000 // max(1, self.n))
+
     def solve(self) -> LaCAMResult:
         opts = self.options
         t0 = self.created
         deadline = t0 + opts.time_limit_s
-        node_limit = opts.node_limit or max(1000, 20_000_000 // max(1, self.n))
-        old_limit = sys.getrecursionlimit()
-        sys.setrecursionlimit(max(old_limit, 4 * self.n + 1000))   # PIBT's push chains can be fleet-long
-        try:
-            return self._search(t0, deadline, node_limit)
-        finally:
-            sys.setrecursionlimit(old_limit)
+        with _deep_recursion(self.n):
+            result = self._search(t0, deadline, self._node_limit())
+        if not (result.solved and opts.anytime and opts.refine_with == "lns"):
+            return result
+        if opts.scatter == "anytime":
+            result = self.second_plan(result, t0, deadline)
+        return self.refine(result, t0, deadline)
+
+    def second_plan(self, first: LaCAMResult, t0: float, deadline: float) -> LaCAMResult:
+        """``first``, or the cheapest plan of more searches within a third of the time left, when one costs
+        less. Each completes a step by the best of ``monte_carlo`` PIBT runs; every other one prefers spread-out
+        paths (a dense fleet gains from them, a maze may not). ``stats["scatter"]`` lists what each found
+        (``second_socs``, None for a search cut short) and ``second_soc``, the least."""
+        opts, now = self.options, time.perf_counter()
+        if first.soc <= sum(d[s] for d, s in zip(self.dist, self.starts)) or not opts.second_searches:
+            return first                   # optimal already (or not asked for)
+        stop = now + (deadline - now) / 3
+        self._scatter(stop)
+        spread, socs = self.scatter, []
+        best = first
+        self._use_best_of(opts.monte_carlo)
+        while len(socs) < opts.second_searches and time.perf_counter() < stop:
+            self._prefer(spread if len(socs) % 2 == 0 else None)
+            with _deep_recursion(self.n):
+                found = self._search(t0, stop, self._node_limit())
+            socs.append(found.soc if found.solved else None)
+            if found.solved and found.soc < best.soc:
+                best = found
+        self._generator = self._generate
+        self._prefer(spread)
+        done = [s for s in socs if s is not None]
+        self.scatter_stats.update(second_socs=socs, second_soc=min(done) if done else None, first_soc=first.soc,
+                                  second_s=time.perf_counter() - now)
+        if best is not first:
+            best.first_solution_s, best.first_soc = first.first_solution_s, first.first_soc
+        return best
+
+    def _prefer(self, next_cells: Optional[list[dict[int, int]]]) -> None:
+        """PIBT puts each agent's next cell on these paths first (None: distance alone)."""
+        self.scatter = next_cells
+        if self._best_native is not None:
+            self._best_native.prefer(self._scatter_paths if next_cells is not None else [])
 
     def _search(self, t0: float, deadline: float, node_limit: int) -> LaCAMResult:
         opts, n = self.options, self.n
@@ -384,7 +545,7 @@ class LaCAM:
                 who = c.who + (i,)
                 for v in cells:
                     node.tree.append(_Constraint(who, c.where + (v,)))
-            q_to = self._generate(q_from, c, order)
+            q_to = self._generator(q_from, c, order)
             if q_to is None:
                 continue
             key = _pack(q_to)
@@ -410,9 +571,9 @@ class LaCAM:
             self.nodes_generated += 1
             open_.append(child)
         if best is not None and opts.anytime and opts.refine_with == "lns":
-            result = self._result("solved", None, t0, first_s, first_soc, iterations, False, len(explored),
-                                  None, self._paths(best))
-            return self.refine(result, t0, deadline)
+            # The first plan as it is; solve() refines it.
+            return self._result("solved", None, t0, first_s, first_soc, iterations, False, len(explored),
+                                None, self._paths(best))
         if best is not None:
             # Out of nodes with a solution in hand: every plan of a lower sum of loss was ruled out.
             optimal = not open_ and status is None and opts.anytime
@@ -427,7 +588,7 @@ class LaCAM:
 
         opts, grid = self.options, self.instance.grid
         ids = [[grid.index(c) for c in p] for p in result.paths]
-        paths, lns = refine(grid, self.goals, self.dist, ids, deadline, self.rng.getrandbits(64),
+        paths, lns = refine(grid, self.goals, self._dists_for_native(), ids, deadline, self.rng.getrandbits(64),
                             opts.lns_neighbourhood or LNS_NEIGHBOURHOOD, opts.lns_rounds, opts.lns_neighbourhoods,
                             opts.lns_native)
         # (The sum of loss is LaCAM*'s figure; the refined plan is judged by its sum of costs alone.)
@@ -473,7 +634,7 @@ class LaCAM:
         return LaCAMResult(solved=ids is not None, status=status, paths=paths, soc=soc, makespan=makespan,
                            runtime_s=time.perf_counter() - t0, first_solution_s=first_s, first_soc=first_soc,
                            optimal=optimal, nodes_generated=self.nodes_generated, iterations=iterations,
-                           stats={"configurations_kept": kept, "sum_of_loss": loss})
+                           stats={"configurations_kept": kept, "sum_of_loss": loss, "scatter": self.scatter_stats})
 
 
 def solve_lacam(instance: MAPFInstance, options: LaCAMOptions | None = None, guide: Optional[Guide] = None,

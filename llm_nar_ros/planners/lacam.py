@@ -67,7 +67,8 @@ def solve_lacam_nar(instance: MAPFInstance, options: LaCAMOptions | None = None,
 
     With ``anytime`` (the default), PIBT's own order finds a first plan first (tenths of a second at hundreds
     of robots, where the network's inferences took seconds); then a search guided for ``guide_share`` of the
-    time limit looks for a cheaper one; the cheaper of the two is refined by LNS for the rest of the budget.
+    time limit looks for a cheaper one; then, as in solve_lacam, best-of-k PIBT searches for up to a third of
+    the time left; the cheapest plan is refined by LNS for the rest of the budget.
     ``stats`` gains the guide's calls, network inferences and seconds, and ``guided_soc`` / ``unguided_soc``
     (the two first plans). Without ``anytime``, one search guided for its share (then by distances alone)
     returns its first plan."""
@@ -107,6 +108,8 @@ def solve_lacam_nar(instance: MAPFInstance, options: LaCAMOptions | None = None,
         result = plain
     elif options.refine_with == "lns":
         start.first_solution_s, start.first_soc = plain.first_solution_s, plain.first_soc
+        if options.scatter == "anytime":      # best-of-k PIBT searches, as solve_lacam's (core/lacam.py)
+            start = search.second_plan(start, t0, deadline)
         result = search.refine(start, t0, deadline)
     else:   # LaCAM*'s own refinement, guided, for the rest of the budget (a proof of optimality, if it ends)
         result = solve_lacam(instance, replace(options, time_limit_s=max(1e-3, deadline - time.perf_counter())),
@@ -116,7 +119,8 @@ def solve_lacam_nar(instance: MAPFInstance, options: LaCAMOptions | None = None,
     result.stats.update({"guide_calls": guide.calls, "nar_inferences": guide.inferences,
                          "guide_s": round(guide.spent_s, 3), "guide_budget_s": guide.budget_s,
                          "unguided_soc": plain.soc, "guided_soc": guided.soc if guided else None,
-                         "started_from": "guided" if start is guided else "unguided"})
+                         "started_from": "guided" if start is guided else "unguided" if start is plain
+                         else "second search"})
     return result
 
 

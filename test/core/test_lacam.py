@@ -156,7 +156,46 @@ def test_lns_refinement_lowers_the_sum_of_costs_of_a_large_fleet():
 @pytest.mark.parametrize("bad", [{"time_limit_s": 0}, {"time_limit_s": float("nan")}, {"restart_rate": 2.0},
                                  {"node_limit": -1}, {"refine_with": "cbs"}, {"lns_rounds": -1},
                                  {"lns_neighbourhood": -1}, {"guide_weight": -1.0},
-                                 {"lns_neighbourhoods": ()}, {"lns_neighbourhoods": ("random", "ring")}])
+                                 {"lns_neighbourhoods": ()}, {"lns_neighbourhoods": ("random", "ring")},
+                                 {"scatter": "always"}, {"scatter_margin": -1}, {"monte_carlo": 0},
+                                 {"second_searches": -1}])
 def test_options_are_checked(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         LaCAMOptions(**bad)
+
+
+@pytest.mark.parametrize("case", [(32, 0.1, 64, 0), (24, 0.25, 40, 2), (12, 0.1, 110, 4), (10, 0.2, 70, 5)])
+def test_best_of_k_pibt_gives_the_same_plan_compiled_and_in_python(case):
+    """The second search's Monte-Carlo generator (k PIBT runs per step on a SplitMix64 stream, spread-out paths
+    preferred): the compiled PIBTGenerator and the Python give the same search, step for step."""
+    from llm_nar_ros.core.native import NATIVE
+
+    assert NATIVE is not None, "make build compiles llm_nar_ros/core/_lns_native.cpp"
+    side, ratio, agents, seed = case
+    inst = generate_instance(side, ratio, agents, seed=seed)
+    out = {}
+    for native in (True, False):
+        search = LaCAM(inst, LaCAMOptions(time_limit_s=NO_LIMIT, seed=1, lns_native=native, anytime=False))
+        search._scatter(float("inf"))
+        search._use_best_of(5)
+        r = search.solve()
+        assert r.solved and not check_plan(inst, r.paths)
+        out[native] = (r.paths, r.soc, search.nodes_generated, r.iterations)
+    assert out[True] == out[False]
+    # One run per step, without spread-out paths: the plain search's moves, but on the SplitMix64 stream.
+    one = LaCAM(inst, LaCAMOptions(time_limit_s=NO_LIMIT, seed=1, anytime=False))
+    one._use_best_of(1)
+    r = one.solve()
+    assert r.solved and not check_plan(inst, r.paths)
+
+
+def test_the_second_search_is_reported_and_the_cheaper_plan_refined():
+    inst = generate_instance(32, 0.2, 120, seed=8)
+    plain = solve_lacam(inst, time_limit_s=NO_LIMIT, anytime=False)
+    r = solve_lacam(inst, time_limit_s=NO_LIMIT, lns_rounds=20)
+    s = r.stats["scatter"]
+    assert s["first_soc"] == plain.soc == r.first_soc and s["second_soc"] is not None and s["native"]
+    assert len(s["second_socs"]) == 8 and s["second_soc"] == min(s["second_socs"])
+    assert r.soc <= min(plain.soc, s["second_soc"]) and not check_plan(inst, r.paths)
+    off = solve_lacam(inst, time_limit_s=NO_LIMIT, lns_rounds=20, scatter="off")
+    assert off.stats["scatter"] is None and off.first_soc == plain.soc

@@ -34,12 +34,21 @@ def test_the_first_plan_is_unguided_and_the_cheaper_first_plan_is_refined():
     cheaper one, and the cheaper of the two is what LNS refines."""
     inst = generate_instance(16, 0.1, 40, seed=2)
     plain = solve_lacam(inst, LaCAMOptions(time_limit_s=30.0, anytime=False))
-    r = solve_lacam_nar(inst, LaCAMOptions(time_limit_s=30.0, lns_rounds=100), None, guide_share=1.0)
+    r = solve_lacam_nar(inst, LaCAMOptions(time_limit_s=30.0, lns_rounds=100, scatter="off"), None,
+                        guide_share=1.0)
     st = r.stats
     assert r.solved and not check_plan(inst, r.paths) and st["nar_inferences"] > 0
     assert r.first_soc == st["unguided_soc"] == plain.soc and st["guided_soc"] is not None
     assert st["started_from"] == ("guided" if st["guided_soc"] < st["unguided_soc"] else "unguided")
     assert r.soc <= min(st["unguided_soc"], st["guided_soc"]) and st["lns"]["rounds"] <= 100
+    # With the best-of-k searches after them (the default), their cheapest plan starts the LNS if cheaper still.
+    r = solve_lacam_nar(inst, LaCAMOptions(time_limit_s=30.0, lns_rounds=100), None, guide_share=1.0)
+    st, second = r.stats, r.stats["scatter"]["second_soc"]
+    assert r.solved and not check_plan(inst, r.paths) and r.first_soc == plain.soc
+    cheapest = min(st["unguided_soc"], st["guided_soc"])
+    assert st["started_from"] == ("second search" if second is not None and second < cheapest
+                                  else "guided" if st["guided_soc"] < st["unguided_soc"] else "unguided")
+    assert r.soc <= min(cheapest, second if second is not None else cheapest)
 
 
 def test_first_solution_mode_returns_the_guided_searchs_first_plan():
