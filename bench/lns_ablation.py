@@ -6,7 +6,8 @@ For each cell and instance seed, LaCAM* (unguided) with a fixed budget and one v
 best-of-10 PIBT searches after the first plan, every other one preferring spread-out paths, then LNS with
 random, agent- and map-based neighbourhoods chosen adaptively), ``no-second`` (LNS straight from the first
 plan), ``one-pibt`` (the second searches with one PIBT run per step), ``scatter-first`` (spread-out paths
-before the first search, as LaCAM3), each neighbourhood alone, and ``python`` (the default in the Python core:
+before the first search, as LaCAM3), ``lacam-star`` (LaCAM*'s own anytime search instead of the second searches
+and LNS), each neighbourhood alone, and ``python`` (the default in the Python core:
 the same steps, fewer of them in the time). Prints the mean sum of costs and LNS rounds per variant; rows go to
 ``lns-ablation.jsonl`` (a second run resumes), the table beside it (``.md``).
 
@@ -34,6 +35,7 @@ VARIANTS = {
     "no-second": {"scatter": "off"},
     "one-pibt": {"monte_carlo": 1},
     "scatter-first": {"scatter": "first"},
+    "lacam-star": {"refine_with": "lacam"},
     "random": {"lns_neighbourhoods": ("random",)},
     "agent": {"lns_neighbourhoods": ("agent",)},
     "map": {"lns_neighbourhoods": ("map",)},

@@ -81,13 +81,15 @@ def _lacam3_lines(res: Results, files: Sequence[str], cells: Sequence[RecordedCe
 SCALE_TABLES = (("scale-lacam.md", "LaCAM* with a 30 s budget per instance beside LaCAM3 re-measured at 10 s in the "
                   "same run, every plan replayed (bench/scale.py --budget 30 --lacam3)"),
                 ("scale-lacam_nar.md", "lacam_nar the same way: first plan unguided, the guided search for its "
-                 "share, the cheaper refined (bench/scale.py --planner lacam_nar --budget 30 --lacam3)"),
+                 "share, the best-of-10 PIBT searches, the cheapest refined (bench/scale.py --planner lacam_nar "
+                 "--budget 30 --lacam3)"),
                 ("heldout-lacam.md", "LaCAM* beside LaCAM3 on held-out MovingAI maps no test or tuning uses: "
                  "room-64-64-8, warehouse-20-40-10-2-1, Paris_1_256 (bench/scale.py --cells heldout)"),
                 ("lns-native.md", "the compiled LNS core against its Python fallback: seconds per round, identical "
                  "plans (bench/lns_native.py)"),
-                ("lns-ablation.md", "the LNS refinement part by part: each neighbourhood alone, ALNS over all three, "
-                 "the Python core (bench/lns_ablation.py)"),
+                ("lns-ablation.md", "the refinement part by part: without the second searches, with one PIBT run "
+                 "per step, spread-out paths first, LaCAM*'s own anytime search, each neighbourhood alone, the "
+                 "Python core (bench/lns_ablation.py)"),
                 ("fleet-lacam.md", "LaCAM* on the fleet cells: 512 and 1,000 robots, beside LaCAM3 (bench/scale.py "
                  "--cells fleet --budget 30 --lacam3)"),
                 ("graph-fleet.md", "the node graph with 32, 64 and 128 robots (bench/graph.py --robots)"))
