@@ -259,15 +259,12 @@ class LaCAM:
     def _use_best_of(self, k: int) -> None:
         """From now on the search completes each constraint by ``k`` PIBT runs, keeping the least f."""
         from .lns import SplitMix64
-        from .native import NATIVE
+        from .native import NATIVE, wanted
 
         self._best_k = k
         self._best_stream = SplitMix64(self.options.seed ^ 0xB357)
-        use_native = NATIVE is not None if self.options.lns_native is None else self.options.lns_native
-        if use_native and NATIVE is None:
-            raise RuntimeError("the compiled core (llm_nar_ros.core._lns_native) is not built")
         self._best_native = None
-        if use_native:
+        if wanted(self.options.lns_native):
             offsets, flat = self.instance.grid.csr()
             self._best_native = NATIVE.PIBTGenerator(offsets, flat, np.asarray(self.goals, dtype=np.int32),
                                                      self.dist_array(), self._scatter_paths)
@@ -275,9 +272,9 @@ class LaCAM:
 
     def _dists_for_native(self):
         """The distance table as the compiled core takes it when it will run (no copy per call), else lists."""
-        from .native import NATIVE
+        from .native import wanted
 
-        return self.dist_array() if NATIVE is not None and self.options.lns_native is not False else self.dist
+        return self.dist_array() if wanted(self.options.lns_native) else self.dist
 
     def dist_array(self) -> np.ndarray:
         """The distance lists as one agents x cells int32 array (built once)."""
@@ -289,20 +286,14 @@ class LaCAM:
         """LaCAM3's Monte-Carlo configuration generation: PIBT ``_best_k`` times on one SplitMix64 stream (its
         shuffles instead of ``self.rng``'s), the configuration of least edge cost + h kept (the first on a tie).
         The compiled ``PIBTGenerator`` runs the same steps and returns the same configuration."""
-        from .lns import SplitMix64
+        from .lns import SplitMix64, _sample
 
         seed = self._best_stream.next()
         if self._best_native is not None:
             return self._best_native.best(q_from, list(c.who), list(c.where), order, seed, self._best_k)
         rng = SplitMix64(seed)
-
-        def shuffle(cells: list[int]) -> None:      # Fisher-Yates, as the compiled core
-            for j in range(len(cells)):
-                r = j + rng.below(len(cells) - j)
-                cells[j], cells[r] = cells[r], cells[j]
-
         best, best_f = None, None
-        self._shuffle = shuffle
+        self._shuffle = lambda cells: _sample(rng, cells, len(cells))   # Fisher-Yates in place, as the C++
         try:
             for _ in range(self._best_k):
                 q = self._generate(q_from, c, order)

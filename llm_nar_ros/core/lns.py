@@ -30,6 +30,7 @@ import numpy as np
 from .grid import GridMap
 
 from .native import NATIVE as _lns_native   # None when not built: the Python below plans the same, more slowly
+from .native import wanted
 
 NEIGHBOURHOODS = ("random", "agent", "map")
 REACTION = 0.01          # ALNS: how fast a neighbourhood's weight follows its recent savings (MAPF-LNS2's 0.01)
@@ -328,9 +329,7 @@ def refine(grid: GridMap, goals: Sequence[int], dists: Sequence[Sequence[int]], 
     unknown = set(neighbourhoods) - set(NEIGHBOURHOODS)
     if unknown or not neighbourhoods:
         raise ValueError(f"neighbourhoods must be a non-empty subset of {NEIGHBOURHOODS}, got {neighbourhoods}")
-    if native and _lns_native is None:
-        raise RuntimeError("the compiled LNS core (llm_nar_ros.core._lns_native) is not built")
-    use_native = _lns_native is not None if native is None else native
+    use_native = wanted(native)
     enabled = [h in neighbourhoods for h in NEIGHBOURHOODS]
     paths = [list(p) for p in paths]
     soc = sum(len(p) - 1 for p in paths)

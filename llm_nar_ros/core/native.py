@@ -8,3 +8,11 @@ try:
     from . import _lns_native as NATIVE
 except ImportError:  # pragma: no cover - depends on the build
     NATIVE = None
+
+
+def wanted(native) -> bool:
+    """Whether to run the compiled core: ``native`` None runs it when it is built, True requires it (an error
+    when it is not built), False never runs it."""
+    if native and NATIVE is None:
+        raise RuntimeError("the compiled core (llm_nar_ros.core._lns_native) is not built")
+    return NATIVE is not None if native is None else bool(native)

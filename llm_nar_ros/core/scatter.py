@@ -26,6 +26,7 @@ import numpy as np
 from .grid import GridMap
 from .lns import SplitMix64, _sample
 from .native import NATIVE as _native
+from .native import wanted
 
 _MASK = (1 << 64) - 1
 MARGIN = 10          # LaCAM3's default: a path may be up to 10 steps longer than the agent's shortest
@@ -146,9 +147,7 @@ def scatter(grid: GridMap, starts: Sequence[int], goals: Sequence[int], dists: S
     requires it, False runs the Python. A path is [] for an agent that cannot reach its goal."""
     if margin < 0:
         raise ValueError(f"margin must be >= 0, got {margin}")
-    if native and _native is None:
-        raise RuntimeError("the compiled core (llm_nar_ros.core._lns_native) is not built")
-    use_native = _native is not None if native is None else native
+    use_native = wanted(native)
     if use_native:
         offsets, flat = grid.csr()
         out = _native.scatter(offsets, flat, np.asarray(starts, dtype=np.int32), np.asarray(goals, dtype=np.int32),
