@@ -7,12 +7,15 @@ best-of-10 PIBT searches after the first plan, every other one preferring spread
 random, agent- and map-based neighbourhoods chosen adaptively), ``no-second`` (LNS straight from the first
 plan), ``one-pibt`` (the second searches with one PIBT run per step), ``scatter-first`` (spread-out paths
 before the first search, as LaCAM3), ``lacam-star`` (LaCAM*'s own anytime search instead of the second searches
-and LNS), each neighbourhood alone, and ``python`` (the default in the Python core:
-the same steps, fewer of them in the time). Prints the mean sum of costs and LNS rounds per variant; rows go to
-``lns-ablation.jsonl`` (a second run resumes), the table beside it (``.md``).
+and LNS), each neighbourhood alone, ``python`` (the default in the Python core: the same steps, fewer of them
+in the time), and ``size-2`` ... ``size-16`` (robots per LNS round, fixed; the default is 8, or 4 on a dense
+fleet). Prints the mean sum of costs and LNS rounds per variant; rows go to ``lns-ablation.jsonl`` (a second run
+resumes), the table beside it (``.md``).
 
     python bench/lns_ablation.py                       # warehouse-10-20-10-2-1-128a, maze-32-32-2-128a, 10 s
     python bench/lns_ablation.py --cells random-32-32-10-256a --seeds 0,1 --budget 5 --record
+    python bench/lns_ablation.py --cells den312d-1000a --seeds 0 --budget 30 --variants all,size-2,size-4,size-8 \
+        --record --out bench/results/lns-sizes.jsonl
 """
 
 from __future__ import annotations
@@ -40,6 +43,11 @@ VARIANTS = {
     "agent": {"lns_neighbourhoods": ("agent",)},
     "map": {"lns_neighbourhoods": ("map",)},
     "python": {"lns_native": False},
+    # Robots replanned per LNS round (the default: LaCAM.lns_size(), 8 or 4 where the fleet is dense).
+    "size-2": {"lns_neighbourhood": 2},
+    "size-4": {"lns_neighbourhood": 4},
+    "size-8": {"lns_neighbourhood": 8},
+    "size-16": {"lns_neighbourhood": 16},
 }
 
 

@@ -50,6 +50,6 @@ def out_path(args: argparse.Namespace, name: str, *, script: str | None = None) 
         stem = script or Path(sys.argv[0]).stem
         path = Path(fresh_run_dir(str(ROOT / "out" / "bench" / stem))) / name
     path.parent.mkdir(parents=True, exist_ok=True)
-    print(f"writing {path.relative_to(ROOT) if path.resolve().is_relative_to(ROOT) else path}"
+    print(f"writing {path.resolve().relative_to(ROOT) if path.resolve().is_relative_to(ROOT) else path}"
           + ("" if args.record else " (the record bench/results/ only with --record)"), file=sys.stderr)
     return path

@@ -46,6 +46,13 @@ Guide = Callable[[Sequence[int]], Optional[np.ndarray]]
 
 _UNREACHABLE = 1 << 30
 LNS_NEIGHBOURHOOD = 8             # robots replanned per LNS round (MAPF-LNS2's size)
+# Where robots take a third of the free cells or more, rounds of 4: each replanned robot must fit round all the
+# others within the cost to beat, so big rounds mostly fail (bench/results/lns-sizes.md, seed 0, 30 s: den312d
+# with 1,000 robots, 41% of the cells, 254,289 at 8 against 242,520 at 4; maze-32-32-2 with 256, 38%, 43,781
+# against 42,242). Below, 8 does better (random-32-32-10 with 256, 28%: 5,783 against 5,911; den312d with 512,
+# 21%: 48,849 against 49,941).
+DENSE_FLEET = 1 / 3
+DENSE_NEIGHBOURHOOD = 4
 
 
 @dataclass(frozen=True)
@@ -55,8 +62,7 @@ class LaCAMOptions:
     # How: "lns" (large neighbourhood search on the plan, core/lns.py: what brings the sum of costs down at
     # fleet size) or "lacam" (LaCAM*'s own search on: slower, but its exhaustion proves optimality).
     refine_with: str = "lns"
-    # Robots replanned per LNS round at first (halved after a failed round); 0: n / 4 within [8, 32]
-    # (warehouse-128, 10 s: 8 -> 11,762, 32 -> 10,978: few rounds fit a budget in Python, bigger ones pay).
+    # Robots replanned per LNS round; 0: LaCAM.lns_size() (8, or 4 where the fleet is dense).
     lns_neighbourhood: int = 0
     lns_rounds: int = 0           # stop the refinement after this many rounds (0: at the time limit)
     lns_neighbourhoods: tuple = ("random", "agent", "map")   # which core/lns.py neighbourhoods ALNS may choose
@@ -579,15 +585,23 @@ class LaCAM:
 
         opts, grid = self.options, self.instance.grid
         ids = [[grid.index(c) for c in p] for p in result.paths]
+        size = opts.lns_neighbourhood or self.lns_size()
         paths, lns = refine(grid, self.goals, self._dists_for_native(), ids, deadline, self.rng.getrandbits(64),
-                            opts.lns_neighbourhood or LNS_NEIGHBOURHOOD, opts.lns_rounds, opts.lns_neighbourhoods,
+                            size, opts.lns_rounds, opts.lns_neighbourhoods,
                             opts.lns_native)
         # (The sum of loss is LaCAM*'s figure; the refined plan is judged by its sum of costs alone.)
         out = self._result("solved", None, t0, result.first_solution_s, result.first_soc, result.iterations,
                            False, result.stats.get("configurations_kept", 0), None, paths)
         out.stats["lns"] = {"rounds": lns.rounds, "improved": lns.improved, "failed": lns.failed,
-                            "history": lns.history, "native": lns.native, "chosen": lns.chosen, "gains": lns.gains}
+                            "history": lns.history, "native": lns.native, "chosen": lns.chosen, "gains": lns.gains,
+                            "size": size}
         return out
+
+    def lns_size(self) -> int:
+        """Robots per LNS round when none is asked for: DENSE_NEIGHBOURHOOD where the fleet takes DENSE_FLEET of
+        the free cells or more, else LNS_NEIGHBOURHOOD."""
+        free = len(self.instance.grid.free_cells())
+        return DENSE_NEIGHBOURHOOD if self.n >= DENSE_FLEET * free else LNS_NEIGHBOURHOOD
 
     # -- plans ------------------------------------------------------------------------------------------
     @staticmethod

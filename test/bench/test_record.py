@@ -45,3 +45,13 @@ def test_every_bench_script_that_writes_results_goes_through_it():
         text = path.read_text()
         assert '"bench" / "results"' not in text or path.name in ("record.py", "fusion_ablation.py"), path.name
         assert 'parent / "results"' not in text, path.name
+
+
+def test_a_relative_out_is_taken_from_the_working_directory(monkeypatch, tmp_path, capsys):
+    # `--record --out bench/results/y.jsonl`, typed from the repository root, names a file in the record.
+    monkeypatch.setattr(record, "ROOT", tmp_path)
+    monkeypatch.setattr(record, "RECORD", tmp_path / "bench" / "results")
+    monkeypatch.chdir(tmp_path)
+    path = record.out_path(parse("--record", "--out", "bench/results/y.jsonl"), "x.md")
+    assert path.resolve() == tmp_path / "bench" / "results" / "y.jsonl" and path.parent.is_dir()
+    assert "writing bench/results/y.jsonl" in capsys.readouterr().err

@@ -153,6 +153,24 @@ def test_lns_refinement_lowers_the_sum_of_costs_of_a_large_fleet():
         (s for _, s in lns["history"]), reverse=True)
 
 
+def test_a_dense_fleet_is_refined_in_smaller_rounds():
+    """LNS replans 8 robots a round, 4 where the fleet takes a third of the free cells or more, and the size
+    asked for whatever the density; the refined plan stays valid."""
+    from llm_nar_ros.core.lacam import DENSE_NEIGHBOURHOOD, LNS_NEIGHBOURHOOD
+
+    sparse = generate_instance(12, 0.1, 20, seed=3)       # 20 robots on about 130 free cells
+    dense = generate_instance(12, 0.1, 60, seed=3)        # 60 on the same cells: more than a third
+    free = len(dense.grid.free_cells())
+    assert 20 < free / 3 <= 60
+    for inst, size in ((sparse, LNS_NEIGHBOURHOOD), (dense, DENSE_NEIGHBOURHOOD)):
+        assert LaCAM(inst).lns_size() == size
+        r = solve_lacam(inst, time_limit_s=NO_LIMIT, lns_rounds=20)
+        assert r.stats["lns"]["size"] == size and r.solved and not check_plan(inst, r.paths)
+    r = solve_lacam(dense, time_limit_s=NO_LIMIT, lns_rounds=20, lns_neighbourhood=8)
+    assert r.stats["lns"]["size"] == 8
+    assert DENSE_NEIGHBOURHOOD < LNS_NEIGHBOURHOOD
+
+
 @pytest.mark.parametrize("bad", [{"time_limit_s": 0}, {"time_limit_s": float("nan")}, {"restart_rate": 2.0},
                                  {"node_limit": -1}, {"refine_with": "cbs"}, {"lns_rounds": -1},
                                  {"lns_neighbourhood": -1}, {"guide_weight": -1.0},
