@@ -215,6 +215,9 @@ class LaCAM:
         self.scatter: Optional[list[dict[int, int]]] = None
         self._scatter_paths: list[list[int]] = []
         self.scatter_stats: Optional[dict] = None
+        # The configuration of least h the last search reached (where a search that finds no plan got stuck).
+        self.closest: Optional[list[int]] = None
+        self.closest_stats: Optional[dict] = None
         if self.options.scatter == "first":
             self._scatter(self.created + self.options.time_limit_s / 2)
 
@@ -501,6 +504,7 @@ class LaCAM:
         init_prio = np.array([self.dist[i][s] / big for i, s in enumerate(self.starts)], dtype=np.float32)
         root = _Node(_pack(self.starts), None, 0, self._h(self.starts), init_prio)
         explored: dict[bytes, _Node] = {root.key: root}
+        closest, closest_s = root, 0.0
         self.nodes_generated = 1
         open_: list[_Node] = [root]
         goal: Optional[_Node] = None
@@ -567,6 +571,11 @@ class LaCAM:
             explored[key] = child
             self.nodes_generated += 1
             open_.append(child)
+            if child.h < closest.h:
+                closest, closest_s = child, time.perf_counter() - t0
+        self.closest = _unpack(closest.key)
+        self.closest_stats = {"h": closest.h, "seconds": closest_s,
+                              "away": sum(1 for v, g in zip(self.closest, self.goals) if v != g)}
         if best is not None and opts.anytime and opts.refine_with == "lns":
             # The first plan as it is; solve() refines it.
             return self._result("solved", None, t0, first_s, first_soc, iterations, False, len(explored),
@@ -639,7 +648,8 @@ class LaCAM:
         return LaCAMResult(solved=ids is not None, status=status, paths=paths, soc=soc, makespan=makespan,
                            runtime_s=time.perf_counter() - t0, first_solution_s=first_s, first_soc=first_soc,
                            optimal=optimal, nodes_generated=self.nodes_generated, iterations=iterations,
-                           stats={"configurations_kept": kept, "sum_of_loss": loss, "scatter": self.scatter_stats})
+                           stats={"configurations_kept": kept, "sum_of_loss": loss, "scatter": self.scatter_stats,
+                                  "closest": self.closest_stats})
 
 
 def solve_lacam(instance: MAPFInstance, options: LaCAMOptions | None = None, guide: Optional[Guide] = None,

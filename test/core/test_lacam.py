@@ -153,6 +153,21 @@ def test_lns_refinement_lowers_the_sum_of_costs_of_a_large_fleet():
         (s for _, s in lns["history"]), reverse=True)
 
 
+def test_a_search_that_finds_no_plan_says_how_near_it_got():
+    """``closest``: the configuration of least h the search reached, one cell per robot, none shared; its h and
+    the robots away from their goals as stats. A solved search got to h = 0 with nobody away."""
+    inst = generate_instance(12, 0.1, 60, seed=3)
+    search = LaCAM(inst, LaCAMOptions(time_limit_s=NO_LIMIT, anytime=False, node_limit=5))
+    r = search.solve()
+    assert r.status == "node_limit" and not r.solved
+    q, stats = search.closest, r.stats["closest"]
+    assert len(q) == inst.num_agents == len(set(q))
+    assert stats["h"] == search._h(q) < search._h(search.starts) and stats["seconds"] >= 0
+    assert stats["away"] == sum(1 for v, g in zip(q, search.goals) if v != g) > 0
+    done = solve_lacam(inst, time_limit_s=NO_LIMIT, anytime=False)
+    assert done.solved and done.stats["closest"]["h"] == 0 and done.stats["closest"]["away"] == 0
+
+
 def test_a_dense_fleet_is_refined_in_smaller_rounds():
     """LNS replans 8 robots a round, 4 where the fleet takes a third of the free cells or more, and the size
     asked for whatever the density; the refined plan stays valid."""
