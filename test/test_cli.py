@@ -116,6 +116,22 @@ def test_unsolved_result_exits_1(capsys, tmp_path):
     jsonschema.validate(data, json.loads(SCHEMA.read_text()), cls=jsonschema.Draft202012Validator)
 
 
+def test_an_unsolved_lacam_run_says_how_near_it_got(capsys, tmp_path):
+    # The same swap for LaCAM*: it runs out of configurations (no plan exists) and says the nearest it reached.
+    (tmp_path / "corridor.map").write_text("type octile\nheight 1\nwidth 3\nmap\n...\n")
+    (tmp_path / "swap.scen").write_text("version 1\n0\tcorridor.map\t3\t1\t0\t0\t2\t0\t2\n"
+                                        "0\tcorridor.map\t3\t1\t2\t0\t0\t0\t2\n")
+    argv = ["solve", "--map", str(tmp_path / "corridor.map"), "--scen", str(tmp_path / "swap.scen"), "--agents", "2",
+            "--planner", "lacam", "--time-limit", "5"]
+    rc, data, _ = run_json(capsys, argv + ["--json"])
+    assert rc == 1 and data["solved"] is False and data["status"] == "infeasible"
+    c = data["closest"]
+    assert 1 <= c["h"] <= 4 and 1 <= c["robots_away"] <= 2 and 0 <= c["after_s"] <= data["runtime_s"]
+    jsonschema.validate(data, json.loads(SCHEMA.read_text()), cls=jsonschema.Draft202012Validator)
+    rc, out, _ = run(capsys, argv)
+    assert rc == 1 and f"robots away from their goals (sum of distances {c['h']})" in out
+
+
 def test_human_summary(capsys):
     rc, out, err = run(capsys, RANDOM_ARGS[:-1])
     assert rc == 0 and err == ""

@@ -199,6 +199,11 @@ def _cmd_solve(args) -> int:
                     "first_soc": result.first_soc, "optimal": result.optimal,
                     "refinement_rounds": result.stats.get("lns", {}).get("rounds", 0),
                     "second_soc": (result.stats.get("scatter") or {}).get("second_soc")})
+        closest = result.stats.get("closest")
+        if not result.solved and closest is not None:
+            # Where the search got stuck: the configuration of least h it reached (bench/lacam_stuck.py draws it).
+            out["closest"] = {"h": closest["h"], "robots_away": closest["away"],
+                              "after_s": round(closest["seconds"], 6)}
     if result.solved:
         m = rollout_metrics(instance, result.paths)
         out.update({"success_rate": m["success_rate"], "average_step": m["average_step"],
@@ -221,6 +226,10 @@ def _cmd_solve(args) -> int:
             print(f"first plan after {1000 * result.first_solution_s:.1f} ms: sum of costs {result.first_soc}")
             if out["second_soc"] is not None:
                 print(f"best-of-10 PIBT searches: sum of costs {out['second_soc']}")
+        if "closest" in out:
+            c = out["closest"]
+            print(f"no plan: nearest the goals after {c['after_s']:.1f} s, {c['robots_away']} of "
+                  f"{instance.num_agents} robots away from their goals (sum of distances {c['h']})")
         if result.solved:
             print(f"sum of costs {result.soc} (lower bound {out['lower_bound']})  makespan {result.makespan}")
             print(f"success rate {out['success_rate']:.2%}  average step {out['average_step']:.4f}  "
