@@ -56,11 +56,12 @@ def stuck_summary(search: LaCAM, radius: int) -> dict:
     taken = set(q)
     return {"agents": search.n, "free_cells": len(free), "empty_cells": len(free) - search.n,
             "away": len(away), "h": search.closest_stats["h"], "reached_s": search.closest_stats["seconds"],
+            "start_h": sum(d[v] for d, v in zip(search.dist, search.starts)),
             "away_distances": sorted(search.dist[i][q[i]] for i in away), "radius": radius,
             "cells_near_away": len(around), "empty_near_away": sum(1 for v in around if v not in taken)}
 
 
-def draw(search: LaCAM, summary: dict, title: str, path) -> None:
+def draw(search: LaCAM, title: str, path) -> None:
     grid, q, goals = search.instance.grid, search.closest, search.goals
     W, H = grid.width, grid.height
     img = np.ones((H, W, 3))
@@ -115,10 +116,10 @@ def main(argv=None) -> int:
     far = s["away_distances"]
     title = (f"{args.cell}: {s['away']} of {s['agents']} robots away (red) after {args.time:g} s; "
              f"{s['empty_near_away']} of {s['cells_near_away']} cells near them empty")
-    draw(search, s, title, out.with_suffix(".png"))
+    draw(search, title, out.with_suffix(".png"))
     lines = head + [
         f"No plan ({result.status}, {result.iterations:,} iterations, {search.nodes_generated:,} configurations). "
-        f"The configuration nearest the goals (h = {s['h']:,}, against {search._h(search.starts):,} at the start) "
+        f"The configuration nearest the goals (h = {s['h']:,}, against {s['start_h']:,} at the start) "
         f"was reached after {s['reached_s']:.1f} s: {s['away']} of {s['agents']} robots away from their goals, "
         f"{far[0] if far else 0}-{far[-1] if far else 0} steps away (median {far[len(far) // 2] if far else 0}).",
         "",

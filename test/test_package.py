@@ -44,7 +44,7 @@ ROSDEP_KEYS = {
     "transformers": "python3-transformers-pip", "yaml": "python3-yaml",
     "mcap": "mcap-ros2-support", "mcap_ros2": "mcap-ros2-support", "catkin_pkg": "python3-catkin-pkg",
     "hypothesis": "python3-hypothesis", "pytest": "python3-pytest", "PIL": "python3-pil",
-    "distributed": "python3-distributed", "psutil": "python3-psutil",
+    "distributed": "python3-distributed", "psutil": "python3-psutil", "networkx": "python3-networkx",
 }
 
 

@@ -48,7 +48,7 @@ _UNREACHABLE = 1 << 30
 LNS_NEIGHBOURHOOD = 8             # robots replanned per LNS round (MAPF-LNS2's size)
 # Where robots take a third of the free cells or more, rounds of 4: each replanned robot must fit round all the
 # others within the cost to beat, so big rounds mostly fail (bench/results/lns-sizes.md, seed 0, 30 s: den312d
-# with 1,000 robots, 41% of the cells, 254,289 at 8 against 242,520 at 4; maze-32-32-2 with 256, 38%, 43,781
+# with 1,000 robots, 41% of the cells, 255,944 at 8 against 242,520 at 4; maze-32-32-2 with 256, 38%, 44,018
 # against 42,242). Below, 8 does better (random-32-32-10 with 256, 28%: 5,783 against 5,911; den312d with 512,
 # 21%: 48,849 against 49,941).
 DENSE_FLEET = 1 / 3

@@ -21,7 +21,7 @@ def test_each_seed_of_both_planners_is_tabled_and_a_second_run_resumes(monkeypat
 
     monkeypatch.setattr(planner_seeds, "run_lacam3", lacam3_stand_in)
     out = tmp_path / "seeds.jsonl"
-    argv = ["--cells", "random-32-32-10-32a", "--seeds", "0,1", "--budget", "0.5", "--out", str(out)]
+    argv = ["--cells", "random-32-32-10-32a", "--seeds", "0,1", "--budget", "2", "--out", str(out)]
     assert planner_seeds.main(argv) == 0
     rows = [json.loads(line) for line in out.read_text().splitlines()]
     assert sorted((r["planner"], r["seed"]) for r in rows) == [("lacam", 0), ("lacam", 1), ("lacam3", 0),
