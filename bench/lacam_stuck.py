@@ -27,6 +27,7 @@ import networkx as nx  # noqa: E402
 import numpy as np  # noqa: E402
 
 from llm_nar_ros.core.lacam import LaCAM, LaCAMOptions  # noqa: E402
+from llm_nar_ros.core.plan import lower_bound  # noqa: E402
 from llm_nar_ros.eval.evaluate import select_cells  # noqa: E402
 from record import add_out_arguments, out_path  # noqa: E402  (bench/record.py)
 
@@ -56,7 +57,7 @@ def stuck_summary(search: LaCAM, radius: int) -> dict:
     taken = set(q)
     return {"agents": search.n, "free_cells": len(free), "empty_cells": len(free) - search.n,
             "away": len(away), "h": search.closest_stats["h"], "reached_s": search.closest_stats["seconds"],
-            "start_h": sum(d[v] for d, v in zip(search.dist, search.starts)),
+            "start_h": lower_bound(search.instance),      # h of the start: the sum of shortest paths
             "away_distances": sorted(search.dist[i][q[i]] for i in away), "radius": radius,
             "cells_near_away": len(around), "empty_near_away": sum(1 for v in around if v not in taken)}
 

@@ -466,7 +466,7 @@ class LaCAM:
         paths (a dense fleet gains from them, a maze may not). ``stats["scatter"]`` lists what each found
         (``second_socs``, None for a search cut short) and ``second_soc``, the least."""
         opts, now = self.options, time.perf_counter()
-        if first.soc <= sum(d[s] for d, s in zip(self.dist, self.starts)) or not opts.second_searches:
+        if first.soc <= self._h(self.starts) or not opts.second_searches:
             return first                   # optimal already (or not asked for)
         stop = now + (deadline - now) / 3
         self._scatter(stop)
