@@ -12,7 +12,8 @@ try:
     from pybind11.setup_helpers import Pybind11Extension
 
     ext_modules = [Pybind11Extension(f"{package_name}.core._lns_native", [f"{package_name}/core/_lns_native.cpp"],
-                                     cxx_std=17, extra_compile_args=["-O2", "-ffp-contract=off"], optional=True)]
+                                     depends=[f"{package_name}/core/_lns_search.hpp"], cxx_std=17,
+                                     extra_compile_args=["-O2", "-ffp-contract=off"], optional=True)]
 except ImportError:  # no pybind11 in the build environment: the Python core alone
     ext_modules = []
 

@@ -43,6 +43,7 @@ VARIANTS = {
     "agent": {"lns_neighbourhoods": ("agent",)},
     "map": {"lns_neighbourhoods": ("map",)},
     "python": {"lns_native": False},
+    "astar": {"lns_replanner": "astar"},
     # Robots replanned per LNS round (the default: LaCAM.lns_size(), 8 or 4 where the fleet is dense).
     "size-2": {"lns_neighbourhood": 2},
     "size-4": {"lns_neighbourhood": 4},

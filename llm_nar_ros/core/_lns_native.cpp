@@ -1,9 +1,9 @@
 // The compiled core of core/lns.py (the same large neighbourhood search, round for round) and of
 // core/scatter.py (the same spread-out paths, pass for pass).
 //
-// Every step mirrors the Python in core/lns.py (SplitMix64 draws, neighbourhoods, the bounded space-time A*,
-// the ALNS weights), so that for a round count both return the same plan; only the tables differ: flat
-// arrays indexed by t * N + v instead of dicts. Built by setup.py as llm_nar_ros.core._lns_native.
+// Every step mirrors the Python in core/lns.py (SplitMix64 draws, neighbourhoods, the bounded replanners of
+// _lns_search.hpp, the ALNS weights), so that for a round count both return the same plan; only the tables
+// differ: flat arrays indexed by t * N + v instead of dicts. Built by setup.py as llm_nar_ros.core._lns_native.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
@@ -17,136 +17,20 @@
 #include <unordered_set>
 #include <vector>
 
+#include "_lns_search.hpp"
+
 namespace py = pybind11;
-using Clock = std::chrono::steady_clock;
 
 namespace {
 
 constexpr double kReaction = 0.01;
 constexpr double kMinWeight = 1e-6;
-constexpr long kBudget = 200000;
-
-struct SplitMix64 {
-  uint64_t state;
-  uint64_t next() {
-    state += 0x9E3779B97F4A7C15ULL;
-    uint64_t z = state;
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-    return z ^ (z >> 31);
-  }
-  int64_t below(int64_t n) { return static_cast<int64_t>(next() % static_cast<uint64_t>(n)); }
-  double uniform() { return static_cast<double>(next() >> 11) * (1.0 / 9007199254740992.0); }
-};
-
-struct Grid {
-  std::vector<int32_t> offsets, flat;  // CSR adjacency in the grid's action order
-  int N = 0;
-  int degree(int v) const { return offsets[v + 1] - offsets[v]; }
-};
-
-// Where every planned agent is at each time step, and who rests on which goal (core/lns.py: _Reservations).
-struct Reservations {
-  int N;
-  std::vector<int32_t> at;                       // rows * N, -1: nobody
-  std::vector<std::pair<int, int>> rest;         // goal cell -> (time from which the agent rests, agent)
-  explicit Reservations(int n_cells) : N(n_cells), rest(n_cells, {0, -1}) {}
-  int rows() const { return static_cast<int>(at.size() / N); }
-  int get(long t, int v) const {
-    if (t < 0 || t >= rows()) return -1;
-    return at[t * N + v];
-  }
-  void add(int agent, const std::vector<int>& path) {
-    if (static_cast<int>(path.size()) > rows()) at.resize(path.size() * N, -1);
-    for (size_t t = 0; t < path.size(); ++t) at[t * N + path[t]] = agent;
-    rest[path.back()] = {static_cast<int>(path.size()) - 1, agent};
-  }
-  void remove(int agent, const std::vector<int>& path) {
-    for (size_t t = 0; t < path.size(); ++t)
-      if (at[t * N + path[t]] == agent) at[t * N + path[t]] = -1;
-    if (rest[path.back()].second == agent) rest[path.back()] = {0, -1};
-  }
-  bool free(int u, int v, long t) const {
-    if (get(t, v) != -1) return false;
-    const auto& r = rest[v];
-    if (r.second != -1 && r.first <= t) return false;
-    if (u == v) return true;
-    int a = get(t, u);  // someone arriving on u at t from v: a swap
-    return a == -1 || get(t - 1, v) != a;
-  }
-  int last_visit(int v, long horizon) const {
-    for (long t = horizon; t >= 0; --t)
-      if (get(t, v) != -1) return static_cast<int>(t);
-    return -1;
-  }
-  void agents_at(int v, int rows_, std::vector<int>& out) const {
-    out.clear();
-    for (int t = 0; t < rows_; ++t) {
-      int a = get(t, v);
-      if (a != -1 && std::find(out.begin(), out.end(), a) == out.end()) out.push_back(a);
-    }
-    int r = rest[v].second;
-    if (r != -1 && std::find(out.begin(), out.end(), r) == out.end()) out.push_back(r);
-  }
-};
-
-// Space-time A* (core/lns.py: space_time_astar); parent cells per (t, v), valid where stamp == search id.
-struct SpaceTimeAStar {
-  std::vector<int32_t> parent, stamp;
-  int32_t search = 0;
-  bool timed_out = false;
-
-  bool run(const Grid& g, const int32_t* dist, int start, int goal, const Reservations& res, long horizon,
-           long bound, Clock::time_point deadline, std::vector<int>& path) {
-    const int N = g.N;
-    if (!res.free(start, start, 0)) return false;
-    const long after = res.last_visit(goal, horizon) + 1;
-    if (std::max<long>(after, dist[start]) > bound) return false;
-    horizon = std::min(horizon, bound);
-    const size_t need = static_cast<size_t>(horizon + 2) * N;
-    if (stamp.size() < need) {
-      stamp.resize(need, 0);
-      parent.resize(need, -1);
-    }
-    ++search;
-    using Entry = std::tuple<long, long, int>;  // (f, -t, v): the same order as Python's heap
-    std::priority_queue<Entry, std::vector<Entry>, std::greater<Entry>> open;
-    open.emplace(std::max<long>(dist[start], after), 0, start);
-    stamp[start] = search;
-    parent[start] = -1;
-    long expanded = 0;
-    while (!open.empty()) {
-      auto [f, neg_t, v] = open.top();
-      (void)f;
-      open.pop();
-      const long t = -neg_t;
-      if (v == goal && t >= after) {
-        path.assign(t + 1, 0);
-        int cell = v;
-        for (long s = t; s >= 0; --s) {
-          path[s] = cell;
-          cell = parent[s * N + cell];
-        }
-        return true;
-      }
-      ++expanded;
-      if (expanded > kBudget) return false;
-      if ((expanded & 1023) == 0 && Clock::now() > deadline) return false;
-      if (t >= horizon) continue;
-      for (int j = -1; j < g.degree(v); ++j) {
-        const int u = j < 0 ? v : g.flat[g.offsets[v] + j];
-        const long nf = std::max<long>(t + 1 + dist[u], after);
-        if (nf > bound) continue;
-        const size_t nkey = static_cast<size_t>(t + 1) * N + u;
-        if (stamp[nkey] == search || !res.free(v, u, t + 1)) continue;
-        stamp[nkey] = search;
-        parent[nkey] = v;
-        open.emplace(nf, -(t + 1), u);
-      }
-    }
-    return false;
-  }
-};
+using lns::Clock;
+using lns::Grid;
+using lns::Reservations;
+using lns::SafeIntervalAStar;
+using lns::SpaceTimeAStar;
+using lns::SplitMix64;
 
 std::vector<int> sample(SplitMix64& rng, std::vector<int> pool, size_t k) {
   k = std::min(k, pool.size());
@@ -270,7 +154,7 @@ py::dict refine(py::array_t<int32_t, py::array::c_style | py::array::forcecast> 
                 py::array_t<int32_t, py::array::c_style | py::array::forcecast> goals,
                 py::array_t<int32_t, py::array::c_style | py::array::forcecast> dists,
                 std::vector<std::vector<int>> paths, int width_height, uint64_t seed, int k_asked, long max_rounds,
-                double seconds, std::vector<bool> enabled) {
+                double seconds, std::vector<bool> enabled, bool sipp) {
   Problem P;
   P.grid.offsets.assign(offsets.data(), offsets.data() + offsets.size());
   P.grid.flat.assign(flat.data(), flat.data() + flat.size());
@@ -308,6 +192,7 @@ py::dict refine(py::array_t<int32_t, py::array::c_style | py::array::forcecast> 
     std::unordered_set<int> tabu;
     const size_t k = static_cast<size_t>(std::min(k_asked, n));
     SpaceTimeAStar astar;
+    SafeIntervalAStar intervals;
     std::vector<int> path;
     while (soc > bound && n > 1 && !(max_rounds && rounds >= max_rounds) && Clock::now() < deadline) {
       ++rounds;
@@ -337,8 +222,9 @@ py::dict refine(py::array_t<int32_t, py::array::c_style | py::array::forcecast> 
       for (size_t j = 0; j < order.size(); ++j) {
         const int i = order[j];
         rest_lb -= lbs[j];
-        if (!astar.run(P.grid, P.dist(i), paths[i][0], P.goals[i], res, horizon, old_cost - 1 - cost - rest_lb,
-                       deadline, path))
+        const long limit = old_cost - 1 - cost - rest_lb;
+        if (!(sipp ? intervals.run(P.grid, P.dist(i), paths[i][0], P.goals[i], res, horizon, limit, deadline, path)
+                   : astar.run(P.grid, P.dist(i), paths[i][0], P.goals[i], res, horizon, limit, deadline, path)))
           break;
         fresh.push_back(path);
         res.add(i, path);

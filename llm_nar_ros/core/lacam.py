@@ -67,6 +67,7 @@ class LaCAMOptions:
     lns_rounds: int = 0           # stop the refinement after this many rounds (0: at the time limit)
     lns_neighbourhoods: tuple = ("random", "agent", "map")   # which core/lns.py neighbourhoods ALNS may choose
     lns_native: Optional[bool] = None   # the compiled LNS core: None when built, True required, False never
+    lns_replanner: str = "sipp"   # how an LNS round replans a robot: "sipp" or "astar" (space-time A*), same costs
     seed: int = 0
     restart_rate: float = 0.001   # after a solution: chance per iteration to search again from the start
     node_limit: int = 0           # configurations kept; 0: about 20 M agent-cells (memory stays near 1 GB)
@@ -100,6 +101,8 @@ class LaCAMOptions:
         if unknown or not self.lns_neighbourhoods:
             raise ConfigError(f"lns_neighbourhoods must be a non-empty subset of random, agent, map, got "
                               f"{self.lns_neighbourhoods!r}")
+        if self.lns_replanner not in ("sipp", "astar"):
+            raise ConfigError(f"lns_replanner must be 'sipp' or 'astar', got {self.lns_replanner!r}")
         if self.lns_neighbourhood < 0:
             raise ConfigError(f"lns_neighbourhood must be >= 0, got {self.lns_neighbourhood}")
         if not self.guide_weight >= 0:
@@ -597,13 +600,13 @@ class LaCAM:
         size = opts.lns_neighbourhood or self.lns_size()
         paths, lns = refine(grid, self.goals, self._dists_for_native(), ids, deadline, self.rng.getrandbits(64),
                             size, opts.lns_rounds, opts.lns_neighbourhoods,
-                            opts.lns_native)
+                            opts.lns_native, opts.lns_replanner)
         # (The sum of loss is LaCAM*'s figure; the refined plan is judged by its sum of costs alone.)
         out = self._result("solved", None, t0, result.first_solution_s, result.first_soc, result.iterations,
                            False, result.stats.get("configurations_kept", 0), None, paths)
         out.stats["lns"] = {"rounds": lns.rounds, "improved": lns.improved, "failed": lns.failed,
                             "history": lns.history, "native": lns.native, "chosen": lns.chosen, "gains": lns.gains,
-                            "size": size}
+                            "size": size, "replanner": opts.lns_replanner}
         return out
 
     def lns_size(self) -> int:

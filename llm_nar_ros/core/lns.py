@@ -1,14 +1,17 @@
 """Large neighbourhood search over a MAPF plan (MAPF-LNS2, Li et al. AAAI 2022): lower the sum of costs.
 
-Take a valid plan, pick a few agents (a neighbourhood), drop their paths, replan them one after the other with
-space-time A* around everyone else's paths (prioritised planning, in a random order), and keep the new paths
-only if their sum of costs is lower. Any valid plan stays valid, so it is an anytime refinement for the plans
-of a complete search such as LaCAM* (LaCAM3 refines the same way).
+Take a valid plan, pick a few agents (a neighbourhood), drop their paths, replan them one after the other
+around everyone else's paths (prioritised planning, in a random order), and keep the new paths only if their
+sum of costs is lower. Each agent is replanned by SIPP (``safe_interval_astar``: A* over a cell's free time
+intervals, so waiting costs no expansions; LaCAM3's refiner does the same), or by space-time A*
+(``space_time_astar``, ``replanner="astar"``: the same costs, many more expansions on a crowded plan). Any
+valid plan stays valid, so it is an anytime refinement for the plans of a complete search such as LaCAM*
+(LaCAM3 refines the same way).
 
 Three neighbourhoods, chosen adaptively (ALNS: each one's weight follows the cost it recently saved per agent):
 ``random`` agents; ``agent``-based (the agent furthest behind its shortest path, not picked lately, and the
 agents standing on a shortest path of it); ``map``-based (the agents through an intersection and the cells
-around it). The search is bounded by the cost to beat: an agent's A* drops every node whose cost, plus the
+around it). The search is bounded by the cost to beat: an agent's search drops every node whose cost, plus the
 shortest paths of the agents still to replan, cannot improve on the old paths, so a round that cannot pay
 fails in a few expansions instead of exhausting its budget.
 
@@ -20,6 +23,7 @@ break every tie the same way, so for a round count they return the same plan (te
 
 from __future__ import annotations
 
+import bisect
 import heapq
 import time
 from dataclasses import dataclass, field
@@ -36,6 +40,8 @@ NEIGHBOURHOODS = ("random", "agent", "map")
 REACTION = 0.01          # ALNS: how fast a neighbourhood's weight follows its recent savings (MAPF-LNS2's 0.01)
 MIN_WEIGHT = 1e-6        # a weight never reaches 0, so every enabled neighbourhood stays possible
 EXPANSION_BUDGET = 200_000
+FOREVER = 1 << 40        # the end of a safe interval that never closes (_lns_search.hpp: kForever)
+REPLANNERS = ("sipp", "astar")
 _MASK = (1 << 64) - 1
 
 
@@ -73,26 +79,54 @@ class SplitMix64:
 
 
 class _Reservations:
-    """Where every planned agent is at each time step (``t * N + v -> agent``), and who rests on which goal."""
+    """Where every planned agent is at each time step (``t * N + v -> agent``), who rests on which goal, and per
+    cell the sorted times someone stands there, from which its safe intervals follow (cached until they change)."""
 
     def __init__(self, n_cells: int):
         self.N = n_cells
         self.at: dict[int, int] = {}
         self.rest: dict[int, tuple[int, int]] = {}   # goal cell -> (time from which the agent rests, agent)
+        self.occupied: dict[int, list[int]] = {}     # cell -> sorted times someone stands there
+        self._intervals: dict[int, list[tuple[int, int]]] = {}   # cell -> its safe intervals, while valid
 
     def add(self, agent: int, path: Sequence[int]) -> None:
         N = self.N
         for t, v in enumerate(path):
             self.at[t * N + v] = agent
+            bisect.insort(self.occupied.setdefault(v, []), t)
+            self._intervals.pop(v, None)
         self.rest[path[-1]] = (len(path) - 1, agent)
+        self._intervals.pop(path[-1], None)
 
     def remove(self, agent: int, path: Sequence[int]) -> None:
         N = self.N
         for t, v in enumerate(path):
             if self.at.get(t * N + v) == agent:
                 del self.at[t * N + v]
+                times = self.occupied[v]
+                del times[bisect.bisect_left(times, t)]
+                self._intervals.pop(v, None)
         if self.rest.get(path[-1], (0, -1))[1] == agent:
             del self.rest[path[-1]]
+        self._intervals.pop(path[-1], None)
+
+    def intervals(self, v: int) -> list[tuple[int, int]]:
+        """The maximal runs ``(first, last)`` of time steps in which v is free, in time order; the last ends at
+        ``FOREVER`` unless someone rests on v (then v is never free from that agent's rest on)."""
+        out = self._intervals.get(v)
+        if out is not None:
+            return out
+        r = self.rest.get(v)
+        cap = r[0] - 1 if r is not None else FOREVER
+        out, first = [], 0
+        for t in self.occupied.get(v, ()):
+            if t > first and first <= cap:
+                out.append((first, min(t - 1, cap)))
+            first = t + 1
+        if first <= cap:
+            out.append((first, cap))
+        self._intervals[v] = out
+        return out
 
     def free(self, u: int, v: int, t: int) -> bool:
         """Whether an agent may move u -> v arriving at t (v empty at t, no swap, v not someone's rest)."""
@@ -170,6 +204,70 @@ def space_time_astar(adj: Sequence[Sequence[int]], dist: Sequence[int], start: i
                 continue
             parent[nkey] = key
             heapq.heappush(open_, (f, -(t + 1), u))
+    return None
+
+
+def _interval_end(span: tuple[int, int]) -> int:
+    return span[1]
+
+
+def safe_interval_astar(adj: Sequence[Sequence[int]], dist: Sequence[int], start: int, goal: int,
+                        res: _Reservations, horizon: int, budget: int = EXPANSION_BUDGET,
+                        deadline: float = float("inf"), bound: int = 1 << 60) -> Optional[list[int]]:
+    """``space_time_astar``'s path cost by SIPP (Phillips & Likhachev 2011): A* over (cell, safe interval) with the
+    earliest arrival in each, so that waiting costs no expansions; the goal is reached in its last, open interval
+    (which opens after the last visit, as ``after`` does). Ties: (f, distance, arrival, cell, interval)."""
+    if not res.free(start, start, 0):
+        return None
+    after = res.last_visit(goal, horizon) + 1
+    if max(after, dist[start]) > bound:
+        return None
+    horizon = min(horizon, bound)
+    arrival: dict[tuple[int, int], int] = {(start, 0): 0}    # free at 0, so its first interval holds 0
+    parent: dict[tuple[int, int], Optional[tuple[int, int]]] = {(start, 0): None}
+    # Ordered by f = max(arrival + distance, after) as space_time_astar, ties to the node nearer the goal, then to
+    # the earlier arrival: many nodes tie at ``after`` (a goal visited late), and this runs straight for the goal
+    # where "deeper first" (space_time_astar's tie) would try the latest arrivals first. f depends on the arrival,
+    # not on the node alone, so a node may be expanded before its earliest arrival is known: one reached earlier
+    # later is opened again (A* with an admissible heuristic and re-opening: the first goal expanded is cheapest).
+    open_ = [(max(dist[start], after), dist[start], 0, start, 0)]
+    expanded = 0
+    while open_:
+        _, _, t, v, k = heapq.heappop(open_)
+        if arrival[(v, k)] != t:
+            continue                                  # a stale entry: reached earlier since
+        last = res.intervals(v)[k][1]
+        if v == goal and last == FOREVER:
+            path = [v] * (t + 1)
+            node = (v, k)
+            while parent[node] is not None:
+                p = parent[node]
+                for s in range(arrival[p], arrival[node]):
+                    path[s] = p[0]                    # waiting in p's interval
+                node = p
+            return path
+        expanded += 1
+        if expanded > budget or ((expanded & 1023) == 0 and time.perf_counter() > deadline):
+            return None
+        latest = FOREVER if last == FOREVER else last + 1     # the last arrival that leaves v in time
+        for u in adj[v]:
+            spans = res.intervals(u)
+            # from the first interval still open at t + 1 (the earlier ones all close before it)
+            for kk in range(bisect.bisect_left(spans, t + 1, key=_interval_end), len(spans)):
+                first = spans[kk][0]
+                when = max(t + 1, first)
+                if when > latest or when > horizon:
+                    break
+                f = max(when + dist[u], after)
+                if f > bound:
+                    break                             # later intervals only arrive later
+                if not res.free(v, u, when):
+                    continue                          # a swap: only where v is taken at ``when``
+                if when >= arrival.get((u, kk), FOREVER):
+                    continue
+                arrival[(u, kk)] = when
+                parent[(u, kk)] = (v, k)
+                heapq.heappush(open_, (f, dist[u], when, u, kk))
     return None
 
 
@@ -254,8 +352,10 @@ def _choose(weights: list[float], rng: SplitMix64) -> int:
 
 
 def _refine_python(adj, goals: Sequence[int], dists, paths: list[list[int]], n_cells: int, width_height: int,
-                   seed: int, k: int, max_rounds: int, deadline: float, enabled: Sequence[bool]) -> dict:
+                   seed: int, k: int, max_rounds: int, deadline: float, enabled: Sequence[bool],
+                   sipp: bool = True) -> dict:
     n = len(paths)
+    replan = safe_interval_astar if sipp else space_time_astar
     rng = SplitMix64(seed)
     res = _Reservations(n_cells)
     for i, p in enumerate(paths):
@@ -290,8 +390,8 @@ def _refine_python(adj, goals: Sequence[int], dists, paths: list[list[int]], n_c
         rest_lb, cost, new = sum(lbs), 0, {}
         for j, i in enumerate(order):
             rest_lb -= lbs[j]
-            p = space_time_astar(adj, dists[i], paths[i][0], goals[i], res, horizon, deadline=deadline,
-                                 bound=old_cost - 1 - cost - rest_lb)
+            p = replan(adj, dists[i], paths[i][0], goals[i], res, horizon, deadline=deadline,
+                       bound=old_cost - 1 - cost - rest_lb)
             if p is None:
                 break
             new[i] = p
@@ -319,13 +419,16 @@ def _refine_python(adj, goals: Sequence[int], dists, paths: list[list[int]], n_c
 
 def refine(grid: GridMap, goals: Sequence[int], dists: Sequence[Sequence[int]], paths: list[list[int]],
            deadline: float, seed: int, neighbourhood: int = 8, max_rounds: int = 0,
-           neighbourhoods: Sequence[str] = NEIGHBOURHOODS, native: Optional[bool] = None
-           ) -> tuple[list[list[int]], LNSStats]:
+           neighbourhoods: Sequence[str] = NEIGHBOURHOODS, native: Optional[bool] = None,
+           replanner: str = "sipp") -> tuple[list[list[int]], LNSStats]:
     """Rounds of LNS until ``deadline`` (time.perf_counter()) or ``max_rounds`` (0: no limit; a round count
     makes the outcome independent of the machine's speed); returns the best plan and what happened.
 
     ``neighbourhoods``: which of ``NEIGHBOURHOODS`` may be chosen; ``native``: None runs the compiled core when
-    it is built, True requires it, False runs the Python."""
+    it is built, True requires it, False runs the Python; ``replanner``: how a round replans each agent, "sipp"
+    (``safe_interval_astar``) or "astar" (``space_time_astar``; the same costs, more expansions)."""
+    if replanner not in REPLANNERS:
+        raise ValueError(f"replanner must be one of {REPLANNERS}, got {replanner!r}")
     unknown = set(neighbourhoods) - set(NEIGHBOURHOODS)
     if unknown or not neighbourhoods:
         raise ValueError(f"neighbourhoods must be a non-empty subset of {NEIGHBOURHOODS}, got {neighbourhoods}")
@@ -340,10 +443,10 @@ def refine(grid: GridMap, goals: Sequence[int], dists: Sequence[Sequence[int]], 
         table = np.asarray(dists, dtype=np.int32)
         out = _lns_native.refine(offsets, flat, np.asarray(goals, dtype=np.int32), table, paths,
                                  grid.width + grid.height, seed & _MASK, neighbourhood, max_rounds,
-                                 max(0.0, deadline - time.perf_counter()), enabled)
+                                 max(0.0, deadline - time.perf_counter()), enabled, replanner == "sipp")
     else:
         out = _refine_python(adj, goals, dists, paths, n_cells, grid.width + grid.height, seed, neighbourhood,
-                             max_rounds, deadline, enabled)
+                             max_rounds, deadline, enabled, replanner == "sipp")
     stats = LNSStats(rounds=out["rounds"], improved=out["improved"], failed=out["failed"], soc_before=soc,
                      soc_after=sum(len(p) - 1 for p in out["paths"]), native=use_native,
                      history=[tuple(h) for h in out["history"]],

@@ -191,7 +191,7 @@ def test_a_dense_fleet_is_refined_in_smaller_rounds():
                                  {"lns_neighbourhood": -1}, {"guide_weight": -1.0},
                                  {"lns_neighbourhoods": ()}, {"lns_neighbourhoods": ("random", "ring")},
                                  {"scatter": "always"}, {"scatter_margin": -1}, {"monte_carlo": 0},
-                                 {"second_searches": -1}])
+                                 {"second_searches": -1}, {"lns_replanner": "cbs"}])
 def test_options_are_checked(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         LaCAMOptions(**bad)
