@@ -27,6 +27,7 @@ from .commands.replay import add_replay
 from .commands.report import add_report
 from .commands.solve import add_solve
 from .commands.train_fusion import add_train_fusion
+from .commands.train_llm import add_train_llm
 from .core.errors import LlmNarError
 
 
@@ -35,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     # The order of `llm-nar --help`.
     for add in (add_solve, add_make_params, add_replay, add_gen_data, add_train_nar, add_aggregate, add_evaluate,
-                add_report, add_collect, add_train_fusion, add_lifelong, add_policy_server):
+                add_report, add_collect, add_train_fusion, add_train_llm, add_lifelong, add_policy_server):
         add(sub)
     return ap
 

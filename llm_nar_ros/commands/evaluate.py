@@ -154,7 +154,8 @@ def command_line(args) -> str:
         argv += (["--base-url", args.base_url or "", "--model", args.model or ""] if args.backend == "http"
                  else (["--model-path", args.model_path] if args.model_path else [])
                  + ["--llm-decoding", args.llm_decoding, "--llm-dtype", args.llm_dtype,
-                    "--llm-threads", str(args.llm_threads)])
+                    "--llm-threads", str(args.llm_threads)]
+                 + (["--llm-adapter", args.llm_adapter] if getattr(args, "llm_adapter", None) else []))
         # what a re-run needs to measure the same (a fleet's local prompts take minutes per step)
         argv += ["--llm-timeout", f"{args.llm_timeout:g}"] if args.llm_timeout != 30.0 else []
         argv += ["--no-adapt-timeout"] if getattr(args, "no_adapt_timeout", False) else []

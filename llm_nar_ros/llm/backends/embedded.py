@@ -47,6 +47,9 @@ the reply tokens, taken from the forward passes that fed them; the last reply to
 single-token pass. Rows align with ``token_spans`` (always given): one per reply token that lies, at least
 partly, in the returned text (EOS excluded).
 
+Adapter (``adapter``): a LoRA adapter directory of ``llm-nar train-llm`` (peft format), merged into the
+weights at load; the model name becomes ``<model>+<adapter directory name>``.
+
 ``dtype``: ``"auto"`` (default: bfloat16 where the CPU has AVX512-BF16 or AMX, where it was about twice as
 fast as fp32; float32 elsewhere, since emulated bf16 was 7x slower than fp32 on an AVX2-only AMD EPYC),
 ``"bfloat16"`` or ``"float32"``; greedy replies may differ between the two.
@@ -133,7 +136,8 @@ class EmbeddedBackend:
     def __init__(self, model_path: Optional[str | os.PathLike] = None, cache_dir: Optional[str | os.PathLike] = None,
                  threads: int = 1, seed: Optional[int] = 0, max_new_tokens: int = 256, hidden_states: bool = False,
                  timeout_s: Optional[float] = None, *, draft: bool = True, constrained_moves: bool = True,
-                 dtype: str = "auto", decoding: Optional[str] = None):
+                 dtype: str = "auto", decoding: Optional[str] = None,
+                 adapter: Optional[str | os.PathLike] = None):
         if threads < 1:
             raise BackendError(f"threads must be >= 1, not {threads}")
         if max_new_tokens < 1:
@@ -158,6 +162,8 @@ class EmbeddedBackend:
         self.load_info: dict = {}
         t0 = time.perf_counter()
         self.model, self.tokenizer, self.model_name = self._load(model_path, cache_dir)
+        if adapter:
+            self._merge_adapter(Path(adapter).expanduser())
         self._setup()
         self.load_info["load_s"] = time.perf_counter() - t0
 
@@ -204,6 +210,21 @@ class EmbeddedBackend:
             hf_logging.set_verbosity(verbosity)
             if bars:
                 hf_logging.enable_progress_bar()
+
+    def _merge_adapter(self, path: Path) -> None:
+        """Merge a LoRA adapter (``train-llm``'s, peft format) into the loaded weights: afterwards the model is a
+        plain one again, as fast as without it."""
+        if not (path / "adapter_config.json").is_file():
+            raise BackendError(f"{path}: not a LoRA adapter directory (no adapter_config.json)")
+        try:
+            from peft import PeftModel
+
+            self.model = PeftModel.from_pretrained(self.model, str(path), is_trainable=False).merge_and_unload()
+        except Exception as exc:  # peft raises many kinds (a mismatched base model: size mismatch errors)
+            raise BackendError(f"{path}: could not load the adapter: {type(exc).__name__}: {exc}") from exc
+        self.model.eval()
+        self.model_name = f"{self.model_name}+{path.name}"
+        self.load_info["adapter"] = str(path)
 
     def _from_dir(self, transformers, path: Path):
         tok = transformers.AutoTokenizer.from_pretrained(path, local_files_only=True)
