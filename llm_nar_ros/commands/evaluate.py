@@ -106,6 +106,16 @@ def _llm(args):
                   "decoding": args.llm_decoding, "dtype": resolve_dtype(args.llm_dtype)}
     if args.llm_prompt != "auto":   # auto (the default) is the paper's prompt wherever it fits: older records
         config["prompt"] = args.llm_prompt
+    if args.backend != "http" and getattr(args, "llm_adapter", None):
+        from ..eval.evaluate import sha256_of
+        from ..llm.backends.options import BackendOptionError, check_adapter
+
+        try:
+            weights = check_adapter(args.llm_adapter) / "adapter_model.safetensors"
+        except BackendOptionError as exc:
+            raise BackendOptionError("adapter", f"--llm-adapter: {exc}") from None
+        # the path as typed; the sha256 of its weights is what identifies the adapter
+        config.update(adapter=args.llm_adapter, adapter_sha256=sha256_of(weights) if weights.is_file() else None)
     # On Dask workers each worker builds the planner; the command itself needs only what identifies it.
     on_workers = bool(args.scheduler) or args.workers > 1
     planner = None if on_workers else planner_from_args(args)

@@ -301,9 +301,18 @@ def train_llm(data: str | Path, out: str | Path, options: TuneOptions, *, model_
 
 
 def _machine() -> str:
+    """The CPU this ran on, as /proc/cpuinfo names it (the platform's machine type elsewhere)."""
     import platform
 
-    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs (no GPU)"
+    name = platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{name}, {os.cpu_count()} CPUs, no GPU"
 
 
 def plot_learning_curve(history: dict, path: Path) -> None:

@@ -16,6 +16,7 @@ from llm_nar_ros.core.grid import ACTIONS
 from llm_nar_ros.llm.backends.embedded import EmbeddedBackend
 from llm_nar_ros.llm.backends.options import BackendOptionError, backend_options
 from llm_nar_ros.llm.backends.scoring import MOVE_WORDS, score_moves
+from llm_nar_ros.llm.local_model import merged_model_directory
 from llm_nar_ros.llm.tune import TuneError, TuneOptions, example_tokens, move_loss, train_llm, word_indices
 from llm_nar_ros.llm.tune_data import collect_tune_data, load_states, local_examples, paper_example
 
@@ -105,8 +106,12 @@ def test_train_llm_lowers_the_loss_saves_resumes_and_the_adapter_changes_scores(
     toks, _ = example_tokens(base, rows[0], "local", 4096)
     a, b = score_moves(base, toks).logprobs, score_moves(tuned, toks).logprobs
     assert np.abs(a - b).max() > 0.05
-    base.close()
-    tuned.close()
+    # the merged model directory (what `transformers serve` loads) scores as the adapter does
+    merged = EmbeddedBackend(model_path=merged_model_directory(adapter, tmp_path / "merged"), dtype="float32",
+                             threads=2, decoding="scored")
+    np.testing.assert_allclose(score_moves(merged, toks).logprobs, b, atol=1e-3)
+    for be in (base, tuned, merged):
+        be.close()
 
 
 def test_a_bad_adapter_is_rejected_naming_it(tmp_path):

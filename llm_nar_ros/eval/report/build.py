@@ -15,6 +15,7 @@ from .lifelong import section_lifelong
 from .llm_leg import section_llm_leg
 from .results import GATE_CLOSED, HIDDEN, NAR_GREEDY, OURS, ReportError, Results, load_results_dir
 from .scale import section_scale
+from .tuned_llm import section_tuned_llm
 from .sections import (section_collisions, section_csr, section_faults, section_header, section_means,
                        section_runtime, section_soc_gap, section_tables_i_ii, section_training,
                        section_trajectories)
@@ -42,6 +43,7 @@ def render_markdown(res: Results, label: str, link: str) -> str:
     lines += section_soc_gap(res)
     lines += section_scale(res, label, link)
     lines += section_llm_leg(res)
+    lines += section_tuned_llm(res, link)
     lines += section_ablations(res, link)
     lines += section_collisions(res)
     lines += section_faults(res)

@@ -35,10 +35,18 @@ def check_base_url(base_url: str) -> str:
     return base
 
 
+# The adapter shipped in the package, by the name the docs give it (found from any working directory).
+SHIPPED_ADAPTER = Path(__file__).resolve().parents[2] / "weights" / "smollm2-mapf-lora"
+SHIPPED_ADAPTER_NAME = "llm_nar_ros/weights/smollm2-mapf-lora"
+
+
 def check_adapter(adapter) -> Path:
     """The adapter directory (one holding ``adapter_config.json``, as ``train-llm`` writes it), or
-    ``BackendOptionError`` naming ``adapter``."""
+    ``BackendOptionError`` naming ``adapter``. ``llm_nar_ros/weights/smollm2-mapf-lora`` that is not there
+    relative to the working directory is the package's own."""
     path = Path(str(adapter)).expanduser()
+    if not path.exists() and path.as_posix().rstrip("/") == SHIPPED_ADAPTER_NAME:
+        path = SHIPPED_ADAPTER
     if not path.is_dir():
         raise BackendOptionError("adapter", f"{path}: no such directory (a LoRA adapter directory of "
                                  "`llm-nar train-llm`, e.g. llm_nar_ros/weights/smollm2-mapf-lora)")
@@ -84,8 +92,7 @@ def backend_options(name: str, *, model_path: Optional[str] = None, base_url: Op
     opts = {"model_path": model_path or None, "threads": threads, "timeout_s": timeout_s, "decoding": decoding,
             "dtype": dtype, "adapt_timeout": bool(adapt_timeout)}
     if adapter:
-        check_adapter(adapter)
-        opts["adapter"] = str(adapter)
+        opts["adapter"] = str(check_adapter(adapter))
     if seed is not None:
         opts["seed"] = seed
     if hidden_states:

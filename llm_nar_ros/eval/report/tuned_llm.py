@@ -1,0 +1,101 @@
+"""The report's "Tuned LLM" section: SmolLM2 with the LoRA adapter of ``llm-nar train-llm`` alone on the paper's
+cells, beside the untuned model and the paper's GPT-3.5-turbo rows (Tables I and II), with its learning curve.
+
+Reads ``tuned-llm/llm-*.jsonl`` (``llm-nar evaluate --planner llm --llm-adapter ... --out
+bench/results/tuned-llm --record``) and ``tuned-llm/history.json`` (the shipped adapter's training history);
+a missing file gives a line saying how to make it.
+"""
+
+from __future__ import annotations
+
+import statistics
+
+from ..evaluate import paper_cells
+from ..formats import num, paper_pct, table
+from ..paper import AVERAGE_STEP, SUCCESS_RATE
+from .results import LLM, Results, read_json
+from .stats import per_cell
+
+TUNED_DIR = "tuned-llm"
+GPT = "GPT-3.5-turbo"
+ADAPTER = "llm_nar_ros/weights/smollm2-mapf-lora"
+
+
+def _tuned_files(res: Results) -> list[str]:
+    return sorted(f for f in res.episodes if f.startswith(TUNED_DIR + "/llm"))
+
+
+def _label(rel: str, rows: list[dict]) -> str:
+    cfg = rows[0].get("config", {})
+    return f"tuned SmolLM2, {cfg.get('prompt', 'paper')} prompt, {cfg.get('decoding', '?')}"
+
+
+def _p50_ms(rows: list[dict]) -> str:
+    vals = [r["planner_ms"]["p50"] for r in rows if r.get("planner_ms")]
+    return f"{statistics.median(vals):.0f} ms" if vals else "-"
+
+
+def _history_lines(res: Results, link: str) -> list[str]:
+    hist = read_json(res.root / TUNED_DIR / "history.json")
+    if not isinstance(hist, dict) or not hist.get("loss"):
+        return [f"`{TUNED_DIR}/history.json` is missing: copy the shipped adapter's ({ADAPTER}/history.json).", ""]
+    s = hist["settings"]
+    val = hist["val"][-1] if hist.get("val") else {}
+    acc = ", ".join(f"{k} prompt {100 * v['accuracy']:.1f}%" for k, v in val.items() if isinstance(v, dict))
+    first = hist["val"][0] if hist.get("val") else {}
+    first_acc = ", ".join(f"{k} {100 * v['accuracy']:.1f}%" for k, v in first.items() if isinstance(v, dict))
+    return [f"Training (`{ADAPTER}/README.md`): LoRA rank {s['rank']} (alpha {s['alpha']}) on every projection of "
+            f"SmolLM2-135M-Instruct, {len(hist['loss'])} steps of one state each (prompts {', '.join(s['prompts'])} "
+            f"in turn), lr {s['lr']:g}, on {hist['train_states']} CBS-labelled states; "
+            f"{hist.get('train_s', 0) / 60:.0f} min on {hist.get('machine', '?')}. Validation ({hist['val_states']} "
+            f"states of held-out instances), the move = CBS's: {acc} at step {val.get('step', '?')} "
+            f"(step {first.get('step', '?')}: {first_acc}).", "",
+            f"![train-llm learning curve]({link}/{TUNED_DIR}/learning_curve.png)", ""]
+
+
+def section_tuned_llm(res: Results, link: str) -> list[str]:
+    lines = ["## Tuned LLM", "",
+             "SmolLM2-135M-Instruct task-tuned on CBS's moves (`llm-nar train-llm`, LoRA), run alone as the "
+             "paper's LLM baseline is: every agent's move from the LLM, the environment's rules the only shield.", ""]
+    lines += _history_lines(res, link)
+    files = _tuned_files(res)
+    if not files:
+        return lines + [f"No episodes of the tuned LLM yet: `llm-nar evaluate --planner llm --llm-decoding scored "
+                        f"--llm-prompt local --llm-adapter {ADAPTER} --out bench/results/{TUNED_DIR} --record "
+                        "--tag tuned-local`.", ""]
+    cells = paper_cells()
+    untuned = per_cell(res.rows(LLM), cells) if res.has(LLM) else {}
+    runs = [(rel, per_cell(res.episodes[rel], cells)) for rel in files]
+    ran = [c for c in cells if any(summary.get(c.name, {}).get("episodes") for _, summary in runs)]
+    header = ["cell", f"{GPT} (paper)", "untuned SmolLM2 (ours)"] + [_label(rel, res.episodes[rel]) for rel in files]
+    rows_sr, rows_as = [], []
+    beats = {rel: [0, 0] for rel in files}
+    for c in ran:
+        key = (c.side, c.ratio, c.agents)
+        base = untuned.get(c.name) if untuned.get(c.name, {}).get("episodes") else None
+        sr = [c.name, paper_pct(SUCCESS_RATE[GPT][key]), paper_pct(base["success"]) if base else "-"]
+        avs = [c.name, num(AVERAGE_STEP[GPT][key], 2), num(base["avg_step"], 2) if base else "-"]
+        for rel, summary in runs:
+            row = summary.get(c.name)
+            if row is None or not row["episodes"]:
+                sr.append("-")
+                avs.append("-")
+                continue
+            ok = row["success"] >= SUCCESS_RATE[GPT][key]
+            beats[rel][0] += ok
+            beats[rel][1] += 1
+            sr.append(("**" if ok else "") + paper_pct(row["success"]) + ("**" if ok else "")
+                      + f" ({row['episodes']} ep.)")
+            avs.append(num(row["avg_step"], 2))
+        rows_sr.append(sr)
+        rows_as.append(avs)
+    lines += ["Success rate in % (Table I's measure; bold: at or above GPT-3.5-turbo's):", ""]
+    lines += table(header, rows_sr) + [""]
+    lines += ["Average step (Table II's measure, a fraction of T_max; lower is better):", ""]
+    lines += table(header, rows_as) + [""]
+    for rel in files:
+        won, n = beats[rel]
+        lines.append(f"- {_label(rel, res.episodes[rel])} (`{rel}`): at or above GPT-3.5-turbo on {won} of the "
+                     f"{n} cells it ran on; per step (the planner's time, median of the episodes' p50s) "
+                     f"{_p50_ms(res.episodes[rel])} on this CPU.")
+    return lines + [""]
