@@ -93,9 +93,20 @@ def section_tuned_llm(res: Results, link: str) -> list[str]:
     lines += table(header, rows_sr) + [""]
     lines += ["Average step (Table II's measure, a fraction of T_max; lower is better):", ""]
     lines += table(header, rows_as) + [""]
+    def mean_of(summary: dict, cells_run) -> str:
+        vals = [summary[c.name]["success"] for c in cells_run if summary.get(c.name, {}).get("episodes")]
+        return f"{100 * statistics.fmean(vals):.2f}%" if vals else "-"
+
+    gpt = statistics.fmean(SUCCESS_RATE[GPT][(c.side, c.ratio, c.agents)] for c in ran)
+    lines.append(f"- Mean success over these {len(ran)} cells: GPT-3.5-turbo {100 * gpt:.2f}% (paper), untuned "
+                 f"SmolLM2 {mean_of(untuned, ran)}, "
+                 + ", ".join(f"{_label(rel, res.episodes[rel])} {mean_of(summary, ran)}" for rel, summary in runs)
+                 + ".")
     for rel in files:
         won, n = beats[rel]
         lines.append(f"- {_label(rel, res.episodes[rel])} (`{rel}`): at or above GPT-3.5-turbo on {won} of the "
                      f"{n} cells it ran on; per step (the planner's time, median of the episodes' p50s) "
                      f"{_p50_ms(res.episodes[rel])} on this CPU.")
+    lines.append("- The paper's claim (LLM-NAR above both the LLM and the GNN-NAR alone) needs the fusion retrained on "
+                 "the tuned LLM's Theta; until `tuned-llm/llm_nar-*.jsonl` exists it is not tested here.")
     return lines + [""]
