@@ -1,0 +1,44 @@
+"""The report's Tuned LLM section: the tuned LLM's cells against GPT-3.5-turbo's row, counted from the raw rows."""
+
+import json
+import shutil
+from pathlib import Path
+
+from llm_nar_ros.eval.paper import SUCCESS_RATE
+from llm_nar_ros.eval.report.results import load_results_dir
+from llm_nar_ros.eval.report.tuned_llm import section_tuned_llm
+
+ROOT = Path(__file__).resolve().parents[2]
+RECORD = ROOT / "bench" / "results" / "tuned-llm"
+
+
+def _results(tmp_path, rows):
+    d = tmp_path / "results" / "tuned-llm"
+    d.mkdir(parents=True)
+    (d / "llm-tuned-local.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    shutil.copy(RECORD / "history.json", d / "history.json")
+    return load_results_dir(tmp_path / "results")
+
+
+def test_the_count_against_gpt_is_the_raw_rows_count(tmp_path):
+    rows = [json.loads(line) for line in (RECORD / "llm-tuned-local.jsonl").read_text().splitlines() if line]
+    text = "\n".join(section_tuned_llm(_results(tmp_path, rows), ".."))
+    by_cell: dict[str, list[float]] = {}
+    for r in rows:
+        by_cell.setdefault(r["cell"], []).append(r["success_rate"])
+    won = 0
+    for cell, rates in by_cell.items():
+        r0 = next(r for r in rows if r["cell"] == cell)
+        won += sum(rates) / len(rates) >= SUCCESS_RATE["GPT-3.5-turbo"][(r0["side"], r0["ratio"], r0["agents"])]
+    assert f"at or above GPT-3.5-turbo on {won} of the {len(by_cell)} cells" in text
+    assert "learning_curve.png" in text and "not tested here" in text
+
+
+def test_a_cell_below_gpt_is_not_bold_and_one_above_is(tmp_path):
+    rows = [json.loads(line) for line in (RECORD / "llm-tuned-local.jsonl").read_text().splitlines() if line]
+    two = [dict(r, success_rate=1.0) for r in rows if r["cell"] == "8x8-0pct-8a"] + \
+          [dict(r, success_rate=0.0) for r in rows if r["cell"] == "28x28-0pct-2a"]
+    text = "\n".join(section_tuned_llm(_results(tmp_path, two), ".."))
+    assert "| 8x8-0pct-8a | 75.00 | - | **100.00** (1 ep.) |" in text
+    assert "| 28x28-0pct-2a | 100.00 | - | 0.00 (1 ep.) |" in text
+    assert "on 1 of the 2 cells" in text
