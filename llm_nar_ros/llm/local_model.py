@@ -37,26 +37,18 @@ def model_directory(path: Optional[str] = None) -> Path:
 
 
 def merged_model_directory(adapter: str | Path, out: str | Path, model_path: Optional[str] = None) -> Path:
-    import os
-    import shutil
-    import tempfile
-
     from .backends.embedded import EmbeddedBackend
+    from .tune import write_dir_atomically
 
     out = Path(out).expanduser()
     backend = EmbeddedBackend(model_path=model_path, dtype="float32", adapter=adapter)
+
+    def write(d: Path) -> None:
+        backend.model.save_pretrained(d)
+        backend.tokenizer.save_pretrained(d)
+
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=out.name + ".tmp-", dir=out.parent))
-        try:
-            backend.model.save_pretrained(tmp)
-            backend.tokenizer.save_pretrained(tmp)
-            if out.exists():
-                shutil.rmtree(out)
-            os.replace(tmp, out)
-        finally:
-            if tmp.exists():
-                shutil.rmtree(tmp, ignore_errors=True)
+        write_dir_atomically(out, write)
     except OSError as exc:
         raise BackendError(f"{out}: could not write the merged model: {exc}") from exc
     finally:

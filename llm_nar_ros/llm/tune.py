@@ -166,7 +166,10 @@ def attach_lora(be, rank: int, alpha: int):
     return get_peft_model(be.model, cfg)
 
 
-def _save_dir(final: Path, write) -> None:
+def write_dir_atomically(final: Path, write) -> None:
+    """``write(d)`` fills a fresh sibling directory ``d``, which then replaces ``final`` (a stop leaves either
+    the old directory or the new one, never half of one)."""
+    final.parent.mkdir(parents=True, exist_ok=True)
     tmp = final.with_name(final.name + ".tmp")
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -254,7 +257,7 @@ def train_llm(data: str | Path, out: str | Path, options: TuneOptions, *, model_
             model.save_pretrained(d)
             torch.save(opt.state_dict(), d / "optimizer.pt")
             (d / "state.json").write_text(json.dumps({"step": k, "history": history}))
-        _save_dir(out / "last", write)
+        write_dir_atomically(out / "last", write)
         (out / "history.json").write_text(json.dumps(history, indent=1))
 
     out.mkdir(parents=True, exist_ok=True)
@@ -293,7 +296,7 @@ def train_llm(data: str | Path, out: str | Path, options: TuneOptions, *, model_
             save(step)
     bar.close()
     model.eval()
-    _save_dir(out / "adapter", lambda d: model.save_pretrained(d))
+    write_dir_atomically(out / "adapter", lambda d: model.save_pretrained(d))
     (out / "history.json").write_text(json.dumps(history, indent=1))
     plot_learning_curve(history, out / "learning_curve.png")
     be.close()
