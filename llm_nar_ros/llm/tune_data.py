@@ -112,8 +112,8 @@ def collect_tune_data(root: str | Path, cells: Sequence[tuple[int, float, int]],
                                                                                        episodes - k))), out))
     nar = None
     if any(j[0] == "nar" for j in jobs):
-        from ..planners import make_planner
-        nar = make_planner("nar")
+        from ..nar.planner import NarPlanner   # the shipped GNN-NAR, shielded acting (the planner's defaults)
+        nar = NarPlanner()
     with tqdm(total=sum(len(j[4]) for j in jobs), desc="tune-data episodes", disable=not progress) as bar:
         for source, side, ratio, n, seeds, out in jobs:
             out.parent.mkdir(parents=True, exist_ok=True)
