@@ -105,23 +105,13 @@ def branch_logits(be, prompts: Sequence[tuple[list[int], list[int]]], prefix_gra
     return be._head(h[torch.from_numpy(lasts)]).float()                # (n, vocab)
 
 
-def _tokens(be, convs: Sequence[Sequence[dict]], answers: Sequence[str]) -> list[tuple[list[int], list[int]]]:
-    templated: dict[int, list[int]] = {}
-    out = []
-    for conv, answer in zip(convs, answers):
-        if id(conv) not in templated:
-            templated[id(conv)] = be._prompt_ids(list(conv))
-        out.append((templated[id(conv)], be._encode(answer)))
-    return out
-
-
 def example_tokens(be, row: dict, kind: str, max_tokens: int) -> tuple[list[tuple[list[int], list[int]]], list[int]]:
     """The (prompt ids, answer ids) of every agent and the move word indices to learn, for one state."""
     if kind == "paper":
         row = dict(row)
         while True:
             msgs, answers, labels = paper_example(row)
-            prompts = _tokens(be, [msgs] * len(answers), answers)
+            prompts = be.move_prompts([msgs] * len(answers), answers)
             size = len(prompts[0][0]) + sum(len(a) for _, a in prompts)
             if size <= max_tokens or not row["history"]:
                 break
@@ -129,7 +119,7 @@ def example_tokens(be, row: dict, kind: str, max_tokens: int) -> tuple[list[tupl
         return prompts, labels
     if kind == "local":
         convs, answers, labels = local_examples(row)
-        return _tokens(be, convs, answers), labels
+        return be.move_prompts(convs, answers), labels
     raise ConfigError(f"prompt: unknown {kind!r} (known: {', '.join(PROMPT_KINDS)})")
 
 

@@ -404,14 +404,7 @@ class EmbeddedBackend:
                 raise BackendError("the embedded backend is closed")
             if None in self._move_ids:
                 raise BackendError(f"{self.model_name}: scoring needs single-token move words")
-            templated: dict[int, list[int]] = {}
-            prompts = []
-            for conv, answer in zip(conversations, answer_prefixes):
-                key = id(conv)   # the joint prompt: one conversation object shared by every agent
-                if key not in templated:
-                    templated[key] = self._prompt_ids([{"role": str(m["role"]), "content": str(m["content"])}
-                                                       for m in conv])
-                prompts.append((templated[key], self._encode(str(answer))))
+            prompts = self.move_prompts(conversations, answer_prefixes)
             try:
                 return score_moves(self, prompts)
             except BackendError:
@@ -419,6 +412,20 @@ class EmbeddedBackend:
             except Exception as exc:
                 self.prefix.clear()
                 raise BackendError(f"{self.model_name}: scoring failed: {type(exc).__name__}: {exc}") from exc
+
+    def move_prompts(self, conversations: Sequence[Sequence[dict]], answer_prefixes: Sequence[str]
+                     ) -> list[tuple[list[int], list[int]]]:
+        """The (templated prompt ids, answer prefix ids) pairs that ``score_moves`` scores (and ``train-llm``
+        trains); a conversation object shared by several agents (the joint prompt) is templated once."""
+        templated: dict[int, list[int]] = {}
+        prompts = []
+        for conv, answer in zip(conversations, answer_prefixes):
+            key = id(conv)
+            if key not in templated:
+                templated[key] = self._prompt_ids([{"role": str(m["role"]), "content": str(m["content"])}
+                                                   for m in conv])
+            prompts.append((templated[key], self._encode(str(answer))))
+        return prompts
 
     @property
     def context_tokens(self) -> int:
