@@ -70,9 +70,12 @@ def _cmd_collect(args) -> int:
     label = f"{args.backend}: {args.model or args.model_path or 'SmolLM2-135M-Instruct'}"
     if args.backend == "embedded":  # the mode and the resolved dtype change the answers, so they are recorded
         label += f", {args.llm_decoding} decoding, {backend.dtype}"
+        if backend.load_info.get("adapter"):
+            label += f", adapter {args.llm_adapter}"
     try:
         m = collect(args.out, backend, cells, args.episodes, sources=args.sources.split(","), kind=args.theta,
-                    hidden_width=width, seed=args.seed, time_limit=args.time_limit, backend_label=label)
+                    hidden_width=width, seed=args.seed, time_limit=args.time_limit, backend_label=label,
+                    prompt=args.llm_prompt)
     finally:
         backend.close()
     print(json.dumps({"out": args.out, "states": m["states"], "shards": len(m["shards"]),

@@ -25,7 +25,7 @@ def add_train_fusion(sub) -> None:
                    f"(default {DEFAULT_DATA})")
     p.add_argument("--nar", help=f"frozen GNN-NAR checkpoint (default: the shipped {NAR_CHECKPOINT_NAME})")
     p.add_argument("--theta", choices=THETA_KINDS, default="onehot", help="Theta kind the fusion reads "
-                   "(default onehot; hidden/both need data collected with --theta hidden or both)")
+                   "(default onehot; hidden/both/dist need data collected with that --theta, or both/all)")
     p.add_argument("--cases", type=nonnegative_int, default=100,
                    help="training execution cases (episodes), 0 = all (default "
                    "100, the paper's); the validation cases (every fifth seed) are always all used")

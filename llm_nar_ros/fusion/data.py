@@ -32,15 +32,22 @@ class FusionDataError(LlmNarError):
 
 
 def slice_theta(theta: np.ndarray, stored_kind: str, kind: str) -> np.ndarray:
-    """The ``kind`` part of Theta stored as ``stored_kind`` (``both`` holds onehot first, then hidden)."""
+    """The ``kind`` part of Theta stored as ``stored_kind`` (``both``: onehot, hidden; ``all``: onehot, dist,
+    hidden)."""
     if kind not in THETA_KINDS:
         raise FusionDataError(f"theta kind {kind!r} unknown (known: {', '.join(THETA_KINDS)})")
     if kind == stored_kind:
         return theta
-    if stored_kind == "both" and kind in ("onehot", "hidden"):
-        return theta[..., :ONEHOT_WIDTH] if kind == "onehot" else theta[..., ONEHOT_WIDTH:]
+    w = ONEHOT_WIDTH
+    parts = {"both": {"onehot": (0, w), "hidden": (w, None)},
+             "all": {"onehot": (0, w), "dist": (w, 2 * w), "hidden": (2 * w, None)}}.get(stored_kind, {})
+    if kind == "both" and stored_kind == "all":
+        return np.concatenate([theta[..., :w], theta[..., 2 * w:]], axis=-1)
+    if kind in parts:
+        a, b = parts[kind]
+        return theta[..., a:b]
     raise FusionDataError(f"the dataset holds Theta {stored_kind!r}; {kind!r} needs a dataset collected with "
-                          f"--theta {kind} or --theta both")
+                          f"--theta {kind}, both or all")
 
 
 @dataclass

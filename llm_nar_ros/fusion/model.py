@@ -37,7 +37,7 @@ NUM_ACTIONS = 5
 class FusionConfig:
     """Everything that shapes the weights; saved inside every checkpoint."""
 
-    theta_kind: str = "onehot"      # what Theta holds (llm.theta kinds): onehot, hidden or both
+    theta_kind: str = "onehot"      # what Theta holds (llm.theta kinds): onehot, dist, hidden, both, all
     theta_dim: int = 6              # W
     nar_dim: int = 128              # D: the GNN-NAR's feature_dim
     d_model: int = 128

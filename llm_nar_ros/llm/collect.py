@@ -48,12 +48,13 @@ def _cbs_label(instance, positions, time_limit: float):
 
 
 def collect_episode(backend, instance, source: str, kind: str, hidden_width: int, time_limit: float,
-                    transcript) -> dict[str, list]:
-    """One episode's rows (lists, one entry per state)."""
+                    transcript, prompt: str = "auto") -> dict[str, list]:
+    """One episode's rows (lists, one entry per state). ``prompt`` as the planner's (``local_session``):
+    ``auto`` is the paper's prompt wherever its session fits the model's context, so Theta is what the
+    evaluated planner sees on the same cell."""
     rows: dict[str, list] = {k: [] for k in ("positions", "llm_actions", "valid", "theta", "cbs_actions",
                                              "labelled", "step")}
-    # The paper's prompt whatever the backend: Theta is what the fusion is trained on, as in the tables.
-    session = open_session(backend, instance.grid, instance.starts, instance.goals, instance.t_max, prompt="paper",
+    session = open_session(backend, instance.grid, instance.starts, instance.goals, instance.t_max, prompt=prompt,
                            transcript=transcript, episode=instance.source)
     if source == "cbs":
         plan = solve_cbs(instance, CBSOptions(time_limit_s=time_limit))
@@ -89,12 +90,13 @@ def _add(rows, positions, r, kind, hidden_width, label, labelled, t) -> None:
 def collect(root: str | Path, backend, cells: Sequence[tuple[int, float, int]], episodes: int, *,
             sources: Sequence[str] = SOURCES, kind: str = "onehot", hidden_width: int = 0,
             episodes_per_shard: int = 5, seed: int = COLLECT_SEED_BASE, time_limit: float = 5.0,
-            backend_label: str = "", progress: bool = True) -> dict:
+            backend_label: str = "", prompt: str = "auto", progress: bool = True) -> dict:
     """Write the missing shards; returns the manifest."""
     from tqdm import tqdm
 
     root = Path(root)
     width = theta_width(kind, hidden_width)
+    _check_resumes_alike(root, kind, width, prompt)
     jobs = []
     for source in sources:
         for ci, (side, ratio, n) in enumerate(cells):
@@ -117,7 +119,7 @@ def collect(root: str | Path, backend, cells: Sequence[tuple[int, float, int]], 
             with gzip.open(tmp_log, "wt", encoding="utf-8") as log:
                 for s in seeds:
                     rows = collect_episode(backend, generate_instance(side, ratio, n, s), source, kind,
-                                           hidden_width, time_limit, log)
+                                           hidden_width, time_limit, log, prompt)
                     for key, vals in rows.items():
                         acc.setdefault(key, []).extend(vals)
                     inst_ids += [s] * len(rows["step"])
@@ -133,11 +135,24 @@ def collect(root: str | Path, backend, cells: Sequence[tuple[int, float, int]], 
                 step=np.asarray(acc.get("step", []), np.int16))
             os.replace(tmp_log, out.with_suffix(".jsonl.gz"))
             os.replace(tmp, out)  # last: a shard file exists only with its transcript
-            write_manifest(root, kind, width, backend_label, seed, episodes)
-    return write_manifest(root, kind, width, backend_label, seed, episodes)
+            write_manifest(root, kind, width, backend_label, seed, episodes, prompt)
+    return write_manifest(root, kind, width, backend_label, seed, episodes, prompt)
 
 
-def write_manifest(root: Path, kind: str, width: int, backend_label: str, seed: int, episodes: int) -> dict:
+def _check_resumes_alike(root: Path, kind: str, width: int, prompt: str) -> None:
+    """A resumed directory must get shards of the same Theta and prompt, or the fusion would train on a mix."""
+    path = root / "manifest.json"
+    if not path.is_file():
+        return
+    old = json.loads(path.read_text())
+    for field, value in (("theta_kind", kind), ("theta_width", width), ("prompt", prompt)):
+        if field in old and old[field] != value:  # manifests before the prompt was recorded have none
+            raise ConfigError(f"{path}: {field} is {old[field]!r}, this run's is {value!r}; collect into another "
+                              f"directory")
+
+
+def write_manifest(root: Path, kind: str, width: int, backend_label: str, seed: int, episodes: int,
+                   prompt: str = "auto") -> dict:
     """List every complete shard under ``root`` in ``root/manifest.json`` (atomically); return it."""
     shards = []
     for path in sorted(root.glob("*/*/shard-*.npz")):
@@ -147,7 +162,7 @@ def write_manifest(root: Path, kind: str, width: int, backend_label: str, seed: 
             shards.append({"file": str(path.relative_to(root)), "source": path.parts[-3], "cell": path.parts[-2],
                            "states": int(len(z["step"])), "valid_rate": float(z["valid"].mean()) if z["valid"].size
                            else None})
-    manifest = {"theta_kind": kind, "theta_width": width, "backend": backend_label, "seed": seed,
+    manifest = {"theta_kind": kind, "theta_width": width, "backend": backend_label, "prompt": prompt, "seed": seed,
                 "episodes_per_cell": episodes, "shards": shards, "states": sum(s["states"] for s in shards)}
     tmp = root / "manifest.json.tmp"
     tmp.write_text(json.dumps(manifest, indent=1))

@@ -1,6 +1,6 @@
 """Theta: the LLM's per-agent token features for the fusion (paper Eq. for T^t; DESIGN.md section 4).
 
-Two kinds, selectable and combinable:
+Kinds, selectable and combinable:
 
 - ``onehot``: the parsed action as a one-hot over the five actions plus the validity flag (6 wide) —
   what the paper's released code feeds the fusion;
@@ -9,7 +9,9 @@ Two kinds, selectable and combinable:
   HTTP) the one-hot of the parsed action stands in for it;
 - ``hidden``: the mean of the LLM's last-layer hidden states over the tokens of that agent's reply line
   (the backend's ``Reply.hidden`` and ``token_spans``; the model's width, 576 for SmolLM2-135M); zeros for an
-  agent with no line, or when the backend exposes no hidden states (HTTP servers).
+  agent with no line, or when the backend exposes no hidden states (HTTP servers);
+- ``both``: ``onehot`` then ``hidden``; ``all``: ``onehot``, ``dist`` and ``hidden`` side by side, so one
+  collection serves every ablation (``fusion.data.slice_theta`` cuts the part a fusion reads).
 
 ``theta(kind, parse, reply, agents, hidden_width)`` returns ``(agents, width)`` float32; the width depends
 only on the kind and the model, never on the reply, so a fusion model sees a fixed shape.
@@ -25,20 +27,20 @@ from ..core.errors import ConfigError
 from .backends.base import Reply
 from .parse import ParseResult
 
-THETA_KINDS = ("onehot", "hidden", "both", "dist")
+THETA_KINDS = ("onehot", "hidden", "both", "dist", "all")
 ONEHOT_WIDTH = 6
 
 
 def needs_hidden(kind: str) -> bool:
     """Whether the kind reads the LLM's hidden states (the backend must expose them)."""
-    return kind in ("hidden", "both")
+    return kind in ("hidden", "both", "all")
 
 
 def theta_width(kind: str, hidden_width: int = 0) -> int:
     if kind not in THETA_KINDS:
         raise ConfigError(f"theta: unknown kind {kind!r} (known: {', '.join(THETA_KINDS)})")
     return {"onehot": ONEHOT_WIDTH, "hidden": hidden_width, "both": ONEHOT_WIDTH + hidden_width,
-            "dist": ONEHOT_WIDTH}[kind]
+            "dist": ONEHOT_WIDTH, "all": 2 * ONEHOT_WIDTH + hidden_width}[kind]
 
 
 def onehot_theta(parse: ParseResult) -> np.ndarray:
@@ -49,11 +51,17 @@ def onehot_theta(parse: ParseResult) -> np.ndarray:
     return out
 
 
+# move_probs are in the scored words' order (up, down, left, right, stay: backends.scoring.MOVE_WORDS); Theta
+# holds them in the action order (core.grid.ACTIONS: stay, up, down, left, right), the one-hot's, so the
+# one-hot that stands in for a missing distribution means the same thing to the fusion.
+_WORD_OF_ACTION = [4, 0, 1, 2, 3]
+
+
 def dist_theta(parse: ParseResult, reply: Optional[Reply]) -> np.ndarray:
     out = onehot_theta(parse)
     probs = (reply.meta.get("move_probs") if reply is not None else None) or None
     if probs is not None and len(probs) == len(parse.actions):
-        out[:, :5] = np.asarray(probs, np.float32)
+        out[:, :5] = np.asarray(probs, np.float32)[:, _WORD_OF_ACTION]
     return out
 
 
@@ -85,4 +93,5 @@ def theta(kind: str, parse: ParseResult, reply: Optional[Reply], hidden_width: i
         return hidden_theta(parse, reply, hidden_width)
     if kind == "dist":
         return dist_theta(parse, reply)
-    return np.concatenate([onehot_theta(parse), hidden_theta(parse, reply, hidden_width)], axis=1)
+    parts = [onehot_theta(parse)] + ([dist_theta(parse, reply)] if kind == "all" else [])
+    return np.concatenate(parts + [hidden_theta(parse, reply, hidden_width)], axis=1)

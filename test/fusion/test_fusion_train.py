@@ -56,6 +56,16 @@ def test_slice_theta_of_both():
     both = np.arange(2 * 3 * 10).reshape(2, 3, 10)
     assert slice_theta(both, "both", "onehot").shape == (2, 3, 6)
     assert slice_theta(both, "both", "hidden").shape == (2, 3, 4)
+    with pytest.raises(FusionDataError, match="'dist' needs a dataset collected with"):
+        slice_theta(both, "both", "dist")
+
+
+def test_slice_theta_of_all_gives_every_kind():
+    full = np.arange(2 * 3 * 16).reshape(2, 3, 16)   # onehot 6, dist 6, hidden 4
+    np.testing.assert_array_equal(slice_theta(full, "all", "onehot"), full[..., :6])
+    np.testing.assert_array_equal(slice_theta(full, "all", "dist"), full[..., 6:12])
+    np.testing.assert_array_equal(slice_theta(full, "all", "hidden"), full[..., 12:])
+    np.testing.assert_array_equal(slice_theta(full, "all", "both"), np.concatenate([full[..., :6], full[..., 12:]], -1))
 
 
 def test_a_short_training_lowers_the_loss_opens_the_gates_and_uses_x_l(dataset, nar, tmp_path):

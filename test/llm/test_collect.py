@@ -5,7 +5,10 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
+from llm_nar_ros.core.errors import ConfigError
+from llm_nar_ros.llm.backends.base import BackendError
 from llm_nar_ros.llm.backends.http import HttpBackend
 from llm_nar_ros.llm.collect import collect
 
@@ -30,6 +33,19 @@ def test_collect_writes_shards_with_labels_and_transcripts(tmp_path, chat_server
     again = collect(tmp_path, backend, cells, 2, episodes_per_shard=2, seed=7, progress=False, backend_label="x")
     assert len(chat_server.requests) == sent and again["states"] == m["states"]  # resumed: nothing re-run
     assert (tmp_path / "manifest.json").read_bytes() == manifest                # and nothing rewritten
+    assert json.loads(manifest)["prompt"] == "auto"
+    with pytest.raises(ConfigError, match="prompt is 'auto', this run's is 'paper'"):
+        collect(tmp_path, backend, [(5, 0.0, 4)], 1, seed=7, progress=False, prompt="paper")  # no mixed data
+    with pytest.raises(ConfigError, match="theta_kind is 'onehot'"):
+        collect(tmp_path, backend, [(5, 0.0, 4)], 1, seed=7, progress=False, kind="dist")
+    backend.close()
+
+
+def test_collect_asks_with_the_prompt_it_is_given(tmp_path, chat_server):
+    # local prompts need a backend that scores moves: over HTTP the run stops, so the prompt reached the session
+    backend = HttpBackend(chat_server.url, "m", timeout_s=60)
+    with pytest.raises(BackendError, match="local prompts need a backend that scores moves"):
+        collect(tmp_path, backend, [(5, 0.0, 2)], 1, sources=["cbs"], seed=7, progress=False, prompt="local")
     backend.close()
 
 

@@ -41,3 +41,28 @@ def test_hidden_without_backend_states_is_zeros_of_the_fixed_width():
     assert not theta("hidden", p, Reply(text="Agent 1: up", latency_s=0), hidden_width=8).any()
     with pytest.raises(ValueError, match="unknown kind"):
         theta("tokens", p, None)
+
+
+def test_dist_holds_the_distribution_in_the_action_order_of_the_onehot():
+    # move_probs come in the scored words' order (up, down, left, right, stay); Theta must hold them in the
+    # action order (stay, up, down, left, right), as the one-hot that stands in for a missing distribution.
+    p = parse_reply("Agent 1: down\nAgent 2: stay\nAgent 3: up", GRID, [(1, 1), (2, 2), (1, 2)])
+    assert all(p.valid) and len(set(p.actions)) == 3
+    probs = [[0.1, 0.6, 0.1, 0.1, 0.1], [0.05, 0.05, 0.05, 0.05, 0.8], [0.7, 0.1, 0.1, 0.05, 0.05]]
+    reply = Reply(text="", latency_s=0.0, meta={"move_probs": probs})
+    t = theta("dist", p, reply)
+    np.testing.assert_array_equal(t[:, :5].argmax(1), p.actions)
+    np.testing.assert_allclose(t[1, :5], [0.8, 0.05, 0.05, 0.05, 0.05])
+    np.testing.assert_array_equal(theta("dist", p, None), theta("onehot", p, None))   # no distribution
+
+
+def test_all_is_onehot_dist_and_hidden_side_by_side():
+    text = "Agent 1: up\nAgent 2: left"
+    p = parse_reply(text, GRID, POS)
+    reply = Reply(text=text, latency_s=0.0, hidden=np.ones((2, 4), np.float32), token_spans=[(0, 11), (12, 25)],
+                  meta={"move_probs": [[0.9, 0.0, 0.0, 0.0, 0.1], [0.0, 0.0, 0.8, 0.1, 0.1], [0, 0, 0, 0, 1.0]]})
+    t = theta("all", p, reply, hidden_width=4)
+    assert t.shape == (3, 16) and theta_width("all", 4) == 16
+    np.testing.assert_array_equal(t[:, :6], theta("onehot", p, reply))
+    np.testing.assert_array_equal(t[:, 6:12], theta("dist", p, reply))
+    np.testing.assert_array_equal(t[:, 12:], theta("hidden", p, reply, hidden_width=4))

@@ -27,7 +27,7 @@ import numpy as np
 
 from .base import BackendError, BackendTimeout, Reply
 
-MOVE_WORDS = ("up", "down", "left", "right", "stay")   # the action order: index = action
+MOVE_WORDS = ("up", "down", "left", "right", "stay")   # the scored words; NOT core.grid.ACTIONS order
 
 MAX_PASS_TOKENS = 1024
 
@@ -37,7 +37,7 @@ class MoveScores:
     """The five move words scored for each agent (rows in the order of the conversations)."""
 
     logprobs: np.ndarray                 # (agents, 5): log P(word | prompt, answer prefix), full vocabulary
-    moves: list[int]                     # argmax per agent, an index into MOVE_WORDS (= the action index)
+    moves: list[int]                     # argmax per agent, an index into MOVE_WORDS (not an action index)
     hidden: Optional[np.ndarray] = None  # (agents, width): mean over answer prefix + chosen move token
     latency_s: float = 0.0
     prompt_tokens: int = 0               # tokens of the longest conversation + answer prefix
