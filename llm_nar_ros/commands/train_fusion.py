@@ -93,5 +93,7 @@ def _cmd_train_fusion(args) -> int:
                       "states": info["states"],
                       "best_step": best["step"], "val_loss": best["val_loss"], "val_acc": best["val_acc"],
                       "val_nar_acc": best["val_nar_acc"], "val_llm_acc": best["val_llm_acc"],
+                      **{k: best[k] for k in ("val_agent_samples", "val_nar_wrong_fused_right",
+                                              "val_nar_right_fused_wrong", "val_llm_right_nar_wrong") if k in best},
                       "gates": last["gates"], "wall_s": last["wall_s"]}))
     return 0

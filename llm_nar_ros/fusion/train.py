@@ -49,9 +49,12 @@ def split(groups: Sequence[Group], val_every: int) -> tuple[list[Group], list[Gr
 
 @torch.no_grad()
 def evaluate(model: FusionNet, groups: Sequence[Group], batch_states: int = 256) -> dict:
-    """Loss and accuracy of the fusion, and the accuracy of the NAR and of the LLM alone, on ``groups``."""
+    """Loss and accuracy of the fusion, and the accuracy of the NAR and of the LLM alone, on ``groups``; and
+    the agent decisions where the fusion corrects the NAR (NAR wrong, fused right), breaks it (the reverse),
+    and where the LLM alone was right and the NAR wrong (what the fusion could correct at most)."""
     model.eval()
     loss_sum = correct = nar_ok = llm_ok = total = 0.0
+    fixed = broken = llm_could = 0
     for g in groups:
         for i in range(0, len(g.labels), batch_states):
             idx = np.arange(i, min(i + batch_states, len(g.labels)))
@@ -59,14 +62,21 @@ def evaluate(model: FusionNet, groups: Sequence[Group], batch_states: int = 256)
             logits = model(theta, x_l, cross_mask=adj)
             n = labels.numel()
             loss_sum += float(cross_entropy(logits, labels, torch.ones_like(labels, dtype=torch.bool))) * n
-            correct += float((logits.argmax(-1) == labels).sum())
-            nar_ok += float((g.nar_logits[idx].argmax(-1) == g.labels[idx]).sum())
-            llm_ok += float((g.llm_actions[idx] == g.labels[idx]).sum())
+            fused_right = (logits.argmax(-1) == labels).numpy()
+            nar_right = g.nar_logits[idx].argmax(-1) == g.labels[idx]
+            llm_right = g.llm_actions[idx] == g.labels[idx]
+            correct += float(fused_right.sum())
+            nar_ok += float(nar_right.sum())
+            llm_ok += float(llm_right.sum())
+            fixed += int((fused_right & ~nar_right).sum())
+            broken += int((~fused_right & nar_right).sum())
+            llm_could += int((llm_right & ~nar_right).sum())
             total += n
     model.train()
     t = max(total, 1.0)
     return {"loss": loss_sum / t, "acc": correct / t, "nar_acc": nar_ok / t, "llm_acc": llm_ok / t,
-            "agent_samples": int(total)}
+            "agent_samples": int(total), "nar_wrong_fused_right": fixed, "nar_right_fused_wrong": broken,
+            "llm_right_nar_wrong": llm_could}
 
 
 def plot_history(history: list[dict], path: Path, title: str) -> None:
@@ -164,6 +174,8 @@ def train_fusion(groups: Sequence[Group], info: dict, out_dir: str | Path, opts:
             v = evaluate(model, val_groups)
             rec = {"step": step + 1, "train_loss": float(np.mean(running)), "val_loss": v["loss"],
                    "val_acc": v["acc"], "val_nar_acc": v["nar_acc"], "val_llm_acc": v["llm_acc"],
+                   **{f"val_{k}": v[k] for k in ("agent_samples", "nar_wrong_fused_right", "nar_right_fused_wrong",
+                                                 "llm_right_nar_wrong")},
                    "gates": model.gates(), "lr": lr_at(step), "wall_s": time.time() - t_start}
             running = []
             history.append(rec)

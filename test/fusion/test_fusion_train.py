@@ -91,6 +91,12 @@ def test_a_short_training_lowers_the_loss_opens_the_gates_and_uses_x_l(dataset, 
         assert torch.equal(model(theta, x_l, cross_mask=adj), model(theta, x_l + 1.0, cross_mask=adj))
     for name in ("best.pt", "last.pt", "history.json", "learning_curve.png"):
         assert (tmp_path / "run" / name).is_file()
+    v = evaluate(load_fusion(res["best"])[0], val_g)
+    # the corrections and breakages are counts whose difference is the accuracy gained over the NAR
+    gained = v["nar_wrong_fused_right"] - v["nar_right_fused_wrong"]
+    assert gained == round((v["acc"] - v["nar_acc"]) * v["agent_samples"])
+    assert 0 <= v["llm_right_nar_wrong"] <= round((1 - v["nar_acc"]) * v["agent_samples"])
+    assert h[-1]["val_agent_samples"] == v["agent_samples"]
     again = train_fusion(groups, info, tmp_path / "run", opts, progress=False)   # resumes: nothing to do
     assert [x["step"] for x in again["history"]] == [x["step"] for x in h]
 
