@@ -1,5 +1,6 @@
 """The report's "Tuned LLM" section: SmolLM2 with the LoRA adapter of ``llm-nar train-llm`` alone on the paper's
-cells, beside the untuned model and the paper's GPT-3.5-turbo rows (Tables I and II), with its learning curve.
+cells, beside the untuned model and the paper's GPT-3.5-turbo rows (Tables I and II), with its learning curve;
+then LLM-NAR with the fusion retrained on it (``tuned_fusion.py``).
 
 Reads ``tuned-llm/llm-*.jsonl`` (``llm-nar evaluate --planner llm --llm-adapter ... --out
 bench/results/tuned-llm --record``) and ``tuned-llm/history.json`` (the shipped adapter's training history);
@@ -15,6 +16,7 @@ from ..formats import num, paper_pct, table
 from ..paper import AVERAGE_STEP, SUCCESS_RATE
 from .results import LLM, Results, read_json
 from .stats import per_cell
+from .tuned_fusion import section_tuned_fusion
 
 TUNED_DIR = "tuned-llm"
 GPT = "GPT-3.5-turbo"
@@ -22,7 +24,7 @@ ADAPTER = "llm_nar_ros/weights/smollm2-mapf-lora"
 
 
 def _tuned_files(res: Results) -> list[str]:
-    return sorted(f for f in res.episodes if f.startswith(TUNED_DIR + "/llm"))
+    return sorted(f for f in res.episodes if f.startswith(TUNED_DIR + "/llm-"))   # not llm_nar-*: the fusion
 
 
 def _label(rel: str, rows: list[dict]) -> str:
@@ -62,7 +64,7 @@ def section_tuned_llm(res: Results, link: str) -> list[str]:
     if not files:
         return lines + [f"No episodes of the tuned LLM yet: `llm-nar evaluate --planner llm --llm-decoding scored "
                         f"--llm-prompt local --llm-adapter {ADAPTER} --out bench/results/{TUNED_DIR} --record "
-                        "--tag tuned-local`.", ""]
+                        "--tag tuned-local`.", ""] + section_tuned_fusion(res)
     cells = paper_cells()
     untuned = per_cell(res.rows(LLM), cells) if res.has(LLM) else {}
     runs = [(rel, per_cell(res.episodes[rel], cells)) for rel in files]
@@ -107,6 +109,4 @@ def section_tuned_llm(res: Results, link: str) -> list[str]:
         lines.append(f"- {_label(rel, res.episodes[rel])} (`{rel}`): at or above GPT-3.5-turbo on {won} of the "
                      f"{n} cells it ran on; per step (the planner's time, median of the episodes' p50s) "
                      f"{_p50_ms(res.episodes[rel])} on this CPU.")
-    lines.append("- The paper's claim (LLM-NAR above both the LLM and the GNN-NAR alone) needs the fusion retrained on "
-                 "the tuned LLM's Theta; until `tuned-llm/llm_nar-*.jsonl` exists it is not tested here.")
-    return lines + [""]
+    return lines + [""] + section_tuned_fusion(res)
