@@ -45,7 +45,7 @@ def test_the_claim_is_counted_on_the_shared_episodes_only(tmp_path):
     success = {c: nar[c]["success_rate"] for c in CELLS}
     avg = {CELLS[0]: nar[CELLS[0]]["average_step"] - 0.05, CELLS[1]: nar[CELLS[1]]["average_step"]}
     text = "\n".join(section_tuned_fusion(_results(tmp_path, _fused(success, avg))))
-    assert "on the 2 (cell, seed) episodes present in every file (seeds 0..0)" in text   # NAR's seed 1 left out
+    assert "on the 2 (cell, seed) episodes of LLM-NAR on the tuned LLM that every other file holds too (seeds 0..0;" in text   # NAR's seed 1 left out
     assert "holds only in part here:** LLM-NAR on the tuned LLM, one-hot Θ is above both" in text
     assert "on 1 of the 2 cells" in text
     text = "\n".join(section_tuned_fusion(_results(tmp_path / "b", _fused(success, {c: nar[c]["average_step"]
@@ -61,3 +61,19 @@ def test_validation_counts_come_from_the_train_fusion_line(tmp_path):
     text = "\n".join(section_tuned_fusion(res))
     assert "| one-hot Θ | 1000 | 98.00% | 97.00% | 90.00% | 17 | 7 | 25 |" in text
     assert "does not hold here" in text
+
+
+def test_an_ablation_on_fewer_cells_neither_shrinks_the_table_nor_makes_the_claim(tmp_path):
+    nar = {r["cell"]: r for r in _rows(ROOT / "nar-shielded.jsonl")}
+    res = _results(tmp_path, _fused({c: nar[c]["success_rate"] for c in CELLS},
+                                    {c: nar[c]["average_step"] for c in CELLS}))
+    closed = [dict(r, success_rate=1.0, average_step=0.01, config=dict(r["config"], close_gates=True))
+              for r in _fused({c: 1.0 for c in CELLS}, {c: 0.01 for c in CELLS}) if r["cell"] == CELLS[0]]
+    (res.root / "tuned-llm" / "llm_nar-tuned-gate-closed.jsonl").write_text(
+        "".join(json.dumps(r) + "\n" for r in closed))
+    text = "\n".join(section_tuned_fusion(load_results_dir(res.root)))
+    assert "on the 2 (cell, seed) episodes" in text
+    row = next(line for line in text.splitlines() if line.startswith(f"| {CELLS[1]} |"))
+    assert row.rstrip().endswith("| - |")                       # the ablation did not run there
+    assert "one-hot Θ, gates closed: mean success 100.00%, average step 0.010 on its 1 cells" in text
+    assert "does not hold here" in text                         # gates closed is not LLM-NAR's claim

@@ -10,8 +10,6 @@ decisions where the fusion corrects or breaks the NAR), and the main files ``nar
 
 from __future__ import annotations
 
-from typing import Optional
-
 from ..evaluate import paper_cells
 from ..formats import num, pct, table
 from .results import LLM_NAR, NAR, Results, read_json
@@ -72,21 +70,26 @@ def section_tuned_fusion(res: Results) -> list[str]:
                         "`tuned-llm/llm-*.jsonl` and `nar-shielded.jsonl` beside them): the paper's claim is not "
                         "tested here.", ""]
     cells = paper_cells()
-    tuned_rows = res.episodes[tuned[0]]
-    parts = [("GNN-NAR alone", res.rows(NAR)), ("tuned LLM alone", tuned_rows)]
+    parts = [("GNN-NAR alone", res.rows(NAR)), ("tuned LLM alone", res.episodes[tuned[0]])]
     if res.has(LLM_NAR):
         parts.append(("LLM-NAR, untuned LLM", res.rows(LLM_NAR)))
-    variants = [(fused_label(res.episodes[f]), res.episodes[f]) for f in fused]
-    pairs = common_pairs([rows for _, rows in parts + variants])
+    variants = sorted(((fused_label(res.episodes[f]), res.episodes[f]) for f in fused),
+                      key=lambda v: "gates closed" in v[0])   # the ablation last
+    # Every column on the episodes its parts share; a variant run on fewer cells (an ablation) shows "-" elsewhere.
+    ran = set().union(*({(r["cell"], r["seed"]) for r in rows} for _, rows in variants))
+    pairs = common_pairs([rows for _, rows in parts]) & ran
     names = [c for c in cells if any(p[0] == c.name for p in pairs)]
-    summaries = [(label, per_cell(on_pairs(rows, pairs), names)) for label, rows in parts + variants]
+    summaries = [(label, per_cell(on_pairs(rows, pairs), names), rows) for label, rows in parts + variants]
     nar_s, llm_s = summaries[0][1], summaries[1][1]
-    header = ["cell", "episodes"] + [label for label, _ in summaries]
+    header = ["cell", "episodes"] + [label for label, _, _ in summaries]
     body, holds = [], {label: [] for label, _ in variants}
     for c in names:
         row = [c.name, str(nar_s[c.name]["episodes"])]
-        for label, s in summaries:
-            cell = s[c.name]
+        for label, s, _ in summaries:
+            cell = s.get(c.name)
+            if not cell or cell["episodes"] != nar_s[c.name]["episodes"]:
+                row.append("-")
+                continue
             won = label in holds and beats(cell, nar_s[c.name]) and beats(cell, llm_s[c.name])
             if label in holds:
                 holds[label].append(won)
@@ -94,31 +97,33 @@ def section_tuned_fusion(res: Results) -> list[str]:
             row.append(f"**{text}**" if won else text)
         body.append(row)
     seeds = sorted({s for _, s in pairs})
-    lines += [f"Rollouts on the {len(pairs)} (cell, seed) episodes present in every file (seeds "
-              f"{seeds[0]}..{seeds[-1]}): success / average step (bold: above both the GNN-NAR alone and the tuned "
-              "LLM alone, by success or, at equal success, by a lower average step).", ""]
+    lines += [f"Rollouts on the {len(pairs)} (cell, seed) episodes of LLM-NAR on the tuned LLM that every "
+              f"other file holds too (seeds {seeds[0]}..{seeds[-1]}; a variant run on fewer cells shows - "
+              "elsewhere): success / average step (bold: above both the GNN-NAR alone and the tuned LLM alone, "
+              "by success or, at equal success, by a lower average step).", ""]
     lines += table(header, body) + [""]
-    for label, s in summaries:
-        sr = mean([s[c.name]["success"] for c in names])
-        av = mean([s[c.name]["avg_step"] for c in names])
-        extra = ""
-        rows = next(r for lab, r in parts + variants if lab == label)
+    for label, s, rows in summaries:
+        ran = [c for c in names if s.get(c.name) and s[c.name]["episodes"] == nar_s[c.name]["episodes"]]
+        sr = mean([s[c.name]["success"] for c in ran])
+        av = mean([s[c.name]["avg_step"] for c in ran])
+        extra = "" if len(ran) == len(names) else f" on its {len(ran)} cells"
         decisions, nar_share, llm_share, _ = fusion_shares(on_pairs(rows, pairs))
         if decisions:
-            extra = f"; fused = NAR in {pct(nar_share)} of {decisions} decisions, = the LLM's answer in {pct(llm_share)}"
+            extra += f"; fused = NAR in {pct(nar_share)} of {decisions} decisions, = the LLM's answer in {pct(llm_share)}"
         lines.append(f"- {label}: mean success {pct(sr)}, average step {num(av, 3)}{extra}.")
     lines.append("")
-    lines += [_claim_sentence(holds, len(names)), ""]
+    lines += [_claim_sentence(holds), ""]
     return lines
 
 
-def _claim_sentence(holds: dict[str, list[bool]], cells: int) -> str:
-    best: Optional[tuple[str, int]] = max(((label, sum(v)) for label, v in holds.items()), key=lambda x: x[1],
-                                          default=None)
-    if best is None or best[1] == 0:
+def _claim_sentence(holds: dict[str, list[bool]]) -> str:
+    """Whether the fusion is above both its parts, for the variant that is so on the most cells."""
+    label, won = max(((lab, v) for lab, v in holds.items() if "gates closed" not in lab),
+                     key=lambda x: sum(x[1]), default=("", []))
+    n, cells = sum(won), len(won)
+    if n == 0:
         return (f"**The paper's claim does not hold here:** on none of the {cells} cells is LLM-NAR on the tuned LLM "
                 "above both the GNN-NAR alone and the tuned LLM alone.")
-    label, n = best
     verdict = "holds" if n == cells else "holds only in part"
     return (f"**The paper's claim {verdict} here:** {label} is above both the GNN-NAR alone and the tuned LLM "
             f"alone on {n} of the {cells} cells.")
