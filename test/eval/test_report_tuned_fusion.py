@@ -45,7 +45,9 @@ def test_the_claim_is_counted_on_the_shared_episodes_only(tmp_path):
     success = {c: nar[c]["success_rate"] for c in CELLS}
     avg = {CELLS[0]: nar[CELLS[0]]["average_step"] - 0.05, CELLS[1]: nar[CELLS[1]]["average_step"]}
     text = "\n".join(section_tuned_fusion(_results(tmp_path, _fused(success, avg))))
-    assert "on the 2 (cell, seed) episodes of LLM-NAR on the tuned LLM that every other file holds too (seeds 0..0;" in text   # NAR's seed 1 left out
+    # NAR's seed 1 is left out: no LLM-NAR episode has it
+    assert "on the 2 (cell, seed) episodes of LLM-NAR on the tuned LLM that every other file holds too (seeds 0..0;" \
+        in text
     assert "holds only in part here:** LLM-NAR on the tuned LLM, one-hot Θ is above both" in text
     assert "on 1 of the 2 cells" in text
     text = "\n".join(section_tuned_fusion(_results(tmp_path / "b", _fused(success, {c: nar[c]["average_step"]

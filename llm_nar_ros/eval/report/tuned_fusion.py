@@ -109,7 +109,8 @@ def section_tuned_fusion(res: Results) -> list[str]:
         extra = "" if len(ran) == len(names) else f" on its {len(ran)} cells"
         decisions, nar_share, llm_share, _ = fusion_shares(on_pairs(rows, pairs))
         if decisions:
-            extra += f"; fused = NAR in {pct(nar_share)} of {decisions} decisions, = the LLM's answer in {pct(llm_share)}"
+            extra += (f"; fused = NAR in {pct(nar_share)} of {decisions} decisions, = the LLM's answer in "
+                      f"{pct(llm_share)}")
         lines.append(f"- {label}: mean success {pct(sr)}, average step {num(av, 3)}{extra}.")
     lines.append("")
     lines += [_claim_sentence(holds), ""]
