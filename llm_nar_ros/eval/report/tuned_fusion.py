@@ -57,12 +57,14 @@ def _validation_lines(res: Results) -> list[str]:
                     "NAR wrong, fused right", "NAR right, fused wrong", "LLM right, NAR wrong"], rows), ""]
 
 
-def section_tuned_fusion(res: Results) -> list[str]:
+def section_tuned_fusion(res: Results, link: str = "..") -> list[str]:
     lines = ["### LLM-NAR on the tuned LLM", "",
              "The fusion retrained on the tuned LLM's Theta (`data/llm-tuned/README.md`: the tuned LLM on the "
              "states and seeds of `data/llm`, local prompts, scored decoding), with the frozen GNN-NAR; acting "
              "shielded as in the main tables.", ""]
     lines += _validation_lines(res)
+    if (res.root / TUNED_DIR / "fusion-learning-curve.png").is_file():
+        lines += [f"![fusion on the tuned LLM, learning curve]({link}/{TUNED_DIR}/fusion-learning-curve.png)", ""]
     fused = fused_files(res)
     tuned = tuned_llm_files(res)
     if not fused or not tuned or not res.has(NAR):

@@ -64,7 +64,7 @@ def section_tuned_llm(res: Results, link: str) -> list[str]:
     if not files:
         return lines + [f"No episodes of the tuned LLM yet: `llm-nar evaluate --planner llm --llm-decoding scored "
                         f"--llm-prompt local --llm-adapter {ADAPTER} --out bench/results/{TUNED_DIR} --record "
-                        "--tag tuned-local`.", ""] + section_tuned_fusion(res)
+                        "--tag tuned-local`.", ""] + section_tuned_fusion(res, link)
     cells = paper_cells()
     untuned = per_cell(res.rows(LLM), cells) if res.has(LLM) else {}
     runs = [(rel, per_cell(res.episodes[rel], cells)) for rel in files]
@@ -109,4 +109,4 @@ def section_tuned_llm(res: Results, link: str) -> list[str]:
         lines.append(f"- {_label(rel, res.episodes[rel])} (`{rel}`): at or above GPT-3.5-turbo on {won} of the "
                      f"{n} cells it ran on; per step (the planner's time, median of the episodes' p50s) "
                      f"{_p50_ms(res.episodes[rel])} on this CPU.")
-    return lines + [""] + section_tuned_fusion(res)
+    return lines + [""] + section_tuned_fusion(res, link)
