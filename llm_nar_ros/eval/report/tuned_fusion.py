@@ -10,6 +10,8 @@ decisions where the fusion corrects or breaks the NAR), and the main files ``nar
 
 from __future__ import annotations
 
+import statistics
+
 from ..evaluate import paper_cells
 from ..formats import num, pct, table
 from .results import LLM_NAR, NAR, Results, read_json
@@ -109,6 +111,9 @@ def section_tuned_fusion(res: Results, link: str = "..") -> list[str]:
         sr = mean([s[c.name]["success"] for c in ran])
         av = mean([s[c.name]["avg_step"] for c in ran])
         extra = "" if len(ran) == len(names) else f" on its {len(ran)} cells"
+        p50s = [r["planner_ms"]["p50"] for r in on_pairs(rows, pairs) if r.get("planner_ms")]
+        if p50s:
+            extra += f"; per step {statistics.median(p50s):.0f} ms (median of the episodes' p50s)"
         decisions, nar_share, llm_share, _ = fusion_shares(on_pairs(rows, pairs))
         if decisions:
             extra += (f"; fused = NAR in {pct(nar_share)} of {decisions} decisions, = the LLM's answer in "
