@@ -49,7 +49,7 @@ def test_the_claim_is_counted_on_the_shared_episodes_only(tmp_path):
     assert "on the 2 (cell, seed) episodes of LLM-NAR on the tuned LLM that every other file holds too (seeds 0..0;" \
         in text
     assert "holds only in part here:** LLM-NAR on the tuned LLM, one-hot Θ is above both" in text
-    assert "on 1 of the 2 cells" in text
+    assert "on 1 of the 2 cells, and below the GNN-NAR alone on 0." in text
     text = "\n".join(section_tuned_fusion(_results(tmp_path / "b", _fused(success, {c: nar[c]["average_step"]
                                                                                         for c in CELLS}))))
     assert "does not hold here:** on none of the 2 cells" in text

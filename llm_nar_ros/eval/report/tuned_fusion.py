@@ -87,6 +87,7 @@ def section_tuned_fusion(res: Results, link: str = "..") -> list[str]:
     nar_s, llm_s = summaries[0][1], summaries[1][1]
     header = ["cell", "episodes"] + [label for label, _, _ in summaries]
     body, holds = [], {label: [] for label, _ in variants}
+    below = {label: 0 for label, _ in variants}
     for c in names:
         row = [c.name, str(nar_s[c.name]["episodes"])]
         for label, s, _ in summaries:
@@ -97,6 +98,7 @@ def section_tuned_fusion(res: Results, link: str = "..") -> list[str]:
             won = label in holds and beats(cell, nar_s[c.name]) and beats(cell, llm_s[c.name])
             if label in holds:
                 holds[label].append(won)
+                below[label] += beats(nar_s[c.name], cell)
             text = f"{100 * cell['success']:.2f}% / {num(cell['avg_step'], 3)}"
             row.append(f"**{text}**" if won else text)
         body.append(row)
@@ -120,11 +122,11 @@ def section_tuned_fusion(res: Results, link: str = "..") -> list[str]:
                       f"{pct(llm_share)}")
         lines.append(f"- {label}: mean success {pct(sr)}, average step {num(av, 3)}{extra}.")
     lines.append("")
-    lines += [_claim_sentence(holds), ""]
+    lines += [_claim_sentence(holds, below), ""]
     return lines
 
 
-def _claim_sentence(holds: dict[str, list[bool]]) -> str:
+def _claim_sentence(holds: dict[str, list[bool]], below: dict[str, int]) -> str:
     """Whether the fusion is above both its parts, for the variant that is so on the most cells."""
     label, won = max(((lab, v) for lab, v in holds.items() if "gates closed" not in lab),
                      key=lambda x: sum(x[1]), default=("", []))
@@ -134,4 +136,4 @@ def _claim_sentence(holds: dict[str, list[bool]]) -> str:
                 "above both the GNN-NAR alone and the tuned LLM alone.")
     verdict = "holds" if n == cells else "holds only in part"
     return (f"**The paper's claim {verdict} here:** {label} is above both the GNN-NAR alone and the tuned LLM "
-            f"alone on {n} of the {cells} cells.")
+            f"alone on {n} of the {cells} cells, and below the GNN-NAR alone on {below.get(label, 0)}.")
