@@ -49,7 +49,8 @@ def test_dist_theta_is_the_five_way_distribution_with_the_validity_flag():
     probs = [[0.1, 0.6, 0.1, 0.1, 0.1], [0.2, 0.2, 0.2, 0.3, 0.1]]
     t = theta("dist", parse, Reply(text="", latency_s=0.0, meta={"move_probs": probs}))
     assert t.shape == (2, theta_width("dist")) == (2, 6)
-    np.testing.assert_allclose(t[:, :5], probs)
+    # move_probs in the scored words' order (up, down, left, right, stay), Theta in the action order
+    np.testing.assert_allclose(t[:, :5], np.asarray(probs)[:, [4, 0, 1, 2, 3]])
     assert list(t[:, 5]) == [1.0, 0.0] and not needs_hidden("dist") and needs_hidden("both")
     # Without a distribution (joint reply, HTTP): the one-hot of the parsed action.
     np.testing.assert_array_equal(theta("dist", parse, None), theta("onehot", parse, None))
