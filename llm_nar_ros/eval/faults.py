@@ -553,10 +553,12 @@ def _signal_bringup(sig: int):
 
 
 def _after_signal(run: Run) -> dict:
-    """After a signal to bring-up: the nodes alive 15 s on, whether each robot's last command was a zero twist;
-    after SIGKILL, what teardown.sh found and whether the dispatcher says whose death it saw."""
+    """After a signal to bring-up: the nodes still alive once they have all exited or 60 s have passed (a bound
+    on the wait, not a speed target: seven rclpy nodes shutting down beside a busy test run took over 15 s),
+    whether each robot's last command was a zero twist; after SIGKILL, what teardown.sh found and whether the
+    dispatcher says whose death it saw."""
     pids = getattr(run, "node_pids", [])
-    deadline = time.monotonic() + 15.0
+    deadline = time.monotonic() + 60.0
     inj = run.injector
     alive = []
     while time.monotonic() < deadline:
