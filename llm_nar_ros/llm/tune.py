@@ -57,6 +57,8 @@ class TuneOptions:
     seed: int = 0
     threads: int = 2
     weight_decay: float = 0.0
+    init_adapter: Optional[str] = None        # start from this adapter's weights (rank and alpha as saved)
+    source_weights: Optional[dict] = None     # a step's state is drawn with probability ~ its source's weight
 
 
 class TuneError(ConfigError):
@@ -146,6 +148,21 @@ def split_states(rows: list[dict], val_every_seed: int) -> tuple[list[dict], lis
     return train, val
 
 
+def source_probabilities(rows: list[dict], weights: Optional[dict]) -> Optional[np.ndarray]:
+    """Each row's probability of being a step's state under per-source weights (None: uniform over rows)."""
+    if not weights:
+        return None
+    sources = {r.get("source", "cbs") for r in rows}
+    unknown = sorted(set(weights) - sources)
+    if unknown:
+        raise TuneError(f"source_weights: no training state of source {', '.join(unknown)} "
+                        f"(the data has {', '.join(sorted(sources))})")
+    w = np.array([float(weights.get(r.get("source", "cbs"), 1.0)) for r in rows])
+    if not np.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
+        raise TuneError(f"source_weights: must be >= 0 and not all 0, got {weights}")
+    return w / w.sum()
+
+
 def attach_lora(be, rank: int, alpha: int):
     """Wrap the backend's model in a LoRA adapter (in place: the backend's decoder and head stay the ones
     it calls)."""
@@ -178,7 +195,7 @@ def evaluate_moves(be, rows: list[dict], prompts: Sequence[str], max_tokens: int
     torch = be._torch
     out = {}
     with torch.no_grad():
-        for kind in prompts:
+        for kind in dict.fromkeys(prompts):   # a kind given twice (to weigh it) is measured once
             losses, hits, n = [], 0, 0
             for row in rows:
                 toks, labels = example_tokens(be, row, kind, max_tokens)
@@ -234,6 +251,21 @@ def train_llm(data: str | Path, out: str | Path, options: TuneOptions, *, model_
             log(f"resuming {out} at step {step}")
         else:   # a checkpoint copied without its optimiser (the shipped adapter's): fresh moments
             log(f"resuming {out} at step {step} without the optimiser's state (fresh moments)")
+    elif options.init_adapter:
+        from peft import set_peft_model_state_dict
+        from peft.utils import load_peft_weights
+
+        init = Path(options.init_adapter)
+        try:
+            saved_cfg = json.loads((init / "adapter_config.json").read_text())
+            weights = load_peft_weights(str(init), device="cpu")
+        except (OSError, ValueError) as exc:
+            raise TuneError(f"init_adapter: {init} is not a readable peft adapter ({exc})") from None
+        if (saved_cfg.get("r"), saved_cfg.get("lora_alpha")) != (options.rank, options.alpha):
+            raise TuneError(f"init_adapter: {init} has rank {saved_cfg.get('r')} and alpha "
+                            f"{saved_cfg.get('lora_alpha')}, not --rank {options.rank} --alpha {options.alpha}")
+        set_peft_model_state_dict(model, weights)
+        log(f"starting from the adapter {init}")
     torch.manual_seed(options.seed)
 
     def lr_at(k: int) -> float:
@@ -254,10 +286,11 @@ def train_llm(data: str | Path, out: str | Path, options: TuneOptions, *, model_
     model.train()
     bar = tqdm(total=options.steps, initial=step, desc="train-llm steps", disable=not progress)
     t0 = time.perf_counter()
+    pick = source_probabilities(train, options.source_weights)
     while step < options.steps:
         rng = np.random.default_rng([options.seed, step])
         kind = options.prompts[step % len(options.prompts)]
-        row = train[int(rng.integers(len(train)))]
+        row = train[int(rng.integers(len(train)) if pick is None else rng.choice(len(train), p=pick))]
         toks, labels = example_tokens(be, row, kind, options.max_tokens)
         if kind == "local" and len(labels) > options.local_agents:
             keep = sorted(rng.choice(len(labels), options.local_agents, replace=False))

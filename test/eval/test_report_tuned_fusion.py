@@ -77,5 +77,24 @@ def test_an_ablation_on_fewer_cells_neither_shrinks_the_table_nor_makes_the_clai
     assert "on the 2 (cell, seed) episodes" in text
     row = next(line for line in text.splitlines() if line.startswith(f"| {CELLS[1]} |"))
     assert row.rstrip().endswith("| - |")                       # the ablation did not run there
-    assert "one-hot Θ, gates closed: mean success 100.00%, average step 0.010 on its 1 cells" in text
+    nar0 = nar[CELLS[0]]
+    assert ("one-hot Θ, gates closed: mean success 100.00%, average step 0.010 on its 1 cells (the GNN-NAR alone "
+            f"on them: {100 * nar0['success_rate']:.2f}%, {nar0['average_step']:.3f})") in text
     assert "does not hold here" in text                         # gates closed is not LLM-NAR's claim
+
+
+def test_the_tuned_llm_alone_is_the_one_with_the_fusion_adapter(tmp_path):
+    nar = {r["cell"]: r for r in _rows(ROOT / "nar-shielded.jsonl")}
+    alone = _rows(ROOT / "tuned-llm" / "llm-tuned-local.jsonl")
+    sha = alone[0]["config"]["adapter_sha256"]
+    fused = [dict(r, config=dict(r["config"], adapter_sha256=sha))
+             for r in _fused({c: nar[c]["success_rate"] for c in CELLS}, {c: nar[c]["average_step"] for c in CELLS})]
+    res = _results(tmp_path, fused)
+    # another adapter's run, sorted first: not the fusion's LLM, so not its "tuned LLM alone"
+    other = [dict(r, success_rate=0.0, average_step=1.0, config=dict(r["config"], adapter_sha256="0" * 64))
+             for r in alone]
+    (res.root / "tuned-llm" / "llm-tuned-another.jsonl").write_text("".join(json.dumps(r) + "\n" for r in other))
+    text = "\n".join(section_tuned_fusion(load_results_dir(res.root)))
+    mine = {r["cell"]: r for r in alone}[CELLS[0]]
+    row = next(line for line in text.splitlines() if line.startswith(f"| {CELLS[0]} |")).split(" | ")
+    assert row[3] == f"{100 * mine['success_rate']:.2f}% / {mine['average_step']:.3f}"

@@ -17,8 +17,13 @@ from llm_nar_ros.llm.backends.embedded import EmbeddedBackend
 from llm_nar_ros.llm.backends.options import BackendOptionError, backend_options
 from llm_nar_ros.llm.backends.scoring import MOVE_WORDS, score_moves
 from llm_nar_ros.llm.local_model import merged_model_directory
-from llm_nar_ros.llm.tune import TuneError, TuneOptions, example_tokens, move_loss, train_llm, word_indices
-from llm_nar_ros.llm.tune_data import collect_tune_data, load_states, local_examples, paper_example
+from llm_nar_ros.llm.tune import (TuneError, TuneOptions, example_tokens, move_loss, source_probabilities, train_llm,
+                                  word_indices)
+from llm_nar_ros.core.env import resolve_joint_action
+from llm_nar_ros.core.errors import ConfigError
+from llm_nar_ros.core.instance import generate_instance
+from llm_nar_ros.llm.tune_data import (FROZEN_STEPS, TUNE_SEED_BASE, cell_index, collect_tune_data, load_states,
+                                       local_examples, paper_example)
 
 import torch  # noqa: E402
 
@@ -40,6 +45,7 @@ def backend():
 def test_data_has_cbs_labels_history_and_a_manifest(data):
     manifest = json.loads((data / "manifest.json").read_text())
     assert {s["source"] for s in manifest["shards"]} == {"cbs", "nar"}
+    assert manifest["episodes_per_cell"] == {"cbs": 3, "nar": 3} and "llm_rollout" not in manifest
     rows = load_states(data)
     assert len(rows) == manifest["states"] > 0
     for r in rows:
@@ -59,6 +65,49 @@ def test_collecting_again_writes_nothing(data):
     before = {p: p.stat().st_mtime_ns for p in data.rglob("*.jsonl.gz")}
     collect_tune_data(data, [(8, 0.0, 2)], 3, sources=["cbs", "nar"], time_limit=2.0, progress=False)
     assert {p: p.stat().st_mtime_ns for p in data.rglob("*.jsonl.gz")} == before
+
+
+def test_source_weights_set_how_often_a_source_is_drawn():
+    rows = [{"source": "cbs"}] * 3 + [{"source": "llm"}]
+    assert source_probabilities(rows, None) is None
+    p = source_probabilities(rows, {"llm": 3.0})     # cbs keeps weight 1: the one llm state is half the draws
+    assert p.sum() == pytest.approx(1.0) and p[3] == pytest.approx(0.5)
+    with pytest.raises(TuneError, match="nar"):
+        source_probabilities(rows, {"nar": 2.0})
+    with pytest.raises(TuneError, match="source_weights"):
+        source_probabilities(rows, {"cbs": 0.0, "llm": 0.0})
+
+
+def test_seeds_follow_the_cell_not_its_place_in_the_list():
+    assert cell_index("8x8-0pct-2a", [(8, 0.0, 2)]) == 0
+    assert cell_index("20x20-10pct-16a", [(8, 0.0, 2), (20, 0.1, 16)]) == 29   # the paper's last cell
+    assert cell_index("8x8-0pct-3a", [(8, 0.0, 2), (8, 0.0, 3)]) == 31          # not a paper cell: 30 + place
+
+
+def test_the_llm_source_is_the_llm_own_rollout_labelled_by_cbs(tmp_path, backend):
+    root = tmp_path / "data"
+    with pytest.raises(ConfigError, match="llm"):
+        collect_tune_data(root, [(8, 0.1, 4)], 1, sources=["llm"], progress=False)
+    manifest = collect_tune_data(root, [(8, 0.1, 4)], 1, sources=["llm"], time_limit=2.0, progress=False,
+                                 llm=backend, llm_label="embedded, untuned", llm_max_steps=6)
+    assert manifest["llm_rollout"]["backend"] == "embedded, untuned" and manifest["episodes_per_cell"] == {"llm": 1}
+    rows = load_states(root)
+    seed = TUNE_SEED_BASE + 1 + 10_000 * cell_index("8x8-10pct-4a", [])   # one seed on: never a validation one
+    assert {r["seed"] for r in rows} == {seed} and seed % 10 != 0
+    assert 1 <= len(rows) <= 6 and [r["step"] for r in rows] == list(range(len(rows)))
+    inst = generate_instance(8, 0.1, 4, seed)
+    assert rows[0]["positions"] == [list(p) for p in inst.starts]
+    # each state is the previous one moved by the LLM's answer through the rules (the answer is the history's)
+    for prev, row in zip(rows, rows[1:]):
+        answer = row["history"][-1][1] if row["history"] else None
+        if answer is not None:
+            nxt, _, _, _ = resolve_joint_action(inst.grid, [tuple(p) for p in prev["positions"]], answer)
+            assert [list(p) for p in nxt] == row["positions"]
+    assert all(r["labelled"] for r in rows)
+    if len(rows) < 6:   # stopped early: no agent moved for FROZEN_STEPS steps, or every agent got home
+        last = rows[-1]["positions"]
+        home = all(abs(p[0] - g[0]) + abs(p[1] - g[1]) <= 1 for p, g in zip(last, inst.goals))
+        assert rows[-FROZEN_STEPS]["positions"] == last or home
 
 
 @pytest.mark.parametrize("kind", ["paper", "local"])
@@ -92,6 +141,14 @@ def test_train_llm_lowers_the_loss_saves_resumes_and_the_adapter_changes_scores(
         train_llm(data, out, TuneOptions(**{**opts.__dict__, "steps": 7, "lr": 1e-4}), progress=False)
     adapter = out / "adapter"
     assert (adapter / "adapter_config.json").is_file()
+    # a run started from that adapter begins where it ended: step 0 (the same example) has a lower loss
+    init = train_llm(data, tmp_path / "init", TuneOptions(**{**opts.__dict__, "steps": 1, "eval_every": 100,
+                                                            "init_adapter": str(adapter)}),
+                     progress=False, log=lambda m: None)
+    assert init["loss"][0]["loss"] < history["loss"][0]["loss"] - 0.1
+    with pytest.raises(TuneError, match="rank"):
+        train_llm(data, tmp_path / "init4", TuneOptions(**{**opts.__dict__, "rank": 4, "init_adapter": str(adapter)}),
+                  progress=False, log=lambda m: None)
 
     rows = [r for r in load_states(data) if r["seed"] % 10 != 0][:6]
     base = EmbeddedBackend(dtype="float32", threads=2, decoding="scored")

@@ -27,7 +27,18 @@ def fused_files(res: Results) -> list[str]:
 
 
 def tuned_llm_files(res: Results) -> list[str]:
-    return sorted(f for f in res.episodes if f.startswith(TUNED_DIR + "/llm-"))
+    return sorted(f for f in res.episodes if f.startswith(TUNED_DIR + "/llm-"))   # not llm_nar-*: the fusion
+
+
+def adapter_of(rows: list[dict]) -> str | None:
+    """The sha256 of the adapter an evaluation file ran with (its records' config)."""
+    return rows[0].get("config", {}).get("adapter_sha256") if rows else None
+
+
+def p50_ms(rows: list[dict]) -> str:
+    """The planner's time per step: the median of the episodes' p50s."""
+    vals = [r["planner_ms"]["p50"] for r in rows if r.get("planner_ms")]
+    return f"{statistics.median(vals):.0f} ms" if vals else "-"
 
 
 def fused_label(rows: list[dict]) -> str:
@@ -74,7 +85,10 @@ def section_tuned_fusion(res: Results, link: str = "..") -> list[str]:
                         "`tuned-llm/llm-*.jsonl` and `nar-shielded.jsonl` beside them): the paper's claim is not "
                         "tested here.", ""]
     cells = paper_cells()
-    parts = [("GNN-NAR alone", res.rows(NAR)), ("tuned LLM alone", res.episodes[tuned[0]])]
+    # the tuned LLM alone that the fusion ran on: the evaluation file with the fused files' adapter
+    sha = adapter_of(res.episodes[fused[0]])
+    alone = next((f for f in tuned if adapter_of(res.episodes[f]) == sha), tuned[0])
+    parts = [("GNN-NAR alone", res.rows(NAR)), ("tuned LLM alone", res.episodes[alone])]
     if res.has(LLM_NAR):
         parts.append(("LLM-NAR, untuned LLM", res.rows(LLM_NAR)))
     variants = sorted(((fused_label(res.episodes[f]), res.episodes[f]) for f in fused),
@@ -112,10 +126,13 @@ def section_tuned_fusion(res: Results, link: str = "..") -> list[str]:
         ran = [c for c in names if s.get(c.name) and s[c.name]["episodes"] == nar_s[c.name]["episodes"]]
         sr = mean([s[c.name]["success"] for c in ran])
         av = mean([s[c.name]["avg_step"] for c in ran])
-        extra = "" if len(ran) == len(names) else f" on its {len(ran)} cells"
-        p50s = [r["planner_ms"]["p50"] for r in on_pairs(rows, pairs) if r.get("planner_ms")]
-        if p50s:
-            extra += f"; per step {statistics.median(p50s):.0f} ms (median of the episodes' p50s)"
+        extra = ""
+        if len(ran) != len(names):   # a mean over fewer cells: the GNN-NAR's over the same ones beside it
+            nar_sr = mean([nar_s[c.name]["success"] for c in ran])
+            nar_av = mean([nar_s[c.name]["avg_step"] for c in ran])
+            extra = f" on its {len(ran)} cells (the GNN-NAR alone on them: {pct(nar_sr)}, {num(nar_av, 3)})"
+        if p50_ms(on_pairs(rows, pairs)) != "-":
+            extra += f"; per step {p50_ms(on_pairs(rows, pairs))} (median of the episodes' p50s)"
         decisions, nar_share, llm_share, _ = fusion_shares(on_pairs(rows, pairs))
         if decisions:
             extra += (f"; fused = NAR in {pct(nar_share)} of {decisions} decisions, = the LLM's answer in "

@@ -16,25 +16,16 @@ from ..formats import num, paper_pct, table
 from ..paper import AVERAGE_STEP, SUCCESS_RATE
 from .results import LLM, Results, read_json
 from .stats import per_cell
-from .tuned_fusion import section_tuned_fusion
+from .tuned_fusion import p50_ms, section_tuned_fusion, tuned_llm_files
 
 TUNED_DIR = "tuned-llm"
 GPT = "GPT-3.5-turbo"
 ADAPTER = "llm_nar_ros/weights/smollm2-mapf-lora"
 
 
-def _tuned_files(res: Results) -> list[str]:
-    return sorted(f for f in res.episodes if f.startswith(TUNED_DIR + "/llm-"))   # not llm_nar-*: the fusion
-
-
 def _label(rel: str, rows: list[dict]) -> str:
     cfg = rows[0].get("config", {})
     return f"tuned SmolLM2, {cfg.get('prompt', 'paper')} prompt, {cfg.get('decoding', '?')}"
-
-
-def _p50_ms(rows: list[dict]) -> str:
-    vals = [r["planner_ms"]["p50"] for r in rows if r.get("planner_ms")]
-    return f"{statistics.median(vals):.0f} ms" if vals else "-"
 
 
 def _history_lines(res: Results, link: str) -> list[str]:
@@ -60,7 +51,7 @@ def section_tuned_llm(res: Results, link: str) -> list[str]:
              "SmolLM2-135M-Instruct task-tuned on CBS's moves (`llm-nar train-llm`, LoRA), run alone as the "
              "paper's LLM baseline is: every agent's move from the LLM, the environment's rules the only shield.", ""]
     lines += _history_lines(res, link)
-    files = _tuned_files(res)
+    files = tuned_llm_files(res)
     if not files:
         return lines + [f"No episodes of the tuned LLM yet: `llm-nar evaluate --planner llm --llm-decoding scored "
                         f"--llm-prompt local --llm-adapter {ADAPTER} --out bench/results/{TUNED_DIR} --record "
@@ -108,5 +99,5 @@ def section_tuned_llm(res: Results, link: str) -> list[str]:
         won, n = beats[rel]
         lines.append(f"- {_label(rel, res.episodes[rel])} (`{rel}`): at or above GPT-3.5-turbo on {won} of the "
                      f"{n} cells it ran on; per step (the planner's time, median of the episodes' p50s) "
-                     f"{_p50_ms(res.episodes[rel])} on this CPU.")
+                     f"{p50_ms(res.episodes[rel])} on this CPU.")
     return lines + [""] + section_tuned_fusion(res, link)
