@@ -23,8 +23,8 @@ setup(
     packages=find_packages(include=[package_name, f"{package_name}.*"]),
     ext_modules=ext_modules,
     # Shipped weights, the benchmark maps the evaluation uses and the paper's figures travel inside the Python package.
-    package_data={package_name: ["weights/*.pt", "weights/*.md", "weights/smollm2-mapf-lora/*", "eval/maps/*.map",
-                                 "eval/paper_figures.json"]},
+    package_data={package_name: ["weights/*.pt", "weights/*.md", "weights/smollm2-mapf-lora/*",
+                                 "weights/smollm2-mapf-lora-dagger/*", "eval/maps/*.map", "eval/paper_figures.json"]},
     include_package_data=True,
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),

@@ -188,3 +188,11 @@ def test_cli_bad_adapter_is_one_error_line_and_exit_2(tmp_path, capsys):
     assert rc == 2
     errors = [line for line in err if line.startswith("error:")]
     assert len(errors) == 1 and "--llm-adapter" in errors[0] and "nope" in errors[0]
+
+
+@pytest.mark.parametrize("weights", ["llm", "llm=x", "=2"])
+def test_cli_bad_source_weights_is_one_error_line_and_exit_2(tmp_path, capsys, weights):
+    rc = cli_main(["train-llm", "--data", str(tmp_path / "none"), "--episodes", "0", "--out", str(tmp_path / "o"),
+                   "--source-weights", weights])
+    errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert rc == 2 and len(errors) == 1 and "--source-weights" in errors[0]

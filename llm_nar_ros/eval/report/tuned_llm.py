@@ -25,25 +25,42 @@ ADAPTER = "llm_nar_ros/weights/smollm2-mapf-lora"
 
 def _label(rel: str, rows: list[dict]) -> str:
     cfg = rows[0].get("config", {})
-    return f"tuned SmolLM2, {cfg.get('prompt', 'paper')} prompt, {cfg.get('decoding', '?')}"
+    adapter = str(cfg.get("adapter") or "?").rstrip("/").rsplit("/", 1)[-1]
+    return f"SmolLM2 + {adapter}, {cfg.get('prompt', 'paper')} prompt, {cfg.get('decoding', '?')}"
+
+
+# (adapter, its training history and learning curve under tuned-llm/): the first run, then its DAgger round
+HISTORIES = ((ADAPTER, "history.json", "learning_curve.png"),
+             (ADAPTER + "-dagger", "history-dagger.json", "learning_curve-dagger.png"))
 
 
 def _history_lines(res: Results, link: str) -> list[str]:
-    hist = read_json(res.root / TUNED_DIR / "history.json")
-    if not isinstance(hist, dict) or not hist.get("loss"):
-        return [f"`{TUNED_DIR}/history.json` is missing: copy the shipped adapter's ({ADAPTER}/history.json).", ""]
-    s = hist["settings"]
-    val = hist["val"][-1] if hist.get("val") else {}
-    acc = ", ".join(f"{k} prompt {100 * v['accuracy']:.1f}%" for k, v in val.items() if isinstance(v, dict))
-    first = hist["val"][0] if hist.get("val") else {}
-    first_acc = ", ".join(f"{k} {100 * v['accuracy']:.1f}%" for k, v in first.items() if isinstance(v, dict))
-    return [f"Training (`{ADAPTER}/README.md`): LoRA rank {s['rank']} (alpha {s['alpha']}) on every projection of "
-            f"SmolLM2-135M-Instruct, {len(hist['loss'])} steps of one state each (prompts {', '.join(s['prompts'])} "
-            f"in turn), lr {s['lr']:g}, on {hist['train_states']} CBS-labelled states; "
-            f"{hist.get('train_s', 0) / 60:.0f} min on {hist.get('machine', '?')}. Validation ({hist['val_states']} "
-            f"states of held-out instances), the move = CBS's: {acc} at step {val.get('step', '?')} "
-            f"(step {first.get('step', '?')}: {first_acc}).", "",
-            f"![train-llm learning curve]({link}/{TUNED_DIR}/learning_curve.png)", ""]
+    lines = []
+    for i, (adapter, name, png) in enumerate(HISTORIES):
+        hist = read_json(res.root / TUNED_DIR / name)
+        if not isinstance(hist, dict) or not hist.get("loss"):
+            if i == 0:
+                lines += [f"`{TUNED_DIR}/{name}` is missing: copy the shipped adapter's ({adapter}/history.json).",
+                          ""]
+            continue
+        s = hist["settings"]
+        val = hist["val"][-1] if hist.get("val") else {}
+        acc = ", ".join(f"{k} prompt {100 * v['accuracy']:.1f}%" for k, v in val.items() if isinstance(v, dict))
+        first = hist["val"][0] if hist.get("val") else {}
+        first_acc = ", ".join(f"{k} {100 * v['accuracy']:.1f}%" for k, v in first.items() if isinstance(v, dict))
+        start = (f"from `{s['init_adapter']}`, " if s.get("init_adapter") else "")
+        weights = (" (a state drawn by source weight " + ", ".join(f"{src} {w:g}" for src, w in
+                                                                   s["source_weights"].items()) + ", others 1)"
+                   if s.get("source_weights") else "")
+        lines += [f"Training `{adapter}` (`{adapter}/README.md`): {start}LoRA rank {s['rank']} (alpha {s['alpha']}) "
+                  f"on every projection of SmolLM2-135M-Instruct, {len(hist['loss'])} steps of one state each "
+                  f"(prompts {', '.join(s['prompts'])} in turn), lr {s['lr']:g}, on {hist['train_states']} "
+                  f"CBS-labelled states{weights}; {hist.get('train_s', 0) / 60:.0f} min on "
+                  f"{hist.get('machine', '?')}. Validation ({hist['val_states']} states of held-out instances), "
+                  f"the move = CBS's: {acc} at step {val.get('step', '?')} (step {first.get('step', '?')}: "
+                  f"{first_acc}).", "",
+                  f"![train-llm learning curve of {adapter}]({link}/{TUNED_DIR}/{png})", ""]
+    return lines
 
 
 def section_tuned_llm(res: Results, link: str) -> list[str]:
