@@ -42,3 +42,21 @@ def test_a_cell_below_gpt_is_not_bold_and_one_above_is(tmp_path):
     assert "| 8x8-0pct-8a | 75.00 | - | **100.00** (1 ep.) |" in text
     assert "| 28x28-0pct-2a | 100.00 | - | 0.00 (1 ep.) |" in text
     assert "on 1 of the 2 cells" in text
+
+
+def test_two_tuned_runs_are_compared_on_the_same_episodes(tmp_path):
+    rows = [json.loads(line) for line in (RECORD / "llm-tuned-local.jsonl").read_text().splitlines() if line]
+    first = [r for r in rows if r["cell"] in ("8x8-0pct-4a", "28x28-0pct-2a")]   # 8x8-0pct-4a: seeds 0 and 1
+    assert {r["seed"] for r in first if r["cell"] == "8x8-0pct-4a"} == {0, 1}
+    second = [dict(r, success_rate=0.0, config=dict(r["config"], adapter=r["config"]["adapter"] + "-dagger"))
+              for r in first if r["cell"] == "8x8-0pct-4a" and r["seed"] == 0]
+    res = _results(tmp_path, first)
+    (res.root / "tuned-llm" / "llm-tuned-again.jsonl").write_text("".join(json.dumps(r) + "\n" for r in second))
+    text = "\n".join(section_tuned_llm(load_results_dir(res.root), ".."))
+    seed0 = next(r for r in first if r["cell"] == "8x8-0pct-4a" and r["seed"] == 0)
+    # the first run's column on 8x8-0pct-4a is its seed 0 only, the one episode the second run has
+    assert f"| 8x8-0pct-4a | 90.63 | - | {'**' if seed0['success_rate'] >= 0.90625 else ''}" \
+           f"{100 * seed0['success_rate']:.2f}" in text
+    assert "(1 ep.) | 0.00 (1 ep.) |" in text
+    assert "Mean success over the 1 cells every tuned run covers (the same episodes)" in text
+    assert "smollm2-mapf-lora, local prompt, scored over all its 2 cells:" in text

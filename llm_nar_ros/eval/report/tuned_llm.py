@@ -63,6 +63,18 @@ def _history_lines(res: Results, link: str) -> list[str]:
     return lines
 
 
+def same_seeds(runs: list[list[dict]]) -> list[list[dict]]:
+    """Each run's episodes cut to the seeds, cell by cell, that every run holding the cell has."""
+    seeds: dict[str, set] = {}
+    for rows in runs:
+        mine: dict[str, set] = {}
+        for r in rows:
+            mine.setdefault(r["cell"], set()).add(r["seed"])
+        for cell, got in mine.items():
+            seeds[cell] = seeds[cell] & got if cell in seeds else got
+    return [[r for r in rows if r["seed"] in seeds[r["cell"]]] for rows in runs]
+
+
 def section_tuned_llm(res: Results, link: str) -> list[str]:
     lines = ["## Tuned LLM", "",
              "SmolLM2-135M-Instruct task-tuned on CBS's moves (`llm-nar train-llm`, LoRA), run alone as the "
@@ -75,7 +87,9 @@ def section_tuned_llm(res: Results, link: str) -> list[str]:
                         "--tag tuned-local`.", ""] + section_tuned_fusion(res, link)
     cells = paper_cells()
     untuned = per_cell(res.rows(LLM), cells) if res.has(LLM) else {}
-    runs = [(rel, per_cell(res.episodes[rel], cells)) for rel in files]
+    files = sorted(files, key=lambda rel: (str(res.episodes[rel][0].get("config", {}).get("adapter")), rel))
+    same = same_seeds([res.episodes[rel] for rel in files])   # the tuned runs compared on the same episodes
+    runs = [(rel, per_cell(rows, cells)) for rel, rows in zip(files, same)]
     ran = [c for c in cells if any(summary.get(c.name, {}).get("episodes") for _, summary in runs)]
     header = ["cell", f"{GPT} (paper)", "untuned SmolLM2 (ours)"] + [_label(rel, res.episodes[rel]) for rel in files]
     rows_sr, rows_as = [], []
@@ -107,11 +121,21 @@ def section_tuned_llm(res: Results, link: str) -> list[str]:
         vals = [summary[c.name]["success"] for c in cells_run if summary.get(c.name, {}).get("episodes")]
         return f"{100 * statistics.fmean(vals):.2f}%" if vals else "-"
 
-    gpt = statistics.fmean(SUCCESS_RATE[GPT][(c.side, c.ratio, c.agents)] for c in ran)
-    lines.append(f"- Mean success over these {len(ran)} cells: GPT-3.5-turbo {100 * gpt:.2f}% (paper), untuned "
-                 f"SmolLM2 {mean_of(untuned, ran)}, "
-                 + ", ".join(f"{_label(rel, res.episodes[rel])} {mean_of(summary, ran)}" for rel, summary in runs)
-                 + ".")
+    # means over the cells every tuned run covers: a run on fewer cells is not set against means of others
+    shared = [c for c in ran if all(summary.get(c.name, {}).get("episodes") for _, summary in runs)]
+    if shared:
+        gpt = statistics.fmean(SUCCESS_RATE[GPT][(c.side, c.ratio, c.agents)] for c in shared)
+        every = "these" if len(shared) == len(ran) else "the"
+        lines.append(f"- Mean success over {every} {len(shared)} cells every tuned run covers (the same episodes): "
+                     f"GPT-3.5-turbo {100 * gpt:.2f}% (paper), untuned SmolLM2 {mean_of(untuned, shared)}, "
+                     + ", ".join(f"{_label(rel, res.episodes[rel])} {mean_of(summary, shared)}"
+                                 for rel, summary in runs) + ".")
+    for rel, summary in runs:
+        mine = [c for c in ran if summary.get(c.name, {}).get("episodes")]
+        if len(mine) != len(shared):
+            gpt = statistics.fmean(SUCCESS_RATE[GPT][(c.side, c.ratio, c.agents)] for c in mine)
+            lines.append(f"- {_label(rel, res.episodes[rel])} over all its {len(mine)} cells: "
+                         f"{mean_of(summary, mine)} (GPT-3.5-turbo on them: {100 * gpt:.2f}%).")
     for rel in files:
         won, n = beats[rel]
         lines.append(f"- {_label(rel, res.episodes[rel])} (`{rel}`): at or above GPT-3.5-turbo on {won} of the "
