@@ -24,7 +24,8 @@ setup(
     ext_modules=ext_modules,
     # Shipped weights, the benchmark maps the evaluation uses and the paper's figures travel inside the Python package.
     package_data={package_name: ["weights/*.pt", "weights/*.md", "weights/smollm2-mapf-lora/*",
-                                 "weights/smollm2-mapf-lora-dagger/*", "eval/maps/*.map", "eval/paper_figures.json"]},
+                                 "weights/smollm2-mapf-lora-dagger/*", "weights/smollm2-mapf-lora-next/*",
+                                 "eval/maps/*.map", "eval/paper_figures.json"]},
     include_package_data=True,
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),

@@ -45,7 +45,9 @@ def add_llm_arguments(p) -> None:
                    "instructions, else float32)")
     g.add_argument("--llm-prompt", choices=PROMPTS, default="auto",
                    help="paper (the whole map and every agent, one conversation), local (each agent's own window "
-                   "of the map, all agents scored in one batched pass; embedded only) or auto (default: local "
+                   "of the map, all agents scored in one batched pass; embedded only), local-next (local, with the "
+                   "four cells next to the agent in words: free, an obstacle, outside the map or Agent j) or auto "
+                   "(default: local "
                    "where a session of paper prompts would not fit the model's context)")
     g.add_argument("--transcript-dir", help="write each episode's conversation as JSON lines here")
 

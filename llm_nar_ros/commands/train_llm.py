@@ -56,8 +56,8 @@ def add_train_llm(sub) -> None:
     p.add_argument("--warmup", type=nonnegative_int, default=default("warmup"))
     p.add_argument("--rank", type=positive_int, default=default("rank"), help="LoRA rank (default %(default)s)")
     p.add_argument("--alpha", type=positive_int, default=default("alpha"), help="LoRA alpha (default %(default)s)")
-    p.add_argument("--prompts", default=",".join(PROMPT_KINDS), help="prompt kinds, taken in turn (default "
-                   "paper,local)")
+    p.add_argument("--prompts", default=",".join(default("prompts")), help="prompt kinds, taken in turn (" +
+                   ", ".join(PROMPT_KINDS) + "; a kind named twice is taken twice as often; default %(default)s)")
     p.add_argument("--max-tokens", type=positive_int, default=default("max_tokens"), help="a paper prompt longer "
                    "than this drops its oldest rounds (default %(default)s)")
     p.add_argument("--eval-every", type=positive_int, default=default("eval_every"))

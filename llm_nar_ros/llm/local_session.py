@@ -27,7 +27,8 @@ from .parse import parse_reply
 from .prompts import LOCAL_RADIUS, local_step_prompt, local_system_prompt, step_prompt, system_prompt
 from .session import LlmSession, SessionStats, StepResult
 
-PROMPTS = ("auto", "paper", "local")
+PROMPTS = ("auto", "paper", "local", "local-next")
+LOCAL_PROMPTS = ("local", "local-next")   # local-next: the local prompt with the four next cells in words
 
 
 class LocalLlmSession:
@@ -35,11 +36,14 @@ class LocalLlmSession:
     LlmSession."""
 
     def __init__(self, backend: LlmBackend, grid: GridMap, goals: Sequence[Cell], *, t_max: int,
-                 radius: int = LOCAL_RADIUS, transcript: Optional[str | Path | IO[str]] = None, episode: str = ""):
+                 radius: int = LOCAL_RADIUS, transcript: Optional[str | Path | IO[str]] = None, episode: str = "",
+                 prompt: str = "local"):
         if not hasattr(backend, "score_moves"):
             raise BackendError(f"local prompts need a backend that scores moves (embedded); the "
                                f"{getattr(backend, 'name', 'given')} backend does not")
-        self.backend, self.grid, self.radius = backend, grid, radius
+        if prompt not in LOCAL_PROMPTS:
+            raise ConfigError(f"prompt: {prompt!r} is not a local prompt ({', '.join(LOCAL_PROMPTS)})")
+        self.backend, self.grid, self.radius, self.prompt = backend, grid, radius, prompt
         self.goals = [tuple(g) for g in goals]
         self.t_max = t_max
         self.system = {"role": "system", "content": local_system_prompt()}
@@ -52,13 +56,14 @@ class LocalLlmSession:
         positions = [tuple(map(int, p)) for p in positions]
         n = len(positions)
         convs = [[self.system, {"role": "user", "content": local_step_prompt(
-            self.grid, positions, self.goals, i, step, self.t_max, self.radius)}] for i in range(n)]
+            self.grid, positions, self.goals, i, step, self.t_max, self.radius, self.prompt == "local-next")}]
+            for i in range(n)]
         answers = [f"Agent {i + 1}:" for i in range(n)]
         t0 = time.perf_counter()
         reply, error = None, ""
         try:
             scores = self.backend.score_moves(convs, answers)
-            reply = scores.to_reply(answers, getattr(self.backend, "model_name", ""), prompt="local")
+            reply = scores.to_reply(answers, getattr(self.backend, "model_name", ""), prompt=self.prompt)
             parsed = parse_reply(reply.text, self.grid, positions)
         except BackendError as exc:
             error = str(exc)
@@ -74,7 +79,7 @@ class LocalLlmSession:
         result = StepResult(actions=list(parsed.actions), parse=parsed, reply=reply, fallback=reply is None,
                             error=error, round_in_session=1, latency_s=latency)
         if self._transcript is not None:
-            rec = {"episode": self.episode, "step": step, "prompt": "local", "radius": self.radius,
+            rec = {"episode": self.episode, "step": step, "prompt": self.prompt, "radius": self.radius,
                    "user": [c[1]["content"] for c in convs], "reply": reply.text if reply else None,
                    "error": error, "fallback": reply is None, "parse": parsed.as_dict(),
                    "latency_s": round(latency, 4), "backend_meta": reply.meta if reply else {}}
@@ -119,7 +124,8 @@ def open_session(backend: LlmBackend, grid: GridMap, starts: Sequence[Cell], goa
     if prompt == "auto":
         fits = paper_prompt_fits(backend, grid, starts, goals, t_max, rounds_per_session)
         prompt = "paper" if fits or not hasattr(backend, "score_moves") else "local"
-    if prompt == "local":
-        return LocalLlmSession(backend, grid, goals, t_max=t_max, transcript=transcript, episode=episode)
+    if prompt in LOCAL_PROMPTS:
+        return LocalLlmSession(backend, grid, goals, t_max=t_max, transcript=transcript, episode=episode,
+                               prompt=prompt)
     return LlmSession(backend, grid, goals, t_max=t_max, rounds_per_session=rounds_per_session,
                       invalid_rounds=invalid_rounds, transcript=transcript, episode=episode)

@@ -97,10 +97,36 @@ def _offset(d: int, pos: str, neg: str) -> str:
     return f"{abs(d)} {pos if d > 0 else neg}" if d else ""
 
 
+NEXT_CELLS = (("up", 0, 1), ("down", 0, -1), ("left", -1, 0), ("right", 1, 0))
+
+
+def next_cells_line(grid: GridMap, positions: Sequence[Cell], goals: Sequence[Cell], agent: int) -> str:
+    """What each move of ``agent`` runs into, in words: the window's four cells around 'A' spelled out (a small
+    model reads "up Agent 6 (on its goal)" where it misses an 'a' one text row above)."""
+    x, y = map(int, positions[agent])
+    occupied = {tuple(map(int, p)): j for j, p in enumerate(positions)}
+    parts = []
+    for word, dx, dy in NEXT_CELLS:
+        c = (x + dx, y + dy)
+        if not grid.in_bounds(c):
+            what = "outside the map"
+        elif not grid.is_free(c):
+            what = "an obstacle"
+        elif c in occupied:
+            j = occupied[c]
+            home = tuple(map(int, goals[j])) == c
+            what = f"Agent {j + 1}" + (" (on its goal)" if home else "")
+        else:
+            what = "free"
+        parts.append(f"{word} {what}")
+    return "Next to it: " + ", ".join(parts) + "."
+
+
 def local_step_prompt(grid: GridMap, positions: Sequence[Cell], goals: Sequence[Cell], agent: int, step: int,
-                      t_max: int, radius: int = LOCAL_RADIUS) -> str:
+                      t_max: int, radius: int = LOCAL_RADIUS, next_cells: bool = False) -> str:
     """Agent ``agent`` (an index)'s view, kept short (every agent's is prefilled every step): its position and
-    goal, the window of the map around it (top row first) and the agents in it."""
+    goal, the window of the map around it (top row first) and the agents in it; with ``next_cells`` (the
+    ``local-next`` prompt) also ``next_cells_line``."""
     x, y = map(int, positions[agent])
     g = tuple(map(int, goals[agent]))
     occupied = {tuple(map(int, p)): j for j, p in enumerate(positions)}
@@ -125,4 +151,6 @@ def local_step_prompt(grid: GridMap, positions: Sequence[Cell], goals: Sequence[
              f"Around it (x {x - radius} to {x + radius}, y {y + radius} down to {y - radius}):", *rows]
     if near:
         lines.append("Near: " + ", ".join(f"Agent {j + 1} at {_cell(positions[j])}" for j in sorted(near)) + ".")
+    if next_cells:
+        lines.append(next_cells_line(grid, positions, goals, agent))
     return "\n".join(lines)

@@ -35,7 +35,7 @@ from ..core.grid import ACTIONS
 from .backends.scoring import MOVE_WORDS, common_prefix, tree_mask
 from .tune_data import load_states, local_examples, paper_example
 
-PROMPT_KINDS = ("paper", "local")
+PROMPT_KINDS = ("paper", "local", "local-next")
 LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 
 
@@ -46,7 +46,7 @@ class TuneOptions:
     warmup: int = 50
     rank: int = 8
     alpha: int = 16
-    prompts: tuple[str, ...] = PROMPT_KINDS   # step k uses prompts[k % len(prompts)]
+    prompts: tuple[str, ...] = ("paper", "local")   # step k uses prompts[k % len(prompts)]
     max_tokens: int = 1536                    # the paper's prompt drops its oldest rounds to fit
     local_agents: int = 4                     # a local step trains this many of the state's agents (branches)
     prefix_grad: bool = False                 # back-propagate through the shared prefix too (branch_logits)
@@ -119,8 +119,8 @@ def example_tokens(be, row: dict, kind: str, max_tokens: int) -> tuple[list[tupl
                 break
             row["history"] = row["history"][1:]    # the oldest round first
         return prompts, labels
-    if kind == "local":
-        convs, answers, labels = local_examples(row)
+    if kind in ("local", "local-next"):
+        convs, answers, labels = local_examples(row, next_cells=kind == "local-next")
         return be.move_prompts(convs, answers), labels
     raise ConfigError(f"prompt: unknown {kind!r} (known: {', '.join(PROMPT_KINDS)})")
 
@@ -292,7 +292,7 @@ def train_llm(data: str | Path, out: str | Path, options: TuneOptions, *, model_
         kind = options.prompts[step % len(options.prompts)]
         row = train[int(rng.integers(len(train)) if pick is None else rng.choice(len(train), p=pick))]
         toks, labels = example_tokens(be, row, kind, options.max_tokens)
-        if kind == "local" and len(labels) > options.local_agents:
+        if kind != "paper" and len(labels) > options.local_agents:
             keep = sorted(rng.choice(len(labels), options.local_agents, replace=False))
             toks, labels = [toks[i] for i in keep], [labels[i] for i in keep]
         for g in opt.param_groups:

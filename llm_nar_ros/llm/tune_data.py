@@ -261,13 +261,14 @@ def paper_example(row: dict, instance: MAPFInstance | None = None) -> tuple[list
     return msgs, [f"Agent {i + 1}:" for i in range(n)], list(row["labels"])
 
 
-def local_examples(row: dict, instance: MAPFInstance | None = None
+def local_examples(row: dict, instance: MAPFInstance | None = None, next_cells: bool = False
                    ) -> tuple[list[list[dict]], list[str], list[int]]:
-    """Every agent's local conversation at this state (``LocalLlmSession``), answer prefixes and targets."""
+    """Every agent's local conversation at this state (``LocalLlmSession``; ``next_cells``: its ``local-next``
+    prompt), answer prefixes and targets."""
     inst = instance or _instance(row)
     positions = [tuple(p) for p in row["positions"]]
     system = {"role": "system", "content": local_system_prompt()}
     convs = [[system, {"role": "user", "content": local_step_prompt(inst.grid, positions, list(inst.goals), i,
-                                                                    row["step"], inst.t_max)}]
+                                                                    row["step"], inst.t_max, next_cells=next_cells)}]
              for i in range(len(positions))]
     return convs, [f"Agent {i + 1}:" for i in range(len(positions))], list(row["labels"])

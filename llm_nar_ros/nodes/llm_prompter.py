@@ -219,7 +219,8 @@ class LlmPrompterNode(Node):
                                   choices=THETA_KINDS)
         self.prompt = declare(self, "prompt", "auto", "paper (the whole map and every robot, one conversation), "
                               "local (each robot's own window of the map, all robots scored in one batched pass; "
-                              "embedded only) or auto (local where a session of paper prompts would not fit the "
+                              "embedded only), local-next (local, with the four cells next to the robot in words) "
+                              "or auto (local where a session of paper prompts would not fit the "
                               "model's context)", choices=PROMPTS)
         transcript_dir = declare(self, "transcript_dir", "", "directory for one JSON-lines transcript per episode "
                                  "('' = none)")
@@ -257,9 +258,10 @@ class LlmPrompterNode(Node):
                 raise self._bad("theta", f"{self.theta_kind!r} needs the LLM's hidden states, which the "
                                 f"{self.backend_name} backend does not expose (use onehot)")
         self.theta_dim = theta_width(self.theta_kind, self.hidden_width)
-        if self.prompt == "local" and not hasattr(self.backend, "score_moves"):
+        if self.prompt in ("local", "local-next") and not hasattr(self.backend, "score_moves"):
             self.backend.close()
-            raise self._bad("prompt", f"'local' scores every robot's moves, which the {self.backend_name} backend "
+            raise self._bad("prompt", f"{self.prompt!r} scores every robot's moves, which the {self.backend_name} "
+                            "backend "
                             "cannot (use embedded, or prompt auto / paper)")
 
         # HTTP retries and other backend notes go into this node's log, key masked.

@@ -27,6 +27,20 @@ def test_the_window_marks_the_agent_the_others_obstacles_and_the_outside():
     assert "on its goal" in alone and "Near" not in alone
 
 
+def test_local_next_spells_out_the_four_next_cells():
+    grid = GridMap.from_rows(["....", ".@..", "...."])
+    # agent 1 at (1, 2) on the top row: the obstacle below, agent 2 on its goal to the right, outside above
+    text = local_step_prompt(grid, [(1, 2), (2, 2), (0, 0)], [(3, 0), (2, 2), (3, 2)], 0, 1, 9, radius=1,
+                             next_cells=True)
+    assert text.split("\n")[-1] == ("Next to it: up outside the map, down an obstacle, left free, "
+                                    "right Agent 2 (on its goal).")
+    other = local_step_prompt(grid, [(0, 1), (0, 0)], [(3, 0), (3, 2)], 0, 1, 9, radius=1, next_cells=True)
+    assert other.split("\n")[-1] == "Next to it: up free, down Agent 2, left outside the map, right an obstacle."
+    # the plain local prompt is unchanged: the same text without that line
+    assert local_step_prompt(grid, [(1, 2), (2, 2), (0, 0)], [(3, 0), (2, 2), (3, 2)], 0, 1, 9, radius=1) == \
+        text.rsplit("\n", 1)[0]
+
+
 def fields(inst):
     return inst.grid, inst.starts, inst.goals, inst.t_max
 
@@ -61,6 +75,10 @@ def test_local_prompts_need_a_scoring_backend_and_auto_keeps_the_paper_prompt_wi
     assert isinstance(open_session(ChatOnly(), *fields(inst), prompt="auto"), LlmSession)
     with pytest.raises(ValueError, match="unknown prompt"):
         open_session(ChatOnly(), *fields(inst), prompt="global")
+    with pytest.raises(BackendError, match="scores moves"):
+        open_session(ChatOnly(), *fields(inst), prompt="local-next")
+    with pytest.raises(ValueError, match="not a local prompt"):
+        LocalLlmSession(FailingScorer(), inst.grid, inst.goals, t_max=inst.t_max, prompt="paper")
 
 
 @pytest.fixture(scope="module")
@@ -95,3 +113,6 @@ def test_a_local_step_answers_every_agent_from_one_batched_call(backend):
     assert s.stats.answers == 4 and s.stats.rounds == 1 and s.stats.resets == 0
     # Deterministic: the same state scores the same.
     assert s.step(inst.starts, 0).actions == r.actions
+    # local-next sends the same windows with the next-cells line, and says so
+    nxt = open_session(backend, *fields(inst), prompt="local-next")
+    assert isinstance(nxt, LocalLlmSession) and nxt.step(inst.starts, 0).reply.meta["prompt"] == "local-next"

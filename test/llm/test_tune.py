@@ -110,7 +110,7 @@ def test_the_llm_source_is_the_llm_own_rollout_labelled_by_cbs(tmp_path, backend
         assert rows[-FROZEN_STEPS]["positions"] == last or home
 
 
-@pytest.mark.parametrize("kind", ["paper", "local"])
+@pytest.mark.parametrize("kind", ["paper", "local", "local-next"])
 def test_the_training_pass_scores_what_scored_decoding_scores(data, backend, kind):
     row = load_states(data)[4]
     toks, labels = example_tokens(backend, row, kind, 4096)

@@ -29,9 +29,11 @@ def _label(rel: str, rows: list[dict]) -> str:
     return f"SmolLM2 + {adapter}, {cfg.get('prompt', 'paper')} prompt, {cfg.get('decoding', '?')}"
 
 
-# (adapter, its training history and learning curve under tuned-llm/): the first run, then its DAgger round
+# (adapter, its training history and learning curve under tuned-llm/): the first run, its DAgger round, and
+# that round continued on the local-next prompt
 HISTORIES = ((ADAPTER, "history.json", "learning_curve.png"),
-             (ADAPTER + "-dagger", "history-dagger.json", "learning_curve-dagger.png"))
+             (ADAPTER + "-dagger", "history-dagger.json", "learning_curve-dagger.png"),
+             (ADAPTER + "-next", "history-next.json", "learning_curve-next.png"))
 
 
 def _history_lines(res: Results, link: str) -> list[str]:
