@@ -33,9 +33,10 @@ import numpy as np
 from ..core.errors import ConfigError
 from ..core.grid import ACTIONS
 from .backends.scoring import MOVE_WORDS, common_prefix, tree_mask
+from .local_session import LOCAL_PROMPTS
 from .tune_data import load_states, local_examples, paper_example
 
-PROMPT_KINDS = ("paper", "local", "local-next")
+PROMPT_KINDS = ("paper", *LOCAL_PROMPTS)
 LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 
 
@@ -119,7 +120,7 @@ def example_tokens(be, row: dict, kind: str, max_tokens: int) -> tuple[list[tupl
                 break
             row["history"] = row["history"][1:]    # the oldest round first
         return prompts, labels
-    if kind in ("local", "local-next"):
+    if kind in LOCAL_PROMPTS:
         convs, answers, labels = local_examples(row, next_cells=kind == "local-next")
         return be.move_prompts(convs, answers), labels
     raise ConfigError(f"prompt: unknown {kind!r} (known: {', '.join(PROMPT_KINDS)})")

@@ -70,7 +70,7 @@ from ..llm.backends.base import BackendError
 from ..llm.backends.http import CHECK_TIMEOUT_S
 from ..llm.backends.speed import REFERENCE_TOKENS_PER_S
 from ..llm.parse import parse_reply
-from ..llm.local_session import PROMPTS, LocalLlmSession, open_session
+from ..llm.local_session import LOCAL_PROMPTS, PROMPTS, LocalLlmSession, open_session
 from ..llm.session import LlmSession, StepResult
 from ..llm.theta import THETA_KINDS, needs_hidden, theta, theta_width
 from .common import (EVENTS_QOS, LATCHED_QOS, Throttled, declare, declare_fleet, params_source,
@@ -258,7 +258,7 @@ class LlmPrompterNode(Node):
                 raise self._bad("theta", f"{self.theta_kind!r} needs the LLM's hidden states, which the "
                                 f"{self.backend_name} backend does not expose (use onehot)")
         self.theta_dim = theta_width(self.theta_kind, self.hidden_width)
-        if self.prompt in ("local", "local-next") and not hasattr(self.backend, "score_moves"):
+        if self.prompt in LOCAL_PROMPTS and not hasattr(self.backend, "score_moves"):
             self.backend.close()
             raise self._bad("prompt", f"{self.prompt!r} scores every robot's moves, which the {self.backend_name} "
                             "backend "
