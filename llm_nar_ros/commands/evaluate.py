@@ -9,6 +9,7 @@ import sys
 from ..fusion.settings import DEFAULT_CHECKPOINT_NAME as FUSION_CHECKPOINT_NAME
 from ..nar.settings import DEFAULT_CHECKPOINT_NAME as NAR_CHECKPOINT_NAME
 from .argtypes import add_cluster_arguments, add_execution_arguments, nonnegative_float, positive_float, positive_int
+from ..llm.local_session import LOCAL_PROMPTS
 from .options import add_llm_arguments, fusion_checkpoint, nar_checkpoint, planner_from_args
 
 RECORD = "bench/results"      # the committed record docs/RESULTS.md is rendered from: written only with --record
@@ -106,6 +107,8 @@ def _llm(args):
                   "decoding": args.llm_decoding, "dtype": resolve_dtype(args.llm_dtype)}
     if args.llm_prompt != "auto":   # auto (the default) is the paper's prompt wherever it fits: older records
         config["prompt"] = args.llm_prompt
+    if getattr(args, "llm_unstick", 0):
+        config["unstick"] = args.llm_unstick
     if args.backend != "http" and getattr(args, "llm_adapter", None):
         from ..eval.evaluate import sha256_of
         from ..llm.backends.options import BackendOptionError, check_adapter
@@ -170,6 +173,7 @@ def command_line(args) -> str:
         argv += ["--llm-timeout", f"{args.llm_timeout:g}"] if args.llm_timeout != 30.0 else []
         argv += ["--no-adapt-timeout"] if getattr(args, "no_adapt_timeout", False) else []
         argv += ["--llm-prompt", args.llm_prompt] if args.llm_prompt != "auto" else []
+        argv += ["--llm-unstick", str(args.llm_unstick)] if getattr(args, "llm_unstick", 0) else []
     if args.planner == "lacam_nar" and args.checkpoint:
         argv += ["--checkpoint", args.checkpoint]
     if args.planner == "lacam_nar" and args.guide_share is not None:
@@ -229,6 +233,11 @@ def _cmd_evaluate(args) -> int:
     args.cells = args.cells or "paper"
     args.episodes = 50 if args.episodes is None else args.episodes
     args.time_limit = 10.0 if args.time_limit is None else args.time_limit
+    unstick = getattr(args, "llm_unstick", 0)
+    if unstick < 0 or (unstick and (args.planner != "llm" or args.llm_prompt not in LOCAL_PROMPTS)):
+        print(f"error: --llm-unstick {unstick}: a number of steps >= 0, for --planner llm with --llm-prompt "
+              f"{' or '.join(LOCAL_PROMPTS)}", file=sys.stderr)
+        return 2
     _evaluate_one(args)
     return 0
 

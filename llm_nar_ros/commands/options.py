@@ -49,6 +49,10 @@ def add_llm_arguments(p) -> None:
                    "four cells next to the agent in words: free, an obstacle, outside the map or Agent j) or auto "
                    "(default: local "
                    "where a session of paper prompts would not fit the model's context)")
+    g.add_argument("--llm-unstick", type=int, default=0, metavar="K",
+                   help="local prompts, planner llm: an agent off its goal that has stood on one cell for K steps "
+                   "draws its move from its own 5-way distribution, seeded per episode (default 0: never; the best "
+                   "word always)")
     g.add_argument("--transcript-dir", help="write each episode's conversation as JSON lines here")
 
 
@@ -110,8 +114,11 @@ def planner_from_args(args, name: str | None = None):
     backend, opts = llm_backend_options(args)
     llm = {"backend": backend, "backend_options": opts, "transcript_dir": args.transcript_dir,
            "prompt": args.llm_prompt}
+    unstick = getattr(args, "llm_unstick", 0)
     if name == "llm":
-        return make_planner("llm", **llm)
+        return make_planner("llm", **llm, unstick=unstick)
+    if unstick:
+        raise ValueError("--llm-unstick is for --planner llm (the fusion takes the LLM's best word)")
     if hasattr(args, "close_gates"):
         given["close_gates"] = bool(args.close_gates)
     return make_planner("llm_nar", **llm, fusion_checkpoint=fusion_checkpoint(args),

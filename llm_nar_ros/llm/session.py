@@ -47,13 +47,14 @@ class SessionStats:
     answers: int = 0
     duplicates: int = 0
     extra: int = 0
+    sampled: int = 0                # stuck agents whose move was drawn from their distribution (local prompts)
     latencies: list[float] = field(default_factory=list)
 
     def as_dict(self) -> dict:
         return {"rounds": self.rounds, "resets": self.resets, "fallbacks": self.fallbacks,
                 "invalid_answers": self.invalid_answers, "answers": self.answers,
                 "invalid_rate": self.invalid_answers / self.answers if self.answers else 0.0,
-                "duplicates": self.duplicates, "extra": self.extra}
+                "duplicates": self.duplicates, "extra": self.extra, "sampled": self.sampled}
 
 
 class LlmSession:

@@ -1,5 +1,8 @@
 """The LLM alone as a planner: one session per episode, the reply parsed, the environment's rules applied.
 
+``unstick``/``seed``: local prompts only (``llm.local_session``): a stuck agent's move drawn from its own
+distribution, one seeded stream per episode (its ``source``).
+
 After ``act``: ``last`` holds the session's StepResult (reply, parse, fallback, reset); ``stats()`` gives the
 episode's counts (rounds, resets, invalid answers and rate, fallbacks) as a dict.
 """
@@ -21,8 +24,9 @@ class LlmPlanner:
     name = "llm"
 
     def __init__(self, backend: LlmBackend, *, rounds_per_session: int = 5, invalid_rounds: int = 3,
-                 transcript_dir: Optional[str | Path] = None, prompt: str = "auto"):
-        self.backend, self.prompt = backend, prompt
+                 transcript_dir: Optional[str | Path] = None, prompt: str = "auto", unstick: int = 0,
+                 seed: int = 0):
+        self.backend, self.prompt, self.unstick, self.seed = backend, prompt, unstick, seed
         self.m, self.k = rounds_per_session, invalid_rounds
         self.transcript_dir = Path(transcript_dir) if transcript_dir else None
         self.session: Optional[LlmSession | LocalLlmSession] = None
@@ -42,7 +46,8 @@ class LlmPlanner:
             transcript = self.transcript_dir / f"{name}-{self.episodes:04d}.jsonl"
         self.session = open_session(self.backend, instance.grid, instance.starts, instance.goals, instance.t_max,
                                     prompt=self.prompt, rounds_per_session=self.m, invalid_rounds=self.k,
-                                    transcript=transcript, episode=instance.source)
+                                    transcript=transcript, episode=instance.source, unstick=self.unstick,
+                                    seed=self.seed)
 
     def stats(self) -> dict:
         """The current episode's counts, JSON-ready (under the key ``llm`` in evaluation records)."""

@@ -48,7 +48,8 @@ def test_two_tuned_runs_are_compared_on_the_same_episodes(tmp_path):
     rows = [json.loads(line) for line in (RECORD / "llm-tuned-local.jsonl").read_text().splitlines() if line]
     first = [r for r in rows if r["cell"] in ("8x8-0pct-4a", "28x28-0pct-2a")]   # 8x8-0pct-4a: seeds 0 and 1
     assert {r["seed"] for r in first if r["cell"] == "8x8-0pct-4a"} == {0, 1}
-    second = [dict(r, success_rate=0.0, config=dict(r["config"], adapter=r["config"]["adapter"] + "-dagger"))
+    second = [dict(r, success_rate=0.0, config=dict(r["config"], adapter=r["config"]["adapter"] + "-dagger",
+                                                    unstick=2))
               for r in first if r["cell"] == "8x8-0pct-4a" and r["seed"] == 0]
     res = _results(tmp_path, first)
     (res.root / "tuned-llm" / "llm-tuned-again.jsonl").write_text("".join(json.dumps(r) + "\n" for r in second))
@@ -60,3 +61,6 @@ def test_two_tuned_runs_are_compared_on_the_same_episodes(tmp_path):
     assert "(1 ep.) | 0.00 (1 ep.) |" in text
     assert "Mean success over the 1 cells every tuned run covers (the same episodes)" in text
     assert "smollm2-mapf-lora, local prompt, scored over all its 2 cells:" in text
+    # a run that unsticks says so in its label; the one that does not, not
+    assert "SmolLM2 + smollm2-mapf-lora-dagger, local prompt, scored, unstick 2 |" in text
+    assert "SmolLM2 + smollm2-mapf-lora, local prompt, scored |" in text

@@ -116,3 +116,54 @@ def test_a_local_step_answers_every_agent_from_one_batched_call(backend):
     # local-next sends the same windows with the next-cells line, and says so
     nxt = open_session(backend, *fields(inst), prompt="local-next")
     assert isinstance(nxt, LocalLlmSession) and nxt.step(inst.starts, 0).reply.meta["prompt"] == "local-next"
+
+
+class PeakedScorer:
+    """Test double at the backend boundary: every agent's distribution the same, "up" at 0.5 and the other four
+    words at 0.125 each (as a tuned model that keeps asking for one move); "up" its best word."""
+
+    name = "peaked"
+
+    def score_moves(self, conversations, answers):
+        import numpy as np
+
+        from llm_nar_ros.llm.backends.scoring import MoveScores
+
+        probs = np.tile([0.5, 0.125, 0.125, 0.125, 0.125], (len(conversations), 1))
+        return MoveScores(logprobs=np.log(probs), moves=[0] * len(conversations))
+
+
+def test_unstick_draws_a_stuck_agents_move_from_its_distribution_and_counts_it():
+    grid = GridMap.from_rows(["...", ".@.", "..."])
+    # agent 1 at (1, 0) below the obstacle, its goal (2, 2) away; agent 2 on its goal at (0, 0); agent 3 at
+    # (0, 1), up open, right the obstacle
+    goals, positions = [(2, 2), (0, 0), (2, 2)], [(1, 0), (0, 0), (0, 1)]
+
+    def run(unstick, seed=0, episode="e"):
+        s = LocalLlmSession(PeakedScorer(), grid, goals, t_max=20, unstick=unstick, seed=seed, episode=episode)
+        return s, [s.step(positions, t) for t in range(12)]
+
+    plain, steps = run(0)
+    assert len({r.reply.text for r in steps}) == 1 and plain.stats.sampled == 0   # the best word for ever
+    s, steps = run(2)
+    # steps 0 and 1: not yet still for 2 steps; from step 2 agent 1 draws, agent 2 (on its goal) never does
+    assert [r.reply.text.split("\n")[0] for r in steps[:2]] == ["Agent 1: up"] * 2
+    assert s.stats.sampled == 20 and all(r.reply.text.split("\n")[1] == "Agent 2: up" for r in steps)
+    # agent 3's best word (up) kept it in place, so it is left out though open: down is all that is left
+    assert [r.reply.text.split("\n")[2] for r in steps] == ["Agent 3: up"] * 2 + ["Agent 3: down"] * 10
+    # up (its best word, and an obstacle), down (off the map) and stay are left out: left or right, 1:1
+    drawn = [r.reply.text.split("\n")[0] for r in steps[2:]]
+    assert set(drawn) == {"Agent 1: left", "Agent 1: right"}, drawn
+    # seeded per episode: the same episode draws the same; another seed or episode draws otherwise
+    assert [r.reply.text for r in run(2)[1]] == [r.reply.text for r in steps]
+    assert [r.reply.text for r in run(2, seed=1)[1]] != [r.reply.text for r in steps]
+    assert [r.reply.text for r in run(2, episode="f")[1]] != [r.reply.text for r in steps]
+
+
+def test_unstick_is_checked_and_only_for_local_prompts():
+    inst = generate_instance(8, 0.1, 3, 0)
+    for bad in (-1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="unstick"):
+            LocalLlmSession(PeakedScorer(), inst.grid, inst.goals, t_max=inst.t_max, unstick=bad)
+    with pytest.raises(ValueError, match="needs a local prompt"):
+        open_session(ChatOnly(), *fields(inst), prompt="paper", unstick=2)

@@ -26,7 +26,8 @@ ADAPTER = "llm_nar_ros/weights/smollm2-mapf-lora"
 def _label(rel: str, rows: list[dict]) -> str:
     cfg = rows[0].get("config", {})
     adapter = str(cfg.get("adapter") or "?").rstrip("/").rsplit("/", 1)[-1]
-    return f"SmolLM2 + {adapter}, {cfg.get('prompt', 'paper')} prompt, {cfg.get('decoding', '?')}"
+    unstick = f", unstick {cfg['unstick']}" if cfg.get("unstick") else ""
+    return f"SmolLM2 + {adapter}, {cfg.get('prompt', 'paper')} prompt, {cfg.get('decoding', '?')}{unstick}"
 
 
 # (adapter, its training history and learning curve under tuned-llm/): the first run, its DAgger round, and
