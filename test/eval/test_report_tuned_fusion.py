@@ -94,6 +94,9 @@ def test_the_tuned_llm_alone_is_the_one_with_the_fusion_adapter(tmp_path):
     other = [dict(r, success_rate=0.0, average_step=1.0, config=dict(r["config"], adapter_sha256="0" * 64))
              for r in alone]
     (res.root / "tuned-llm" / "llm-tuned-another.jsonl").write_text("".join(json.dumps(r) + "\n" for r in other))
+    # the same adapter unsticking, sorted first too: it draws moves the fusion never sees, so not it either
+    drawn = [dict(r, success_rate=0.0, average_step=1.0, config=dict(r["config"], unstick=2)) for r in alone]
+    (res.root / "tuned-llm" / "llm-tuned-drawn.jsonl").write_text("".join(json.dumps(r) + "\n" for r in drawn))
     text = "\n".join(section_tuned_fusion(load_results_dir(res.root)))
     mine = {r["cell"]: r for r in alone}[CELLS[0]]
     row = next(line for line in text.splitlines() if line.startswith(f"| {CELLS[0]} |")).split(" | ")

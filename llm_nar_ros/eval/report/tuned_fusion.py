@@ -87,7 +87,9 @@ def section_tuned_fusion(res: Results, link: str = "..") -> list[str]:
     cells = paper_cells()
     # the tuned LLM alone that the fusion ran on: the evaluation file with the fused files' adapter
     sha = adapter_of(res.episodes[fused[0]])
-    alone = next((f for f in tuned if adapter_of(res.episodes[f]) == sha), tuned[0])
+    # the same adapter taking its best word, as the fusion does (an --llm-unstick run draws some moves)
+    alone = next((f for f in tuned if adapter_of(res.episodes[f]) == sha
+                  and not res.episodes[f][0].get("config", {}).get("unstick")), tuned[0])
     parts = [("GNN-NAR alone", res.rows(NAR)), ("tuned LLM alone", res.episodes[alone])]
     if res.has(LLM_NAR):
         parts.append(("LLM-NAR, untuned LLM", res.rows(LLM_NAR)))
