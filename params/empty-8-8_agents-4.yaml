@@ -33,7 +33,8 @@
 /**/llm_prompter:
   ros__parameters: {backend: embedded, model_path: '', adapter: '', base_url: '', model: '', api_key_env: OPENAI_API_KEY,
     timeout_s: 10.0, rounds_per_session: 5, invalid_rounds: 3, theta: onehot, transcript_dir: '', threads: 1, seed: 0,
-    decoding: constrained, dtype: auto, prompt: auto}
+    decoding: constrained, dtype: auto, prompt: auto,
+    unstick: 0}
 /**/fusion:
   ros__parameters: {mode: llm_nar, acting: shielded, timing: realtime, llm_max_age_steps: 2, step_budget_s: 0.5,
     llm_timeout_s: 12.0, nar_timeout_s: 3.0, seed: 0, threads: 1}

@@ -35,7 +35,7 @@ DEFAULT_NODE_PARAMETERS: dict[str, dict[str, Any]] = {
     "llm_prompter": {"backend": "embedded", "model_path": "", "adapter": "", "base_url": "", "model": "",
                      "api_key_env": "OPENAI_API_KEY", "timeout_s": 10.0, "rounds_per_session": 5,
                      "invalid_rounds": 3, "theta": "onehot", "transcript_dir": "", "threads": 1, "seed": 0,
-                     "decoding": "constrained", "dtype": "auto", "prompt": "auto"},
+                     "decoding": "constrained", "dtype": "auto", "prompt": "auto", "unstick": 0},
     # checkpoint and nar_checkpoint are left to their defaults (the shipped fusion and GNN-NAR weights);
     # timing realtime: a step acts once X_L is there, fusing the newest LLM answer (at most llm_max_age_steps
     # old) and waiting at most step_budget_s for this step's; sync (the paper's tables) waits llm_timeout_s,

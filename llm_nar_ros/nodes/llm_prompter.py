@@ -222,10 +222,19 @@ class LlmPrompterNode(Node):
                               "embedded only), local-next (local, with the four cells next to the robot in words) "
                               "or auto (local where a session of paper prompts would not fit the "
                               "model's context)", choices=PROMPTS)
+        self.unstick = declare(self, "unstick", 0, "local prompts: a robot off its goal that has stood on one cell "
+                               "for this many steps takes a move drawn from its own 5-way distribution (its best "
+                               "word, stay and closed moves left out; seeded by seed and the episode); 0 never",
+                               low=0, high=10000)
+        if self.unstick and self.prompt not in LOCAL_PROMPTS:
+            raise self._bad("unstick", f"{self.unstick} needs prompt {' or '.join(LOCAL_PROMPTS)} (every robot "
+                            f"scored on its own window), not {self.prompt!r}")
         transcript_dir = declare(self, "transcript_dir", "", "directory for one JSON-lines transcript per episode "
                                  "('' = none)")
         threads = declare(self, "threads", lib["threads"], "embedded: torch CPU threads", low=1, high=256)
-        seed = declare(self, "seed", 0, "embedded: torch seed; http: the request's seed", low=0, high=2**31 - 1)
+        seed = declare(self, "seed", 0, "embedded: torch seed and unstick's draws; http: the request's seed", low=0,
+                       high=2**31 - 1)
+        self.seed = seed
         self.decoding = declare(self, "decoding", lib["decoding"], "embedded: constrained (the paper's joint reply, "
                                 "each robot's line forced, the move the best of the five words), free (the "
                                 "model's own text, parsed) or scored (every robot's moves scored in one pass)",
@@ -398,7 +407,8 @@ class LlmPrompterNode(Node):
         def session(transcript):
             return open_session(self.backend, self.config.grid, job.positions, job.goals, job.t_max,
                                 prompt=self.prompt, rounds_per_session=self.rounds,
-                                invalid_rounds=self.invalid_rounds, transcript=transcript, episode=job.episode)
+                                invalid_rounds=self.invalid_rounds, transcript=transcript, episode=job.episode,
+                                unstick=self.unstick, seed=self.seed)
         try:
             self.session = session(transcript)
         except OSError as exc:

@@ -267,6 +267,7 @@ def test_timeout_s_changes_while_running_and_fixed_parameters_are_refused(launch
     (["-p", "llm_prompter:adapter:=/nonexistent/lora"], "adapter"),
     (["-p", "llm_prompter:backend:=http", "-p", "llm_prompter:base_url:=http://127.0.0.1:9/v1",
       "-p", "llm_prompter:model:=m", "-p", "llm_prompter:prompt:=local"], "prompt"),
+    (["-p", "llm_prompter:unstick:=2"], "unstick"),           # prompt auto: not the local prompts' scoring
     # nothing answers at the URL (the discard port): stopped at start, not a fallback at every step
     (["-p", "llm_prompter:backend:=http", "-p", "llm_prompter:base_url:=http://127.0.0.1:9/v1",
       "-p", "llm_prompter:model:=m"], "base_url"),
