@@ -61,6 +61,13 @@ def test_two_tuned_runs_are_compared_on_the_same_episodes(tmp_path):
     assert "(1 ep.) | 0.00 (1 ep.) |" in text
     assert "Mean success over the 1 cells every tuned run covers (the same episodes)" in text
     assert "smollm2-mapf-lora, local prompt, scored over all its 2 cells:" in text
+    # the first run has more episodes than the cut: its own table over all of them, means from its raw rows
+    both = [r["success_rate"] for r in first if r["cell"] == "8x8-0pct-4a"]
+    assert "SmolLM2 + smollm2-mapf-lora, local prompt, scored on every episode it has " \
+           "(`tuned-llm/llm-tuned-local.jsonl`, seeds 0..1;" in text
+    ok = sum(both) / 2 >= 0.90625
+    assert f"| 8x8-0pct-4a | 2 | {'**' if ok else ''}{100 * sum(both) / 2:.2f}{'**' if ok else ''} | 90.63 |" in text
+    assert "smollm2-mapf-lora-dagger, local prompt, scored, unstick 2 on every episode" not in text
     # a run that unsticks says so in its label; the one that does not, not
     assert "SmolLM2 + smollm2-mapf-lora-dagger, local prompt, scored, unstick 2 |" in text
     assert "SmolLM2 + smollm2-mapf-lora, local prompt, scored |" in text

@@ -78,6 +78,30 @@ def same_seeds(runs: list[list[dict]]) -> list[list[dict]]:
     return [[r for r in rows if r["seed"] in seeds[r["cell"]]] for rows in runs]
 
 
+def _all_episodes(rel: str, rows: list[dict], cells) -> list[str]:
+    """A run with more episodes than the others share: its own table, every episode it has."""
+    summary = per_cell(rows, cells)
+    label, out, won, mine = _label(rel, rows), [], 0, []
+    for c in cells:
+        row = summary.get(c.name)
+        if row is None or not row["episodes"]:
+            continue
+        key = (c.side, c.ratio, c.agents)
+        ok = row["success"] >= SUCCESS_RATE[GPT][key]
+        won, mine = won + ok, mine + [(row, key)]
+        bold = "**" if ok else ""
+        out.append([c.name, str(row["episodes"]), bold + paper_pct(row["success"]) + bold,
+                    paper_pct(SUCCESS_RATE[GPT][key]), num(row["avg_step"], 2), num(AVERAGE_STEP[GPT][key], 2)])
+    seeds = sorted({r["seed"] for r in rows})
+    mean = statistics.fmean(r["success"] for r, _ in mine)
+    gpt = statistics.fmean(SUCCESS_RATE[GPT][k] for _, k in mine)
+    return ([f"{label} on every episode it has (`{rel}`, seeds {seeds[0]}..{seeds[-1]}; bold: at or above "
+             f"{GPT}'s success):", ""]
+            + table(["cell", "episodes", "success %", f"{GPT} success %", "avg step", f"{GPT} avg step"], out)
+            + ["", f"- Over its {len(mine)} cells: mean success {100 * mean:.2f}% ({GPT}: {100 * gpt:.2f}%); at or "
+               f"above {GPT} on {won} of the {len(mine)} cells, on all its episodes."])
+
+
 def section_tuned_llm(res: Results, link: str) -> list[str]:
     lines = ["## Tuned LLM", "",
              "SmolLM2-135M-Instruct task-tuned on CBS's moves (`llm-nar train-llm`, LoRA), run alone as the "
@@ -139,6 +163,9 @@ def section_tuned_llm(res: Results, link: str) -> list[str]:
             gpt = statistics.fmean(SUCCESS_RATE[GPT][(c.side, c.ratio, c.agents)] for c in mine)
             lines.append(f"- {_label(rel, res.episodes[rel])} over all its {len(mine)} cells: "
                          f"{mean_of(summary, mine)} (GPT-3.5-turbo on them: {100 * gpt:.2f}%).")
+    for rel, rows in zip(files, same):
+        if len(res.episodes[rel]) > len(rows):
+            lines += [""] + _all_episodes(rel, res.episodes[rel], cells)
     for rel in files:
         won, n = beats[rel]
         lines.append(f"- {_label(rel, res.episodes[rel])} (`{rel}`): at or above GPT-3.5-turbo on {won} of the "
