@@ -169,6 +169,6 @@ def section_tuned_llm(res: Results, link: str) -> list[str]:
     for rel in files:
         won, n = beats[rel]
         lines.append(f"- {_label(rel, res.episodes[rel])} (`{rel}`): at or above GPT-3.5-turbo on {won} of the "
-                     f"{n} cells it ran on (the episodes of the tables above); per step (the planner's time, median of the episodes' p50s) "
-                     f"{p50_ms(res.episodes[rel])} on this CPU.")
+                     f"{n} cells it ran on (the episodes of the tables above); per step (the planner's time, "
+                     f"median of the episodes' p50s) {p50_ms(res.episodes[rel])} on this CPU.")
     return lines + [""] + section_tuned_fusion(res, link)
