@@ -176,12 +176,16 @@ def test_usage_errors(capsys):
         main(["solve", "--random", "4"])  # --agents is required: argparse exits 2
     assert info.value.code == 2
     # --llm-unstick: only the LLM alone on local prompts draws; a negative count is no count
-    base = ["evaluate", "--cells", "8x8-0pct-2a", "--episodes", "1", "--out", "out/never"]
+    base = ["evaluate", "--episodes", "1", "--out", "out/never"]
     for extra in (["--planner", "llm", "--llm-prompt", "paper", "--llm-unstick", "2"],
                   ["--planner", "llm_nar", "--llm-prompt", "local", "--llm-unstick", "2"],
-                  ["--planner", "llm", "--llm-prompt", "local", "--llm-unstick", "-1"]):
+                  ["--planner", "llm", "--llm-prompt", "local", "--llm-unstick", "-1"],
+                  ["--suite", "paper", "--llm-prompt", "local", "--llm-unstick", "2"]):
         assert main(base + extra) == 2, extra
         assert "error: --llm-unstick" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:   # only evaluate runs the LLM alone with draws: no silent no-op
+        main(["collect-llm", "--llm-unstick", "2"])
+    assert info.value.code == 2
 
 
 @pytest.fixture(scope="module")

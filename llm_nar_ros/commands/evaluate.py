@@ -8,8 +8,8 @@ import sys
 
 from ..fusion.settings import DEFAULT_CHECKPOINT_NAME as FUSION_CHECKPOINT_NAME
 from ..nar.settings import DEFAULT_CHECKPOINT_NAME as NAR_CHECKPOINT_NAME
-from .argtypes import add_cluster_arguments, add_execution_arguments, nonnegative_float, positive_float, positive_int
 from ..llm.local_session import LOCAL_PROMPTS
+from .argtypes import add_cluster_arguments, add_execution_arguments, nonnegative_float, positive_float, positive_int
 from .options import add_llm_arguments, fusion_checkpoint, nar_checkpoint, planner_from_args
 
 RECORD = "bench/results"      # the committed record docs/RESULTS.md is rendered from: written only with --record
@@ -90,7 +90,7 @@ def add_evaluate(sub) -> None:
                    "noise scale when the fleet returns to a joint state (default 0: off)")
     p.add_argument("--note", default="", help="free text for the machine line of the report")
     add_execution_arguments(p)
-    add_llm_arguments(p)
+    add_llm_arguments(p, unstick=True)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="write no pictures")
     p.set_defaults(func=_cmd_evaluate)
@@ -227,17 +227,17 @@ def _cmd_evaluate(args) -> int:
     args.out = resolve_out(args)
     print(f"results: {args.out}/" + ("" if args.record else " (the record is written only with --record)"),
           file=sys.stderr)
+    unstick = args.llm_unstick
+    if unstick < 0 or (unstick and (args.suite or args.planner != "llm" or args.llm_prompt not in LOCAL_PROMPTS)):
+        print(f"error: --llm-unstick {unstick}: a number of steps >= 0, for --planner llm with --llm-prompt "
+              f"{' or '.join(LOCAL_PROMPTS)} (not a --suite)", file=sys.stderr)
+        return 2
     if args.suite:
         return _run_suite(args)
     args.planner = "expert" if args.planner == "cbs" else (args.planner or "nar")
     args.cells = args.cells or "paper"
     args.episodes = 50 if args.episodes is None else args.episodes
     args.time_limit = 10.0 if args.time_limit is None else args.time_limit
-    unstick = getattr(args, "llm_unstick", 0)
-    if unstick < 0 or (unstick and (args.planner != "llm" or args.llm_prompt not in LOCAL_PROMPTS)):
-        print(f"error: --llm-unstick {unstick}: a number of steps >= 0, for --planner llm with --llm-prompt "
-              f"{' or '.join(LOCAL_PROMPTS)}", file=sys.stderr)
-        return 2
     _evaluate_one(args)
     return 0
 

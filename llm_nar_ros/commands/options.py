@@ -16,8 +16,9 @@ from ..core.defaults import default_of
 from .argtypes import UsageError, positive_float, positive_int
 
 
-def add_llm_arguments(p) -> None:
-    """The LLM backend options shared by solve, evaluate and collect-llm."""
+def add_llm_arguments(p, *, unstick: bool = False) -> None:
+    """The LLM backend options shared by solve, evaluate and collect-llm; ``unstick``: also --llm-unstick (the
+    commands that run the LLM alone through ``planner_from_args``)."""
     g = p.add_argument_group("LLM (--planner llm)")
     g.add_argument("--backend", choices=BACKENDS, default="embedded",
                    help="embedded (in-process SmolLM2-135M-Instruct by default) or http (OpenAI-compatible)")
@@ -49,10 +50,11 @@ def add_llm_arguments(p) -> None:
                    "four cells next to the agent in words: free, an obstacle, outside the map or Agent j) or auto "
                    "(default: local "
                    "where a session of paper prompts would not fit the model's context)")
-    g.add_argument("--llm-unstick", type=int, default=0, metavar="K",
-                   help="local prompts, planner llm: an agent off its goal that has stood on one cell for K steps "
-                   "draws its move from its own 5-way distribution, seeded per episode (default 0: never; the best "
-                   "word always)")
+    if unstick:
+        g.add_argument("--llm-unstick", type=int, default=0, metavar="K",
+                       help="local prompts, planner llm: an agent off its goal that has stood on one cell for K "
+                       "steps draws its move from its own 5-way distribution, seeded per episode (default 0: "
+                       "never; the best word always)")
     g.add_argument("--transcript-dir", help="write each episode's conversation as JSON lines here")
 
 
@@ -114,11 +116,8 @@ def planner_from_args(args, name: str | None = None):
     backend, opts = llm_backend_options(args)
     llm = {"backend": backend, "backend_options": opts, "transcript_dir": args.transcript_dir,
            "prompt": args.llm_prompt}
-    unstick = getattr(args, "llm_unstick", 0)
-    if name == "llm":
-        return make_planner("llm", **llm, unstick=unstick)
-    if unstick:
-        raise ValueError("--llm-unstick is for --planner llm (the fusion takes the LLM's best word)")
+    if name == "llm":   # --llm-unstick: evaluate only, refused there for llm_nar (the fusion takes the best word)
+        return make_planner("llm", **llm, unstick=getattr(args, "llm_unstick", 0))
     if hasattr(args, "close_gates"):
         given["close_gates"] = bool(args.close_gates)
     return make_planner("llm_nar", **llm, fusion_checkpoint=fusion_checkpoint(args),

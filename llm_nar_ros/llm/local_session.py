@@ -9,8 +9,8 @@ branch per agent). There is no conversation to keep, so there are no resets: eac
 backend failure makes every agent stay for that step (``fallback``), as in the paper's session.
 
 Unsticking (``unstick=k``, off by default): an agent off its goal that has stood on one cell for the last
-``k`` steps draws its move from its own 5-way distribution (seeded per episode) instead of taking the best
-word, that word, stay, and the moves its window shows closed (off the map, an obstacle) left out. Scored
+``k`` steps does not take its best word but draws from its own 5-way distribution (seeded per episode), with
+that word, stay, and the moves its window shows closed (off the map, an obstacle) left out. Scored
 decoding is deterministic, so a frozen state (two agents asking for one cell, both sent back; an agent
 asking for an obstacle) would otherwise get the same answers for ever, and the tuned model is so sure of its
 best word (often 0.99) that a plain draw repeats it too. The draw keeps the model's preference among the
@@ -32,7 +32,7 @@ from typing import IO, Optional, Sequence
 import numpy as np
 
 from ..core.errors import ConfigError
-from ..core.grid import Cell, GridMap
+from ..core.grid import ACTION_DELTAS, ACTIONS, Cell, GridMap
 from .backends.base import BackendError, LlmBackend
 from .backends.scoring import MOVE_WORDS
 from .parse import parse_reply
@@ -126,9 +126,6 @@ class LocalLlmSession:
             self._transcript = None
 
 
-WORD_DELTAS = {"up": (0, 1), "down": (0, -1), "left": (-1, 0), "right": (1, 0), "stay": (0, 0)}
-
-
 def sample_stuck(scores, stuck: Sequence[bool], rng: np.random.Generator, grid: GridMap,
                  positions: Sequence[Cell]) -> list[int]:
     """Each stuck agent's move drawn from its 5-way distribution without the word that kept it in place (its
@@ -140,7 +137,7 @@ def sample_stuck(scores, stuck: Sequence[bool], rng: np.random.Generator, grid: 
     for i in (i for i, s in enumerate(stuck) if s):
         (x, y), weights = positions[i], probs[i].copy()
         for w, word in enumerate(MOVE_WORDS):
-            dx, dy = WORD_DELTAS[word]
+            dx, dy = ACTION_DELTAS[ACTIONS.index(word)]
             if w == scores.moves[i] or word == "stay" or not grid.is_free((x + dx, y + dy)):
                 weights[w] = 0.0
         if weights.sum() > 0:
