@@ -132,9 +132,12 @@ def sample_stuck(scores, stuck: Sequence[bool], rng: np.random.Generator, grid: 
     best word), without stay, and without a move off the map or into an obstacle (its window shows both), in
     proportion to the model's probabilities; ``scores.moves`` changed in place. An agent with no such move keeps
     its best word. Returns the agents drawn for, in order."""
-    drawn = []
+    drawn = [i for i, s in enumerate(stuck) if s]
+    if not drawn:
+        return drawn
     probs = scores.probs.astype(np.float64)
-    for i in (i for i, s in enumerate(stuck) if s):
+    kept = []
+    for i in drawn:
         (x, y), weights = positions[i], probs[i].copy()
         for w, word in enumerate(MOVE_WORDS):
             dx, dy = ACTION_DELTAS[ACTIONS.index(word)]
@@ -142,8 +145,8 @@ def sample_stuck(scores, stuck: Sequence[bool], rng: np.random.Generator, grid: 
                 weights[w] = 0.0
         if weights.sum() > 0:
             scores.moves[i] = int(rng.choice(len(weights), p=weights / weights.sum()))
-            drawn.append(i)
-    return drawn
+            kept.append(i)
+    return kept
 
 
 def paper_session_messages(grid: GridMap, starts: Sequence[Cell], goals: Sequence[Cell], t_max: int,

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from ..core.grid import Cell, GridMap
+from ..core.grid import ACTION_DELTAS, ACTIONS, Cell, GridMap
 
 
 def _cell(c: Cell) -> str:
@@ -97,16 +97,13 @@ def _offset(d: int, pos: str, neg: str) -> str:
     return f"{abs(d)} {pos if d > 0 else neg}" if d else ""
 
 
-NEXT_CELLS = (("up", 0, 1), ("down", 0, -1), ("left", -1, 0), ("right", 1, 0))
-
-
 def next_cells_line(grid: GridMap, positions: Sequence[Cell], goals: Sequence[Cell], agent: int) -> str:
     """What each move of ``agent`` runs into, in words: the window's four cells around 'A' spelled out (a small
     model reads "up Agent 6 (on its goal)" where it misses an 'a' one text row above)."""
     x, y = map(int, positions[agent])
     occupied = {tuple(map(int, p)): j for j, p in enumerate(positions)}
     parts = []
-    for word, dx, dy in NEXT_CELLS:
+    for word, (dx, dy) in zip(ACTIONS[1:], ACTION_DELTAS[1:]):   # up, down, left, right: not stay
         c = (x + dx, y + dy)
         if not grid.in_bounds(c):
             what = "outside the map"

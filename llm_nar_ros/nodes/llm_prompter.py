@@ -270,8 +270,7 @@ class LlmPrompterNode(Node):
         if self.prompt in LOCAL_PROMPTS and not hasattr(self.backend, "score_moves"):
             self.backend.close()
             raise self._bad("prompt", f"{self.prompt!r} scores every robot's moves, which the {self.backend_name} "
-                            "backend "
-                            "cannot (use embedded, or prompt auto / paper)")
+                            "backend cannot (use embedded, or prompt auto / paper)")
 
         # HTTP retries and other backend notes go into this node's log, key masked.
         self._log_handler = _ToRosLog(self)

@@ -81,17 +81,17 @@ def same_seeds(runs: list[list[dict]]) -> list[list[dict]]:
 def _all_episodes(rel: str, rows: list[dict], cells) -> list[str]:
     """A run with more episodes than the others share: its own table, every episode it has."""
     summary = per_cell(rows, cells)
-    label, out, won, mine = _label(rel, rows), [], 0, []
+    label, out, mine = _label(rel, rows), [], []
     for c in cells:
         row = summary.get(c.name)
         if row is None or not row["episodes"]:
             continue
         key = (c.side, c.ratio, c.agents)
-        ok = row["success"] >= SUCCESS_RATE[GPT][key]
-        won, mine = won + ok, mine + [(row, key)]
-        bold = "**" if ok else ""
+        mine.append((row, key))
+        bold = "**" if row["success"] >= SUCCESS_RATE[GPT][key] else ""
         out.append([c.name, str(row["episodes"]), bold + paper_pct(row["success"]) + bold,
                     paper_pct(SUCCESS_RATE[GPT][key]), num(row["avg_step"], 2), num(AVERAGE_STEP[GPT][key], 2)])
+    won = sum(row["success"] >= SUCCESS_RATE[GPT][key] for row, key in mine)
     seeds = sorted({r["seed"] for r in rows})
     mean = statistics.fmean(r["success"] for r, _ in mine)
     gpt = statistics.fmean(SUCCESS_RATE[GPT][k] for _, k in mine)
